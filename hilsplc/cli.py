@@ -1,0 +1,228 @@
+"""The ``hilsplc`` command: run, check, plugins, compare.
+
+Exit status: 0 the run ended normally (duration reached, or stopped by SIGINT/SIGTERM);
+2 the station file or the command line is invalid (nothing was started); 3 the run was
+ended by a fault (after safe outputs were written). User errors print one message
+(``FILE:LINE:COL: KEY: message``), never a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+from collections.abc import Sequence
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from . import __version__
+from .clock import RealtimeClock, VirtualClock
+from .compare import CompareError, compare, load_run
+from .errors import HilsError, StationError
+from .executive import EXIT_FAULT, EXIT_INVALID, EXIT_OK, Executive, StopRequest
+from .plant import build
+from .plugins import Registry, load_registry
+from .record import Recorder
+from .station import Station, load_station
+
+
+def _err(msg: str) -> None:
+    print(f"hilsplc: error: {msg}", file=sys.stderr)
+
+
+def _registry() -> Registry:
+    reg = load_registry()
+    for broken in reg.broken:
+        print(f"hilsplc: warning: {broken}", file=sys.stderr)
+    return reg
+
+
+def _load(args: argparse.Namespace, reg: Registry) -> Station:
+    return load_station(args.station, reg, overrides=args.set or ())
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    reg = _registry()
+    station = _load(args, reg)
+    clock = VirtualClock()
+    plant = build(station, clock)
+    print(f"{station.source}: station {station.name!r} is valid")
+    print(f"  scan: period {station.scan.period:g} s, default clock {station.default_clock}, "
+          f"duration {station.scan.duration if station.scan.duration is not None else 'until stopped'}")
+    print(f"  devices: {', '.join(f'{d.name} ({d.type.name})' for d in station.devices) or 'none'}")
+    print(f"  blocks:  {', '.join(f'{b.name} ({b.type.name})' for b in station.blocks) or 'none'}")
+    print("  signals: " + ", ".join(plant.image.header()))
+    return EXIT_OK
+
+
+def cmd_plugins(args: argparse.Namespace) -> int:
+    reg = load_registry()
+    rows = [(t.kind, t.name, t.plugin.distribution, t.plugin.version, t.summary, t)
+            for t in list(reg.devices.values()) + list(reg.blocks.values())]
+    if args.json:
+        print(json.dumps([{"kind": k, "type": n, "distribution": d, "version": v, "summary": s}
+                          for k, n, d, v, s, _ in rows], indent=2))
+    else:
+        for kind in ("device", "block"):
+            print(f"{kind} types:")
+            for k, n, d, v, s, t in sorted(r for r in rows if r[0] == kind):
+                print(f"  {n:26s} {d} {v:8s} {s}")
+                if args.params:
+                    for p in t.cls.PARAMS:
+                        print(f"      {p.describe()}")
+    for broken in reg.broken:
+        print(f"broken: {broken}", file=sys.stderr)
+    return EXIT_OK
+
+
+def _run_dir(args: argparse.Namespace, station: Station) -> Path:
+    if args.out:
+        return Path(args.out)
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    base = Path(station.record.dir) / f"{station.name}-{stamp}"
+    out, i = base, 1
+    while out.exists():
+        out, i = Path(f"{base}-{i}"), i + 1
+    return out
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    reg = _registry()
+    station = _load(args, reg)
+    clock_name = args.clock or station.default_clock
+    clock = VirtualClock() if clock_name == "virtual" else RealtimeClock(spin=station.scan.realtime.spin)
+    duration = args.duration if args.duration is not None else station.scan.duration
+    if duration is not None and duration <= 0:
+        raise StationError("must be positive", key="--duration")
+    if duration is None and clock_name == "virtual":
+        raise StationError("a virtual-clock run needs a duration (scan.duration or --duration): "
+                           "it would never end", key="--duration")
+    plant = build(station, clock, seed=args.seed)
+    out = _run_dir(args, station)
+    if out.exists() and any(out.iterdir()):
+        raise StationError(f"run directory {out} exists and is not empty", key="--out")
+    recorder = Recorder(out, plant.image, station_text=station.text, fsync_interval=station.record.fsync_interval)
+    stop = StopRequest()
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        stop.request(signal.Signals(signum).name)
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        exe = Executive(plant, recorder=recorder, duration=duration, stop=stop,
+                        summary_base={"command": sys.argv, "seed": args.seed if args.seed is not None else station.seed})
+        if not args.quiet:
+            print(f"run {station.name!r} ({clock_name} clock, period {station.scan.period:g} s, "
+                  f"{'duration ' + format(duration, 'g') + ' s' if duration else 'until stopped'}) -> {out}",
+                  file=sys.stderr)
+        result = exe.run()
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+    s = result.summary
+    late = s["timing"]["lateness"]
+    exe_t = s["timing"]["execution"]
+    print(f"{station.name}: ended by {result.ended}{' (' + result.reason + ')' if result.reason else ''}; "
+          f"{result.scans} scans, {s['duration']:g} s station time in {s['wall_time']:.2f} s wall; "
+          f"overruns {s['timing']['overruns']}, skipped {s['skipped_scans']}")
+    if exe_t.get("count"):
+        print(f"  scan execution p50/p99/max {exe_t['p50']:.1f}/{exe_t['p99']:.1f}/{exe_t['max']:.1f} us; "
+              f"wake lateness p50/p99/max {late['p50']:.1f}/{late['p99']:.1f}/{late['max']:.1f} us")
+    print(f"  record: {out}")
+    if result.exit_code == EXIT_FAULT:
+        _err(f"run ended by a fault: {result.reason} (safe outputs written)")
+    return result.exit_code
+
+
+def _window(text: str | None) -> tuple[float, float] | None:
+    if not text:
+        return None
+    try:
+        a, b = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise StationError("expected A:B in seconds, e.g. 20:60", key="--window") from None
+    return a, b
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    hils, actual = load_run(args.hils_run), load_run(args.actual_run)
+    result = compare(hils, actual, signal=args.signal, force=args.force, tol=args.tol,
+                     ref_fraction=args.ref_fraction, window=_window(args.window))
+    if args.json:
+        print(json.dumps(result.as_dict(), indent=2))
+    else:
+        print(result.table())
+    return EXIT_OK
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # argparse exits 2: keep it, with our prefix
+        self.print_usage(sys.stderr)
+        _err(message)
+        raise SystemExit(EXIT_INVALID)
+
+
+def make_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="hilsplc", description="HILS of a rover wheel on soft soil, on a PLC-style scan cycle.")
+    p.add_argument("--version", action="version", version=f"hilsplc {__version__}")
+    p.add_argument("-v", "--verbose", action="store_true", help="log configure-time details")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def station_args(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("station", help="station file (YAML)")
+        sp.add_argument("--set", action="append", metavar="KEY=VALUE",
+                        help="override a station value by dotted path (repeatable), e.g. blocks.dynamics.d=0.992")
+
+    r = sub.add_parser("run", help="run a station")
+    station_args(r)
+    r.add_argument("--duration", type=float, metavar="SECONDS", help="stop after this much station time")
+    r.add_argument("--clock", choices=("realtime", "virtual"), help="override the station's default clock")
+    r.add_argument("--out", metavar="DIR", help="run directory (default: RECORD_DIR/NAME-TIMESTAMP)")
+    r.add_argument("--seed", type=int, help="random seed (default: station.seed)")
+    r.add_argument("-q", "--quiet", action="store_true")
+    r.set_defaults(fn=cmd_run)
+
+    c = sub.add_parser("check", help="validate a station without touching hardware")
+    station_args(c)
+    c.set_defaults(fn=cmd_check)
+
+    pl = sub.add_parser("plugins", help="list device and block types and who provides them")
+    pl.add_argument("--params", action="store_true", help="also list each type's parameters")
+    pl.add_argument("--json", action="store_true")
+    pl.set_defaults(fn=cmd_plugins)
+
+    cp = sub.add_parser("compare", help="the rows of the paper's Table 2 for a HILS run and an actual run")
+    cp.add_argument("hils_run")
+    cp.add_argument("actual_run")
+    cp.add_argument("--signal", default="v", help="velocity signal (default v)")
+    cp.add_argument("--force", default="F_hat", help="force signal for the t = dt row (default F_hat)")
+    cp.add_argument("--tol", type=float, default=0.1, help="steady band, relative (default 0.1)")
+    cp.add_argument("--ref-fraction", type=float, default=0.2,
+                    help="fraction of the run at its end that gives the steady reference (default 0.2)")
+    cp.add_argument("--window", metavar="A:B", help="use this steady window [s] for both runs")
+    cp.add_argument("--json", action="store_true")
+    cp.set_defaults(fn=cmd_compare)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = make_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="hilsplc: %(levelname)s: %(message)s")
+    try:
+        return int(args.fn(args))
+    except StationError as exc:
+        _err(str(exc))
+        return EXIT_INVALID
+    except CompareError as exc:
+        _err(str(exc))
+        return EXIT_INVALID
+    except HilsError as exc:
+        _err(str(exc))
+        return EXIT_INVALID
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,99 @@
+"""The one error hierarchy of hilsplc.
+
+::
+
+    HilsError                      base of every error hilsplc raises on purpose
+    +-- StationError               a station file or --set value is invalid (exit 2)
+    |     carries: source (file or "--set"), line, column, key path
+    +-- WiringError(StationError)  signals read but never written, written twice, unit mismatch
+    +-- PluginError                a plugin failed to load or registers something invalid
+    |     carries: plugin name, distribution, version
+    +-- DeviceError                a device could not do what was asked (open, configure, I/O)
+    |     carries: device instance name
+    +-- FaultError                 the executive stopped the run for a fault (exit 3)
+          carries: the reason, and the component that caused it
+
+Every message names where the problem came from; the CLI prints ``str(err)``
+and never a traceback for these.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Location:
+    """Where a value came from: a file (1-based line and column) or a command-line option."""
+
+    source: str
+    line: int | None = None
+    column: int | None = None
+
+    def __str__(self) -> str:
+        if self.line is None:
+            return self.source
+        if self.column is None:
+            return f"{self.source}:{self.line}"
+        return f"{self.source}:{self.line}:{self.column}"
+
+
+class HilsError(Exception):
+    """Base of every error raised on purpose by hilsplc and its plugins."""
+
+
+class StationError(HilsError):
+    """A station file (or a ``--set`` override of it) is invalid.
+
+    ``str()`` reads ``FILE:LINE:COL: KEY: message``.
+    """
+
+    def __init__(self, message: str, *, location: Location | None = None, key: str | None = None):
+        self.message = message
+        self.location = location
+        self.key = key
+        super().__init__(str(self))
+
+    def __str__(self) -> str:
+        parts = []
+        if self.location is not None:
+            parts.append(str(self.location))
+        if self.key:
+            parts.append(self.key)
+        parts.append(self.message)
+        return ": ".join(parts)
+
+
+class WiringError(StationError):
+    """The station's signal wiring is inconsistent (checked before the first scan)."""
+
+
+class PluginError(HilsError):
+    """A plugin could not be loaded, or registered something invalid."""
+
+    def __init__(self, message: str, *, plugin: str | None = None, distribution: str | None = None,
+                 version: str | None = None):
+        self.plugin = plugin
+        self.distribution = distribution
+        self.version = version
+        where = ""
+        if plugin is not None:
+            dist = f" from {distribution} {version or ''}".rstrip() if distribution else ""
+            where = f"plugin {plugin!r}{dist}: "
+        super().__init__(where + message)
+
+
+class DeviceError(HilsError):
+    """A device failed to open, configure or talk to its hardware."""
+
+    def __init__(self, device: str, message: str):
+        self.device = device
+        super().__init__(f"device {device!r}: {message}")
+
+
+class FaultError(HilsError):
+    """The run was ended by a fault; safe outputs have been (or are being) written."""
+
+    def __init__(self, reason: str, *, component: str | None = None):
+        self.reason = reason
+        self.component = component
+        super().__init__(f"{component}: {reason}" if component else reason)

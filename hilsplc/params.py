@@ -1,0 +1,209 @@
+"""Parameter schemas that device and block types declare, and their validation.
+
+A type declares ``PARAMS = (Param(...), ...)``. The station loader validates an
+instance's parameters against it before anything is built: unknown keys are
+rejected (with a "did you mean" hint), required ones must be present, values are
+converted to the declared unit and checked against bounds and choices.
+
+The validated parameters reach the device or block as a read-only mapping of
+plain Python values in the declared units.
+"""
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+from . import units
+from .errors import Location, StationError
+
+
+class _Required:
+    def __repr__(self) -> str:
+        return "REQUIRED"
+
+
+REQUIRED: Any = _Required()
+"""Default of a parameter that the station must give."""
+
+_KINDS = ("float", "int", "str", "bool", "choice", "list", "mapping", "any")
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter of a device or block type.
+
+    ``kind`` is one of float, int, str, bool, choice, list (of floats, with ``unit``
+    applied to each), mapping (a nested mapping passed through) or any.
+    ``unit`` applies to float and list kinds: values are returned in this unit.
+    ``minimum``/``maximum`` bound numbers (inclusive unless ``exclusive_minimum``);
+    ``choices`` lists the allowed values of a choice. ``nullable`` allows ``null``.
+    """
+
+    name: str
+    kind: str = "float"
+    default: Any = REQUIRED
+    unit: str | None = None
+    minimum: float | None = None
+    maximum: float | None = None
+    exclusive_minimum: bool = False
+    choices: tuple[Any, ...] = ()
+    nullable: bool = False
+    doc: str = ""
+
+    def __post_init__(self) -> None:
+        if self.kind not in _KINDS:
+            raise ValueError(f"Param {self.name!r}: unknown kind {self.kind!r}")
+        if self.unit is not None and not units.is_known(self.unit):
+            raise ValueError(f"Param {self.name!r}: unknown unit {self.unit!r}")
+
+    @property
+    def required(self) -> bool:
+        return self.default is REQUIRED
+
+    def describe(self) -> str:
+        """A one-line description for ``hilsplc plugins --params``."""
+        bits = [self.kind]
+        if self.unit:
+            bits.append(f"[{self.unit}]")
+        if self.choices:
+            bits.append("one of " + "|".join(map(str, self.choices)))
+        if self.minimum is not None or self.maximum is not None:
+            lo = "" if self.minimum is None else f"{self.minimum}{'<' if self.exclusive_minimum else '<='}"
+            hi = "" if self.maximum is None else f"<={self.maximum}"
+            bits.append(f"{lo}x{hi}")
+        bits.append("required" if self.required else f"default {self.default!r}")
+        return f"{self.name}: {' '.join(bits)}" + (f" -- {self.doc}" if self.doc else "")
+
+    def coerce(self, value: Any, where: Location | None, key: str) -> Any:
+        """Validate and convert one value; raise StationError naming ``where`` and ``key``."""
+        def bad(msg: str) -> StationError:
+            return StationError(msg, location=where, key=key)
+
+        if value is None:
+            if self.nullable:
+                return None
+            raise bad("a value is required here (got null)")
+        kind = self.kind
+        if kind == "float":
+            out = self._number(value, bad)
+        elif kind == "int":
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise bad(f"expected an integer, got {value!r}")
+            out = value
+        elif kind == "str":
+            if not isinstance(value, str):
+                raise bad(f"expected a string, got {value!r}")
+            out = value
+        elif kind == "bool":
+            if not isinstance(value, bool):
+                raise bad(f"expected true or false, got {value!r}")
+            out = value
+        elif kind == "choice":
+            if value not in self.choices:
+                hint = _hint(str(value), [str(c) for c in self.choices])
+                raise bad(f"expected one of {', '.join(map(str, self.choices))}, got {value!r}{hint}")
+            return value
+        elif kind == "list":
+            if not isinstance(value, (list, tuple)):
+                raise bad(f"expected a list, got {value!r}")
+            return tuple(self._number(v, bad) for v in value)
+        elif kind == "mapping":
+            if not isinstance(value, Mapping):
+                raise bad(f"expected a mapping, got {value!r}")
+            return value
+        else:
+            return value
+        if kind in ("float", "int"):
+            self._bounds(out, bad)
+        return out
+
+    def _number(self, value: Any, bad: Any) -> float:
+        if isinstance(value, bool):
+            raise bad(f"expected a number, got {value!r}")
+        if isinstance(value, (int, float)):
+            num = float(value)
+        elif isinstance(value, str):
+            try:
+                num = units.parse_quantity(value, self.unit or "1")
+            except units.UnitError as exc:
+                raise bad(str(exc)) from None
+        else:
+            raise bad(f"expected a number{' in ' + self.unit if self.unit else ''}, got {value!r}")
+        if num != num or num in (float("inf"), float("-inf")):
+            raise bad(f"expected a finite number, got {value!r}")
+        self._bounds(num, bad)
+        return num
+
+    def _bounds(self, num: float, bad: Any) -> None:
+        u = f" {self.unit}" if self.unit else ""
+        if self.minimum is not None:
+            if self.exclusive_minimum and not num > self.minimum:
+                raise bad(f"must be greater than {self.minimum}{u}, got {num}{u}")
+            if not self.exclusive_minimum and not num >= self.minimum:
+                raise bad(f"must be at least {self.minimum}{u}, got {num}{u}")
+        if self.maximum is not None and not num <= self.maximum:
+            raise bad(f"must be at most {self.maximum}{u}, got {num}{u}")
+
+
+def _hint(word: str, options: Iterable[str]) -> str:
+    close = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def did_you_mean(word: str, options: Iterable[str]) -> str:
+    """`` (did you mean 'x'?)`` when a close match exists, else an empty string."""
+    return _hint(word, options)
+
+
+@dataclass(frozen=True)
+class Schema:
+    """The parameters of one device or block type."""
+
+    params: tuple[Param, ...] = field(default_factory=tuple)
+
+    def __post_init__(self) -> None:
+        names = [p.name for p in self.params]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ValueError(f"duplicate parameter names: {sorted(dup)}")
+
+    def names(self) -> list[str]:
+        return [p.name for p in self.params]
+
+    def validate(self, raw: Mapping[str, Any], *, prefix: str, where: Any = None,
+                 reserved: Sequence[str] = ()) -> Mapping[str, Any]:
+        """Validate ``raw`` (a LocMap or plain mapping) and return the resolved parameters.
+
+        ``prefix`` is the dotted key path of the mapping (e.g. ``blocks.dynamics``), used
+        in messages. Keys in ``reserved`` (``type``, ``signals``...) are skipped.
+        """
+        def loc(key: str | None = None) -> Location | None:
+            if where is None:
+                return None
+            if key is None:
+                return where.loc
+            return where.where(key) if hasattr(where, "where") else None
+
+        known = {p.name: p for p in self.params}
+        for key in raw:
+            if key in reserved:
+                continue
+            if key not in known:
+                key_loc = where.key_loc.get(key) if hasattr(where, "key_loc") else None
+                allowed = ", ".join(self.names()) or "none"
+                raise StationError(f"unknown parameter{_hint(key, list(known) + list(reserved))} "
+                                   f"(parameters of this type: {allowed})",
+                                   location=key_loc or loc(), key=f"{prefix}.{key}")
+        out: dict[str, Any] = {}
+        for p in self.params:
+            if p.name in raw:
+                out[p.name] = p.coerce(raw[p.name], loc(p.name), f"{prefix}.{p.name}")
+            elif p.required:
+                raise StationError(f"missing required parameter {p.name!r} ({p.describe()})",
+                                   location=loc(), key=prefix)
+            else:
+                out[p.name] = p.default
+        return MappingProxyType(out)

@@ -1,0 +1,67 @@
+"""Building a station's components: instances from specs, wired and bound.
+
+:func:`build` constructs every device and block of a validated
+:class:`~hilsplc.station.Station` (constructors must not touch hardware), checks
+the wiring (:func:`hilsplc.image.wire`) and binds each component to its slots of the
+process image. Nothing is opened: that is the executive's ``configure`` step.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from .clock import Clock
+from .component import Block, Context, Device
+from .errors import HilsError, StationError
+from .image import ProcessImage, Wired, wire
+from .station import InstanceSpec, Station
+
+
+@dataclass
+class Plant:
+    """The built station: components in station order, and the process image."""
+
+    station: Station
+    devices: list[Device]
+    blocks: list[Block]
+    image: ProcessImage
+    clock: Clock
+
+
+def _construct(spec: InstanceSpec, ctx: Context) -> Device | Block:
+    try:
+        return spec.type.cls(spec.name, spec.params, ctx)
+    except HilsError:
+        raise
+    except (ValueError, TypeError) as exc:
+        raise StationError(str(exc), location=spec.location, key=f"{spec.kind}s.{spec.name}") from None
+
+
+def build(station: Station, clock: Clock, *, seed: int | None = None) -> Plant:
+    """Construct, wire and bind the station's components (no hardware is touched)."""
+    devices: dict[str, Device] = {}
+
+    def lookup(name: str) -> Device:
+        try:
+            return devices[name]
+        except KeyError:
+            raise StationError(f"no device named {name!r} (devices: {', '.join(devices) or 'none'})",
+                               location=None) from None
+
+    station_dir = station.path.parent if station.path else Path.cwd()
+    run_seed = station.seed if seed is None else seed
+    wired: list[Wired] = []
+    built: list[Device | Block] = []
+    for spec in station.devices + station.blocks:
+        ctx = Context(name=spec.name, period=station.scan.period, clock=clock, seed=run_seed,
+                      station_dir=station_dir, lookup=lookup, source=str(spec.location))
+        comp = _construct(spec, ctx)
+        if spec.kind == "device":
+            devices[spec.name] = comp  # type: ignore[assignment]
+        built.append(comp)
+        wired.append(Wired(f"{spec.kind}s.{spec.name}", comp, spec.signals, spec.location))
+    image, slots = wire(wired)
+    for comp, slot in zip(built, slots):
+        comp.bind(image.values, slot)
+    return Plant(station, [c for c in built if isinstance(c, Device)], [c for c in built if isinstance(c, Block)],
+                 image, clock)

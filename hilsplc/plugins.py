@@ -1,0 +1,161 @@
+"""Plugin discovery: which device and block types exist, and who provides them.
+
+Plugins are found through the entry-point group ``hilsplc`` (the built-in blocks and
+the simulated station register there too, from hilsplc's own distribution). Each
+entry point is loaded on its own: one that fails to import, or whose hook raises,
+is recorded as broken (a :class:`PluginError` naming it and its distribution) and
+breaks only itself. ``HILSPLC_DISABLE_PLUGINS`` (comma-separated entry-point names)
+skips plugins without loading them.
+
+The plugin manager is used at configure time only: ``load_registry()`` calls the
+hooks once and returns plain dictionaries of classes.
+"""
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from importlib import metadata
+from typing import Any
+
+import pluggy
+
+from . import hookspecs
+from .component import Block, Device
+from .errors import PluginError
+from .params import Schema
+
+
+@dataclass(frozen=True)
+class PluginInfo:
+    """One registered plugin: its entry-point name, distribution and version."""
+
+    name: str
+    distribution: str
+    version: str
+
+
+@dataclass(frozen=True)
+class TypeInfo:
+    """A device or block type, and the plugin that provides it."""
+
+    kind: str  # "device" or "block"
+    name: str
+    cls: type
+    plugin: PluginInfo
+
+    @property
+    def summary(self) -> str:
+        doc = (self.cls.__doc__ or "").strip().splitlines()
+        return doc[0] if doc else ""
+
+
+@dataclass
+class Registry:
+    """The device and block types available, and plugins that failed to load."""
+
+    devices: dict[str, TypeInfo] = field(default_factory=dict)
+    blocks: dict[str, TypeInfo] = field(default_factory=dict)
+    plugins: list[PluginInfo] = field(default_factory=list)
+    broken: list[PluginError] = field(default_factory=list)
+
+    def versions(self) -> dict[str, str]:
+        """distribution -> version of every plugin loaded."""
+        return {p.distribution: p.version for p in self.plugins}
+
+
+def _make_manager() -> pluggy.PluginManager:
+    pm = pluggy.PluginManager(hookspecs.PROJECT)
+    pm.add_hookspecs(hookspecs)
+    return pm
+
+
+def _check_class(kind: str, cls: Any, plugin: PluginInfo) -> str:
+    base = Device if kind == "device" else Block
+    if not (isinstance(cls, type) and issubclass(cls, base)):
+        raise PluginError(f"hilsplc_{kind}_types returned {cls!r}, which is not a subclass of hilsplc.{base.__name__}",
+                          plugin=plugin.name, distribution=plugin.distribution, version=plugin.version)
+    name = getattr(cls, "TYPE", "")
+    if not isinstance(name, str) or not name:
+        raise PluginError(f"{cls.__qualname__} has no TYPE name", plugin=plugin.name,
+                          distribution=plugin.distribution, version=plugin.version)
+    try:
+        Schema(tuple(cls.PARAMS))
+    except (TypeError, ValueError) as exc:
+        raise PluginError(f"{cls.__qualname__}: invalid PARAMS: {exc}", plugin=plugin.name,
+                          distribution=plugin.distribution, version=plugin.version) from None
+    return name
+
+
+def _collect(pm: pluggy.PluginManager, obj: Any, info: PluginInfo, reg: Registry) -> None:
+    """Register ``obj``, call its hooks alone, and add its types to ``reg`` (all or nothing)."""
+    try:
+        pm.register(obj, name=info.name)
+        pm.check_pending()
+    except Exception as exc:  # a bad hookimpl breaks only this plugin
+        if pm.is_registered(obj):
+            pm.unregister(obj)
+        raise PluginError(f"invalid hook implementation: {exc}", plugin=info.name,
+                          distribution=info.distribution, version=info.version) from exc
+    found: dict[str, dict[str, TypeInfo]] = {"device": {}, "block": {}}
+    for kind in ("device", "block"):
+        impl = getattr(obj, f"hilsplc_{kind}_types", None)
+        if impl is None:
+            continue
+        try:
+            classes = impl() or []
+        except Exception as exc:
+            pm.unregister(obj)
+            raise PluginError(f"hilsplc_{kind}_types() raised {type(exc).__name__}: {exc}", plugin=info.name,
+                              distribution=info.distribution, version=info.version) from exc
+        for cls in classes:
+            name = _check_class(kind, cls, info)
+            table = reg.devices if kind == "device" else reg.blocks
+            if name in table or name in found[kind]:
+                other = table[name].plugin if name in table else info
+                pm.unregister(obj)
+                raise PluginError(f"{kind} type {name!r} is already provided by plugin {other.name!r} "
+                                  f"({other.distribution} {other.version})", plugin=info.name,
+                                  distribution=info.distribution, version=info.version)
+            found[kind][name] = TypeInfo(kind, name, cls, info)
+    reg.devices.update(found["device"])
+    reg.blocks.update(found["block"])
+    reg.plugins.append(info)
+
+
+def load_registry(extra: Iterable[Any] | Mapping[str, Any] = (), *, entry_points: bool = True) -> Registry:
+    """Discover plugins and return the :class:`Registry` of device and block types.
+
+    ``extra`` registers more plugin objects (modules, classes or instances with hook
+    implementations; a mapping gives them names): used by tests and embedding programs.
+    ``entry_points=False`` skips installed plugins (the built-ins included).
+    """
+    pm = _make_manager()
+    reg = Registry()
+    disabled = {s.strip() for s in os.environ.get("HILSPLC_DISABLE_PLUGINS", "").split(",") if s.strip()}
+    if entry_points:
+        eps = sorted(metadata.entry_points(group=hookspecs.PROJECT), key=lambda e: e.name)
+        for ep in eps:
+            dist = ep.dist.name if ep.dist is not None else "?"
+            version = ep.dist.version if ep.dist is not None else "?"
+            info = PluginInfo(ep.name, dist, version)
+            if ep.name in disabled:
+                continue
+            try:
+                obj = ep.load()
+            except Exception as exc:
+                reg.broken.append(PluginError(f"failed to import {ep.value!r}: {type(exc).__name__}: {exc}",
+                                              plugin=ep.name, distribution=dist, version=version))
+                continue
+            try:
+                _collect(pm, obj, info, reg)
+            except PluginError as err:
+                reg.broken.append(err)
+    items = extra.items() if isinstance(extra, Mapping) else ((None, o) for o in extra)
+    for i, (name, obj) in enumerate(items):
+        label = name or getattr(obj, "__name__", None) or f"extra-{i}"
+        try:
+            _collect(pm, obj, PluginInfo(str(label), "<local>", "0"), reg)
+        except PluginError as err:
+            reg.broken.append(err)
+    return reg

@@ -1,0 +1,110 @@
+"""Run records: one directory per run.
+
+``scan.csv``
+    one row per executed scan: ``t[s]`` then every signal of the process image
+    (header ``name[unit]``), floats written with ``repr`` (shortest exact form).
+    Each row is flushed to the OS when written, so a killed process loses no
+    completed scan; ``fsync`` runs every ``fsync_interval`` seconds in a background
+    thread, off the scan path.
+``summary.json``
+    written when the run starts (``"ended": null``) and rewritten atomically when it
+    ends: the station name, the resolved station and its hash, start time, versions,
+    duration, scan counts, timing statistics, how the run ended and any fault.
+``station.yaml``
+    a byte-for-byte copy of the station file (``--set`` overrides are in the summary).
+"""
+from __future__ import annotations
+
+import json
+import os
+import threading
+from pathlib import Path
+from typing import Any, TextIO
+
+from .errors import HilsError
+from .image import ProcessImage
+
+
+class RecordError(HilsError):
+    """The run directory cannot be created or written."""
+
+
+class Recorder:
+    """Writes one run directory. ``row()`` is on the scan path: one write and one flush."""
+
+    def __init__(self, out_dir: Path, image: ProcessImage, *, station_text: str, fsync_interval: float = 1.0):
+        self.dir = Path(out_dir)
+        self.image = image
+        self.station_text = station_text
+        self.fsync_interval = fsync_interval
+        self._csv: TextIO | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.rows = 0
+
+    def open(self, summary: dict[str, Any]) -> None:
+        """Create the directory and write the header, the station copy and the first summary."""
+        try:
+            if self.dir.exists() and any(self.dir.iterdir()):
+                raise RecordError(f"run directory {self.dir} exists and is not empty (choose another --out)")
+            self.dir.mkdir(parents=True, exist_ok=True)
+            (self.dir / "station.yaml").write_text(self.station_text, encoding="utf-8")
+            self.write_summary(summary)
+            self._csv = open(self.dir / "scan.csv", "w", encoding="ascii", newline="\n")
+        except OSError as exc:
+            raise RecordError(f"cannot write run directory {self.dir}: {exc.strerror or exc}") from None
+        self._csv.write(",".join(["t[s]"] + self.image.header()) + "\n")
+        self._csv.flush()
+        if self.fsync_interval > 0:
+            self._thread = threading.Thread(target=self._fsync_loop, name="hilsplc-fsync", daemon=True)
+            self._thread.start()
+
+    def bind_row(self) -> Any:
+        """Return the per-scan function ``row(t)`` that appends the image as one CSV line."""
+        assert self._csv is not None, "open() first"
+        write = self._csv.write
+        flush = self._csv.flush
+        values = self.image.values
+        join = ",".join
+
+        def row(t: float) -> None:
+            write(f"{t!r},{join(map(repr, values))}\n")
+            flush()
+
+        return row
+
+    def _fsync_loop(self) -> None:
+        while not self._stop.wait(self.fsync_interval):
+            csv = self._csv
+            if csv is None:
+                return
+            try:
+                os.fsync(csv.fileno())
+            except (OSError, ValueError):
+                return
+
+    def write_summary(self, summary: dict[str, Any]) -> None:
+        """Write summary.json atomically (temporary file, fsync, rename)."""
+        tmp = self.dir / "summary.json.tmp"
+        with open(tmp, "w", encoding="utf-8") as f:
+            json.dump(summary, f, indent=2, sort_keys=False, default=str)
+            f.write("\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.dir / "summary.json")
+
+    def close(self, summary: dict[str, Any] | None = None) -> None:
+        """Flush and fsync the scans, stop the fsync thread, write the final summary. Idempotent."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+            self._thread = None
+        csv, self._csv = self._csv, None
+        if csv is not None:
+            try:
+                csv.flush()
+                os.fsync(csv.fileno())
+            finally:
+                csv.close()
+        if summary is not None:
+            self.write_summary(summary)

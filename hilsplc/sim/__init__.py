@@ -1,0 +1,1 @@
+"""Simulated station: plant models (soil, wheel, carriage) used in place of hardware."""

@@ -1,0 +1,165 @@
+"""The simulated devices of the single-wheel testbed.
+
+Each refers to a :class:`~hilsplc.sim.testbed.Testbed` instance by name (parameter
+``testbed``, default ``testbed``) and advances it to the scan time before reading.
+They stand in for the real rig's devices one for one:
+
+=====================  ==========================================  ====================
+type                   stands in for                               ports
+=====================  ==========================================  ====================
+``sim.force_sensor``   the force-torque sensor (drawbar pull)      writes ``F_hat`` [N]
+``sim.carriage``       the translational actuator and ball screw   reads ``v_cmd``, writes ``v_c``
+``sim.wheel_motor``    the in-wheel drive                          reads ``omega_cmd``, writes ``omega``
+``sim.scale``          a linear scale (horizontal or vertical)     writes ``x`` [m]
+=====================  ==========================================  ====================
+"""
+from __future__ import annotations
+
+import random
+import zlib
+
+from ..component import Device, Ports, Status
+from ..errors import DeviceError
+from ..params import Param
+from .testbed import Testbed
+
+_TESTBED = Param("testbed", "str", default="testbed", doc="name of the sim.testbed device")
+
+
+class _SimDevice(Device):
+    SIMULATED = True
+    bed: Testbed
+
+    def configure(self) -> None:
+        name = self.params["testbed"]
+        try:
+            bed = self.ctx.lookup(name)
+        except Exception:
+            bed = None
+        if not isinstance(bed, Testbed):
+            raise DeviceError(self.name, f"parameter testbed: {name!r} is not a sim.testbed device of this station")
+        self.bed = bed
+
+    def _rng(self) -> random.Random:
+        return random.Random((self.ctx.seed << 32) ^ zlib.crc32(self.name.encode()))
+
+
+class ForceSensor(_SimDevice):
+    """Simulated force sensor: the drawbar pull of the wheel, lagged, with optional Gaussian noise."""
+
+    TYPE = "sim.force_sensor"
+    PARAMS = (_TESTBED,
+              Param("noise", unit="N", default=0.0, minimum=0.0, doc="standard deviation of the noise"),
+              Param("offset", unit="N", default=0.0, doc="constant offset (an untared sensor)"))
+    WRITES = {"F_hat": "N"}
+
+    def on_bind(self) -> None:
+        self._i = self.slot["F_hat"]
+
+    def activate(self) -> None:
+        self._gauss = self._rng().gauss
+        self._noise = self.params["noise"]
+        self._offset = self.params["offset"]
+
+    def read(self, t: float) -> int:
+        bed = self.bed
+        bed.advance_to(t)
+        f = bed.f_meas + self._offset
+        if self._noise:
+            f += self._gauss(0.0, self._noise)
+        self.image[self._i] = f
+        return Status.OK
+
+
+class Carriage(_SimDevice):
+    """Simulated carriage: follows v_cmd through a servo lag (mode servo, HILS) or moves by its own dynamics (mode free)."""
+
+    TYPE = "sim.carriage"
+    PARAMS = (_TESTBED,
+              Param("mode", "choice", default="servo", choices=Testbed.MODES,
+                    doc="servo: ball screw attached, follows v_cmd (HILS); free: self-propelled"),
+              Param("v_max", unit="m/s", default=0.2, minimum=0.0, exclusive_minimum=True,
+                    doc="largest velocity command accepted (clamped)"))
+
+    def ports(self) -> Ports:
+        reads = {"v_cmd": "m/s"} if self.params["mode"] == "servo" else {}
+        return Ports(reads=reads, writes={"v_c": "m/s"})
+
+    def on_bind(self) -> None:
+        self._i_v = self.slot["v_c"]
+        self._i_cmd = self.slot.get("v_cmd", -1)
+        self._vmax = self.params["v_max"]
+
+    def configure(self) -> None:
+        super().configure()
+        self.bed.attach_carriage(self.params["mode"])
+
+    def read(self, t: float) -> int:
+        self.bed.advance_to(t)
+        self.image[self._i_v] = self.bed.v
+        return Status.OK
+
+    def write(self, t: float) -> int:
+        if self._i_cmd >= 0:
+            v = self.image[self._i_cmd]
+            vmax = self._vmax
+            self.bed.v_cmd = vmax if v > vmax else (-vmax if v < -vmax else v)
+        return Status.OK
+
+    def safe(self) -> None:
+        bed = getattr(self, "bed", None)
+        if bed is not None:
+            bed.v_cmd = 0.0
+        self.safe_applied = True
+
+
+class WheelMotor(_SimDevice):
+    """Simulated in-wheel motor: omega follows omega_cmd with the testbed's motor lag."""
+
+    TYPE = "sim.wheel_motor"
+    PARAMS = (_TESTBED,)
+    READS = {"omega_cmd": "rad/s"}
+    WRITES = {"omega": "rad/s"}
+
+    def on_bind(self) -> None:
+        self._i_cmd = self.slot["omega_cmd"]
+        self._i_w = self.slot["omega"]
+
+    def read(self, t: float) -> int:
+        self.bed.advance_to(t)
+        self.image[self._i_w] = self.bed.omega
+        return Status.OK
+
+    def write(self, t: float) -> int:
+        self.bed.omega_cmd = self.image[self._i_cmd]
+        return Status.OK
+
+    def safe(self) -> None:
+        bed = getattr(self, "bed", None)
+        if bed is not None:
+            bed.omega_cmd = 0.0
+        self.safe_applied = True
+
+
+class Scale(_SimDevice):
+    """Simulated linear scale: carriage position (horizontal) or wheel sinkage (vertical), quantised."""
+
+    TYPE = "sim.scale"
+    PARAMS = (_TESTBED,
+              Param("axis", "choice", default="horizontal", choices=("horizontal", "vertical")),
+              Param("resolution", unit="m", default=1e-6, minimum=0.0, doc="quantisation step (0: none)"))
+    WRITES = {"x": "m"}
+
+    def on_bind(self) -> None:
+        self._i = self.slot["x"]
+        self._vertical = self.params["axis"] == "vertical"
+        self._res = self.params["resolution"]
+
+    def read(self, t: float) -> int:
+        bed = self.bed
+        bed.advance_to(t)
+        value = bed.h if self._vertical else bed.x
+        if self._res:
+            value = round(value / self._res) * self._res
+        self.image[self._i] = value
+        return Status.OK

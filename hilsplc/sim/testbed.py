@@ -1,0 +1,196 @@
+"""The simulated single-wheel testbed: the physics behind the simulated devices.
+
+State: carriage position ``x`` and velocity ``v``, wheel angular velocity ``omega``,
+sinkage ``h``, the steady soil force ``DP`` and the measured force ``F_meas``.
+Between two scans :meth:`Testbed.advance_to` integrates, in sub-steps of at most
+``substep`` seconds, with the commands last written by the devices:
+
+* wheel motor: first-order lag ``tau_motor`` of ``omega`` to the command;
+* slip ``s`` from ``v`` and ``r*omega`` (:func:`~hilsplc.sim.soil.slip_ratio`),
+  soil force ``DP(s)`` and steady sinkage ``h_ss(s)`` from a Wong-Reece table at the
+  station's vertical load (quasi-static in slip; zero when wheel and carriage rest);
+* sinkage relaxes to ``h_ss`` with time constant ``tau_sinkage``;
+* the measured force (soil plus sensor chain) lags ``DP`` with ``force_lag``;
+* carriage, ball screw attached (``servo``, HILS): ``v`` follows the commanded
+  velocity with a first-order servo lag ``tau_servo``;
+  ball screw detached (``free``, self-propelled): ``m_c dv/dt = DP - F_D - F_load``
+  with Coulomb guide friction ``F_D`` (the carriage sticks while ``|DP - F_load| <= F_D``
+  at rest), integrated implicitly (the equation is stiff: ms time constant);
+* ``x += v dt``.
+
+Time comes only from the station clock, through the scan time the devices pass.
+"""
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+from typing import ClassVar
+
+from ..component import Device
+from ..errors import DeviceError, StationError
+from ..params import Param
+from .soil import SlipCurve, SoilParams, WheelGeometry, slip_ratio
+
+_REST = 1e-7  # [m/s] below this both rim speed and carriage speed count as at rest
+
+
+@lru_cache(maxsize=16)
+def _curve(geom: WheelGeometry, soil: SoilParams, W: float) -> SlipCurve:
+    return SlipCurve.build(geom, soil, W)
+
+
+class Testbed(Device):
+    """Simulated single-wheel testbed on soft soil (wheel, soil model, carriage); no signals of its own."""
+
+    TYPE = "sim.testbed"
+    SIMULATED = True
+    PARAMS = (
+        Param("r", unit="m", default=0.10, minimum=0.01, maximum=2.0, doc="wheel radius"),
+        Param("b", unit="m", default=0.10, minimum=0.01, maximum=2.0, doc="wheel width"),
+        Param("W", unit="N", default=60.0, minimum=1.0, doc="vertical load on the wheel"),
+        Param("F_D", unit="N", default=4.33, minimum=0.0, doc="Coulomb friction of the slide guide (free carriage)"),
+        Param("F_load", unit="N", default=0.0, minimum=0.0, doc="constant traction load, e.g. a constant-force spring (free carriage)"),
+        Param("m_c", unit="kg", default=10.0, minimum=0.01, doc="mass of the moving frame (free carriage)"),
+        Param("tau_servo", unit="s", default=0.05, minimum=0.0, doc="carriage servo lag (ball screw attached)"),
+        Param("tau_motor", unit="s", default=0.05, minimum=0.0, doc="wheel motor lag"),
+        Param("force_lag", unit="s", default=0.05, minimum=0.0, doc="lag of the measured force behind the soil force"),
+        Param("tau_sinkage", unit="s", default=1.0, minimum=0.0, doc="relaxation time of the sinkage"),
+        Param("substep", unit="s", default=0.005, minimum=1e-5, maximum=0.1, doc="largest integration step"),
+        # Terramechanics (Toyoura sand defaults, see docs/physics.md)
+        Param("c", unit="Pa", default=0.0, minimum=0.0, doc="soil cohesion"),
+        Param("phi", unit="deg", default=38.0, minimum=0.0, maximum=89.0, doc="internal friction angle"),
+        Param("n", unit="1", default=1.703, minimum=0.1, maximum=5.0, doc="sinkage exponent"),
+        Param("k_c", unit="1", default=0.0, minimum=0.0, doc="k'_c (Reece)"),
+        Param("k_phi", unit="1", default=122.7, minimum=0.0, doc="k'_phi (Reece)"),
+        Param("rho", unit="kg/m^3", default=1490.0, minimum=0.0, doc="bulk density"),
+        Param("K", unit="m", default=0.0283, minimum=1e-5, doc="shear deformation modulus"),
+        Param("a0", unit="1", default=0.40, minimum=0.0, maximum=1.0, doc="theta_m/theta_f at s = 0"),
+        Param("a1", unit="1", default=0.15, minimum=-1.0, maximum=1.0, doc="theta_m/theta_f slope in |s|"),
+        Param("kappa", "list", unit="1", default=(2.1033, -1.9494, 0.8151),
+              doc="exit-angle fit kappa(|s|) = k2 s^2 + k1 s + k0, as [k2, k1, k0]"),
+    )
+    MODES: ClassVar[tuple[str, ...]] = ("servo", "free")
+
+    def __init__(self, name, params, ctx):  # type: ignore[no-untyped-def]
+        super().__init__(name, params, ctx)
+        p = params
+        if len(p["kappa"]) != 3:
+            raise StationError("expected three numbers [k2, k1, k0]", location=None,
+                               key=f"devices.{name}.kappa")
+        try:
+            self.geom = WheelGeometry(p["r"], p["b"])
+            self.soil = SoilParams(c=p["c"], phi_deg=p["phi"], n=p["n"], k_c=p["k_c"], k_phi=p["k_phi"],
+                                   rho=p["rho"], K=p["K"], a0=p["a0"], a1=p["a1"], kappa=tuple(p["kappa"]))
+        except ValueError as exc:
+            raise StationError(str(exc), key=f"devices.{name}") from None
+        self.mode: str | None = None
+        self.curve: SlipCurve | None = None
+        self.reset_state()
+
+    def reset_state(self) -> None:
+        self.t = 0.0
+        self.x = 0.0
+        self.v = 0.0
+        self.omega = 0.0
+        self.h = 0.0
+        self.s = 0.0
+        self.dp = 0.0
+        self.f_meas = 0.0
+        self.v_cmd = 0.0
+        self.omega_cmd = 0.0
+        self._started = False
+
+    def attach_carriage(self, mode: str) -> None:
+        """Called by the carriage device: ``servo`` (ball screw attached) or ``free`` (self-propelled)."""
+        if mode not in self.MODES:
+            raise ValueError(mode)
+        if self.mode is not None and self.mode != mode:
+            raise DeviceError(self.name, f"two carriages attached ({self.mode} and {mode})")
+        self.mode = mode
+
+    def configure(self) -> None:
+        if self.curve is None:
+            try:
+                self.curve = _curve(self.geom, self.soil, float(self.params["W"]))
+            except ValueError as exc:
+                raise DeviceError(self.name, f"soil model: {exc}") from None
+        self._dp_at = self.curve.drawbar_pull
+        self._h_at = self.curve.sinkage
+
+    def activate(self) -> None:
+        self.reset_state()
+        self.t = self.ctx.clock.now()
+        self.h = self._h_at(0.0)
+
+    def advance_to(self, t: float) -> None:
+        """Integrate the testbed up to station time ``t`` [s] (no-op if already there)."""
+        span = t - self.t
+        if span <= 0.0:
+            return
+        p = self.params
+        n = int(math.ceil(span / p["substep"] - 1e-9))
+        dt = span / n
+        a_motor = _alpha(dt, p["tau_motor"])
+        a_servo = _alpha(dt, p["tau_servo"])
+        a_force = _alpha(dt, p["force_lag"])
+        a_sink = _alpha(dt, p["tau_sinkage"])
+        r = p["r"]
+        free = self.mode == "free"
+        dp_at, h_at = self._dp_at, self._h_at
+        omega, v, x, h, f_meas = self.omega, self.v, self.x, self.h, self.f_meas
+        omega_cmd, v_cmd = self.omega_cmd, self.v_cmd
+        s = self.s
+        dp = self.dp
+        for _ in range(n):
+            omega += (omega_cmd - omega) * a_motor
+            r_omega = r * omega
+            if free:
+                v = self._free_step(v, r_omega, dt)
+            else:
+                v += (v_cmd - v) * a_servo
+            if abs(r_omega) < _REST and abs(v) < _REST:
+                s, dp = 0.0, 0.0
+            else:
+                s = slip_ratio(v, r_omega)
+                dp = dp_at(s)
+                h += (h_at(s) - h) * a_sink
+            f_meas += (dp - f_meas) * a_force
+            x += v * dt
+        self.omega, self.v, self.x, self.h, self.f_meas, self.s, self.dp = omega, v, x, h, f_meas, s, dp
+        self.t = t
+
+    def _free_step(self, v: float, r_omega: float, dt: float) -> float:
+        """One implicit step of m_c dv/dt = DP(s(v)) - F_load - F_D sign(v), with sticking at rest."""
+        p = self.params
+        m, f_d, f_load = p["m_c"], p["F_D"], p["F_load"]
+        dp_at = self._dp_at
+
+        def drive(vel: float) -> float:
+            if abs(r_omega) < _REST and abs(vel) < _REST:
+                return -f_load
+            return dp_at(slip_ratio(vel, r_omega)) - f_load
+
+        f = drive(v)
+        if abs(v) < _REST and abs(f) <= f_d:
+            return 0.0  # static friction holds the carriage
+        direction = 1.0 if (v > _REST or (abs(v) <= _REST and f > 0)) else -1.0
+        net = f - f_d * direction
+        eps = 1e-6
+        dfdv = (drive(v + eps) - f) / eps
+        denom = m - dt * dfdv
+        if denom < m:  # only the stabilising (negative) slope is taken implicitly
+            v_new = v + dt * net / denom
+        else:
+            v_new = v + dt * net / m
+        if direction > 0 and v_new < 0 or direction < 0 and v_new > 0:
+            v_new = 0.0  # friction stops the carriage; it cannot reverse it
+        return v_new
+
+    def info(self):  # type: ignore[no-untyped-def]
+        return {"mode": self.mode, "W": self.params["W"], "r": self.params["r"], "b": self.params["b"],
+                "model": "Wong-Reece (Toyoura defaults), quasi-static in slip"}
+
+
+def _alpha(dt: float, tau: float) -> float:
+    """Fraction of the remaining gap a first-order lag closes in ``dt`` (1 when tau = 0)."""
+    return 1.0 if tau <= 0.0 else -math.expm1(-dt / tau)

@@ -1,0 +1,340 @@
+"""Station files: parsed once into typed, validated, frozen objects.
+
+A station file is YAML with the top-level sections ``station``, ``scan``,
+``devices``, ``blocks`` and ``record`` (see ``docs/stations.md`` and the files in
+``stations/``). :func:`load_station` reads it, applies ``--set KEY=VALUE``
+overrides by dotted path, validates every section and every device and block
+instance against the schema its type declares, and returns a :class:`Station`.
+
+Every error is a :class:`~hilsplc.errors.StationError` naming the file, line and
+column, and the key. ``--set`` values go through the same validation and are
+located as ``--set KEY=VALUE``.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .errors import Location, StationError
+from .params import Param, Schema, did_you_mean
+from .plugins import Registry, TypeInfo
+from .yamlsrc import LocMap, loads
+
+SECTIONS = ("station", "scan", "devices", "blocks", "record")
+INSTANCE_KEYS_DEVICE = ("type", "signals", "stale_limit")
+INSTANCE_KEYS_BLOCK = ("type", "signals")
+
+STATION_SCHEMA = Schema((
+    Param("name", "str", doc="station name (used in records)"),
+    Param("description", "str", default=""),
+    Param("seed", "int", default=0, minimum=0, doc="random seed of the run (noise, disturbances)"),
+))
+SCAN_SCHEMA = Schema((
+    Param("period", unit="s", minimum=0.0, exclusive_minimum=True, maximum=10.0, doc="scan period"),
+    Param("clock", "choice", default=None, choices=("virtual", "realtime"), nullable=True,
+          doc="default clock; when absent: virtual if every device is simulated, else realtime"),
+    Param("duration", unit="s", default=None, nullable=True, minimum=0.0, exclusive_minimum=True,
+          doc="default run duration; absent = until stopped"),
+    Param("overrun", "mapping", default={}),
+    Param("realtime", "mapping", default={}),
+))
+OVERRUN_SCHEMA = Schema((
+    Param("max_consecutive", "int", default=5, minimum=1,
+          doc="fault after this many consecutive overrunning scans"),
+    Param("max_scan_periods", default=10.0, unit="1", minimum=1.0,
+          doc="fault when one scan takes longer than this many periods"),
+    Param("grace_scans", "int", default=0, minimum=0,
+          doc="overruns in the first N scans are counted but never fault"),
+))
+REALTIME_SCHEMA = Schema((
+    Param("spin", unit="s", default=0.0, minimum=0.0,
+          doc="sleep to deadline - spin, then busy-wait (costs CPU, cuts lateness)"),
+    Param("fifo_priority", "int", default=None, nullable=True, minimum=1, maximum=99,
+          doc="SCHED_FIFO priority, when the process may (a warning otherwise)"),
+    Param("cpus", "list", default=None, nullable=True, doc="CPU affinity"),
+    Param("timer_slack", "bool", default=True, doc="set the timer slack to 1 ns (prctl)"),
+))
+RECORD_SCHEMA = Schema((
+    Param("dir", "str", default="runs", doc="folder under which run directories are made (relative to the working directory)"),
+    Param("fsync_interval", unit="s", default=1.0, minimum=0.0,
+          doc="fsync the record this often, off the scan path (0 = never)"),
+))
+
+
+@dataclass(frozen=True)
+class OverrunPolicy:
+    max_consecutive: int = 5
+    max_scan_periods: float = 10.0
+    grace_scans: int = 0
+
+
+@dataclass(frozen=True)
+class RealtimeOptions:
+    spin: float = 0.0
+    fifo_priority: int | None = None
+    cpus: tuple[int, ...] | None = None
+    timer_slack: bool = True
+
+
+@dataclass(frozen=True)
+class ScanSpec:
+    period: float
+    clock: str | None
+    duration: float | None
+    overrun: OverrunPolicy
+    realtime: RealtimeOptions
+
+
+@dataclass(frozen=True)
+class RecordSpec:
+    dir: str = "runs"
+    fsync_interval: float = 1.0
+
+
+@dataclass(frozen=True)
+class InstanceSpec:
+    """One device or block of the station, validated against its type's schema."""
+
+    kind: str  # "device" | "block"
+    name: str
+    type: TypeInfo
+    params: Mapping[str, Any]
+    signals: Mapping[str, str]  # port -> signal name (ports not listed keep their own name)
+    stale_limit: int
+    location: Location
+    raw: LocMap
+
+
+@dataclass(frozen=True)
+class Station:
+    """A validated station. ``resolved`` is plain data (every default filled in)."""
+
+    name: str
+    description: str
+    seed: int
+    path: Path | None
+    text: str
+    scan: ScanSpec
+    devices: tuple[InstanceSpec, ...]
+    blocks: tuple[InstanceSpec, ...]
+    record: RecordSpec
+    resolved: Mapping[str, Any]
+    overrides: tuple[str, ...]
+
+    @property
+    def digest(self) -> str:
+        """sha256 of the resolved station (canonical JSON)."""
+        blob = json.dumps(self.resolved, sort_keys=True, separators=(",", ":"), default=str)
+        return hashlib.sha256(blob.encode()).hexdigest()
+
+    @property
+    def simulated(self) -> bool:
+        """True when no device touches hardware."""
+        return all(getattr(d.type.cls, "SIMULATED", False) for d in self.devices)
+
+    @property
+    def default_clock(self) -> str:
+        return self.scan.clock or ("virtual" if self.simulated else "realtime")
+
+    @property
+    def source(self) -> str:
+        return str(self.path) if self.path else "<station>"
+
+
+def apply_override(tree: LocMap, assignment: str) -> None:
+    """Apply ``KEY=VALUE`` (dotted KEY, YAML VALUE) to the raw tree, in place."""
+    where = Location(f"--set {assignment}")
+    if "=" not in assignment:
+        raise StationError("expected KEY=VALUE (e.g. blocks.dynamics.d=0.992)", location=where)
+    key, _, text = assignment.partition("=")
+    path = [p for p in key.strip().split(".")]
+    if not path or any(not p for p in path):
+        raise StationError("empty key in dotted path", location=where, key=key)
+    try:
+        value = loads(text, where.source) if text.strip() else None
+    except StationError as exc:
+        raise StationError(exc.message, location=where, key=key) from None
+    if isinstance(value, LocMap) and not value and text.strip() not in ("{}",):
+        value = None
+    node = tree
+    for i, part in enumerate(path[:-1]):
+        child = node.get(part)
+        if child is None:
+            if i == 0 and part not in SECTIONS:
+                raise StationError(f"unknown section{did_you_mean(part, SECTIONS)} (sections: {', '.join(SECTIONS)})",
+                                   location=where, key=key)
+            child = LocMap(loc=where)
+            node[part] = child
+            node.key_loc[part] = where
+            node.value_loc[part] = where
+        if not isinstance(child, LocMap):
+            raise StationError(f"{'.'.join(path[:i + 1])} is not a mapping", location=where, key=key)
+        node = child
+    last = path[-1]
+    if len(path) == 1 and last not in SECTIONS:
+        raise StationError(f"unknown section{did_you_mean(last, SECTIONS)}", location=where, key=key)
+    _relocate(value, where)
+    node[last] = value
+    node.key_loc[last] = where
+    node.value_loc[last] = where
+
+
+def _relocate(value: Any, where: Location) -> None:
+    if isinstance(value, LocMap):
+        value.loc = where
+        for k in value:
+            value.key_loc[k] = where
+            value.value_loc[k] = where
+            _relocate(value[k], where)
+
+
+def _section(tree: LocMap, name: str, required: bool) -> LocMap:
+    if name not in tree:
+        if required:
+            raise StationError(f"missing section {name!r}", location=tree.loc, key=name)
+        return LocMap(loc=tree.loc)
+    sec = tree[name]
+    if sec is None:
+        return LocMap(loc=tree.where(name))
+    if not isinstance(sec, LocMap):
+        raise StationError("expected a mapping", location=tree.where(name), key=name)
+    return sec
+
+
+def _sub(parent: LocMap, key: str, value: Any) -> LocMap:
+    if isinstance(value, LocMap):
+        return value
+    if isinstance(value, Mapping):
+        return LocMap(value, loc=parent.where(key))
+    raise StationError("expected a mapping", location=parent.where(key), key=key)
+
+
+def _instances(tree: LocMap, section: str, registry: Registry) -> tuple[InstanceSpec, ...]:
+    sec = _section(tree, section, required=False)
+    kind = "device" if section == "devices" else "block"
+    table = registry.devices if kind == "device" else registry.blocks
+    reserved = INSTANCE_KEYS_DEVICE if kind == "device" else INSTANCE_KEYS_BLOCK
+    out = []
+    for name, raw in sec.items():
+        key = f"{section}.{name}"
+        if not isinstance(raw, LocMap):
+            raise StationError(f"expected a mapping with a 'type' key", location=sec.where(name), key=key)
+        if "type" not in raw:
+            raise StationError("missing 'type'", location=raw.loc, key=key)
+        type_name = raw["type"]
+        if not isinstance(type_name, str) or type_name not in table:
+            extra = ""
+            if registry.broken:
+                extra = "; plugins that failed to load: " + "; ".join(str(e) for e in registry.broken)
+            raise StationError(f"unknown {kind} type {type_name!r}{did_you_mean(str(type_name), table)} "
+                               f"(see 'hilsplc plugins'){extra}", location=raw.where("type"), key=f"{key}.type")
+        info = table[type_name]
+        params = info.cls.schema().validate(raw, prefix=key, where=raw, reserved=reserved)
+        signals_raw = raw.get("signals") or {}
+        if not isinstance(signals_raw, Mapping) or not all(
+                isinstance(k, str) and isinstance(v, str) for k, v in signals_raw.items()):
+            raise StationError("expected a mapping of port: signal name", location=raw.where("signals"),
+                               key=f"{key}.signals")
+        stale_limit = raw.get("stale_limit", 3)
+        if kind == "device" and (isinstance(stale_limit, bool) or not isinstance(stale_limit, int)
+                                 or stale_limit < 0):
+            raise StationError("expected a whole number of scans >= 0", location=raw.where("stale_limit"),
+                               key=f"{key}.stale_limit")
+        out.append(InstanceSpec(kind, name, info, params, dict(signals_raw), int(stale_limit), raw.loc, raw))
+    return tuple(out)
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def parse_station(text: str, registry: Registry, *, source: str = "<station>", path: Path | None = None,
+                  overrides: Sequence[str] = ()) -> Station:
+    """Validate station ``text`` (YAML) against ``registry``; see :func:`load_station`."""
+    tree = loads(text, source)
+    if not isinstance(tree, LocMap):
+        raise StationError("a station file must be a mapping of sections", location=Location(source, 1, 1))
+    for assignment in overrides:
+        apply_override(tree, assignment)
+    for key in tree:
+        if key not in SECTIONS:
+            raise StationError(f"unknown section{did_you_mean(key, SECTIONS)} (sections: {', '.join(SECTIONS)})",
+                               location=tree.key_loc.get(key, tree.loc), key=key)
+    st = STATION_SCHEMA.validate(_section(tree, "station", True), prefix="station", where=_section(tree, "station", True))
+    scan_raw = _section(tree, "scan", True)
+    scan = SCAN_SCHEMA.validate(scan_raw, prefix="scan", where=scan_raw)
+    ov_raw = _sub(scan_raw, "overrun", scan_raw.get("overrun") or {})
+    ov = OVERRUN_SCHEMA.validate(ov_raw, prefix="scan.overrun", where=ov_raw)
+    rt_raw = _sub(scan_raw, "realtime", scan_raw.get("realtime") or {})
+    rt = REALTIME_SCHEMA.validate(rt_raw, prefix="scan.realtime", where=rt_raw)
+    rec_raw = _section(tree, "record", False)
+    rec = RECORD_SCHEMA.validate(rec_raw, prefix="record", where=rec_raw)
+    devices = _instances(tree, "devices", registry)
+    blocks = _instances(tree, "blocks", registry)
+    names = {}
+    for inst in devices + blocks:
+        if inst.name in names:
+            raise StationError(f"instance name already used by {names[inst.name]}", location=inst.location,
+                               key=f"{inst.kind}s.{inst.name}")
+        names[inst.name] = f"{inst.kind}s.{inst.name}"
+    if not devices and not blocks:
+        raise StationError("a station needs at least one device or block", location=tree.loc, key="devices")
+    cpus = rt["cpus"]
+    if cpus is not None and any(c != int(c) or c < 0 for c in cpus):
+        raise StationError("expected a list of CPU numbers", location=rt_raw.where("cpus"), key="scan.realtime.cpus")
+    scan_spec = ScanSpec(
+        period=scan["period"], clock=scan["clock"], duration=scan["duration"],
+        overrun=OverrunPolicy(ov["max_consecutive"], ov["max_scan_periods"], ov["grace_scans"]),
+        realtime=RealtimeOptions(rt["spin"], rt["fifo_priority"],
+                                 tuple(int(c) for c in cpus) if cpus is not None else None, rt["timer_slack"]))
+    if scan_spec.realtime.spin >= scan_spec.period:
+        raise StationError("spin must be shorter than the scan period", location=rt_raw.where("spin"),
+                           key="scan.realtime.spin")
+
+    def inst_plain(inst: InstanceSpec) -> dict[str, Any]:
+        d: dict[str, Any] = {"type": inst.type.name, **_plain(inst.params)}
+        if inst.signals:
+            d["signals"] = dict(inst.signals)
+        if inst.kind == "device":
+            d["stale_limit"] = inst.stale_limit
+        return d
+
+    resolved = {
+        "station": _plain(st),
+        "scan": {"period": scan_spec.period, "clock": scan_spec.clock, "duration": scan_spec.duration,
+                 "overrun": _plain(ov), "realtime": _plain(rt)},
+        "devices": {i.name: inst_plain(i) for i in devices},
+        "blocks": {i.name: inst_plain(i) for i in blocks},
+        "record": _plain(rec),
+    }
+    return Station(name=st["name"], description=st["description"], seed=st["seed"], path=path, text=text,
+                   scan=scan_spec, devices=devices, blocks=blocks,
+                   record=RecordSpec(rec["dir"], rec["fsync_interval"]), resolved=resolved,
+                   overrides=tuple(overrides))
+
+
+def load_station(path: str | Path, registry: Registry, overrides: Sequence[str] = ()) -> Station:
+    """Read, override and validate the station file at ``path``.
+
+    Raises StationError (file:line:col, key, message) for anything wrong; touches no hardware.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise StationError(f"cannot read station file: {exc.strerror}", location=Location(str(p))) from None
+    except UnicodeDecodeError as exc:
+        raise StationError(f"not UTF-8 text ({exc.reason})", location=Location(str(p))) from None
+    return parse_station(text, registry, source=str(p), path=p, overrides=overrides)
+
+
+__all__ = ["Station", "ScanSpec", "RecordSpec", "InstanceSpec", "OverrunPolicy", "RealtimeOptions",
+           "load_station", "parse_station", "apply_override"]

@@ -1,0 +1,110 @@
+"""Timing statistics of a run, cheap enough for the scan path.
+
+:class:`Stat` keeps count, sum, min and max exactly, and a histogram with 16
+logarithmic buckets per power of two (about 4.4 % wide) from which p50 and p99 are
+read: the reported percentile is the upper edge of its bucket, capped at the max,
+so it overstates by at most one bucket width. ``add()`` costs a ``math.frexp`` and
+a list increment (~0.15 us), and memory is fixed whatever the run's length.
+Values are seconds; zero and negative values fall in bucket 0 and read as 0.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+_SUB = 16            # buckets per octave
+_EMIN = -34          # 2**-34 s ~ 58 ps: everything below lands in the first real bucket
+_EMAX = 12           # 2**12 s ~ 68 min: everything above lands in the last bucket
+_NB = (_EMAX - _EMIN) * _SUB + 1
+
+
+class Stat:
+    """Running statistics of one timed quantity [s]."""
+
+    __slots__ = ("count", "total", "min", "max", "hist")
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.total = 0.0
+        self.min = math.inf
+        self.max = -math.inf
+        self.hist = [0] * _NB
+
+    def add(self, x: float, _frexp: Any = math.frexp) -> None:
+        self.count += 1
+        self.total += x
+        if x < self.min:
+            self.min = x
+        if x > self.max:
+            self.max = x
+        if x > 0.0:
+            m, e = _frexp(x)
+            i = (e - _EMIN) * _SUB + int((m - 0.5) * (2 * _SUB)) + 1
+            if i < 1:
+                i = 1
+            elif i >= _NB:
+                i = _NB - 1
+            self.hist[i] += 1
+        else:
+            self.hist[0] += 1
+
+    def percentile(self, q: float) -> float:
+        """The q-quantile (0 < q <= 1), as the upper edge of its bucket, capped at max."""
+        if not self.count:
+            return math.nan
+        rank = q * self.count
+        seen = 0
+        for i, n in enumerate(self.hist):
+            seen += n
+            if n and seen >= rank:
+                if i == 0:
+                    return 0.0 if self.max > 0 else self.max
+                e, k = divmod(i - 1, _SUB)
+                upper = math.ldexp(0.5 + (k + 1) / (2 * _SUB), e + _EMIN)
+                return min(upper, self.max)
+        return self.max
+
+    def summary(self, scale: float = 1e6) -> dict[str, Any]:
+        """count, mean, p50, p99, max (and min), in units of ``1/scale`` s (default microseconds)."""
+        if not self.count:
+            return {"count": 0}
+        r = lambda v: round(v * scale, 3)  # noqa: E731
+        return {"count": self.count, "mean": r(self.total / self.count), "min": r(self.min),
+                "p50": r(self.percentile(0.5)), "p99": r(self.percentile(0.99)), "max": r(self.max)}
+
+
+class RunTiming:
+    """Every timing statistic of one run; the executive fills it."""
+
+    def __init__(self, device_names: list[str], block_names: list[str]):
+        self.lateness = Stat()      # wake time - deadline
+        self.period = Stat()        # wake-to-wake time of consecutive executed scans
+        self.execution = Stat()     # whole scan: read + blocks + write + record
+        self.read = Stat()
+        self.blocks = Stat()
+        self.write = Stat()
+        self.record = Stat()
+        self.device_read = {n: Stat() for n in device_names}
+        self.device_write = {n: Stat() for n in device_names}
+        self.block = {n: Stat() for n in block_names}
+        self.overruns = 0
+        self.skipped = 0
+        self.consecutive = 0
+        self.longest_consecutive = 0
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready statistics in microseconds."""
+        return {
+            "unit": "us",
+            "lateness": self.lateness.summary(),
+            "period": self.period.summary(),
+            "execution": self.execution.summary(),
+            "phases": {"read": self.read.summary(), "blocks": self.blocks.summary(),
+                       "write": self.write.summary(), "record": self.record.summary()},
+            "devices": {n: {"read": self.device_read[n].summary(), "write": self.device_write[n].summary()}
+                        for n in self.device_read},
+            "blocks": {n: s.summary() for n, s in self.block.items()},
+            "overruns": self.overruns,
+            "skipped_scans": self.skipped,
+            "longest_consecutive_overruns": self.longest_consecutive,
+        }

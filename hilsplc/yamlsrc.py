@@ -1,0 +1,98 @@
+"""YAML loading that remembers where every key and value came from.
+
+``load(path)`` returns plain Python data in which every mapping is a :class:`LocMap`
+(a ``dict`` that also knows the location of itself, of each key and of each value)
+and every sequence a :class:`LocList`. Duplicate keys are an error (PyYAML would
+silently keep the last one). Locations are 1-based line and column.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .errors import Location, StationError
+
+
+class LocMap(dict):
+    """A mapping from a YAML file, with ``loc`` (of the mapping), ``key_loc`` and ``value_loc``."""
+
+    loc: Location
+
+    def __init__(self, *args: Any, loc: Location | None = None, **kw: Any):
+        super().__init__(*args, **kw)
+        self.loc = loc or Location("<unknown>")
+        self.key_loc: dict[str, Location] = {}
+        self.value_loc: dict[str, Location] = {}
+
+    def where(self, key: str) -> Location:
+        """Location of the value under ``key``, else of the key, else of the mapping."""
+        return self.value_loc.get(key) or self.key_loc.get(key) or self.loc
+
+
+class LocList(list):
+    """A sequence from a YAML file, with ``loc`` and ``item_loc``."""
+
+    def __init__(self, *args: Any, loc: Location | None = None):
+        super().__init__(*args)
+        self.loc = loc or Location("<unknown>")
+        self.item_loc: list[Location] = []
+
+
+def _loc(source: str, node: yaml.Node) -> Location:
+    return Location(source, node.start_mark.line + 1, node.start_mark.column + 1)
+
+
+def _build(node: yaml.Node, loader: yaml.SafeLoader, source: str) -> Any:
+    if isinstance(node, yaml.MappingNode):
+        loader.flatten_mapping(node)
+        out = LocMap(loc=_loc(source, node))
+        for key_node, value_node in node.value:
+            key = _build(key_node, loader, source)
+            if not isinstance(key, str):
+                key = str(key)
+            if key in out:
+                raise StationError(f"duplicate key (first at {out.key_loc[key]})",
+                                   location=_loc(source, key_node), key=key)
+            out[key] = _build(value_node, loader, source)
+            out.key_loc[key] = _loc(source, key_node)
+            out.value_loc[key] = _loc(source, value_node)
+        return out
+    if isinstance(node, yaml.SequenceNode):
+        seq = LocList(loc=_loc(source, node))
+        for item in node.value:
+            seq.append(_build(item, loader, source))
+            seq.item_loc.append(_loc(source, item))
+        return seq
+    return loader.construct_object(node, deep=True)
+
+
+def loads(text: str, source: str = "<string>") -> Any:
+    """Parse YAML ``text``; ``source`` names it in every location and error."""
+    loader = yaml.SafeLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return LocMap(loc=Location(source, 1, 1))
+        return _build(node, loader, source)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        loc = Location(source, mark.line + 1, mark.column + 1) if mark else Location(source)
+        raise StationError(f"invalid YAML: {exc.problem or exc.context}", location=loc) from None
+    except yaml.YAMLError as exc:
+        raise StationError(f"invalid YAML: {exc}", location=Location(source)) from None
+    finally:
+        loader.dispose()
+
+
+def load(path: str | Path) -> Any:
+    """Read and parse the YAML file at ``path``."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise StationError(f"cannot read station file: {exc.strerror}", location=Location(str(p))) from None
+    except UnicodeDecodeError as exc:
+        raise StationError(f"station file is not UTF-8 text ({exc.reason})", location=Location(str(p))) from None
+    return loads(text, str(p))
