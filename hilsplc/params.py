@@ -138,7 +138,7 @@ class Param:
         return num
 
     def _bounds(self, num: float, bad: Any) -> None:
-        u = f" {self.unit}" if self.unit else ""
+        u = f" {self.unit}" if self.unit not in (None, "1", "-") else ""
         if self.minimum is not None:
             if self.exclusive_minimum and not num > self.minimum:
                 raise bad(f"must be greater than {self.minimum}{u}, got {num}{u}")
@@ -174,7 +174,7 @@ class Schema:
         return [p.name for p in self.params]
 
     def validate(self, raw: Mapping[str, Any], *, prefix: str, where: Any = None,
-                 reserved: Sequence[str] = ()) -> Mapping[str, Any]:
+                 reserved: Sequence[str] = (), what: str = "parameters of this type") -> Mapping[str, Any]:
         """Validate ``raw`` (a LocMap or plain mapping) and return the resolved parameters.
 
         ``prefix`` is the dotted key path of the mapping (e.g. ``blocks.dynamics``), used
@@ -194,8 +194,8 @@ class Schema:
             if key not in known:
                 key_loc = where.key_loc.get(key) if hasattr(where, "key_loc") else None
                 allowed = ", ".join(self.names()) or "none"
-                raise StationError(f"unknown parameter{_hint(key, list(known) + list(reserved))} "
-                                   f"(parameters of this type: {allowed})",
+                raise StationError(f"unknown key{_hint(key, list(known) + list(reserved))} "
+                                   f"({what}: {allowed})",
                                    location=key_loc or loc(), key=f"{prefix}.{key}")
         out: dict[str, Any] = {}
         for p in self.params:

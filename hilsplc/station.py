@@ -268,15 +268,15 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
         if key not in SECTIONS:
             raise StationError(f"unknown section{did_you_mean(key, SECTIONS)} (sections: {', '.join(SECTIONS)})",
                                location=tree.key_loc.get(key, tree.loc), key=key)
-    st = STATION_SCHEMA.validate(_section(tree, "station", True), prefix="station", where=_section(tree, "station", True))
+    st = STATION_SCHEMA.validate(_section(tree, "station", True), prefix="station", where=_section(tree, "station", True), what="keys of this section")
     scan_raw = _section(tree, "scan", True)
-    scan = SCAN_SCHEMA.validate(scan_raw, prefix="scan", where=scan_raw)
+    scan = SCAN_SCHEMA.validate(scan_raw, prefix="scan", where=scan_raw, what="keys of this section")
     ov_raw = _sub(scan_raw, "overrun", scan_raw.get("overrun") or {})
-    ov = OVERRUN_SCHEMA.validate(ov_raw, prefix="scan.overrun", where=ov_raw)
+    ov = OVERRUN_SCHEMA.validate(ov_raw, prefix="scan.overrun", where=ov_raw, what="keys of this section")
     rt_raw = _sub(scan_raw, "realtime", scan_raw.get("realtime") or {})
-    rt = REALTIME_SCHEMA.validate(rt_raw, prefix="scan.realtime", where=rt_raw)
+    rt = REALTIME_SCHEMA.validate(rt_raw, prefix="scan.realtime", where=rt_raw, what="keys of this section")
     rec_raw = _section(tree, "record", False)
-    rec = RECORD_SCHEMA.validate(rec_raw, prefix="record", where=rec_raw)
+    rec = RECORD_SCHEMA.validate(rec_raw, prefix="record", where=rec_raw, what="keys of this section")
     devices = _instances(tree, "devices", registry)
     blocks = _instances(tree, "blocks", registry)
     names = {}

@@ -23,13 +23,15 @@ Time comes only from the station clock, through the scan time the devices pass.
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
+from collections.abc import Callable
 from functools import lru_cache
 from typing import ClassVar
 
 from ..component import Device
 from ..errors import DeviceError, StationError
 from ..params import Param
-from .soil import SlipCurve, SoilParams, WheelGeometry, slip_ratio
+from .soil import SlipCurve, SoilParams, WheelGeometry
 
 _REST = 1e-7  # [m/s] below this both rim speed and carriage speed count as at rest
 
@@ -116,6 +118,10 @@ class Testbed(Device):
                 raise DeviceError(self.name, f"soil model: {exc}") from None
         self._dp_at = self.curve.drawbar_pull
         self._h_at = self.curve.sinkage
+        self._soil_at = self._make_soil_at()
+        self._r = float(self.params["r"])
+        self._substep = float(self.params["substep"])
+        self._dt = -1.0
 
     def activate(self) -> None:
         self.reset_state()
@@ -127,20 +133,17 @@ class Testbed(Device):
         span = t - self.t
         if span <= 0.0:
             return
-        p = self.params
-        n = int(math.ceil(span / p["substep"] - 1e-9))
+        n = int(math.ceil(span / self._substep - 1e-9))
         dt = span / n
-        a_motor = _alpha(dt, p["tau_motor"])
-        a_servo = _alpha(dt, p["tau_servo"])
-        a_force = _alpha(dt, p["force_lag"])
-        a_sink = _alpha(dt, p["tau_sinkage"])
-        r = p["r"]
+        if dt != self._dt:
+            self._set_step(dt)
+        a_motor, a_servo, a_force, a_sink = self._alphas
+        r = self._r
         free = self.mode == "free"
-        dp_at, h_at = self._dp_at, self._h_at
+        soil_at = self._soil_at
         omega, v, x, h, f_meas = self.omega, self.v, self.x, self.h, self.f_meas
         omega_cmd, v_cmd = self.omega_cmd, self.v_cmd
-        s = self.s
-        dp = self.dp
+        s, dp = self.s, self.dp
         for _ in range(n):
             omega += (omega_cmd - omega) * a_motor
             r_omega = r * omega
@@ -148,27 +151,65 @@ class Testbed(Device):
                 v = self._free_step(v, r_omega, dt)
             else:
                 v += (v_cmd - v) * a_servo
-            if abs(r_omega) < _REST and abs(v) < _REST:
+            if -_REST < r_omega < _REST and -_REST < v < _REST:
                 s, dp = 0.0, 0.0
             else:
-                s = slip_ratio(v, r_omega)
-                dp = dp_at(s)
-                h += (h_at(s) - h) * a_sink
+                s, dp, h_ss = soil_at(v, r_omega)
+                h += (h_ss - h) * a_sink
             f_meas += (dp - f_meas) * a_force
             x += v * dt
         self.omega, self.v, self.x, self.h, self.f_meas, self.s, self.dp = omega, v, x, h, f_meas, s, dp
         self.t = t
 
+    def _set_step(self, dt: float) -> None:
+        p = self.params
+        self._dt = dt
+        self._alphas = (_alpha(dt, p["tau_motor"]), _alpha(dt, p["tau_servo"]),
+                        _alpha(dt, p["force_lag"]), _alpha(dt, p["tau_sinkage"]))
+
+    def _make_soil_at(self) -> Callable[[float, float], tuple[float, float, float]]:
+        """(slip, DP, steady sinkage) from (v, r*omega): slip_ratio and the table in one call.
+
+        Interpolates DP and h over the slip grid of the table with one bisection; when the
+        wheel travels backwards (v + r*omega < 0) the frame is mirrored and DP changes sign.
+        """
+        curve = self.curve
+        assert curve is not None
+        xs = list(curve.slips)
+        dps = [float(x) for x in curve.dp]
+        hs = [float(x) for x in curve.h]
+        inv = [1.0 / (b - a) for a, b in zip(xs, xs[1:])]
+        last = len(xs) - 2
+        lo, hi = xs[0], xs[-1]
+
+        def soil_at(v: float, r_omega: float) -> tuple[float, float, float]:
+            sign = 1.0
+            if v + r_omega < 0.0:
+                v, r_omega, sign = -v, -r_omega, -1.0
+            s = (r_omega - v) / r_omega if r_omega >= v else (r_omega - v) / v
+            if s < lo:
+                s = lo
+            elif s > hi:
+                s = hi
+            i = bisect_right(xs, s) - 1
+            if i > last:
+                i = last
+            f = (s - xs[i]) * inv[i]
+            d0, h0 = dps[i], hs[i]
+            return s, sign * (d0 + (dps[i + 1] - d0) * f), h0 + (hs[i + 1] - h0) * f
+
+        return soil_at
+
     def _free_step(self, v: float, r_omega: float, dt: float) -> float:
         """One implicit step of m_c dv/dt = DP(s(v)) - F_load - F_D sign(v), with sticking at rest."""
         p = self.params
         m, f_d, f_load = p["m_c"], p["F_D"], p["F_load"]
-        dp_at = self._dp_at
+        soil_at = self._soil_at
 
         def drive(vel: float) -> float:
             if abs(r_omega) < _REST and abs(vel) < _REST:
                 return -f_load
-            return dp_at(slip_ratio(vel, r_omega)) - f_load
+            return soil_at(vel, r_omega)[1] - f_load
 
         f = drive(v)
         if abs(v) < _REST and abs(f) <= f_d:

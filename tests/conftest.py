@@ -1,0 +1,72 @@
+"""Shared fixtures: a registry with the built-ins and the inline fake plugin, station helpers."""
+from __future__ import annotations
+
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+import fakes  # noqa: E402
+
+from hilsplc.clock import VirtualClock  # noqa: E402
+from hilsplc.executive import Executive  # noqa: E402
+from hilsplc.plant import build  # noqa: E402
+from hilsplc.plugins import load_registry  # noqa: E402
+from hilsplc.record import Recorder  # noqa: E402
+from hilsplc.station import parse_station  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="session")
+def registry():
+    reg = load_registry({"fakes": fakes})
+    assert not reg.broken, reg.broken
+    return reg
+
+
+@pytest.fixture(autouse=True)
+def _clear_events():
+    fakes.EVENTS.clear()
+    yield
+    fakes.EVENTS.clear()
+
+
+@pytest.fixture
+def station_from(registry, tmp_path):
+    """station_from(yaml_text, overrides=()) -> Station, written to tmp_path/station.yaml."""
+    def make(text: str, overrides=()):
+        path = tmp_path / "station.yaml"
+        path.write_text(textwrap.dedent(text))
+        return parse_station(path.read_text(), registry, source=str(path), path=path, overrides=overrides)
+    return make
+
+
+@pytest.fixture
+def run_station(tmp_path):
+    """run_station(station, duration, record=True) -> (result, plant, run_dir)."""
+    counter = {"n": 0}
+
+    def run(station, duration, record=True, clock=None):
+        counter["n"] += 1
+        clock = clock or VirtualClock()
+        plant = build(station, clock)
+        out = tmp_path / f"run{counter['n']}"
+        rec = Recorder(out, plant.image, station_text=station.text, fsync_interval=0) if record else None
+        result = Executive(plant, recorder=rec, duration=duration).run()
+        return result, plant, out
+    return run
+
+
+FAKE_STATION = """
+station: {name: fake}
+scan: {period: 0.1}
+devices:
+  sensor: {type: fake.sensor}
+  actuator: {type: fake.actuator, safe_value: -1.0}
+blocks:
+  gain: {type: fake.gain, k: 3}
+"""

@@ -1,0 +1,166 @@
+"""Small inline fake plugin for the tests: devices and blocks whose behaviour a test controls."""
+from __future__ import annotations
+
+from hilsplc import Block, Device, Param, Status, hookimpl
+
+EVENTS: list[tuple[str, str]] = []
+"""Every lifecycle call of a fake device, as (instance name, step): tests inspect and clear it."""
+
+
+class FakeSensor(Device):
+    """Writes a ramp into y; may fail, go stale or eat virtual time at a given scan."""
+
+    TYPE = "fake.sensor"
+    SIMULATED = True
+    PARAMS = (
+        Param("slope", default=1.0),
+        Param("fault_at", "int", default=-1, doc="return FAULT at this scan"),
+        Param("stale_from", "int", default=-1, doc="return STALE from this scan on"),
+        Param("raise_at", "int", default=-1, doc="raise RuntimeError at this scan"),
+        Param("slow_at", "int", default=-1, doc="advance virtual time at this scan"),
+        Param("slow_periods", default=3.0, doc="by this many periods"),
+        Param("slow_every", "bool", default=False, doc="from slow_at on, every scan is slow"),
+        Param("configure_fails", "bool", default=False),
+    )
+    WRITES = {"y": "m"}
+
+    def __init__(self, name, params, ctx):  # type: ignore[no-untyped-def]
+        super().__init__(name, params, ctx)
+        self.scan = 0
+        self.closed = 0
+
+    def on_bind(self) -> None:
+        self._i = self.slot["y"]
+
+    def configure(self) -> None:
+        EVENTS.append((self.name, "configure"))
+        if self.params["configure_fails"]:
+            raise RuntimeError("sensor not found")
+
+    def activate(self) -> None:
+        EVENTS.append((self.name, "activate"))
+
+    def read(self, t: float) -> int:
+        p = self.params
+        k = self.scan
+        self.scan += 1
+        if k == p["raise_at"]:
+            raise RuntimeError("wire came loose")
+        if k == p["fault_at"]:
+            self.fault_reason = "overload"
+            return Status.FAULT
+        if k == p["slow_at"] or (p["slow_every"] and 0 <= p["slow_at"] <= k):
+            self.ctx.clock.advance(p["slow_periods"] * self.ctx.period)
+        if 0 <= p["stale_from"] <= k:
+            return Status.STALE
+        self.image[self._i] = p["slope"] * t
+        return Status.OK
+
+    def safe(self) -> None:
+        EVENTS.append((self.name, "safe"))
+
+    def deactivate(self) -> None:
+        EVENTS.append((self.name, "deactivate"))
+
+    def close(self) -> None:
+        self.closed += 1
+        EVENTS.append((self.name, "close"))
+
+
+class FakeActuator(Device):
+    """Takes u from the image; records every command and its safe output."""
+
+    TYPE = "fake.actuator"
+    SIMULATED = True
+    PARAMS = (Param("safe_value", default=0.0),)
+    READS = {"u": "m"}
+
+    def __init__(self, name, params, ctx):  # type: ignore[no-untyped-def]
+        super().__init__(name, params, ctx)
+        self.commands: list[float] = []
+        self.output: float | None = None
+
+    def configure(self) -> None:
+        EVENTS.append((self.name, "configure"))
+
+    def write(self, t: float) -> int:
+        self.output = self.image[self.slot["u"]]
+        self.commands.append(self.output)
+        return Status.OK
+
+    def safe(self) -> None:
+        self.output = self.params["safe_value"]
+        EVENTS.append((self.name, "safe"))
+
+    def close(self) -> None:
+        EVENTS.append((self.name, "close"))
+
+
+class Gain(Block):
+    """u = k * y; raises at a given scan if asked."""
+
+    TYPE = "fake.gain"
+    PARAMS = (Param("k", default=2.0), Param("raise_at", "int", default=-1))
+    READS = {"y": "m"}
+    WRITES = {"u": "m"}
+
+    def reset(self) -> None:
+        self.scan = 0
+
+    def update(self, t: float) -> None:
+        if self.scan == self.params["raise_at"]:
+            raise ZeroDivisionError("gain blew up")
+        self.scan += 1
+        self.image[self.slot["u"]] = self.params["k"] * self.image[self.slot["y"]]
+
+
+class Noop(Block):
+    """Copies in to out (ports renamed by the station)."""
+
+    TYPE = "fake.noop"
+    READS = {"a": "1"}
+    WRITES = {"b": "1"}
+
+    def update(self, t: float) -> None:
+        img = self.image
+        img[self._o] = img[self._i]
+
+    def on_bind(self) -> None:
+        self._i, self._o = self.slot["a"], self.slot["b"]
+
+
+class Const(Block):
+    """Writes a constant into out."""
+
+    TYPE = "fake.const"
+    PARAMS = (Param("value", default=1.0),)
+    WRITES = {"b": "1"}
+
+    def on_bind(self) -> None:
+        self._o = self.slot["b"]
+
+    def update(self, t: float) -> None:
+        self.image[self._o] = self.params["value"]
+
+
+class RowCounter(Block):
+    """Reads back the record while the run goes on: how many rows reached the file."""
+
+    TYPE = "fake.row_counter"
+    PARAMS = (Param("path", "str"),)
+    WRITES = {"rows_seen": "1"}
+
+    def update(self, t: float) -> None:
+        with open(self.params["path"]) as f:
+            n = sum(1 for _ in f) - 1  # minus the header
+        self.image[self.slot["rows_seen"]] = float(n)
+
+
+@hookimpl
+def hilsplc_device_types():  # type: ignore[no-untyped-def]
+    return [FakeSensor, FakeActuator]
+
+
+@hookimpl
+def hilsplc_block_types():  # type: ignore[no-untyped-def]
+    return [Gain, Noop, Const, RowCounter]

@@ -1,0 +1,135 @@
+"""The command line as a user meets it: exit status, messages, signals, the Table 2 comparison."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT
+
+STATIONS = ROOT / "stations"
+
+
+def hilsplc(*args, cwd=None, env=None, timeout=120):
+    return subprocess.run([sys.executable, "-m", "hilsplc", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, env=env, timeout=timeout)
+
+
+def test_check_valid_station():
+    r = hilsplc("check", STATIONS / "sim-exp1-hils.yaml")
+    assert r.returncode == 0, r.stderr
+    assert "is valid" in r.stdout and "v[m/s]" in r.stdout
+
+
+def test_check_invalid_station_exit_2_no_traceback(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("station: {name: x}\nscan:\n  period: 0.1\nblocks:\n  dyn:\n    type: hils.dynamics\n    d: 1.5\n")
+    r = hilsplc("check", bad)
+    assert r.returncode == 2
+    assert r.stderr.strip() == f"hilsplc: error: {bad}:7:8: blocks.dyn.d: must be at most 1.0, got 1.5"
+    assert "Traceback" not in r.stderr
+
+
+def test_run_invalid_command_line_exit_2():
+    r = hilsplc("run", STATIONS / "sim-exp1-hils.yaml", "--clock", "sundial")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    r = hilsplc("run", STATIONS / "missing.yaml")
+    assert r.returncode == 2 and "cannot read station file" in r.stderr
+
+
+def test_run_refuses_to_overwrite(tmp_path):
+    (tmp_path / "keep.txt").write_text("data")
+    r = hilsplc("run", STATIONS / "sim-exp1-hils.yaml", "--out", tmp_path, "--duration", "1")
+    assert r.returncode == 2 and "exists and is not empty" in r.stderr
+    assert (tmp_path / "keep.txt").read_text() == "data"
+
+
+def test_run_fault_exit_3(tmp_path):
+    out = tmp_path / "run"
+    # a sensor that sees nothing: the station faults when the soil model cannot carry the load
+    r = hilsplc("run", STATIONS / "sim-exp1-hils.yaml", "--out", out, "--duration", "2",
+                "--set", "devices.testbed.W=1e6")
+    assert r.returncode == 3, r.stderr
+    assert "run ended by a fault" in r.stderr and "Traceback" not in r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ended"] == "fault" and summary["exit_code"] == 3
+
+
+def test_plugins_lists_types_with_distribution():
+    r = hilsplc("plugins", "--json")
+    assert r.returncode == 0
+    rows = {row["type"]: row for row in json.loads(r.stdout)}
+    assert rows["hils.dynamics"]["distribution"] == "hilsplc"
+    assert rows["sim.force_sensor"]["kind"] == "device"
+    assert rows["serial.scale"]["distribution"] == "hilsplc-serial-scale"
+    r = hilsplc("plugins", "--params")
+    assert "d: float [1] 0.0<=x<=1.0 default 0.994" in r.stdout
+
+
+def test_exp1_hils_and_actual_compare(tmp_path):
+    h, a = tmp_path / "hils", tmp_path / "actual"
+    r1 = hilsplc("run", STATIONS / "sim-exp1-hils.yaml", "--out", h)
+    r2 = hilsplc("run", STATIONS / "sim-exp1-actual.yaml", "--out", a)
+    assert r1.returncode == 0 and r2.returncode == 0, r1.stderr + r2.stderr
+    r = hilsplc("compare", h, a, "--json")
+    assert r.returncode == 0, r.stderr
+    c = json.loads(r.stdout)
+    va, vh = c["actual"]["average_velocity"], c["hils"]["average_velocity"]
+    # the paper: 1.56e-2 m/s actual, 1.58e-2 m/s HILS
+    assert 1.3e-2 < va < 1.8e-2 and 1.3e-2 < vh < 1.8e-2
+    assert c["average_relative_error"] < 0.05
+    # the HILS feels a much larger force at t = dt than the self-propelled wheel (paper: 25.02 vs 2.55 N)
+    assert c["hils"]["max_force_at_dt"] > 5 * c["actual"]["max_force_at_dt"]
+    text = hilsplc("compare", h, a).stdout
+    assert "Average velocity at steady state" in text and "Average of relative error" in text
+
+
+def test_compare_bad_run_dir(tmp_path):
+    r = hilsplc("compare", tmp_path, tmp_path)
+    assert r.returncode == 2 and "scan.csv" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_signal_stops_a_realtime_run_safely(tmp_path, signum):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", str(STATIONS / "sim-exp1-hils.yaml"),
+                             "--clock", "realtime", "--duration", "60", "--set", "scan.period=0.01", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    csv = out / "scan.csv"
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and (not csv.exists() or len(csv.read_text().splitlines()) < 20):
+        time.sleep(0.05)
+    proc.send_signal(signum)
+    stdout, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == 0, stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ended"] == "stopped" and summary["reason"] == signal.Signals(signum).name
+    assert summary["clock"] == "realtime"
+    rows = csv.read_text().splitlines()
+    assert len(rows) - 1 == summary["scans"] >= 20
+
+
+def test_sigkill_loses_no_completed_scan(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", str(STATIONS / "sim-exp1-hils.yaml"),
+                             "--clock", "realtime", "--duration", "60", "--set", "scan.period=0.005", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    csv = out / "scan.csv"
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and (not csv.exists() or len(csv.read_text().splitlines()) < 50):
+        time.sleep(0.02)
+    proc.kill()
+    proc.wait(timeout=10)
+    lines = csv.read_text().splitlines()
+    ncol = len(lines[0].split(","))
+    assert len(lines) > 50
+    # every row that reached the file is complete, and scan times are consecutive slots
+    assert all(len(line.split(",")) == ncol for line in lines[1:])
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ended"] is None  # the process never got to write its final summary

@@ -1,0 +1,194 @@
+"""The executive: lifecycle, safe outputs on every exit path, overruns, stale data, records."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+import fakes
+from conftest import FAKE_STATION
+from hilsplc.executive import EXIT_FAULT, EXIT_OK, Executive, StopRequest
+from hilsplc.clock import VirtualClock
+from hilsplc.plant import build
+
+
+def sensor_actuator(plant):
+    return plant.devices[0], plant.devices[1]
+
+
+def assert_safe_and_closed(plant):
+    sensor, actuator = sensor_actuator(plant)
+    ev = fakes.EVENTS
+    for name in ("sensor", "actuator"):
+        assert (name, "safe") in ev, ev
+        assert (name, "close") in ev, ev
+        # safe comes before close
+        assert ev.index((name, "safe")) < ev.index((name, "close"))
+    assert actuator.output == -1.0  # the safe value, not the last command
+    assert sensor.closed == 1
+
+
+def test_normal_end(station_from, run_station):
+    result, plant, out = run_station(station_from(FAKE_STATION), duration=1.0)
+    assert result.exit_code == EXIT_OK and result.ended == "duration"
+    assert result.scans == 10
+    sensor, actuator = sensor_actuator(plant)
+    # u = 3 * y = 3 * t
+    assert actuator.commands == pytest.approx([3 * 0.1 * k for k in range(10)])
+    assert_safe_and_closed(plant)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ended"] == "duration" and summary["scans"] == 10 and summary["duration"] == 1.0
+    assert summary["station"] == "fake" and len(summary["station_hash"]) == 64
+    assert summary["versions"]["hilsplc"]
+    assert set(summary["timing"]["blocks"]) == {"gain"}
+    assert summary["timing"]["devices"]["sensor"]["read"]["count"] == 10
+
+
+def test_fault_status_from_device(station_from, run_station):
+    result, plant, out = run_station(station_from(FAKE_STATION, ["devices.sensor.fault_at=4"]), duration=2.0)
+    assert result.exit_code == EXIT_FAULT and result.ended == "fault"
+    assert result.fault["component"] == "devices.sensor" and "overload" in result.fault["reason"]
+    assert result.scans == 4
+    assert_safe_and_closed(plant)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ended"] == "fault" and summary["fault"]["component"] == "devices.sensor"
+    # nothing recorded is lost: the 4 completed scans are in the record
+    assert len((out / "scan.csv").read_text().splitlines()) == 1 + 4
+
+
+def test_exception_inside_a_block(station_from, run_station):
+    result, plant, _ = run_station(station_from(FAKE_STATION, ["blocks.gain.raise_at=3"]), duration=2.0)
+    assert result.exit_code == EXIT_FAULT
+    assert result.fault["component"] == "blocks.gain"
+    assert "ZeroDivisionError" in result.fault["reason"]
+    assert_safe_and_closed(plant)
+
+
+def test_exception_inside_a_device_read(station_from, run_station):
+    result, plant, _ = run_station(station_from(FAKE_STATION, ["devices.sensor.raise_at=2"]), duration=2.0)
+    assert result.exit_code == EXIT_FAULT and result.fault["component"] == "devices.sensor"
+    assert_safe_and_closed(plant)
+
+
+def test_configure_failure_still_closes_everything(station_from, run_station):
+    result, plant, _ = run_station(station_from(FAKE_STATION, ["devices.sensor.configure_fails=true"]),
+                                   duration=1.0)
+    assert result.exit_code == EXIT_FAULT and result.scans == 0
+    assert "configure failed" in result.reason and "sensor not found" in result.reason
+    assert ("sensor", "close") in fakes.EVENTS and ("actuator", "close") in fakes.EVENTS
+    # the actuator was never configured: it gets no safe() call, but it is closed
+    assert ("actuator", "configure") not in fakes.EVENTS
+
+
+def test_stop_request_ends_normally(station_from):
+    st = station_from(FAKE_STATION)
+    plant = build(st, VirtualClock())
+    stop = StopRequest()
+
+    class StopAt5(fakes.Gain):
+        pass
+
+    calls = {"n": 0}
+    original = plant.blocks[0].update
+
+    def update(t):
+        calls["n"] += 1
+        if calls["n"] == 5:
+            stop.request("SIGTERM")
+        original(t)
+
+    plant.blocks[0].update = update
+    result = Executive(plant, stop=stop, duration=None).run()
+    assert result.exit_code == EXIT_OK and result.ended == "stopped" and result.reason == "SIGTERM"
+    assert result.scans == 5
+    assert_safe_and_closed(plant)
+
+
+def test_overrun_of_three_periods_skips_exactly_two_scans(station_from, run_station):
+    result, plant, out = run_station(station_from(FAKE_STATION, ["devices.sensor.slow_at=5"]), duration=2.0)
+    assert result.exit_code == EXIT_OK
+    timing = result.summary["timing"]
+    assert timing["overruns"] == 1
+    assert timing["skipped_scans"] == 2
+    assert result.scans == 20 - 2
+    times = [float(line.split(",")[0]) for line in (out / "scan.csv").read_text().splitlines()[1:]]
+    # scan 5 ran at t = 0.5 and took 3 periods: slots 0.6 and 0.7 are skipped, the next scan is at 0.8
+    assert times[4:7] == [0.4, 0.5, 0.8]
+
+
+def test_consecutive_overruns_fault(station_from, run_station):
+    st = station_from(FAKE_STATION, ["devices.sensor.slow_at=3", "devices.sensor.slow_every=true",
+                                     "devices.sensor.slow_periods=1.5", "scan.overrun.max_consecutive=4"])
+    result, plant, _ = run_station(st, duration=5.0)
+    assert result.exit_code == EXIT_FAULT and result.fault["component"] == "scan"
+    assert "4 consecutive overruns" in result.reason
+    assert result.summary["timing"]["longest_consecutive_overruns"] == 4
+    assert_safe_and_closed(plant)
+
+
+def test_one_long_scan_faults(station_from, run_station):
+    st = station_from(FAKE_STATION, ["devices.sensor.slow_at=2", "devices.sensor.slow_periods=12"])
+    result, plant, _ = run_station(st, duration=5.0)
+    assert result.exit_code == EXIT_FAULT and "took 12.0 periods (limit 10)" in result.reason
+    assert_safe_and_closed(plant)
+
+
+def test_grace_scans(station_from, run_station):
+    st = station_from(FAKE_STATION, ["devices.sensor.slow_at=1", "devices.sensor.slow_periods=12",
+                                     "scan.overrun.grace_scans=5"])
+    result, _, _ = run_station(st, duration=3.0)
+    assert result.exit_code == EXIT_OK and result.summary["timing"]["overruns"] == 1
+
+
+def test_stale_sensor_faults_after_its_limit(station_from, run_station):
+    st = station_from(FAKE_STATION, ["devices.sensor.stale_from=3", "devices.sensor.stale_limit=2"])
+    result, plant, out = run_station(st, duration=5.0)
+    assert result.exit_code == EXIT_FAULT and result.fault["component"] == "devices.sensor"
+    assert "no fresh data for 3 consecutive scans (stale_limit 2)" in result.reason
+    # scans 3 and 4 were stale but within the limit: they ran and kept the last value of y
+    rows = (out / "scan.csv").read_text().splitlines()[1:]
+    assert len(rows) == 5
+    assert rows[3].split(",")[1] == rows[2].split(",")[1] == rows[4].split(",")[1]
+    assert_safe_and_closed(plant)
+
+
+def test_rows_reach_the_file_every_scan(station_from, run_station, tmp_path):
+    # a block reads the record back during the run: the previous scan's row is already in the file
+    csv = tmp_path / "run1" / "scan.csv"
+    st = station_from(FAKE_STATION.replace("blocks:\n", f"blocks:\n  count: {{type: fake.row_counter, path: '{csv}'}}\n"))
+    result, _, out = run_station(st, duration=1.0)
+    assert out == tmp_path / "run1"
+    rows = [line.split(",") for line in csv.read_text().splitlines()]
+    col = rows[0].index("rows_seen[1]")
+    assert [float(r[col]) for r in rows[1:]] == [float(k) for k in range(10)]
+
+
+def test_virtual_clock_is_deterministic(station_from, run_station):
+    st = station_from("""
+        station: {name: det, seed: 7}
+        scan: {period: 0.1}
+        devices:
+          testbed: {type: sim.testbed}
+          force: {type: sim.force_sensor, noise: 0.2}
+          wheel: {type: sim.wheel_motor}
+          carriage: {type: sim.carriage, signals: {v_cmd: v}}
+        blocks:
+          command: {type: hils.wheel_command, omega: 10 deg/s}
+          dynamics: {type: hils.dynamics, form: effective_mass, with_F_vir: false}
+    """)
+    _, _, out1 = run_station(st, duration=5.0)
+    _, _, out2 = run_station(st, duration=5.0)
+    a, b = (out1 / "scan.csv").read_bytes(), (out2 / "scan.csv").read_bytes()
+    assert a == b and len(a.splitlines()) == 51
+    # another seed gives another noise sequence
+    from hilsplc.record import Recorder
+    plant = build(st, VirtualClock(), seed=8)
+    rec = Recorder(out1.parent / "other", plant.image, station_text=st.text, fsync_interval=0)
+    Executive(plant, recorder=rec, duration=5.0).run()
+    assert (out1.parent / "other" / "scan.csv").read_bytes() != a
+
+
+def test_header_has_units(station_from, run_station):
+    _, _, out = run_station(station_from(FAKE_STATION), duration=0.3)
+    assert (out / "scan.csv").read_text().splitlines()[0] == "t[s],y[m],u[m]"
+    assert (out / "station.yaml").read_text() == station_from(FAKE_STATION).text
