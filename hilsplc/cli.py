@@ -68,7 +68,7 @@ def cmd_plugins(args: argparse.Namespace) -> int:
         for kind in ("device", "block"):
             print(f"{kind} types:")
             for k, n, d, v, s, t in sorted(r for r in rows if r[0] == kind):
-                print(f"  {n:26s} {d} {v:8s} {s}")
+                print(f"  {n:24s} {d + ' ' + v:28s} {s}")
                 if args.params:
                     for p in t.cls.PARAMS:
                         print(f"      {p.describe()}")
@@ -99,6 +99,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     if duration is None and clock_name == "virtual":
         raise StationError("a virtual-clock run needs a duration (scan.duration or --duration): "
                            "it would never end", key="--duration")
+    if clock_name == "virtual" and not station.simulated:
+        hardware = [d.name for d in station.devices if not getattr(d.type.cls, "SIMULATED", False)]
+        raise StationError(f"devices {', '.join(hardware)} drive real hardware: a virtual clock would scan them "
+                           "as fast as the CPU allows; use --clock realtime", key="--clock")
     plant = build(station, clock, seed=args.seed)
     out = _run_dir(args, station)
     if out.exists() and any(out.iterdir()):

@@ -12,8 +12,9 @@ before ``deactivate()``. A device reports status; it never decides policy.
 A **block** is one computation step of the scan: it declares the signals it reads
 and writes and ``update()`` runs once per scan, in station order.
 
-Both declare their ports (signals, with units) and get bound, before the first
-scan, to slots of the process image: ``self.image`` is the image's list of floats and
+Both declare their ports (signals, with units) and get bound, before ``configure``
+(so a device may already put an initial value into the image in ``configure`` or
+``activate``), to slots of the process image: ``self.image`` is the image's list of floats and
 ``self.slot[port]`` the index of the signal wired to ``port``. Per-scan methods must
 not allocate heavily, log, call pluggy, or block without a timeout: resolve
 everything they need in ``configure``/``activate``/``on_bind``.
@@ -129,7 +130,11 @@ class Device(Component):
     fault_reason: str = ""
 
     def configure(self) -> None:
-        """Open the connection and check the device (identity, rated values). No motion."""
+        """Open the connection and check the device (identity, rated values). No motion.
+
+        Time-outs of configure-time I/O (waiting for a first reading, a state change) are
+        wall time (``time.monotonic``), not station time: a virtual clock does not advance
+        while the station is being configured."""
 
     def activate(self) -> None:
         """Enable the hardware for the run (e.g. enable a drive with a zero command)."""

@@ -32,6 +32,7 @@ import gc
 import logging
 import math
 import os
+import sys
 import time
 import traceback
 from collections.abc import Callable
@@ -226,7 +227,8 @@ class Executive:
         out_stats = [tm.device_write[n].add for n in out_names]
         blk_stats = [tm.block[n].add for n in blk_names]
         spec_by_name = {s.name: s for s in plant.station.devices}
-        in_limit = [spec_by_name[n].stale_limit for n in in_names]
+        in_limit = [sys.maxsize if spec_by_name[n].stale_limit is None else spec_by_name[n].stale_limit
+                    for n in in_names]
         in_stale = [0] * len(in_devs)
         n_in, n_out, n_blk = len(in_fns), len(out_fns), len(blk_fns)
         row = self.recorder.bind_row() if self.recorder is not None else None

@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import threading
 from pathlib import Path
@@ -87,7 +88,7 @@ class Recorder:
         """Write summary.json atomically (temporary file, fsync, rename)."""
         tmp = self.dir / "summary.json.tmp"
         with open(tmp, "w", encoding="utf-8") as f:
-            json.dump(summary, f, indent=2, sort_keys=False, default=str)
+            json.dump(_finite(summary), f, indent=2, sort_keys=False, default=str, allow_nan=False)
             f.write("\n")
             f.flush()
             os.fsync(f.fileno())
@@ -108,3 +109,14 @@ class Recorder:
                 csv.close()
         if summary is not None:
             self.write_summary(summary)
+
+
+def _finite(value: Any) -> Any:
+    """Replace NaN and infinities (invalid JSON) by None, recursively."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value

@@ -27,6 +27,8 @@ from .yamlsrc import LocMap, loads
 SECTIONS = ("station", "scan", "devices", "blocks", "record")
 INSTANCE_KEYS_DEVICE = ("type", "signals", "stale_limit")
 INSTANCE_KEYS_BLOCK = ("type", "signals")
+DEFAULT_STALE_LIMIT = 3
+"""Consecutive STALE scans a device may return before the run faults (``stale_limit: null``: no limit)."""
 
 STATION_SCHEMA = Schema((
     Param("name", "str", doc="station name (used in records)"),
@@ -104,7 +106,7 @@ class InstanceSpec:
     type: TypeInfo
     params: Mapping[str, Any]
     signals: Mapping[str, str]  # port -> signal name (ports not listed keep their own name)
-    stale_limit: int
+    stale_limit: int | None  # None: a device may stay stale for ever (it faults by its own timeout)
     location: Location
     raw: LocMap
 
@@ -155,11 +157,11 @@ def apply_override(tree: LocMap, assignment: str) -> None:
     if not path or any(not p for p in path):
         raise StationError("empty key in dotted path", location=where, key=key)
     try:
-        value = loads(text, where.source) if text.strip() else None
+        value = loads(text, where.source) if text.strip() else text  # KEY= gives "", KEY=null gives null
     except StationError as exc:
         raise StationError(exc.message, location=where, key=key) from None
-    if isinstance(value, LocMap) and not value and text.strip() not in ("{}",):
-        value = None
+    if isinstance(value, LocMap) and not value and text.strip() != "{}":
+        value = None  # YAML "~" and comments-only parse to an empty document
     node = tree
     for i, part in enumerate(path[:-1]):
         child = node.get(part)
@@ -239,12 +241,12 @@ def _instances(tree: LocMap, section: str, registry: Registry) -> tuple[Instance
                 isinstance(k, str) and isinstance(v, str) for k, v in signals_raw.items()):
             raise StationError("expected a mapping of port: signal name", location=raw.where("signals"),
                                key=f"{key}.signals")
-        stale_limit = raw.get("stale_limit", 3)
-        if kind == "device" and (isinstance(stale_limit, bool) or not isinstance(stale_limit, int)
-                                 or stale_limit < 0):
-            raise StationError("expected a whole number of scans >= 0", location=raw.where("stale_limit"),
-                               key=f"{key}.stale_limit")
-        out.append(InstanceSpec(kind, name, info, params, dict(signals_raw), int(stale_limit), raw.loc, raw))
+        stale_limit = raw.get("stale_limit", DEFAULT_STALE_LIMIT)
+        if stale_limit is not None and (isinstance(stale_limit, bool) or not isinstance(stale_limit, int)
+                                        or stale_limit < 0):
+            raise StationError("expected a whole number of scans >= 0, or null (no limit)",
+                               location=raw.where("stale_limit"), key=f"{key}.stale_limit")
+        out.append(InstanceSpec(kind, name, info, params, dict(signals_raw), stale_limit, raw.loc, raw))
     return tuple(out)
 
 

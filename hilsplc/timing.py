@@ -1,9 +1,9 @@
 """Timing statistics of a run, cheap enough for the scan path.
 
 :class:`Stat` keeps count, sum, min and max exactly, and a histogram with 16
-logarithmic buckets per power of two (about 4.4 % wide) from which p50 and p99 are
-read: the reported percentile is the upper edge of its bucket, capped at the max,
-so it overstates by at most one bucket width. ``add()`` costs a ``math.frexp`` and
+buckets per power of two (3.1 % to 6.25 % wide) from which p50 and p99 are read:
+the reported percentile is the upper edge of its bucket, capped at the max, so it
+overstates by at most one bucket width (6.25 %). ``add()`` costs a ``math.frexp`` and
 a list increment (~0.15 us), and memory is fixed whatever the run's length.
 Values are seconds; zero and negative values fall in bucket 0 and read as 0.
 """

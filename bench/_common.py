@@ -1,0 +1,51 @@
+"""Shared helpers of the benchmarks: load a station, run it, print a table."""
+from __future__ import annotations
+
+import platform
+import shutil
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from hilsplc.clock import RealtimeClock, VirtualClock  # noqa: E402
+from hilsplc.executive import Executive  # noqa: E402
+from hilsplc.plant import build  # noqa: E402
+from hilsplc.plugins import load_registry  # noqa: E402
+from hilsplc.record import Recorder  # noqa: E402
+from hilsplc.station import load_station, parse_station  # noqa: E402
+
+
+def machine() -> str:
+    import os
+    return (f"{platform.python_implementation()} {platform.python_version()}, {os.cpu_count()} CPUs, "
+            f"{platform.machine()}, {time.strftime('%Y-%m-%d')}")
+
+
+def station(path_or_text: str, overrides=(), registry=None):
+    reg = registry or load_registry()
+    if "\n" in path_or_text:
+        return parse_station(path_or_text, reg, source="<bench>", overrides=overrides)
+    return load_station(ROOT / path_or_text, reg, overrides)
+
+
+def run(st, duration: float, *, clock=None, record: bool = True):
+    """Run once; return (result, wall seconds)."""
+    clock = clock or VirtualClock()
+    plant = build(st, clock)
+    tmp = Path(tempfile.mkdtemp(prefix="hilsplc-bench-"))
+    try:
+        rec = Recorder(tmp / "run", plant.image, station_text=st.text, fsync_interval=0) if record else None
+        t0 = time.perf_counter()
+        result = Executive(plant, recorder=rec, duration=duration).run()
+        return result, time.perf_counter() - t0
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def median(xs):
+    return statistics.median(xs)

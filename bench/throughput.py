@@ -1,0 +1,44 @@
+"""Virtual-clock throughput of sim-exp1-hils with recording (target: >= 20,000 scans/s on one core).
+
+Runs the station for ``--duration`` seconds of station time, ``--repeat`` times, and prints
+the median scans per second (wall), the times-real-time factor, and the median per-phase
+cost of one scan from the run's own timing statistics.
+
+    python bench/throughput.py [--duration 600] [--repeat 5]
+"""
+from __future__ import annotations
+
+import argparse
+
+from _common import machine, median, run, station
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--duration", type=float, default=600.0, help="station time per run [s] (default 600 = 6000 scans)")
+    ap.add_argument("--repeat", type=int, default=5)
+    args = ap.parse_args()
+    st = station("stations/sim-exp1-hils.yaml")
+    run(st, 10.0)  # warm-up: the soil table is built once per process
+    rates, rates_norec, phases = [], [], []
+    for _ in range(args.repeat):
+        res, wall = run(st, args.duration)
+        rates.append(res.scans / wall)
+        phases.append(res.summary["timing"])
+        res2, wall2 = run(st, args.duration, record=False)
+        rates_norec.append(res2.scans / wall2)
+    med = median(rates)
+    print(f"# throughput: sim-exp1-hils, virtual clock ({machine()})")
+    print(f"scans per run: {res.scans}; runs: {args.repeat} (interleaved with/without recording)")
+    print(f"with recording:    median {med:,.0f} scans/s  (min {min(rates):,.0f}, max {max(rates):,.0f})"
+          f"  = {med * st.scan.period:,.0f} x real time at {1 / st.scan.period:g} Hz; target >= 20,000 scans/s")
+    print(f"without recording: median {median(rates_norec):,.0f} scans/s")
+    p = {k: median([t["phases"][k]["p50"] for t in phases]) for k in ("read", "blocks", "write", "record")}
+    e = median([t["execution"]["p50"] for t in phases])
+    print("median per-scan p50 [us]: execution {:.1f} = read {read:.1f} + blocks {blocks:.1f} + write {write:.1f} "
+          "+ record {record:.1f} (+ timing)".format(e, **p))
+    print("result:", "PASS" if med >= 20000 else "BELOW TARGET")
+
+
+if __name__ == "__main__":
+    main()
