@@ -10,7 +10,9 @@ paper's blocks, with recording for the executive):
 * ``executive``: the hilsplc executive on the real-time clock, sleeping to absolute
   phase-aligned deadlines (timer slack 1 ns); lateness = wake - deadline;
 * ``executive+spin``: the same with ``scan.realtime.spin`` (sleep to deadline - spin,
-  then busy-wait).
+  then busy-wait);
+* ``+spin+fifo``: the same with ``scan.realtime.fifo_priority`` too (SCHED_FIFO; needs
+  root or CAP_SYS_NICE, else the executive warns and the row equals the one above).
 
 Targets at 1 kHz: p99 lateness of the executive at least 5x lower than the naive loop,
 and zero overruns. Prints p50/p99/max lateness [us] and overrun counts.
@@ -96,36 +98,46 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--rates", default="10,1000")
-    ap.add_argument("--spin", type=float, default=0.0003, help="spin window of the executive+spin loop [s]")
+    ap.add_argument("--spins", default="0.0003,0.0009",
+                    help="spin windows [s] of the executive+spin loops (0.9 ms at 1 kHz is a near-continuous busy wait)")
+    ap.add_argument("--fifo", type=int, default=50, help="SCHED_FIFO priority of the +fifo loop (0: skip it)")
     args = ap.parse_args()
+    spins = [float(x) for x in args.spins.split(",") if x]
     print(f"# real-time loop, {args.seconds:g} s per loop ({machine()})")
-    print(f"{'rate':>7s} {'loop':16s} {'p50 [us]':>9s} {'p99 [us]':>9s} {'max [us]':>9s} {'overruns':>9s}  notes")
+    print(f"{'rate':>7s} {'loop':22s} {'p50 [us]':>9s} {'p99 [us]':>9s} {'max [us]':>9s} {'overruns':>9s}  notes")
     verdicts = []
     for rate in (float(r) for r in args.rates.split(",")):
         period = 1.0 / rate
-        overrides = [f"scan.period={period!r}"]
-        st = station("stations/sim-exp1-hils.yaml", overrides)
-        st_spin = station("stations/sim-exp1-hils.yaml", overrides + [f"scan.realtime.spin={args.spin!r}"])
-        nv = naive_loop(st, args.seconds)
-        ex = executive_loop(st, args.seconds, 0.0)
-        es = executive_loop(st_spin, args.seconds, args.spin)
+        base = [f"scan.period={period!r}"]
+        variants = [("executive", base, 0.0)]
+        variants += [(f"executive+spin {sp * 1e3:g} ms", base + [f"scan.realtime.spin={sp!r}"], sp)
+                     for sp in spins if sp < period]
+        if args.fifo and spins and spins[0] < period:
+            variants.append((f"+spin {spins[0] * 1e3:g} ms+fifo {args.fifo}",
+                             base + [f"scan.realtime.spin={spins[0]!r}", f"scan.realtime.fifo_priority={args.fifo}"],
+                             spins[0]))
+        nv = naive_loop(station("stations/sim-exp1-hils.yaml", base), args.seconds)
         label = f"{rate:g} Hz"
-        print(f"{label:>7s} {'naive sleep':16s} {fmt(nv['lateness'])} {nv['overruns']:9d}  "
-              f"drift {nv['drift_ms']} ms after {nv['cycles']} cycles")
-        for name, r in (("executive", ex), (f"executive+spin", es)):
-            print(f"{'':>7s} {name:16s} {fmt(r['lateness'])} {r['overruns']:9d}  "
+        print(f"{label:>7s} {'naive sleep':22s} {fmt(nv['lateness'])} {nv['overruns']:9d}  "
+              f"drift {nv['drift_ms']} ms after {nv['cycles']} cycles", flush=True)
+        results = []
+        for name, overrides, spin in variants:
+            r = executive_loop(station("stations/sim-exp1-hils.yaml", overrides), args.seconds, spin)
+            results.append((name, r))
+            print(f"{'':>7s} {name:22s} {fmt(r['lateness'])} {r['overruns']:9d}  "
                   f"{r['cycles']} scans, skipped {r['skipped']}, execution p50 {r['execution']['p50']:.1f} us"
-                  + (f"; warnings: {r['warnings']}" if r["warnings"] else ""))
+                  + (f", ended by {r['ended']}" if r["ended"] != "duration" else "")
+                  + (f"; warnings: {r['warnings']}" if r["warnings"] else ""), flush=True)
         if rate >= 1000:
-            best = min(ex, es, key=lambda r: r["lateness"]["p99"])
-            ratio = nv["lateness"]["p99"] / max(best["lateness"]["p99"], 1e-3)
-            ok = ratio >= 5 and best["overruns"] == 0
-            verdicts.append(ok)
-            which = "executive+spin" if best is es else "executive"
-            print(f"{'':>7s} 1 kHz: naive p99 / {which} p99 = {ratio:.1f}x (target >= 5x), "
-                  f"{which} overruns {best['overruns']} (target 0): {'PASS' if ok else 'BELOW TARGET'}")
+            for name, r in results:
+                ratio = nv["lateness"]["p99"] / max(r["lateness"]["p99"], 1e-3)
+                ok = ratio >= 5 and r["overruns"] == 0
+                verdicts.append((name, ok))
+                print(f"{'':>7s} 1 kHz {name}: naive p99 / p99 = {ratio:.1f}x (target >= 5x), "
+                      f"overruns {r['overruns']} (target 0): {'PASS' if ok else 'BELOW TARGET'}")
     if verdicts:
-        print("result:", "PASS" if all(verdicts) else "BELOW TARGET")
+        passing = [n for n, ok in verdicts if ok]
+        print("result:", ("PASS: " + ", ".join(passing)) if passing else "BELOW TARGET")
 
 
 if __name__ == "__main__":

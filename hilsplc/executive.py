@@ -79,8 +79,34 @@ class RunResult:
     summary: dict[str, Any] = field(default_factory=dict)
 
 
+class _SchedulerState:
+    """The calling thread's scheduling policy, affinity and timer slack, to restore after a run."""
+
+    def __init__(self) -> None:
+        self.policy = os.sched_getscheduler(0)
+        self.param = os.sched_getparam(0)
+        self.affinity = os.sched_getaffinity(0)
+        self.slack = _prctl(30, 0)  # PR_GET_TIMERSLACK
+
+    def restore(self) -> None:
+        for step in (lambda: os.sched_setscheduler(0, self.policy, self.param),
+                     lambda: os.sched_setaffinity(0, self.affinity),
+                     lambda: self.slack is not None and self.slack >= 0 and _prctl(29, self.slack)):
+            try:
+                step()
+            except OSError:
+                pass
+
+
+def _prctl(option: int, value: int) -> int | None:
+    try:
+        return int(ctypes.CDLL(None, use_errno=True).prctl(option, value, 0, 0, 0))
+    except (OSError, AttributeError):
+        return None
+
+
 def apply_realtime(opts: RealtimeOptions) -> list[str]:
-    """Apply the station's real-time options to this process; return warnings for what failed."""
+    """Apply the station's real-time options to the calling thread; return warnings for what failed."""
     warnings: list[str] = []
     if opts.cpus is not None:
         try:
@@ -93,14 +119,8 @@ def apply_realtime(opts: RealtimeOptions) -> list[str]:
         except (OSError, AttributeError) as exc:
             warnings.append(f"cannot switch to SCHED_FIFO priority {opts.fifo_priority} ({exc}); running under "
                             "the normal scheduler (grant CAP_SYS_NICE or LimitRTPRIO=, or run as root)")
-    if opts.timer_slack:
-        try:
-            libc = ctypes.CDLL(None, use_errno=True)
-            PR_SET_TIMERSLACK = 29
-            if libc.prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0) != 0:
-                warnings.append(f"cannot set timer slack: errno {ctypes.get_errno()}")
-        except (OSError, AttributeError) as exc:
-            warnings.append(f"cannot set timer slack: {exc}")
+    if opts.timer_slack and _prctl(29, 1) != 0:  # PR_SET_TIMERSLACK, 1 ns
+        warnings.append("cannot set the timer slack to 1 ns (prctl failed)")
     return warnings
 
 
@@ -128,6 +148,7 @@ class Executive:
         fault: dict[str, Any] | None = None
         ended, reason = "duration", ""
         gc_was_frozen = False
+        sched: _SchedulerState | None = None
         try:
             if self.recorder is not None:
                 self.recorder.open(self._summary(started, None, 0, 0.0, running=True))
@@ -139,6 +160,7 @@ class Executive:
             for blk in plant.blocks:
                 self._guard(blk.reset, f"blocks.{blk.name}", "reset")
             if not plant.clock.virtual:
+                sched = _SchedulerState()
                 self.warnings += apply_realtime(plant.station.scan.realtime)
                 for w in self.warnings:
                     log.warning("%s", w)
@@ -162,6 +184,8 @@ class Executive:
             self._shutdown()
             if gc_was_frozen:
                 gc.unfreeze()
+            if sched is not None:
+                sched.restore()
         exit_code = EXIT_FAULT if ended == "fault" else EXIT_OK
         summary = self._summary(started, (ended, reason, fault, exit_code), scans,
                                 time.monotonic() - wall0, running=False)
