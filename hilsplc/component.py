@@ -176,6 +176,9 @@ class Block(Component):
     ``reset()`` sets the initial state before the first scan (called after binding);
     ``update(t)`` computes the block's outputs for scan time ``t`` [s] from the image.
     A block learns the scan period from ``self.ctx.period`` and must work at any period.
+    A block that must stop the run (a limit exceeded, a divergence) raises
+    :class:`hilsplc.FaultError` from ``update``: the executive then writes the safe
+    outputs and ends the run with exit status 3.
     """
 
     def reset(self) -> None:

@@ -11,7 +11,7 @@ plain Python values in the declared units.
 from __future__ import annotations
 
 import difflib
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
@@ -28,7 +28,7 @@ class _Required:
 REQUIRED: Any = _Required()
 """Default of a parameter that the station must give."""
 
-_KINDS = ("float", "int", "str", "bool", "choice", "list", "mapping", "any")
+_KINDS = ("float", "int", "str", "bool", "choice", "list", "names", "mapping", "any")
 
 
 @dataclass(frozen=True)
@@ -36,10 +36,13 @@ class Param:
     """One parameter of a device or block type.
 
     ``kind`` is one of float, int, str, bool, choice, list (of floats, with ``unit``
-    applied to each), mapping (a nested mapping passed through) or any.
+    applied to each), names (a list of strings, e.g. signal names), mapping (a nested
+    mapping passed through) or any.
     ``unit`` applies to float and list kinds: values are returned in this unit.
     ``minimum``/``maximum`` bound numbers (inclusive unless ``exclusive_minimum``);
     ``choices`` lists the allowed values of a choice. ``nullable`` allows ``null``.
+    ``check``, when given, is called with the converted value and returns an error
+    message (reported with the value's file, line and column) or None.
     """
 
     name: str
@@ -52,6 +55,7 @@ class Param:
     choices: tuple[Any, ...] = ()
     nullable: bool = False
     doc: str = ""
+    check: Callable[[Any], str | None] | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.kind not in _KINDS:
@@ -79,6 +83,14 @@ class Param:
 
     def coerce(self, value: Any, where: Location | None, key: str) -> Any:
         """Validate and convert one value; raise StationError naming ``where`` and ``key``."""
+        out = self._coerce(value, where, key)
+        if self.check is not None and out is not None:
+            problem = self.check(out)
+            if problem:
+                raise StationError(problem, location=where, key=key)
+        return out
+
+    def _coerce(self, value: Any, where: Location | None, key: str) -> Any:
         def bad(msg: str) -> StationError:
             return StationError(msg, location=where, key=key)
 
@@ -110,6 +122,10 @@ class Param:
             if not isinstance(value, (list, tuple)):
                 raise bad(f"expected a list, got {value!r}")
             return tuple(self._number(v, bad) for v in value)
+        elif kind == "names":
+            if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) and v for v in value):
+                raise bad(f"expected a list of names, got {value!r}")
+            return tuple(value)
         elif kind == "mapping":
             if not isinstance(value, Mapping):
                 raise bad(f"expected a mapping, got {value!r}")

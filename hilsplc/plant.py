@@ -31,6 +31,11 @@ class Plant:
 def _construct(spec: InstanceSpec, ctx: Context) -> Device | Block:
     try:
         return spec.type.cls(spec.name, spec.params, ctx)
+    except StationError as exc:
+        if exc.location is None:  # a constructor's own check: point at the instance
+            raise StationError(exc.message, location=spec.location,
+                               key=exc.key or f"{spec.kind}s.{spec.name}") from None
+        raise
     except HilsError:
         raise
     except (ValueError, TypeError) as exc:

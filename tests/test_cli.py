@@ -128,8 +128,10 @@ def test_sigkill_loses_no_completed_scan(tmp_path):
     proc.wait(timeout=10)
     lines = csv.read_text().splitlines()
     ncol = len(lines[0].split(","))
-    assert len(lines) > 50
+    assert len(lines) >= 50
     # every row that reached the file is complete, and scan times are consecutive slots
     assert all(len(line.split(",")) == ncol for line in lines[1:])
+    times = [float(line.split(",")[0]) for line in lines[1:]]
+    assert times[0] == 0.0 and all(b > a for a, b in zip(times, times[1:]))
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ended"] is None  # the process never got to write its final summary

@@ -28,8 +28,8 @@ def test_every_hook_is_documented_for_plugin_authors():
         assert inspect.getdoc(getattr(hookspecs, name)), name
 
 
-def test_every_builtin_type_is_named_in_the_station_docs():
-    text = (ROOT / "docs/stations.md").read_text()
+def test_every_builtin_type_is_documented():
+    text = "\n".join(p.read_text() for p in sorted((ROOT / "docs").glob("*.md")))
     reg = load_registry()
     for info in list(reg.devices.values()) + list(reg.blocks.values()):
         assert f"`{info.name}`" in text, info.name

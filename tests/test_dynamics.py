@@ -64,8 +64,22 @@ def test_virtual_load_enters_eq6():
 
 
 def test_without_f_vir_port():
-    blk, img, ix = make(Dynamics, with_F_vir=False)
+    blk, img, ix = make(Dynamics, loads=[])
     assert "F_vir" not in ix
+
+
+def test_several_loads_and_forces():
+    blk, img, ix = make(Dynamics, m=2, F_D=1.0, d=0.0, form="paper", loads=["F_vir", "F_obs"], forces=["F_dist"])
+    img[ix["F_hat"]], img[ix["F_vir"]], img[ix["F_obs"]], img[ix["F_dist"]] = 10.0, 2.0, 3.0, 0.5
+    blk.update(0.0)
+    assert img[ix["F_t"]] == pytest.approx(10 - 1 - 2 - 3 + 0.5)
+
+
+def test_loads_must_be_distinct():
+    with pytest.raises(Exception, match="must not repeat"):
+        make(Dynamics, loads=["F_vir", "F_vir"])
+    with pytest.raises(ValueError, match="distinct"):
+        make(Dynamics, loads=["F_x"], forces=["F_x"])
 
 
 def test_period_is_dt():

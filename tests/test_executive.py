@@ -174,7 +174,7 @@ def test_virtual_clock_is_deterministic(station_from, run_station):
           carriage: {type: sim.carriage, signals: {v_cmd: v}}
         blocks:
           command: {type: hils.wheel_command, omega: 10 deg/s}
-          dynamics: {type: hils.dynamics, form: effective_mass, with_F_vir: false}
+          dynamics: {type: hils.dynamics, form: effective_mass, loads: []}
     """)
     _, _, out1 = run_station(st, duration=5.0)
     _, _, out2 = run_station(st, duration=5.0)

@@ -5,6 +5,10 @@ Each scan, with ``dt`` the scan period::
     F_t = F_hat - F_D - F_vir                              (Eq. 1, 6)
     a_t = F_t / m                                          (Eq. 2)
 
+``F_vir`` generalises to the parameter ``loads``: the signals [N] subtracted from the net
+force (default ``[F_vir]``; e.g. ``[F_vir, F_obs]`` with a virtual obstacle; ``[]`` for
+Eq. 1 alone), and ``forces``: signals [N] added to it (external disturbances).
+
 then the velocity by the chosen ``form``:
 
 ``paper`` (Eq. 3, verbatim)::
@@ -35,6 +39,10 @@ from ..params import Param
 FORMS = ("paper", "effective_mass")
 
 
+def _distinct(names: tuple[str, ...]) -> str | None:
+    return "names must not repeat" if len(set(names)) != len(names) else None
+
+
 class Dynamics(Block):
     """Vehicle dynamics of the paper: F_t = F_hat - F_D - F_vir, a = F_t/m, v by Eq. 3 or the effective-mass form."""
 
@@ -46,19 +54,30 @@ class Dynamics(Block):
         Param("form", "choice", default="paper", choices=FORMS,
               doc="paper: Eq. 3 verbatim; effective_mass: v += (1-d) a dt"),
         Param("v0", unit="m/s", default=0.0, doc="initial velocity (v_{t-1} = v_{t-2} = v0)"),
-        Param("with_F_vir", "bool", default=True, doc="read the virtual traction load F_vir (Eq. 6)"),
+        Param("loads", "names", default=("F_vir",), check=_distinct,
+              doc="signals [N] subtracted from F_t: virtual traction loads (Eq. 6), obstacles"),
+        Param("forces", "names", default=(), check=_distinct,
+              doc="signals [N] added to F_t: external disturbances"),
     )
+
+    def __init__(self, name, params, ctx):  # type: ignore[no-untyped-def]
+        super().__init__(name, params, ctx)
+        both = set(params["loads"]) & set(params["forces"])
+        if both or {"F_hat", "F_t", "a", "v"} & (set(params["loads"]) | set(params["forces"])):
+            raise ValueError(f"loads and forces must be distinct signals other than F_hat, F_t, a, v "
+                             f"(got loads {list(params['loads'])}, forces {list(params['forces'])})")
 
     def ports(self) -> Ports:
         reads = {"F_hat": "N"}
-        if self.params["with_F_vir"]:
-            reads["F_vir"] = "N"
+        reads.update({n: "N" for n in self.params["loads"]})
+        reads.update({n: "N" for n in self.params["forces"]})
         return Ports(reads=reads, writes={"F_t": "N", "a": "m/s^2", "v": "m/s"})
 
     def on_bind(self) -> None:
         s = self.slot
         self._i_fhat = s["F_hat"]
-        self._i_fvir = s.get("F_vir", -1)
+        self._i_loads = tuple(s[n] for n in self.params["loads"])
+        self._i_forces = tuple(s[n] for n in self.params["forces"])
         self._i_ft, self._i_a, self._i_v = s["F_t"], s["a"], s["v"]
         p = self.params
         self._m, self._fd, self._d, self._dt = p["m"], p["F_D"], p["d"], self.ctx.period
@@ -72,8 +91,10 @@ class Dynamics(Block):
     def update(self, t: float) -> None:
         img = self.image
         f_t = img[self._i_fhat] - self._fd
-        if self._i_fvir >= 0:
-            f_t -= img[self._i_fvir]
+        for i in self._i_loads:
+            f_t -= img[i]
+        for i in self._i_forces:
+            f_t += img[i]
         a = f_t / self._m
         v1 = self._v1
         if self._paper:
@@ -85,3 +106,5 @@ class Dynamics(Block):
         img[self._i_ft] = f_t
         img[self._i_a] = a
         img[self._i_v] = v
+
+BLOCKS = [Dynamics]

@@ -1,11 +1,15 @@
-"""Registers the built-in blocks (an entry point of hilsplc's own distribution)."""
+"""Registers the built-in blocks (an entry point of hilsplc's own distribution).
+
+Each module of the block library lists its block classes in ``BLOCKS``.
+"""
 from __future__ import annotations
 
 from ..hookspecs import hookimpl
-from .dynamics import Dynamics
-from .sources import ConstantLoad, WheelCommand
+from . import dynamics, sources
+
+MODULES = (dynamics, sources)
 
 
 @hookimpl
 def hilsplc_block_types():  # type: ignore[no-untyped-def]
-    return [Dynamics, ConstantLoad, WheelCommand]
+    return [cls for module in MODULES for cls in module.BLOCKS]

@@ -54,3 +54,5 @@ class WheelCommand(Block):
 
     def update(self, t: float) -> None:
         self.image[self._i] = self._w if self._start <= t < self._stop else 0.0
+
+BLOCKS = [ConstantLoad, WheelCommand]
