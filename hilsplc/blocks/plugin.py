@@ -5,9 +5,9 @@ Each module of the block library lists its block classes in ``BLOCKS``.
 from __future__ import annotations
 
 from ..hookspecs import hookimpl
-from . import dynamics, sources
+from . import derived, disturbances, dynamics, guards, loads, obstacles, profiles, sources
 
-MODULES = (dynamics, sources)
+MODULES = (sources, profiles, loads, obstacles, disturbances, derived, dynamics, guards)
 
 
 @hookimpl

@@ -1,0 +1,2 @@
+"""Placeholder: filled in by the block-library work (issue 3)."""
+BLOCKS: list = []
