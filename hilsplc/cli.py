@@ -22,6 +22,7 @@ from .clock import RealtimeClock, VirtualClock
 from .compare import CompareError, compare, load_run
 from .errors import HilsError, StationError
 from .executive import EXIT_FAULT, EXIT_INVALID, EXIT_OK, Executive, StopRequest
+from .notify import Notifier
 from .plant import build
 from .plugins import Registry, load_registry
 from .record import Recorder
@@ -115,7 +116,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        exe = Executive(plant, recorder=recorder, duration=duration, stop=stop,
+        exe = Executive(plant, recorder=recorder, duration=duration, stop=stop, notifier=Notifier.from_env(),
                         summary_base={"command": sys.argv, "seed": args.seed if args.seed is not None else station.seed})
         if not args.quiet:
             print(f"run {station.name!r} ({clock_name} clock, period {station.scan.period:g} s, "

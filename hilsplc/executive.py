@@ -43,6 +43,7 @@ from typing import Any
 from . import __version__
 from .component import Device, Status
 from .errors import FaultError, HilsError
+from .notify import Notifier
 from .plant import Plant
 from .record import Recorder
 from .station import RealtimeOptions
@@ -56,13 +57,21 @@ EXIT_FAULT = 3
 
 
 class StopRequest:
-    """Set from a signal handler (or another thread) to end the run after the current scan."""
+    """Set from a signal handler (or another thread) to end the run after the current scan.
+
+    A second request raises KeyboardInterrupt in the thread that handles the signal, so a
+    run stuck outside the scan loop (a device that hangs in ``configure``) can still be
+    interrupted; the executive then still writes safe outputs and closes every device.
+    """
 
     def __init__(self) -> None:
         self.requested = False
         self.why = ""
 
     def request(self, why: str) -> None:
+        if self.requested:
+            self.why = f"{self.why}, then {why}: interrupted"
+            raise KeyboardInterrupt(self.why)
         self.why = why
         self.requested = True
 
@@ -128,7 +137,8 @@ class Executive:
     """Runs a built :class:`~hilsplc.plant.Plant` until the duration, a stop request or a fault."""
 
     def __init__(self, plant: Plant, *, recorder: Recorder | None = None, duration: float | None = None,
-                 stop: StopRequest | None = None, summary_base: dict[str, Any] | None = None):
+                 stop: StopRequest | None = None, summary_base: dict[str, Any] | None = None,
+                 notifier: Notifier | None = None):
         self.plant = plant
         self.recorder = recorder
         self.duration = duration
@@ -137,6 +147,8 @@ class Executive:
         self.timing = RunTiming([d.name for d in plant.devices], [b.name for b in plant.blocks])
         self.warnings: list[str] = []
         self._configured: list[Device] = []
+        self.notifier = notifier
+        """systemd notification (READY, WATCHDOG from the scan loop, STATUS, STOPPING), or None."""
 
     # ---- lifecycle -------------------------------------------------------------------------
     def run(self) -> RunResult:
@@ -167,6 +179,8 @@ class Executive:
             gc.collect()
             gc.freeze()
             gc_was_frozen = True
+            if self.notifier is not None:
+                self.notifier.ready(f"scanning {plant.station.name} every {plant.station.scan.period:g} s")
             scans, ended, reason = self._scan_loop()
         except FaultError as exc:
             ended, reason = "fault", str(exc)
@@ -176,11 +190,16 @@ class Executive:
             ended, reason = "fault", str(exc)
             fault = {"reason": str(exc), "component": getattr(exc, "device", None)}
             scans = self._scans_done
+        except KeyboardInterrupt:  # a second SIGINT/SIGTERM: stop now, still safely
+            ended, reason = "stopped", self.stop.why or "interrupted"
+            scans = self._scans_done
         except Exception as exc:  # a bug or an unexpected error: still stop safely
             ended, reason = "fault", f"unexpected {type(exc).__name__}: {exc}"
             fault = {"reason": reason, "component": None, "traceback": traceback.format_exc()}
             scans = self._scans_done
         finally:
+            if self.notifier is not None:
+                self.notifier.stopping(f"{ended}: {reason}" if reason else ended)
             self._shutdown()
             if gc_was_frozen:
                 gc.unfreeze()
@@ -265,6 +284,13 @@ class Executive:
         max_exec = pol.max_scan_periods * period
         grace = pol.grace_scans
         eps = 1e-9 * period
+
+        notifier = self.notifier
+        wd_every = 0  # slots between WATCHDOG=1 (and STATUS) messages; 0: none
+        if notifier is not None:
+            interval = notifier.watchdog_interval or 10.0
+            wd_every = max(1, int(interval / period))
+        wd_next = wd_every
 
         slot = 0
         scans = 0
@@ -356,12 +382,23 @@ class Executive:
                 else:
                     consecutive = 0
                 slot = next_slot
+                if wd_every and slot >= wd_next:
+                    wd_next = slot + wd_every
+                    self._beat(notifier, scans, t)
         except FaultError:
             raise
         except Exception as exc:
             who = {"read": lambda: f"devices.{in_names[k]}", "blocks": lambda: f"blocks.{blk_names[k]}",
                    "write": lambda: f"devices.{out_names[k]}", "record": lambda: "record"}[phase]()
             raise FaultError(f"{type(exc).__name__} in {phase}: {exc}", component=who) from exc
+
+    def _beat(self, notifier: Notifier, scans: int, t: float) -> None:
+        """WATCHDOG=1 (when systemd asked for it) and a STATUS line; off the common path."""
+        if notifier.watchdog_interval:
+            notifier.watchdog()
+        tm = self.timing
+        notifier.status(f"t={t:.1f} s, {scans} scans, {tm.overruns} overruns, "
+                        f"exec max {tm.execution.max * 1e6:.0f} us")
 
     # ---- summary -----------------------------------------------------------------------------
     def _summary(self, started: str, end: tuple[str, str, dict | None, int] | None, scans: int, wall: float,

@@ -192,3 +192,22 @@ def test_header_has_units(station_from, run_station):
     _, _, out = run_station(station_from(FAKE_STATION), duration=0.3)
     assert (out / "scan.csv").read_text().splitlines()[0] == "t[s],y[m],u[m]"
     assert (out / "station.yaml").read_text() == station_from(FAKE_STATION).text
+
+
+def test_second_stop_request_interrupts_a_hung_configure(station_from):
+    st = station_from(FAKE_STATION)
+    plant = build(st, VirtualClock())
+    stop = StopRequest()
+    sensor = plant.devices[0]
+
+    def hung_configure():
+        fakes.EVENTS.append(("sensor", "configure"))
+        stop.request("SIGINT")
+        stop.request("SIGINT")  # the second one raises, as it would from the signal handler
+        raise AssertionError("not reached")
+
+    sensor.configure = hung_configure
+    result = Executive(plant, stop=stop, duration=1.0).run()
+    assert result.exit_code == EXIT_OK and result.ended == "stopped"
+    assert "interrupted" in result.reason
+    assert ("sensor", "safe") in fakes.EVENTS and ("actuator", "close") in fakes.EVENTS

@@ -1,0 +1,45 @@
+"""systemd notification: READY once active, WATCHDOG from the scan loop, STOPPING at the end."""
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+
+from conftest import ROOT
+from hilsplc.notify import Notifier
+
+
+def test_notifier_from_env_and_abstract_address():
+    assert Notifier.from_env({}) is None
+    n = Notifier.from_env({"NOTIFY_SOCKET": "@hilsplc-test", "WATCHDOG_USEC": "2000000"})
+    assert n is not None and n.watchdog_interval == 1.0
+    n.send("X=1")  # nobody listens: must not raise
+    n.close()
+    other_pid = Notifier.from_env({"NOTIFY_SOCKET": "/x", "WATCHDOG_USEC": "100", "WATCHDOG_PID": "1"})
+    assert other_pid.watchdog_interval is None
+
+
+def test_run_notifies_systemd(tmp_path):
+    path = str(tmp_path / "notify.sock")
+    server = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    server.bind(path)
+    server.settimeout(10)
+    env = dict(os.environ, NOTIFY_SOCKET=path, WATCHDOG_USEC="200000")
+    r = subprocess.run([sys.executable, "-m", "hilsplc", "run", str(ROOT / "stations/sim-exp1-hils.yaml"),
+                        "--clock", "realtime", "--duration", "1", "--set", "scan.period=0.01",
+                        "--out", str(tmp_path / "run")], capture_output=True, text=True, env=env, timeout=60)
+    assert r.returncode == 0, r.stderr
+    server.setblocking(False)
+    messages = []
+    while True:
+        try:
+            messages.append(server.recv(4096).decode())
+        except BlockingIOError:
+            break
+    server.close()
+    assert messages[0].startswith("READY=1")
+    assert messages[-1].startswith("STOPPING=1") and "duration" in messages[-1]
+    beats = sum(m == "WATCHDOG=1" for m in messages)
+    assert 7 <= beats <= 11  # every 0.1 s over 1 s
+    assert any(m.startswith("STATUS=t=") for m in messages)
