@@ -394,11 +394,9 @@ class Executive:
 
     def _beat(self, notifier: Notifier, scans: int, t: float) -> None:
         """WATCHDOG=1 (when systemd asked for it) and a STATUS line; off the common path."""
-        if notifier.watchdog_interval:
-            notifier.watchdog()
         tm = self.timing
-        notifier.status(f"t={t:.1f} s, {scans} scans, {tm.overruns} overruns, "
-                        f"exec max {tm.execution.max * 1e6:.0f} us")
+        status = f"STATUS=t={t:.1f} s, {scans} scans, {tm.overruns} overruns, exec max {tm.execution.max * 1e6:.0f} us"
+        notifier.send(f"WATCHDOG=1\n{status}" if notifier.watchdog_interval else status)
 
     # ---- summary -----------------------------------------------------------------------------
     def _summary(self, started: str, end: tuple[str, str, dict | None, int] | None, scans: int, wall: float,

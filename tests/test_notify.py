@@ -5,6 +5,7 @@ import os
 import socket
 import subprocess
 import sys
+import threading
 
 from conftest import ROOT
 from hilsplc.notify import Notifier
@@ -24,22 +25,28 @@ def test_run_notifies_systemd(tmp_path):
     path = str(tmp_path / "notify.sock")
     server = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     server.bind(path)
-    server.settimeout(10)
+    server.settimeout(0.2)
+    messages = []
+    done = threading.Event()
+
+    def listen():  # read as systemd does: at once (the socket's queue is short)
+        while not done.is_set():
+            try:
+                messages.append(server.recv(4096).decode())
+            except socket.timeout:
+                pass
+
+    listener = threading.Thread(target=listen)
+    listener.start()
     env = dict(os.environ, NOTIFY_SOCKET=path, WATCHDOG_USEC="200000")
     r = subprocess.run([sys.executable, "-m", "hilsplc", "run", str(ROOT / "stations/sim-exp1-hils.yaml"),
                         "--clock", "realtime", "--duration", "1", "--set", "scan.period=0.01",
                         "--out", str(tmp_path / "run")], capture_output=True, text=True, env=env, timeout=60)
     assert r.returncode == 0, r.stderr
-    server.setblocking(False)
-    messages = []
-    while True:
-        try:
-            messages.append(server.recv(4096).decode())
-        except BlockingIOError:
-            break
+    done.set()
+    listener.join()
     server.close()
     assert messages[0].startswith("READY=1")
     assert messages[-1].startswith("STOPPING=1") and "duration" in messages[-1]
-    beats = sum(m == "WATCHDOG=1" for m in messages)
-    assert 7 <= beats <= 11  # every 0.1 s over 1 s
-    assert any(m.startswith("STATUS=t=") for m in messages)
+    beats = [m for m in messages if m.startswith("WATCHDOG=1\nSTATUS=t=")]
+    assert 7 <= len(beats) <= 11, messages  # every 0.1 s over 1 s
