@@ -37,6 +37,22 @@ def test_self_propelled_settles_where_drawbar_pull_equals_friction(registry, run
     assert v[2] == pytest.approx(expected, rel=0.05)
 
 
+@pytest.mark.parametrize("omega", [5.0, 10.0, 15.0])
+@pytest.mark.parametrize("substep", ["0.5 ms", "5 ms", "20 ms"])
+def test_self_propelled_steady_velocity_at_every_speed_and_step(registry, run_station, curve, omega, substep):
+    # the free carriage is stiff (c_s / m_c up to ~400 1/s at 5 deg/s): the integration must be
+    # stable and exact at steady state whatever the sub-step
+    st = load_station(STATIONS / "sim-exp1-actual.yaml", registry,
+                      [f"blocks.command.omega={omega}", f"devices.testbed.substep={substep}"])
+    _, _, out = run_station(st, duration=10.0)
+    t, v, run = velocity(out)
+    expected = 0.10 * math.radians(omega) * (1 - curve.slip_at(4.33))
+    assert np.mean(v[t > 5]) == pytest.approx(expected, rel=0.005)
+    assert np.std(v[t > 5]) < 1e-3 * expected
+    # the measured force is the soil's, at steady state DP = F_D
+    assert np.mean(run.signal("F_hat")[t > 5]) == pytest.approx(4.33, abs=0.05)
+
+
 def test_effective_mass_form_converges_to_the_same_velocity(registry, run_station, curve):
     st = load_station(STATIONS / "sim-exp1-hils.yaml", registry)
     result, plant, out = run_station(st, duration=40.0)

@@ -218,11 +218,9 @@ class Testbed(Device):
         net = f - f_d * direction
         eps = 1e-6
         dfdv = (drive(v + eps) - f) / eps
-        denom = m - dt * dfdv
-        if denom < m:  # only the stabilising (negative) slope is taken implicitly
-            v_new = v + dt * net / denom
-        else:
-            v_new = v + dt * net / m
+        # implicit in the stabilising (negative) part of the slope: stable for any step
+        denom = m - dt * min(dfdv, 0.0)
+        v_new = v + dt * net / denom
         if direction > 0 and v_new < 0 or direction < 0 and v_new > 0:
             v_new = 0.0  # friction stops the carriage; it cannot reverse it
         return v_new
