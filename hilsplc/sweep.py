@@ -1,0 +1,109 @@
+"""Parameter sweeps: one station, many runs, one table.
+
+``hilsplc sweep STATION --vary KEY=V1,V2,... [--vary ...]`` runs the station once for every
+combination of the varied values (the cartesian product, in order), each as if with
+``--set KEY=V`` (same validation), on the virtual clock, into ``OUT/<k>-<key=value,...>/``,
+and writes ``OUT/sweep.csv``: one row per run with the varied values, how it ended, the
+scans, and the steady-state mean of the velocity signal (see :mod:`hilsplc.compare`);
+with ``--against ACTUAL_RUN`` also each run's Table 2 rows against that run.
+
+Runs go to separate processes (``--jobs``, default the number of CPUs): a sweep never
+shares a process with a real-time loop.
+"""
+from __future__ import annotations
+
+import csv
+import itertools
+import os
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .errors import StationError
+
+
+@dataclass(frozen=True)
+class Axis:
+    key: str
+    values: tuple[str, ...]
+
+
+def parse_vary(text: str) -> Axis:
+    """``KEY=V1,V2,...`` -> Axis; values stay text (YAML, parsed by the station loader)."""
+    if "=" not in text:
+        raise StationError("expected KEY=V1,V2,... (e.g. blocks.dynamics.d=0.990,0.992)", key="--vary")
+    key, _, values = text.partition("=")
+    items = tuple(v.strip() for v in values.split(",") if v.strip())
+    if not key.strip() or not items:
+        raise StationError("expected KEY=V1,V2,... with at least one value", key=f"--vary {text}")
+    return Axis(key.strip(), items)
+
+
+def combinations(axes: Sequence[Axis]) -> list[tuple[str, ...]]:
+    """Every assignment list ``("k1=v1", "k2=v2", ...)`` of the cartesian product, in order."""
+    return [tuple(f"{a.key}={v}" for a, v in zip(axes, combo))
+            for combo in itertools.product(*(a.values for a in axes))]
+
+
+def run_dir_name(index: int, assignment: Sequence[str]) -> str:
+    short = ",".join(a.split(".")[-1] for a in assignment)
+    safe = "".join(c if c.isalnum() or c in "=,.-_" else "_" for c in short)
+    return f"{index:03d}-{safe}"
+
+
+def _one(job: tuple[str, Sequence[str], float, str, str | None, str]) -> dict[str, Any]:
+    """Run one combination in this (worker) process and summarise it."""
+    from .clock import VirtualClock
+    from .compare import CompareError, compare, load_run, steady_state
+    from .executive import Executive
+    from .plant import build
+    from .plugins import load_registry
+    from .record import Recorder
+    from .station import load_station
+
+    station_path, overrides, duration, out, against, signal = job
+    row: dict[str, Any] = {"run": out}
+    st = load_station(station_path, load_registry(), overrides)
+    plant = build(st, VirtualClock())
+    rec = Recorder(Path(out), plant.image, station_text=st.text, fsync_interval=0)
+    result = Executive(plant, recorder=rec, duration=duration).run()
+    row.update(ended=result.ended, reason=result.reason, scans=result.scans)
+    try:
+        run = load_run(out)
+        v = run.signal(signal)
+        ss = steady_state(run.t, v)
+        row.update(steady_start=ss.start, steady_mean=ss.mean, v_max=float(abs(v).max()))
+        if against:
+            c = compare(run, load_run(against), signal=signal)
+            row.update(relative_error=c.relative_error, v_actual=c.v_actual, f_max_at_dt=c.f_max_hils)
+    except CompareError as exc:
+        row["note"] = str(exc)
+    return row
+
+
+def sweep(station_path: str, axes: Sequence[Axis], *, overrides: Sequence[str] = (), duration: float,
+          out: Path, against: str | None = None, signal: str = "v", jobs: int | None = None) -> list[dict[str, Any]]:
+    """Run every combination and write ``out/sweep.csv``; return its rows."""
+    combos = combinations(axes)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs_list = [(station_path, tuple(overrides) + combo, duration, str(out / run_dir_name(i, combo)),
+                  against, signal) for i, combo in enumerate(combos)]
+    n = jobs or os.cpu_count() or 1
+    with ProcessPoolExecutor(max_workers=min(n, len(jobs_list))) as pool:
+        rows = list(pool.map(_one, jobs_list))
+    for combo, row in zip(combos, rows):
+        for assignment in combo:
+            k, _, v = assignment.partition("=")
+            row[k] = v
+    columns = [a.key for a in axes] + ["ended", "scans", "steady_start", "steady_mean", "v_max"]
+    if against:
+        columns += ["v_actual", "relative_error", "f_max_at_dt"]
+    columns += ["reason", "note", "run"]
+    with open(out / "sweep.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+        w.writeheader()
+        for row in rows:
+            w.writerow(row)
+    return rows

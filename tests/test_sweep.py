@@ -1,0 +1,38 @@
+"""Parameter sweeps: every combination runs, each as if with --set, into one table."""
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from conftest import ROOT
+from hilsplc.errors import StationError
+from hilsplc.sweep import Axis, combinations, parse_vary, sweep
+
+
+def test_parse_and_combine():
+    a = parse_vary("blocks.dynamics.d=0.990, 0.992,0.994")
+    assert a == Axis("blocks.dynamics.d", ("0.990", "0.992", "0.994"))
+    b = parse_vary("blocks.command.omega=5,15")
+    assert combinations([a, b])[:3] == [("blocks.dynamics.d=0.990", "blocks.command.omega=5"),
+                                        ("blocks.dynamics.d=0.990", "blocks.command.omega=15"),
+                                        ("blocks.dynamics.d=0.992", "blocks.command.omega=5")]
+    with pytest.raises(StationError):
+        parse_vary("blocks.dynamics.d")
+
+
+def test_sweep_runs_every_combination(tmp_path):
+    actual = tmp_path / "actual"
+    rows_actual = sweep(str(ROOT / "stations/sim-exp1-actual.yaml"), [Axis("station.seed", ("1",))],
+                        duration=30.0, out=actual)
+    assert rows_actual[0]["ended"] == "duration"
+    axes = [Axis("blocks.dynamics.d", ("0.7", "0.99")), Axis("blocks.dynamics.form", ("effective_mass",))]
+    rows = sweep(str(ROOT / "stations/sim-exp1-hils.yaml"), axes, duration=30.0, out=tmp_path / "sweep",
+                 against=rows_actual[0]["run"], jobs=2)
+    table = list(csv.DictReader(open(tmp_path / "sweep" / "sweep.csv")))
+    assert [r["blocks.dynamics.d"] for r in table] == ["0.7", "0.99"]
+    assert all(r["ended"] == "duration" and r["scans"] == "300" for r in table)
+    # d = 0.99 settles and tracks the actual run; d = 0.7 oscillates far beyond it
+    stable, unstable = float(table[1]["relative_error"]), float(table[0]["v_max"])
+    assert stable < 0.05
+    assert unstable > 5 * 1.56e-2
