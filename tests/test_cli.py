@@ -84,8 +84,11 @@ def test_exp1_hils_and_actual_compare(tmp_path):
     # the paper: 1.56e-2 m/s actual, 1.58e-2 m/s HILS
     assert 1.3e-2 < va < 1.8e-2 and 1.3e-2 < vh < 1.8e-2
     assert c["average_relative_error"] < 0.05
-    # the HILS feels a much larger force at t = dt than the self-propelled wheel (paper: 25.02 vs 2.55 N)
-    assert c["hils"]["max_force_at_dt"] > 5 * c["actual"]["max_force_at_dt"]
+    # the HILS feels a much larger force at t = dt than the self-propelled wheel (paper: 25.02 vs 2.55 N):
+    # its carriage has not moved yet, while the free carriage is already near DP = F_D
+    assert c["hils"]["max_force_at_dt"] > 15.0
+    assert c["actual"]["max_force_at_dt"] < 4.33 + 1.0
+    assert c["hils"]["max_force_at_dt"] > 3 * c["actual"]["max_force_at_dt"]
     text = hilsplc("compare", h, a).stdout
     assert "Average velocity at steady state" in text and "Average of relative error" in text
 
