@@ -16,7 +16,13 @@ Between two scans :meth:`Testbed.advance_to` integrates, in sub-steps of at most
   ball screw detached (``free``, self-propelled): ``m_c dv/dt = DP - F_D - F_load``
   with Coulomb guide friction ``F_D`` (the carriage sticks while ``|DP - F_load| <= F_D``
   at rest), integrated implicitly (the equation is stiff: ms time constant);
-* ``x += v dt``.
+* ``x += v dt``;
+* optionally a physical rigid bar (``obstacle_x`` not none): the edge force ``F_obs(x, h)`` of
+  :class:`~hilsplc.blocks.obstacles.BarProfile` (the model of ``hils.obstacle``, with this
+  testbed's ``r`` and ``W`` and the sinkage state ``h``) resists the wheel: the free carriage
+  obeys ``m_c dv/dt = DP - F_D - F_load - F_obs`` and the force sensor measures ``DP - F_obs``
+  (in both modes: a bar on the HILS rig is felt through the sensor). Without a bar nothing
+  changes.
 
 Time comes only from the station clock, through the scan time the devices pass.
 """
@@ -28,6 +34,7 @@ from collections.abc import Callable
 from functools import lru_cache
 from typing import ClassVar
 
+from ..blocks.obstacles import BarProfile
 from ..component import Device
 from ..errors import DeviceError, StationError
 from ..params import Param
@@ -70,6 +77,17 @@ class Testbed(Device):
         Param("a1", unit="1", default=0.15, minimum=-1.0, maximum=1.0, doc="theta_m/theta_f slope in |s|"),
         Param("kappa", "list", unit="1", default=(2.1033, -1.9494, 0.8151),
               doc="exit-angle fit kappa(|s|) = k2 s^2 + k1 s + k0, as [k2, k1, k0]"),
+        # A physical rigid bar across the track (paper Exp. 3), off by default
+        Param("obstacle_x", unit="m", default=None, nullable=True,
+              doc="carriage position x at which the wheel centre is above the bar's front edge (none: no bar)"),
+        Param("obstacle_height", unit="m", default=0.03, minimum=0.0, exclusive_minimum=True,
+              doc="height of the bar"),
+        Param("obstacle_buried", unit="m", default=0.0, minimum=0.0, doc="depth of the bar below the surface"),
+        Param("obstacle_width", unit="m", default=0.03, minimum=0.0, doc="width of the bar along the travel"),
+        Param("obstacle_mu", unit="1", default=0.0, minimum=0.0, maximum=10.0,
+              doc="friction coefficient of the driven wheel on the edge"),
+        Param("obstacle_descent", "bool", default=True,
+              doc="the rear edge pushes the wheel forward as it rolls down"),
     )
     MODES: ClassVar[tuple[str, ...]] = ("servo", "free")
 
@@ -85,6 +103,18 @@ class Testbed(Device):
                                    rho=p["rho"], K=p["K"], a0=p["a0"], a1=p["a1"], kappa=tuple(p["kappa"]))
         except ValueError as exc:
             raise StationError(str(exc), key=f"devices.{name}") from None
+        self.bar: BarProfile | None = None
+        if p["obstacle_x"] is not None:
+            exposed = p["obstacle_height"] - p["obstacle_buried"]
+            if exposed < 0.0:
+                raise StationError("obstacle_buried must not exceed obstacle_height",
+                                   key=f"devices.{name}.obstacle_buried")
+            try:
+                self.bar = BarProfile(p["obstacle_x"], exposed, p["obstacle_width"], p["r"], p["W"],
+                                      mu=p["obstacle_mu"], transfer=True, descent=p["obstacle_descent"],
+                                      f_max=100.0 * p["W"])
+            except ValueError as exc:
+                raise StationError(str(exc), key=f"devices.{name}.obstacle_height") from None
         self.mode: str | None = None
         self.curve: SlipCurve | None = None
         self.reset_state()
@@ -100,7 +130,10 @@ class Testbed(Device):
         self.f_meas = 0.0
         self.v_cmd = 0.0
         self.omega_cmd = 0.0
+        self.f_obs = 0.0
         self._started = False
+        if self.bar is not None:
+            self.bar.reset()
 
     def attach_carriage(self, mode: str) -> None:
         """Called by the carriage device: ``servo`` (ball screw attached) or ``free`` (self-propelled)."""
@@ -144,11 +177,15 @@ class Testbed(Device):
         omega, v, x, h, f_meas = self.omega, self.v, self.x, self.h, self.f_meas
         omega_cmd, v_cmd = self.omega_cmd, self.v_cmd
         s, dp = self.s, self.dp
+        bar = self.bar
+        f_obs = 0.0
         for _ in range(n):
             omega += (omega_cmd - omega) * a_motor
             r_omega = r * omega
+            if bar is not None:
+                f_obs = bar.force(x, h)
             if free:
-                v = self._free_step(v, r_omega, dt)
+                v = self._free_step(v, r_omega, dt, f_obs)
             else:
                 v += (v_cmd - v) * a_servo
             if -_REST < r_omega < _REST and -_REST < v < _REST:
@@ -156,9 +193,10 @@ class Testbed(Device):
             else:
                 s, dp, h_ss = soil_at(v, r_omega)
                 h += (h_ss - h) * a_sink
-            f_meas += (dp - f_meas) * a_force
+            f_meas += (dp - f_obs - f_meas) * a_force
             x += v * dt
         self.omega, self.v, self.x, self.h, self.f_meas, self.s, self.dp = omega, v, x, h, f_meas, s, dp
+        self.f_obs = f_obs
         self.t = t
 
     def _set_step(self, dt: float) -> None:
@@ -200,10 +238,10 @@ class Testbed(Device):
 
         return soil_at
 
-    def _free_step(self, v: float, r_omega: float, dt: float) -> float:
-        """One implicit step of m_c dv/dt = DP(s(v)) - F_load - F_D sign(v), with sticking at rest."""
+    def _free_step(self, v: float, r_omega: float, dt: float, f_obs: float = 0.0) -> float:
+        """One implicit step of m_c dv/dt = DP(s(v)) - F_load - F_obs - F_D sign(v), with sticking at rest."""
         p = self.params
-        m, f_d, f_load = p["m_c"], p["F_D"], p["F_load"]
+        m, f_d, f_load = p["m_c"], p["F_D"], p["F_load"] + f_obs
         soil_at = self._soil_at
 
         def drive(vel: float) -> float:
