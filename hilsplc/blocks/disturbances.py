@@ -61,7 +61,7 @@ class Disturbance(Block):
         Param("duration", unit="s", default=None, nullable=True, minimum=0.0, exclusive_minimum=True,
               doc="how long the step, sine or noise lasts after the trigger (none: to the end)"),
         Param("area", unit="N*s", default=None, nullable=True,
-              doc="impulse: area [N s] (signed; a bare number)"),
+              doc="impulse: area (signed)"),
         Param("width", unit="s", default=None, nullable=True, minimum=0.0, exclusive_minimum=True,
               doc="impulse: width of the rectangular pulse (none: one scan period)"),
         Param("F", unit="N", default=None, nullable=True, doc="step: the force"),
