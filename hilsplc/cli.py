@@ -1,4 +1,4 @@
-"""The ``hilsplc`` command: run, check, plugins, compare.
+"""The ``hilsplc`` command: run, check, plugins, compare, stability.
 
 Exit status: 0 the run ended normally (duration reached, or stopped by SIGINT/SIGTERM);
 2 the station file or the command line is invalid (nothing was started); 3 the run was
@@ -162,6 +162,36 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _lags_arg(text: str) -> tuple[float, float]:
+    try:
+        a, b = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError("expected TAU_SERVO,TAU_FORCE in seconds, e.g. 0.05,0.05") from None
+    if a < 0 or b < 0:
+        raise argparse.ArgumentTypeError("lags must be >= 0 s")
+    return a, b
+
+
+def cmd_stability(args: argparse.Namespace) -> int:
+    from . import stability
+
+    reg = _registry()
+    station = _load(args, reg)
+    if args.no_lags:
+        lags: object = None
+    elif args.lags is not None:
+        lags = stability.Lags(args.lags[0], args.lags[1], None)
+    else:
+        lags = "auto"
+    rep = stability.report(station, run=args.run, dv_min=args.dv_min, window=_window(args.window),
+                           lags=lags)  # type: ignore[arg-type]
+    if args.json:
+        print(json.dumps(rep, indent=2, default=str))
+    else:
+        print(stability.format_report(rep), end="")
+    return EXIT_OK
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # argparse exits 2: keep it, with our prefix
         self.print_usage(sys.stderr)
@@ -209,6 +239,20 @@ def make_parser() -> argparse.ArgumentParser:
     cp.add_argument("--window", metavar="A:B", help="use this steady window [s] for both runs")
     cp.add_argument("--json", action="store_true")
     cp.set_defaults(fn=cmd_compare)
+
+    sb = sub.add_parser("stability", help="poles and stable ranges of the loop for every damping form")
+    station_args(sb)
+    sb.add_argument("--run", metavar="DIR", help="estimate the soil's velocity stiffness from this recorded run "
+                    "(needed for a station that is not simulated)")
+    sb.add_argument("--dv-min", type=float, default=0.0, metavar="M_PER_S",
+                    help="with --run: use only scan pairs with |dv| above this (default 0: every dv != 0)")
+    sb.add_argument("--window", metavar="A:B", help="with --run: use only the scans in this time window [s]")
+    lg = sb.add_mutually_exclusive_group()
+    lg.add_argument("--no-lags", action="store_true", help="omit the extension with the testbed's lags")
+    lg.add_argument("--lags", type=_lags_arg, metavar="TAU_SERVO,TAU_FORCE",
+                    help="servo and force lags [s] for the extension (default: the sim.testbed's)")
+    sb.add_argument("--json", action="store_true")
+    sb.set_defaults(fn=cmd_stability)
     return p
 
 
