@@ -23,6 +23,18 @@ from hilsplc.plugins import load_registry
 # select the interesting path. Keys: block type, or "type:label" for variants.
 EXAMPLES: dict[str, dict] = {
     "hils.wheel_command": {"omega": 10.0},
+    "hils.wheel_profile": {"omega": 10.0, "ramp": 1.0, "brake": 500.0},
+    "hils.carriage_profile": {"v": 0.01, "ramp": 1.0},
+    "hils.load": {"F": 9.8},
+    "hils.load:table over position": {"profile": "table", "over": "position",
+                                      "points": [[0.01 * k, 0.5 * k] for k in range(50)]},
+    "hils.spring_load": {"F": 9.8, "travel": 1.0},
+    "hils.disturbance": {"shape": "sine", "amplitude": 1.0, "frequency": 0.5},
+    "hils.disturbance:noise": {"shape": "noise", "std": 1.0, "cutoff": 2.0, "order": 2},
+    "hils.disturbance:impulse": {"shape": "impulse", "area": 1.0, "at": 0.5},
+    "hils.obstacle": {"x0": 1.05, "r": 0.10, "W": 60.0, "mu": 0.8},  # x ~ 1 m: the wheel is on the edge
+    "hils.limit": {"signal": "v", "unit": "m/s", "min": -0.05, "max": 0.05, "rate": 0.1},
+    "hils.divergence_guard": {"max_abs": 10.0, "amplitude": 0.05},
 }
 LIMITS = {"default": 5.0, "hils.dynamics:adaptive": 20.0}
 

@@ -15,14 +15,17 @@ paper's blocks, with recording for the executive):
   root or CAP_SYS_NICE, else the executive warns and the row equals the one above).
 
 Targets at 1 kHz: p99 lateness of the executive at least 5x lower than the naive loop,
-and zero overruns. Prints p50/p99/max lateness [us] and overrun counts.
+and zero overruns. Prints p50/p99/max lateness [us], overrun counts, and the CPU time the
+hypervisor stole during each loop (from /proc/stat): on a shared VM, stalls of the whole
+guest show up as overruns that no code in the guest can prevent. The overrun policy is
+relaxed for the measurement (overruns are counted, never fault).
 
     python bench/realtime.py [--seconds 30] [--rates 10,1000] [--spin 0.0003]
 """
 from __future__ import annotations
 
 import argparse
-import math
+import os
 import time
 
 from _common import machine, run, station
@@ -90,6 +93,16 @@ def executive_loop(st, seconds: float, spin: float) -> dict:
             "ended": result.ended}
 
 
+def steal_ms() -> float:
+    """CPU time stolen by the hypervisor so far, all CPUs [ms] (Linux /proc/stat; 0 elsewhere)."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return int(fields[8]) * 1000.0 / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
 def fmt(lat: dict) -> str:
     return f"{lat['p50']:9.1f} {lat['p99']:9.1f} {lat['max']:9.1f}"
 
@@ -108,7 +121,8 @@ def main() -> None:
     verdicts = []
     for rate in (float(r) for r in args.rates.split(",")):
         period = 1.0 / rate
-        base = [f"scan.period={period!r}"]
+        # measure, do not fault: a host stall must not end the measurement
+        base = [f"scan.period={period!r}", "scan.overrun.max_scan_periods=1e6", "scan.overrun.max_consecutive=1000000000"]
         variants = [("executive", base, 0.0)]
         variants += [(f"executive+spin {sp * 1e3:g} ms", base + [f"scan.realtime.spin={sp!r}"], sp)
                      for sp in spins if sp < period]
@@ -116,16 +130,20 @@ def main() -> None:
             variants.append((f"+spin {spins[0] * 1e3:g} ms+fifo {args.fifo}",
                              base + [f"scan.realtime.spin={spins[0]!r}", f"scan.realtime.fifo_priority={args.fifo}"],
                              spins[0]))
+        s0 = steal_ms()
         nv = naive_loop(station("stations/sim-exp1-hils.yaml", base), args.seconds)
         label = f"{rate:g} Hz"
         print(f"{label:>7s} {'naive sleep':22s} {fmt(nv['lateness'])} {nv['overruns']:9d}  "
-              f"drift {nv['drift_ms']} ms after {nv['cycles']} cycles", flush=True)
+              f"drift {nv['drift_ms']} ms after {nv['cycles']} cycles; host steal {steal_ms() - s0:.0f} ms",
+              flush=True)
         results = []
         for name, overrides, spin in variants:
+            s0 = steal_ms()
             r = executive_loop(station("stations/sim-exp1-hils.yaml", overrides), args.seconds, spin)
             results.append((name, r))
             print(f"{'':>7s} {name:22s} {fmt(r['lateness'])} {r['overruns']:9d}  "
-                  f"{r['cycles']} scans, skipped {r['skipped']}, execution p50 {r['execution']['p50']:.1f} us"
+                  f"{r['cycles']} scans, skipped {r['skipped']}, execution p50 {r['execution']['p50']:.1f} us, "
+                  f"host steal {steal_ms() - s0:.0f} ms"
                   + (f", ended by {r['ended']}" if r["ended"] != "duration" else "")
                   + (f"; warnings: {r['warnings']}" if r["warnings"] else ""), flush=True)
         if rate >= 1000:

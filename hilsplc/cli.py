@@ -199,6 +199,49 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(EXIT_INVALID)
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import parse_vary, sweep
+
+    reg = _registry()
+    axes = [parse_vary(v) for v in args.vary]
+    # validate every combination before anything runs: a bad value fails the whole sweep (exit 2)
+    from .sweep import combinations
+    station = None
+    for combo in combinations(axes):
+        station = load_station(args.station, reg, list(args.set or ()) + list(combo))
+        build(station, VirtualClock())
+    assert station is not None
+    if not station.simulated:
+        raise StationError("a sweep runs on the virtual clock: only stations whose devices are all simulated",
+                           key="sweep")
+    duration = args.duration if args.duration is not None else station.scan.duration
+    if duration is None:
+        raise StationError("a sweep needs a duration (scan.duration or --duration)", key="--duration")
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    out = Path(args.out) if args.out else Path(station.record.dir) / f"sweep-{station.name}-{stamp}"
+    if out.exists() and any(out.iterdir()):
+        raise StationError(f"sweep directory {out} exists and is not empty", key="--out")
+    n = 1
+    for a in axes:
+        n *= len(a.values)
+    print(f"sweep {station.name!r}: {n} runs of {duration:g} s -> {out}", file=sys.stderr)
+    rows = sweep(args.station, axes, overrides=args.set or (), duration=duration, out=out,
+                 against=args.against, signal=args.signal, jobs=args.jobs)
+    keys = [a.key for a in axes]
+    head = keys + ["ended", "steady_mean"] + (["relative_error"] if args.against else [])
+    print("  ".join(f"{h:>16s}" for h in head))
+    for row in rows:
+        cells = [str(row.get(k, "")) for k in keys] + [str(row.get("ended", ""))]
+        mean = row.get("steady_mean")
+        cells.append(f"{mean:.4e}" if isinstance(mean, float) else "-")
+        if args.against:
+            err = row.get("relative_error")
+            cells.append(f"{err * 100:.2f} %" if isinstance(err, float) else "-")
+        print("  ".join(f"{c:>16s}" for c in cells))
+    print(f"table: {out / 'sweep.csv'}")
+    return EXIT_OK
+
+
 def make_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="hilsplc", description="HILS of a rover wheel on soft soil, on a PLC-style scan cycle.")
     p.add_argument("--version", action="version", version=f"hilsplc {__version__}")
@@ -253,6 +296,17 @@ def make_parser() -> argparse.ArgumentParser:
                     help="servo and force lags [s] for the extension (default: the sim.testbed's)")
     sb.add_argument("--json", action="store_true")
     sb.set_defaults(fn=cmd_stability)
+
+    sw = sub.add_parser("sweep", help="run a simulated station for every combination of varied values")
+    station_args(sw)
+    sw.add_argument("--vary", action="append", required=True, metavar="KEY=V1,V2,...",
+                    help="a dotted key and its values (repeatable: the runs are the cartesian product)")
+    sw.add_argument("--duration", type=float, metavar="SECONDS")
+    sw.add_argument("--out", metavar="DIR", help="sweep directory (default RECORD_DIR/sweep-NAME-TIMESTAMP)")
+    sw.add_argument("--against", metavar="ACTUAL_RUN", help="compare every run with this run (Table 2 rows)")
+    sw.add_argument("--signal", default="v", help="velocity signal (default v)")
+    sw.add_argument("--jobs", type=int, help="parallel runs (default: the number of CPUs)")
+    sw.set_defaults(fn=cmd_sweep)
     return p
 
 

@@ -36,3 +36,20 @@ def test_sweep_runs_every_combination(tmp_path):
     stable, unstable = float(table[1]["relative_error"]), float(table[0]["v_max"])
     assert stable < 0.05
     assert unstable > 5 * 1.56e-2
+
+
+def test_sweep_command_line(tmp_path):
+    import subprocess
+    import sys
+    out = tmp_path / "sw"
+    r = subprocess.run([sys.executable, "-m", "hilsplc", "sweep", str(ROOT / "stations/sim-exp4-hils-w5.yaml"),
+                        "--vary", "blocks.dynamics.d=0.990,0.994", "--duration", "5", "--out", str(out), "--jobs", "1"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "0.990" in r.stdout and (out / "sweep.csv").exists()
+    assert len(list(out.glob("00?-d=*"))) == 2
+    bad = subprocess.run([sys.executable, "-m", "hilsplc", "sweep", str(ROOT / "stations/sim-exp4-hils-w5.yaml"),
+                          "--vary", "blocks.dynamics.d=0.990,1.5", "--out", str(tmp_path / "bad")],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "--set blocks.dynamics.d=1.5: blocks.dynamics.d: must be at most 1.0" in bad.stderr
+    assert not (tmp_path / "bad").exists()  # nothing ran
