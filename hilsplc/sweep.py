@@ -48,7 +48,7 @@ def combinations(axes: Sequence[Axis]) -> list[tuple[str, ...]]:
 
 
 def run_dir_name(index: int, assignment: Sequence[str]) -> str:
-    short = ",".join(a.split(".")[-1] for a in assignment)
+    short = ",".join(f"{k.split('.')[-1]}={v}" for k, _, v in (a.partition("=") for a in assignment))
     safe = "".join(c if c.isalnum() or c in "=,.-_" else "_" for c in short)
     return f"{index:03d}-{safe}"
 
