@@ -12,7 +12,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from hilsplc.clock import RealtimeClock, VirtualClock  # noqa: E402
+from hilsplc.clock import VirtualClock  # noqa: E402
 from hilsplc.executive import Executive  # noqa: E402
 from hilsplc.plant import build  # noqa: E402
 from hilsplc.plugins import load_registry  # noqa: E402

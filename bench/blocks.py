@@ -12,12 +12,10 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
 from _common import machine
-from hilsplc.clock import VirtualClock
-from hilsplc.component import Context
 from hilsplc.plugins import load_registry
+from hilsplc.testing import standalone
 
 # Parameters for types whose defaults are not enough (required parameters), or that
 # select the interesting path. Keys: block type, or "type:label" for variants.
@@ -55,16 +53,8 @@ def variants(reg):
 
 
 def time_block(cls, params: dict, calls: int, repeat: int, period: float = 0.01) -> float:
-    p = cls.schema().validate(params, prefix=f"blocks.{cls.TYPE}")
-    ctx = Context(name="b", period=period, clock=VirtualClock(), seed=1, station_dir=Path("."),
-                  lookup=lambda n: None)
-    blk = cls("b", p, ctx)
+    blk, image, slot = standalone(cls, period, seed=1, **params)
     ports = blk.ports()
-    names = list(dict.fromkeys(list(ports.reads) + list(ports.writes)))
-    image = [0.0] * len(names)
-    slot = {n: i for i, n in enumerate(names)}
-    blk.bind(image, slot)
-    blk.reset()
     reads = [slot[n] for n in ports.reads]
     best = float("inf")
     for _ in range(repeat):

@@ -868,7 +868,7 @@ def format_report(rep: dict[str, Any]) -> str:
            f"b = {lp['b']:g} N s/m"]
     op = rep["operating_point"]
     if op is not None:
-        b_part = f" + b v" if op["b"] else ""
+        b_part = " + b v" if op["b"] else ""
         out.append(f"  operating point (sim.testbed soil model, W = {op['W']:g} N, r = {op['r']:g} m, "
                    f"omega = {lp['omega_deg_s']:g} deg/s, r omega = {op['r_omega']:.4e} m/s):")
         out.append(f"    slip s = {op['slip']:.4f} where DP = F_D + F_vir{b_part} = {op['F_res'] + op['b'] * op['v']:.4g} N; "

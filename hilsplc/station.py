@@ -224,7 +224,7 @@ def _instances(tree: LocMap, section: str, registry: Registry) -> tuple[Instance
     for name, raw in sec.items():
         key = f"{section}.{name}"
         if not isinstance(raw, LocMap):
-            raise StationError(f"expected a mapping with a 'type' key", location=sec.where(name), key=key)
+            raise StationError("expected a mapping with a 'type' key", location=sec.where(name), key=key)
         if "type" not in raw:
             raise StationError("missing 'type'", location=raw.loc, key=key)
         type_name = raw["type"]

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,11 +9,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conftest import ROOT
+from hilsplc.testing import standalone
 from hilsplc import FaultError, stability
 from hilsplc.blocks.dynamics import FORMS, Dynamics
-from hilsplc.clock import VirtualClock
 from hilsplc.compare import load_run
-from hilsplc.component import Context
 from hilsplc.station import load_station
 
 HILS = ROOT / "stations/sim-exp1-hils.yaml"
@@ -22,16 +20,7 @@ NO_LAGS = ["devices.testbed.tau_servo=0", "devices.testbed.force_lag=0"]
 
 
 def make(period=0.1, **params):
-    p = Dynamics.schema().validate(params, prefix="blocks.dynamics")
-    ctx = Context(name="b", period=period, clock=VirtualClock(), seed=0, station_dir=Path("."), lookup=lambda n: None)
-    blk = Dynamics("dynamics", p, ctx)
-    ports = blk.ports()
-    names = list(dict.fromkeys(list(ports.reads) + list(ports.writes)))
-    image = [0.0] * len(names)
-    ix = {n: i for i, n in enumerate(names)}
-    blk.bind(image, ix)
-    blk.reset()
-    return blk, image, ix
+    return standalone(Dynamics, period, name="dynamics", **params)
 
 
 def test_all_forms_are_selectable():

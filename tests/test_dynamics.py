@@ -9,22 +9,11 @@ from hypothesis import strategies as st
 
 from hilsplc.blocks.dynamics import Dynamics
 from hilsplc.blocks.sources import ConstantLoad, WheelCommand
-from hilsplc.clock import VirtualClock
-from hilsplc.component import Context
-from pathlib import Path
+from hilsplc.testing import standalone
 
 
 def make(cls, period=0.1, **params):
-    schema = cls.schema()
-    p = schema.validate(params, prefix=f"blocks.{cls.TYPE}")
-    ctx = Context(name="b", period=period, clock=VirtualClock(), seed=0, station_dir=Path("."), lookup=lambda n: None)
-    blk = cls("b", p, ctx)
-    ports = blk.ports()
-    names = list(dict.fromkeys(list(ports.reads) + list(ports.writes)))
-    image = [0.0] * len(names)
-    blk.bind(image, {n: i for i, n in enumerate(names)})
-    blk.reset()
-    return blk, image, {n: i for i, n in enumerate(names)}
+    return standalone(cls, period, **params)
 
 
 def test_paper_form_by_hand():

@@ -214,7 +214,7 @@ def test_sine_is_seen_at_the_same_time_at_1_ms_and_0_1_s():
     times = {}
     for period in (0.001, 0.1):
         blk, img, ix = make(DivergenceGuard, period=period, amplitude=0.005, reversals=4, window=2.0)
-        with pytest.raises(FaultError) as info:
+        with pytest.raises(FaultError, match="oscillates"):
             for k in range(int(5 / period)):
                 t = round(k * period, 9)
                 img[ix["v"]] = 0.01 * math.sin(2 * math.pi * t)

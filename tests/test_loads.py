@@ -3,16 +3,15 @@ from __future__ import annotations
 
 import math
 import timeit
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from conftest import ROOT
+from hilsplc.testing import standalone
 from hilsplc.blocks.loads import Load, SpringLoad
 from hilsplc.clock import VirtualClock
 from hilsplc.compare import load_run
-from hilsplc.component import Context
 from hilsplc.errors import StationError
 from hilsplc.plant import build
 from hilsplc.sim.soil import SlipCurve, SoilParams, WheelGeometry
@@ -22,17 +21,7 @@ EXP2_LOADS = (3.9, 9.8, 19.6, 28.4, 38.3, 46.1)  # N, the constant-force springs
 
 
 def make(cls, period=0.1, name="b", seed=0, **params):
-    p = cls.schema().validate(params, prefix=f"blocks.{name}")
-    ctx = Context(name=name, period=period, clock=VirtualClock(), seed=seed, station_dir=Path("."),
-                  lookup=lambda n: None)
-    blk = cls(name, p, ctx)
-    ports = blk.ports()
-    names = list(dict.fromkeys(list(ports.reads) + list(ports.writes)))
-    ix = {n: i for i, n in enumerate(names)}
-    image = [0.0] * len(names)
-    blk.bind(image, ix)
-    blk.reset()
-    return blk, image, ix
+    return standalone(cls, period, name=name, seed=seed, **params)
 
 
 def run_times(blk, img, ix, times, xs=None, out="F_vir"):

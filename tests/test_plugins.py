@@ -6,9 +6,8 @@ import subprocess
 import sys
 import textwrap
 
-import pytest
 
-from hilsplc import Block, Device, hookimpl
+from hilsplc import Block, hookimpl
 from hilsplc.plugins import load_registry
 
 

@@ -8,7 +8,6 @@ import pytest
 
 from conftest import ROOT
 from hilsplc.compare import load_run
-from hilsplc.plugins import load_registry
 from hilsplc.sim.soil import SlipCurve, SoilParams, WheelGeometry
 from hilsplc.station import load_station
 

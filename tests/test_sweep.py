@@ -30,6 +30,7 @@ def test_sweep_runs_every_combination(tmp_path):
     rows = sweep(str(ROOT / "stations/sim-exp1-hils.yaml"), axes, duration=30.0, out=tmp_path / "sweep",
                  against=rows_actual[0]["run"], jobs=2)
     table = list(csv.DictReader(open(tmp_path / "sweep" / "sweep.csv")))
+    assert [r["run"] for r in table] == [r["run"] for r in rows]
     assert [r["blocks.dynamics.d"] for r in table] == ["0.7", "0.99"]
     assert all(r["ended"] == "duration" and r["scans"] == "300" for r in table)
     # d = 0.99 settles and tracks the actual run; d = 0.7 oscillates far beyond it
