@@ -34,3 +34,18 @@ def test_every_builtin_type_is_documented():
     for info in list(reg.devices.values()) + list(reg.blocks.values()):
         assert f"`{info.name}`" in text, info.name
         assert info.summary, f"{info.name} has no docstring"
+
+
+def test_readme_table_is_what_the_first_command_prints(registry, run_station):
+    """The README quotes the Table 2 rows of examples/exp1.sh: they must be today's numbers."""
+    from hilsplc.compare import compare, load_run
+    from hilsplc.station import load_station
+    runs = []
+    for name in ("sim-exp1-hils", "sim-exp1-actual"):
+        st = load_station(ROOT / "stations" / f"{name}.yaml", registry)
+        _, _, out = run_station(st, duration=st.scan.duration)
+        runs.append(load_run(out))
+    table = compare(*runs).table().splitlines()
+    readme = (ROOT / "README.md").read_text()
+    for line in table[:4]:
+        assert line in readme, line
