@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import signal
 import sys
 from collections.abc import Sequence
@@ -51,7 +52,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     plant = build(station, clock)
     print(f"{station.source}: station {station.name!r} is valid")
     print(f"  scan: period {station.scan.period:g} s, default clock {station.default_clock}, "
-          f"duration {station.scan.duration if station.scan.duration is not None else 'until stopped'}")
+          f"duration {format(station.scan.duration, 'g') + ' s' if station.scan.duration is not None else 'until stopped'}")
     print(f"  devices: {', '.join(f'{d.name} ({d.type.name})' for d in station.devices) or 'none'}")
     print(f"  blocks:  {', '.join(f'{b.name} ({b.type.name})' for b in station.blocks) or 'none'}")
     print("  signals: " + ", ".join(plant.image.header()))
@@ -95,8 +96,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     clock_name = args.clock or station.default_clock
     clock = VirtualClock() if clock_name == "virtual" else RealtimeClock(spin=station.scan.realtime.spin)
     duration = args.duration if args.duration is not None else station.scan.duration
-    if duration is not None and duration <= 0:
-        raise StationError("must be positive", key="--duration")
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise StationError(f"must be a positive number of seconds, got {duration}", key="--duration")
     if duration is None and clock_name == "virtual":
         raise StationError("a virtual-clock run needs a duration (scan.duration or --duration): "
                            "it would never end", key="--duration")
@@ -106,15 +107,16 @@ def cmd_run(args: argparse.Namespace) -> int:
                            "as fast as the CPU allows; use --clock realtime", key="--clock")
     plant = build(station, clock, seed=args.seed)
     out = _run_dir(args, station)
-    if out.exists() and any(out.iterdir()):
-        raise StationError(f"run directory {out} exists and is not empty", key="--out")
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise StationError(f"run directory {out} exists and is not an empty directory", key="--out")
     recorder = Recorder(out, plant.image, station_text=station.text, fsync_interval=station.record.fsync_interval)
     stop = StopRequest()
 
     def on_signal(signum: int, _frame: Any) -> None:
         stop.request(signal.Signals(signum).name)
 
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    # SIGHUP too: a run started over ssh without nohup must still stop safely on hang-up
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     try:
         exe = Executive(plant, recorder=recorder, duration=duration, stop=stop, notifier=Notifier.from_env(),
                         summary_base={"command": sys.argv, "seed": args.seed if args.seed is not None else station.seed})
@@ -152,6 +154,10 @@ def _window(text: str | None) -> tuple[float, float] | None:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    if not args.tol > 0:
+        raise StationError(f"must be > 0, got {args.tol}", key="--tol")
+    if not 0 < args.ref_fraction <= 1:
+        raise StationError(f"must be in (0, 1], got {args.ref_fraction}", key="--ref-fraction")
     hils, actual = load_run(args.hils_run), load_run(args.actual_run)
     result = compare(hils, actual, signal=args.signal, force=args.force, tol=args.tol,
                      ref_fraction=args.ref_fraction, window=_window(args.window))
@@ -324,6 +330,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INVALID
     except HilsError as exc:
         _err(str(exc))
+        return EXIT_INVALID
+    except OSError as exc:  # a path given on the command line that cannot be used
+        _err(f"{exc.filename or ''}: {exc.strerror or exc}")
         return EXIT_INVALID
 
 

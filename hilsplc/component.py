@@ -59,7 +59,9 @@ class Context:
     """What the station gives a component when it is built.
 
     ``period`` is the scan period [s]; ``clock`` the station's clock (read time only
-    through it); ``seed`` the run's random seed (derive per-component generators from it);
+    through it; its ``now()`` has an arbitrary origin: use it for intervals and timeouts.
+    The scan time ``t`` that ``read``/``update``/``write`` receive starts at 0 with the first
+    scan and is ``k * period`` for slot ``k``); ``seed`` the run's random seed (derive per-component generators from it);
     ``station_dir`` the folder of the station file (for relative paths); ``lookup``
     returns another device of the station by instance name (valid from ``configure`` on).
     """
@@ -115,6 +117,12 @@ class Component:
 
     def on_bind(self) -> None:
         """Hook for subclasses: cache slot indices in attributes for the per-scan path."""
+
+    def link(self) -> None:
+        """Resolve references to other devices (``self.ctx.lookup``) once all are built.
+
+        Called by ``hilsplc check`` too: raise StationError for a reference that does not
+        resolve, so a station is refused before any device is opened."""
 
 
 class Device(Component):

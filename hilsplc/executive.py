@@ -67,12 +67,15 @@ class StopRequest:
     def __init__(self) -> None:
         self.requested = False
         self.why = ""
+        self.shutting_down = False
+        """Set by the executive before the safe outputs: further requests are only recorded."""
 
     def request(self, why: str) -> None:
-        if self.requested:
+        if self.requested and not self.shutting_down:
             self.why = f"{self.why}, then {why}: interrupted"
             raise KeyboardInterrupt(self.why)
-        self.why = why
+        if not self.requested:
+            self.why = why
         self.requested = True
 
 
@@ -139,6 +142,8 @@ class Executive:
     def __init__(self, plant: Plant, *, recorder: Recorder | None = None, duration: float | None = None,
                  stop: StopRequest | None = None, summary_base: dict[str, Any] | None = None,
                  notifier: Notifier | None = None):
+        if duration is not None and not (math.isfinite(duration) and duration > 0):
+            raise ValueError(f"duration must be a positive finite number of seconds, got {duration}")
         self.plant = plant
         self.recorder = recorder
         self.duration = duration
@@ -198,6 +203,7 @@ class Executive:
             fault = {"reason": reason, "component": None, "traceback": traceback.format_exc()}
             scans = self._scans_done
         finally:
+            self.stop.shutting_down = True  # a signal from now on cannot cut the shutdown short
             if self.notifier is not None:
                 self.notifier.stopping(f"{ended}: {reason}" if reason else ended)
             self._shutdown()
@@ -205,6 +211,9 @@ class Executive:
                 gc.unfreeze()
             if sched is not None:
                 sched.restore()
+        if fault is not None and fault.get("component") is not None:
+            # the process image as the faulting scan left it (its row was not recorded)
+            fault["image"] = dict(zip(plant.image.names, plant.image.values))
         exit_code = EXIT_FAULT if ended == "fault" else EXIT_OK
         summary = self._summary(started, (ended, reason, fault, exit_code), scans,
                                 time.monotonic() - wall0, running=False)
@@ -235,14 +244,14 @@ class Executive:
             for dev in devices:
                 try:
                     getattr(dev, step)()
-                except Exception as exc:  # keep going: every device must get its turn
+                except BaseException as exc:  # keep going: every device must get its turn
                     msg = f"device {dev.name!r}: {step}() failed: {type(exc).__name__}: {exc}"
                     self.warnings.append(msg)
                     log.error("%s", msg)
         for dev in self.plant.devices:
             try:
                 dev.close()
-            except Exception as exc:
+            except BaseException as exc:
                 msg = f"device {dev.name!r}: close() failed: {type(exc).__name__}: {exc}"
                 self.warnings.append(msg)
                 log.error("%s", msg)
@@ -290,6 +299,11 @@ class Executive:
         if notifier is not None:
             interval = notifier.watchdog_interval or 10.0
             wd_every = max(1, int(interval / period))
+            if notifier.watchdog_interval and period > notifier.watchdog_interval:
+                msg = (f"the scan period {period:g} s is longer than half of WatchdogSec "
+                       f"({notifier.watchdog_interval:g} s): systemd may kill a healthy run")
+                self.warnings.append(msg)
+                log.warning("%s", msg)
         wd_next = wd_every
 
         slot = 0
@@ -381,6 +395,8 @@ class Executive:
                                              component="scan")
                 else:
                     consecutive = 0
+                if scans == grace:
+                    consecutive = 0  # overruns during the grace scans do not count towards the limit
                 slot = next_slot
                 if wd_every and slot >= wd_next:
                     wd_next = slot + wd_every

@@ -12,12 +12,16 @@ written by two components; a signal declared with two different units.
 """
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from .component import Component
 from .errors import Location, WiringError
 from .params import did_you_mean
+
+
+_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 
 @dataclass(frozen=True)
@@ -69,6 +73,10 @@ def wire(items: Sequence[Wired]) -> tuple[ProcessImage, list[dict[str, int]]]:
     order: list[str] = []
     port_maps: list[tuple[dict[str, str], dict[str, str]]] = []
     for it in items:
+        for port, sig in it.signals.items():
+            if not _NAME.match(sig) or sig == "t":
+                raise WiringError(f"invalid signal name {sig!r}: a letter or _ then letters, digits or _ "
+                                  "('t' is the scan time)", location=it.location, key=f"{it.label}.signals.{port}")
         ports = it.component.ports()
         all_ports = set(ports.reads) | set(ports.writes)
         for port in it.signals:

@@ -140,7 +140,10 @@ class Param:
         if isinstance(value, bool):
             raise bad(f"expected a number, got {value!r}")
         if isinstance(value, (int, float)):
-            num = float(value)
+            try:
+                num = float(value)
+            except OverflowError:
+                raise bad(f"number too large: {str(value)[:20]}...") from None
         elif isinstance(value, str):
             try:
                 num = units.parse_quantity(value, self.unit or "1")

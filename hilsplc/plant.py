@@ -40,6 +40,11 @@ def _construct(spec: InstanceSpec, ctx: Context) -> Device | Block:
         raise
     except (ValueError, TypeError) as exc:
         raise StationError(str(exc), location=spec.location, key=f"{spec.kind}s.{spec.name}") from None
+    except Exception as exc:  # a bug in a plugin: name it, its distribution and the instance
+        info = spec.type
+        raise StationError(f"{info.kind} type {info.name!r} ({info.plugin.distribution} {info.plugin.version}) "
+                           f"failed to build: {type(exc).__name__}: {exc}", location=spec.location,
+                           key=f"{spec.kind}s.{spec.name}") from None
 
 
 def build(station: Station, clock: Clock, *, seed: int | None = None) -> Plant:
@@ -66,7 +71,17 @@ def build(station: Station, clock: Clock, *, seed: int | None = None) -> Plant:
         built.append(comp)
         wired.append(Wired(f"{spec.kind}s.{spec.name}", comp, spec.signals, spec.location))
     image, slots = wire(wired)
-    for comp, slot in zip(built, slots):
-        comp.bind(image.values, slot)
+    for spec, comp, slot in zip(station.devices + station.blocks, built, slots):
+        try:
+            comp.bind(image.values, slot)
+            comp.link()
+        except HilsError as exc:
+            if isinstance(exc, StationError) and exc.location is None:
+                raise StationError(exc.message, location=spec.location,
+                                   key=exc.key or f"{spec.kind}s.{spec.name}") from None
+            raise
+        except Exception as exc:
+            raise StationError(f"{type(exc).__name__} while binding: {exc}", location=spec.location,
+                               key=f"{spec.kind}s.{spec.name}") from None
     return Plant(station, [c for c in built if isinstance(c, Device)], [c for c in built if isinstance(c, Block)],
                  image, clock)

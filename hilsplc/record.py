@@ -41,14 +41,14 @@ class Recorder:
         self._csv: TextIO | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self.rows = 0
+        self._opened = False  # the directory is ours: close() may write the final summary
 
     def open(self, summary: dict[str, Any]) -> None:
         """Create the directory and write the header, the station copy and the first summary."""
         try:
-            if self.dir.exists() and any(self.dir.iterdir()):
-                raise RecordError(f"run directory {self.dir} exists and is not empty (choose another --out)")
             self.dir.mkdir(parents=True, exist_ok=True)
+            if any(self.dir.iterdir()):
+                raise RecordError(f"run directory {self.dir} exists and is not empty (choose another --out)")
             (self.dir / "station.yaml").write_text(self.station_text, encoding="utf-8")
             self.write_summary(summary)
             self._csv = open(self.dir / "scan.csv", "w", encoding="ascii", newline="\n")
@@ -56,6 +56,7 @@ class Recorder:
             raise RecordError(f"cannot write run directory {self.dir}: {exc.strerror or exc}") from None
         self._csv.write(",".join(["t[s]"] + self.image.header()) + "\n")
         self._csv.flush()
+        self._opened = True
         if self.fsync_interval > 0:
             self._thread = threading.Thread(target=self._fsync_loop, name="hilsplc-fsync", daemon=True)
             self._thread.start()
@@ -67,9 +68,10 @@ class Recorder:
         flush = self._csv.flush
         values = self.image.values
         join = ",".join
+        fr = float.__repr__  # a value that is not a float is an error here, never a malformed row
 
         def row(t: float) -> None:
-            write(f"{t!r},{join(map(repr, values))}\n")
+            write(f"{t!r},{join(map(fr, values))}\n")
             flush()
 
         return row
@@ -95,19 +97,30 @@ class Recorder:
         os.replace(tmp, self.dir / "summary.json")
 
     def close(self, summary: dict[str, Any] | None = None) -> None:
-        """Flush and fsync the scans, stop the fsync thread, write the final summary. Idempotent."""
+        """Flush and fsync the scans, stop the fsync thread, write the final summary. Idempotent.
+
+        The summary is written only into a directory this recorder opened, and even when
+        the scan record cannot be flushed (its error is then in ``record_error``)."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5)
             self._thread = None
         csv, self._csv = self._csv, None
+        error = None
         if csv is not None:
             try:
                 csv.flush()
                 os.fsync(csv.fileno())
+            except (OSError, ValueError) as exc:
+                error = f"scan.csv: {exc}"
             finally:
-                csv.close()
-        if summary is not None:
+                try:
+                    csv.close()
+                except OSError as exc:
+                    error = error or f"scan.csv: {exc}"
+        if summary is not None and self._opened:
+            if error:
+                summary = {**summary, "record_error": error}
             self.write_summary(summary)
 
 

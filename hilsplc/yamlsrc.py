@@ -46,15 +46,22 @@ def _loc(source: str, node: yaml.Node) -> Location:
 
 def _build(node: yaml.Node, loader: yaml.SafeLoader, source: str) -> Any:
     if isinstance(node, yaml.MappingNode):
-        loader.flatten_mapping(node)
+        own = sum(1 for k, _ in node.value if k.tag != "tag:yaml.org,2002:merge")
+        loader.flatten_mapping(node)  # merged pairs (<<: *anchor) first, then the mapping's own
+        n_merged = len(node.value) - own
         out = LocMap(loc=_loc(source, node))
-        for key_node, value_node in node.value:
+        merged: set[str] = set()
+        for i, (key_node, value_node) in enumerate(node.value):
             key = _build(key_node, loader, source)
             if not isinstance(key, str):
                 key = str(key)
-            if key in out:
+            if key in out and key not in merged:
                 raise StationError(f"duplicate key (first at {out.key_loc[key]})",
                                    location=_loc(source, key_node), key=key)
+            if i < n_merged:
+                merged.add(key)
+            else:
+                merged.discard(key)  # an explicit key overrides a merged one
             out[key] = _build(value_node, loader, source)
             out.key_loc[key] = _loc(source, key_node)
             out.value_loc[key] = _loc(source, value_node)

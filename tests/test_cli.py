@@ -44,7 +44,7 @@ def test_run_invalid_command_line_exit_2():
 def test_run_refuses_to_overwrite(tmp_path):
     (tmp_path / "keep.txt").write_text("data")
     r = hilsplc("run", STATIONS / "sim-exp1-hils.yaml", "--out", tmp_path, "--duration", "1")
-    assert r.returncode == 2 and "exists and is not empty" in r.stderr
+    assert r.returncode == 2 and "exists and is not an empty directory" in r.stderr
     assert (tmp_path / "keep.txt").read_text() == "data"
 
 
@@ -114,6 +114,9 @@ def test_signal_stops_a_realtime_run_safely(tmp_path, signum):
     assert summary["clock"] == "realtime"
     rows = csv.read_text().splitlines()
     assert len(rows) - 1 == summary["scans"] >= 20
+    # the simulated testbed moves on the real-time clock too (scan time from 0)
+    col = rows[0].split(",").index("x[m]")
+    assert float(rows[-1].split(",")[col]) > 0.0
 
 
 def test_sigkill_loses_no_completed_scan(tmp_path):

@@ -53,7 +53,7 @@ def test_virtual_load_enters_eq6():
 
 
 def test_without_f_vir_port():
-    blk, img, ix = make(Dynamics, loads=[])
+    blk, img, ix = make(Dynamics, form="paper", loads=[])
     assert "F_vir" not in ix
 
 
@@ -66,9 +66,9 @@ def test_several_loads_and_forces():
 
 def test_loads_must_be_distinct():
     with pytest.raises(Exception, match="must not repeat"):
-        make(Dynamics, loads=["F_vir", "F_vir"])
+        make(Dynamics, form="paper", loads=["F_vir", "F_vir"])
     with pytest.raises(ValueError, match="distinct"):
-        make(Dynamics, loads=["F_x"], forces=["F_x"])
+        make(Dynamics, form="paper", loads=["F_x"], forces=["F_x"])
 
 
 def test_period_is_dt():
@@ -102,3 +102,8 @@ def test_constant_load():
     assert img[ix["F_vir"]] == 0.0
     blk.update(2.0)
     assert img[ix["F_vir"]] == 9.8
+
+
+def test_form_must_be_chosen():
+    with pytest.raises(Exception, match="missing required parameter 'form'"):
+        make(Dynamics)

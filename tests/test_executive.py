@@ -211,3 +211,41 @@ def test_second_stop_request_interrupts_a_hung_configure(station_from):
     assert result.exit_code == EXIT_OK and result.ended == "stopped"
     assert "interrupted" in result.reason
     assert ("sensor", "safe") in fakes.EVENTS and ("actuator", "close") in fakes.EVENTS
+
+
+def test_signals_during_shutdown_do_not_skip_safe_outputs(station_from):
+    st = station_from(FAKE_STATION)
+    plant = build(st, VirtualClock())
+    stop = StopRequest()
+    sensor, actuator = plant.devices
+    original_safe = sensor.safe
+
+    def slow_safe():  # SIGINT twice while the first device applies its safe outputs
+        stop.request("SIGINT")
+        stop.request("SIGINT")
+        original_safe()
+
+    sensor.safe = slow_safe
+    result = Executive(plant, stop=stop, duration=1.0).run()
+    assert result.exit_code == EXIT_OK
+    assert ("actuator", "safe") in fakes.EVENTS and ("actuator", "close") in fakes.EVENTS
+    assert actuator.output == -1.0
+
+
+def test_a_refused_run_directory_is_left_untouched(station_from, tmp_path):
+    from hilsplc.record import Recorder
+    out = tmp_path / "old"
+    out.mkdir()
+    (out / "summary.json").write_text("the old run")
+    st = station_from(FAKE_STATION)
+    plant = build(st, VirtualClock())
+    rec = Recorder(out, plant.image, station_text=st.text, fsync_interval=0)
+    result = Executive(plant, recorder=rec, duration=1.0).run()
+    assert result.exit_code == EXIT_FAULT and "not empty" in result.reason
+    assert (out / "summary.json").read_text() == "the old run"
+    assert ("actuator", "close") in fakes.EVENTS
+
+
+def test_a_fault_keeps_the_image_of_the_faulting_scan(station_from, run_station):
+    result, _, _ = run_station(station_from(FAKE_STATION, ["blocks.gain.raise_at=3"]), duration=2.0)
+    assert result.fault["image"]["y"] == pytest.approx(0.3)

@@ -114,3 +114,21 @@ def test_renamed_ports_wire(station_from):
     plant = build(st, VirtualClock())
     assert plant.image.names == ("x", "b")
     assert plant.image.header() == ["x[1]", "b[1]"]
+
+
+@pytest.mark.parametrize("name", ["a,b", "t", "1x", "x y"])
+def test_signal_names_are_checked(station_from, name):
+    err = error_of(station_from, WIRING + f"  c: {{type: fake.const, signals: {{b: '{name}'}}}}\n")
+    assert "invalid signal name" in str(err) and "blocks.c.signals.b" in str(err)
+
+
+def test_yaml_merge_keys_override(station_from):
+    st = station_from(WIRING + "  base: &base {type: fake.const, value: 1}\n"
+                      "  c2: {<<: *base, value: 2, signals: {b: b2}}\n")
+    assert st.resolved["blocks"]["c2"]["value"] == 2.0
+
+
+def test_reference_to_a_missing_testbed_is_a_station_error(station_from, tmp_path):
+    err = error_of(station_from, "station: {name: x}\nscan: {period: 0.1}\ndevices:\n"
+                                 "  f: {type: sim.force_sensor, testbed: nope}\n")
+    assert str(err).startswith(f"{tmp_path / 'station.yaml'}:4:6: devices.f.testbed: 'nope' is not a sim.testbed")

@@ -79,7 +79,9 @@ class Dynamics(Block):
         Param("F_D", unit="N", default=4.33, doc="constant resistance of the slide guide"),
         Param("d", unit="1", default=0.994, minimum=0.0, maximum=1.0,
               doc="damping coefficient (adaptive: its initial value)"),
-        Param("form", "choice", default="paper", choices=FORMS,
+        # no default: Eq. 3 verbatim (form: paper) diverges against a stiff soil (hilsplc stability),
+        # so a station must say which form it drives the rig with
+        Param("form", "choice", choices=FORMS,
               doc="paper: Eq. 3 verbatim; effective_mass: v += (1-d) a dt; viscous: v += a dt with "
                   "the damper b alone; adaptive: effective_mass with d tuned online"),
         Param("v0", unit="m/s", default=0.0, doc="initial velocity (v_{t-1} = v_{t-2} = v0)"),

@@ -19,7 +19,7 @@ import random
 import zlib
 
 from ..component import Device, Ports, Status
-from ..errors import DeviceError
+from ..errors import StationError
 from ..params import Param
 from .testbed import Testbed
 
@@ -30,14 +30,15 @@ class _SimDevice(Device):
     SIMULATED = True
     bed: Testbed
 
-    def configure(self) -> None:
+    def link(self) -> None:
         name = self.params["testbed"]
         try:
             bed = self.ctx.lookup(name)
         except Exception:
             bed = None
         if not isinstance(bed, Testbed):
-            raise DeviceError(self.name, f"parameter testbed: {name!r} is not a sim.testbed device of this station")
+            raise StationError(f"{name!r} is not a sim.testbed device of this station",
+                               key=f"devices.{self.name}.testbed")
         self.bed = bed
 
     def _rng(self) -> random.Random:
@@ -91,7 +92,6 @@ class Carriage(_SimDevice):
         self._vmax = self.params["v_max"]
 
     def configure(self) -> None:
-        super().configure()
         self.bed.attach_carriage(self.params["mode"])
 
     def read(self, t: float) -> int:

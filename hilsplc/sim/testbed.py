@@ -158,7 +158,7 @@ class Testbed(Device):
 
     def activate(self) -> None:
         self.reset_state()
-        self.t = self.ctx.clock.now()
+        self.t = 0.0  # the testbed lives in scan time, which starts at 0 with the first scan
         self.h = self._h_at(0.0)
 
     def advance_to(self, t: float) -> None:
