@@ -206,6 +206,7 @@ class Executive:
             self.stop.shutting_down = True  # a signal from now on cannot cut the shutdown short
             if self.notifier is not None:
                 self.notifier.stopping(f"{ended}: {reason}" if reason else ended)
+                self.notifier.close()
             self._shutdown()
             if gc_was_frozen:
                 gc.unfreeze()

@@ -49,12 +49,6 @@ class Notifier:
     def ready(self, status: str = "") -> None:
         self.send("READY=1" + (f"\nSTATUS={status}" if status else ""))
 
-    def watchdog(self) -> None:
-        self.send("WATCHDOG=1")
-
-    def status(self, text: str) -> None:
-        self.send(f"STATUS={text}")
-
     def stopping(self, status: str = "") -> None:
         self.send("STOPPING=1" + (f"\nSTATUS={status}" if status else ""))
 

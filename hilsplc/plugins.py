@@ -59,10 +59,6 @@ class Registry:
     plugins: list[PluginInfo] = field(default_factory=list)
     broken: list[PluginError] = field(default_factory=list)
 
-    def versions(self) -> dict[str, str]:
-        """distribution -> version of every plugin loaded."""
-        return {p.distribution: p.version for p in self.plugins}
-
 
 def _make_manager() -> pluggy.PluginManager:
     pm = pluggy.PluginManager(hookspecs.PROJECT)

@@ -89,7 +89,6 @@ class RunTiming:
         self.block = {n: Stat() for n in block_names}
         self.overruns = 0
         self.skipped = 0
-        self.consecutive = 0
         self.longest_consecutive = 0
 
     def summary(self) -> dict[str, Any]:

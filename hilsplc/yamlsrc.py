@@ -1,13 +1,12 @@
 """YAML loading that remembers where every key and value came from.
 
-``load(path)`` returns plain Python data in which every mapping is a :class:`LocMap`
+``loads(text, source)`` returns plain Python data in which every mapping is a :class:`LocMap`
 (a ``dict`` that also knows the location of itself, of each key and of each value)
 and every sequence a :class:`LocList`. Duplicate keys are an error (PyYAML would
 silently keep the last one). Locations are 1-based line and column.
 """
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import yaml
@@ -91,15 +90,3 @@ def loads(text: str, source: str = "<string>") -> Any:
         raise StationError(f"invalid YAML: {exc}", location=Location(source)) from None
     finally:
         loader.dispose()
-
-
-def load(path: str | Path) -> Any:
-    """Read and parse the YAML file at ``path``."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise StationError(f"cannot read station file: {exc.strerror}", location=Location(str(p))) from None
-    except UnicodeDecodeError as exc:
-        raise StationError(f"station file is not UTF-8 text ({exc.reason})", location=Location(str(p))) from None
-    return loads(text, str(p))
