@@ -32,9 +32,12 @@ def _construct(spec: InstanceSpec, ctx: Context) -> Device | Block:
     try:
         return spec.type.cls(spec.name, spec.params, ctx)
     except StationError as exc:
-        if exc.location is None:  # a constructor's own check: point at the instance
-            raise StationError(exc.message, location=spec.location,
-                               key=exc.key or f"{spec.kind}s.{spec.name}") from None
+        if exc.location is None:  # a constructor's own check: point at the key, else the instance
+            prefix = f"{spec.kind}s.{spec.name}."
+            key = exc.key or f"{spec.kind}s.{spec.name}"
+            sub = key[len(prefix):] if key.startswith(prefix) else ""
+            where = spec.raw.where(sub) if sub and "." not in sub and sub in spec.raw else spec.location
+            raise StationError(exc.message, location=where, key=key) from None
         raise
     except HilsError:
         raise

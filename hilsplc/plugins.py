@@ -95,6 +95,8 @@ def _collect(pm: pluggy.PluginManager, obj: Any, info: PluginInfo, reg: Registry
                           distribution=info.distribution, version=info.version) from exc
     found: dict[str, dict[str, TypeInfo]] = {"device": {}, "block": {}}
     for kind in ("device", "block"):
+        # this plugin's own implementation, not pm.hook (which calls every plugin): a hook that
+        # raises must break only the plugin that provides it, and each type must name its plugin
         impl = getattr(obj, f"hilsplc_{kind}_types", None)
         if impl is None:
             continue
