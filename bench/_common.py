@@ -49,3 +49,20 @@ def run(st, duration: float, *, clock=None, record: bool = True):
 
 def median(xs):
     return statistics.median(xs)
+
+
+def bare_scan(plant):
+    """The plant's per-scan calls without the executive: ``scan(t)`` reads, updates, writes."""
+    reads = [d.read for d in plant.devices if d.has_read]
+    updates = [b.update for b in plant.blocks]
+    writes = [d.write for d in plant.devices if d.has_write]
+
+    def scan(t: float) -> None:
+        for f in reads:
+            f(t)
+        for f in updates:
+            f(t)
+        for f in writes:
+            f(t)
+
+    return scan

@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from _common import machine, median, run, station
+from _common import bare_scan, machine, median, run, station
 from hilsplc import Block, Device, Status, hookimpl
 from hilsplc.plugins import load_registry
 
@@ -67,18 +67,10 @@ STATION = "station: {name: bench-noop}\nscan: {period: 0.001}\ndevices:\n  i: {t
 
 
 def bare_loop(plant, scans: int) -> float:
-    reads = [d.read for d in plant.devices if d.has_read]
-    updates = [b.update for b in plant.blocks]
-    writes = [d.write for d in plant.devices if d.has_write]
+    scan = bare_scan(plant)
     t0 = time.perf_counter()
     for k in range(scans):
-        t = k * 0.001
-        for f in reads:
-            f(t)
-        for f in updates:
-            f(t)
-        for f in writes:
-            f(t)
+        scan(k * 0.001)
     return (time.perf_counter() - t0) / scans
 
 

@@ -28,7 +28,7 @@ import argparse
 import os
 import time
 
-from _common import machine, run, station
+from _common import bare_scan, machine, run, station
 from hilsplc.clock import RealtimeClock
 from hilsplc.plant import build
 from hilsplc.timing import Stat
@@ -53,9 +53,7 @@ def naive_loop(st, seconds: float) -> dict:
         d.activate()
     for b in plant.blocks:
         b.reset()
-    reads = [d.read for d in plant.devices if d.has_read]
-    updates = [b.update for b in plant.blocks]
-    writes = [d.write for d in plant.devices if d.has_write]
+    scan = bare_scan(plant)
     _default_timer_slack()  # a naive loop does not tune the timer slack
     late, per = Stat(), Stat()
     overruns = 0
@@ -64,12 +62,7 @@ def naive_loop(st, seconds: float) -> dict:
     for k in range(n):
         t = k * period
         clock.sleep_until(t)
-        for f in reads:
-            f(t)
-        for f in updates:
-            f(t)
-        for f in writes:
-            f(t)
+        scan(t)
         before = time.monotonic()
         time.sleep(period)
         wake = time.monotonic()

@@ -1,11 +1,12 @@
 """Timing statistics of a run, cheap enough for the scan path.
 
-:class:`Stat` keeps count, sum, min and max exactly, and a histogram with 16
+:class:`Stat` keeps the sum and the max exactly, and a histogram with 16
 buckets per power of two (3.1 % to 6.25 % wide) from which p50 and p99 are read:
 the reported percentile is the upper edge of its bucket, capped at the max, so it
 overstates by at most one bucket width (6.25 %). ``add()`` costs a ``math.frexp`` and
-a list increment (~0.15 us), and memory is fixed whatever the run's length.
-Values are seconds; zero and negative values fall in bucket 0 and read as 0.
+a list increment, and memory is fixed whatever the run's length (the count is the
+histogram's sum).
+Values are seconds; zero, negative and sub-picosecond values read as 0.
 """
 from __future__ import annotations
 
@@ -13,64 +14,67 @@ import math
 from typing import Any
 
 _SUB = 16            # buckets per octave
-_EMIN = -34          # 2**-34 s ~ 58 ps: everything below lands in the first real bucket
-_EMAX = 12           # 2**12 s ~ 68 min: everything above lands in the last bucket
-_NB = (_EMAX - _EMIN) * _SUB + 1
+_EMIN = -34          # values below 2**-35 s (~29 ps) read as 0
+_EMAX = 12           # values of 2**12 s (~68 min) and more land in the overflow bucket
+_NB = (_EMAX - _EMIN + 1) * _SUB + 1   # bucket 0 (zero), then 16 per octave
+_OFFSET = 1 - _EMIN * _SUB - _SUB      # index = e * 16 + int(m * 32) + _OFFSET for x = m * 2**e
+_LOW = math.ldexp(1.0, _EMIN - 1)
+_HIGH = math.ldexp(1.0, _EMAX)
 
 
 class Stat:
-    """Running statistics of one timed quantity [s]."""
+    """Running statistics of one timed quantity [s]: sum, max and a log histogram."""
 
-    __slots__ = ("count", "total", "min", "max", "hist")
+    __slots__ = ("total", "max", "hist")
 
     def __init__(self) -> None:
-        self.count = 0
         self.total = 0.0
-        self.min = math.inf
         self.max = -math.inf
-        self.hist = [0] * _NB
+        self.hist = [0] * (_NB + 1)  # the last one: overflow
 
     def add(self, x: float, _frexp: Any = math.frexp) -> None:
-        self.count += 1
         self.total += x
-        if x < self.min:
-            self.min = x
         if x > self.max:
             self.max = x
-        if x > 0.0:
+        if _LOW < x < _HIGH:
             m, e = _frexp(x)
-            i = (e - _EMIN) * _SUB + int((m - 0.5) * (2 * _SUB)) + 1
-            if i < 1:
-                i = 1
-            elif i >= _NB:
-                i = _NB - 1
-            self.hist[i] += 1
+            self.hist[e * 16 + int(m * 32) + _OFFSET] += 1
+        elif x >= _HIGH:
+            self.hist[_NB] += 1
         else:
             self.hist[0] += 1
 
+    @property
+    def count(self) -> int:
+        return sum(self.hist)
+
     def percentile(self, q: float) -> float:
         """The q-quantile (0 < q <= 1), as the upper edge of its bucket, capped at max."""
-        if not self.count:
+        count = self.count
+        if not count:
             return math.nan
-        rank = q * self.count
+        rank = q * count
         seen = 0
         for i, n in enumerate(self.hist):
             seen += n
             if n and seen >= rank:
                 if i == 0:
                     return 0.0 if self.max > 0 else self.max
+                if i == _NB:
+                    return self.max
                 e, k = divmod(i - 1, _SUB)
                 upper = math.ldexp(0.5 + (k + 1) / (2 * _SUB), e + _EMIN)
                 return min(upper, self.max)
         return self.max
 
     def summary(self, scale: float = 1e6) -> dict[str, Any]:
-        """count, mean, p50, p99, max (and min), in units of ``1/scale`` s (default microseconds)."""
-        if not self.count:
+        """count, mean, p50, p99, max, in units of ``1/scale`` s (default microseconds)."""
+        count = self.count
+        if not count:
             return {"count": 0}
         r = lambda v: round(v * scale, 3)  # noqa: E731
-        return {"count": self.count, "mean": r(self.total / self.count), "min": r(self.min),
-                "p50": r(self.percentile(0.5)), "p99": r(self.percentile(0.99)), "max": r(self.max)}
+        return {"count": count, "mean": r(self.total / count), "p50": r(self.percentile(0.5)),
+                "p99": r(self.percentile(0.99)), "max": r(self.max)}
 
 
 class RunTiming:

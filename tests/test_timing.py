@@ -23,16 +23,24 @@ def test_percentiles_within_one_bucket():
         exact = float(np.quantile(xs, q))
         got = st.percentile(q)
         assert exact <= got <= exact * 1.0625 + 1e-12, (q, exact, got)
-    assert st.max == max(xs) and st.min == min(xs) and st.count == len(xs)
+    assert st.max == max(xs) and st.count == len(xs)
+    assert st.total == pytest.approx(sum(xs))
     assert st.summary()["max"] == round(max(xs) * 1e6, 3)
 
 
-def test_zero_and_empty():
+def test_zero_empty_and_extremes():
     st = Stat()
     assert st.summary() == {"count": 0}
     for _ in range(10):
         st.add(0.0)
     assert st.percentile(0.99) == 0.0
+    st.add(-1e-6)   # a clock that steps back: counted as 0
+    st.add(5000.0)  # beyond the histogram: the overflow bucket reads as the max
+    assert st.count == 12 and st.percentile(1.0) == 5000.0
+    for x in (3e-11, 1.0, 4095.9):  # the edges of the histogram's range
+        one = Stat()
+        one.add(x)
+        assert x <= one.percentile(0.5) <= x * 1.0625
 
 
 def test_virtual_clock_jumps_and_advances():
