@@ -22,7 +22,7 @@ from . import __version__
 from .clock import RealtimeClock, VirtualClock
 from .compare import CompareError, compare, load_run
 from .errors import HilsError, StationError
-from .executive import EXIT_FAULT, EXIT_INVALID, EXIT_OK, Executive, StopRequest
+from .executive import EXIT_FAULT, EXIT_INVALID, EXIT_OK, Executive, StopRequest, apply_safe_outputs
 from .notify import Notifier
 from .plant import build
 from .plugins import Registry, load_registry
@@ -57,6 +57,18 @@ def cmd_check(args: argparse.Namespace) -> int:
     print(f"  blocks:  {', '.join(f'{b.name} ({b.type.name})' for b in station.blocks) or 'none'}")
     print("  signals: " + ", ".join(plant.image.header()))
     return EXIT_OK
+
+
+def cmd_safe(args: argparse.Namespace) -> int:
+    reg = _registry()
+    station = _load(args, reg)
+    plant = build(station, RealtimeClock())
+    problems = apply_safe_outputs(plant)
+    for line in problems:
+        _err(line)
+    print(f"{station.name}: safe outputs applied to {len(plant.devices) - len(problems)} of "
+          f"{len(plant.devices)} devices" if problems else f"{station.name}: safe outputs applied to every device")
+    return EXIT_FAULT if problems else EXIT_OK
 
 
 def cmd_plugins(args: argparse.Namespace) -> int:
@@ -271,6 +283,10 @@ def make_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("check", help="validate a station without touching hardware")
     station_args(c)
     c.set_defaults(fn=cmd_check)
+
+    sf = sub.add_parser("safe", help="open every device, apply its safe outputs, close it (no scan)")
+    station_args(sf)
+    sf.set_defaults(fn=cmd_safe)
 
     pl = sub.add_parser("plugins", help="list device and block types and who provides them")
     pl.add_argument("--params", action="store_true", help="also list each type's parameters")

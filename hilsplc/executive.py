@@ -136,6 +136,30 @@ def apply_realtime(opts: RealtimeOptions) -> list[str]:
     return warnings
 
 
+def apply_safe_outputs(plant: Plant) -> list[str]:
+    """Configure every device, apply its safe outputs and close it, without running a scan.
+
+    For ``hilsplc safe`` (e.g. systemd's ``ExecStopPost=`` after a crash or a watchdog
+    kill, when the run itself could not). Every device gets its turn whatever fails;
+    returns the failures, one line each.
+    """
+    problems: list[str] = []
+    for dev in plant.devices:
+        for step in ("configure", "safe", "deactivate"):
+            try:
+                getattr(dev, step)()
+            except Exception as exc:
+                problems.append(f"device {dev.name!r}: {step}() failed: {type(exc).__name__}: {exc}")
+                if step == "configure":
+                    break
+    for dev in plant.devices:
+        try:
+            dev.close()
+        except Exception as exc:
+            problems.append(f"device {dev.name!r}: close() failed: {type(exc).__name__}: {exc}")
+    return problems
+
+
 class Executive:
     """Runs a built :class:`~hilsplc.plant.Plant` until the duration, a stop request or a fault."""
 

@@ -139,3 +139,9 @@ def test_sigkill_loses_no_completed_scan(tmp_path):
     assert times[0] == 0.0 and all(b > a for a, b in zip(times, times[1:]))
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ended"] is None  # the process never got to write its final summary
+
+
+def test_safe_command():
+    r = hilsplc("safe", STATIONS / "sim-exp1-hils.yaml")
+    assert r.returncode == 0, r.stderr
+    assert "safe outputs applied to every device" in r.stdout

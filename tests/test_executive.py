@@ -249,3 +249,13 @@ def test_a_refused_run_directory_is_left_untouched(station_from, tmp_path):
 def test_a_fault_keeps_the_image_of_the_faulting_scan(station_from, run_station):
     result, _, _ = run_station(station_from(FAKE_STATION, ["blocks.gain.raise_at=3"]), duration=2.0)
     assert result.fault["image"]["y"] == pytest.approx(0.3)
+
+
+def test_apply_safe_outputs_without_a_run(station_from):
+    from hilsplc.executive import apply_safe_outputs
+    st = station_from(FAKE_STATION, ["devices.sensor.configure_fails=true"])
+    plant = build(st, VirtualClock())
+    problems = apply_safe_outputs(plant)
+    assert problems == ["device 'sensor': configure() failed: RuntimeError: sensor not found"]
+    assert ("actuator", "safe") in fakes.EVENTS and ("actuator", "close") in fakes.EVENTS
+    assert ("sensor", "close") in fakes.EVENTS and plant.devices[1].output == -1.0
