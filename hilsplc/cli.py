@@ -347,6 +347,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except HilsError as exc:
         _err(str(exc))
         return EXIT_INVALID
+    except KeyboardInterrupt:  # e.g. Ctrl-C during a sweep (whose table of finished runs is written)
+        _err("interrupted")
+        return 130
     except OSError as exc:  # a path given on the command line that cannot be used
         _err(f"{exc.filename or ''}: {exc.strerror or exc}")
         return EXIT_INVALID

@@ -16,7 +16,7 @@ import csv
 import itertools
 import os
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -91,19 +91,33 @@ def sweep(station_path: str, axes: Sequence[Axis], *, overrides: Sequence[str] =
     jobs_list = [(station_path, tuple(overrides) + combo, duration, str(out / run_dir_name(i, combo)),
                   against, signal) for i, combo in enumerate(combos)]
     n = jobs or os.cpu_count() or 1
-    with ProcessPoolExecutor(max_workers=min(n, len(jobs_list))) as pool:
-        rows = list(pool.map(_one, jobs_list))
-    for combo, row in zip(combos, rows):
-        for assignment in combo:
-            k, _, v = assignment.partition("=")
-            row[k] = v
+    rows: list[dict[str, Any]] = [{"run": job[3], "ended": "not run"} for job in jobs_list]
+    pool = ProcessPoolExecutor(max_workers=min(n, len(jobs_list)))
+    try:
+        futures = {pool.submit(_one, job): i for i, job in enumerate(jobs_list)}
+        for future in as_completed(futures):
+            i = futures[future]
+            try:
+                rows[i] = future.result()
+            except Exception as exc:  # a run that broke: say so in its row, keep the others
+                rows[i] = {"run": jobs_list[i][3], "ended": "error", "reason": f"{type(exc).__name__}: {exc}"}
+    finally:  # also on Ctrl-C: the table of what finished is written
+        pool.shutdown(wait=False, cancel_futures=True)
+        for combo, row in zip(combos, rows):
+            for assignment in combo:
+                k, _, v = assignment.partition("=")
+                row[k] = v
+        _write_table(out / "sweep.csv", axes, rows, against)
+    return rows
+
+
+def _write_table(path: Path, axes: Sequence[Axis], rows: list[dict[str, Any]], against: str | None) -> None:
     columns = [a.key for a in axes] + ["ended", "scans", "steady_start", "steady_mean", "v_max"]
     if against:
         columns += ["v_actual", "relative_error", "f_max_at_dt"]
     columns += ["reason", "note", "run"]
-    with open(out / "sweep.csv", "w", newline="") as f:
+    with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
         w.writeheader()
         for row in rows:
             w.writerow(row)
-    return rows
