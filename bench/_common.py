@@ -20,10 +20,25 @@ from hilsplc.record import Recorder  # noqa: E402
 from hilsplc.station import load_station, parse_station  # noqa: E402
 
 
+def reference_ms() -> float:
+    """Best of 5 timings of a fixed pure-Python loop [ms]: how fast this machine is right now.
+
+    Shared VMs change speed with their neighbours' load; the benchmarks print this beside
+    their results so that runs can be compared (the results scale roughly with it)."""
+    best = float("inf")
+    for _ in range(5):
+        t0 = time.perf_counter()
+        x = 0
+        for i in range(300_000):
+            x += i & 7
+        best = min(best, time.perf_counter() - t0)
+    return best * 1e3
+
+
 def machine() -> str:
     import os
     return (f"{platform.python_implementation()} {platform.python_version()}, {os.cpu_count()} CPUs, "
-            f"{platform.machine()}, {time.strftime('%Y-%m-%d')}")
+            f"{platform.machine()}, {time.strftime('%Y-%m-%d %H:%M')}; reference loop {reference_ms():.1f} ms")
 
 
 def station(path_or_text: str, overrides=(), registry=None):
