@@ -66,8 +66,8 @@ def naive_loop(st, seconds: float) -> dict:
         before = time.monotonic()
         time.sleep(period)
         wake = time.monotonic()
-        late.add(wake - (before + period))
-        per.add(wake - prev)
+        late.add(int((wake - (before + period)) * 1e9))
+        per.add(int((wake - prev) * 1e9))
         if wake - prev > 1.5 * period:
             overruns += 1
         prev = wake

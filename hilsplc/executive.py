@@ -311,7 +311,7 @@ class Executive:
         row = self.recorder.bind_row() if self.recorder is not None else None
         add_late, add_period, add_exec = tm.lateness.add, tm.period.add, tm.execution.add
         add_read, add_blocks, add_write, add_record = tm.read.add, tm.blocks.add, tm.write.add, tm.record.add
-        perf = time.perf_counter
+        perf = time.perf_counter_ns  # integer nanoseconds: the histograms bucket them with int ops
         now = clock.now
         sleep_until = clock.sleep_until
         max_consec = pol.max_consecutive
@@ -346,9 +346,9 @@ class Executive:
                 deadline = t0 + slot * period
                 sleep_until(deadline)
                 wake = now()
-                add_late(wake - deadline)
+                add_late(int((wake - deadline) * 1e9))
                 if prev_wake is not None:
-                    add_period(wake - prev_wake)
+                    add_period(int((wake - prev_wake) * 1e9))
                 prev_wake = wake
                 t = round(slot * period, 9)
                 p_start = p0 = perf()
@@ -436,7 +436,7 @@ class Executive:
     def _beat(self, notifier: Notifier, scans: int, t: float) -> None:
         """WATCHDOG=1 (when systemd asked for it) and a STATUS line; off the common path."""
         tm = self.timing
-        status = f"STATUS=t={t:.1f} s, {scans} scans, {tm.overruns} overruns, exec max {tm.execution.max * 1e6:.0f} us"
+        status = f"STATUS=t={t:.1f} s, {scans} scans, {tm.overruns} overruns, exec max {tm.execution.max / 1e3:.0f} us"
         notifier.send(f"WATCHDOG=1\n{status}" if notifier.watchdog_interval else status)
 
     # ---- summary -----------------------------------------------------------------------------

@@ -1,55 +1,48 @@
 """Timing statistics of a run, cheap enough for the scan path.
 
-:class:`Stat` keeps the sum and the max exactly, and a histogram with 16
-buckets per power of two (3.1 % to 6.25 % wide) from which p50 and p99 are read:
-the reported percentile is the upper edge of its bucket, capped at the max, so it
-overstates by at most one bucket width (6.25 %). ``add()`` costs a ``math.frexp`` and
-a list increment, and memory is fixed whatever the run's length (the count is the
-histogram's sum).
-Values are seconds; zero, negative and sub-picosecond values read as 0.
+:class:`Stat` takes integer nanoseconds (``time.perf_counter_ns`` differences) and keeps
+the sum and the max exactly, and a histogram with 16 buckets per power of two (3.1 % to
+6.25 % wide) from which p50 and p99 are read: the reported percentile is the upper edge
+of its bucket, capped at the max, so it overstates by at most one bucket width (6.25 %);
+below 16 ns every nanosecond has its own bucket. ``add()`` is integer arithmetic only (a
+``bit_length``, a shift and a list increment, ~0.3 us), and memory is fixed whatever the
+run's length. Negative values (a clock that stepped back) count as 0.
 """
 from __future__ import annotations
 
 import math
 from typing import Any
 
-_SUB = 16            # buckets per octave
-_EMIN = -34          # values below 2**-35 s (~29 ps) read as 0
-_EMAX = 12           # values of 2**12 s (~68 min) and more land in the overflow bucket
-_NB = (_EMAX - _EMIN + 1) * _SUB + 1   # bucket 0 (zero), then 16 per octave
-_OFFSET = 1 - _EMIN * _SUB - _SUB      # index = e * 16 + int(m * 32) + _OFFSET for x = m * 2**e
-_LOW = math.ldexp(1.0, _EMIN - 1)
-_HIGH = math.ldexp(1.0, _EMAX)
+_SUB = 16                 # buckets per octave (4 bits below the leading one)
+_NB = 64 * _SUB + _SUB    # enough for any 64-bit nanosecond count
 
 
 class Stat:
-    """Running statistics of one timed quantity [s]: sum, max and a log histogram."""
+    """Running statistics of one timed quantity, in integer nanoseconds."""
 
     __slots__ = ("total", "max", "hist")
 
     def __init__(self) -> None:
-        self.total = 0.0
-        self.max = -math.inf
-        self.hist = [0] * (_NB + 1)  # the last one: overflow
+        self.total = 0
+        self.max = -1
+        self.hist = [0] * _NB
 
-    def add(self, x: float, _frexp: Any = math.frexp) -> None:
-        self.total += x
-        if x > self.max:
-            self.max = x
-        if _LOW < x < _HIGH:
-            m, e = _frexp(x)
-            self.hist[e * 16 + int(m * 32) + _OFFSET] += 1
-        elif x >= _HIGH:
-            self.hist[_NB] += 1
+    def add(self, ns: int) -> None:
+        self.total += ns
+        if ns > self.max:
+            self.max = ns
+        b = ns.bit_length()
+        if b > 4:
+            self.hist[(b << 4) | ((ns >> (b - 5)) & 15)] += 1
         else:
-            self.hist[0] += 1
+            self.hist[ns if ns > 0 else 0] += 1
 
     @property
     def count(self) -> int:
         return sum(self.hist)
 
     def percentile(self, q: float) -> float:
-        """The q-quantile (0 < q <= 1), as the upper edge of its bucket, capped at max."""
+        """The q-quantile (0 < q <= 1) [ns], as the upper edge of its bucket, capped at max."""
         count = self.count
         if not count:
             return math.nan
@@ -58,23 +51,20 @@ class Stat:
         for i, n in enumerate(self.hist):
             seen += n
             if n and seen >= rank:
-                if i == 0:
-                    return 0.0 if self.max > 0 else self.max
-                if i == _NB:
-                    return self.max
-                e, k = divmod(i - 1, _SUB)
-                upper = math.ldexp(0.5 + (k + 1) / (2 * _SUB), e + _EMIN)
-                return min(upper, self.max)
-        return self.max
+                if i < _SUB:
+                    return float(i)
+                b, sub = divmod(i, _SUB)
+                return float(min((_SUB + 1 + sub) << (b - 5), self.max))
+        return float(self.max)
 
-    def summary(self, scale: float = 1e6) -> dict[str, Any]:
-        """count, mean, p50, p99, max, in units of ``1/scale`` s (default microseconds)."""
+    def summary(self, scale: float = 1e-3) -> dict[str, Any]:
+        """count, mean, p50, p99, max, in units of ``1/scale`` ns (default microseconds)."""
         count = self.count
         if not count:
             return {"count": 0}
         r = lambda v: round(v * scale, 3)  # noqa: E731
         return {"count": count, "mean": r(self.total / count), "p50": r(self.percentile(0.5)),
-                "p99": r(self.percentile(0.99)), "max": r(self.max)}
+                "p99": r(self.percentile(0.99)), "max": r(max(self.max, 0))}
 
 
 class RunTiming:

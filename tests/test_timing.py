@@ -15,32 +15,34 @@ from hilsplc.timing import Stat
 
 def test_percentiles_within_one_bucket():
     rng = random.Random(3)
-    xs = [rng.lognormvariate(-9, 1.2) for _ in range(20000)]  # ~100 us, long tail
+    xs = [int(rng.lognormvariate(9, 1.2)) for _ in range(20000)]  # ~10 us in ns, long tail
     st = Stat()
     for x in xs:
         st.add(x)
     for q in (0.5, 0.99):
-        exact = float(np.quantile(xs, q))
+        exact = float(np.quantile(xs, q, method="inverted_cdf"))
         got = st.percentile(q)
-        assert exact <= got <= exact * 1.0625 + 1e-12, (q, exact, got)
-    assert st.max == max(xs) and st.count == len(xs)
-    assert st.total == pytest.approx(sum(xs))
-    assert st.summary()["max"] == round(max(xs) * 1e6, 3)
+        assert exact <= got <= exact * 1.0625 + 1, (q, exact, got)
+    assert st.max == max(xs) and st.count == len(xs) and st.total == sum(xs)
+    assert st.summary()["max"] == round(max(xs) / 1e3, 3)  # microseconds
 
 
-def test_zero_empty_and_extremes():
+def test_zero_small_negative_and_huge():
     st = Stat()
     assert st.summary() == {"count": 0}
     for _ in range(10):
-        st.add(0.0)
+        st.add(0)
     assert st.percentile(0.99) == 0.0
-    st.add(-1e-6)   # a clock that steps back: counted as 0
-    st.add(5000.0)  # beyond the histogram: the overflow bucket reads as the max
-    assert st.count == 12 and st.percentile(1.0) == 5000.0
-    for x in (3e-11, 1.0, 4095.9):  # the edges of the histogram's range
+    st.add(-5)          # a clock that steps back: counted as 0
+    st.add(7)           # below 16 ns each nanosecond has its own bucket
+    st.add(3600 * 10**9)  # an hour
+    assert st.count == 13
+    assert st.percentile(12 / 13) == 7.0
+    assert st.percentile(1.0) == 3600 * 10**9
+    for x in (16, 17, 31, 32, 1000, 10**12):
         one = Stat()
         one.add(x)
-        assert x <= one.percentile(0.5) <= x * 1.0625
+        assert x <= one.percentile(0.5) <= x * 1.0625, x
 
 
 def test_virtual_clock_jumps_and_advances():
