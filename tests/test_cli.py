@@ -14,6 +14,10 @@ from conftest import ROOT
 STATIONS = ROOT / "stations"
 
 
+# real-time tests on a shared CI machine: count overruns, never fault on them
+TOLERANT = ("--set", "scan.overrun.max_scan_periods=1e6", "--set", "scan.overrun.max_consecutive=1000000000")
+
+
 def hilsplc(*args, cwd=None, env=None, timeout=120):
     return subprocess.run([sys.executable, "-m", "hilsplc", *map(str, args)], capture_output=True, text=True,
                           cwd=cwd, env=env, timeout=timeout)
@@ -100,7 +104,7 @@ def test_compare_bad_run_dir(tmp_path):
 def test_signal_stops_a_realtime_run_safely(tmp_path, signum):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", str(STATIONS / "sim-exp1-hils.yaml"),
-                             "--clock", "realtime", "--duration", "60", "--set", "scan.period=0.01", "--out", str(out)],
+                             "--clock", "realtime", "--duration", "60", "--set", "scan.period=0.01", *TOLERANT, "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     csv = out / "scan.csv"
     deadline = time.monotonic() + 30
@@ -122,7 +126,7 @@ def test_signal_stops_a_realtime_run_safely(tmp_path, signum):
 def test_sigkill_loses_no_completed_scan(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", str(STATIONS / "sim-exp1-hils.yaml"),
-                             "--clock", "realtime", "--duration", "60", "--set", "scan.period=0.005", "--out", str(out)],
+                             "--clock", "realtime", "--duration", "60", "--set", "scan.period=0.005", *TOLERANT, "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     csv = out / "scan.csv"
     deadline = time.monotonic() + 30

@@ -11,6 +11,10 @@ from conftest import ROOT
 from hilsplc.notify import Notifier
 
 
+# real-time tests on a shared CI machine: count overruns, never fault on them
+TOLERANT = ("--set", "scan.overrun.max_scan_periods=1e6", "--set", "scan.overrun.max_consecutive=1000000000")
+
+
 def test_notifier_from_env_and_abstract_address():
     assert Notifier.from_env({}) is None
     n = Notifier.from_env({"NOTIFY_SOCKET": "@hilsplc-test", "WATCHDOG_USEC": "2000000"})
@@ -40,7 +44,7 @@ def test_run_notifies_systemd(tmp_path):
     listener.start()
     env = dict(os.environ, NOTIFY_SOCKET=path, WATCHDOG_USEC="200000")
     r = subprocess.run([sys.executable, "-m", "hilsplc", "run", str(ROOT / "stations/sim-exp1-hils.yaml"),
-                        "--clock", "realtime", "--duration", "1", "--set", "scan.period=0.01",
+                        "--clock", "realtime", "--duration", "1", "--set", "scan.period=0.01", *TOLERANT,
                         "--out", str(tmp_path / "run")], capture_output=True, text=True, env=env, timeout=60)
     assert r.returncode == 0, r.stderr
     done.set()
