@@ -149,3 +149,21 @@ def test_safe_command():
     r = hilsplc("safe", STATIONS / "sim-exp1-hils.yaml")
     assert r.returncode == 0, r.stderr
     assert "safe outputs applied to every device" in r.stdout
+
+
+def test_a_station_with_a_hardware_plugin_runs_against_its_emulator(tmp_path):
+    # the serial scale is found through its entry point and read every scan on the real-time clock
+    from hilsplc_serial_scale.emulator import ScaleEmulator
+    out = tmp_path / "run"
+    with ScaleEmulator(position=12.5) as emu:
+        r = hilsplc("run", STATIONS / "sim-exp1-hils-serial-scale.yaml", "--duration", "1", "--out", out,
+                    "--set", f"devices.x_scale.port={emu.port}", *TOLERANT)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["clock"] == "realtime"  # a hardware device: real time by default
+    assert summary["versions"]["hilsplc-serial-scale"] == "0.1.0"
+    rows = (out / "scan.csv").read_text().splitlines()
+    col = rows[0].split(",").index("x[m]")
+    assert float(rows[-1].split(",")[col]) == pytest.approx(0.0125)
+    r = hilsplc("run", STATIONS / "sim-exp1-hils-serial-scale.yaml", "--clock", "virtual", "--duration", "1")
+    assert r.returncode == 2 and "drive real hardware" in r.stderr
