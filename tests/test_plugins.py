@@ -100,3 +100,11 @@ def test_duplicate_type_and_bad_classes_are_plugin_errors():
     assert any("plugin 'bad'" in m and "not a subclass of hilsplc.Device" in m for m in msgs), msgs
     assert any("plugin 'typo'" in m and "invalid hook implementation" in m for m in msgs), msgs
     assert reg.blocks["hils.dynamics"].plugin.name == "blocks"  # the built-in is intact
+
+
+def test_disable_plugins_by_name():
+    import os
+    env = dict(os.environ, HILSPLC_DISABLE_PLUGINS="serial_scale")
+    r = subprocess.run([sys.executable, "-m", "hilsplc", "plugins", "--json"], capture_output=True, text=True, env=env)
+    types = {row["type"] for row in json.loads(r.stdout)}
+    assert "serial.scale" not in types and "hils.dynamics" in types
