@@ -12,6 +12,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 import fakes  # noqa: E402
 
 from hilsplc.clock import VirtualClock  # noqa: E402
+from hilsplc.errors import StationError  # noqa: E402
 from hilsplc.executive import Executive  # noqa: E402
 from hilsplc.plant import build  # noqa: E402
 from hilsplc.plugins import load_registry  # noqa: E402
@@ -43,6 +44,31 @@ def station_from(registry, tmp_path):
         path.write_text(textwrap.dedent(text))
         return parse_station(path.read_text(), registry, source=str(path), path=path, overrides=overrides)
     return make
+
+
+@pytest.fixture
+def block_error(station_from):
+    """block_error("{type: hils.slip, r: 0}") -> the StationError of a one-block station ``b``."""
+    def error(block: str) -> StationError:
+        text = f"station: {{name: one}}\nscan: {{period: 0.1}}\nblocks:\n  b: {block}\n"
+        with pytest.raises(StationError) as info:
+            build(station_from(text), VirtualClock())
+        return info.value
+    return error
+
+
+def param_error(cls, **params) -> StationError:
+    """The StationError of building block ``cls`` standalone (instance ``b``) with ``params``."""
+    from hilsplc.testing import standalone
+    with pytest.raises(StationError) as info:
+        standalone(cls, **params)
+    return info.value
+
+
+def assert_names_key(err: StationError, key: str | None, message: str) -> None:
+    """``err`` is about ``blocks.b.<key>`` (``blocks.b`` when key is None) and says ``message``."""
+    assert err.key == ("blocks.b" if key is None else f"blocks.b.{key}"), str(err)
+    assert message in str(err), str(err)
 
 
 @pytest.fixture

@@ -6,9 +6,6 @@ import math
 import pytest
 
 from hilsplc.blocks.derived import DrawbarPull, Sinkage, Slip
-from hilsplc.clock import VirtualClock
-from hilsplc.errors import StationError
-from hilsplc.plant import build
 from hilsplc.station import load_station
 
 from conftest import ROOT
@@ -141,16 +138,9 @@ def test_drawbar_pull_by_hand():
     ("{type: hils.sinkage, input: sinkage}", "blocks.b.input", "the output"),
     ("{type: hils.drawbar_pull, tare: 3 m}", "blocks.b.tare", "cannot convert"),
 ])
-def test_bad_parameters_name_the_key(station_from, block, key, message):
-    text = f"""
-        station: {{name: d}}
-        scan: {{period: 0.1}}
-        blocks:
-          b: {block}
-    """
-    with pytest.raises(StationError) as info:
-        build(station_from(text), VirtualClock())
-    assert info.value.key == key and message in str(info.value)
+def test_bad_parameters_name_the_key(block_error, block, key, message):
+    err = block_error(block)
+    assert err.key == key and message in str(err), str(err)
 
 
 def test_on_the_sim_station(registry, run_station):

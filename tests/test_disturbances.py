@@ -10,6 +10,7 @@ import pytest
 from hilsplc.blocks.disturbances import Disturbance
 from hilsplc.blocks.dynamics import Dynamics
 from hilsplc.errors import StationError
+from conftest import assert_names_key, param_error
 from test_loads import grid, make, run_times
 
 
@@ -185,10 +186,7 @@ def test_noise_duration_and_trigger():
     (dict(F=1.0), None, "missing required parameter 'shape'"),
 ])
 def test_bad_disturbance_parameters(params, key, message):
-    with pytest.raises(StationError) as info:
-        make(Disturbance, **params)
-    assert info.value.key == ("blocks.b" if key is None else f"blocks.b.{key}")
-    assert message in str(info.value)
+    assert_names_key(param_error(Disturbance, **params), key, message)
 
 
 def test_bad_disturbance_in_a_station_file(station_from, tmp_path):

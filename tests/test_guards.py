@@ -119,16 +119,9 @@ def test_not_finite_faults_in_both_actions():
     ("{type: hils.divergence_guard, growth: 0.5}", "blocks.b.growth", "at least 1.0"),
     ("{type: hils.divergence_guard, amplitude: 0}", "blocks.b.amplitude", "greater than 0"),
 ])
-def test_bad_parameters_name_the_key(station_from, block, key, message):
-    text = f"""
-        station: {{name: g}}
-        scan: {{period: 0.1}}
-        blocks:
-          b: {block}
-    """
-    with pytest.raises(StationError) as info:
-        build(station_from(text), VirtualClock())
-    assert info.value.key == key and message in str(info.value), str(info.value)
+def test_bad_parameters_name_the_key(block_error, block, key, message):
+    err = block_error(block)
+    assert err.key == key and message in str(err), str(err)
 
 
 def test_limit_unit_must_match_the_signal(station_from):

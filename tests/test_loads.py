@@ -7,7 +7,7 @@ import timeit
 import numpy as np
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, assert_names_key, param_error
 from hilsplc.testing import standalone
 from hilsplc.blocks.loads import Load, SpringLoad
 from hilsplc.clock import VirtualClock
@@ -149,10 +149,7 @@ def test_reset_restarts_latches():
     (dict(F=1.0, strat=1.0), "strat", "did you mean 'start'"),
 ])
 def test_bad_load_parameters(params, key, message):
-    with pytest.raises(StationError) as info:
-        make(Load, **params)
-    assert info.value.key == f"blocks.b.{key}"
-    assert message in str(info.value)
+    assert_names_key(param_error(Load, **params), key, message)
 
 
 # ------------------------------------------------------------------------------ hils.spring_load
@@ -189,10 +186,7 @@ def test_spring_stop_time():
     (dict(travel=1.0), None, "missing required parameter 'F'"),
 ])
 def test_bad_spring_parameters(params, key, message):
-    with pytest.raises(StationError) as info:
-        make(SpringLoad, **params)
-    assert info.value.key == ("blocks.b" if key is None else f"blocks.b.{key}")
-    assert message in str(info.value)
+    assert_names_key(param_error(SpringLoad, **params), key, message)
 
 
 # ------------------------------------------------------------------------------ station files

@@ -7,7 +7,7 @@ import timeit
 import numpy as np
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, assert_names_key, param_error
 from hilsplc.blocks.obstacles import BarProfile, Obstacle
 from hilsplc.compare import load_run
 from hilsplc.errors import StationError
@@ -143,10 +143,7 @@ def test_bar_profile_contact_start():
     (dict(width=-0.01), "width", "at least 0"),
 ])
 def test_bad_obstacle_parameters(params, key, message):
-    with pytest.raises(StationError) as info:
-        make(Obstacle, **{**BASE, **params})
-    assert info.value.key == f"blocks.b.{key}"
-    assert message in str(info.value)
+    assert_names_key(param_error(Obstacle, **{**BASE, **params}), key, message)
 
 
 def test_missing_geometry_is_reported(station_from, tmp_path):

@@ -6,9 +6,6 @@ import math
 import pytest
 
 from hilsplc.blocks.profiles import CarriageProfile, WheelProfile
-from hilsplc.clock import VirtualClock
-from hilsplc.errors import StationError
-from hilsplc.plant import build
 
 from test_dynamics import make
 
@@ -98,23 +95,16 @@ def test_reset_writes_zero():
 
 
 @pytest.mark.parametrize("extra, key, message", [
-    ("ramp: 2, rate: 3", "blocks.prof.rate", "ramp or rate"),
-    ("brake: 5, brake_ramp: 1, brake_rate: 3", "blocks.prof.brake_rate", "brake_ramp or brake_rate"),
-    ("delay: 5, brake: 2", "blocks.prof.brake", "before delay"),
-    ("ramp: -1", "blocks.prof.ramp", "at least 0"),
-    ("rate: 0", "blocks.prof.rate", "greater than 0"),
-    ("delay: 3 N", "blocks.prof.delay", "cannot convert"),
+    ("ramp: 2, rate: 3", "blocks.b.rate", "ramp or rate"),
+    ("brake: 5, brake_ramp: 1, brake_rate: 3", "blocks.b.brake_rate", "brake_ramp or brake_rate"),
+    ("delay: 5, brake: 2", "blocks.b.brake", "before delay"),
+    ("ramp: -1", "blocks.b.ramp", "at least 0"),
+    ("rate: 0", "blocks.b.rate", "greater than 0"),
+    ("delay: 3 N", "blocks.b.delay", "cannot convert"),
 ])
-def test_bad_parameters_name_the_key(station_from, extra, key, message):
-    text = f"""
-        station: {{name: p}}
-        scan: {{period: 0.1}}
-        blocks:
-          prof: {{type: hils.wheel_profile, omega: 10, {extra}}}
-    """
-    with pytest.raises(StationError) as info:
-        build(station_from(text), VirtualClock())
-    assert info.value.key == key and message in str(info.value)
+def test_bad_parameters_name_the_key(block_error, extra, key, message):
+    err = block_error(f"{{type: hils.wheel_profile, omega: 10, {extra}}}")
+    assert err.key == key and message in str(err), str(err)
 
 
 def test_open_loop_sim_station(station_from, run_station):
