@@ -14,7 +14,7 @@ sys.path.insert(0, str(ROOT))
 
 from hilsplc.clock import VirtualClock  # noqa: E402
 from hilsplc.executive import Executive  # noqa: E402
-from hilsplc.plant import build  # noqa: E402
+from hilsplc.assembly import build  # noqa: E402
 from hilsplc.plugins import load_registry  # noqa: E402
 from hilsplc.record import Recorder  # noqa: E402
 from hilsplc.station import load_station, parse_station  # noqa: E402
@@ -51,12 +51,12 @@ def station(path_or_text: str, overrides=(), registry=None):
 def run(st, duration: float, *, clock=None, record: bool = True):
     """Run once; return (result, wall seconds)."""
     clock = clock or VirtualClock()
-    plant = build(st, clock)
+    assembly = build(st, clock)
     tmp = Path(tempfile.mkdtemp(prefix="hilsplc-bench-"))
     try:
-        rec = Recorder(tmp / "run", plant.image, station_text=st.text, fsync_interval=0) if record else None
+        rec = Recorder(tmp / "run", assembly.image, station_text=st.text, fsync_interval=0) if record else None
         t0 = time.perf_counter()
-        result = Executive(plant, recorder=rec, duration=duration).run()
+        result = Executive(assembly, recorder=rec, duration=duration).run()
         return result, time.perf_counter() - t0
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -66,11 +66,11 @@ def median(xs):
     return statistics.median(xs)
 
 
-def bare_scan(plant):
-    """The plant's per-scan calls without the executive: ``scan(t)`` reads, updates, writes."""
-    reads = [d.read for d in plant.devices if d.has_read]
-    updates = [b.update for b in plant.blocks]
-    writes = [d.write for d in plant.devices if d.has_write]
+def bare_scan(assembly):
+    """The assembly's per-scan calls without the executive: ``scan(t)`` reads, updates, writes."""
+    reads = [d.read for d in assembly.devices if d.has_read]
+    updates = [b.update for b in assembly.blocks]
+    writes = [d.write for d in assembly.devices if d.has_write]
 
     def scan(t: float) -> None:
         for f in reads:

@@ -66,8 +66,8 @@ STATION = "station: {name: bench-noop}\nscan: {period: 0.001}\ndevices:\n  i: {t
     f"  b{k}: {{type: bench.copy, signals: {{a: s{k}, b: s{k + 1}}}}}\n" for k in range(10))
 
 
-def bare_loop(plant, scans: int) -> float:
-    scan = bare_scan(plant)
+def bare_loop(assembly, scans: int) -> float:
+    scan = bare_scan(assembly)
     t0 = time.perf_counter()
     for k in range(scans):
         scan(k * 0.001)
@@ -82,7 +82,7 @@ def main() -> None:
     reg = load_registry({"bench": _Plugin()})
     st = station(STATION, registry=reg)
     from hilsplc.clock import VirtualClock
-    from hilsplc.plant import build
+    from hilsplc.assembly import build
     per_scan, bare, exec_p50 = [], [], []
     for _ in range(args.repeat):
         res, wall = run(st, args.scans * st.scan.period, record=False)

@@ -30,7 +30,7 @@ import time
 
 from _common import bare_scan, machine, run, station
 from hilsplc.clock import RealtimeClock
-from hilsplc.plant import build
+from hilsplc.assembly import build
 from hilsplc.timing import Stat
 
 
@@ -44,16 +44,16 @@ def _default_timer_slack() -> None:
 
 
 def naive_loop(st, seconds: float) -> dict:
-    from hilsplc.clock import VirtualClock  # the work itself: same plant, its clock only for its devices
+    from hilsplc.clock import VirtualClock  # the work itself: same assembly, its clock only for its devices
     period = st.scan.period
     clock = VirtualClock()
-    plant = build(st, clock)
-    for d in plant.devices:
+    assembly = build(st, clock)
+    for d in assembly.devices:
         d.configure()
         d.activate()
-    for b in plant.blocks:
+    for b in assembly.blocks:
         b.reset()
-    scan = bare_scan(plant)
+    scan = bare_scan(assembly)
     _default_timer_slack()  # a naive loop does not tune the timer slack
     late, per = Stat(), Stat()
     overruns = 0
@@ -71,7 +71,7 @@ def naive_loop(st, seconds: float) -> dict:
         if wake - prev > 1.5 * period:
             overruns += 1
         prev = wake
-    for d in plant.devices:
+    for d in assembly.devices:
         d.safe()
         d.close()
     drift = (prev - start) - n * period

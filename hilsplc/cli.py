@@ -24,7 +24,7 @@ from .compare import CompareError, compare, load_run
 from .errors import HilsError, StationError
 from .executive import EXIT_FAULT, EXIT_INVALID, EXIT_OK, Executive, StopRequest, apply_safe_outputs
 from .notify import Notifier
-from .plant import build
+from .assembly import build
 from .plugins import Registry, load_registry
 from .record import Recorder
 from .station import Station, load_station
@@ -49,25 +49,25 @@ def cmd_check(args: argparse.Namespace) -> int:
     reg = _registry()
     station = _load(args, reg)
     clock = VirtualClock()
-    plant = build(station, clock)
+    assembly = build(station, clock)
     print(f"{station.source}: station {station.name!r} is valid")
     print(f"  scan: period {station.scan.period:g} s, default clock {station.default_clock}, "
           f"duration {format(station.scan.duration, 'g') + ' s' if station.scan.duration is not None else 'until stopped'}")
     print(f"  devices: {', '.join(f'{d.name} ({d.type.name})' for d in station.devices) or 'none'}")
     print(f"  blocks:  {', '.join(f'{b.name} ({b.type.name})' for b in station.blocks) or 'none'}")
-    print("  signals: " + ", ".join(plant.image.header()))
+    print("  signals: " + ", ".join(assembly.image.header()))
     return EXIT_OK
 
 
 def cmd_safe(args: argparse.Namespace) -> int:
     reg = _registry()
     station = _load(args, reg)
-    plant = build(station, RealtimeClock())
-    problems = apply_safe_outputs(plant)
+    assembly = build(station, RealtimeClock())
+    problems = apply_safe_outputs(assembly)
     for line in problems:
         _err(line)
-    print(f"{station.name}: safe outputs applied to {len(plant.devices) - len(problems)} of "
-          f"{len(plant.devices)} devices" if problems else f"{station.name}: safe outputs applied to every device")
+    print(f"{station.name}: safe outputs applied to {len(assembly.devices) - len(problems)} of "
+          f"{len(assembly.devices)} devices" if problems else f"{station.name}: safe outputs applied to every device")
     return EXIT_FAULT if problems else EXIT_OK
 
 
@@ -117,11 +117,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         hardware = [d.name for d in station.devices if not getattr(d.type.cls, "SIMULATED", False)]
         raise StationError(f"devices {', '.join(hardware)} drive real hardware: a virtual clock would scan them "
                            "as fast as the CPU allows; use --clock realtime", key="--clock")
-    plant = build(station, clock, seed=args.seed)
+    assembly = build(station, clock, seed=args.seed)
     out = _run_dir(args, station)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise StationError(f"run directory {out} exists and is not an empty directory", key="--out")
-    recorder = Recorder(out, plant.image, station_text=station.text, fsync_interval=station.record.fsync_interval)
+    recorder = Recorder(out, assembly.image, station_text=station.text, fsync_interval=station.record.fsync_interval)
     stop = StopRequest()
 
     def on_signal(signum: int, _frame: Any) -> None:
@@ -130,7 +130,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     # SIGHUP too: a run started over ssh without nohup must still stop safely on hang-up
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     try:
-        exe = Executive(plant, recorder=recorder, duration=duration, stop=stop, notifier=Notifier.from_env(),
+        exe = Executive(assembly, recorder=recorder, duration=duration, stop=stop, notifier=Notifier.from_env(),
                         summary_base={"command": sys.argv, "seed": args.seed if args.seed is not None else station.seed})
         if not args.quiet:
             print(f"run {station.name!r} ({clock_name} clock, period {station.scan.period:g} s, "

@@ -44,7 +44,7 @@ from . import __version__
 from .component import Device, Status
 from .errors import FaultError, HilsError
 from .notify import Notifier
-from .plant import Plant
+from .assembly import Assembly
 from .record import Recorder
 from .station import RealtimeOptions
 from .timing import RunTiming
@@ -136,7 +136,7 @@ def apply_realtime(opts: RealtimeOptions) -> list[str]:
     return warnings
 
 
-def apply_safe_outputs(plant: Plant) -> list[str]:
+def apply_safe_outputs(assembly: Assembly) -> list[str]:
     """Configure every device, apply its safe outputs and close it, without running a scan.
 
     For ``hilsplc safe`` (e.g. systemd's ``ExecStopPost=`` after a crash or a watchdog
@@ -144,7 +144,7 @@ def apply_safe_outputs(plant: Plant) -> list[str]:
     returns the failures, one line each.
     """
     problems: list[str] = []
-    for dev in plant.devices:
+    for dev in assembly.devices:
         for step in ("configure", "safe", "deactivate"):
             try:
                 getattr(dev, step)()
@@ -152,7 +152,7 @@ def apply_safe_outputs(plant: Plant) -> list[str]:
                 problems.append(f"device {dev.name!r}: {step}() failed: {type(exc).__name__}: {exc}")
                 if step == "configure":
                     break
-    for dev in plant.devices:
+    for dev in assembly.devices:
         try:
             dev.close()
         except Exception as exc:
@@ -161,19 +161,19 @@ def apply_safe_outputs(plant: Plant) -> list[str]:
 
 
 class Executive:
-    """Runs a built :class:`~hilsplc.plant.Plant` until the duration, a stop request or a fault."""
+    """Runs a built :class:`~hilsplc.assembly.Assembly` until the duration, a stop request or a fault."""
 
-    def __init__(self, plant: Plant, *, recorder: Recorder | None = None, duration: float | None = None,
+    def __init__(self, assembly: Assembly, *, recorder: Recorder | None = None, duration: float | None = None,
                  stop: StopRequest | None = None, summary_base: dict[str, Any] | None = None,
                  notifier: Notifier | None = None):
         if duration is not None and not (math.isfinite(duration) and duration > 0):
             raise ValueError(f"duration must be a positive finite number of seconds, got {duration}")
-        self.plant = plant
+        self.assembly = assembly
         self.recorder = recorder
         self.duration = duration
         self.stop = stop or StopRequest()
         self.summary_base = dict(summary_base or {})
-        self.timing = RunTiming([d.name for d in plant.devices], [b.name for b in plant.blocks])
+        self.timing = RunTiming([d.name for d in assembly.devices], [b.name for b in assembly.blocks])
         self.warnings: list[str] = []
         self._configured: list[Device] = []
         self.notifier = notifier
@@ -182,7 +182,7 @@ class Executive:
     # ---- lifecycle -------------------------------------------------------------------------
     def run(self) -> RunResult:
         """Configure, activate, scan, and always stop safely. Never raises for a fault."""
-        plant = self.plant
+        assembly = self.assembly
         started = datetime.now(timezone.utc).isoformat(timespec="milliseconds")
         wall0 = time.monotonic()
         scans = 0
@@ -193,23 +193,23 @@ class Executive:
         try:
             if self.recorder is not None:
                 self.recorder.open(self._summary(started, None, 0, 0.0, running=True))
-            for dev in plant.devices:
+            for dev in assembly.devices:
                 self._configured.append(dev)
                 self._guard(dev.configure, f"devices.{dev.name}", "configure")
-            for dev in plant.devices:
+            for dev in assembly.devices:
                 self._guard(dev.activate, f"devices.{dev.name}", "activate")
-            for blk in plant.blocks:
+            for blk in assembly.blocks:
                 self._guard(blk.reset, f"blocks.{blk.name}", "reset")
-            if not plant.clock.virtual:
+            if not assembly.clock.virtual:
                 sched = _SchedulerState()
-                self.warnings += apply_realtime(plant.station.scan.realtime)
+                self.warnings += apply_realtime(assembly.station.scan.realtime)
                 for w in self.warnings:
                     log.warning("%s", w)
             gc.collect()
             gc.freeze()
             gc_was_frozen = True
             if self.notifier is not None:
-                self.notifier.ready(f"scanning {plant.station.name} every {plant.station.scan.period:g} s")
+                self.notifier.ready(f"scanning {assembly.station.name} every {assembly.station.scan.period:g} s")
             scans, ended, reason = self._scan_loop()
         except FaultError as exc:
             ended, reason = "fault", str(exc)
@@ -238,7 +238,7 @@ class Executive:
                 sched.restore()
         if fault is not None and fault.get("component") is not None:
             # the process image as the faulting scan left it (its row was not recorded)
-            fault["image"] = dict(zip(plant.image.names, plant.image.values))
+            fault["image"] = dict(zip(assembly.image.names, assembly.image.values))
         exit_code = EXIT_FAULT if ended == "fault" else EXIT_OK
         summary = self._summary(started, (ended, reason, fault, exit_code), scans,
                                 time.monotonic() - wall0, running=False)
@@ -273,7 +273,7 @@ class Executive:
                     msg = f"device {dev.name!r}: {step}() failed: {type(exc).__name__}: {exc}"
                     self.warnings.append(msg)
                     log.error("%s", msg)
-        for dev in self.plant.devices:
+        for dev in self.assembly.devices:
             try:
                 dev.close()
             except BaseException as exc:
@@ -283,27 +283,27 @@ class Executive:
 
     # ---- the scan loop ---------------------------------------------------------------------
     def _scan_loop(self) -> tuple[int, str, str]:
-        plant = self.plant
-        clock = plant.clock
-        scan = plant.station.scan
+        assembly = self.assembly
+        clock = assembly.clock
+        scan = assembly.station.scan
         period = scan.period
         pol = scan.overrun
         tm = self.timing
         stop = self.stop
         n_slots = None if self.duration is None else max(1, math.ceil(self.duration / period - 1e-9))
 
-        in_devs = [d for d in plant.devices if d.has_read]
-        out_devs = [d for d in plant.devices if d.has_write]
+        in_devs = [d for d in assembly.devices if d.has_read]
+        out_devs = [d for d in assembly.devices if d.has_write]
         in_fns = [d.read for d in in_devs]
         out_fns = [d.write for d in out_devs]
-        blk_fns = [b.update for b in plant.blocks]
+        blk_fns = [b.update for b in assembly.blocks]
         in_names = [d.name for d in in_devs]
         out_names = [d.name for d in out_devs]
-        blk_names = [b.name for b in plant.blocks]
+        blk_names = [b.name for b in assembly.blocks]
         in_stats = [tm.device_read[n].add for n in in_names]
         out_stats = [tm.device_write[n].add for n in out_names]
         blk_stats = [tm.block[n].add for n in blk_names]
-        spec_by_name = {s.name: s for s in plant.station.devices}
+        spec_by_name = {s.name: s for s in assembly.station.devices}
         in_limit = [sys.maxsize if spec_by_name[n].stale_limit is None else spec_by_name[n].stale_limit
                     for n in in_names]
         in_stale = [0] * len(in_devs)
@@ -442,7 +442,7 @@ class Executive:
     # ---- summary -----------------------------------------------------------------------------
     def _summary(self, started: str, end: tuple[str, str, dict | None, int] | None, scans: int, wall: float,
                  running: bool) -> dict[str, Any]:
-        st = self.plant.station
+        st = self.assembly.station
         out: dict[str, Any] = dict(self.summary_base)
         out.update({
             "station": st.name,
@@ -451,12 +451,12 @@ class Executive:
             "overrides": list(st.overrides),
             "resolved_station": st.resolved,
             "started": started,
-            "clock": "virtual" if self.plant.clock.virtual else "realtime",
+            "clock": "virtual" if self.assembly.clock.virtual else "realtime",
             "period": st.scan.period,
             "requested_duration": self.duration,
             "versions": self._versions(),
             "signals": [{"name": s.name, "unit": s.unit, "writer": s.writer, "readers": list(s.readers)}
-                        for s in self.plant.image.signals],
+                        for s in self.assembly.image.signals],
         })
         if running:
             out.update({"ended": None, "scans": 0})
@@ -464,7 +464,7 @@ class Executive:
         assert end is not None
         ended, reason, fault, code = end
         device_info: dict[str, Any] = {}
-        for d in self.plant.devices:
+        for d in self.assembly.devices:
             try:
                 device_info[d.name] = dict(d.info())
             except Exception as exc:
@@ -486,7 +486,7 @@ class Executive:
 
     def _versions(self) -> dict[str, str]:
         versions = {"hilsplc": __version__}
-        for spec in self.plant.station.devices + self.plant.station.blocks:
+        for spec in self.assembly.station.devices + self.assembly.station.blocks:
             p = spec.type.plugin
             versions[p.distribution] = p.version
         return versions

@@ -58,7 +58,7 @@ def _one(job: tuple[str, Sequence[str], float, str, str | None, str]) -> dict[st
     from .clock import VirtualClock
     from .compare import CompareError, compare, load_run, steady_state
     from .executive import Executive
-    from .plant import build
+    from .assembly import build
     from .plugins import load_registry
     from .record import Recorder
     from .station import load_station
@@ -66,9 +66,9 @@ def _one(job: tuple[str, Sequence[str], float, str, str | None, str]) -> dict[st
     station_path, overrides, duration, out, against, signal = job
     row: dict[str, Any] = {"run": out}
     st = load_station(station_path, load_registry(), overrides)
-    plant = build(st, VirtualClock())
-    rec = Recorder(Path(out), plant.image, station_text=st.text, fsync_interval=0)
-    result = Executive(plant, recorder=rec, duration=duration).run()
+    assembly = build(st, VirtualClock())
+    rec = Recorder(Path(out), assembly.image, station_text=st.text, fsync_interval=0)
+    result = Executive(assembly, recorder=rec, duration=duration).run()
     row.update(ended=result.ended, reason=result.reason, scans=result.scans)
     try:
         run = load_run(out)

@@ -14,7 +14,7 @@ import fakes  # noqa: E402
 from hilsplc.clock import VirtualClock  # noqa: E402
 from hilsplc.errors import StationError  # noqa: E402
 from hilsplc.executive import Executive  # noqa: E402
-from hilsplc.plant import build  # noqa: E402
+from hilsplc.assembly import build  # noqa: E402
 from hilsplc.plugins import load_registry  # noqa: E402
 from hilsplc.record import Recorder  # noqa: E402
 from hilsplc.station import parse_station  # noqa: E402
@@ -73,17 +73,17 @@ def assert_names_key(err: StationError, key: str | None, message: str) -> None:
 
 @pytest.fixture
 def run_station(tmp_path):
-    """run_station(station, duration, record=True) -> (result, plant, run_dir)."""
+    """run_station(station, duration, record=True) -> (result, assembly, run_dir)."""
     counter = {"n": 0}
 
     def run(station, duration, record=True, clock=None):
         counter["n"] += 1
         clock = clock or VirtualClock()
-        plant = build(station, clock)
+        assembly = build(station, clock)
         out = tmp_path / f"run{counter['n']}"
-        rec = Recorder(out, plant.image, station_text=station.text, fsync_interval=0) if record else None
-        result = Executive(plant, recorder=rec, duration=duration).run()
-        return result, plant, out
+        rec = Recorder(out, assembly.image, station_text=station.text, fsync_interval=0) if record else None
+        result = Executive(assembly, recorder=rec, duration=duration).run()
+        return result, assembly, out
     return run
 
 

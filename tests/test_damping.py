@@ -295,7 +295,7 @@ def test_per_scan_cost():
 
 def _run(registry, run_station, overrides, duration):
     st = load_station(HILS, registry, overrides)
-    result, plant, out = run_station(st, duration=duration)
+    result, assembly, out = run_station(st, duration=duration)
     assert result.exit_code == 0, result.reason
     return st, load_run(out)
 

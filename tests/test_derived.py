@@ -151,7 +151,7 @@ def test_on_the_sim_station(registry, run_station):
         "blocks.sink={type: hils.sinkage, tare: 0}",
         "blocks.dp={type: hils.drawbar_pull, tare_scans: 1}",
     ])
-    result, plant, out = run_station(st, duration=20.0)
+    result, assembly, out = run_station(st, duration=20.0)
     assert result.exit_code == 0
     rows = (out / "scan.csv").read_text().splitlines()
     head = rows[0].split(",")

@@ -9,15 +9,15 @@ import fakes
 from conftest import FAKE_STATION
 from hilsplc.executive import EXIT_FAULT, EXIT_OK, Executive, StopRequest
 from hilsplc.clock import VirtualClock
-from hilsplc.plant import build
+from hilsplc.assembly import build
 
 
-def sensor_actuator(plant):
-    return plant.devices[0], plant.devices[1]
+def sensor_actuator(assembly):
+    return assembly.devices[0], assembly.devices[1]
 
 
-def assert_safe_and_closed(plant):
-    sensor, actuator = sensor_actuator(plant)
+def assert_safe_and_closed(assembly):
+    sensor, actuator = sensor_actuator(assembly)
     ev = fakes.EVENTS
     for name in ("sensor", "actuator"):
         assert (name, "safe") in ev, ev
@@ -29,13 +29,13 @@ def assert_safe_and_closed(plant):
 
 
 def test_normal_end(station_from, run_station):
-    result, plant, out = run_station(station_from(FAKE_STATION), duration=1.0)
+    result, assembly, out = run_station(station_from(FAKE_STATION), duration=1.0)
     assert result.exit_code == EXIT_OK and result.ended == "duration"
     assert result.scans == 10
-    sensor, actuator = sensor_actuator(plant)
+    sensor, actuator = sensor_actuator(assembly)
     # u = 3 * y = 3 * t
     assert actuator.commands == pytest.approx([3 * 0.1 * k for k in range(10)])
-    assert_safe_and_closed(plant)
+    assert_safe_and_closed(assembly)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ended"] == "duration" and summary["scans"] == 10 and summary["duration"] == 1.0
     assert summary["station"] == "fake" and len(summary["station_hash"]) == 64
@@ -45,11 +45,11 @@ def test_normal_end(station_from, run_station):
 
 
 def test_fault_status_from_device(station_from, run_station):
-    result, plant, out = run_station(station_from(FAKE_STATION, ["devices.sensor.fault_at=4"]), duration=2.0)
+    result, assembly, out = run_station(station_from(FAKE_STATION, ["devices.sensor.fault_at=4"]), duration=2.0)
     assert result.exit_code == EXIT_FAULT and result.ended == "fault"
     assert result.fault["component"] == "devices.sensor" and "overload" in result.fault["reason"]
     assert result.scans == 4
-    assert_safe_and_closed(plant)
+    assert_safe_and_closed(assembly)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ended"] == "fault" and summary["fault"]["component"] == "devices.sensor"
     # nothing recorded is lost: the 4 completed scans are in the record
@@ -57,21 +57,21 @@ def test_fault_status_from_device(station_from, run_station):
 
 
 def test_exception_inside_a_block(station_from, run_station):
-    result, plant, _ = run_station(station_from(FAKE_STATION, ["blocks.gain.raise_at=3"]), duration=2.0)
+    result, assembly, _ = run_station(station_from(FAKE_STATION, ["blocks.gain.raise_at=3"]), duration=2.0)
     assert result.exit_code == EXIT_FAULT
     assert result.fault["component"] == "blocks.gain"
     assert "ZeroDivisionError" in result.fault["reason"]
-    assert_safe_and_closed(plant)
+    assert_safe_and_closed(assembly)
 
 
 def test_exception_inside_a_device_read(station_from, run_station):
-    result, plant, _ = run_station(station_from(FAKE_STATION, ["devices.sensor.raise_at=2"]), duration=2.0)
+    result, assembly, _ = run_station(station_from(FAKE_STATION, ["devices.sensor.raise_at=2"]), duration=2.0)
     assert result.exit_code == EXIT_FAULT and result.fault["component"] == "devices.sensor"
-    assert_safe_and_closed(plant)
+    assert_safe_and_closed(assembly)
 
 
 def test_configure_failure_still_closes_everything(station_from, run_station):
-    result, plant, _ = run_station(station_from(FAKE_STATION, ["devices.sensor.configure_fails=true"]),
+    result, assembly, _ = run_station(station_from(FAKE_STATION, ["devices.sensor.configure_fails=true"]),
                                    duration=1.0)
     assert result.exit_code == EXIT_FAULT and result.scans == 0
     assert "configure failed" in result.reason and "sensor not found" in result.reason
@@ -82,14 +82,14 @@ def test_configure_failure_still_closes_everything(station_from, run_station):
 
 def test_stop_request_ends_normally(station_from):
     st = station_from(FAKE_STATION)
-    plant = build(st, VirtualClock())
+    assembly = build(st, VirtualClock())
     stop = StopRequest()
 
     class StopAt5(fakes.Gain):
         pass
 
     calls = {"n": 0}
-    original = plant.blocks[0].update
+    original = assembly.blocks[0].update
 
     def update(t):
         calls["n"] += 1
@@ -97,15 +97,15 @@ def test_stop_request_ends_normally(station_from):
             stop.request("SIGTERM")
         original(t)
 
-    plant.blocks[0].update = update
-    result = Executive(plant, stop=stop, duration=None).run()
+    assembly.blocks[0].update = update
+    result = Executive(assembly, stop=stop, duration=None).run()
     assert result.exit_code == EXIT_OK and result.ended == "stopped" and result.reason == "SIGTERM"
     assert result.scans == 5
-    assert_safe_and_closed(plant)
+    assert_safe_and_closed(assembly)
 
 
 def test_overrun_of_three_periods_skips_exactly_two_scans(station_from, run_station):
-    result, plant, out = run_station(station_from(FAKE_STATION, ["devices.sensor.slow_at=5"]), duration=2.0)
+    result, assembly, out = run_station(station_from(FAKE_STATION, ["devices.sensor.slow_at=5"]), duration=2.0)
     assert result.exit_code == EXIT_OK
     timing = result.summary["timing"]
     assert timing["overruns"] == 1
@@ -119,18 +119,18 @@ def test_overrun_of_three_periods_skips_exactly_two_scans(station_from, run_stat
 def test_consecutive_overruns_fault(station_from, run_station):
     st = station_from(FAKE_STATION, ["devices.sensor.slow_at=3", "devices.sensor.slow_every=true",
                                      "devices.sensor.slow_periods=1.5", "scan.overrun.max_consecutive=4"])
-    result, plant, _ = run_station(st, duration=5.0)
+    result, assembly, _ = run_station(st, duration=5.0)
     assert result.exit_code == EXIT_FAULT and result.fault["component"] == "scan"
     assert "4 consecutive overruns" in result.reason
     assert result.summary["timing"]["longest_consecutive_overruns"] == 4
-    assert_safe_and_closed(plant)
+    assert_safe_and_closed(assembly)
 
 
 def test_one_long_scan_faults(station_from, run_station):
     st = station_from(FAKE_STATION, ["devices.sensor.slow_at=2", "devices.sensor.slow_periods=12"])
-    result, plant, _ = run_station(st, duration=5.0)
+    result, assembly, _ = run_station(st, duration=5.0)
     assert result.exit_code == EXIT_FAULT and "took 12.0 periods (limit 10)" in result.reason
-    assert_safe_and_closed(plant)
+    assert_safe_and_closed(assembly)
 
 
 def test_grace_scans(station_from, run_station):
@@ -142,14 +142,14 @@ def test_grace_scans(station_from, run_station):
 
 def test_stale_sensor_faults_after_its_limit(station_from, run_station):
     st = station_from(FAKE_STATION, ["devices.sensor.stale_from=3", "devices.sensor.stale_limit=2"])
-    result, plant, out = run_station(st, duration=5.0)
+    result, assembly, out = run_station(st, duration=5.0)
     assert result.exit_code == EXIT_FAULT and result.fault["component"] == "devices.sensor"
     assert "no fresh data for 3 consecutive scans (stale_limit 2)" in result.reason
     # scans 3 and 4 were stale but within the limit: they ran and kept the last value of y
     rows = (out / "scan.csv").read_text().splitlines()[1:]
     assert len(rows) == 5
     assert rows[3].split(",")[1] == rows[2].split(",")[1] == rows[4].split(",")[1]
-    assert_safe_and_closed(plant)
+    assert_safe_and_closed(assembly)
 
 
 def test_rows_reach_the_file_every_scan(station_from, run_station, tmp_path):
@@ -182,9 +182,9 @@ def test_virtual_clock_is_deterministic(station_from, run_station):
     assert a == b and len(a.splitlines()) == 51
     # another seed gives another noise sequence
     from hilsplc.record import Recorder
-    plant = build(st, VirtualClock(), seed=8)
-    rec = Recorder(out1.parent / "other", plant.image, station_text=st.text, fsync_interval=0)
-    Executive(plant, recorder=rec, duration=5.0).run()
+    assembly = build(st, VirtualClock(), seed=8)
+    rec = Recorder(out1.parent / "other", assembly.image, station_text=st.text, fsync_interval=0)
+    Executive(assembly, recorder=rec, duration=5.0).run()
     assert (out1.parent / "other" / "scan.csv").read_bytes() != a
 
 
@@ -196,9 +196,9 @@ def test_header_has_units(station_from, run_station):
 
 def test_second_stop_request_interrupts_a_hung_configure(station_from):
     st = station_from(FAKE_STATION)
-    plant = build(st, VirtualClock())
+    assembly = build(st, VirtualClock())
     stop = StopRequest()
-    sensor = plant.devices[0]
+    sensor = assembly.devices[0]
 
     def hung_configure():
         fakes.EVENTS.append(("sensor", "configure"))
@@ -207,7 +207,7 @@ def test_second_stop_request_interrupts_a_hung_configure(station_from):
         raise AssertionError("not reached")
 
     sensor.configure = hung_configure
-    result = Executive(plant, stop=stop, duration=1.0).run()
+    result = Executive(assembly, stop=stop, duration=1.0).run()
     assert result.exit_code == EXIT_OK and result.ended == "stopped"
     assert "interrupted" in result.reason
     assert ("sensor", "safe") in fakes.EVENTS and ("actuator", "close") in fakes.EVENTS
@@ -215,9 +215,9 @@ def test_second_stop_request_interrupts_a_hung_configure(station_from):
 
 def test_signals_during_shutdown_do_not_skip_safe_outputs(station_from):
     st = station_from(FAKE_STATION)
-    plant = build(st, VirtualClock())
+    assembly = build(st, VirtualClock())
     stop = StopRequest()
-    sensor, actuator = plant.devices
+    sensor, actuator = assembly.devices
     original_safe = sensor.safe
 
     def slow_safe():  # SIGINT twice while the first device applies its safe outputs
@@ -226,7 +226,7 @@ def test_signals_during_shutdown_do_not_skip_safe_outputs(station_from):
         original_safe()
 
     sensor.safe = slow_safe
-    result = Executive(plant, stop=stop, duration=1.0).run()
+    result = Executive(assembly, stop=stop, duration=1.0).run()
     assert result.exit_code == EXIT_OK
     assert ("actuator", "safe") in fakes.EVENTS and ("actuator", "close") in fakes.EVENTS
     assert actuator.output == -1.0
@@ -238,9 +238,9 @@ def test_a_refused_run_directory_is_left_untouched(station_from, tmp_path):
     out.mkdir()
     (out / "summary.json").write_text("the old run")
     st = station_from(FAKE_STATION)
-    plant = build(st, VirtualClock())
-    rec = Recorder(out, plant.image, station_text=st.text, fsync_interval=0)
-    result = Executive(plant, recorder=rec, duration=1.0).run()
+    assembly = build(st, VirtualClock())
+    rec = Recorder(out, assembly.image, station_text=st.text, fsync_interval=0)
+    result = Executive(assembly, recorder=rec, duration=1.0).run()
     assert result.exit_code == EXIT_FAULT and "not empty" in result.reason
     assert (out / "summary.json").read_text() == "the old run"
     assert ("actuator", "close") in fakes.EVENTS
@@ -254,8 +254,8 @@ def test_a_fault_keeps_the_image_of_the_faulting_scan(station_from, run_station)
 def test_apply_safe_outputs_without_a_run(station_from):
     from hilsplc.executive import apply_safe_outputs
     st = station_from(FAKE_STATION, ["devices.sensor.configure_fails=true"])
-    plant = build(st, VirtualClock())
-    problems = apply_safe_outputs(plant)
+    assembly = build(st, VirtualClock())
+    problems = apply_safe_outputs(assembly)
     assert problems == ["device 'sensor': configure() failed: RuntimeError: sensor not found"]
     assert ("actuator", "safe") in fakes.EVENTS and ("actuator", "close") in fakes.EVENTS
-    assert ("sensor", "close") in fakes.EVENTS and plant.devices[1].output == -1.0
+    assert ("sensor", "close") in fakes.EVENTS and assembly.devices[1].output == -1.0

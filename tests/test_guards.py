@@ -12,7 +12,7 @@ from hilsplc.blocks.guards import DivergenceGuard, Limit
 from hilsplc.clock import VirtualClock
 from hilsplc.errors import FaultError, StationError
 from hilsplc.executive import EXIT_FAULT, EXIT_OK
-from hilsplc.plant import build
+from hilsplc.assembly import build
 from hilsplc.station import load_station
 
 from test_dynamics import make
@@ -136,12 +136,12 @@ def test_limit_unit_must_match_the_signal(station_from):
 def test_limit_fault_ends_the_run_with_exit_3_and_safe_outputs(station_from, run_station):
     # fake.sensor writes y = t [m]; the limit faults at t = 0.4 s > 0.35 m
     text = FAKE_STATION + "  lim: {type: hils.limit, signal: y, unit: m, max: 0.35, action: fault}\n"
-    result, plant, out = run_station(station_from(text), duration=2.0)
+    result, assembly, out = run_station(station_from(text), duration=2.0)
     assert result.exit_code == EXIT_FAULT == 3 and result.ended == "fault"
     assert result.fault["component"] == "blocks.lim"
     assert result.fault["reason"] == "y = 0.4 m above max 0.35 m at t = 0.4 s"
     assert result.scans == 4
-    actuator = plant.devices[1]
+    actuator = assembly.devices[1]
     assert actuator.output == -1.0  # the safe value, not the last command
     for name in ("sensor", "actuator"):
         assert fakes.EVENTS.index((name, "safe")) < fakes.EVENTS.index((name, "close"))
@@ -153,9 +153,9 @@ def test_clamped_copy_drives_the_actuator(station_from, run_station):
     text = FAKE_STATION.replace("gain: {type: fake.gain, k: 3}",
                                 "lim: {type: hils.limit, signal: y, unit: m, max: 0.35}\n"
                                 "  gain: {type: fake.gain, k: 3, signals: {y: y_lim}}")
-    result, plant, _ = run_station(station_from(text), duration=1.0)
+    result, assembly, _ = run_station(station_from(text), duration=1.0)
     assert result.exit_code == EXIT_OK
-    assert plant.devices[1].commands == pytest.approx([3 * min(0.1 * k, 0.35) for k in range(10)])
+    assert assembly.devices[1].commands == pytest.approx([3 * min(0.1 * k, 0.35) for k in range(10)])
 
 
 # ---- hils.divergence_guard on hand-made signals ------------------------------------------------
@@ -262,10 +262,10 @@ def sim_run(registry, run_station, overrides, duration, guard="{type: hils.diver
     return run_station(st, duration=duration)
 
 
-def assert_sim_safe(plant):
-    bed = plant.devices[0]
+def assert_sim_safe(assembly):
+    bed = assembly.devices[0]
     assert bed.v_cmd == 0.0 and bed.omega_cmd == 0.0
-    for dev in plant.devices:
+    for dev in assembly.devices:
         if dev.TYPE in ("sim.carriage", "sim.wheel_motor"):
             assert dev.safe_applied
 
@@ -275,29 +275,29 @@ def assert_sim_safe(plant):
     ("1 ms", "v oscillates: 4 reversals"),  # slower growth: the oscillation test sees it first
 ])
 def test_guard_trips_on_the_paper_form(registry, run_station, period, reason):
-    result, plant, out = sim_run(registry, run_station, ["blocks.dynamics.form=paper", f"scan.period={period}"],
+    result, assembly, out = sim_run(registry, run_station, ["blocks.dynamics.form=paper", f"scan.period={period}"],
                                  duration=30.0)
     assert result.exit_code == EXIT_FAULT and result.fault["component"] == "blocks.guard"
     assert reason in result.fault["reason"]
     assert result.summary["duration"] < 1.0
-    assert_sim_safe(plant)
+    assert_sim_safe(assembly)
 
 
 def test_oscillation_test_alone_trips_on_the_paper_form(registry, run_station):
-    result, plant, _ = sim_run(registry, run_station, ["blocks.dynamics.form=paper"], duration=30.0,
+    result, assembly, _ = sim_run(registry, run_station, ["blocks.dynamics.form=paper"], duration=30.0,
                                guard="{type: hils.divergence_guard, max_abs: null}")
     assert result.exit_code == EXIT_FAULT
     assert "v oscillates: 4 reversals" in result.fault["reason"]
     assert result.scans < 10  # it alternates every scan from the start
-    assert_sim_safe(plant)
+    assert_sim_safe(assembly)
 
 
 @pytest.mark.parametrize("period, duration", [("0.1 s", 60.0), ("1 ms", 10.0)])
 def test_guard_does_not_trip_on_the_stock_station(registry, run_station, period, duration):
-    result, plant, _ = sim_run(registry, run_station, [f"scan.period={period}"], duration=duration,
+    result, assembly, _ = sim_run(registry, run_station, [f"scan.period={period}"], duration=duration,
                                guard="{type: hils.divergence_guard, amplitude: 1 mm/s, reversals: 2}")
     assert result.exit_code == EXIT_OK, result.reason
-    guard = plant.blocks[-1]
+    guard = assembly.blocks[-1]
     assert guard.name == "guard" and guard.reversal_count == 0
 
 

@@ -13,7 +13,7 @@ from hilsplc.blocks.loads import Load, SpringLoad
 from hilsplc.clock import VirtualClock
 from hilsplc.compare import load_run
 from hilsplc.errors import StationError
-from hilsplc.plant import build
+from hilsplc.assembly import build
 from hilsplc.sim.soil import SlipCurve, SoilParams, WheelGeometry
 from hilsplc.station import load_station
 
@@ -238,7 +238,7 @@ def test_spring_load_hils_matches_actual_with_the_same_spring(registry, run_stat
     actual = load_station(ROOT / "stations/sim-exp1-actual.yaml", registry, ["devices.testbed.F_load=9.8"])
     expected = 0.10 * math.radians(10) * (1 - curve.slip_at(4.33 + 9.8))
     for st in (hils, actual):
-        result, plant, out = run_station(st, duration=40.0)
+        result, assembly, out = run_station(st, duration=40.0)
         assert result.exit_code == 0
         run = load_run(out)
         v = run.signal("v")

@@ -169,7 +169,7 @@ BAR = ["devices.testbed.obstacle_x=0.15"]
 
 
 def traverse(registry, run_station, path, overrides, duration):
-    result, plant, out = run_station(load_station(path, registry, overrides), duration=duration)
+    result, assembly, out = run_station(load_station(path, registry, overrides), duration=duration)
     assert result.exit_code == 0
     run = load_run(out)
     return run.t, run.signal("x"), run.signal("v"), run
@@ -219,6 +219,6 @@ def test_hils_with_virtual_bar_passes_like_the_actual(registry, run_station):
 def test_bad_testbed_obstacle(registry):
     with pytest.raises(StationError) as info:
         from hilsplc.clock import VirtualClock
-        from hilsplc.plant import build
+        from hilsplc.assembly import build
         build(load_station(ACTUAL, registry, BAR + ["devices.testbed.obstacle_buried=0.05"]), VirtualClock())
     assert info.value.key == "devices.testbed.obstacle_buried"

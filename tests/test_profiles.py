@@ -120,7 +120,7 @@ def test_open_loop_sim_station(station_from, run_station):
           wheel_cmd: {type: hils.wheel_profile, omega: 10 deg/s, ramp: 1 s, brake: 4 s, brake_ramp: 0.5 s}
           carriage_cmd: {type: hils.carriage_profile, v: 15 mm/s, ramp: 1 s, brake: 4 s, brake_ramp: 0.5 s}
     """)
-    result, plant, out = run_station(st, duration=6.0)
+    result, assembly, out = run_station(st, duration=6.0)
     assert result.exit_code == 0
     rows = (out / "scan.csv").read_text().splitlines()
     head = rows[0].split(",")

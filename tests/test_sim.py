@@ -26,7 +26,7 @@ def velocity(out):
 
 def test_self_propelled_settles_where_drawbar_pull_equals_friction(registry, run_station, curve):
     st = load_station(STATIONS / "sim-exp1-actual.yaml", registry)
-    result, plant, out = run_station(st, duration=20.0)
+    result, assembly, out = run_station(st, duration=20.0)
     assert result.exit_code == 0
     t, v, run = velocity(out)
     s_ss = curve.slip_at(4.33)
@@ -54,7 +54,7 @@ def test_self_propelled_steady_velocity_at_every_speed_and_step(registry, run_st
 
 def test_effective_mass_form_converges_to_the_same_velocity(registry, run_station, curve):
     st = load_station(STATIONS / "sim-exp1-hils.yaml", registry)
-    result, plant, out = run_station(st, duration=40.0)
+    result, assembly, out = run_station(st, duration=40.0)
     t, v, run = velocity(out)
     expected = 0.10 * math.radians(10) * (1 - curve.slip_at(4.33))
     assert np.mean(v[t > 20]) == pytest.approx(expected, rel=0.02)
@@ -64,7 +64,7 @@ def test_effective_mass_form_converges_to_the_same_velocity(registry, run_statio
 
 def test_paper_form_verbatim_diverges_against_stiff_soil(registry, run_station):
     st = load_station(STATIONS / "sim-exp1-hils.yaml", registry, ["blocks.dynamics.form=paper"])
-    result, plant, out = run_station(st, duration=10.0)
+    result, assembly, out = run_station(st, duration=10.0)
     t, v, _ = velocity(out)
     # predicted: a pole at about -20.8 (examples/loop_numbers.py); the computed velocity runs away
     assert np.max(np.abs(v)) > 100 * 1.56e-2
@@ -74,15 +74,15 @@ def test_paper_form_is_stable_on_a_soft_enough_loop(registry, run_station):
     # g = c_s dt / m < 2 (1 - d): with m = 1e5 kg and d = 0.5, g ~ 0.002, the paper's Eq. 3 is stable
     st = load_station(STATIONS / "sim-exp1-hils.yaml", registry,
                       ["blocks.dynamics.form=paper", "blocks.dynamics.m=1e5", "blocks.dynamics.d=0.5"])
-    result, plant, out = run_station(st, duration=30.0)
+    result, assembly, out = run_station(st, duration=30.0)
     t, v, _ = velocity(out)
     assert np.all(np.abs(v) < 0.05)
 
 
 def test_sim_devices_apply_safe_outputs(registry, run_station):
     st = load_station(STATIONS / "sim-exp1-hils.yaml", registry)
-    result, plant, out = run_station(st, duration=2.0)
-    devs = {d.name: d for d in plant.devices}
+    result, assembly, out = run_station(st, duration=2.0)
+    devs = {d.name: d for d in assembly.devices}
     assert devs["carriage"].safe_applied and devs["wheel"].safe_applied
     bed = devs["testbed"]
     assert bed.v_cmd == 0.0 and bed.omega_cmd == 0.0

@@ -6,7 +6,7 @@ import re
 import pytest
 
 from hilsplc.errors import StationError, WiringError
-from hilsplc.plant import build
+from hilsplc.assembly import build
 from hilsplc.clock import VirtualClock
 
 from conftest import FAKE_STATION
@@ -111,9 +111,9 @@ def test_unknown_port_in_signals(station_from):
 
 def test_renamed_ports_wire(station_from):
     st = station_from(WIRING + "  c: {type: fake.const, signals: {b: x}}\n  n: {type: fake.noop, signals: {a: x}}\n")
-    plant = build(st, VirtualClock())
-    assert plant.image.names == ("x", "b")
-    assert plant.image.header() == ["x[1]", "b[1]"]
+    assembly = build(st, VirtualClock())
+    assert assembly.image.names == ("x", "b")
+    assert assembly.image.header() == ["x[1]", "b[1]"]
 
 
 @pytest.mark.parametrize("name", ["a,b", "t", "1x", "x y"])

@@ -18,8 +18,11 @@ from .station import InstanceSpec, Station
 
 
 @dataclass
-class Plant:
-    """The built station: components in station order, and the process image."""
+class Assembly:
+    """The built station: components in station order, the process image and the clock.
+
+    (Named so as not to be confused with the HILS "plant", which is the testbed itself.)
+    """
 
     station: Station
     devices: list[Device]
@@ -50,7 +53,7 @@ def _construct(spec: InstanceSpec, ctx: Context) -> Device | Block:
                            key=f"{spec.kind}s.{spec.name}") from None
 
 
-def build(station: Station, clock: Clock, *, seed: int | None = None) -> Plant:
+def build(station: Station, clock: Clock, *, seed: int | None = None) -> Assembly:
     """Construct, wire and bind the station's components (no hardware is touched)."""
     devices: dict[str, Device] = {}
 
@@ -86,5 +89,5 @@ def build(station: Station, clock: Clock, *, seed: int | None = None) -> Plant:
         except Exception as exc:
             raise StationError(f"{type(exc).__name__} while binding: {exc}", location=spec.location,
                                key=f"{spec.kind}s.{spec.name}") from None
-    return Plant(station, [c for c in built if isinstance(c, Device)], [c for c in built if isinstance(c, Block)],
-                 image, clock)
+    return Assembly(station, [c for c in built if isinstance(c, Device)], [c for c in built if isinstance(c, Block)],
+                    image, clock)
