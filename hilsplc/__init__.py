@@ -7,15 +7,16 @@ from __future__ import annotations
 
 from .clock import Clock, RealtimeClock, VirtualClock
 from .component import Block, Component, Context, Device, Ports, Status
-from .errors import (DeviceError, FaultError, HilsError, Location, PluginError, StationError,
-                     WiringError)
+from .errors import (CompareError, DeviceError, FaultError, HilsError, Location, PluginError, RecordError,
+                     StabilityError, StationError, UnitError, UsageError, WiringError)
 from .hookspecs import hookimpl
 from .params import REQUIRED, Param
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "Block", "Clock", "Component", "Context", "Device", "DeviceError", "FaultError", "HilsError",
-    "Location", "Param", "PluginError", "Ports", "REQUIRED", "RealtimeClock", "StationError", "Status",
-    "VirtualClock", "WiringError", "__version__", "hookimpl",
+    "Block", "Clock", "CompareError", "Component", "Context", "Device", "DeviceError", "FaultError",
+    "HilsError", "Location", "Param", "PluginError", "Ports", "REQUIRED", "RealtimeClock", "RecordError",
+    "StabilityError", "StationError", "Status", "UnitError", "UsageError", "VirtualClock", "WiringError",
+    "__version__", "hookimpl",
 ]

@@ -20,8 +20,8 @@ from typing import Any
 
 from . import __version__
 from .clock import RealtimeClock, VirtualClock
-from .compare import CompareError, compare, load_run
-from .errors import HilsError, StationError
+from .compare import compare, load_run
+from .errors import HilsError, StationError, UsageError
 from .executive import EXIT_FAULT, EXIT_INVALID, EXIT_OK, Executive, StopRequest, apply_safe_outputs
 from .notify import Notifier
 from .assembly import build
@@ -109,18 +109,18 @@ def cmd_run(args: argparse.Namespace) -> int:
     clock = VirtualClock() if clock_name == "virtual" else RealtimeClock(spin=station.scan.realtime.spin)
     duration = args.duration if args.duration is not None else station.scan.duration
     if duration is not None and not (math.isfinite(duration) and duration > 0):
-        raise StationError(f"must be a positive number of seconds, got {duration}", key="--duration")
+        raise UsageError(f"must be a positive number of seconds, got {duration}", option="--duration")
     if duration is None and clock_name == "virtual":
-        raise StationError("a virtual-clock run needs a duration (scan.duration or --duration): "
-                           "it would never end", key="--duration")
+        raise UsageError("a virtual-clock run needs a duration (scan.duration or --duration): "
+                           "it would never end", option="--duration")
     if clock_name == "virtual" and not station.simulated:
         hardware = [d.name for d in station.devices if not getattr(d.type.cls, "SIMULATED", False)]
-        raise StationError(f"devices {', '.join(hardware)} drive real hardware: a virtual clock would scan them "
-                           "as fast as the CPU allows; use --clock realtime", key="--clock")
+        raise UsageError(f"devices {', '.join(hardware)} drive real hardware: a virtual clock would scan them "
+                           "as fast as the CPU allows; use --clock realtime", option="--clock")
     assembly = build(station, clock, seed=args.seed)
     out = _run_dir(args, station)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise StationError(f"run directory {out} exists and is not an empty directory", key="--out")
+        raise UsageError(f"run directory {out} exists and is not an empty directory", option="--out")
     recorder = Recorder(out, assembly.image, station_text=station.text, fsync_interval=station.record.fsync_interval)
     stop = StopRequest()
 
@@ -161,15 +161,15 @@ def _window(text: str | None) -> tuple[float, float] | None:
     try:
         a, b = (float(x) for x in text.split(":"))
     except ValueError:
-        raise StationError("expected A:B in seconds, e.g. 20:60", key="--window") from None
+        raise UsageError("expected A:B in seconds, e.g. 20:60", option="--window") from None
     return a, b
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
     if not args.tol > 0:
-        raise StationError(f"must be > 0, got {args.tol}", key="--tol")
+        raise UsageError(f"must be > 0, got {args.tol}", option="--tol")
     if not 0 < args.ref_fraction <= 1:
-        raise StationError(f"must be in (0, 1], got {args.ref_fraction}", key="--ref-fraction")
+        raise UsageError(f"must be in (0, 1], got {args.ref_fraction}", option="--ref-fraction")
     hils, actual = load_run(args.hils_run), load_run(args.actual_run)
     result = compare(hils, actual, signal=args.signal, force=args.force, tol=args.tol,
                      ref_fraction=args.ref_fraction, window=_window(args.window))
@@ -234,11 +234,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                            key="sweep")
     duration = args.duration if args.duration is not None else station.scan.duration
     if duration is None:
-        raise StationError("a sweep needs a duration (scan.duration or --duration)", key="--duration")
+        raise UsageError("a sweep needs a duration (scan.duration or --duration)", option="--duration")
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     out = Path(args.out) if args.out else Path(station.record.dir) / f"sweep-{station.name}-{stamp}"
     if out.exists() and any(out.iterdir()):
-        raise StationError(f"sweep directory {out} exists and is not empty", key="--out")
+        raise UsageError(f"sweep directory {out} exists and is not empty", option="--out")
     n = 1
     for a in axes:
         n *= len(a.values)
@@ -338,13 +338,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                         format="hilsplc: %(levelname)s: %(message)s")
     try:
         return int(args.fn(args))
-    except StationError as exc:
-        _err(str(exc))
-        return EXIT_INVALID
-    except CompareError as exc:
-        _err(str(exc))
-        return EXIT_INVALID
-    except HilsError as exc:
+    except HilsError as exc:  # UsageError, StationError, PluginError, CompareError, ...: nothing was started
         _err(str(exc))
         return EXIT_INVALID
     except KeyboardInterrupt:  # e.g. Ctrl-C during a sweep (whose table of finished runs is written)

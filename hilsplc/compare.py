@@ -27,11 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import HilsError
-
-
-class CompareError(HilsError):
-    """A run directory cannot be read or compared."""
+from .errors import CompareError
 
 
 @dataclass(frozen=True)

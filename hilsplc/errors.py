@@ -3,18 +3,24 @@
 ::
 
     HilsError                      base of every error hilsplc raises on purpose
+    +-- UsageError                 a command line is invalid: option, value, path (exit 2)
     +-- StationError               a station file or --set value is invalid (exit 2)
     |     carries: source (file or "--set"), line, column, key path
-    +-- WiringError(StationError)  signals read but never written, written twice, unit mismatch
+    |   +-- WiringError            signals read but never written, written twice, unit mismatch
+    +-- UnitError (also ValueError) a unit is unknown, or a quantity cannot be converted
     +-- PluginError                a plugin failed to load or registers something invalid
     |     carries: plugin name, distribution, version
     +-- DeviceError                a device could not do what was asked (open, configure, I/O)
     |     carries: device instance name
     +-- FaultError                 the executive stopped the run for a fault (exit 3)
-          carries: the reason, and the component that caused it
+    |     carries: the reason, and the component that caused it
+    +-- RecordError                a run directory cannot be created or written
+    +-- CompareError               a run directory cannot be read or compared (analysis)
+    +-- StabilityError             a station cannot be linearised (analysis)
 
 Every message names where the problem came from; the CLI prints ``str(err)``
-and never a traceback for these.
+and never a traceback for these. Exit statuses: 2 for UsageError, StationError
+(and so WiringError), UnitError in a station, PluginError; 3 for a fault.
 """
 from __future__ import annotations
 
@@ -39,6 +45,18 @@ class Location:
 
 class HilsError(Exception):
     """Base of every error raised on purpose by hilsplc and its plugins."""
+
+
+class UsageError(HilsError):
+    """A command line is invalid (an option's value, a path): exit status 2.
+
+    ``str()`` reads ``OPTION: message`` when the option is known.
+    """
+
+    def __init__(self, message: str, *, option: str | None = None):
+        self.message = message
+        self.option = option
+        super().__init__(f"{option}: {message}" if option else message)
 
 
 class StationError(HilsError):
@@ -97,3 +115,22 @@ class FaultError(HilsError):
         self.reason = reason
         self.component = component
         super().__init__(f"{component}: {reason}" if component else reason)
+
+
+class UnitError(HilsError, ValueError):
+    """A unit is unknown, or a quantity cannot be converted to the unit asked for.
+
+    Also a ``ValueError``, so parameter parsers that catch ``ValueError`` keep working.
+    """
+
+
+class RecordError(HilsError):
+    """The run directory cannot be created or written."""
+
+
+class CompareError(HilsError):
+    """A run directory cannot be read or compared."""
+
+
+class StabilityError(HilsError):
+    """The station cannot be linearised (no model and no record, no operating point)."""

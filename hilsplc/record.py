@@ -22,12 +22,8 @@ import threading
 from pathlib import Path
 from typing import Any, TextIO
 
-from .errors import HilsError
+from .errors import RecordError
 from .image import ProcessImage
-
-
-class RecordError(HilsError):
-    """The run directory cannot be created or written."""
 
 
 class Recorder:

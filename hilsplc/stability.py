@@ -48,15 +48,11 @@ from typing import Any
 
 import numpy as np
 
-from .errors import HilsError
+from .errors import StabilityError
 
 FORMS = ("paper", "effective_mass", "viscous", "adaptive")
 TUNED = {"paper": "d", "effective_mass": "d", "viscous": "b", "adaptive": "d"}
 """The parameter whose stable range and critical value are reported, per form."""
-
-
-class StabilityError(HilsError):
-    """The station cannot be linearised (no model and no record, no operating point)."""
 
 
 # ---------------------------------------------------------------------------------------------

@@ -13,6 +13,8 @@ from __future__ import annotations
 import math
 import re
 
+from .errors import UnitError
+
 # unit -> (dimension, factor that converts a value in this unit to the SI unit of its dimension)
 _UNITS: dict[str, tuple[str, float]] = {
     "1": ("1", 1.0), "-": ("1", 1.0), "%": ("1", 0.01),
@@ -39,10 +41,6 @@ _UNITS: dict[str, tuple[str, float]] = {
 }
 
 _QUANTITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.*?)\s*$")
-
-
-class UnitError(ValueError):
-    """A unit is unknown, or a quantity cannot be converted to the unit asked for."""
 
 
 def is_known(unit: str) -> bool:
