@@ -22,7 +22,8 @@ from . import __version__
 from .clock import RealtimeClock, VirtualClock
 from .compare import compare, load_run
 from .errors import HilsError, StationError, UsageError
-from .executive import EXIT_FAULT, EXIT_INVALID, EXIT_OK, Executive, StopRequest, apply_safe_outputs
+from .executive import EXIT_FAULT, EXIT_INVALID, EXIT_OK, Executive, StopRequest
+from .lifecycle import apply_safe_outputs
 from .notify import Notifier
 from .assembly import build
 from .plugins import Registry, load_registry

@@ -27,11 +27,9 @@ pluggy call and no formatting beyond the CSV row.
 """
 from __future__ import annotations
 
-import ctypes
 import gc
 import logging
 import math
-import os
 import sys
 import time
 import traceback
@@ -43,10 +41,11 @@ from typing import Any
 from . import __version__
 from .component import Device, Status
 from .errors import FaultError, HilsError
-from .notify import Notifier
 from .assembly import Assembly
+from .lifecycle import shutdown
+from .notify import Notifier
 from .record import Recorder
-from .station import RealtimeOptions
+from .scheduler import SchedulerState, apply_realtime
 from .timing import RunTiming
 
 log = logging.getLogger("hilsplc")
@@ -91,75 +90,6 @@ class RunResult:
     summary: dict[str, Any] = field(default_factory=dict)
 
 
-class _SchedulerState:
-    """The calling thread's scheduling policy, affinity and timer slack, to restore after a run."""
-
-    def __init__(self) -> None:
-        self.policy = os.sched_getscheduler(0)
-        self.param = os.sched_getparam(0)
-        self.affinity = os.sched_getaffinity(0)
-        self.slack = _prctl(30, 0)  # PR_GET_TIMERSLACK
-
-    def restore(self) -> None:
-        for step in (lambda: os.sched_setscheduler(0, self.policy, self.param),
-                     lambda: os.sched_setaffinity(0, self.affinity),
-                     lambda: self.slack is not None and self.slack >= 0 and _prctl(29, self.slack)):
-            try:
-                step()
-            except OSError:
-                pass
-
-
-def _prctl(option: int, value: int) -> int | None:
-    try:
-        return int(ctypes.CDLL(None, use_errno=True).prctl(option, value, 0, 0, 0))
-    except (OSError, AttributeError):
-        return None
-
-
-def apply_realtime(opts: RealtimeOptions) -> list[str]:
-    """Apply the station's real-time options to the calling thread; return warnings for what failed."""
-    warnings: list[str] = []
-    if opts.cpus is not None:
-        try:
-            os.sched_setaffinity(0, set(opts.cpus))
-        except (OSError, ValueError) as exc:
-            warnings.append(f"cannot set CPU affinity to {list(opts.cpus)}: {exc}; running on any CPU")
-    if opts.fifo_priority is not None:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(opts.fifo_priority))
-        except (OSError, AttributeError) as exc:
-            warnings.append(f"cannot switch to SCHED_FIFO priority {opts.fifo_priority} ({exc}); running under "
-                            "the normal scheduler (grant CAP_SYS_NICE or LimitRTPRIO=, or run as root)")
-    if opts.timer_slack and _prctl(29, 1) != 0:  # PR_SET_TIMERSLACK, 1 ns
-        warnings.append("cannot set the timer slack to 1 ns (prctl failed)")
-    return warnings
-
-
-def apply_safe_outputs(assembly: Assembly) -> list[str]:
-    """Configure every device, apply its safe outputs and close it, without running a scan.
-
-    For ``hilsplc safe`` (e.g. systemd's ``ExecStopPost=`` after a crash or a watchdog
-    kill, when the run itself could not). Every device gets its turn whatever fails;
-    returns the failures, one line each.
-    """
-    problems: list[str] = []
-    for dev in assembly.devices:
-        for step in ("configure", "safe", "deactivate"):
-            try:
-                getattr(dev, step)()
-            except Exception as exc:
-                problems.append(f"device {dev.name!r}: {step}() failed: {type(exc).__name__}: {exc}")
-                if step == "configure":
-                    break
-    for dev in assembly.devices:
-        try:
-            dev.close()
-        except Exception as exc:
-            problems.append(f"device {dev.name!r}: close() failed: {type(exc).__name__}: {exc}")
-    return problems
-
-
 class Executive:
     """Runs a built :class:`~hilsplc.assembly.Assembly` until the duration, a stop request or a fault."""
 
@@ -189,7 +119,7 @@ class Executive:
         fault: dict[str, Any] | None = None
         ended, reason = "duration", ""
         gc_was_frozen = False
-        sched: _SchedulerState | None = None
+        sched: SchedulerState | None = None
         try:
             if self.recorder is not None:
                 self.recorder.open(self._summary(started, None, 0, 0.0, running=True))
@@ -201,7 +131,7 @@ class Executive:
             for blk in assembly.blocks:
                 self._guard(blk.reset, f"blocks.{blk.name}", "reset")
             if not assembly.clock.virtual:
-                sched = _SchedulerState()
+                sched = SchedulerState()
                 self.warnings += apply_realtime(assembly.station.scan.realtime)
                 for w in self.warnings:
                     log.warning("%s", w)
@@ -263,23 +193,10 @@ class Executive:
             raise FaultError(f"{step} failed: {type(exc).__name__}: {exc}", component=who) from exc
 
     def _shutdown(self) -> None:
-        """Safe outputs, deactivate, close: every device, whatever fails."""
-        devices = self._configured
-        for step in ("safe", "deactivate"):
-            for dev in devices:
-                try:
-                    getattr(dev, step)()
-                except BaseException as exc:  # keep going: every device must get its turn
-                    msg = f"device {dev.name!r}: {step}() failed: {type(exc).__name__}: {exc}"
-                    self.warnings.append(msg)
-                    log.error("%s", msg)
-        for dev in self.assembly.devices:
-            try:
-                dev.close()
-            except BaseException as exc:
-                msg = f"device {dev.name!r}: close() failed: {type(exc).__name__}: {exc}"
-                self.warnings.append(msg)
-                log.error("%s", msg)
+        """Safe outputs, deactivate, close: every device, whatever fails (see :mod:`hilsplc.lifecycle`)."""
+        for msg in shutdown(self._configured, self.assembly.devices):
+            self.warnings.append(msg)
+            log.error("%s", msg)
 
     # ---- the scan loop ---------------------------------------------------------------------
     def _scan_loop(self) -> tuple[int, str, str]:

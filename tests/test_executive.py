@@ -252,7 +252,7 @@ def test_a_fault_keeps_the_image_of_the_faulting_scan(station_from, run_station)
 
 
 def test_apply_safe_outputs_without_a_run(station_from):
-    from hilsplc.executive import apply_safe_outputs
+    from hilsplc.lifecycle import apply_safe_outputs
     st = station_from(FAKE_STATION, ["devices.sensor.configure_fails=true"])
     assembly = build(st, VirtualClock())
     problems = apply_safe_outputs(assembly)

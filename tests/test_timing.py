@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from hilsplc.clock import RealtimeClock, VirtualClock
-from hilsplc.executive import apply_realtime
+from hilsplc.scheduler import apply_realtime
 from hilsplc.station import RealtimeOptions
 from hilsplc.timing import Stat
 
