@@ -1,4 +1,4 @@
-"""The cost of the executive itself per scan: no-op devices, ten trivial blocks (target < 20 us).
+"""The cost of the executive itself per scan: no-op devices, ten trivial blocks (target: overhead <= 3 us).
 
 Builds a station of two no-op devices (one input, one output) and ten blocks that each
 copy one signal to the next, and runs it on the virtual clock without recording. The
@@ -92,11 +92,11 @@ def main() -> None:
     total, base = median(per_scan) * 1e6, median(bare) * 1e6
     print(f"# executive cost per scan: 2 no-op devices + 10 copy blocks, virtual clock, no record ({machine()})")
     print(f"scans per run: {args.scans:,}; runs: {args.repeat}")
-    print(f"executive, whole loop (wall / scans): median {total:.2f} us per scan; target < 20 us")
+    print(f"executive, whole loop (wall / scans): median {total:.2f} us per scan")
     print(f"  of which the components themselves (bare loop of the same bound methods): {base:.2f} us")
-    print(f"  executive overhead (difference): {total - base:.2f} us; scan execution p50 from the run's own "
-          f"statistics: {median(exec_p50):.2f} us")
-    print("result:", "PASS" if total < 20 else "ABOVE TARGET")
+    print(f"  executive overhead (difference): {total - base:.2f} us (target <= 3 us); scan execution p50 from "
+          f"the run's own statistics: {median(exec_p50):.2f} us")
+    print("result:", "PASS" if total - base <= 3 else "ABOVE TARGET")
 
 
 if __name__ == "__main__":

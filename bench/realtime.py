@@ -7,26 +7,29 @@ paper's blocks, with recording for the executive):
 * ``naive``: ``work(); time.sleep(period)``; lateness = wake - (sleep start + period);
   an overrun is a cycle whose period exceeds 1.5 periods; drift = how far its
   k-th wake is behind k periods after the start, at the end;
-* ``executive``: the hilsplc executive on the real-time clock, sleeping to absolute
-  phase-aligned deadlines (timer slack 1 ns); lateness = wake - deadline;
-* ``executive+spin``: the same with ``scan.realtime.spin`` (sleep to deadline - spin,
-  then busy-wait);
-* ``+spin+fifo``: the same with ``scan.realtime.fifo_priority`` too (SCHED_FIFO; needs
-  root or CAP_SYS_NICE, else the executive warns and the row equals the one above).
+* ``executive, defaults``: the hilsplc executive on the real-time clock with no
+  ``scan.realtime`` section: absolute phase-aligned deadlines, timer slack 1 ns, and the
+  default sleep-then-spin (``min(0.3 ms, 0.3 * period)``); lateness = wake - deadline;
+* ``executive, spin 0``: the same with the spin turned off (``scan.realtime.spin: 0``);
+* ``executive, spin S``: each ``--spins`` value;
+* ``defaults+fifo``: the defaults with ``scan.realtime.fifo_priority`` too (SCHED_FIFO;
+  needs root or CAP_SYS_NICE, else the executive warns and the row equals the defaults').
 
-Targets at 1 kHz: p99 lateness of the executive at least 5x lower than the naive loop,
-and zero overruns. Prints p50/p99/max lateness [us], overrun counts, and the CPU time the
+Targets at 1 kHz, for the defaults: p99 lateness at most 20 us, and at least 10x lower
+than the naive loop in the same run; overruns are reported. Prints p50/p99/max lateness [us], overrun counts, and the CPU time the
 hypervisor stole during each loop (from /proc/stat): on a shared VM, stalls of the whole
 guest show up as overruns that no code in the guest can prevent. The overrun policy is
 relaxed for the measurement (overruns are counted, never fault).
 
-    python bench/realtime.py [--seconds 30] [--rates 10,1000] [--spin 0.0003]
+    python bench/realtime.py [--seconds 30] [--rates 10,1000] [--spins 0.0009]
 """
 from __future__ import annotations
 
 import argparse
 import os
 import time
+
+import numpy as np
 
 from _common import bare_scan, machine, run, station
 from hilsplc.clock import RealtimeClock
@@ -55,7 +58,7 @@ def naive_loop(st, seconds: float) -> dict:
         b.reset()
     scan = bare_scan(assembly)
     _default_timer_slack()  # a naive loop does not tune the timer slack
-    late, per = Stat(), Stat()
+    late, per = [], []
     overruns = 0
     n = int(seconds / period)
     start = prev = time.monotonic()
@@ -66,8 +69,8 @@ def naive_loop(st, seconds: float) -> dict:
         before = time.monotonic()
         time.sleep(period)
         wake = time.monotonic()
-        late.add(int((wake - (before + period)) * 1e9))
-        per.add(int((wake - prev) * 1e9))
+        late.append(int((wake - (before + period)) * 1e9))
+        per.append(int((wake - prev) * 1e9))
         if wake - prev > 1.5 * period:
             overruns += 1
         prev = wake
@@ -75,11 +78,13 @@ def naive_loop(st, seconds: float) -> dict:
         d.safe()
         d.close()
     drift = (prev - start) - n * period
-    return {"lateness": late.summary(), "overruns": overruns, "drift_ms": round(drift * 1e3, 1), "cycles": n}
+    stat = Stat()
+    stat.add_many(np.array(late, np.int64))
+    return {"lateness": stat.summary(), "overruns": overruns, "drift_ms": round(drift * 1e3, 1), "cycles": n}
 
 
-def executive_loop(st, seconds: float, spin: float) -> dict:
-    result, _ = run(st, seconds, clock=RealtimeClock(spin=spin))
+def executive_loop(st, seconds: float) -> dict:
+    result, _ = run(st, seconds, clock=RealtimeClock(spin=st.scan.realtime.spin))
     tm = result.summary["timing"]
     return {"lateness": tm["lateness"], "overruns": tm["overruns"], "skipped": tm["skipped_scans"],
             "execution": tm["execution"], "cycles": result.scans, "warnings": result.summary["warnings"],
@@ -104,51 +109,49 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--rates", default="10,1000")
-    ap.add_argument("--spins", default="0.0003,0.0009",
-                    help="spin windows [s] of the executive+spin loops (0.9 ms at 1 kHz is a near-continuous busy wait)")
+    ap.add_argument("--spins", default="0.0009",
+                    help="more spin windows [s] to compare (0.9 ms at 1 kHz is a near-continuous busy wait)")
     ap.add_argument("--fifo", type=int, default=50, help="SCHED_FIFO priority of the +fifo loop (0: skip it)")
     args = ap.parse_args()
     spins = [float(x) for x in args.spins.split(",") if x]
     print(f"# real-time loop, {args.seconds:g} s per loop ({machine()})")
-    print(f"{'rate':>7s} {'loop':22s} {'p50 [us]':>9s} {'p99 [us]':>9s} {'max [us]':>9s} {'overruns':>9s}  notes")
+    print(f"{'rate':>7s} {'loop':34s} {'p50 [us]':>9s} {'p99 [us]':>9s} {'max [us]':>9s} {'overruns':>9s}  notes")
     verdicts = []
     for rate in (float(r) for r in args.rates.split(",")):
         period = 1.0 / rate
         # measure, do not fault: a host stall must not end the measurement
         base = [f"scan.period={period!r}", "scan.overrun.max_scan_periods=1e6", "scan.overrun.max_consecutive=1000000000"]
-        variants = [("executive", base, 0.0)]
-        variants += [(f"executive+spin {sp * 1e3:g} ms", base + [f"scan.realtime.spin={sp!r}"], sp)
-                     for sp in spins if sp < period]
-        if args.fifo and spins and spins[0] < period:
-            variants.append((f"+spin {spins[0] * 1e3:g} ms+fifo {args.fifo}",
-                             base + [f"scan.realtime.spin={spins[0]!r}", f"scan.realtime.fifo_priority={args.fifo}"],
-                             spins[0]))
+        default = station("stations/sim-exp1-hils.yaml", base).scan.realtime.spin
+        variants = [(f"defaults (spin {default * 1e3:g} ms)", base), ("spin 0", base + ["scan.realtime.spin=0"])]
+        variants += [(f"spin {sp * 1e3:g} ms", base + [f"scan.realtime.spin={sp!r}"]) for sp in spins if sp < period]
+        if args.fifo:
+            variants.append((f"defaults+fifo {args.fifo}", base + [f"scan.realtime.fifo_priority={args.fifo}"]))
         s0 = steal_ms()
         nv = naive_loop(station("stations/sim-exp1-hils.yaml", base), args.seconds)
         label = f"{rate:g} Hz"
-        print(f"{label:>7s} {'naive sleep':22s} {fmt(nv['lateness'])} {nv['overruns']:9d}  "
+        print(f"{label:>7s} {'naive sleep':34s} {fmt(nv['lateness'])} {nv['overruns']:9d}  "
               f"drift {nv['drift_ms']} ms after {nv['cycles']} cycles; host steal {steal_ms() - s0:.0f} ms",
               flush=True)
         results = []
-        for name, overrides, spin in variants:
+        for name, overrides in variants:
             s0 = steal_ms()
-            r = executive_loop(station("stations/sim-exp1-hils.yaml", overrides), args.seconds, spin)
+            r = executive_loop(station("stations/sim-exp1-hils.yaml", overrides), args.seconds)
             results.append((name, r))
-            print(f"{'':>7s} {name:22s} {fmt(r['lateness'])} {r['overruns']:9d}  "
+            print(f"{'':>7s} {'executive, ' + name:34s} {fmt(r['lateness'])} {r['overruns']:9d}  "
                   f"{r['cycles']} scans, skipped {r['skipped']}, execution p50 {r['execution']['p50']:.1f} us, "
                   f"host steal {steal_ms() - s0:.0f} ms"
                   + (f", ended by {r['ended']}" if r["ended"] != "duration" else "")
                   + (f"; warnings: {r['warnings']}" if r["warnings"] else ""), flush=True)
         if rate >= 1000:
-            for name, r in results:
-                ratio = nv["lateness"]["p99"] / max(r["lateness"]["p99"], 1e-3)
-                ok = ratio >= 5 and r["overruns"] == 0
-                verdicts.append((name, ok))
-                print(f"{'':>7s} 1 kHz {name}: naive p99 / p99 = {ratio:.1f}x (target >= 5x), "
-                      f"overruns {r['overruns']} (target 0): {'PASS' if ok else 'BELOW TARGET'}")
+            name, r = results[0]
+            ratio = nv["lateness"]["p99"] / max(r["lateness"]["p99"], 1e-3)
+            ok = ratio >= 10 and r["lateness"]["p99"] <= 20
+            verdicts.append(ok)
+            print(f"{'':>7s} 1 kHz, executive with the defaults: p99 {r['lateness']['p99']:.1f} us (target <= 20 us), "
+                  f"naive p99 / p99 = {ratio:.1f}x (target >= 10x), overruns {r['overruns']}: "
+                  f"{'PASS' if ok else 'BELOW TARGET'}")
     if verdicts:
-        passing = [n for n, ok in verdicts if ok]
-        print("result:", ("PASS: " + ", ".join(passing)) if passing else "BELOW TARGET")
+        print("result:", "PASS" if all(verdicts) else "BELOW TARGET")
 
 
 if __name__ == "__main__":

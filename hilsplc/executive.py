@@ -39,14 +39,16 @@ from datetime import datetime, timezone
 from typing import Any
 
 from . import __version__
-from .component import Device, Status
+from .component import Device
 from .errors import FaultError, HilsError
 from .assembly import Assembly
 from .lifecycle import shutdown
 from .notify import Notifier
+from .overrun import OverrunMonitor
+from .plan import ScanPlan
 from .record import Recorder
 from .scheduler import SchedulerState, apply_realtime
-from .timing import RunTiming
+from .timing import CHUNK, RunTiming
 
 log = logging.getLogger("hilsplc")
 
@@ -103,7 +105,9 @@ class Executive:
         self.duration = duration
         self.stop = stop or StopRequest()
         self.summary_base = dict(summary_base or {})
-        self.timing = RunTiming([d.name for d in assembly.devices], [b.name for b in assembly.blocks])
+        self.timing = RunTiming([d.name for d in assembly.devices], [d.name for d in assembly.devices if d.has_read],
+                                [b.name for b in assembly.blocks], [d.name for d in assembly.devices if d.has_write],
+                                detailed=assembly.station.scan.timing == "detailed")
         self.warnings: list[str] = []
         self._configured: list[Device] = []
         self.notifier = notifier
@@ -200,159 +204,102 @@ class Executive:
 
     # ---- the scan loop ---------------------------------------------------------------------
     def _scan_loop(self) -> tuple[int, str, str]:
-        assembly = self.assembly
-        clock = assembly.clock
-        scan = assembly.station.scan
-        period = scan.period
-        pol = scan.overrun
-        tm = self.timing
-        stop = self.stop
-        n_slots = None if self.duration is None else max(1, math.ceil(self.duration / period - 1e-9))
+        """Scan until the duration, a stop request or a fault; return (scans, ended, reason).
 
-        in_devs = [d for d in assembly.devices if d.has_read]
-        out_devs = [d for d in assembly.devices if d.has_write]
-        in_fns = [d.read for d in in_devs]
-        out_fns = [d.write for d in out_devs]
-        blk_fns = [b.update for b in assembly.blocks]
-        in_names = [d.name for d in in_devs]
-        out_names = [d.name for d in out_devs]
-        blk_names = [b.name for b in assembly.blocks]
-        in_stats = [tm.device_read[n].add for n in in_names]
-        out_stats = [tm.device_write[n].add for n in out_names]
-        blk_stats = [tm.block[n].add for n in blk_names]
-        spec_by_name = {s.name: s for s in assembly.station.devices}
-        in_limit = [sys.maxsize if spec_by_name[n].stale_limit is None else spec_by_name[n].stale_limit
-                    for n in in_names]
-        in_stale = [0] * len(in_devs)
-        n_in, n_out, n_blk = len(in_fns), len(out_fns), len(blk_fns)
-        row = self.recorder.bind_row() if self.recorder is not None else None
-        add_late, add_period, add_exec = tm.lateness.add, tm.period.add, tm.execution.add
-        add_read, add_blocks, add_write, add_record = tm.read.add, tm.blocks.add, tm.write.add, tm.record.add
-        perf = time.perf_counter_ns  # integer nanoseconds: the histograms bucket them with int ops
-        now = clock.now
-        sleep_until = clock.sleep_until
-        max_consec = pol.max_consecutive
-        max_exec = pol.max_scan_periods * period
-        grace = pol.grace_scans
+        The body below runs every scan; everything it calls was resolved in the
+        :class:`~hilsplc.plan.ScanPlan`, and the rare branches (a status other than OK, an
+        overrun, a full timing buffer, a watchdog beat) are calls made only when they happen.
+        """
+        plan, stop, tm = self._plan(), self.stop, self.timing
+        clock, period = self.assembly.clock, self.assembly.station.scan.period
+        now, sleep_until, perf = clock.now, clock.sleep_until, time.perf_counter_ns
+        in_fns, blk_fns, out_fns, row = plan.in_fns, plan.blk_fns, plan.out_fns, plan.row
+        stamps, late, wakes = plan.stamps.stamps, plan.stamps.late, plan.stamps.wake
+        n_slots = sys.maxsize if self.duration is None else max(1, math.ceil(self.duration / period - 1e-9))
+        rate = round(1 / period)  # scan time t = slot / rate is exact in decimal when 1/period is whole
+        rate = rate if abs(rate * period - 1) < 1e-12 else 0
         eps = 1e-9 * period
-
-        notifier = self.notifier
-        wd_every = 0  # slots between WATCHDOG=1 (and STATUS) messages; 0: none
-        if notifier is not None:
-            interval = notifier.watchdog_interval or 10.0
-            wd_every = max(1, int(interval / period))
-            if notifier.watchdog_interval and period > notifier.watchdog_interval:
-                msg = (f"the scan period {period:g} s is longer than half of WatchdogSec "
-                       f"({notifier.watchdog_interval:g} s): systemd may kill a healthy run")
-                self.warnings.append(msg)
-                log.warning("%s", msg)
-        wd_next = wd_every
-
-        slot = 0
-        scans = 0
-        consecutive = 0
-        prev_wake = None
-        phase, k = "read", 0
+        wd_every, wd_next = self._watchdog_every(period)
         t0 = now()
+        monitor = OverrunMonitor(self.assembly.station.scan.overrun, period, t0, tm)
+        slot = scans = i = j = jb = 0
+        deadline, t = t0, 0.0
         try:
-            while True:
-                if stop.requested:
-                    return scans, "stopped", stop.why
-                if n_slots is not None and slot >= n_slots:
-                    return scans, "duration", ""
-                deadline = t0 + slot * period
+            while not stop.requested and slot < n_slots:
                 sleep_until(deadline)
                 wake = now()
-                add_late(int((wake - deadline) * 1e9))
-                if prev_wake is not None:
-                    add_period(int((wake - prev_wake) * 1e9))
-                prev_wake = wake
-                t = round(slot * period, 9)
-                p_start = p0 = perf()
-                phase = "read"
-                for k in range(n_in):
-                    st = in_fns[k](t)
-                    p1 = perf()
-                    in_stats[k](p1 - p0)
-                    p0 = p1
+                late[i] = wake - deadline
+                wakes[i] = wake
+                t = slot / rate if rate else round(slot * period, 9)
+                jb = j
+                stamps[j] = perf()
+                j += 1
+                for k, fn in enumerate(in_fns):
+                    st = fn(t)
+                    stamps[j] = perf()
+                    j += 1
                     if st:
-                        if st == Status.STALE:
-                            in_stale[k] += 1
-                            if in_stale[k] > in_limit[k]:
-                                raise FaultError(f"no fresh data for {in_stale[k]} consecutive scans "
-                                                 f"(stale_limit {in_limit[k]})", component=f"devices.{in_names[k]}")
-                        else:
-                            raise FaultError(in_devs[k].fault_reason or f"read returned status {st!r}",
-                                             component=f"devices.{in_names[k]}")
-                    else:
-                        in_stale[k] = 0
-                p_read = p0
-                add_read(p_read - p_start)
-                phase = "blocks"
-                for k in range(n_blk):
-                    blk_fns[k](t)
-                    p1 = perf()
-                    blk_stats[k](p1 - p0)
-                    p0 = p1
-                p_blk = p0
-                add_blocks(p_blk - p_read)
-                phase = "write"
-                for k in range(n_out):
-                    st = out_fns[k](t)
-                    p1 = perf()
-                    out_stats[k](p1 - p0)
-                    p0 = p1
+                        plan.input_status(k, st, scans)
+                for fn in blk_fns:
+                    fn(t)
+                    stamps[j] = perf()
+                    j += 1
+                for k, fn in enumerate(out_fns):
+                    st = fn(t)
+                    stamps[j] = perf()
+                    j += 1
                     if st:
-                        raise FaultError(out_devs[k].fault_reason or f"write returned status {st!r}",
-                                         component=f"devices.{out_names[k]}")
-                p_write = p0
-                add_write(p_write - p_blk)
-                phase = "record"
+                        plan.output_status(k, st)
                 if row is not None:
                     row(t)
-                    p0 = perf()
-                    add_record(p0 - p_write)
-                add_exec(p0 - p_start)
+                stamps[j] = perf()
+                j += 1
                 scans += 1
-                self._scans_done = scans
-                self._t_last = t
-                # overrun policy: compare the end of the scan with the next deadline, on the station clock
+                i += 1
+                if i == CHUNK:
+                    tm.fold(plan.stamps, i)
+                    i = j = 0
+                slot += 1
+                next_deadline = t0 + slot * period
                 end = now()
-                next_slot = slot + 1
-                if end > t0 + next_slot * period + eps:
-                    tm.overruns += 1
-                    consecutive += 1
-                    if consecutive > tm.longest_consecutive:
-                        tm.longest_consecutive = consecutive
-                    first_free = math.ceil((end - t0) / period - 1e-9)
-                    if first_free > next_slot:
-                        tm.skipped += first_free - next_slot
-                        next_slot = first_free
-                    if scans > grace:
-                        if end - deadline > max_exec:
-                            raise FaultError(f"scan at t={t} s took {(end - deadline) / period:.1f} periods "
-                                             f"(limit {pol.max_scan_periods:g})", component="scan")
-                        if consecutive >= max_consec:
-                            raise FaultError(f"{consecutive} consecutive overruns (limit {max_consec})",
-                                             component="scan")
-                else:
-                    consecutive = 0
-                if scans == grace:
-                    consecutive = 0  # overruns during the grace scans do not count towards the limit
-                slot = next_slot
-                if wd_every and slot >= wd_next:
+                if end > next_deadline + eps:
+                    slot = monitor.overrun(end, deadline, slot, scans - 1, t)
+                    next_deadline = t0 + slot * period
+                deadline = next_deadline
+                if slot >= wd_next:
                     wd_next = slot + wd_every
-                    self._beat(notifier, scans, t)
+                    self._beat(scans, t)
+            return scans, ("stopped" if stop.requested else "duration"), stop.why if stop.requested else ""
         except FaultError:
             raise
         except Exception as exc:
-            who = {"read": lambda: f"devices.{in_names[k]}", "blocks": lambda: f"blocks.{blk_names[k]}",
-                   "write": lambda: f"devices.{out_names[k]}", "record": lambda: "record"}[phase]()
+            phase, who = plan.who(j - jb - 1)
             raise FaultError(f"{type(exc).__name__} in {phase}: {exc}", component=who) from exc
+        finally:
+            tm.fold(plan.stamps, i)  # the complete scans; a scan cut short by a fault is not timed
+            self._scans_done, self._t_last = scans, t
 
-    def _beat(self, notifier: Notifier, scans: int, t: float) -> None:
+    def _plan(self) -> ScanPlan:
+        return ScanPlan(self.assembly, self.recorder.bind_row() if self.recorder is not None else None)
+
+    def _watchdog_every(self, period: float) -> tuple[int, int]:
+        """(slots between WATCHDOG=1/STATUS messages, first such slot); never when no notifier."""
+        notifier = self.notifier
+        if notifier is None:
+            return 0, sys.maxsize
+        interval = notifier.watchdog_interval or 10.0
+        if notifier.watchdog_interval and period > notifier.watchdog_interval:
+            msg = (f"the scan period {period:g} s is longer than half of WatchdogSec "
+                   f"({notifier.watchdog_interval:g} s): systemd may kill a healthy run")
+            self.warnings.append(msg)
+            log.warning("%s", msg)
+        every = max(1, int(interval / period))
+        return every, every
+
+    def _beat(self, scans: int, t: float) -> None:
         """WATCHDOG=1 (when systemd asked for it) and a STATUS line; off the common path."""
-        tm = self.timing
+        tm, notifier = self.timing, self.notifier
+        assert notifier is not None
         status = f"STATUS=t={t:.1f} s, {scans} scans, {tm.overruns} overruns, exec max {tm.execution.max / 1e3:.0f} us"
         notifier.send(f"WATCHDOG=1\n{status}" if notifier.watchdog_interval else status)
 

@@ -43,6 +43,9 @@ SCAN_SCHEMA = Schema((
           doc="default run duration; absent = until stopped"),
     Param("overrun", "mapping", default={}),
     Param("realtime", "mapping", default={}),
+    Param("timing", "choice", default="summary", choices=("summary", "detailed"),
+          doc="per-device and per-block timing: count, mean and max (summary), or with p50/p99 histograms "
+              "(detailed); the phases always keep histograms"),
 ))
 OVERRUN_SCHEMA = Schema((
     Param("max_consecutive", "int", default=5, minimum=1,
@@ -53,8 +56,9 @@ OVERRUN_SCHEMA = Schema((
           doc="overruns in the first N scans are counted but never fault"),
 ))
 REALTIME_SCHEMA = Schema((
-    Param("spin", unit="s", default=0.0, minimum=0.0,
-          doc="sleep to deadline - spin, then busy-wait (costs CPU, cuts lateness)"),
+    Param("spin", unit="s", default=None, nullable=True, minimum=0.0,
+          doc="sleep to deadline - spin, then busy-wait (costs CPU, cuts lateness); default: "
+              "min(0.3 ms, 0.3 * period); 0 turns it off"),
     Param("fifo_priority", "int", default=None, nullable=True, minimum=1, maximum=99,
           doc="SCHED_FIFO priority, when the process may (a warning otherwise)"),
     Param("cpus", "list", default=None, nullable=True, doc="CPU affinity"),
@@ -74,6 +78,19 @@ class OverrunPolicy:
     grace_scans: int = 0
 
 
+DEFAULT_SPIN = 0.3e-3
+"""The longest default spin [s]; the default is ``min(DEFAULT_SPIN, DEFAULT_SPIN_FRACTION * period)``."""
+DEFAULT_SPIN_FRACTION = 0.3
+
+
+def default_spin(period: float) -> float:
+    """The sleep-then-spin time a station gets when ``scan.realtime.spin`` is absent [s].
+
+    0.3 ms at 1 kHz and slower (a p99 wake-up lateness of a few microseconds instead of
+    hundreds, for 0.3 ms of busy CPU a scan: 30 % of a core at 1 kHz, 0.3 % at 10 Hz)."""
+    return min(DEFAULT_SPIN, DEFAULT_SPIN_FRACTION * period)
+
+
 @dataclass(frozen=True)
 class RealtimeOptions:
     spin: float = 0.0
@@ -89,6 +106,7 @@ class ScanSpec:
     duration: float | None
     overrun: OverrunPolicy
     realtime: RealtimeOptions
+    timing: str = "summary"
 
 
 @dataclass(frozen=True)
@@ -295,7 +313,8 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
     scan_spec = ScanSpec(
         period=scan["period"], clock=scan["clock"], duration=scan["duration"],
         overrun=OverrunPolicy(ov["max_consecutive"], ov["max_scan_periods"], ov["grace_scans"]),
-        realtime=RealtimeOptions(rt["spin"], rt["fifo_priority"],
+        timing=scan["timing"],
+        realtime=RealtimeOptions(default_spin(scan["period"]) if rt["spin"] is None else rt["spin"], rt["fifo_priority"],
                                  tuple(int(c) for c in cpus) if cpus is not None else None, rt["timer_slack"]))
     if scan_spec.realtime.spin >= scan_spec.period:
         raise StationError("spin must be shorter than the scan period", location=rt_raw.where("spin"),
@@ -312,7 +331,8 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
     resolved = {
         "station": _plain(st),
         "scan": {"period": scan_spec.period, "clock": scan_spec.clock, "duration": scan_spec.duration,
-                 "overrun": _plain(ov), "realtime": _plain(rt)},
+                 "timing": scan_spec.timing, "overrun": _plain(ov),
+                 "realtime": {**_plain(rt), "spin": scan_spec.realtime.spin}},
         "devices": {i.name: inst_plain(i) for i in devices},
         "blocks": {i.name: inst_plain(i) for i in blocks},
         "record": _plain(rec),

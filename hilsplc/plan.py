@@ -1,0 +1,69 @@
+"""The scan plan: everything the scan loop needs, resolved once before the first scan.
+
+:class:`ScanPlan` holds the bound ``read``/``update``/``write`` methods in station order,
+the names that errors report, the stale-input limits, the raw timing buffer and the
+record's row writer. Building it is the only place where the assembly's lists are walked;
+the loop itself indexes nothing by name.
+
+It also carries the two rare branches of the read and write phases, called only when a
+device returns a status other than ``Status.OK``: :meth:`ScanPlan.input_status` (a STALE
+input counts towards its ``stale_limit``; a FAULT faults the run) and
+:meth:`ScanPlan.output_status`. Consecutive stale scans are counted without any per-scan
+reset: a STALE scan continues the count when the previous scan was STALE too.
+"""
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+
+from .assembly import Assembly
+from .component import Device, Status
+from .errors import FaultError
+from .timing import ScanStamps
+
+
+class ScanPlan:
+    """The resolved per-scan calls of an assembly (see the module docstring)."""
+
+    def __init__(self, assembly: Assembly, row: Callable[[float], None] | None):
+        inputs = [d for d in assembly.devices if d.has_read]
+        outputs = [d for d in assembly.devices if d.has_write]
+        self.inputs: list[Device] = inputs
+        self.outputs: list[Device] = outputs
+        self.in_fns: list[Callable[[float], int]] = [d.read for d in inputs]
+        self.blk_fns: list[Callable[[float], None]] = [b.update for b in assembly.blocks]
+        self.out_fns: list[Callable[[float], int]] = [d.write for d in outputs]
+        self.row = row
+        self.components: list[str] = ([f"devices.{d.name}" for d in inputs] + [f"blocks.{b.name}" for b in assembly.blocks]
+                                      + [f"devices.{d.name}" for d in outputs] + ["record"])
+        """Who runs at each position of a scan (the position of the stamp taken after it)."""
+        self.phases = ["read"] * len(inputs) + ["blocks"] * len(assembly.blocks) + ["write"] * len(outputs) + ["record"]
+        specs = {s.name: s for s in assembly.station.devices}
+        self.stale_limit = [sys.maxsize if specs[d.name].stale_limit is None else specs[d.name].stale_limit
+                            for d in inputs]
+        self._stale = [0] * len(inputs)
+        self._stale_scan = [-2] * len(inputs)
+        self.stamps = ScanStamps(len(inputs), len(assembly.blocks), len(outputs))
+
+    def input_status(self, k: int, status: int, scan: int) -> None:
+        """Input device ``k`` returned ``status`` (not OK) in scan number ``scan``: count or fault."""
+        dev = self.inputs[k]
+        if status == Status.STALE:
+            self._stale[k] = self._stale[k] + 1 if self._stale_scan[k] == scan - 1 else 1
+            self._stale_scan[k] = scan
+            if self._stale[k] > self.stale_limit[k]:
+                raise FaultError(f"no fresh data for {self._stale[k]} consecutive scans "
+                                 f"(stale_limit {self.stale_limit[k]})", component=f"devices.{dev.name}")
+            return
+        raise FaultError(dev.fault_reason or f"read returned status {status!r}", component=f"devices.{dev.name}")
+
+    def output_status(self, k: int, status: int) -> None:
+        """Output device ``k`` returned ``status`` (not OK): the run faults."""
+        dev = self.outputs[k]
+        raise FaultError(dev.fault_reason or f"write returned status {status!r}", component=f"devices.{dev.name}")
+
+    def who(self, position: int) -> tuple[str, str]:
+        """(phase, component) running at stamp ``position`` of a scan (-1: before the read phase)."""
+        if 0 <= position < len(self.components):
+            return self.phases[position], self.components[position]
+        return "scan", "scan"
