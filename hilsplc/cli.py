@@ -31,19 +31,27 @@ from .record import Recorder
 from .station import Station, load_station
 
 
+log = logging.getLogger("hilsplc")
+
+
 def _err(msg: str) -> None:
     print(f"hilsplc: error: {msg}", file=sys.stderr)
 
 
 def _registry() -> Registry:
     reg = load_registry()
+    log.info("plugins: %s", ", ".join(f"{p.name} ({p.distribution} {p.version})" for p in reg.plugins) or "none")
+    log.info("types: %d device, %d block", len(reg.devices), len(reg.blocks))
     for broken in reg.broken:
         print(f"hilsplc: warning: {broken}", file=sys.stderr)
     return reg
 
 
 def _load(args: argparse.Namespace, reg: Registry) -> Station:
-    return load_station(args.station, reg, overrides=args.set or ())
+    station = load_station(args.station, reg, overrides=args.set or ())
+    log.info("station %r from %s (sha256 %s), %d overrides", station.name, station.source, station.digest[:12],
+             len(station.overrides))
+    return station
 
 
 def cmd_check(args: argparse.Namespace) -> int:
@@ -264,7 +272,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def make_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="hilsplc", description="HILS of a rover wheel on soft soil, on a PLC-style scan cycle.")
     p.add_argument("--version", action="version", version=f"hilsplc {__version__}")
-    p.add_argument("-v", "--verbose", action="store_true", help="log configure-time details")
+    p.add_argument("-v", "--verbose", action="store_true",
+                   help="log configure-time details to stderr: plugins, station, each device's configure and "
+                        "activate time, real-time settings, the end of the run")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     def station_args(sp: argparse.ArgumentParser) -> None:

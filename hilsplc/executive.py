@@ -47,7 +47,7 @@ from .notify import Notifier
 from .overrun import OverrunMonitor
 from .plan import ScanPlan
 from .record import Recorder
-from .scheduler import SchedulerState, apply_realtime
+from .scheduler import SchedulerState, apply_realtime, describe_realtime
 from .timing import CHUNK, RunTiming
 
 log = logging.getLogger("hilsplc")
@@ -139,6 +139,7 @@ class Executive:
                 self.warnings += apply_realtime(assembly.station.scan.realtime)
                 for w in self.warnings:
                     log.warning("%s", w)
+                log.info("real time: %s", describe_realtime(assembly.station.scan.realtime))
             gc.collect()
             gc.freeze()
             gc_was_frozen = True
@@ -181,14 +182,18 @@ class Executive:
                 self.recorder.close(summary)
             except OSError as exc:
                 log.error("cannot write the run summary: %s", exc)
+        log.info("ended by %s after %d scans; execution p99 %s us, lateness p99 %s us", ended, scans,
+                 summary["timing"]["execution"].get("p99"), summary["timing"]["lateness"].get("p99"))
         return RunResult(ended, reason, scans, exit_code, fault, summary)
 
     _scans_done = 0
     _t_last = 0.0
 
     def _guard(self, fn: Callable[[], None], who: str, step: str) -> None:
+        t0 = time.perf_counter()
         try:
             fn()
+            log.info("%s: %s done in %.1f ms", who, step, (time.perf_counter() - t0) * 1e3)
         except FaultError:
             raise
         except HilsError as exc:

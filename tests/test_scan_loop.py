@@ -1,0 +1,125 @@
+"""The scan loop's plan, rare branches and timing: what the restructured loop must keep doing."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from conftest import FAKE_STATION, ROOT
+from hilsplc.assembly import build
+from hilsplc.clock import VirtualClock
+from hilsplc.component import Status
+from hilsplc.executive import EXIT_FAULT, EXIT_OK, Executive
+from hilsplc.station import DEFAULT_SPIN, default_spin
+from hilsplc.timing import CHUNK
+
+
+def test_grace_overruns_do_not_count_towards_the_limit_but_stay_in_the_longest_run(station_from, run_station):
+    # every scan from the first overruns by half a period; the first 3 are grace scans
+    st = station_from(FAKE_STATION, ["devices.sensor.slow_at=0", "devices.sensor.slow_every=true",
+                                     "devices.sensor.slow_periods=1.5", "scan.overrun.max_consecutive=4",
+                                     "scan.overrun.grace_scans=3"])
+    result, _, _ = run_station(st, duration=5.0)
+    assert result.exit_code == EXIT_FAULT and "4 consecutive overruns (limit 4)" in result.reason
+    assert result.scans == 3 + 4  # 3 grace scans, then 4 counted ones
+    assert result.summary["timing"]["longest_consecutive_overruns"] == 7
+
+
+def test_stale_count_restarts_after_a_fresh_scan(station_from, run_station):
+    st = station_from(FAKE_STATION, ["devices.sensor.stale_limit=2"])
+    assembly = build(st, VirtualClock())
+    sensor = assembly.devices[0]
+    fresh = sensor.read
+    pattern = "SSOSSOSSO" * 3  # never more than 2 stale scans in a row
+
+    def read(t: float) -> int:
+        k = round(t / 0.1)
+        return Status.STALE if pattern[k] == "S" else fresh(t)
+
+    sensor.read = read
+    result = Executive(assembly, duration=2.7).run()
+    assert result.exit_code == EXIT_OK and result.scans == 27
+
+    pattern = "SOSSS" + "O" * 30
+    assembly = build(st, VirtualClock())
+    sensor = assembly.devices[0]
+    fresh = sensor.read
+    sensor.read = read
+    result = Executive(assembly, duration=2.7).run()
+    assert result.exit_code == EXIT_FAULT and result.scans == 4
+    assert "no fresh data for 3 consecutive scans (stale_limit 2)" in result.reason
+
+
+@pytest.mark.parametrize("where, component, phase", [
+    ("devices.sensor.raise_at=3", "devices.sensor", "read"),
+    ("blocks.gain.raise_at=3", "blocks.gain", "blocks"),
+])
+def test_an_exception_names_its_component_and_phase(station_from, run_station, where, component, phase):
+    result, _, _ = run_station(station_from(FAKE_STATION, [where]), duration=1.0)
+    assert result.exit_code == EXIT_FAULT and result.fault["component"] == component
+    assert f" in {phase}: " in result.reason and result.scans == 3
+
+
+def test_an_exception_in_an_output_write_names_the_output(station_from, run_station):
+    st = station_from(FAKE_STATION)
+    assembly = build(st, VirtualClock())
+    actuator = assembly.devices[1]
+
+    def write(t: float) -> int:
+        if t > 0.25:
+            raise OSError("bus off")
+        return Status.OK
+
+    actuator.write = write
+    result = Executive(assembly, duration=1.0).run()
+    assert result.fault["component"] == "devices.actuator" and "OSError in write: bus off" in result.reason
+    assert result.scans == 3
+
+
+def test_timing_counts_every_completed_scan_across_fold_boundaries(station_from, run_station):
+    n = 2 * CHUNK + 7
+    st = station_from(FAKE_STATION, ["scan.timing=detailed", "scan.period=0.01"])
+    result, _, _ = run_station(st, duration=n * 0.01, record=False)
+    tm = result.summary["timing"]
+    assert result.scans == n and tm["detailed"] is True
+    assert tm["execution"]["count"] == tm["phases"]["read"]["count"] == n
+    assert tm["blocks"]["gain"]["count"] == tm["devices"]["actuator"]["write"]["count"] == n
+    assert tm["period"]["count"] == n - 1 and tm["period"]["p50"] == pytest.approx(10_000, rel=1e-6)
+    assert {"p50", "p99", "max"} <= set(tm["blocks"]["gain"])
+    assert "p99" in tm["execution"] and tm["lateness"]["max"] == 0.0
+
+
+def test_a_scan_cut_short_by_a_fault_is_not_timed(station_from, run_station):
+    result, _, _ = run_station(station_from(FAKE_STATION, ["blocks.gain.raise_at=5"]), duration=1.0)
+    tm = result.summary["timing"]
+    assert result.scans == 5 and tm["execution"]["count"] == 5 and tm["devices"]["sensor"]["read"]["count"] == 5
+    assert "p99" not in tm["blocks"]["gain"]  # summary timing by default: count, mean, min, max
+
+
+def test_default_spin_is_derived_from_the_period_and_can_be_turned_off(station_from):
+    assert default_spin(0.001) == DEFAULT_SPIN == 0.3e-3 and default_spin(0.1) == 0.3e-3
+    assert default_spin(0.0005) == pytest.approx(0.15e-3)
+    st = station_from(FAKE_STATION.replace("{period: 0.1}", "{period: 1 ms}"))
+    assert st.scan.realtime.spin == 0.3e-3 and st.resolved["scan"]["realtime"]["spin"] == 0.3e-3
+    off = station_from(FAKE_STATION, ["scan.realtime.spin=0"])
+    assert off.scan.realtime.spin == 0.0
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "tests")}
+    return subprocess.run([sys.executable, "-m", "hilsplc.cli", *args], capture_output=True, text=True,
+                          timeout=60, env=env, cwd=ROOT)
+
+
+def test_verbose_logs_the_configure_time_details(tmp_path):
+    out = tmp_path / "run"
+    quiet = _cli("run", "stations/sim-exp1-hils.yaml", "--duration", "0.5", "--out", str(tmp_path / "q"))
+    assert quiet.returncode == 0 and "INFO" not in quiet.stderr
+    loud = _cli("-v", "run", "stations/sim-exp1-hils.yaml", "--duration", "0.5", "--out", str(out))
+    assert loud.returncode == 0, loud.stderr
+    for line in ("INFO: plugins: ", "INFO: station 'sim-exp1-hils' from stations/sim-exp1-hils.yaml",
+                 "INFO: devices.testbed: configure done in", "INFO: devices.wheel: activate done in",
+                 "INFO: blocks.dynamics: reset done in", "INFO: ended by duration after 5 scans"):
+        assert line in loud.stderr, loud.stderr
