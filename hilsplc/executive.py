@@ -249,12 +249,11 @@ class Executive:
                     fn(t)
                     stamps[j] = perf()
                     j += 1
-                for k, fn in enumerate(out_fns):
-                    st = fn(t)
+                for fn in out_fns:
+                    if st := fn(t):
+                        plan.output_status(j - jb - 1, st)  # raises: a write that is not OK faults the run
                     stamps[j] = perf()
                     j += 1
-                    if st:
-                        plan.output_status(k, st)
                 if row is not None:
                     row(t)
                 stamps[j] = perf()

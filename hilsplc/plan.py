@@ -57,9 +57,9 @@ class ScanPlan:
             return
         raise FaultError(dev.fault_reason or f"read returned status {status!r}", component=f"devices.{dev.name}")
 
-    def output_status(self, k: int, status: int) -> None:
-        """Output device ``k`` returned ``status`` (not OK): the run faults."""
-        dev = self.outputs[k]
+    def output_status(self, position: int, status: int) -> None:
+        """The output device at scan ``position`` (see :meth:`who`) returned ``status`` (not OK): fault."""
+        dev = self.outputs[position - len(self.in_fns) - len(self.blk_fns)]
         raise FaultError(dev.fault_reason or f"write returned status {status!r}", component=f"devices.{dev.name}")
 
     def who(self, position: int) -> tuple[str, str]:

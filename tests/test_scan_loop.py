@@ -123,3 +123,20 @@ def test_verbose_logs_the_configure_time_details(tmp_path):
                  "INFO: devices.testbed: configure done in", "INFO: devices.wheel: activate done in",
                  "INFO: blocks.dynamics: reset done in", "INFO: ended by duration after 5 scans"):
         assert line in loud.stderr, loud.stderr
+
+
+def test_a_write_that_returns_fault_names_the_output_and_its_reason(station_from):
+    st = station_from(FAKE_STATION.replace("blocks:", "  second: {type: fake.actuator}\nblocks:"))
+    assembly = build(st, VirtualClock())
+    second = assembly.devices[2]
+
+    def write(t: float) -> int:
+        if t > 0.15:
+            second.fault_reason = "drive tripped"
+            return Status.FAULT
+        return Status.OK
+
+    second.write = write
+    result = Executive(assembly, duration=1.0).run()
+    assert result.exit_code == EXIT_FAULT and result.scans == 2
+    assert result.fault == {"reason": "drive tripped", "component": "devices.second", "image": result.fault["image"]}
