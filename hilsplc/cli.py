@@ -16,7 +16,7 @@ import sys
 from collections.abc import Sequence
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from . import __version__
 from .clock import RealtimeClock, VirtualClock
@@ -137,7 +137,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         stop.request(signal.Signals(signum).name)
 
     # SIGHUP too: a run started over ssh without nohup must still stop safely on hang-up
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    previous = {signum: signal.signal(signum, on_signal) for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     try:
         exe = Executive(assembly, recorder=recorder, duration=duration, stop=stop, notifier=Notifier.from_env(),
                         summary_base={"command": sys.argv, "seed": args.seed if args.seed is not None else station.seed})
@@ -147,8 +147,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                   file=sys.stderr)
         result = exe.run()
     finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
     s = result.summary
     late = s["timing"]["lateness"]
     exe_t = s["timing"]["execution"]
@@ -220,7 +220,7 @@ def cmd_stability(args: argparse.Namespace) -> int:
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # argparse exits 2: keep it, with our prefix
+    def error(self, message: str) -> NoReturn:  # argparse exits 2: keep it, with our prefix
         self.print_usage(sys.stderr)
         _err(message)
         raise SystemExit(EXIT_INVALID)

@@ -60,10 +60,9 @@ class RealtimeClock:
         if spin < 0:
             raise ValueError("spin must be >= 0")
         self.spin = spin
-        self.now = time.monotonic  # bound once: the hot path calls it directly
 
-    def now(self) -> float:  # type: ignore[no-redef]  # replaced per instance by time.monotonic
-        return time.monotonic()
+    now = staticmethod(time.monotonic)
+    """CLOCK_MONOTONIC [s]; a plain builtin, so the hot path's ``clock.now`` costs no Python frame."""
 
     def sleep_until(self, deadline: float) -> None:
         now = time.monotonic

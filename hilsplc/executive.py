@@ -245,12 +245,12 @@ class Executive:
                     j += 1
                     if st:
                         plan.input_status(k, st, scans)
-                for fn in blk_fns:
-                    fn(t)
+                for update in blk_fns:
+                    update(t)
                     stamps[j] = perf()
                     j += 1
-                for fn in out_fns:
-                    if st := fn(t):
+                for write in out_fns:
+                    if st := write(t):
                         plan.output_status(j - jb - 1, st)  # raises: a write that is not OK faults the run
                     stamps[j] = perf()
                     j += 1

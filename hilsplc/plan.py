@@ -39,8 +39,8 @@ class ScanPlan:
         """Who runs at each position of a scan (the position of the stamp taken after it)."""
         self.phases = ["read"] * len(inputs) + ["blocks"] * len(assembly.blocks) + ["write"] * len(outputs) + ["record"]
         specs = {s.name: s for s in assembly.station.devices}
-        self.stale_limit = [sys.maxsize if specs[d.name].stale_limit is None else specs[d.name].stale_limit
-                            for d in inputs]
+        limits = [specs[d.name].stale_limit for d in inputs]
+        self.stale_limit: list[int] = [sys.maxsize if n is None else n for n in limits]
         self._stale = [0] * len(inputs)
         self._stale_scan = [-2] * len(inputs)
         self.stamps = ScanStamps(len(inputs), len(assembly.blocks), len(outputs))

@@ -299,7 +299,7 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
     rec = RECORD_SCHEMA.validate(rec_raw, prefix="record", where=rec_raw, what="keys of this section")
     devices = _instances(tree, "devices", registry)
     blocks = _instances(tree, "blocks", registry)
-    names = {}
+    names: dict[str, str] = {}
     for inst in devices + blocks:
         if inst.name in names:
             raise StationError(f"instance name already used by {names[inst.name]}", location=inst.location,
