@@ -1,6 +1,6 @@
 """Numbers of the paper's loop on the simulated Toyoura sand, from the station's own model.
 
-A thin wrapper over :mod:`hilsplc.stability` (``hilsplc stability`` prints the full table,
+A thin wrapper over :mod:`hilsplc.analysis.stability` (``hilsplc stability`` prints the full table,
 for every damping form and at fractions of the scan period). Prints, for a station
 (default stations/sim-exp1-hils.yaml): the steady slip where the drawbar pull equals
 F_D (+ F_vir), the steady velocity, the soil's slope dDP/ds there, its velocity
@@ -22,7 +22,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from hilsplc import stability  # noqa: E402
+from hilsplc.analysis import stability  # noqa: E402
 from hilsplc.plugins import load_registry  # noqa: E402
 from hilsplc.station import load_station  # noqa: E402
 

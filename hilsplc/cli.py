@@ -20,7 +20,6 @@ from typing import Any
 
 from . import __version__
 from .clock import RealtimeClock, VirtualClock
-from .compare import compare, load_run
 from .errors import HilsError, StationError, UsageError
 from .executive import EXIT_FAULT, EXIT_INVALID, EXIT_OK, Executive, StopRequest
 from .lifecycle import apply_safe_outputs
@@ -167,6 +166,8 @@ def _window(text: str | None) -> tuple[float, float] | None:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    from .analysis.compare import compare, load_run
+
     if not args.tol > 0:
         raise UsageError(f"must be > 0, got {args.tol}", option="--tol")
     if not 0 < args.ref_fraction <= 1:
@@ -192,7 +193,7 @@ def _lags_arg(text: str) -> tuple[float, float]:
 
 
 def cmd_stability(args: argparse.Namespace) -> int:
-    from . import stability
+    from .analysis import stability
 
     reg = _registry()
     station = _load(args, reg)
@@ -219,12 +220,12 @@ class _Parser(argparse.ArgumentParser):
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import parse_vary, sweep
+    from .analysis.sweep import parse_vary, sweep
 
     reg = _registry()
     axes = [parse_vary(v) for v in args.vary]
     # validate every combination before anything runs: a bad value fails the whole sweep (exit 2)
-    from .sweep import combinations
+    from .analysis.sweep import combinations
     station = None
     for combo in combinations(axes):
         station = load_station(args.station, reg, list(args.set or ()) + list(combo))

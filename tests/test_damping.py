@@ -10,9 +10,10 @@ from hypothesis import strategies as st
 
 from conftest import ROOT
 from hilsplc.testing import standalone
-from hilsplc import FaultError, stability
+from hilsplc import FaultError
+from hilsplc.analysis import stability
 from hilsplc.blocks.dynamics import FORMS, Dynamics
-from hilsplc.compare import load_run
+from hilsplc.analysis.compare import load_run
 from hilsplc.station import load_station
 
 HILS = ROOT / "stations/sim-exp1-hils.yaml"

@@ -11,7 +11,7 @@ from conftest import ROOT, assert_names_key, param_error
 from hilsplc.testing import standalone
 from hilsplc.blocks.loads import Load, SpringLoad
 from hilsplc.clock import VirtualClock
-from hilsplc.compare import load_run
+from hilsplc.analysis.compare import load_run
 from hilsplc.errors import StationError
 from hilsplc.assembly import build
 from hilsplc.sim.soil import SlipCurve, SoilParams, WheelGeometry

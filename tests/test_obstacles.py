@@ -9,7 +9,7 @@ import pytest
 
 from conftest import ROOT, assert_names_key, param_error
 from hilsplc.blocks.obstacles import BarProfile, Obstacle
-from hilsplc.compare import load_run
+from hilsplc.analysis.compare import load_run
 from hilsplc.errors import StationError
 from hilsplc.station import load_station
 from test_loads import make

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
-from hilsplc.compare import load_run
+from hilsplc.analysis.compare import load_run
 from hilsplc.sim.soil import SlipCurve, SoilParams, WheelGeometry
 from hilsplc.station import load_station
 

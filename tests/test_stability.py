@@ -12,9 +12,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conftest import ROOT
-from hilsplc import stability as S
+from hilsplc.analysis import stability as S
 from hilsplc.cli import main
-from hilsplc.compare import load_run
+from hilsplc.analysis.compare import load_run
 from hilsplc.station import load_station
 
 HILS = ROOT / "stations/sim-exp1-hils.yaml"

@@ -6,7 +6,7 @@ import pytest
 
 from conftest import ROOT
 from hilsplc.cli import main
-from hilsplc.compare import compare, load_run
+from hilsplc.analysis.compare import compare, load_run
 from hilsplc.station import load_station
 
 STATIONS = sorted((ROOT / "stations").glob("*.yaml"))

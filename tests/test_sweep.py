@@ -7,7 +7,7 @@ import pytest
 
 from conftest import ROOT
 from hilsplc.errors import StationError
-from hilsplc.sweep import Axis, combinations, parse_vary, sweep
+from hilsplc.analysis.sweep import Axis, combinations, parse_vary, sweep
 
 
 def test_parse_and_combine():

@@ -40,7 +40,7 @@ velocity stiffness (recursive least squares with forgetting on
 With the soil's velocity stiffness ``c_s`` (-dF_hat/dv, N s/m) and ``g = c_s dt / m``,
 the loop through the testbed (one scan of delay) is stable for the paper's form only
 when ``0 < g < 2 (1 - d)`` and for the effective-mass form when ``(1 - d) g < 2``
-(see ``docs/blocks-damping.md``, ``hilsplc stability`` and :mod:`hilsplc.stability`):
+(see ``docs/blocks-damping.md``, ``hilsplc stability`` and :mod:`hilsplc.analysis.stability`):
 against Toyoura sand at 0.1 s, ``g`` is 15-25, so Eq. 3 read literally with d = 0.994
 diverges, while the effective-mass form is overdamped. All forms are kept; the station
 chooses.

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import CompareError
+from ..errors import CompareError
 
 
 @dataclass(frozen=True)

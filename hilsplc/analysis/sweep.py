@@ -4,7 +4,7 @@
 combination of the varied values (the cartesian product, in order), each as if with
 ``--set KEY=V`` (same validation), on the virtual clock, into ``OUT/<k>-<key=value,...>/``,
 and writes ``OUT/sweep.csv``: one row per run with the varied values, how it ended, the
-scans, and the steady-state mean of the velocity signal (see :mod:`hilsplc.compare`);
+scans, and the steady-state mean of the velocity signal (see :mod:`hilsplc.analysis.compare`);
 with ``--against ACTUAL_RUN`` also each run's Table 2 rows against that run.
 
 Runs go to separate processes (``--jobs``, default the number of CPUs): a sweep never
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import StationError
+from ..errors import StationError
 
 
 @dataclass(frozen=True)
@@ -55,13 +55,13 @@ def run_dir_name(index: int, assignment: Sequence[str]) -> str:
 
 def _one(job: tuple[str, Sequence[str], float, str, str | None, str]) -> dict[str, Any]:
     """Run one combination in this (worker) process and summarise it."""
-    from .clock import VirtualClock
+    from ..clock import VirtualClock
     from .compare import CompareError, compare, load_run, steady_state
-    from .executive import Executive
-    from .assembly import build
-    from .plugins import load_registry
-    from .record import Recorder
-    from .station import load_station
+    from ..executive import Executive
+    from ..assembly import build
+    from ..plugins import load_registry
+    from ..record import Recorder
+    from ..station import load_station
 
     station_path, overrides, duration, out, against, signal = job
     row: dict[str, Any] = {"run": out}

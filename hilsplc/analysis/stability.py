@@ -48,7 +48,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import StabilityError
+from ..errors import StabilityError
 
 FORMS = ("paper", "effective_mass", "viscous", "adaptive")
 TUNED = {"paper": "d", "effective_mass": "d", "viscous": "b", "adaptive": "d"}
@@ -515,8 +515,8 @@ def model_operating_point(loop: Loop) -> OperatingPoint:
     if loop.omega is None:
         raise StabilityError(f"station {loop.name!r} has no hils.wheel_command: the wheel speed (and so the "
                              "operating point) is unknown; give a recorded run with --run DIR")
-    from .sim.soil import SoilParams, WheelGeometry
-    from .sim.testbed import _curve
+    from ..sim.soil import SoilParams, WheelGeometry
+    from ..sim.testbed import _curve
     try:
         soil = SoilParams(c=bed["c"], phi_deg=bed["phi"], n=bed["n"], k_c=bed["k_c"], k_phi=bed["k_phi"],
                           rho=bed["rho"], K=bed["K"], a0=bed["a0"], a1=bed["a1"], kappa=tuple(bed["kappa"]))
