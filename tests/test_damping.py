@@ -11,7 +11,10 @@ from hypothesis import strategies as st
 from conftest import ROOT
 from hilsplc.testing import standalone
 from hilsplc import FaultError
-from hilsplc.analysis import stability
+from hilsplc.analysis.lags import lag_radius
+from hilsplc.analysis.linear import critical, loop_gain, spectral_radius
+from hilsplc.analysis.loop import station_lags, station_loop
+from hilsplc.analysis.operating_point import model_operating_point
 from hilsplc.blocks.dynamics import FORMS, Dynamics
 from hilsplc.analysis.compare import load_run
 from hilsplc.station import load_station
@@ -304,8 +307,8 @@ def _run(registry, run_station, overrides, duration):
 @pytest.fixture(scope="module")
 def model():
     from hilsplc.plugins import load_registry
-    loop = stability.station_loop(load_station(HILS, load_registry()))
-    return loop, stability.model_operating_point(loop)
+    loop = station_loop(load_station(HILS, load_registry()))
+    return loop, model_operating_point(loop)
 
 
 def test_adaptive_on_the_sim_station_settles_stable_and_records_d(registry, run_station, model):
@@ -324,11 +327,11 @@ def test_adaptive_on_the_sim_station_settles_stable_and_records_d(registry, run_
     # at s = 0.109: a secant ~ 0.6 c_s), above the half of c_s the deadbeat target needs to be stable:
     assert 0.5 * op.c_s < c[-1] < 1.1 * op.c_s
     assert 0.90 < d_end < 0.96
-    g = stability.loop_gain(op.c_s, loop.dt, loop.m)
-    assert abs(d_end - stability.critical("effective_mass", g).value) < 0.04
-    assert stability.spectral_radius("effective_mass", g, d_end) < 1
-    lags = stability.station_lags(loop)
-    assert stability.lag_radius("effective_mass", g, d_end, 0.0, loop.dt, lags.tau_servo, lags.tau_force,
+    g = loop_gain(op.c_s, loop.dt, loop.m)
+    assert abs(d_end - critical("effective_mass", g).value) < 0.04
+    assert spectral_radius("effective_mass", g, d_end) < 1
+    lags = station_lags(loop)
+    assert lag_radius("effective_mass", g, d_end, 0.0, loop.dt, lags.tau_servo, lags.tau_force,
                                 lags.substep) < 0.8
     assert np.mean(v[late]) == pytest.approx(op.v, rel=0.01)
     assert np.ptp(v[late]) < 0.05 * op.v
@@ -342,7 +345,7 @@ def test_adaptive_converges_to_the_predicted_deadbeat_near_the_operating_point(r
             "devices.force.noise=0"] + ([] if lags else NO_LAGS)
     _, run = _run(registry, run_station, over, 10.0)
     d = run.signal("d")
-    predicted = stability.critical("effective_mass", stability.loop_gain(op.c_s, loop.dt, loop.m)).value
+    predicted = critical("effective_mass", loop_gain(op.c_s, loop.dt, loop.m)).value
     assert predicted == pytest.approx(0.952, abs=0.001)
     assert abs(float(d[-1]) - predicted) < 0.01
     assert run.signal("c_s_est")[-1] == pytest.approx(op.c_s, rel=0.15)

@@ -1,4 +1,4 @@
-"""The loop's stability analysis (hilsplc.stability, `hilsplc stability`) and runs that bear it out."""
+"""The loop's stability analysis (hilsplc.analysis, `hilsplc stability`) and runs that bear it out."""
 from __future__ import annotations
 
 import json
@@ -12,7 +12,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conftest import ROOT
-from hilsplc.analysis import stability as S
+from hilsplc.analysis.estimate import estimate_from_record
+from hilsplc.analysis.lags import lag_poles
+from hilsplc.analysis.linear import FORMS, critical, poles, spectral_radius, stable_range
+from hilsplc.analysis.loop import station_loop
+from hilsplc.analysis.operating_point import model_operating_point
+from hilsplc.analysis.stability import report
+from hilsplc.errors import StabilityError
 from hilsplc.cli import main
 from hilsplc.analysis.compare import load_run
 from hilsplc.station import load_station
@@ -26,44 +32,44 @@ G = 20.787  # sim-exp1-hils at 0.1 s
 
 
 def test_poles_by_hand():
-    zp = sorted(S.poles("paper", G, 0.994).real)
+    zp = sorted(poles("paper", G, 0.994).real)
     # z^2 - (1 - d - g) z - d: sum of the roots 1 - d - g, product -d
     assert sum(zp) == pytest.approx(1 - 0.994 - G) and zp[0] * zp[1] == pytest.approx(-0.994)
     assert zp[0] == pytest.approx(-20.83, abs=0.01) and zp[1] == pytest.approx(0.0477, abs=1e-3)
-    assert S.poles("effective_mass", G, 0.994)[0] == pytest.approx(1 - 0.006 * G)
-    assert S.poles("viscous", G, beta=-19.0)[0] == pytest.approx(1 - G + 19.0)
+    assert poles("effective_mass", G, 0.994)[0] == pytest.approx(1 - 0.006 * G)
+    assert poles("viscous", G, beta=-19.0)[0] == pytest.approx(1 - G + 19.0)
     # the damper adds to the loop gain in every form: G = g + beta
-    assert S.poles("effective_mass", 2.0, 0.5, beta=1.0)[0] == pytest.approx(1 - 0.5 * 3.0)
+    assert poles("effective_mass", 2.0, 0.5, beta=1.0)[0] == pytest.approx(1 - 0.5 * 3.0)
     # adaptive: the effective-mass form at the d it holds; converged and deadbeat: pole 0
-    assert abs(S.poles("adaptive", G, target=0.0, d_min=0.0)[0]) < 1e-12
-    assert S.poles("adaptive", G, target=0.3, d_min=0.0)[0] == pytest.approx(0.3)
+    assert abs(poles("adaptive", G, target=0.0, d_min=0.0)[0]) < 1e-12
+    assert poles("adaptive", G, target=0.3, d_min=0.0)[0] == pytest.approx(0.3)
     # an estimate at 60 % of c_s: z = 1 - c_s / c_est
-    assert S.poles("adaptive", G, g_est=0.6 * G, d_min=0.0)[0] == pytest.approx(1 - 1 / 0.6)
+    assert poles("adaptive", G, g_est=0.6 * G, d_min=0.0)[0] == pytest.approx(1 - 1 / 0.6)
 
 
 def test_stable_ranges_and_critical_values_by_hand():
-    r = S.stable_range("effective_mass", G)
+    r = stable_range("effective_mass", G)
     assert r.lo == pytest.approx(1 - 2 / G) and r.hi == 1.0  # d > 0.9038
-    assert S.critical("effective_mass", G).value == pytest.approx(1 - 1 / G)  # 0.9519
-    assert S.stable_range("paper", G).empty  # needs g < 2 (1 - d)
-    r = S.stable_range("paper", 0.2)
+    assert critical("effective_mass", G).value == pytest.approx(1 - 1 / G)  # 0.9519
+    assert stable_range("paper", G).empty  # needs g < 2 (1 - d)
+    r = stable_range("paper", 0.2)
     assert (r.lo, r.hi) == (0.0, pytest.approx(0.9))
-    c = S.critical("paper", G)
+    c = critical("paper", G)
     assert c.value == pytest.approx(-(1 - math.sqrt(G)) ** 2) and c.pole == pytest.approx(1 - math.sqrt(G))
     assert not c.in_domain and c.best == 0.0 and c.best_radius == pytest.approx(G - 1)
-    assert S.critical("paper", 1.0).value == 0.0 and S.critical("paper", 1.0).in_domain  # deadbeat Newton
-    r = S.stable_range("viscous", G)
+    assert critical("paper", 1.0).value == 0.0 and critical("paper", 1.0).in_domain  # deadbeat Newton
+    r = stable_range("viscous", G)
     assert (r.lo, r.hi) == (pytest.approx(-G), pytest.approx(2 - G))  # b in (-c_s, 2 m/dt - c_s)
-    assert S.critical("viscous", G).value == pytest.approx(1 - G)  # b = m/dt - c_s
+    assert critical("viscous", G).value == pytest.approx(1 - G)  # b = m/dt - c_s
 
 
 @settings(max_examples=300, deadline=None)
 @given(form=st.sampled_from(["paper", "effective_mass", "viscous"]), g=st.floats(0.01, 60),
        d=st.floats(0, 1), beta=st.floats(-5, 5))
 def test_stable_range_is_where_the_radius_is_below_one(form, g, d, beta):
-    rng = S.stable_range(form, g, d, beta)
+    rng = stable_range(form, g, d, beta)
     x = beta if form == "viscous" else d
-    rho = S.spectral_radius(form, g, d, beta)
+    rho = spectral_radius(form, g, d, beta)
     if rng.empty:
         assert rho >= 1 - 1e-9
         return
@@ -79,10 +85,10 @@ def test_stable_range_is_where_the_radius_is_below_one(form, g, d, beta):
 @settings(max_examples=200, deadline=None)
 @given(g=st.floats(0.01, 3.99), beta=st.floats(-1, 1))
 def test_paper_critical_is_a_double_pole(g, beta):
-    c = S.critical("paper", g, beta=beta)
+    c = critical("paper", g, beta=beta)
     if g + beta < 0:
         return
-    z = S.poles("paper", g, c.value, beta)
+    z = poles("paper", g, c.value, beta)
     assert z[0] == pytest.approx(z[1], abs=1e-5) and z[0].real == pytest.approx(c.pole, abs=1e-5)
 
 
@@ -91,26 +97,26 @@ def test_paper_critical_is_a_double_pole(g, beta):
 def test_paper_radius_grows_with_d(g, beta):
     if g + beta <= 0:
         return  # no restoring stiffness: unstable for every d
-    rs = [S.spectral_radius("paper", g, d, beta) for d in np.linspace(0, 1, 21)]
+    rs = [spectral_radius("paper", g, d, beta) for d in np.linspace(0, 1, 21)]
     assert all(b >= a - 1e-9 for a, b in zip(rs, rs[1:]))
 
 
 @pytest.mark.parametrize("form,d,beta", [("paper", 0.994, 0.0), ("paper", 0.3, 0.1), ("effective_mass", 0.95, 0.0),
                                          ("effective_mass", 0.5, -0.5), ("viscous", 0.0, -19.5)])
 def test_lag_model_without_lags_is_the_simple_model(form, d, beta):
-    simple = sorted(S.poles(form, G, d, beta), key=lambda z: (z.real, z.imag))
-    lag = S.lag_poles(form, G, d, beta, 0.1, 0.0, 0.0)
+    simple = sorted(poles(form, G, d, beta), key=lambda z: (z.real, z.imag))
+    lag = lag_poles(form, G, d, beta, 0.1, 0.0, 0.0)
     lag = sorted(lag[np.abs(lag) > 1e-9], key=lambda z: (z.real, z.imag))
     assert np.allclose(simple, lag, atol=1e-9)
 
 
 def test_sub_stepped_lags_approach_the_continuous_ones():
-    a = S.lag_poles("effective_mass", G, 0.97, 0.0, 0.1, 0.05, 0.05, substep=1e-4)
-    b = S.lag_poles("effective_mass", G, 0.97, 0.0, 0.1, 0.05, 0.05, substep=None)
+    a = lag_poles("effective_mass", G, 0.97, 0.0, 0.1, 0.05, 0.05, substep=1e-4)
+    b = lag_poles("effective_mass", G, 0.97, 0.0, 0.1, 0.05, 0.05, substep=None)
     key = lambda z: (round(z.real, 3), z.imag)  # noqa: E731
     assert np.allclose(sorted(a, key=key), sorted(b, key=key), atol=2e-3)
     # equal time constants: the limit form of the exact solution
-    c = S.lag_poles("effective_mass", G, 0.97, 0.0, 0.1, 0.05, 0.05 * (1 + 1e-12), substep=None)
+    c = lag_poles("effective_mass", G, 0.97, 0.0, 0.1, 0.05, 0.05 * (1 + 1e-12), substep=None)
     assert np.allclose(sorted(b, key=key), sorted(c, key=key), atol=1e-9)
 
 
@@ -120,7 +126,7 @@ def test_sub_stepped_lags_approach_the_continuous_ones():
 @pytest.fixture(scope="module")
 def rep():
     from hilsplc.plugins import load_registry
-    return S.report(load_station(HILS, load_registry()))
+    return report(load_station(HILS, load_registry()))
 
 
 def test_station_numbers_match_the_docs(rep):
@@ -169,7 +175,7 @@ def test_cli_json(capsys):
     assert data["loop"]["d"] == 0.99 and data["c_s_source"] == "model"
     em = data["periods"][0]["forms"]["effective_mass"]
     assert em["setting"] == {"d": 0.99} and em["poles"][0][0] == pytest.approx(1 - 0.01 * 20.787, abs=1e-3)
-    assert set(data["periods"][0]["forms"]) == set(S.FORMS)
+    assert set(data["periods"][0]["forms"]) == set(FORMS)
 
 
 def test_hardware_station_without_run_is_exit_2(tmp_path):
@@ -198,12 +204,12 @@ def test_estimate_from_a_record_is_robust():
     F[1:] = 5.0 - 1500.0 * v[:-1] + rng.normal(0, 0.02, n - 1)
     F[100] += 30.0  # an obstacle: one force step the velocity did not cause
     w = np.where(t < 20, 0.17, 0.0)  # the wheel stops at 20 s
-    est = S.estimate_from_record(t, F, v, omega_cmd=w)
+    est = estimate_from_record(t, F, v, omega_cmd=w)
     assert est.c_s == pytest.approx(1500, rel=0.02)
     assert est.n_downweighted >= 2 and est.excluded["wheel command changed"] == 2
     assert est.n_used == n - 2 - 2 - est.excluded.get("|dv| <= dv_min (no excitation)", 0)
-    with pytest.raises(S.StabilityError, match="usable"):
-        S.estimate_from_record(t, F, np.zeros(n))
+    with pytest.raises(StabilityError, match="usable"):
+        estimate_from_record(t, F, np.zeros(n))
 
 
 def test_cli_with_a_recorded_run(registry, run_station, capsys):
@@ -227,7 +233,7 @@ def test_cli_with_a_recorded_run(registry, run_station, capsys):
 
 
 def predicted(registry, overrides, form):
-    e = S.report(load_station(HILS, registry, overrides))["periods"][0]["forms"][form]
+    e = report(load_station(HILS, registry, overrides))["periods"][0]["forms"][form]
     return e["stable"], e["lags"]["stable"] if "lags" in e else e["stable"]
 
 
@@ -235,7 +241,7 @@ def behaviour(registry, run_station, overrides, duration=30.0):
     """'settles' or 'diverges', from the record of a virtual-clock run (and the expected v)."""
     st = load_station(HILS, registry, overrides)
     result, _, out = run_station(st, duration=duration)
-    v_star = S.model_operating_point(S.station_loop(st)).v
+    v_star = model_operating_point(station_loop(st)).v
     if result.exit_code == 3:
         assert "not finite" in result.reason
         return "diverges"
@@ -302,7 +308,7 @@ def test_viscous_damper_on_each_side_of_its_bound(registry, run_station, b, lags
 def test_decay_per_scan_is_the_spectral_radius(registry, run_station, overrides, key):
     over = overrides + ["devices.force.noise=0"]
     st = load_station(HILS, registry, over)
-    e = S.report(st)["periods"][0]["forms"]["effective_mass"]
+    e = report(st)["periods"][0]["forms"]["effective_mass"]
     rho = e["lags"]["spectral_radius"] if key else e["spectral_radius"]
     result, _, out = run_station(st, duration=12.0)
     run = load_run(out)
