@@ -1,4 +1,4 @@
-"""Tests of hilsplc.sim.soil: Wong-Reece / Bekker wheel on Toyoura sand, and its lookup tables.
+"""Tests of hilsplc.sim.terramechanics and hilsplc.sim.soil: Wong-Reece / Bekker wheel on Toyoura sand, and its slip curve.
 
 Reference numbers: shared/notes/physics.md section 3 (r = b = 0.10 m, Toyoura sand).
 Independent checks: closed-form resultants for n = 1 with no shear / fully saturated shear.
@@ -11,16 +11,26 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from hilsplc.sim.soil import (DEFAULT_LOADS, SlipCurve, SoilParams, SoilTable, WheelGeometry,
-                              default_slips, slip_ratio, solve, static_sinkage, wheel_forces)
+from hilsplc.sim.soil import SlipCurve, default_slips, slip_curve
+from hilsplc.sim.terramechanics import SoilParams, WheelGeometry, slip_ratio, steady_state, wheel_forces
 
 GEOM = WheelGeometry(r=0.10, b=0.10)
 SAND = SoilParams()
+LOADS = np.arange(5.0, 155.0, 5.0)  # 5, 10, ..., 150 N
+
+
+class Grid:
+    """Steady (h, DP, T) over the default slips x LOADS, solved at once by steady_state."""
+
+    def __init__(self) -> None:
+        self.slips = default_slips()
+        self.loads = tuple(float(w) for w in LOADS)
+        self.h, self.dp, self.t = steady_state(GEOM, SAND, np.array(self.slips)[:, None], LOADS[None, :])
 
 
 @pytest.fixture(scope="module")
-def table() -> SoilTable:
-    return SoilTable.build(GEOM, SAND)
+def grid() -> Grid:
+    return Grid()
 
 
 # --- slip_ratio -----------------------------------------------------------------------------
@@ -119,8 +129,8 @@ def test_gauss_legendre_8_nodes_match_64() -> None:
         fine = wheel_forces(GEOM, SAND, s, h, nodes=64)
         for x, y in zip(coarse, fine):
             assert x == pytest.approx(y, rel=1e-4, abs=1e-3)
-    h8, dp8, _ = solve(GEOM, SAND, 0.1, 60.0, nodes=8)
-    h64, dp64, _ = solve(GEOM, SAND, 0.1, 60.0, nodes=64)
+    h8, dp8, _ = steady_state(GEOM, SAND, 0.1, 60.0, nodes=8)
+    h64, dp64, _ = steady_state(GEOM, SAND, 0.1, 60.0, nodes=64)
     assert h8 == pytest.approx(h64, rel=1e-4)
     assert dp8 == pytest.approx(dp64, rel=1e-4)
 
@@ -174,18 +184,23 @@ def test_wheel_forces_match_reference_transcription(s: float, h: float) -> None:
 # --- sinkage solve --------------------------------------------------------------------------
 
 @pytest.mark.parametrize("s, W", [(0.0, 50.0), (0.3, 65.0), (-0.5, 100.0), (1.0, 5.0)])
-def test_static_sinkage_carries_the_load(s: float, W: float) -> None:
-    h = static_sinkage(GEOM, SAND, s, W)
+def test_steady_sinkage_carries_the_load(s: float, W: float) -> None:
+    h = steady_state(GEOM, SAND, s, W)[0]
     assert 0.0 < h < 0.9 * GEOM.r
     assert wheel_forces(GEOM, SAND, s, h)[0] == pytest.approx(W, rel=1e-8)
 
 
-def test_static_sinkage_limits() -> None:
-    assert static_sinkage(GEOM, SAND, 0.1, 0.0) == 0.0
+def test_steady_state_limits() -> None:
     with pytest.raises(ValueError, match="cannot carry"):
-        static_sinkage(GEOM, SAND, 0.1, 1e6)
-    with pytest.raises(ValueError, match="load"):
-        static_sinkage(GEOM, SAND, 0.1, -1.0)
+        steady_state(GEOM, SAND, 0.1, 1e6)
+    for W in (0.0, -1.0, math.inf, math.nan):
+        with pytest.raises(ValueError, match="load"):
+            steady_state(GEOM, SAND, 0.1, W)
+    with pytest.raises(ValueError, match="slip"):
+        steady_state(GEOM, SAND, 1.5, 60.0)
+    h, dp, t = steady_state(GEOM, SAND, np.array([0.0, 0.1]), 60.0)   # arrays in, arrays out
+    assert h.shape == dp.shape == t.shape == (2,)
+    assert dp[1] == steady_state(GEOM, SAND, 0.1, 60.0)[1]
 
 
 # --- physics.md reference table (r = b = 0.10 m) ---------------------------------------------
@@ -203,28 +218,27 @@ F_D = 4.33  # guide friction [N], paper Table 1
 @pytest.mark.parametrize("W", sorted(NOTES))
 def test_notes_sinkage_at_zero_slip(W: float) -> None:
     h_mm = NOTES[W][0]
-    assert static_sinkage(GEOM, SAND, 0.0, W) * 1e3 == pytest.approx(h_mm, abs=0.5)
+    assert steady_state(GEOM, SAND, 0.0, W)[0] * 1e3 == pytest.approx(h_mm, abs=0.5)
 
 
 @pytest.mark.parametrize("W", sorted(NOTES))
 def test_notes_drawbar_pull(W: float) -> None:
     for s, dp in zip(NOTE_SLIPS, NOTES[W][1]):
-        assert solve(GEOM, SAND, s, W)[1] == pytest.approx(dp, abs=0.15), f"W={W} N, s={s}"
+        assert steady_state(GEOM, SAND, s, W)[1] == pytest.approx(dp, abs=0.15), f"W={W} N, s={s}"
 
 
 @pytest.mark.parametrize("W", sorted(NOTES))
-def test_notes_self_propelled_slip_and_slope(W: float, table: SoilTable) -> None:
+def test_notes_self_propelled_slip_and_slope(W: float) -> None:
     _, _, s_star, slope = NOTES[W]
-    curve = table.at_load(W)
+    curve = slip_curve(GEOM, SAND, W)
     s = curve.slip_at(F_D)
     assert s == pytest.approx(s_star, abs=0.003)
-    assert solve(GEOM, SAND, s, W)[1] == pytest.approx(F_D, abs=0.01)
+    assert steady_state(GEOM, SAND, s, W)[1] == pytest.approx(F_D, abs=0.01)
     assert curve.slope(s) == pytest.approx(slope, rel=0.05)
-    assert table.slope(s, W) == pytest.approx(slope, rel=0.05)
 
 
-def test_paper_velocity_at_60_N(table: SoilTable) -> None:
-    s = table.at_load(60.0).slip_at(F_D)
+def test_paper_velocity_at_60_N() -> None:
+    s = slip_curve(GEOM, SAND, 60.0).slip_at(F_D)
     assert s == pytest.approx(0.11, abs=0.005)
     r_omega = GEOM.r * math.radians(10.0)
     v = r_omega * (1.0 - s)
@@ -235,121 +249,102 @@ def test_paper_velocity_at_60_N(table: SoilTable) -> None:
 def test_classic_exit_angle_cannot_move_at_10_percent_slip() -> None:
     # physics.md: "with kappa = 0 the same wheel cannot move at s = 0.1"
     classic = replace(SAND, kappa=(0.0, 0.0, 0.0))
-    assert solve(GEOM, classic, 0.1, 60.0)[1] < 0.0
-    assert solve(GEOM, SAND, 0.1, 60.0)[1] > 0.0
+    assert steady_state(GEOM, classic, 0.1, 60.0)[1] < 0.0
+    assert steady_state(GEOM, SAND, 0.1, 60.0)[1] > 0.0
 
 
 # --- monotonicity -----------------------------------------------------------------------------
 
-def test_drawbar_pull_increases_with_slip_when_driving(table: SoilTable) -> None:
-    i0 = table.slips.index(0.0)
-    assert np.all(np.diff(table.dp[i0:], axis=0) > 0.0)
+def test_drawbar_pull_increases_with_slip_when_driving(grid: Grid) -> None:
+    i0 = grid.slips.index(0.0)
+    assert np.all(np.diff(grid.dp[i0:], axis=0) > 0.0)
     for W in (25.0, 60.0, 120.0):   # off the load nodes, solved directly
-        dp = [solve(GEOM, SAND, s, W)[1] for s in np.linspace(0.0, 1.0, 21)]
+        dp = [steady_state(GEOM, SAND, s, W)[1] for s in np.linspace(0.0, 1.0, 21)]
         assert np.all(np.diff(dp) > 0.0), W
 
 
-def test_drawbar_pull_negative_when_braking(table: SoilTable) -> None:
-    slips = np.array(table.slips)
-    i0 = table.slips.index(0.0)
+def test_drawbar_pull_negative_when_braking(grid: Grid) -> None:
+    slips = np.array(grid.slips)
+    i0 = grid.slips.index(0.0)
     # Braking always pulls less than free rolling ...
-    assert np.all(table.dp[:i0] < table.dp[i0])
+    assert np.all(grid.dp[:i0] < grid.dp[i0])
     # ... and is a resistance once the braking slip is not tiny, at every load.
-    assert np.all(table.dp[slips <= -0.1] < 0.0)
+    assert np.all(grid.dp[slips <= -0.1] < 0.0)
     # At loads where the free-rolling wheel already resists (DP(0) < 0), at every braking slip.
-    light = [k for k, W in enumerate(table.loads) if W <= 65.0]
-    assert np.all(table.dp[:i0][:, light] < 0.0)
+    light = [k for k, W in enumerate(grid.loads) if W <= 65.0]
+    assert np.all(grid.dp[:i0][:, light] < 0.0)
     # With the exit angle, a heavy free-rolling wheel pulls (DP(0) > 0 at 100 N, see NOTES):
     # the sign of DP only flips at a small braking slip.
-    assert solve(GEOM, SAND, -0.005, 100.0)[1] > 0.0 > solve(GEOM, SAND, -0.05, 100.0)[1]
+    assert steady_state(GEOM, SAND, -0.005, 100.0)[1] > 0.0 > steady_state(GEOM, SAND, -0.05, 100.0)[1]
 
 
-def test_sinkage_increases_with_load(table: SoilTable) -> None:
-    assert np.all(np.diff(table.h, axis=1) > 0.0)
-    assert np.all(table.h > 0.0)
+def test_sinkage_increases_with_load(grid: Grid) -> None:
+    assert np.all(np.diff(grid.h, axis=1) > 0.0)
+    assert np.all(grid.h > 0.0)
 
 
-# --- tables -----------------------------------------------------------------------------------
+# --- the slip curve the scan reads ------------------------------------------------------------
 
-def test_default_grids(table: SoilTable) -> None:
+def test_default_slips() -> None:
     slips = default_slips()
     assert slips[0] == -1.0 and slips[-1] == 1.0 and 0.0 in slips
     assert all(b > a for a, b in zip(slips, slips[1:]))
     assert 100 <= len(slips) <= 160
     assert max(b - a for a, b in zip(slips, slips[1:]) if abs(a) < 0.2 and abs(b) <= 0.2) <= 0.01 + 1e-12
-    assert table.slips == slips and table.loads == DEFAULT_LOADS
-    assert table.dp.shape == table.h.shape == table.t.shape == (len(slips), len(DEFAULT_LOADS))
-    with pytest.raises(ValueError):
-        table.dp[0, 0] = 1.0   # read-only
-
-
-# Off-node points across the grid. Measured bilinear error against solve over 400 random
-# points on this grid: <= 0.007 N for s >= 0, <= 0.1 N for braking (|DP| up to 200 N), and
-# <= 1.1 % where |DP| > 1 N (the W interpolation at light loads). Tolerance: 0.03 N or 1.5 %.
-OFF_NODE = [(0.0025, 71.7), (0.037, 47.3), (0.1234, 62.1), (0.55, 88.8), (0.91, 12.4),
-            (-0.0125, 57.5), (-0.31, 33.3), (-0.77, 141.0)]
-
-
-@pytest.mark.parametrize("s, W", OFF_NODE)
-def test_table_matches_direct_solve(s: float, W: float, table: SoilTable) -> None:
-    h, dp, t = solve(GEOM, SAND, s, W)
-    assert table.drawbar_pull(s, W) == pytest.approx(dp, rel=0.015, abs=0.03)
-    # h(W) is concave (~W^(1/(n + 1/2))): worst at light loads, 0.5 % (0.06 mm) at 12.4 N.
-    assert table.sinkage(s, W) == pytest.approx(h, rel=0.01)
-    assert table.torque(s, W) == pytest.approx(t, rel=0.015, abs=0.003)
+    curve = slip_curve(GEOM, SAND, 60.0)
+    assert curve.slips == slips and curve.load == 60.0
+    assert curve.dp.shape == curve.h.shape == curve.t.shape == (len(slips),)
+    assert slip_curve(GEOM, SAND, 60.0) is curve   # built once per geometry, soil and load
 
 
 @pytest.mark.parametrize("s", [-0.66, -0.0125, 0.0025, 0.0725, 0.1234, 0.55, 0.91])
-def test_slip_curve_matches_direct_solve(s: float, table: SoilTable) -> None:
-    W = 62.5     # between load nodes: the curve is solved at W itself, not interpolated in W
-    curve = table.at_load(W)
-    assert curve.load == W and curve.slips == table.slips
-    h, dp, t = solve(GEOM, SAND, s, W)
+def test_slip_curve_matches_direct_solve(s: float) -> None:
+    W = 62.5
+    curve = slip_curve(GEOM, SAND, W)
+    h, dp, t = steady_state(GEOM, SAND, s, W)
     # Only the slip interpolation remains: measured <= 0.03 N over [-1, 1] at 60 N.
     assert curve.drawbar_pull(s) == pytest.approx(dp, abs=0.03)
     assert curve.sinkage(s) == pytest.approx(h, rel=0.002)
     assert curve.torque(s) == pytest.approx(t, abs=0.005)
 
 
-def test_table_nodes_are_exact_and_lookups_clamp(table: SoilTable) -> None:
-    i, k = table.slips.index(0.1), table.loads.index(60.0)
-    assert table.drawbar_pull(0.1, 60.0) == pytest.approx(table.dp[i, k], abs=1e-12)
-    assert table.drawbar_pull(0.1, 60.0) == pytest.approx(solve(GEOM, SAND, 0.1, 60.0)[1], abs=1e-8)
-    assert table.drawbar_pull(1.7, 1e4) == table.drawbar_pull(1.0, table.loads[-1]) == table.dp[-1, -1]
-    assert table.drawbar_pull(-3.0, 0.0) == table.dp[0, 0]
-    assert table.sinkage(-3.0, 0.0) == table.h[0, 0]
-    assert math.isnan(table.drawbar_pull(math.nan, 60.0))
-    assert math.isnan(table.slope(0.1, math.nan))
-    curve = table.at_load(60.0)
+def test_curve_nodes_are_exact_and_lookups_clamp() -> None:
+    curve = slip_curve(GEOM, SAND, 60.0)
+    i = curve.slips.index(0.1)
+    h, dp, t = steady_state(GEOM, SAND, 0.1, 60.0)
+    assert curve.drawbar_pull(0.1) == curve.dp[i] == pytest.approx(dp, abs=1e-12)
+    assert curve.sinkage(0.1) == pytest.approx(h, abs=1e-15) and curve.torque(0.1) == pytest.approx(t, abs=1e-12)
     assert curve.drawbar_pull(2.0) == curve.dp[-1] and curve.drawbar_pull(-2.0) == curve.dp[0]
-    assert math.isnan(curve.drawbar_pull(math.nan))
+    assert curve.sinkage(-3.0) == curve.h[0]
+    assert math.isnan(curve.drawbar_pull(math.nan)) and math.isnan(curve.slope(math.nan))
 
 
-def test_slope_is_the_cell_difference(table: SoilTable) -> None:
+def test_slope_is_the_cell_difference() -> None:
     s, W = 0.1234, 60.0
-    i = max(j for j, x in enumerate(table.slips) if x <= s)
-    s0, s1 = table.slips[i], table.slips[i + 1]
-    expected = (table.drawbar_pull(s1, W) - table.drawbar_pull(s0, W)) / (s1 - s0)
-    assert table.slope(s, W) == pytest.approx(expected, rel=1e-12)
+    curve = slip_curve(GEOM, SAND, W)
+    i = max(j for j, x in enumerate(curve.slips) if x <= s)
+    s0, s1 = curve.slips[i], curve.slips[i + 1]
+    expected = (curve.drawbar_pull(s1) - curve.drawbar_pull(s0)) / (s1 - s0)
+    assert curve.slope(s) == pytest.approx(expected, rel=1e-12)
     # and it is the physical derivative to within the cell's curvature
     ds = 1e-3
-    central = (solve(GEOM, SAND, s + ds, W)[1] - solve(GEOM, SAND, s - ds, W)[1]) / (2 * ds)
-    assert table.slope(s, W) == pytest.approx(central, rel=0.03)
+    central = (steady_state(GEOM, SAND, s + ds, W)[1] - steady_state(GEOM, SAND, s - ds, W)[1]) / (2 * ds)
+    assert curve.slope(s) == pytest.approx(central, rel=0.03)
 
 
 def test_build_rejects_bad_grids_and_loads() -> None:
     with pytest.raises(ValueError, match="cannot carry"):
-        SoilTable.build(GEOM, SAND, slips=(0.0, 0.5), loads=(10.0, 1e6))
+        SlipCurve.build(GEOM, SAND, 1e6, slips=(0.0, 0.5))
     with pytest.raises(ValueError, match="increasing"):
-        SoilTable.build(GEOM, SAND, slips=(0.5, 0.0), loads=(10.0, 20.0))
+        SlipCurve.build(GEOM, SAND, 10.0, slips=(0.5, 0.0))
     with pytest.raises(ValueError, match=r"\[-1, 1\]"):
-        SoilTable.build(GEOM, SAND, slips=(0.0, 1.5), loads=(10.0, 20.0))
+        SlipCurve.build(GEOM, SAND, 10.0, slips=(0.0, 1.5))
     with pytest.raises(ValueError, match="> 0"):
         SlipCurve.build(GEOM, SAND, 0.0)
 
 
-def test_slip_at_outside_range(table: SoilTable) -> None:
-    curve = table.at_load(60.0)
+def test_slip_at_outside_range() -> None:
+    curve = slip_curve(GEOM, SAND, 60.0)
     with pytest.raises(ValueError):
         curve.slip_at(1e3)
     with pytest.raises(ValueError):

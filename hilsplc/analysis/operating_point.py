@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 from ..errors import StabilityError
+from ..sim.soil import SlipCurve, SoilParams, WheelGeometry, slip_curve
 from .loop import Loop
 
 
@@ -35,7 +35,7 @@ def _v_of_slip(s: float, r_omega: float) -> float:
     return r_omega * (1.0 - s) if s >= 0.0 else r_omega / (1.0 + s)
 
 
-def operating_point(curve: Any, r_omega: float, F_res: float, b: float = 0.0, *, r: float = float("nan"),
+def operating_point(curve: SlipCurve, r_omega: float, F_res: float, b: float = 0.0, *, r: float = float("nan"),
                     W: float = float("nan")) -> OperatingPoint:
     """Steady state on ``curve`` (a :class:`~hilsplc.sim.soil.SlipCurve`) at rim speed
     ``r_omega`` [m/s] > 0: the slip where ``DP(s) = F_res + b v(s)`` (with ``b = 0`` the
@@ -87,12 +87,10 @@ def model_operating_point(loop: Loop) -> OperatingPoint:
     if loop.omega is None:
         raise StabilityError(f"station {loop.name!r} has no hils.wheel_command: the wheel speed (and so the "
                              "operating point) is unknown; give a recorded run with --run DIR")
-    from ..sim.soil import SoilParams, WheelGeometry
-    from ..sim.testbed import _curve
     try:
         soil = SoilParams(c=bed["c"], phi_deg=bed["phi"], n=bed["n"], k_c=bed["k_c"], k_phi=bed["k_phi"],
                           rho=bed["rho"], K=bed["K"], a0=bed["a0"], a1=bed["a1"], kappa=tuple(bed["kappa"]))
-        curve = _curve(WheelGeometry(bed["r"], bed["b"]), soil, float(bed["W"]))
+        curve = slip_curve(WheelGeometry(bed["r"], bed["b"]), soil, float(bed["W"]))
     except ValueError as exc:
         raise StabilityError(f"soil model: {exc}") from None
     r_omega = bed["r"] * math.radians(loop.omega)

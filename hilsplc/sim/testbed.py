@@ -31,21 +31,18 @@ from __future__ import annotations
 import math
 from bisect import bisect_right
 from collections.abc import Callable
-from functools import lru_cache
 from typing import ClassVar
 
 from ..blocks.obstacles import BarProfile
 from ..component import Device
 from ..errors import DeviceError, StationError
 from ..params import Param
-from .soil import SlipCurve, SoilParams, WheelGeometry
+from .soil import SlipCurve, SoilParams, WheelGeometry, slip_curve
 
 _REST = 1e-7  # [m/s] below this both rim speed and carriage speed count as at rest
 
 
-@lru_cache(maxsize=16)
-def _curve(geom: WheelGeometry, soil: SoilParams, W: float) -> SlipCurve:
-    return SlipCurve.build(geom, soil, W)
+_curve = slip_curve  # the soil model's public builder (cached there)
 
 
 class Testbed(Device):
