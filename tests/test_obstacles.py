@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, assert_names_key, param_error
-from hilsplc.blocks.obstacles import BarProfile, Obstacle
+from hilsplc.blocks.obstacles import Obstacle
 from hilsplc.analysis.compare import load_run
+from hilsplc.sim.bar import BarProfile
 from hilsplc.errors import StationError
 from hilsplc.station import load_station
 from test_loads import make

@@ -29,7 +29,8 @@ from ..params import Param
 DEFINITIONS = ("driving", "braking", "unified")
 
 
-def _signal_name(value: str) -> str | None:
+def check_signal_name(value: str) -> str | None:
+    """Param check for a parameter naming a signal: a non-empty name without spaces."""
     if not value or value != value.strip() or any(c.isspace() for c in value):
         return "expected a signal name (no spaces)"
     return None
@@ -44,9 +45,9 @@ class Slip(Block):
         Param("definition", "choice", default="unified", choices=DEFINITIONS,
               doc="driving: (r omega - v)/(r omega); braking: (r omega - v)/v; "
                   "unified: driving when |r omega| >= |v|, else braking"),
-        Param("velocity", "str", default="v", check=_signal_name,
+        Param("velocity", "str", default="v", check=check_signal_name,
               doc="the travel-velocity signal [m/s] (v in HILS from the dynamics, or v_c measured)"),
-        Param("omega", "str", default="omega", check=_signal_name, doc="the wheel angular-velocity signal [rad/s]"),
+        Param("omega", "str", default="omega", check=check_signal_name, doc="the wheel angular-velocity signal [rad/s]"),
         Param("v_eps", unit="m/s", default=1e-4, minimum=0.0, exclusive_minimum=True,
               doc="denominators smaller than this are replaced by it (with their sign)"),
     )
@@ -151,7 +152,7 @@ class Sinkage(_Tared):
 
     TYPE = "hils.sinkage"
     PARAMS: ClassVar[tuple[Param, ...]] = (
-        Param("input", "str", default="z", check=_signal_name, doc="the raw vertical-position signal [m]"),
+        Param("input", "str", default="z", check=check_signal_name, doc="the raw vertical-position signal [m]"),
     ) + _tare_params("m", "position")
     _OUT = "sinkage"
     _UNIT = "m"
@@ -162,7 +163,7 @@ class DrawbarPull(_Tared):
 
     TYPE = "hils.drawbar_pull"
     PARAMS: ClassVar[tuple[Param, ...]] = (
-        Param("input", "str", default="F_hat", check=_signal_name, doc="the raw force signal [N]"),
+        Param("input", "str", default="F_hat", check=check_signal_name, doc="the raw force signal [N]"),
     ) + _tare_params("N", "force")
     _OUT = "DP"
     _UNIT = "N"

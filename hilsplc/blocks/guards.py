@@ -29,7 +29,7 @@ from .. import units
 from ..component import Block, Ports
 from ..errors import FaultError, StationError
 from ..params import Param
-from .derived import _signal_name
+from .derived import check_signal_name
 
 ACTIONS = ("clamp", "fault")
 
@@ -64,7 +64,7 @@ class Limit(Block):
 
     TYPE = "hils.limit"
     PARAMS: ClassVar[tuple[Param, ...]] = (
-        Param("signal", "str", check=_signal_name, doc="the signal to limit"),
+        Param("signal", "str", check=check_signal_name, doc="the signal to limit"),
         Param("unit", "str", check=_known_unit, doc="its unit (as the signal's writer declares it, e.g. m/s)"),
         Param("min", "any", default=None, nullable=True, doc="lower bound, in unit (null: none)"),
         Param("max", "any", default=None, nullable=True, doc="upper bound, in unit (null: none)"),
@@ -72,7 +72,7 @@ class Limit(Block):
               doc="largest change per second, in unit per s (a bare number; null: none)"),
         Param("action", "choice", default="clamp", choices=ACTIONS,
               doc="clamp: write the limited copy to output; fault: stop the run"),
-        Param("output", "str", default=None, nullable=True, check=_signal_name,
+        Param("output", "str", default=None, nullable=True, check=check_signal_name,
               doc="clamp: the output signal (default <signal>_lim); fault: none"),
         Param("initial", "any", default=None, nullable=True,
               doc="the value before the first scan, for the rate limit (null: the first scan is not rate-limited)"),
@@ -172,7 +172,7 @@ class DivergenceGuard(Block):
 
     TYPE = "hils.divergence_guard"
     PARAMS: ClassVar[tuple[Param, ...]] = (
-        Param("signal", "str", default="v", check=_signal_name, doc="the velocity signal [m/s] to watch"),
+        Param("signal", "str", default="v", check=check_signal_name, doc="the velocity signal [m/s] to watch"),
         Param("max_abs", unit="m/s", default=0.1, nullable=True, minimum=0.0, exclusive_minimum=True,
               doc="fault when |signal| exceeds this (null: no bound)"),
         Param("window", unit="s", default=2.0, minimum=0.0, exclusive_minimum=True,

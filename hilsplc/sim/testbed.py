@@ -18,7 +18,7 @@ Between two scans :meth:`Testbed.advance_to` integrates, in sub-steps of at most
   at rest), integrated implicitly (the equation is stiff: ms time constant);
 * ``x += v dt``;
 * optionally a physical rigid bar (``obstacle_x`` not none): the edge force ``F_obs(x, h)`` of
-  :class:`~hilsplc.blocks.obstacles.BarProfile` (the model of ``hils.obstacle``, with this
+  :class:`~hilsplc.sim.bar.BarProfile` (the model of ``hils.obstacle``, with this
   testbed's ``r`` and ``W`` and the sinkage state ``h``) resists the wheel: the free carriage
   obeys ``m_c dv/dt = DP - F_D - F_load - F_obs`` and the force sensor measures ``DP - F_obs``
   (in both modes: a bar on the HILS rig is felt through the sensor). Without a bar nothing
@@ -33,10 +33,10 @@ from bisect import bisect_right
 from collections.abc import Callable
 from typing import ClassVar
 
-from ..blocks.obstacles import BarProfile
 from ..component import Device
 from ..errors import DeviceError, StationError
 from ..params import Param
+from .bar import BarProfile
 from .soil import SlipCurve, SoilParams, WheelGeometry, slip_curve
 
 _REST = 1e-7  # [m/s] below this both rim speed and carriage speed count as at rest
