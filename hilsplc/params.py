@@ -137,22 +137,10 @@ class Param:
         return out
 
     def _number(self, value: Any, bad: Any) -> float:
-        if isinstance(value, bool):
-            raise bad(f"expected a number, got {value!r}")
-        if isinstance(value, (int, float)):
-            try:
-                num = float(value)
-            except OverflowError:
-                raise bad(f"number too large: {str(value)[:20]}...") from None
-        elif isinstance(value, str):
-            try:
-                num = units.parse_quantity(value, self.unit or "1")
-            except units.UnitError as exc:
-                raise bad(str(exc)) from None
-        else:
-            raise bad(f"expected a number{' in ' + self.unit if self.unit else ''}, got {value!r}")
-        if num != num or num in (float("inf"), float("-inf")):
-            raise bad(f"expected a finite number, got {value!r}")
+        try:
+            num = units.value_in(value, self.unit or "1")
+        except units.UnitError as exc:
+            raise bad(str(exc)) from None
         self._bounds(num, bad)
         return num
 

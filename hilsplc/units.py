@@ -3,6 +3,8 @@
 A station value may be a bare number (taken in the parameter's declared unit) or a
 string ``"<number> <unit>"`` such as ``"100 ms"`` or ``"10 deg/s"``, converted to the
 declared unit. Only units of the same dimension convert; anything else is an error.
+:func:`value_in` is the one parser of such values: every parameter, block and device that
+reads "a number or a quantity" calls it and adds its own key to the UnitError it raises.
 
 Units are plain strings. Each known unit maps to (dimension, factor to SI); ``"1"``
 is dimensionless. Signals of the process image carry one of these strings and are
@@ -67,12 +69,32 @@ def convert(value: float, from_unit: str, to_unit: str) -> float:
     return float(value) * f_from / f_to
 
 
-def parse_quantity(text: str, unit: str) -> float:
-    """Parse ``"<number> [<unit>]"`` and return the number in ``unit``.
+def value_in(value: object, unit: str, *, finite: bool = True) -> float:
+    """A number, or a quantity string ``"<number> [<unit>]"``, as a float in ``unit``.
 
-    A number without a unit is taken in ``unit``. Raises UnitError with a message
-    that names the expected unit.
+    An int or float is taken in ``unit``; a string without a unit too, one with a unit is
+    converted (same dimension only). Raises UnitError for a bool, any other type, a number
+    too large for a float, an unknown or unconvertible unit, and, unless ``finite`` is
+    False, NaN and infinities. The messages name the expected unit, not the key: callers
+    add where the value came from.
     """
+    if isinstance(value, str):
+        num = _parse(value, unit)
+    elif isinstance(value, (int, float)) and not isinstance(value, bool):
+        try:
+            num = float(value)
+        except OverflowError:
+            raise UnitError(f"number too large: {str(value)[:20]}...") from None
+    else:
+        where = "" if unit in ("1", "-") else f" in {unit}"
+        raise UnitError(f"expected a number{where}, got {value!r}")
+    if finite and not math.isfinite(num):
+        raise UnitError(f"expected a finite number, got {value!r}")
+    return num
+
+
+def _parse(text: str, unit: str) -> float:
+    """Parse ``"<number> [<unit>]"``; a number without a unit is taken in ``unit``."""
     m = _QUANTITY.match(text)
     if not m:
         raise UnitError(f"expected a number with an optional unit (e.g. '1.5 {unit}'), got {text!r}")

@@ -10,16 +10,23 @@ from hilsplc.params import Param, Schema
 
 
 def test_quantities_convert():
-    assert units.parse_quantity("100 ms", "s") == pytest.approx(0.1)
-    assert units.parse_quantity("10 deg/s", "rad/s") == pytest.approx(math.radians(10))
-    assert units.parse_quantity("0.5", "m") == 0.5
-    assert units.parse_quantity("1e-3 m", "mm") == pytest.approx(1.0)
+    assert units.value_in("100 ms", "s") == pytest.approx(0.1)
+    assert units.value_in("10 deg/s", "rad/s") == pytest.approx(math.radians(10))
+    assert units.value_in("0.5", "m") == 0.5
+    assert units.value_in("1e-3 m", "mm") == pytest.approx(1.0)
+    assert units.value_in(3, "N") == 3.0 and isinstance(units.value_in(3, "N"), float)
+    assert units.value_in(0.25, "s") == 0.25
+    assert math.isinf(units.value_in(math.inf, "m", finite=False))
 
 
-@pytest.mark.parametrize("text", ["10 N", "ten s", "1 furlong"])
-def test_bad_quantities(text):
-    with pytest.raises(units.UnitError):
-        units.parse_quantity(text, "s")
+@pytest.mark.parametrize("value, message", [
+    ("10 N", "cannot convert"), ("ten s", "expected a number with an optional unit"), ("1 furlong", "unknown unit"),
+    (True, "expected a number in s"), ([1.0], "expected a number in s"), (None, "expected a number in s"),
+    (math.nan, "finite"), (-math.inf, "finite"), ("1e999 s", "finite"), (10 ** 400, "too large"),
+])
+def test_bad_quantities(value, message):
+    with pytest.raises(units.UnitError, match=message):
+        units.value_in(value, "s")
 
 
 def test_schema_rejects_and_hints():

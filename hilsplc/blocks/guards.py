@@ -43,20 +43,10 @@ def _quantity(params: Any, key: str, unit: str, where: str) -> float | None:
     value = params[key]
     if value is None:
         return None
-    if isinstance(value, bool):
-        raise StationError(f"expected a number in {unit}, got {value!r}", key=f"{where}.{key}")
-    if isinstance(value, (int, float)):
-        out = float(value)
-    elif isinstance(value, str):
-        try:
-            out = units.parse_quantity(value, unit)
-        except units.UnitError as exc:
-            raise StationError(str(exc), key=f"{where}.{key}") from None
-    else:
-        raise StationError(f"expected a number in {unit}, got {value!r}", key=f"{where}.{key}")
-    if not math.isfinite(out):
-        raise StationError(f"expected a finite number, got {value!r}", key=f"{where}.{key}")
-    return out
+    try:
+        return units.value_in(value, unit)
+    except units.UnitError as exc:
+        raise StationError(str(exc), key=f"{where}.{key}") from None
 
 
 class Limit(Block):

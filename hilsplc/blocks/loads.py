@@ -39,30 +39,20 @@ _INF = math.inf
 # helpers shared with disturbances.py: values whose unit depends on another parameter
 
 
-def _finite(num: float) -> bool:
-    return num == num and num not in (_INF, -_INF)
-
-
 def loose_value(value: Any) -> float:
     """A number, or a quantity string in seconds or in metres (whichever parses); ValueError if neither."""
-    if isinstance(value, bool):
-        raise ValueError(f"expected a number, got {value!r}")
-    if isinstance(value, (int, float)):
-        num = float(value)
-    elif isinstance(value, str):
+    if isinstance(value, str):
         for unit in ("s", "m"):
             try:
-                num = units.parse_quantity(value, unit)
-                break
+                return units.value_in(value, unit)
             except units.UnitError:
                 continue
-        else:
-            raise ValueError(f"expected a time (e.g. '2 s') or a position (e.g. '0.5 m'), got {value!r}")
-    else:
-        raise ValueError(f"expected a time (e.g. '2 s') or a position (e.g. '0.5 m'), got {value!r}")
-    if not _finite(num):
-        raise ValueError(f"expected a finite number, got {value!r}")
-    return num
+    elif isinstance(value, (int, float)):
+        try:
+            return units.value_in(value, "1")
+        except units.UnitError as exc:
+            raise ValueError(str(exc)) from None
+    raise ValueError(f"expected a time (e.g. '2 s') or a position (e.g. '0.5 m'), got {value!r}")
 
 
 def check_abscissa(value: Any) -> str | None:
@@ -85,29 +75,17 @@ def check_positive_abscissa(value: Any) -> str | None:
 
 def to_unit(value: Any, unit: str, key: str, what: str) -> float:
     """Convert a value checked by :func:`check_abscissa` to ``unit``; StationError naming ``key`` otherwise."""
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        return float(value)
     try:
-        return units.parse_quantity(str(value), unit)
+        return units.value_in(value, unit)
     except units.UnitError as exc:
         raise StationError(f"{what} is in {unit}: {exc}", key=key) from None
 
 
 def _force_value(value: Any) -> float:
-    if isinstance(value, bool):
-        raise ValueError(f"expected a force, got {value!r}")
-    if isinstance(value, (int, float)):
-        num = float(value)
-    elif isinstance(value, str):
-        try:
-            num = units.parse_quantity(value, "N")
-        except units.UnitError as exc:
-            raise ValueError(str(exc)) from None
-    else:
-        raise ValueError(f"expected a force (e.g. '9.8 N'), got {value!r}")
-    if not _finite(num):
-        raise ValueError(f"expected a finite force, got {value!r}")
-    return num
+    try:
+        return units.value_in(value, "N")
+    except units.UnitError as exc:
+        raise ValueError(str(exc)) from None
 
 
 _POINTS_HINT = "e.g. [[0 s, 0 N], [5 s, 9.8 N]] or [[0, 0], [0.2, 19.6]]"
