@@ -7,5 +7,8 @@ enforces both. The modules:
 
 * :mod:`.compare`: the paper's Table 2 for a HILS run and a self-propelled run;
 * :mod:`.sweep`: one station run for every combination of varied values;
-* :mod:`.stability` and the modules it draws on: the linear stability of the HILS loop.
+* :mod:`.stability`: what ``hilsplc stability`` computes and prints, drawing on
+  :mod:`.linear` (the one-delay loop model), :mod:`.lags` (with the rig's lags),
+  :mod:`.loop` (a station's loop), :mod:`.operating_point` (c_s from the soil model) and
+  :mod:`.estimate` (c_s from a record).
 """
