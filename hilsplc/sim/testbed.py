@@ -2,8 +2,7 @@
 
 State: carriage position ``x`` and velocity ``v``, wheel angular velocity ``omega``,
 sinkage ``h``, the steady soil force ``DP`` and the measured force ``F_meas``.
-Between two scans :meth:`Testbed.advance_to` integrates, in sub-steps of at most
-``substep`` seconds, with the commands last written by the devices:
+The model, in continuous time, with the commands last written by the devices held between scans:
 
 * wheel motor: first-order lag ``tau_motor`` of ``omega`` to the command;
 * slip ``s`` from ``v`` and ``r*omega`` (:func:`~hilsplc.sim.soil.slip_ratio`),
@@ -16,7 +15,7 @@ Between two scans :meth:`Testbed.advance_to` integrates, in sub-steps of at most
   ball screw detached (``free``, self-propelled): ``m_c dv/dt = DP - F_D - F_load``
   with Coulomb guide friction ``F_D`` (the carriage sticks while ``|DP - F_load| <= F_D``
   at rest), integrated implicitly (the equation is stiff: ms time constant);
-* ``x += v dt``;
+* ``dx/dt = v``;
 * optionally a physical rigid bar (``obstacle_x`` not none): the edge force ``F_obs(x, h)`` of
   :class:`~hilsplc.blocks.obstacles.BarProfile` (the model of ``hils.obstacle``, with this
   testbed's ``r`` and ``W`` and the sinkage state ``h``) resists the wheel: the free carriage
@@ -24,15 +23,35 @@ Between two scans :meth:`Testbed.advance_to` integrates, in sub-steps of at most
   (in both modes: a bar on the HILS rig is felt through the sensor). Without a bar nothing
   changes.
 
+:meth:`Testbed.advance_to` integrates it from one scan to the next in one of two ways:
+
+* **whole scan** (servo carriage, no bar, ``integration: scan``, the default). The motor and
+  servo lags have held inputs, so ``omega``, ``v`` and ``x`` are advanced by their exact
+  solution (``y += (1 - exp(-T/tau)) (u - y)``, factors computed once per scan length ``T``).
+  The force lag and the sinkage are linear lags driven by the soil, ``DP(s(t))`` and
+  ``h_ss(s(t))``, which vary within the scan as ``v`` and ``omega`` move: their exact solution
+  is a convolution of the soil outputs with the lag's kernel, evaluated by product quadrature
+  with the soil at three nodes equally spaced in ``z = exp(-t/tau_servo)`` (``t = 0``, taken
+  from the previous scan's end, the middle, and ``t = T``): exact when the soil output is a
+  quadratic function of ``v`` over the scan with ``omega`` held (so exact for the linearised
+  soil of the stability analysis); otherwise its error is third order in the scan's change of
+  ``v`` (and first order in a simultaneous change of ``omega`` when ``tau_motor`` differs from
+  ``tau_servo``). With ``tau_servo = 0`` the nodes are spaced in ``exp(-t/tau_motor)``; with both
+  zero the soil is constant over the scan and its end value is used. Two soil evaluations a scan.
+* **sub-steps** of at most ``substep`` seconds (the free carriage, whose implicit step needs
+  them against the stiff soil; a bar, whose edge force depends on the path of ``x``; or
+  ``integration: substep``, the reference): each lag closes ``1 - exp(-dt/tau)`` of its gap per
+  sub-step towards its input at the end of the sub-step's motion (first order in ``dt``).
+
 Time comes only from the station clock, through the scan time the devices pass.
 """
 from __future__ import annotations
 
 import math
 from bisect import bisect_right
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from functools import lru_cache
-from typing import ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 from ..blocks.obstacles import BarProfile
 from ..component import Device
@@ -64,7 +83,11 @@ class Testbed(Device):
         Param("tau_motor", unit="s", default=0.05, minimum=0.0, doc="wheel motor lag"),
         Param("force_lag", unit="s", default=0.05, minimum=0.0, doc="lag of the measured force behind the soil force"),
         Param("tau_sinkage", unit="s", default=1.0, minimum=0.0, doc="relaxation time of the sinkage"),
-        Param("substep", unit="s", default=0.005, minimum=1e-5, maximum=0.1, doc="largest integration step"),
+        Param("substep", unit="s", default=0.005, minimum=1e-5, maximum=0.1,
+              doc="largest integration step where the testbed sub-steps (free carriage, bar, integration: substep)"),
+        Param("integration", "choice", default="scan", choices=("scan", "substep"),
+              doc="servo carriage without a bar: scan = exact lags over the whole scan and the soil by "
+                  "3-node product quadrature; substep = sub-steps of substep (the reference)"),
         # Terramechanics (Toyoura sand defaults, see docs/physics.md)
         Param("c", unit="Pa", default=0.0, minimum=0.0, doc="soil cohesion"),
         Param("phi", unit="deg", default=38.0, minimum=0.0, maximum=89.0, doc="internal friction angle"),
@@ -160,12 +183,88 @@ class Testbed(Device):
         self.reset_state()
         self.t = 0.0  # the testbed lives in scan time, which starts at 0 with the first scan
         self.h = self._h_at(0.0)
+        # the carriages attach in their own configure: the way of integrating is known from here on
+        self.whole_scan = (self.mode != "free" and self.bar is None
+                           and self.params["integration"] == "scan")
+        self._plan: _ScanPlan | None = None
+        self._node0: tuple[float, float, float, float, float, bool] | None = None
 
     def advance_to(self, t: float) -> None:
-        """Integrate the testbed up to station time ``t`` [s] (no-op if already there)."""
+        """Integrate the testbed up to station time ``t`` [s] (no-op if already there).
+
+        In whole scans (:attr:`whole_scan`, see the module docstring: lags exact, soil by
+        product quadrature) or in sub-steps of at most ``substep``."""
         span = t - self.t
         if span <= 0.0:
             return
+        if self.whole_scan:
+            self._advance_scan(span)
+        else:
+            self._advance_substeps(span)
+        self.t = t
+
+    def _advance_scan(self, span: float) -> None:
+        """One step of ``span`` seconds, servo carriage without a bar (module docstring).
+
+        ``omega``, ``v`` and ``x`` exact for held commands; ``F_meas`` and ``h`` by the
+        product-quadrature weights of :func:`_scan_plan` over the soil at three nodes. The
+        first node is the previous step's last when the state is the one that was left there
+        (it is: the state is continuous), else it is evaluated; a node where wheel and carriage
+        rest has no slip (``DP = 0``, the sinkage holds), except the first node, which then takes
+        the values of the next one (the force of a wheel that starts is the limit at ``0+``)."""
+        plan = self._plan
+        if plan is None or abs(span - plan.span) > 1e-9 * span:
+            plan = self._plan = _scan_plan(span, self.params)
+        r, soil_at = self._r, self._soil_at
+        omega_cmd, v_cmd = self.omega_cmd, self.v_cmd
+        d_omega, d_v = self.omega - omega_cmd, self.v - v_cmd
+        h0, f0 = self.h, self.f_meas
+        # node 0 (t = 0+: a zero lag has already jumped to its command)
+        v_a = self.v if plan.zs0 else v_cmd
+        w_a = self.omega if plan.zm0 else omega_cmd
+        node0 = self._node0
+        if node0 is not None and node0[0] == v_a and node0[1] == w_a:
+            s_a, dp_a, hs_a, rest_a = node0[2], node0[3], node0[4], node0[5]
+        else:
+            rw = r * w_a
+            if -_REST < rw < _REST and -_REST < v_a < _REST:
+                s_a, dp_a, hs_a, rest_a = 0.0, 0.0, 0.0, True
+            else:
+                s_a, dp_a, hs_a = soil_at(v_a, rw)
+                rest_a = False
+        # node 1, the middle
+        v_b, rw = v_cmd + d_v * plan.zs1, r * (omega_cmd + d_omega * plan.zm1)
+        if -_REST < rw < _REST and -_REST < v_b < _REST:
+            dp_b, hs_b, rest_b = 0.0, h0, True
+        else:
+            dp_b, hs_b = soil_at(v_b, rw)[1:]
+            rest_b = False
+        # node 2, the end: the new state
+        v_c, w_c = v_cmd + d_v * plan.zs2, omega_cmd + d_omega * plan.zm2
+        rw = r * w_c
+        if -_REST < rw < _REST and -_REST < v_c < _REST:
+            s_c, dp_c, hs_c, rest_c = 0.0, 0.0, 0.0, True
+        else:
+            s_c, dp_c, hs_c = soil_at(v_c, rw)
+            rest_c = False
+        self._node0 = (v_c, w_c, s_c, dp_c, hs_c, rest_c)
+        if rest_a:
+            if not rest_b:
+                dp_a, hs_a = dp_b, hs_b
+            else:
+                hs_a = h0
+        if rest_c:
+            hs_c = h0
+        wf0, wf1, wf2 = plan.w_force
+        wh0, wh1, wh2 = plan.w_sink
+        self.f_meas = f0 + wf0 * (dp_a - f0) + wf1 * (dp_b - f0) + wf2 * (dp_c - f0)
+        self.h = h0 + wh0 * (hs_a - h0) + wh1 * (hs_b - h0) + wh2 * (hs_c - h0)
+        self.x += v_cmd * span + d_v * plan.x_gain
+        self.omega, self.v, self.s, self.dp = w_c, v_c, s_c, dp_c
+        self.f_obs = 0.0
+
+    def _advance_substeps(self, span: float) -> None:
+        """``span`` seconds in ``n = ceil(span / substep)`` equal sub-steps (module docstring)."""
         n = int(math.ceil(span / self._substep - 1e-9))
         dt = span / n
         if dt != self._dt:
@@ -197,7 +296,6 @@ class Testbed(Device):
             x += v * dt
         self.omega, self.v, self.x, self.h, self.f_meas, self.s, self.dp = omega, v, x, h, f_meas, s, dp
         self.f_obs = f_obs
-        self.t = t
 
     def _set_step(self, dt: float) -> None:
         p = self.params
@@ -271,3 +369,62 @@ class Testbed(Device):
 def _alpha(dt: float, tau: float) -> float:
     """Fraction of the remaining gap a first-order lag closes in ``dt`` (1 when tau = 0)."""
     return 1.0 if tau <= 0.0 else -math.expm1(-dt / tau)
+
+
+class _ScanPlan(NamedTuple):
+    """The constants of one whole-scan step of length ``span`` (:func:`_scan_plan`)."""
+
+    span: float
+    zs0: float  # (1 - a_servo)^j at the three nodes j (0 where tau_servo = 0: jumped at 0+)
+    zs1: float
+    zs2: float
+    zm0: float  # (1 - a_motor)^j
+    zm1: float
+    zm2: float
+    x_gain: float  # x(T) = x + v_cmd T + (v - v_cmd) x_gain
+    w_force: tuple[float, float, float]  # F_meas(T) = F + sum_i w_i (DP_i - F)
+    w_sink: tuple[float, float, float]  # h(T) = h + sum_i w_i (h_ss_i - h)
+
+
+def _scan_plan(span: float, params: Mapping[str, Any]) -> _ScanPlan:
+    """Nodes and weights of the whole-scan step (module docstring) for a scan of ``span`` seconds.
+
+    The sub-stepped model has ``n = ceil(span / substep)`` sub-steps of ``dt = span / n``; after
+    sub-step ``j`` a lag ``tau`` has closed ``1 - q^j`` of its gap, ``q = exp(-dt/tau)``, and the
+    force is ``F_n = F_0 + sum_j a_f q_f^(n-j) (DP_j - F_0)``, ``a_f = 1 - q_f`` (the sinkage alike).
+    The nodes are the sub-step instants ``j = 0, n // 2, n``; ``DP_j`` in between is the quadratic
+    through them in ``y_j = 1 - exp(-j dt/sigma)`` (``sigma = tau_servo``, else ``tau_motor``), so
+    the weights are ``w_i = sum_j a_f q_f^(n-j) L_i(y_j)`` with ``L_i`` the Lagrange basis: they add
+    up to ``1 - q_f^n`` (a constant soil gives the exact lag), and a soil that is a quadratic in
+    ``y`` gives the sub-stepped model's result to rounding. One sub-step, or no lag that moves
+    within the scan: the end node carries all the weight (again the sub-stepped model's result).
+    """
+    p = params
+    n = int(math.ceil(span / float(p["substep"]) - 1e-9))
+    dt = span / n
+    tau_s, tau_m = float(p["tau_servo"]), float(p["tau_motor"])
+    sigma = tau_s if tau_s > 0.0 else tau_m
+    nodes = (0, n // 2, n)
+
+    def decay(j: int, tau: float) -> float:  # (1 - a)^j; a zero lag has jumped at t = 0+
+        return math.exp(-j * dt / tau) if tau > 0.0 else 0.0
+
+    weights = []
+    for tau in (float(p["force_lag"]), float(p["tau_sinkage"])):
+        a = _alpha(dt, tau)
+        kernel = [a * (1.0 - a) ** (n - j) for j in range(1, n + 1)]  # j = 1..n
+        if n < 2 or sigma <= 0.0:
+            weights.append((0.0, 0.0, math.fsum(kernel)))
+            continue
+        y = [-math.expm1(-j * dt / sigma) for j in range(n + 1)]
+        yn = [y[j] for j in nodes]
+        w = []
+        for i in range(3):
+            others = [yn[k] for k in range(3) if k != i]
+            w.append(math.fsum(kernel[j - 1] * (y[j] - others[0]) * (y[j] - others[1])
+                               / ((yn[i] - others[0]) * (yn[i] - others[1])) for j in range(1, n + 1)))
+        weights.append((w[0], w[1], w[2]))
+    x_gain = dt * math.fsum(decay(j, tau_s) for j in range(1, n + 1))
+    zs = [decay(j, tau_s) for j in nodes]
+    zm = [decay(j, tau_m) for j in nodes]
+    return _ScanPlan(span, *zs, *zm, x_gain, weights[0], weights[1])
