@@ -23,25 +23,34 @@ The model, in continuous time, with the commands last written by the devices hel
   (in both modes: a bar on the HILS rig is felt through the sensor). Without a bar nothing
   changes.
 
-:meth:`Testbed.advance_to` integrates it from one scan to the next in one of two ways:
+:meth:`Testbed.advance_to` integrates it from one scan to the next in sub-steps of
+``dt = T / ceil(T / substep)`` (``T`` the scan's length): per sub-step each lag closes
+``1 - exp(-dt/tau)`` of its gap to its input, the motor and servo lags first, then the soil
+is evaluated at the new ``v`` and ``omega`` and the force and sinkage lags move towards it,
+then ``x += v dt``. The motor and servo lags have held inputs, so this is their exact solution
+at every sub-step instant (zero-order hold); the force and sinkage lags see the soil held over
+each sub-step at its end value (first order in ``dt``). This discrete model is the one
+``hilsplc stability`` analyses "with the lags" (it reads ``substep``). It is evaluated in one
+of two ways:
 
-* **whole scan** (servo carriage, no bar, ``integration: scan``, the default). The motor and
-  servo lags have held inputs, so ``omega``, ``v`` and ``x`` are advanced by their exact
-  solution (``y += (1 - exp(-T/tau)) (u - y)``, factors computed once per scan length ``T``).
-  The force lag and the sinkage are linear lags driven by the soil, ``DP(s(t))`` and
-  ``h_ss(s(t))``, which vary within the scan as ``v`` and ``omega`` move: their exact solution
-  is a convolution of the soil outputs with the lag's kernel, evaluated by product quadrature
-  with the soil at three nodes equally spaced in ``z = exp(-t/tau_servo)`` (``t = 0``, taken
-  from the previous scan's end, the middle, and ``t = T``): exact when the soil output is a
-  quadratic function of ``v`` over the scan with ``omega`` held (so exact for the linearised
-  soil of the stability analysis); otherwise its error is third order in the scan's change of
-  ``v`` (and first order in a simultaneous change of ``omega`` when ``tau_motor`` differs from
-  ``tau_servo``). With ``tau_servo = 0`` the nodes are spaced in ``exp(-t/tau_motor)``; with both
-  zero the soil is constant over the scan and its end value is used. Two soil evaluations a scan.
-* **sub-steps** of at most ``substep`` seconds (the free carriage, whose implicit step needs
-  them against the stiff soil; a bar, whose edge force depends on the path of ``x``; or
-  ``integration: substep``, the reference): each lag closes ``1 - exp(-dt/tau)`` of its gap per
-  sub-step towards its input at the end of the sub-step's motion (first order in ``dt``).
+* **whole scan** (servo carriage, no bar, ``integration: scan``, the default): the recursion
+  summed in closed form. ``omega``, ``v`` and ``x`` at the scan's end exactly; the force and
+  the sinkage as the sum of the soil at the sub-step instants weighted by the lag's discrete
+  kernel, with the soil between three sub-step instants (``j = 0``, the previous scan's end
+  state, ``n // 2`` and ``n``) interpolated by the quadratic in ``y = 1 - exp(-t/tau_servo)``
+  (``tau_motor`` if the servo lag is zero). Exact (to rounding) when the soil output at the
+  sub-step instants is a quadratic of ``y``: a constant or linearised soil, or any soil with two
+  sub-steps or fewer; otherwise the error is that of quadratic interpolation of the soil over the
+  scan's range of slip: third order in that range where the table is smooth, plus, where the
+  range holds a node of the (piecewise-linear) table, the order of its slope jump times the
+  range; and first order in a simultaneous change of ``omega`` if ``tau_motor`` differs from
+  ``tau_servo``. On ``sim-exp1-hils`` the force differs from the sub-steps' by 9 mN at most (at
+  the second scan, where the carriage starts) and by 1e-8 N after 10 s. Two soil evaluations a scan instead of ``n``. Where both wheel and carriage
+  rest a node has no slip (``DP = 0``, the sinkage holds) as in the sub-steps; a scan that starts
+  at rest takes its first node's values from the middle one (the limit at ``t = 0+``).
+* **sub-steps** one by one (the free carriage, whose implicit step is the one place where the
+  soil's non-linearity enters the dynamics of ``v`` and needs them; a bar, whose edge force
+  depends on the path of ``x`` and ``h``; or ``integration: substep``, the reference).
 
 Time comes only from the station clock, through the scan time the devices pass.
 """
@@ -84,10 +93,10 @@ class Testbed(Device):
         Param("force_lag", unit="s", default=0.05, minimum=0.0, doc="lag of the measured force behind the soil force"),
         Param("tau_sinkage", unit="s", default=1.0, minimum=0.0, doc="relaxation time of the sinkage"),
         Param("substep", unit="s", default=0.005, minimum=1e-5, maximum=0.1,
-              doc="largest integration step where the testbed sub-steps (free carriage, bar, integration: substep)"),
+              doc="largest integration step (the whole-scan step sums the same sub-steps)"),
         Param("integration", "choice", default="scan", choices=("scan", "substep"),
-              doc="servo carriage without a bar: scan = exact lags over the whole scan and the soil by "
-                  "3-node product quadrature; substep = sub-steps of substep (the reference)"),
+              doc="servo carriage without a bar: scan = the sub-steps summed in closed form, the soil "
+                  "interpolated between three of them; substep = one by one (the reference)"),
         # Terramechanics (Toyoura sand defaults, see docs/physics.md)
         Param("c", unit="Pa", default=0.0, minimum=0.0, doc="soil cohesion"),
         Param("phi", unit="deg", default=38.0, minimum=0.0, maximum=89.0, doc="internal friction angle"),
@@ -204,14 +213,11 @@ class Testbed(Device):
         self.t = t
 
     def _advance_scan(self, span: float) -> None:
-        """One step of ``span`` seconds, servo carriage without a bar (module docstring).
-
-        ``omega``, ``v`` and ``x`` exact for held commands; ``F_meas`` and ``h`` by the
-        product-quadrature weights of :func:`_scan_plan` over the soil at three nodes. The
-        first node is the previous step's last when the state is the one that was left there
-        (it is: the state is continuous), else it is evaluated; a node where wheel and carriage
-        rest has no slip (``DP = 0``, the sinkage holds), except the first node, which then takes
-        the values of the next one (the force of a wheel that starts is the limit at ``0+``)."""
+        """The sub-stepped model over ``span`` seconds in closed form, servo carriage without a bar
+        (module docstring): ``omega``, ``v`` and ``x`` exact; ``F_meas`` and ``h`` from the soil at
+        three sub-step instants and the weights of :func:`_scan_plan`. The first node's soil is the
+        previous scan's last when the state is still the one left there (it is, unless the state
+        was set from outside or a zero lag jumped), else it is evaluated."""
         plan = self._plan
         if plan is None or abs(span - plan.span) > 1e-9 * span:
             plan = self._plan = _scan_plan(span, self.params)
