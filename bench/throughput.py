@@ -1,8 +1,8 @@
-"""Virtual-clock throughput of sim-exp1-hils with recording (target: >= 20,000 scans/s on one core).
+"""Virtual-clock throughput of sim-exp1-hils with recording (target: >= 50,000 scans/s on one core).
 
 Runs the station for ``--duration`` seconds of station time, ``--repeat`` times, and prints
-the median scans per second (wall), the times-real-time factor, and the median per-phase
-cost of one scan from the run's own timing statistics.
+the median scans per second (wall), the times-real-time factor, the median per-phase
+cost of one scan from the run's own timing statistics, and the simulated devices' share of it.
 
     python bench/throughput.py [--duration 600] [--repeat 5]
 """
@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 
 from _common import machine, median, run, station
+
+TARGET = 50_000  # scans/s with recording
 
 
 def main() -> None:
@@ -31,13 +33,17 @@ def main() -> None:
     print(f"# throughput: sim-exp1-hils, virtual clock ({machine()})")
     print(f"scans per run: {res.scans}; runs: {args.repeat} (interleaved with/without recording)")
     print(f"with recording:    median {med:,.0f} scans/s  (min {min(rates):,.0f}, max {max(rates):,.0f})"
-          f"  = {med * st.scan.period:,.0f} x real time at {1 / st.scan.period:g} Hz; target >= 20,000 scans/s")
+          f"  = {med * st.scan.period:,.0f} x real time at {1 / st.scan.period:g} Hz; target >= {TARGET:,} scans/s")
     print(f"without recording: median {median(rates_norec):,.0f} scans/s")
     p = {k: median([t["phases"][k]["p50"] for t in phases]) for k in ("read", "blocks", "write", "record")}
     e = median([t["execution"]["p50"] for t in phases])
     print("median per-scan p50 [us]: execution {:.1f} = read {read:.1f} + blocks {blocks:.1f} + write {write:.1f} "
           "+ record {record:.1f} (+ timing)".format(e, **p))
-    print("result:", "PASS" if med >= 20000 else "BELOW TARGET")
+    devs = {f"{name}.{ph}": median([t["devices"][name][ph]["p50"] for t in phases])
+            for name, d in phases[0]["devices"].items() for ph in ("read", "write") if d[ph]["count"]}
+    print(f"devices, median p50 [us]: {sum(devs.values()):.1f} = "
+          + " + ".join(f"{k} {v:.1f}" for k, v in devs.items()))
+    print("result:", "PASS" if med >= TARGET else "BELOW TARGET")
 
 
 if __name__ == "__main__":

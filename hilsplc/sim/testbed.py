@@ -196,7 +196,7 @@ class Testbed(Device):
         self.whole_scan = (self.mode != "free" and self.bar is None
                            and self.params["integration"] == "scan")
         self._plan: _ScanPlan | None = None
-        self._node0: tuple[float, float, float, float, float, bool] | None = None
+        self._node0: tuple[float, float, float | None, float | None] | None = None  # v, omega, DP, h_ss
 
     def advance_to(self, t: float) -> None:
         """Integrate the testbed up to station time ``t`` [s] (no-op if already there).
@@ -219,55 +219,48 @@ class Testbed(Device):
         previous scan's last when the state is still the one left there (it is, unless the state
         was set from outside or a zero lag jumped), else it is evaluated."""
         plan = self._plan
-        if plan is None or abs(span - plan.span) > 1e-9 * span:
+        if plan is None or abs(span - plan[0]) > 1e-9 * span:
             plan = self._plan = _scan_plan(span, self.params)
+        _, zs0, zs1, zs2, zm0, zm1, zm2, x_gain, wf0, wf1, wf2, wh0, wh1, wh2 = plan
         r, soil_at = self._r, self._soil_at
         omega_cmd, v_cmd = self.omega_cmd, self.v_cmd
         d_omega, d_v = self.omega - omega_cmd, self.v - v_cmd
         h0, f0 = self.h, self.f_meas
-        # node 0 (t = 0+: a zero lag has already jumped to its command)
-        v_a = self.v if plan.zs0 else v_cmd
-        w_a = self.omega if plan.zm0 else omega_cmd
+        # node 0 (t = 0+: a zero lag has already jumped to its command); rest: dp None
+        v_a = self.v if zs0 else v_cmd
+        w_a = self.omega if zm0 else omega_cmd
         node0 = self._node0
         if node0 is not None and node0[0] == v_a and node0[1] == w_a:
-            s_a, dp_a, hs_a, rest_a = node0[2], node0[3], node0[4], node0[5]
+            dp_a, hs_a = node0[2], node0[3]
         else:
             rw = r * w_a
             if -_REST < rw < _REST and -_REST < v_a < _REST:
-                s_a, dp_a, hs_a, rest_a = 0.0, 0.0, 0.0, True
+                dp_a = hs_a = None
             else:
-                s_a, dp_a, hs_a = soil_at(v_a, rw)
-                rest_a = False
+                _, dp_a, hs_a = soil_at(v_a, rw)
         # node 1, the middle
-        v_b, rw = v_cmd + d_v * plan.zs1, r * (omega_cmd + d_omega * plan.zm1)
+        v_b, rw = v_cmd + d_v * zs1, r * (omega_cmd + d_omega * zm1)
         if -_REST < rw < _REST and -_REST < v_b < _REST:
-            dp_b, hs_b, rest_b = 0.0, h0, True
+            dp_b, hs_b = 0.0, h0
         else:
-            dp_b, hs_b = soil_at(v_b, rw)[1:]
-            rest_b = False
+            _, dp_b, hs_b = soil_at(v_b, rw)
         # node 2, the end: the new state
-        v_c, w_c = v_cmd + d_v * plan.zs2, omega_cmd + d_omega * plan.zm2
+        v_c, w_c = v_cmd + d_v * zs2, omega_cmd + d_omega * zm2
         rw = r * w_c
         if -_REST < rw < _REST and -_REST < v_c < _REST:
-            s_c, dp_c, hs_c, rest_c = 0.0, 0.0, 0.0, True
-        else:
-            s_c, dp_c, hs_c = soil_at(v_c, rw)
-            rest_c = False
-        self._node0 = (v_c, w_c, s_c, dp_c, hs_c, rest_c)
-        if rest_a:
-            if not rest_b:
-                dp_a, hs_a = dp_b, hs_b
-            else:
-                hs_a = h0
-        if rest_c:
+            self._node0 = (v_c, w_c, None, None)
+            self.s = self.dp = dp_c = 0.0
             hs_c = h0
-        wf0, wf1, wf2 = plan.w_force
-        wh0, wh1, wh2 = plan.w_sink
+        else:
+            self.s, dp_c, hs_c = soil_at(v_c, rw)
+            self.dp = dp_c
+            self._node0 = (v_c, w_c, dp_c, hs_c)
+        if dp_a is None:  # a scan that starts at rest: the middle node's values (the limit at 0+)
+            dp_a, hs_a = dp_b, hs_b
         self.f_meas = f0 + wf0 * (dp_a - f0) + wf1 * (dp_b - f0) + wf2 * (dp_c - f0)
         self.h = h0 + wh0 * (hs_a - h0) + wh1 * (hs_b - h0) + wh2 * (hs_c - h0)
-        self.x += v_cmd * span + d_v * plan.x_gain
-        self.omega, self.v, self.s, self.dp = w_c, v_c, s_c, dp_c
-        self.f_obs = 0.0
+        self.x += v_cmd * span + d_v * x_gain
+        self.omega, self.v = w_c, v_c
 
     def _advance_substeps(self, span: float) -> None:
         """``span`` seconds in ``n = ceil(span / substep)`` equal sub-steps (module docstring)."""
@@ -378,7 +371,8 @@ def _alpha(dt: float, tau: float) -> float:
 
 
 class _ScanPlan(NamedTuple):
-    """The constants of one whole-scan step of length ``span`` (:func:`_scan_plan`)."""
+    """The constants of one whole-scan step of length ``span`` (:func:`_scan_plan`); flat, so
+    that the step unpacks it in one go."""
 
     span: float
     zs0: float  # (1 - a_servo)^j at the three nodes j (0 where tau_servo = 0: jumped at 0+)
@@ -388,8 +382,12 @@ class _ScanPlan(NamedTuple):
     zm1: float
     zm2: float
     x_gain: float  # x(T) = x + v_cmd T + (v - v_cmd) x_gain
-    w_force: tuple[float, float, float]  # F_meas(T) = F + sum_i w_i (DP_i - F)
-    w_sink: tuple[float, float, float]  # h(T) = h + sum_i w_i (h_ss_i - h)
+    wf0: float  # F_meas(T) = F + sum_i wf_i (DP_i - F)
+    wf1: float
+    wf2: float
+    wh0: float  # h(T) = h + sum_i wh_i (h_ss_i - h)
+    wh1: float
+    wh2: float
 
 
 def _scan_plan(span: float, params: Mapping[str, Any]) -> _ScanPlan:
@@ -433,4 +431,4 @@ def _scan_plan(span: float, params: Mapping[str, Any]) -> _ScanPlan:
     x_gain = dt * math.fsum(decay(j, tau_s) for j in range(1, n + 1))
     zs = [decay(j, tau_s) for j in nodes]
     zm = [decay(j, tau_m) for j in nodes]
-    return _ScanPlan(span, *zs, *zm, x_gain, weights[0], weights[1])
+    return _ScanPlan(span, *zs, *zm, x_gain, *weights[0], *weights[1])
