@@ -149,6 +149,7 @@ class Testbed(Device):
                 raise StationError(str(exc), key=f"devices.{name}.obstacle_height") from None
         self.mode: str | None = None
         self.curve: SlipCurve | None = None
+        self.whole_scan = False  # set at activate: advance whole scans (module docstring)
         self.reset_state()
 
     def reset_state(self) -> None:
