@@ -4,7 +4,7 @@
   imported (a fresh interpreter imports every runtime module and the plugins), and not in
   its source (no module outside ``hilsplc/analysis/`` imports it, except ``hilsplc/cli.py``
   inside the command functions that need it);
-* no module of the package is over 500 lines (``executive.py`` is being rewritten);
+* no module of the package is over 500 lines;
 * no module imports a private name (``_x``) of another package.
 """
 from __future__ import annotations
@@ -25,7 +25,6 @@ ANALYSIS = "hilsplc.analysis"
 LAZY_ANALYSIS = {"hilsplc.cli": {"cmd_compare", "cmd_stability", "cmd_sweep"}}
 """Modules that may import hilsplc.analysis, and the functions they may do it in."""
 MAX_LINES = 500
-TOO_LONG_FOR_NOW = {"hilsplc/executive.py"}  # being rewritten on another branch
 
 
 def module_name(path: Path) -> str:
@@ -122,8 +121,6 @@ def test_cli_imports_analysis_only_inside_its_commands():
 @pytest.mark.parametrize("path", modules(), ids=lambda p: str(p.relative_to(ROOT)))
 def test_no_module_is_over_500_lines(path: Path):
     rel = str(path.relative_to(ROOT))
-    if rel in TOO_LONG_FOR_NOW:
-        pytest.skip(f"{rel}: being rewritten elsewhere")
     n = len(path.read_text().splitlines())
     assert n <= MAX_LINES, f"{rel} has {n} lines (at most {MAX_LINES}): split it by concern"
 
