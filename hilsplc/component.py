@@ -1,16 +1,61 @@
 """The contracts of the two kinds of station components: devices and blocks.
 
+Both are abstract base classes (as python-can's ``BusABC`` is): the registry refuses, when
+it loads, a class that does not fulfil its contract (a :class:`~hilsplc.errors.PluginError`
+naming the plugin, its distribution and the class), and Python refuses to instantiate one.
+
 A **device** talks to one piece of hardware (or its simulation). Its lifecycle is
 
     __init__ -> configure() -> activate() -> [read()/write() every scan] -> safe() -> deactivate() -> close()
 
-``close()`` is idempotent and is called on every exit path, even when an earlier
-step failed. ``safe()`` drives the hardware to its safe state (motors stopped,
-outputs at their defaults); the executive calls it on every stop, normal or not,
-before ``deactivate()``. A device reports status; it never decides policy.
+and its state, ``self.state``, is one of :data:`DEVICE_STATES`:
+
+==============  ===========================================================================
+``"built"``     constructed; holds nothing (``__init__`` must not touch hardware)
+``"configured"`` ``configure()`` was called; the device may hold resources; not enabled.
+                ``deactivate()`` returns here too.
+``"active"``    ``activate()`` was called: enabled for the run
+``"closed"``    ``close()`` was called; final
+==============  ===========================================================================
+
+A step moves the state when it *starts*, so a step that raises half-way still counts: a
+``configure()`` that failed may have opened a port, so the device gets ``safe()`` and
+``close()``; an ``activate()`` that failed may have enabled a drive, so it gets ``deactivate()``.
+
+**Template method.** Subclasses override the plain names (``configure``, ``activate``,
+``safe``, ``deactivate``, ``close``), exactly as they always have: third-party plugins keep
+writing ordinary methods and never call ``super()`` for the lifecycle. When a subclass is
+created (or when one is assigned to the class later, e.g. by a test's monkeypatch),
+:class:`Device` wraps each of those methods in the part of the lifecycle the base owns:
+
+* ``configure()`` is allowed in state ``built`` only, ``activate()`` in ``configured`` only
+  (anything else is a :class:`RuntimeError` naming the device: a framework bug);
+* ``safe()`` does nothing on a device that was never configured or is closed (so it never
+  raises *because of that*); on a configured or active device the subclass's ``safe()`` runs,
+  and may run more than once;
+* ``deactivate()`` does nothing unless the device is ``active``;
+* ``close()`` runs the subclass's ``close()`` once: a second call does nothing, even when the
+  first one raised. A device that was configured and is garbage-collected without ``close()``
+  says so with a :class:`ResourceWarning`.
+
+A ``super().close()`` (or any same-step ``super()`` call) inside an override reaches the base
+class's implementation directly, and one step may call another (``close()`` may call
+``self.safe()``). A method assigned to an *instance* is not wrapped (patch the class instead). ``read``/``write`` are never
+wrapped: the per-scan path stays a plain bound method.
+
+``close()`` is called on every exit path, even when an earlier step failed. ``safe()`` drives
+the hardware to its safe state (motors stopped, outputs at their defaults); the executive calls
+it on every stop, normal or not, before ``deactivate()``. A device reports status; it never
+decides policy. The order across devices (configure and activate in station order; safe,
+deactivate and close in reverse) is :mod:`hilsplc.lifecycle`'s.
+
+A device implements ``read`` (hardware -> image) and/or ``write`` (image -> hardware). One that
+does neither is refused, unless it is a **shared resource** (``SHARED_RESOURCE = True``): a
+device that other devices use, through ``ctx.lookup``, instead of exchanging signals itself
+(the simulated testbed behind the simulated sensors and actuators).
 
 A **block** is one computation step of the scan: it declares the signals it reads
-and writes and ``update()`` runs once per scan, in station order.
+and writes and ``update()`` (abstract) runs once per scan, in station order.
 
 Both declare their ports (signals, with units) and get bound, before ``configure``
 (so a device may already put an initial value into the image in ``configure`` or
@@ -21,12 +66,15 @@ everything they need in ``configure``/``activate``/``on_bind``.
 """
 from __future__ import annotations
 
+import abc
 import enum
+import functools
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 from .params import Param, Schema
 
@@ -125,17 +173,104 @@ class Component:
         resolve, so a station is refused before any device is opened."""
 
 
-class Device(Component):
-    """Base class of devices (see the module docstring for the lifecycle).
+DeviceState = Literal["built", "configured", "active", "closed"]
+DEVICE_STATES: tuple[DeviceState, ...] = ("built", "configured", "active", "closed")
+"""The lifecycle states of a device, in order (see the module docstring)."""
+
+LIFECYCLE_STEPS = ("configure", "activate", "safe", "deactivate", "close")
+"""The device methods the base class wraps (the template method; see the module docstring)."""
+
+
+def _lifecycle_step(step: str, fn: Callable[[Any], None]) -> Callable[[Any], None]:
+    """Wrap a subclass's ``step`` method ``fn`` in the state logic the base class owns."""
+
+    @functools.wraps(fn)
+    def step_method(self: "Device") -> None:
+        d = self.__dict__
+        outer = d.get("_lifecycle_step")
+        if outer == step:  # a super() call inside the same step: the base's part is done
+            fn(self)
+            return
+        state = d.get("state", "built")
+        if step == "configure" or step == "activate":
+            needed = "built" if step == "configure" else "configured"
+            if state != needed:
+                raise RuntimeError(f"device {self.name!r}: {step}() in state {state!r} (needs {needed!r})")
+            self.state = "configured" if step == "configure" else "active"
+        elif step == "safe":
+            if state == "built" or state == "closed":
+                return
+        elif step == "deactivate":
+            if state != "active":
+                return
+            self.state = "configured"
+        elif step == "close":
+            if state == "closed":
+                return
+        d["_lifecycle_step"] = step
+        try:
+            fn(self)
+        finally:
+            d["_lifecycle_step"] = outer
+            if step == "close":
+                self.state = "closed"
+
+    step_method.__hilsplc_lifecycle__ = step  # type: ignore[attr-defined]
+    return step_method
+
+
+class _DeviceMeta(abc.ABCMeta):
+    """Wraps every lifecycle step a device class defines, at creation and on later assignment
+    (``monkeypatch.setattr(MyDevice, "close", ...)`` in a test keeps the base's part)."""
+
+    def __setattr__(cls, name: str, value: Any) -> None:
+        if name in LIFECYCLE_STEPS and callable(value) and not hasattr(value, "__hilsplc_lifecycle__"):
+            value = _lifecycle_step(name, value)
+        super().__setattr__(name, value)
+
+
+class Device(Component, metaclass=_DeviceMeta):
+    """Base class of devices (see the module docstring for the contract and the lifecycle).
 
     Subclasses implement ``read`` (hardware -> image, at the start of a scan) and/or
     ``write`` (image -> hardware, at the end), and ``safe`` when they drive outputs.
     ``SIMULATED = True`` marks a device that touches no hardware (the station's
-    default clock is virtual when every device is simulated).
+    default clock is virtual when every device is simulated). ``SHARED_RESOURCE = True``
+    marks a device with neither ``read`` nor ``write`` that other devices use.
     """
 
     SIMULATED: ClassVar[bool] = False
+    SHARED_RESOURCE: ClassVar[bool] = False
+    """True for a device that exchanges no signals itself but is used by other devices of the
+    station (through ``ctx.lookup``), e.g. the simulated testbed. Only such a device may
+    implement neither ``read`` nor ``write``."""
     fault_reason: str = ""
+    state: DeviceState = "built"
+    """Where the device is in its lifecycle (:data:`DEVICE_STATES`); set by the base class."""
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        for step in LIFECYCLE_STEPS:
+            if step in cls.__dict__:
+                setattr(cls, step, cls.__dict__[step])  # _DeviceMeta.__setattr__ wraps it
+
+    @classmethod
+    def contract_problems(cls) -> list[str]:
+        """What keeps this class from being a usable device type (empty when nothing does).
+
+        Abstract methods left unimplemented, and neither ``read`` nor ``write`` implemented by
+        a class that is not a ``SHARED_RESOURCE``. The registry refuses a class with problems.
+        """
+        problems = [f"abstract method {m}() is not implemented" for m in sorted(cls.__abstractmethods__)]
+        if not (cls.implements("read") or cls.implements("write") or cls.SHARED_RESOURCE):
+            problems.append("implements neither read() nor write() (a device that only serves other "
+                            "devices declares SHARED_RESOURCE = True)")
+        return problems
+
+    @classmethod
+    def implements(cls, method: str) -> bool:
+        """Whether the class overrides ``method`` (``"read"``, ``"write"``) of :class:`Device`."""
+        return getattr(cls, method) is not getattr(Device, method)
 
     def configure(self) -> None:
         """Open the connection and check the device (identity, rated values). No motion.
@@ -148,22 +283,27 @@ class Device(Component):
         """Enable the hardware for the run (e.g. enable a drive with a zero command)."""
 
     def read(self, t: float) -> int:
-        """Put fresh inputs for scan time ``t`` [s] into the image. Return a :class:`Status`."""
+        """Put fresh inputs for scan time ``t`` [s] into the image. Return a :class:`Status`.
+
+        The base class's version is "no inputs" (:attr:`has_read` is False, the executive never
+        calls it)."""
         return Status.OK
 
     def write(self, t: float) -> int:
-        """Send the image's outputs for scan time ``t`` to the hardware. Return a :class:`Status`."""
+        """Send the image's outputs for scan time ``t`` to the hardware. Return a :class:`Status`.
+
+        The base class's version is "no outputs" (:attr:`has_write` is False)."""
         return Status.OK
 
     def safe(self) -> None:
-        """Apply the safe outputs (stop motion, outputs to defaults). Must not raise for a
-        device that is already stopped or was never activated; may be called more than once."""
+        """Apply the safe outputs (stop motion, outputs to defaults). May be called more than
+        once; the base class skips it on a device never configured, or closed."""
 
     def deactivate(self) -> None:
-        """Disable the hardware after ``safe``."""
+        """Disable the hardware after ``safe``. Called only on a device that was activated."""
 
     def close(self) -> None:
-        """Release every resource. Idempotent; called on every exit path."""
+        """Release every resource. Called on every exit path; the base class makes it idempotent."""
 
     def info(self) -> Mapping[str, Any]:
         """Facts about the connected hardware (model, serial, rated values) for the run summary."""
@@ -171,14 +311,27 @@ class Device(Component):
 
     @property
     def has_read(self) -> bool:
-        return type(self).read is not Device.read
+        """The class implements ``read``: the executive calls it every scan."""
+        return type(self).implements("read")
 
     @property
     def has_write(self) -> bool:
-        return type(self).write is not Device.write
+        """The class implements ``write``: the executive calls it every scan."""
+        return type(self).implements("write")
+
+    def __del__(self) -> None:
+        state = self.__dict__.get("state", "built")
+        if state == "configured" or state == "active":
+            warnings.warn(f"device {self.__dict__.get('name', '?')!r} ({type(self).__qualname__}) was left "
+                          f"{state}: close() was never called", ResourceWarning, source=self)
 
 
-class Block(Component):
+for _step in LIFECYCLE_STEPS:  # the base's own (empty) steps too: a subclass may not override them
+    setattr(Device, _step, Device.__dict__[_step])
+del _step
+
+
+class Block(Component, abc.ABC):
     """Base class of blocks: one computation step per scan.
 
     ``reset()`` sets the initial state before the first scan (called after binding);
@@ -192,5 +345,6 @@ class Block(Component):
     def reset(self) -> None:
         """Set the initial state (and initial values of the signals it writes)."""
 
+    @abc.abstractmethod
     def update(self, t: float) -> None:
-        raise NotImplementedError
+        """Compute the outputs for scan time ``t`` [s] from the image (abstract)."""

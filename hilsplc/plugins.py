@@ -7,6 +7,13 @@ is recorded as broken (a :class:`PluginError` naming it and its distribution) an
 breaks only itself. ``HILSPLC_DISABLE_PLUGINS`` (comma-separated entry-point names)
 skips plugins without loading them.
 
+Hooks are called through pluggy's hook callers, one plugin at a time
+(``subset_hook_caller`` leaves out every other plugin): a function not marked with
+``@hilsplc.hookimpl`` is never called, a hook that raises breaks only its plugin, and every
+type names the plugin that provides it. Every class is checked against its contract
+(:meth:`hilsplc.Device.contract_problems`, the abstract methods of :class:`hilsplc.Block`)
+when the registry loads.
+
 The plugin manager is used at configure time only: ``load_registry()`` calls the
 hooks once and returns plain dictionaries of classes.
 """
@@ -71,6 +78,12 @@ def _check_class(kind: str, cls: Any, plugin: PluginInfo) -> str:
     if not (isinstance(cls, type) and issubclass(cls, base)):
         raise PluginError(f"hilsplc_{kind}_types returned {cls!r}, which is not a subclass of hilsplc.{base.__name__}",
                           plugin=plugin.name, distribution=plugin.distribution, version=plugin.version)
+    problems = cls.contract_problems() if kind == "device" else [
+        f"abstract method {m}() is not implemented" for m in sorted(cls.__abstractmethods__)]
+    if problems:
+        raise PluginError(f"{kind} class {cls.__module__}.{cls.__qualname__} breaks the {base.__name__} contract: "
+                          + "; ".join(problems), plugin=plugin.name, distribution=plugin.distribution,
+                          version=plugin.version)
     name = getattr(cls, "TYPE", "")
     if not isinstance(name, str) or not name:
         raise PluginError(f"{cls.__qualname__} has no TYPE name", plugin=plugin.name,
@@ -83,6 +96,31 @@ def _check_class(kind: str, cls: Any, plugin: PluginInfo) -> str:
     return name
 
 
+def _types_of(pm: pluggy.PluginManager, obj: Any, info: PluginInfo, reg: Registry) -> dict[str, dict[str, TypeInfo]]:
+    """Call the hooks of the registered plugin ``obj`` alone; its checked types, by kind and name."""
+    found: dict[str, dict[str, TypeInfo]] = {"device": {}, "block": {}}
+    others = [p for p in pm.get_plugins() if p is not obj]
+    for kind in ("device", "block"):
+        # through pluggy, but this plugin's implementation alone (pm.hook would call every plugin):
+        # a hook that raises must break only the plugin that provides it, each type must name its plugin
+        hook = pm.subset_hook_caller(f"hilsplc_{kind}_types", remove_plugins=others)
+        try:
+            classes = [cls for result in hook() for cls in result]
+        except Exception as exc:
+            raise PluginError(f"hilsplc_{kind}_types() raised {type(exc).__name__}: {exc}", plugin=info.name,
+                              distribution=info.distribution, version=info.version) from exc
+        table = reg.devices if kind == "device" else reg.blocks
+        for cls in classes:
+            name = _check_class(kind, cls, info)
+            if name in table or name in found[kind]:
+                other = table[name].plugin if name in table else info
+                raise PluginError(f"{kind} type {name!r} is already provided by plugin {other.name!r} "
+                                  f"({other.distribution} {other.version})", plugin=info.name,
+                                  distribution=info.distribution, version=info.version)
+            found[kind][name] = TypeInfo(kind, name, cls, info)
+    return found
+
+
 def _collect(pm: pluggy.PluginManager, obj: Any, info: PluginInfo, reg: Registry) -> None:
     """Register ``obj``, call its hooks alone, and add its types to ``reg`` (all or nothing)."""
     try:
@@ -93,29 +131,11 @@ def _collect(pm: pluggy.PluginManager, obj: Any, info: PluginInfo, reg: Registry
             pm.unregister(obj)
         raise PluginError(f"invalid hook implementation: {exc}", plugin=info.name,
                           distribution=info.distribution, version=info.version) from exc
-    found: dict[str, dict[str, TypeInfo]] = {"device": {}, "block": {}}
-    for kind in ("device", "block"):
-        # this plugin's own implementation, not pm.hook (which calls every plugin): a hook that
-        # raises must break only the plugin that provides it, and each type must name its plugin
-        impl = getattr(obj, f"hilsplc_{kind}_types", None)
-        if impl is None:
-            continue
-        try:
-            classes = impl() or []
-        except Exception as exc:
-            pm.unregister(obj)
-            raise PluginError(f"hilsplc_{kind}_types() raised {type(exc).__name__}: {exc}", plugin=info.name,
-                              distribution=info.distribution, version=info.version) from exc
-        for cls in classes:
-            name = _check_class(kind, cls, info)
-            table = reg.devices if kind == "device" else reg.blocks
-            if name in table or name in found[kind]:
-                other = table[name].plugin if name in table else info
-                pm.unregister(obj)
-                raise PluginError(f"{kind} type {name!r} is already provided by plugin {other.name!r} "
-                                  f"({other.distribution} {other.version})", plugin=info.name,
-                                  distribution=info.distribution, version=info.version)
-            found[kind][name] = TypeInfo(kind, name, cls, info)
+    try:
+        found = _types_of(pm, obj, info, reg)
+    except PluginError:
+        pm.unregister(obj)
+        raise
     reg.devices.update(found["device"])
     reg.blocks.update(found["block"])
     reg.plugins.append(info)

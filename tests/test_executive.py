@@ -194,19 +194,18 @@ def test_header_has_units(station_from, run_station):
     assert (out / "station.yaml").read_text() == station_from(FAKE_STATION).text
 
 
-def test_second_stop_request_interrupts_a_hung_configure(station_from):
+def test_second_stop_request_interrupts_a_hung_configure(station_from, monkeypatch):
     st = station_from(FAKE_STATION)
     assembly = build(st, VirtualClock())
     stop = StopRequest()
-    sensor = assembly.devices[0]
 
-    def hung_configure():
+    def hung_configure(self):
         fakes.EVENTS.append(("sensor", "configure"))
         stop.request("SIGINT")
         stop.request("SIGINT")  # the second one raises, as it would from the signal handler
         raise AssertionError("not reached")
 
-    sensor.configure = hung_configure
+    monkeypatch.setattr(fakes.FakeSensor, "configure", hung_configure)  # the class: keeps the lifecycle
     result = Executive(assembly, stop=stop, duration=1.0).run()
     assert result.exit_code == EXIT_OK and result.ended == "stopped"
     assert "interrupted" in result.reason
