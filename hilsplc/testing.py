@@ -5,9 +5,14 @@
 to a fresh process image holding just its own ports, calls ``reset()`` for a block, and
 returns ``(instance, image, slots)``: write inputs with ``image[slots["F_hat"]] = ...``,
 call ``update(t)`` (or ``read``/``write``), read outputs the same way.
+
+``wait_until(condition, timeout)`` polls a condition until a deadline, for tests that wait for
+something another thread or process does (an emulator's reply, a run's first rows): never a
+fixed sleep, and a clear failure when the deadline passes.
 """
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -33,3 +38,25 @@ def standalone(cls: type[Component], period: float = 0.1, *, name: str = "b", se
     if isinstance(comp, Block):
         comp.reset()
     return comp, image, slots
+
+
+def wait_until(condition: Callable[[], Any], timeout: float = 5.0, *, interval: float = 0.005,
+               what: str | Callable[[], str] = "") -> Any:
+    """Call ``condition()`` every ``interval`` seconds until it returns a true value; return that value.
+
+    Raises ``AssertionError`` (a test failure) when ``timeout`` seconds of wall time pass first,
+    saying ``what`` was awaited (a string, or a callable giving one at failure time, e.g. the
+    state seen last). The condition is always called once more at the deadline.
+    """
+    deadline = time.monotonic() + timeout
+    while True:
+        value = condition()
+        if value:
+            return value
+        if time.monotonic() >= deadline:
+            value = condition()
+            if value:
+                return value
+            text = what() if callable(what) else what
+            raise AssertionError(f"not reached within {timeout:g} s: {text or condition!r}")
+        time.sleep(interval)

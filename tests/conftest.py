@@ -36,6 +36,23 @@ def _clear_events():
     fakes.EVENTS.clear()
 
 
+def open_fakes() -> list[str]:
+    """The fake devices (tests/fakes.py) built during this test and left open: configured or
+    active, never closed; one description each."""
+    return [f"{d.name!r} ({d.TYPE}, {d.state})" for d in fakes.INSTANCES if d.state in ("configured", "active")]
+
+
+@pytest.fixture(autouse=True)
+def _fake_devices_closed(request):
+    """Fails a test that leaves a fake device open (configured or activated, but not closed)."""
+    fakes.INSTANCES.clear()
+    yield
+    left = open_fakes()
+    fakes.INSTANCES.clear()
+    if left:
+        pytest.fail(f"{request.node.nodeid} left fake devices open (never closed): {', '.join(left)}", pytrace=False)
+
+
 @pytest.fixture
 def station_from(registry, tmp_path):
     """station_from(yaml_text, overrides=()) -> Station, written to tmp_path/station.yaml."""

@@ -6,8 +6,19 @@ from hilsplc import Block, Device, Param, Status, hookimpl
 EVENTS: list[tuple[str, str]] = []
 """Every lifecycle call of a fake device, as (instance name, step): tests inspect and clear it."""
 
+INSTANCES: list[Device] = []
+"""Every fake device built since the current test began: conftest fails a test that leaves one open."""
 
-class FakeSensor(Device):
+
+class _FakeDevice(Device):
+    """Registers each instance in INSTANCES (not a device type itself: it has neither read nor write)."""
+
+    def __init__(self, name, params, ctx):  # type: ignore[no-untyped-def]
+        super().__init__(name, params, ctx)
+        INSTANCES.append(self)
+
+
+class FakeSensor(_FakeDevice):
     """Writes a ramp into y; may fail, go stale or eat virtual time at a given scan."""
 
     TYPE = "fake.sensor"
@@ -67,12 +78,16 @@ class FakeSensor(Device):
         EVENTS.append((self.name, "close"))
 
 
-class FakeActuator(Device):
-    """Takes u from the image; records every command and its safe output."""
+class FakeActuator(_FakeDevice):
+    """Takes u from the image; records every command and its safe output; may fail a step."""
 
     TYPE = "fake.actuator"
     SIMULATED = True
-    PARAMS = (Param("safe_value", default=0.0),)
+    PARAMS = (Param("safe_value", default=0.0),
+              Param("write_fault_at", "int", default=-1, doc="write() returns FAULT at this scan"),
+              Param("fails_in", "choice", default="none",
+                    choices=("none", "activate", "safe", "deactivate", "close"),
+                    doc="this lifecycle step raises RuntimeError (after recording its event)"))
     READS = {"u": "m"}
 
     def __init__(self, name, params, ctx):  # type: ignore[no-untyped-def]
@@ -80,20 +95,34 @@ class FakeActuator(Device):
         self.commands: list[float] = []
         self.output: float | None = None
 
+    def _step(self, step: str) -> None:
+        EVENTS.append((self.name, step))
+        if self.params["fails_in"] == step:
+            raise RuntimeError(f"{step} went wrong")
+
     def configure(self) -> None:
-        EVENTS.append((self.name, "configure"))
+        self._step("configure")
+
+    def activate(self) -> None:
+        self._step("activate")
 
     def write(self, t: float) -> int:
+        if len(self.commands) == self.params["write_fault_at"]:
+            self.fault_reason = "drive tripped"
+            return Status.FAULT
         self.output = self.image[self.slot["u"]]
         self.commands.append(self.output)
         return Status.OK
 
     def safe(self) -> None:
         self.output = self.params["safe_value"]
-        EVENTS.append((self.name, "safe"))
+        self._step("safe")
+
+    def deactivate(self) -> None:
+        self._step("deactivate")
 
     def close(self) -> None:
-        EVENTS.append((self.name, "close"))
+        self._step("close")
 
 
 class Gain(Block):

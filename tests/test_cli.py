@@ -5,17 +5,22 @@ import json
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
 from conftest import ROOT
+from hilsplc.testing import wait_until
 
 STATIONS = ROOT / "stations"
 
 
 # real-time tests on a shared CI machine: count overruns, never fault on them
 TOLERANT = ("--set", "scan.overrun.max_scan_periods=1e6", "--set", "scan.overrun.max_consecutive=1000000000")
+
+
+def rows_in(csv):
+    """Lines in the run's scan.csv so far (the header included; 0 before it exists)."""
+    return len(csv.read_text().splitlines()) if csv.exists() else 0
 
 
 def hilsplc(*args, cwd=None, env=None, timeout=120):
@@ -100,16 +105,14 @@ def test_compare_bad_run_dir(tmp_path):
     assert r.returncode == 2 and "scan.csv" in r.stderr and "Traceback" not in r.stderr
 
 
-@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
 def test_signal_stops_a_realtime_run_safely(tmp_path, signum):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", str(STATIONS / "sim-exp1-hils.yaml"),
                              "--clock", "realtime", "--duration", "60", "--set", "scan.period=0.01", *TOLERANT, "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     csv = out / "scan.csv"
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and (not csv.exists() or len(csv.read_text().splitlines()) < 20):
-        time.sleep(0.05)
+    wait_until(lambda: rows_in(csv) >= 20, 30, interval=0.05, what=lambda: f"20 rows in {csv}, {rows_in(csv)}")
     proc.send_signal(signum)
     stdout, stderr = proc.communicate(timeout=30)
     assert proc.returncode == 0, stderr
@@ -129,9 +132,7 @@ def test_sigkill_loses_no_completed_scan(tmp_path):
                              "--clock", "realtime", "--duration", "60", "--set", "scan.period=0.005", *TOLERANT, "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     csv = out / "scan.csv"
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and (not csv.exists() or len(csv.read_text().splitlines()) < 50):
-        time.sleep(0.02)
+    wait_until(lambda: rows_in(csv) >= 50, 30, interval=0.02, what=lambda: f"50 rows in {csv}, {rows_in(csv)}")
     proc.kill()
     proc.wait(timeout=10)
     lines = csv.read_text().splitlines()
