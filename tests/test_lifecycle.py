@@ -1,0 +1,308 @@
+"""The device lifecycle: the base class's template method, the order across devices, and failures.
+
+See :mod:`hilsplc.component` (the contract of one device) and :mod:`hilsplc.lifecycle` (the
+order across the station's devices).
+"""
+from __future__ import annotations
+
+import gc
+import json
+import subprocess
+import sys
+import warnings
+
+import pytest
+
+import fakes
+from conftest import open_fakes
+from hilsplc import Device, Status
+from hilsplc.assembly import build
+from hilsplc.clock import VirtualClock
+from hilsplc.executive import EXIT_FAULT, EXIT_OK
+from hilsplc.lifecycle import apply_safe_outputs, shutdown
+from hilsplc.testing import standalone
+
+LINE = """
+station: {name: line}
+scan: {period: 0.1}
+devices:
+  sensor: {type: fake.sensor}
+  drive1: {type: fake.actuator, safe_value: -1.0}
+  drive2: {type: fake.actuator, safe_value: -2.0}
+blocks:
+  gain: {type: fake.gain}
+"""
+ORDER = ["sensor", "drive1", "drive2"]
+
+
+def calls(step):
+    """The devices that got ``step``, in the order they got it."""
+    return [name for name, s in fakes.EVENTS if s == step]
+
+
+# ---- one device: what the base class guarantees --------------------------------------------------
+
+class Conn:
+    """Stands in for a connection that fails when used after it was closed."""
+
+    def __init__(self):
+        self.open = True
+
+    def close(self):
+        if not self.open:
+            raise OSError("bad file descriptor")
+        self.open = False
+
+
+class Drive(Device):
+    """A device written the simple way: no guard against being closed twice or stopped unopened."""
+
+    TYPE = "test.drive"
+    SIMULATED = True
+
+    def __init__(self, name, params, ctx):
+        super().__init__(name, params, ctx)
+        self.conn = None
+        self.log = []
+
+    def configure(self):
+        self.conn = Conn()
+        self.log.append("configure")
+
+    def activate(self):
+        self.log.append("activate")
+
+    def write(self, t):
+        return Status.OK
+
+    def safe(self):
+        assert self.conn.open, "safe() without a connection"  # fails unless configured and not closed
+        self.log.append("safe")
+
+    def deactivate(self):
+        self.log.append("deactivate")
+
+    def close(self):
+        self.conn.close()  # AttributeError when never configured, OSError the second time
+        self.log.append("close")
+
+
+def drive(cls=Drive):
+    dev, _, _ = standalone(cls, name="drive")
+    return dev
+
+
+def test_states_follow_the_steps():
+    dev = drive()
+    seen = [dev.state]
+    for step in ("configure", "activate", "safe", "deactivate", "close"):
+        getattr(dev, step)()
+        seen.append(dev.state)
+    assert seen == ["built", "configured", "active", "active", "configured", "closed"]
+    assert dev.log == ["configure", "activate", "safe", "deactivate", "close"]
+
+
+def test_close_is_idempotent_even_when_the_subclass_close_is_not():
+    dev = drive()
+    dev.configure()
+    dev.close()
+    dev.close()  # Drive.close would raise OSError now
+    assert dev.log == ["configure", "close"] and dev.state == "closed"
+    dev = drive()
+    with pytest.raises(AttributeError):
+        dev.close()  # never configured: the subclass's close fails, once
+    dev.close()
+    assert dev.state == "closed"
+
+
+def test_safe_is_harmless_before_configure_and_after_close():
+    dev = drive()
+    dev.safe()  # never configured: Drive.safe would fail
+    dev.deactivate()  # never activated: nothing to disable
+    dev.configure()
+    dev.safe()  # configured, never activated: the safe outputs are applied (hilsplc safe does this)
+    dev.close()
+    dev.safe()
+    dev.deactivate()
+    assert dev.log == ["configure", "safe", "close"]
+
+
+def test_steps_out_of_order_are_refused():
+    dev = drive()
+    with pytest.raises(RuntimeError, match="device 'drive': activate\\(\\) in state 'built'"):
+        dev.activate()
+    dev.configure()
+    with pytest.raises(RuntimeError, match="configure\\(\\) in state 'configured'"):
+        dev.configure()
+    dev.close()
+
+
+def test_a_failed_step_still_counts():
+    class Flaky(Drive):
+        def activate(self):
+            raise OSError("drive did not enable")
+
+    dev = drive(Flaky)
+    dev.configure()
+    with pytest.raises(OSError):
+        dev.activate()
+    assert dev.state == "active"  # it may have enabled the drive half-way: it gets deactivate()
+    dev.deactivate()
+    dev.close()
+    assert dev.log == ["configure", "deactivate", "close"]
+
+
+def test_super_calls_and_patched_classes_keep_the_template(monkeypatch):
+    class Geared(Drive):
+        def close(self):
+            self.log.append("gearbox released")
+            super().close()  # reaches Drive.close, once
+
+    dev = drive(Geared)
+    dev.configure()
+    dev.close()
+    dev.close()
+    assert dev.log == ["configure", "gearbox released", "close"]
+    monkeypatch.setattr(Geared, "close", lambda self: self.log.append("patched"))
+    dev = drive(Geared)
+    dev.configure()
+    dev.close()
+    dev.close()
+    assert dev.log == ["configure", "patched"] and dev.state == "closed"
+
+
+def test_a_device_left_open_says_so_when_collected():
+    dev = drive()
+    dev.configure()
+    with pytest.warns(ResourceWarning, match="device 'drive' \\(.*Drive\\) was left configured"):
+        del dev
+        gc.collect()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ResourceWarning)
+        closed, built = drive(), drive()
+        closed.configure()
+        closed.close()
+        del closed, built
+        gc.collect()
+
+
+def test_the_autouse_check_finds_an_open_fake_device(station_from):
+    assembly = build(station_from(LINE), VirtualClock())
+    sensor = assembly.devices[0]
+    assert open_fakes() == []
+    sensor.configure()
+    assert open_fakes() == ["'sensor' (fake.sensor, configured)"]
+    sensor.close()
+    assert open_fakes() == []
+
+
+# ---- the station: order and the steps each device gets -------------------------------------------
+
+def test_order_of_a_normal_run(station_from, run_station):
+    result, _, _ = run_station(station_from(LINE), duration=0.5, record=False)
+    assert result.exit_code == EXIT_OK
+    assert calls("configure") == ORDER and calls("activate") == ORDER
+    for step in ("safe", "deactivate", "close"):
+        assert calls(step) == ORDER[::-1], step
+    # every device: all its safe outputs before any deactivate, and those before any close
+    steps = [s for _, s in fakes.EVENTS if s in ("safe", "deactivate", "close")]
+    assert steps == sorted(steps, key=["safe", "deactivate", "close"].index)
+
+
+def test_deactivate_only_what_activated(station_from, run_station):
+    st = station_from(LINE, ["devices.drive1.fails_in=activate"])
+    result, assembly, _ = run_station(st, duration=0.5, record=False)
+    assert result.exit_code == EXIT_FAULT and result.fault["component"] == "devices.drive1"
+    assert calls("activate") == ["sensor", "drive1"]
+    assert calls("safe") == ORDER[::-1]  # every configured device
+    assert calls("deactivate") == ["drive1", "sensor"]  # drive2 never activated
+    assert calls("close") == ORDER[::-1]
+    assert [d.state for d in assembly.devices] == ["closed"] * 3
+
+
+def test_configure_failure_safes_only_what_was_configured(station_from, run_station):
+    result, _, _ = run_station(station_from(LINE, ["devices.sensor.configure_fails=true"]), duration=0.5,
+                               record=False)
+    assert result.exit_code == EXIT_FAULT
+    assert calls("configure") == ["sensor"] and calls("activate") == []
+    assert calls("safe") == ["sensor"] and calls("deactivate") == []
+    assert calls("close") == ORDER[::-1]
+
+
+def test_write_fault_faults_the_run_naming_the_device(station_from, run_station):
+    result, assembly, out = run_station(station_from(LINE, ["devices.drive2.write_fault_at=3"]), duration=2.0)
+    assert result.exit_code == EXIT_FAULT == 3
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ended"] == "fault" and summary["exit_code"] == 3
+    assert summary["fault"]["component"] == "devices.drive2" and "drive tripped" in summary["fault"]["reason"]
+    assert summary["scans"] == 3
+    assert assembly.devices[2].output == -2.0  # the safe value
+    assert calls("close") == ORDER[::-1]
+
+
+@pytest.mark.parametrize("step", ["safe", "deactivate", "close"])
+def test_a_step_that_raises_during_shutdown_stops_no_other_device(station_from, run_station, step):
+    result, assembly, out = run_station(station_from(LINE, [f"devices.drive1.fails_in={step}"]), duration=0.5)
+    assert result.exit_code == EXIT_OK and result.ended == "duration"
+    for s in ("safe", "deactivate", "close"):
+        assert calls(s) == ORDER[::-1], s  # drive1 got its turn (and failed), the others theirs
+    summary = json.loads((out / "summary.json").read_text())
+    assert f"device 'drive1': {step}() failed: RuntimeError: {step} went wrong" in summary["warnings"]
+    assert assembly.devices[2].output == -2.0 and assembly.devices[1].output == -1.0
+    assert [d.state for d in assembly.devices] == ["closed"] * 3
+
+
+def test_shutdown_sequence_on_its_own():
+    """shutdown() itself (not only the base class) leaves out devices that never activated."""
+    log = []
+
+    class Stub:
+        def __init__(self, name, state):
+            self.name, self.state = name, state
+
+        def __getattr__(self, step):
+            return lambda: log.append((self.name, step))
+
+    a, b, c = Stub("a", "active"), Stub("b", "configured"), Stub("c", "built")
+    assert shutdown([a, b], [a, b, c]) == []
+    assert log == [("b", "safe"), ("a", "safe"), ("a", "deactivate"), ("c", "close"), ("b", "close"), ("a", "close")]
+
+
+def test_apply_safe_outputs_order(station_from):
+    assembly = build(station_from(LINE, ["devices.drive2.fails_in=safe"]), VirtualClock())
+    problems = apply_safe_outputs(assembly)
+    assert problems == ["device 'drive2': safe() failed: RuntimeError: safe went wrong"]
+    assert calls("configure") == ORDER
+    assert calls("safe") == ORDER[::-1] and calls("close") == ORDER[::-1]
+    assert calls("activate") == calls("deactivate") == []  # nothing ran, nothing to disable
+
+
+def test_safe_command_exits_3_when_a_safe_output_fails(tmp_path):
+    from test_plugins import write_dist
+    write_dist(tmp_path, "hilsplc-stuck", "hilsplc_stuck", """
+        from hilsplc import Device, Status, hookimpl
+
+        class Stuck(Device):
+            '''A drive whose brake does not engage.'''
+            TYPE = "stuck.drive"
+            SIMULATED = True
+            WRITES = {"y": "m"}
+
+            def read(self, t):
+                return Status.OK
+
+            def safe(self):
+                raise OSError("brake did not engage")
+
+        @hookimpl
+        def hilsplc_device_types():
+            return [Stuck]
+    """, "stuck")
+    station = tmp_path / "s.yaml"
+    station.write_text("station: {name: s}\nscan: {period: 0.1}\ndevices:\n  d: {type: stuck.drive}\n")
+    env = {"PYTHONPATH": str(tmp_path), "PATH": "/usr/bin:/bin"}
+    r = subprocess.run([sys.executable, "-m", "hilsplc", "safe", str(station)], capture_output=True, text=True,
+                       env=env, timeout=60)
+    assert r.returncode == EXIT_FAULT == 3, r.stderr
+    assert "device 'd': safe() failed: OSError: brake did not engage" in r.stderr
+    assert "safe outputs applied to 0 of 1 devices" in r.stdout
