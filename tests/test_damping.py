@@ -272,6 +272,7 @@ def test_adaptive_d_respects_bounds_and_rate(forces, period, d0, lo, width, rate
         d_prev = d
 
 
+@pytest.mark.timing
 def test_per_scan_cost():
     """Per-scan cost, worst path (the adaptive estimator updates every scan): well under the
     targets (5 us; adaptive 20 us) on an idle machine; the bound here is loose for CI noise."""

@@ -204,6 +204,7 @@ def test_bad_disturbance_in_a_station_file(station_from, tmp_path):
     dict(shape="sine", amplitude=1.0, frequency=1.0, trigger="position", at=0.0),
     dict(shape="impulse", area=1.0, width=1e9),
 ])
+@pytest.mark.timing
 def test_update_is_cheap(params):
     blk, img, ix = make(Disturbance, **params)
     blk.update(0.0)

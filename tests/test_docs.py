@@ -28,10 +28,16 @@ def test_every_hook_is_documented_for_plugin_authors():
         assert inspect.getdoc(getattr(hookspecs, name)), name
 
 
+def builtin_types(reg):
+    """The types of hilsplc's own distribution: the core's docs cover these, not third parties'."""
+    return [t for t in list(reg.devices.values()) + list(reg.blocks.values()) if t.plugin.distribution == "hilsplc"]
+
+
 def test_every_builtin_type_is_documented():
     text = "\n".join(p.read_text() for p in sorted((ROOT / "docs").glob("*.md")))
-    reg = load_registry()
-    for info in list(reg.devices.values()) + list(reg.blocks.values()):
+    infos = builtin_types(load_registry())
+    assert {"sim.testbed", "hils.dynamics"} <= {t.name for t in infos}
+    for info in infos:
         assert f"`{info.name}`" in text, info.name
         assert info.summary, f"{info.name} has no docstring"
 

@@ -253,6 +253,7 @@ def test_spring_load_hils_matches_actual_with_the_same_spring(registry, run_stat
     (Load, dict(profile="ramp", F=1.0, at=0.0, span=1.0), False),
     (SpringLoad, dict(F=9.8, travel=1.0, build_up=0.01, ramp=1.0), True),
 ])
+@pytest.mark.timing
 def test_update_is_cheap(cls, params, needs_x):
     blk, img, ix = make(cls, **params)
     if needs_x:

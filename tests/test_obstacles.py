@@ -153,6 +153,7 @@ def test_missing_geometry_is_reported(station_from, tmp_path):
     assert str(info.value).startswith(f"{tmp_path / 'station.yaml'}:4:8: blocks.bar: missing required parameter 'r'")
 
 
+@pytest.mark.timing
 def test_update_is_cheap():
     blk, img, ix = make(Obstacle, **{**BASE, "sinkage_from": "signal", "mu": 0.8})
     img[ix["x"]], img[ix["sinkage"]] = 0.44, 0.02

@@ -108,3 +108,77 @@ def test_disable_plugins_by_name():
     r = subprocess.run([sys.executable, "-m", "hilsplc", "plugins", "--json"], capture_output=True, text=True, env=env)
     types = {row["type"] for row in json.loads(r.stdout)}
     assert "serial.scale" not in types and "hils.dynamics" in types
+
+
+def test_a_hook_not_marked_hookimpl_is_never_called(tmp_path):
+    calls = []
+
+    class Unmarked:
+        """Has the hook's name but no @hookimpl: pluggy does not see it, so neither do we."""
+
+        def hilsplc_device_types(self):
+            calls.append("device")
+            return [NotADevice]
+
+        def hilsplc_block_types(self):
+            calls.append("block")
+            return [Dup]
+
+    import types
+    module = types.ModuleType("hilsplc_unmarked")
+    module.hilsplc_device_types = Unmarked().hilsplc_device_types
+    reg = load_registry({"unmarked": module, "unmarked_obj": Unmarked()})
+    assert calls == [] and not reg.broken, reg.broken
+    assert {p.name for p in reg.plugins} >= {"unmarked", "unmarked_obj"}
+    assert not [t for t in list(reg.devices.values()) + list(reg.blocks.values()) if t.plugin.name.startswith("unmarked")]
+
+
+def test_a_class_that_breaks_its_contract_is_refused_naming_plugin_and_class(tmp_path):
+    write_dist(tmp_path, "hilsplc-halfdone", "hilsplc_halfdone", """
+        from hilsplc import Block, Device, hookimpl
+
+        class Filter(Block):
+            '''Forgot update().'''
+            TYPE = "half.filter"
+
+        @hookimpl
+        def hilsplc_block_types():
+            return [Filter]
+    """, "halfdone")
+    write_dist(tmp_path, "hilsplc-mute", "hilsplc_mute", """
+        from hilsplc import Device, hookimpl
+
+        class Mute(Device):
+            '''Neither read nor write.'''
+            TYPE = "mute.device"
+
+        class Rig(Device):
+            '''Used by other devices only.'''
+            TYPE = "mute.rig"
+            SHARED_RESOURCE = True
+
+        @hookimpl
+        def hilsplc_device_types():
+            return [Rig, Mute]
+    """, "mute")
+    code = ("import json; from hilsplc.plugins import load_registry; r = load_registry(); "
+            "print(json.dumps({'broken': [str(e) for e in r.broken], 'types': sorted(r.devices) + sorted(r.blocks)}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={"PYTHONPATH": str(tmp_path), "PATH": "/usr/bin:/bin"})
+    got = json.loads(out.stdout)
+    assert any(m.startswith("plugin 'halfdone' from hilsplc-halfdone 0.3:") and "hilsplc_halfdone.Filter" in m
+               and "abstract method update() is not implemented" in m for m in got["broken"]), got["broken"]
+    assert any(m.startswith("plugin 'mute' from hilsplc-mute 0.3:") and "hilsplc_mute.Mute" in m
+               and "implements neither read() nor write()" in m for m in got["broken"]), got["broken"]
+    # the plugin is refused as a whole (its shared resource too); the built-in testbed is a shared resource
+    assert "mute.rig" not in got["types"] and "sim.testbed" in got["types"] and "hils.dynamics" in got["types"]
+
+
+def test_python_refuses_a_block_without_update():
+    class NoUpdate(Block):
+        TYPE = "x.no_update"
+
+    from hilsplc.testing import standalone
+    import pytest
+    with pytest.raises(TypeError, match="abstract"):
+        standalone(NoUpdate)

@@ -133,15 +133,11 @@ def test_open_loop_sim_station(station_from, run_station):
     assert abs(data[5.95][head.index("v_c[m/s]")]) < 1e-4
 
 
-# ---- per-scan cost: no allocation that survives a scan, and far below the 5 us budget ----------
+# ---- per-scan cost: no allocation that survives a scan ------------------------------------------
+# (the time per scan, against the 5 us budget, is measured by bench/blocks.py for every block)
 
-def assert_cheap(step, n=20000, budget_us=20.0):
-    """``step(k)`` runs one scan. Memory must not grow over n scans; the mean must stay under budget.
-
-    The budget is 4x the 5 us target so that a loaded test machine does not fail it; the blocks
-    measure 0.2-0.8 us (see docs/blocks-signals.md).
-    """
-    import time
+def assert_cheap(step, n=20000):
+    """``step(k)`` runs one scan. Memory must not grow over n scans."""
     import tracemalloc
 
     for k in range(100):
@@ -155,13 +151,6 @@ def assert_cheap(step, n=20000, budget_us=20.0):
     finally:
         tracemalloc.stop()
     assert grown < 2000, f"memory grew by {grown} bytes over {n} scans"
-    best = math.inf
-    for _ in range(3):
-        t0 = time.perf_counter()
-        for k in range(n):
-            step(k)
-        best = min(best, (time.perf_counter() - t0) / n * 1e6)
-    assert best < budget_us, f"{best:.2f} us per scan"
 
 
 @pytest.mark.parametrize("cls, params", [

@@ -12,6 +12,7 @@ import pytest
 
 import hilsplc
 from hilsplc import DeviceError, StationError, Status
+from hilsplc.testing import wait_until
 from hilsplc_serial_scale import DEFAULT_PATTERN, SerialScale
 from hilsplc_serial_scale.emulator import ScaleEmulator
 
@@ -50,15 +51,19 @@ def emu():
 
 
 def read_until(dev, pred, timeout=1.0, period=0.005):
-    """Scan dev.read() until pred(status) or timeout; return the list of statuses."""
+    """Scan dev.read() every ``period`` until pred(status) or timeout; return the list of statuses."""
     seen = []
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+
+    def scan():
         seen.append(dev.read(0.0))
-        if pred(seen[-1]):
-            return seen
-        time.sleep(period)
-    raise AssertionError(f"condition not reached in {timeout} s; statuses {seen[-10:]}, info {dev.info()}")
+        return pred(seen[-1])
+    wait_until(scan, timeout, interval=period, what=lambda: f"statuses {seen[-10:]}, info {dev.info()}")
+    return seen
+
+
+def bytes_waiting(dev, n):
+    """Wait until at least ``n`` bytes reached the device's port (the emulator writes from a thread)."""
+    wait_until(lambda: dev._ser.in_waiting >= n, 2.0, what=f"{n} bytes on {dev._port}")
 
 
 def fresh(dev, timeout=1.0):
@@ -168,7 +173,7 @@ def test_request_response_is_pipelined(make):
         sent = dev.info()["requests"]
         assert dev.read(0.0) == Status.STALE          # its reply is not there yet...
         assert dev.info()["requests"] == sent         # ...and one request is in flight only
-        time.sleep(0.2)
+        bytes_waiting(dev, 1)                         # the reply (the emulator writes a line at once)
         e.position = 15.0
         assert dev.read(0.0) == Status.OK             # the reply, read in a later scan
         assert image[0] == pytest.approx(0.0125)      # (taken when the device answered)
@@ -185,7 +190,7 @@ def test_one_request_in_flight(make, emu):
         dev.read(0.0)
         info = dev.info()
         assert info["requests"] - (info["lines_ok"] + info["malformed"] + info["errors"]) <= 1
-    time.sleep(0.05)
+    wait_until(lambda: emu.requests >= dev.info()["requests"] - 1, 2.0, what="the requests to reach the emulator")
     assert dev.info()["requests"] - 1 <= emu.requests <= dev.info()["requests"]
 
 
@@ -205,7 +210,7 @@ def test_free_running(make):
         end = time.monotonic() + 0.3
         while time.monotonic() < end:
             statuses.append(dev.read(0.0))
-            time.sleep(0.01)
+            time.sleep(0.01)  # the scan period while the scale moves (behaviour under test, not a wait)
         assert Status.FAULT not in statuses
         assert statuses.count(Status.OK) > len(statuses) // 2
         assert image[0] > first + 0.01           # moved by ~30 mm in 0.3 s
@@ -216,9 +221,12 @@ def drained_free_running(make, e):
     """A free-running device whose emulator has stopped streaming, input drained."""
     dev, image = make(e.port, request="", stale_timeout=5.0)
     e.free_running = False
-    time.sleep(0.05)
-    while dev.read(0.0) == Status.OK:
-        time.sleep(0.02)
+    quiet = []  # the stream has stopped when two reads 20 ms apart find nothing new
+
+    def stopped():
+        quiet.append(dev.read(0.0) == Status.STALE)
+        return quiet[-2:] == [True, True]
+    wait_until(stopped, 2.0, interval=0.02, what="the emulator to stop streaming")
     return dev, image
 
 
@@ -228,7 +236,7 @@ def test_partial_lines_across_reads(make):
         before = image[0]
         for piece in (b"+00", b"17.2"):
             e.send_raw(piece)
-            time.sleep(0.02)
+            bytes_waiting(dev, len(piece))
             assert dev.read(0.0) == Status.STALE
             assert image[0] == before
         e.send_raw(b"50\r+0018.0")
@@ -255,7 +263,7 @@ def test_garbage_without_terminator_is_capped(make):
         dev, image = drained_free_running(make, e)
         for _ in range(5):
             e.send_raw(b"x" * 1000)
-            time.sleep(0.01)
+            bytes_waiting(dev, 1000)
             assert dev.read(0.0) != Status.FAULT
         info = dev.info()
         assert info["overflows"] >= 1 and info["malformed"] >= 1
@@ -293,24 +301,14 @@ def test_silence_beyond_stale_timeout_faults_naming_the_port(make, emu):
     fresh(dev)
     emu.silent = True
     t_silent = time.monotonic()
-    worst = 0.0
-    statuses = []
-    while True:
-        t0 = time.monotonic()
-        st = dev.read(0.0)
-        worst = max(worst, time.monotonic() - t0)
-        statuses.append(st)
-        if st == Status.FAULT:
-            break
-        assert time.monotonic() - t_silent < 2.0, statuses
-        time.sleep(0.005)
+    statuses = read_until(dev, lambda s: s == Status.FAULT, timeout=2.0)  # (test_read_never_blocks: no blocking)
     assert time.monotonic() - t_silent >= 0.15
-    assert worst < 0.05                       # never blocks, even with a silent device
     assert statuses.count(Status.STALE) >= 10 and Status.OK not in statuses[2:]
     assert emu.port in dev.fault_reason and "no valid reading" in dev.fault_reason
     assert re.search(r"for 0\.2\d\d s", dev.fault_reason)
 
 
+@pytest.mark.timing
 def test_read_never_blocks(make, emu):
     dev, _ = make(emu.port)
     emu.silent = True
