@@ -15,7 +15,8 @@ A plugin is a module (or object) registered under the entry-point group
     def hilsplc_device_types():
         return [MyDrive]
 
-Hooks are called at configure time only (to learn which types exist); the per-scan
+Only functions marked ``@hookimpl`` are hooks (one that merely has a hook's name is never
+called). Hooks are called at configure time only (to learn which types exist); the per-scan
 calls go through the plain bound methods of the :class:`~hilsplc.Device` and
 :class:`~hilsplc.Block` instances, resolved before the first scan.
 """
@@ -36,7 +37,8 @@ hookimpl = pluggy.HookimplMarker(PROJECT)
 def hilsplc_device_types() -> Sequence[type[Device]]:
     """Return the device classes this plugin provides.
 
-    Each class must subclass :class:`hilsplc.Device`, set ``TYPE`` to a unique
+    Each class must subclass :class:`hilsplc.Device` and implement ``read`` and/or ``write``
+    (or declare ``SHARED_RESOURCE = True``), set ``TYPE`` to a unique
     dotted name (``"<plugin>.<device>"``, e.g. ``"serial.scale"``), and declare its
     parameters in ``PARAMS`` and its ports in ``READS``/``WRITES`` (or ``ports()``).
     Two plugins providing the same ``TYPE`` is an error naming both.
@@ -47,6 +49,6 @@ def hilsplc_device_types() -> Sequence[type[Device]]:
 def hilsplc_block_types() -> Sequence[type[Block]]:
     """Return the block classes this plugin provides.
 
-    Each class must subclass :class:`hilsplc.Block`, set a unique ``TYPE``
+    Each class must subclass :class:`hilsplc.Block` and implement ``update``, set a unique ``TYPE``
     (e.g. ``"hils.dynamics"``), and declare ``PARAMS``, ``READS`` and ``WRITES``.
     """
