@@ -14,7 +14,7 @@ import warnings
 import pytest
 
 import fakes
-from conftest import open_fakes
+from conftest import FAKE_STATION, open_fakes
 from hilsplc import Device, Status
 from hilsplc.assembly import build
 from hilsplc.clock import VirtualClock
@@ -22,17 +22,13 @@ from hilsplc.executive import EXIT_FAULT, EXIT_OK
 from hilsplc.lifecycle import apply_safe_outputs, shutdown
 from hilsplc.testing import standalone
 
-LINE = """
-station: {name: line}
-scan: {period: 0.1}
-devices:
-  sensor: {type: fake.sensor}
-  drive1: {type: fake.actuator, safe_value: -1.0}
-  drive2: {type: fake.actuator, safe_value: -2.0}
-blocks:
-  gain: {type: fake.gain}
-"""
-ORDER = ["sensor", "drive1", "drive2"]
+ORDER = ["sensor", "actuator", "drive2"]
+"""The devices of :func:`line`, in station order."""
+
+
+def line(station_from, *overrides):
+    """The fake station (tests/conftest.py) with a second actuator, ``drive2``, at its end."""
+    return station_from(FAKE_STATION, ["devices.drive2={type: fake.actuator, safe_value: -2.0}", *overrides])
 
 
 def calls(step):
@@ -187,7 +183,7 @@ def test_a_device_left_open_says_so_when_collected():
 
 
 def test_the_autouse_check_finds_an_open_fake_device(station_from):
-    assembly = build(station_from(LINE), VirtualClock())
+    assembly = build(line(station_from), VirtualClock())
     sensor = assembly.devices[0]
     assert open_fakes() == []
     sensor.configure()
@@ -199,7 +195,7 @@ def test_the_autouse_check_finds_an_open_fake_device(station_from):
 # ---- the station: order and the steps each device gets -------------------------------------------
 
 def test_order_of_a_normal_run(station_from, run_station):
-    result, _, _ = run_station(station_from(LINE), duration=0.5, record=False)
+    result, _, _ = run_station(line(station_from), duration=0.5, record=False)
     assert result.exit_code == EXIT_OK
     assert calls("configure") == ORDER and calls("activate") == ORDER
     for step in ("safe", "deactivate", "close"):
@@ -210,18 +206,18 @@ def test_order_of_a_normal_run(station_from, run_station):
 
 
 def test_deactivate_only_what_activated(station_from, run_station):
-    st = station_from(LINE, ["devices.drive1.fails_in=activate"])
+    st = line(station_from, "devices.actuator.fails_in=activate")
     result, assembly, _ = run_station(st, duration=0.5, record=False)
-    assert result.exit_code == EXIT_FAULT and result.fault["component"] == "devices.drive1"
-    assert calls("activate") == ["sensor", "drive1"]
+    assert result.exit_code == EXIT_FAULT and result.fault["component"] == "devices.actuator"
+    assert calls("activate") == ["sensor", "actuator"]
     assert calls("safe") == ORDER[::-1]  # every configured device
-    assert calls("deactivate") == ["drive1", "sensor"]  # drive2 never activated
+    assert calls("deactivate") == ["actuator", "sensor"]  # drive2 never activated
     assert calls("close") == ORDER[::-1]
     assert [d.state for d in assembly.devices] == ["closed"] * 3
 
 
 def test_configure_failure_safes_only_what_was_configured(station_from, run_station):
-    result, _, _ = run_station(station_from(LINE, ["devices.sensor.configure_fails=true"]), duration=0.5,
+    result, _, _ = run_station(line(station_from, "devices.sensor.configure_fails=true"), duration=0.5,
                                record=False)
     assert result.exit_code == EXIT_FAULT
     assert calls("configure") == ["sensor"] and calls("activate") == []
@@ -230,7 +226,7 @@ def test_configure_failure_safes_only_what_was_configured(station_from, run_stat
 
 
 def test_write_fault_faults_the_run_naming_the_device(station_from, run_station):
-    result, assembly, out = run_station(station_from(LINE, ["devices.drive2.write_fault_at=3"]), duration=2.0)
+    result, assembly, out = run_station(line(station_from, "devices.drive2.write_fault_at=3"), duration=2.0)
     assert result.exit_code == EXIT_FAULT == 3
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ended"] == "fault" and summary["exit_code"] == 3
@@ -242,12 +238,12 @@ def test_write_fault_faults_the_run_naming_the_device(station_from, run_station)
 
 @pytest.mark.parametrize("step", ["safe", "deactivate", "close"])
 def test_a_step_that_raises_during_shutdown_stops_no_other_device(station_from, run_station, step):
-    result, assembly, out = run_station(station_from(LINE, [f"devices.drive1.fails_in={step}"]), duration=0.5)
+    result, assembly, out = run_station(line(station_from, f"devices.actuator.fails_in={step}"), duration=0.5)
     assert result.exit_code == EXIT_OK and result.ended == "duration"
     for s in ("safe", "deactivate", "close"):
-        assert calls(s) == ORDER[::-1], s  # drive1 got its turn (and failed), the others theirs
+        assert calls(s) == ORDER[::-1], s  # actuator got its turn (and failed), the others theirs
     summary = json.loads((out / "summary.json").read_text())
-    assert f"device 'drive1': {step}() failed: RuntimeError: {step} went wrong" in summary["warnings"]
+    assert f"device 'actuator': {step}() failed: RuntimeError: {step} went wrong" in summary["warnings"]
     assert assembly.devices[2].output == -2.0 and assembly.devices[1].output == -1.0
     assert [d.state for d in assembly.devices] == ["closed"] * 3
 
@@ -269,7 +265,7 @@ def test_shutdown_sequence_on_its_own():
 
 
 def test_apply_safe_outputs_order(station_from):
-    assembly = build(station_from(LINE, ["devices.drive2.fails_in=safe"]), VirtualClock())
+    assembly = build(line(station_from, "devices.drive2.fails_in=safe"), VirtualClock())
     problems = apply_safe_outputs(assembly)
     assert problems == ["device 'drive2': safe() failed: RuntimeError: safe went wrong"]
     assert calls("configure") == ORDER

@@ -5,7 +5,9 @@ import json
 import subprocess
 import sys
 import textwrap
+import types
 
+import pytest
 
 from hilsplc import Block, hookimpl
 from hilsplc.plugins import load_registry
@@ -110,7 +112,7 @@ def test_disable_plugins_by_name():
     assert "serial.scale" not in types and "hils.dynamics" in types
 
 
-def test_a_hook_not_marked_hookimpl_is_never_called(tmp_path):
+def test_a_hook_not_marked_hookimpl_is_never_called():
     calls = []
 
     class Unmarked:
@@ -124,7 +126,6 @@ def test_a_hook_not_marked_hookimpl_is_never_called(tmp_path):
             calls.append("block")
             return [Dup]
 
-    import types
     module = types.ModuleType("hilsplc_unmarked")
     module.hilsplc_device_types = Unmarked().hilsplc_device_types
     reg = load_registry({"unmarked": module, "unmarked_obj": Unmarked()})
@@ -179,6 +180,5 @@ def test_python_refuses_a_block_without_update():
         TYPE = "x.no_update"
 
     from hilsplc.testing import standalone
-    import pytest
     with pytest.raises(TypeError, match="abstract"):
         standalone(NoUpdate)
