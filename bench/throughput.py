@@ -39,9 +39,9 @@ def main() -> None:
     e = median([t["execution"]["p50"] for t in phases])
     print("median per-scan p50 [us]: execution {:.1f} = read {read:.1f} + blocks {blocks:.1f} + write {write:.1f} "
           "+ record {record:.1f} (+ timing)".format(e, **p))
-    devs = {f"{name}.{ph}": median([t["devices"][name][ph]["p50"] for t in phases])
+    devs = {f"{name}.{ph}": median([t["devices"][name][ph]["mean"] for t in phases])
             for name, d in phases[0]["devices"].items() for ph in ("read", "write") if d[ph]["count"]}
-    print(f"devices, median p50 [us]: {sum(devs.values()):.1f} = "
+    print(f"devices, median of the mean [us]: {sum(devs.values()):.1f} = "
           + " + ".join(f"{k} {v:.1f}" for k, v in devs.items()))
     print("result:", "PASS" if med >= TARGET else "BELOW TARGET")
 

@@ -19,8 +19,9 @@ Policy lives here, not in devices:
   ``overrun.max_consecutive`` overruns in a row, or when one scan takes longer than
   ``overrun.max_scan_periods`` periods (both ignored for the first ``grace_scans``).
 * every exit path (duration reached, stop requested by a signal, fault, exception)
-  calls ``safe()`` on every device, then ``deactivate()`` and ``close()``, and
-  writes the final summary.
+  ends with :func:`hilsplc.lifecycle.shutdown`: ``safe()`` on every configured device,
+  then ``deactivate()`` on those that activated, then ``close()`` on all, each step in
+  reverse station order; then the final summary is written.
 
 The per-scan path calls only pre-resolved bound methods; it does no logging, no
 pluggy call and no formatting beyond the CSV row.

@@ -23,11 +23,6 @@ from ..errors import StationError
 from ..params import Param
 from .testbed import Testbed
 
-# The testbed exchanges no signals itself: the devices below use it (ctx.lookup), so it is a
-# shared resource of the device contract (hilsplc.component). The declaration belongs in the
-# class body in testbed.py; it is made here, where the testbed's users are, until it moves there.
-Testbed.SHARED_RESOURCE = True
-
 _TESTBED = Param("testbed", "str", default="testbed", doc="name of the sim.testbed device")
 
 

@@ -78,6 +78,7 @@ class Testbed(Device):
 
     TYPE = "sim.testbed"
     SIMULATED = True
+    SHARED_RESOURCE = True  # no signals of its own: the sim devices use it through ctx.lookup
     PARAMS = (
         Param("r", unit="m", default=0.10, minimum=0.01, maximum=2.0, doc="wheel radius"),
         Param("b", unit="m", default=0.10, minimum=0.01, maximum=2.0, doc="wheel width"),
