@@ -12,12 +12,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from hilsplc.clock import VirtualClock  # noqa: E402
-from hilsplc.executive import Executive  # noqa: E402
-from hilsplc.assembly import build  # noqa: E402
-from hilsplc.plugins import load_registry  # noqa: E402
-from hilsplc.record import Recorder  # noqa: E402
-from hilsplc.station import load_station, parse_station  # noqa: E402
+from hilsplc.assembly import build
+from hilsplc.clock import VirtualClock
+from hilsplc.executive import Executive
+from hilsplc.plugins import load_registry
+from hilsplc.record import Recorder
+from hilsplc.station import load_station, parse_station
 
 
 def reference_ms() -> float:

@@ -14,6 +14,7 @@ import argparse
 import time
 
 from _common import machine
+
 from hilsplc.plugins import load_registry
 from hilsplc.testing import standalone
 

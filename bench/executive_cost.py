@@ -14,6 +14,7 @@ import argparse
 import time
 
 from _common import bare_scan, machine, median, run, station
+
 from hilsplc import Block, Device, Status, hookimpl
 from hilsplc.plugins import load_registry
 
@@ -54,15 +55,16 @@ class Copy(Block):
 
 class _Plugin:
     @hookimpl
-    def hilsplc_device_types(self):  # type: ignore[no-untyped-def]
+    def hilsplc_device_types(self) -> list[type[Device]]:
         return [NoopIn, NoopOut]
 
     @hookimpl
-    def hilsplc_block_types(self):  # type: ignore[no-untyped-def]
+    def hilsplc_block_types(self) -> list[type[Block]]:
         return [Copy]
 
 
-STATION = "station: {name: bench-noop}\nscan: {period: 0.001}\ndevices:\n  i: {type: bench.in}\n  o: {type: bench.out}\nblocks:\n" + "".join(
+STATION = ("station: {name: bench-noop}\nscan: {period: 0.001}\n"
+           "devices:\n  i: {type: bench.in}\n  o: {type: bench.out}\nblocks:\n") + "".join(
     f"  b{k}: {{type: bench.copy, signals: {{a: s{k}, b: s{k + 1}}}}}\n" for k in range(10))
 
 
@@ -81,8 +83,8 @@ def main() -> None:
     args = ap.parse_args()
     reg = load_registry({"bench": _Plugin()})
     st = station(STATION, registry=reg)
-    from hilsplc.clock import VirtualClock
     from hilsplc.assembly import build
+    from hilsplc.clock import VirtualClock
     per_scan, bare, exec_p50 = [], [], []
     for _ in range(args.repeat):
         res, wall = run(st, args.scans * st.scan.period, record=False)

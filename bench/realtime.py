@@ -16,10 +16,10 @@ paper's blocks, with recording for the executive):
   needs root or CAP_SYS_NICE, else the executive warns and the row equals the defaults').
 
 Targets at 1 kHz, for the defaults: p99 lateness at most 20 us, and at least 10x lower
-than the naive loop in the same run; overruns are reported. Prints p50/p99/max lateness [us], overrun counts, and the CPU time the
-hypervisor stole during each loop (from /proc/stat): on a shared VM, stalls of the whole
-guest show up as overruns that no code in the guest can prevent. The overrun policy is
-relaxed for the measurement (overruns are counted, never fault).
+than the naive loop in the same run; overruns are reported. Prints p50/p99/max lateness [us],
+overrun counts, and the CPU time the hypervisor stole during each loop (from /proc/stat): on a
+shared VM, stalls of the whole guest show up as overruns that no code in the guest can prevent.
+The overrun policy is relaxed for the measurement (overruns are counted, never fault).
 
     python bench/realtime.py [--seconds 30] [--rates 10,1000] [--spins 0.0009]
 """
@@ -30,10 +30,10 @@ import os
 import time
 
 import numpy as np
-
 from _common import bare_scan, machine, run, station
-from hilsplc.clock import RealtimeClock
+
 from hilsplc.assembly import build
+from hilsplc.clock import RealtimeClock
 from hilsplc.timing import Stat
 
 
@@ -120,7 +120,8 @@ def main() -> None:
     for rate in (float(r) for r in args.rates.split(",")):
         period = 1.0 / rate
         # measure, do not fault: a host stall must not end the measurement
-        base = [f"scan.period={period!r}", "scan.overrun.max_scan_periods=1e6", "scan.overrun.max_consecutive=1000000000"]
+        base = [f"scan.period={period!r}", "scan.overrun.max_scan_periods=1e6",
+                "scan.overrun.max_consecutive=1000000000"]
         default = station("stations/sim-exp1-hils.yaml", base).scan.realtime.spin
         variants = [(f"defaults (spin {default * 1e3:g} ms)", base), ("spin 0", base + ["scan.realtime.spin=0"])]
         variants += [(f"spin {sp * 1e3:g} ms", base + [f"scan.realtime.spin={sp!r}"]) for sp in spins if sp < period]

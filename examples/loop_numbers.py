@@ -20,7 +20,7 @@ import math
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a checkout: hence the noqa: E402 below
 
 from hilsplc.analysis.linear import critical, loop_gain, poles, stable_range  # noqa: E402
 from hilsplc.analysis.loop import station_loop  # noqa: E402
@@ -43,7 +43,8 @@ def main() -> None:
     dt, m, d = loop.dt, loop.m, loop.d
     g = loop_gain(op.c_s, dt, m)
     print(f"station {st.name}: r = {bed['r']} m, W = {bed['W']} N, omega = {loop.omega} deg/s "
-          f"(r omega = {op.r_omega:.4e} m/s), F_D = {loop.F_D} N, F_vir = {loop.F_vir} N, m = {m} kg, dt = {dt} s, d = {d}")
+          f"(r omega = {op.r_omega:.4e} m/s), F_D = {loop.F_D} N, F_vir = {loop.F_vir} N, m = {m} kg, "
+          f"dt = {dt} s, d = {d}")
     print(f"steady slip where DP = F_D + F_vir: s = {op.slip:.4f}; steady velocity r omega (1 - s) = "
           f"{op.v:.4e} m/s")
     print(f"soil slope dDP/ds = {op.slope:.1f} N; velocity stiffness c_s = {op.c_s:.0f} N s/m; "

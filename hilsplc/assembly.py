@@ -73,7 +73,7 @@ def build(station: Station, clock: Clock, *, seed: int | None = None) -> Assembl
                       station_dir=station_dir, lookup=lookup, source=str(spec.location))
         comp = _construct(spec, ctx)
         if spec.kind == "device":
-            devices[spec.name] = comp  # type: ignore[assignment]
+            devices[spec.name] = comp  # type: ignore[assignment]  # the registry checked a device type is a Device
         built.append(comp)
         wired.append(Wired(f"{spec.kind}s.{spec.name}", comp, spec.signals, spec.location))
     image, slots = wire(wired)

@@ -14,21 +14,20 @@ import math
 import signal
 import sys
 from collections.abc import Sequence
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any, Literal, NoReturn
 
 from . import __version__
+from .assembly import build
 from .clock import RealtimeClock, VirtualClock
 from .errors import HilsError, StationError, UsageError
 from .executive import EXIT_FAULT, EXIT_INVALID, EXIT_OK, Executive, StopRequest
 from .lifecycle import apply_safe_outputs
 from .notify import Notifier
-from .assembly import build
 from .plugins import Registry, load_registry
 from .record import Recorder
 from .station import Station, load_station
-
 
 log = logging.getLogger("hilsplc")
 
@@ -59,8 +58,8 @@ def cmd_check(args: argparse.Namespace) -> int:
     clock = VirtualClock()
     assembly = build(station, clock)
     print(f"{station.source}: station {station.name!r} is valid")
-    print(f"  scan: period {station.scan.period:g} s, default clock {station.default_clock}, "
-          f"duration {format(station.scan.duration, 'g') + ' s' if station.scan.duration is not None else 'until stopped'}")
+    duration = "until stopped" if station.scan.duration is None else f"{station.scan.duration:g} s"
+    print(f"  scan: period {station.scan.period:g} s, default clock {station.default_clock}, duration {duration}")
     print(f"  devices: {', '.join(f'{d.name} ({d.type.name})' for d in station.devices) or 'none'}")
     print(f"  blocks:  {', '.join(f'{b.name} ({b.type.name})' for b in station.blocks) or 'none'}")
     print("  signals: " + ", ".join(assembly.image.header()))
@@ -89,7 +88,7 @@ def cmd_plugins(args: argparse.Namespace) -> int:
     else:
         for kind in ("device", "block"):
             print(f"{kind} types:")
-            for k, n, d, v, s, t in sorted(r for r in rows if r[0] == kind):
+            for _k, n, d, v, s, t in sorted(r for r in rows if r[0] == kind):
                 print(f"  {n:24s} {d + ' ' + v:28s} {s}")
                 if args.params:
                     for p in t.cls.PARAMS:
@@ -102,7 +101,7 @@ def cmd_plugins(args: argparse.Namespace) -> int:
 def _run_dir(args: argparse.Namespace, station: Station) -> Path:
     if args.out:
         return Path(args.out)
-    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     base = Path(station.record.dir) / f"{station.name}-{stamp}"
     out, i = base, 1
     while out.exists():
@@ -138,8 +137,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     # SIGHUP too: a run started over ssh without nohup must still stop safely on hang-up
     previous = {signum: signal.signal(signum, on_signal) for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     try:
+        seed = args.seed if args.seed is not None else station.seed
         exe = Executive(assembly, recorder=recorder, duration=duration, stop=stop, notifier=Notifier.from_env(),
-                        summary_base={"command": sys.argv, "seed": args.seed if args.seed is not None else station.seed})
+                        summary_base={"command": sys.argv, "seed": seed})
         if not args.quiet:
             print(f"run {station.name!r} ({clock_name} clock, period {station.scan.period:g} s, "
                   f"{'duration ' + format(duration, 'g') + ' s' if duration else 'until stopped'}) -> {out}",
@@ -206,13 +206,13 @@ def cmd_stability(args: argparse.Namespace) -> int:
     reg = _registry()
     station = _load(args, reg)
     if args.no_lags:
-        lags: object = None
+        lags: stability.Lags | None | Literal["auto"] = None
     elif args.lags is not None:
         lags = stability.Lags(args.lags[0], args.lags[1], None)
     else:
         lags = "auto"
     rep = stability.report(station, run=args.run, dv_min=args.dv_min, window=_window(args.window),
-                           lags=lags)  # type: ignore[arg-type]
+                           lags=lags)
     if args.json:
         print(json.dumps(rep, indent=2, default=str))
     else:
@@ -245,7 +245,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     duration = args.duration if args.duration is not None else station.scan.duration
     if duration is None:
         raise UsageError("a sweep needs a duration (scan.duration or --duration)", option="--duration")
-    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     out = Path(args.out) if args.out else Path(station.record.dir) / f"sweep-{station.name}-{stamp}"
     if out.exists() and any(out.iterdir()):
         raise UsageError(f"sweep directory {out} exists and is not empty", option="--out")

@@ -2,8 +2,9 @@
 
 ``now()`` is a monotonic time [s] with an arbitrary origin (the virtual clock starts at
 0, the real-time clock is CLOCK_MONOTONIC); ``sleep_until(deadline)`` returns at or after
-``deadline``. The executive's scan time is ``t = k * period`` from the first scan. Devices and models read time only through the station's clock, so
-the same scan code runs in real time on a rig and as fast as possible in simulation.
+``deadline``. The executive's scan time is ``t = k * period`` from the first scan. Devices and
+models read time only through the station's clock, so the same scan code runs in real time on a
+rig and as fast as possible in simulation.
 
 * :class:`VirtualClock` jumps to each deadline at once: deterministic, as fast as the
   code runs. ``advance(dt)`` lets a (fake) device consume virtual time.

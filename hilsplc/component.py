@@ -40,8 +40,8 @@ created (or when one is assigned to the class later, e.g. by a test's monkeypatc
 
 A ``super().close()`` (or any same-step ``super()`` call) inside an override reaches the base
 class's implementation directly, and one step may call another (``close()`` may call
-``self.safe()``). A method assigned to an *instance* is not wrapped (patch the class instead). ``read``/``write`` are never
-wrapped: the per-scan path stays a plain bound method.
+``self.safe()``). A method assigned to an *instance* is not wrapped (patch the class instead).
+``read``/``write`` are never wrapped: the per-scan path stays a plain bound method.
 
 ``close()`` is called on every exit path, even when an earlier step failed. ``safe()`` drives
 the hardware to its safe state (motors stopped, outputs at their defaults); the executive calls
@@ -109,17 +109,18 @@ class Context:
     ``period`` is the scan period [s]; ``clock`` the station's clock (read time only
     through it; its ``now()`` has an arbitrary origin: use it for intervals and timeouts.
     The scan time ``t`` that ``read``/``update``/``write`` receive starts at 0 with the first
-    scan and is ``k * period`` for slot ``k``); ``seed`` the run's random seed (derive per-component generators from it);
-    ``station_dir`` the folder of the station file (for relative paths); ``lookup``
-    returns another device of the station by instance name (valid from ``configure`` on).
+    scan and is ``k * period`` for slot ``k``); ``seed`` the run's random seed (derive
+    per-component generators from it); ``station_dir`` the folder of the station file (for
+    relative paths); ``lookup`` returns another device of the station by instance name (valid
+    from ``configure`` on).
     """
 
     name: str
     period: float
-    clock: "Clock"
+    clock: Clock
     seed: int
     station_dir: Path
-    lookup: Callable[[str], "Device"]
+    lookup: Callable[[str], Device]
     source: str = ""
 
 
@@ -149,6 +150,15 @@ class Component:
     @classmethod
     def schema(cls) -> Schema:
         return Schema(tuple(cls.PARAMS))
+
+    @classmethod
+    def contract_problems(cls) -> list[str]:
+        """What keeps this class from being a usable type (empty when nothing does).
+
+        Here: abstract methods left unimplemented. The registry refuses a class with problems.
+        """
+        return [f"abstract method {m}() is not implemented"
+                for m in sorted(getattr(cls, "__abstractmethods__", ()))]
 
     def ports(self) -> Ports:
         """The ports of this instance (default: the class's READS and WRITES).
@@ -185,7 +195,7 @@ def _lifecycle_step(step: str, fn: Callable[[Any], None]) -> Callable[[Any], Non
     """Wrap a subclass's ``step`` method ``fn`` in the state logic the base class owns."""
 
     @functools.wraps(fn)
-    def step_method(self: "Device") -> None:
+    def step_method(self: Device) -> None:
         d = self.__dict__
         outer = d.get("_lifecycle_step")
         if outer == step:  # a super() call inside the same step: the base's part is done
@@ -215,7 +225,7 @@ def _lifecycle_step(step: str, fn: Callable[[Any], None]) -> Callable[[Any], Non
             if step == "close":
                 self.state = "closed"
 
-    step_method.__hilsplc_lifecycle__ = step  # type: ignore[attr-defined]
+    step_method.__hilsplc_lifecycle__ = step  # type: ignore[attr-defined]  # a marker set on the function object
     return step_method
 
 
@@ -261,7 +271,7 @@ class Device(Component, metaclass=_DeviceMeta):
         Abstract methods left unimplemented, and neither ``read`` nor ``write`` implemented by
         a class that is not a ``SHARED_RESOURCE``. The registry refuses a class with problems.
         """
-        problems = [f"abstract method {m}() is not implemented" for m in sorted(cls.__abstractmethods__)]
+        problems = super().contract_problems()
         if not (cls.implements("read") or cls.implements("write") or cls.SHARED_RESOURCE):
             problems.append("implements neither read() nor write() (a device that only serves other "
                             "devices declares SHARED_RESOURCE = True)")
@@ -322,8 +332,10 @@ class Device(Component, metaclass=_DeviceMeta):
     def __del__(self) -> None:
         state = self.__dict__.get("state", "built")
         if state == "configured" or state == "active":
+            # stacklevel=1 (this line, the default): the frame that calls __del__ is wherever the last
+            # reference went, which says nothing; source= names the object (tracemalloc: where it was made)
             warnings.warn(f"device {self.__dict__.get('name', '?')!r} ({type(self).__qualname__}) was left "
-                          f"{state}: close() was never called", ResourceWarning, source=self)
+                          f"{state}: close() was never called", ResourceWarning, stacklevel=1, source=self)
 
 
 for _step in LIFECYCLE_STEPS:  # the base's own (empty) steps too: a subclass may not override them

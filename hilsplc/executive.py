@@ -36,13 +36,13 @@ import time
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Any
 
 from . import __version__
+from .assembly import Assembly
 from .component import Device
 from .errors import FaultError, HilsError
-from .assembly import Assembly
 from .lifecycle import shutdown
 from .notify import Notifier
 from .overrun import OverrunMonitor
@@ -118,7 +118,7 @@ class Executive:
     def run(self) -> RunResult:
         """Configure, activate, scan, and always stop safely. Never raises for a fault."""
         assembly = self.assembly
-        started = datetime.now(timezone.utc).isoformat(timespec="milliseconds")
+        started = datetime.now(UTC).isoformat(timespec="milliseconds")
         wall0 = time.monotonic()
         scans = 0
         fault: dict[str, Any] | None = None

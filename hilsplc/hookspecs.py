@@ -34,7 +34,7 @@ hookimpl = pluggy.HookimplMarker(PROJECT)
 
 
 @hookspec
-def hilsplc_device_types() -> Sequence[type[Device]]:
+def hilsplc_device_types() -> Sequence[type[Device]]:  # type: ignore[empty-body]  # a spec: pluggy never runs it
     """Return the device classes this plugin provides.
 
     Each class must subclass :class:`hilsplc.Device` and implement ``read`` and/or ``write``
@@ -46,7 +46,7 @@ def hilsplc_device_types() -> Sequence[type[Device]]:
 
 
 @hookspec
-def hilsplc_block_types() -> Sequence[type[Block]]:
+def hilsplc_block_types() -> Sequence[type[Block]]:  # type: ignore[empty-body]  # a spec: pluggy never runs it
     """Return the block classes this plugin provides.
 
     Each class must subclass :class:`hilsplc.Block` and implement ``update``, set a unique ``TYPE``

@@ -20,7 +20,6 @@ from .component import Component
 from .errors import Location, WiringError
 from .params import did_you_mean
 
-
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 

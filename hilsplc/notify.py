@@ -25,7 +25,7 @@ class Notifier:
         """Seconds between WATCHDOG=1 messages (half of WATCHDOG_USEC), or None."""
 
     @classmethod
-    def from_env(cls, environ: dict[str, str] | None = None) -> "Notifier | None":
+    def from_env(cls, environ: dict[str, str] | None = None) -> Notifier | None:
         """A Notifier when ``NOTIFY_SOCKET`` is set (and ``WATCHDOG_PID``, if set, is us), else None."""
         env = os.environ if environ is None else environ
         address = env.get("NOTIFY_SOCKET")

@@ -100,7 +100,7 @@ class Param:
             raise bad("a value is required here (got null)")
         kind = self.kind
         if kind == "float":
-            out = self._number(value, bad)
+            out: Any = self._number(value, bad)  # float, int, str or bool, by kind
         elif kind == "int":
             if isinstance(value, bool) or not isinstance(value, int):
                 raise bad(f"expected an integer, got {value!r}")

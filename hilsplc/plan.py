@@ -34,7 +34,8 @@ class ScanPlan:
         self.blk_fns: list[Callable[[float], None]] = [b.update for b in assembly.blocks]
         self.out_fns: list[Callable[[float], int]] = [d.write for d in outputs]
         self.row = row
-        self.components: list[str] = ([f"devices.{d.name}" for d in inputs] + [f"blocks.{b.name}" for b in assembly.blocks]
+        self.components: list[str] = ([f"devices.{d.name}" for d in inputs]
+                                      + [f"blocks.{b.name}" for b in assembly.blocks]
                                       + [f"devices.{d.name}" for d in outputs] + ["record"])
         """Who runs at each position of a scan (the position of the stamp taken after it)."""
         self.phases = ["read"] * len(inputs) + ["blocks"] * len(assembly.blocks) + ["write"] * len(outputs) + ["record"]

@@ -48,7 +48,7 @@ class TypeInfo:
 
     kind: str  # "device" or "block"
     name: str
-    cls: type
+    cls: type[Device] | type[Block]
     plugin: PluginInfo
 
     @property
@@ -78,8 +78,7 @@ def _check_class(kind: str, cls: Any, plugin: PluginInfo) -> str:
     if not (isinstance(cls, type) and issubclass(cls, base)):
         raise PluginError(f"hilsplc_{kind}_types returned {cls!r}, which is not a subclass of hilsplc.{base.__name__}",
                           plugin=plugin.name, distribution=plugin.distribution, version=plugin.version)
-    problems = cls.contract_problems() if kind == "device" else [
-        f"abstract method {m}() is not implemented" for m in sorted(cls.__abstractmethods__)]
+    problems = cls.contract_problems()
     if problems:
         raise PluginError(f"{kind} class {cls.__module__}.{cls.__qualname__} breaks the {base.__name__} contract: "
                           + "; ".join(problems), plugin=plugin.name, distribution=plugin.distribution,

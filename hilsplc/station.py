@@ -65,7 +65,8 @@ REALTIME_SCHEMA = Schema((
     Param("timer_slack", "bool", default=True, doc="set the timer slack to 1 ns (prctl)"),
 ))
 RECORD_SCHEMA = Schema((
-    Param("dir", "str", default="runs", doc="folder under which run directories are made (relative to the working directory)"),
+    Param("dir", "str", default="runs",
+          doc="folder under which run directories are made (relative to the working directory)"),
     Param("fsync_interval", unit="s", default=1.0, minimum=0.0,
           doc="fsync the record this often, off the scan path (0 = never)"),
 ))
@@ -288,7 +289,8 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
         if key not in SECTIONS:
             raise StationError(f"unknown section{did_you_mean(key, SECTIONS)} (sections: {', '.join(SECTIONS)})",
                                location=tree.key_loc.get(key, tree.loc), key=key)
-    st = STATION_SCHEMA.validate(_section(tree, "station", True), prefix="station", where=_section(tree, "station", True), what="keys of this section")
+    st = STATION_SCHEMA.validate(_section(tree, "station", True), prefix="station",
+                                 where=_section(tree, "station", True), what="keys of this section")
     scan_raw = _section(tree, "scan", True)
     scan = SCAN_SCHEMA.validate(scan_raw, prefix="scan", where=scan_raw, what="keys of this section")
     ov_raw = _sub(scan_raw, "overrun", scan_raw.get("overrun") or {})
@@ -314,8 +316,9 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
         period=scan["period"], clock=scan["clock"], duration=scan["duration"],
         overrun=OverrunPolicy(ov["max_consecutive"], ov["max_scan_periods"], ov["grace_scans"]),
         timing=scan["timing"],
-        realtime=RealtimeOptions(default_spin(scan["period"]) if rt["spin"] is None else rt["spin"], rt["fifo_priority"],
-                                 tuple(int(c) for c in cpus) if cpus is not None else None, rt["timer_slack"]))
+        realtime=RealtimeOptions(default_spin(scan["period"]) if rt["spin"] is None else rt["spin"],
+                                 rt["fifo_priority"], tuple(int(c) for c in cpus) if cpus is not None else None,
+                                 rt["timer_slack"]))
     if scan_spec.realtime.spin >= scan_spec.period:
         raise StationError("spin must be shorter than the scan period", location=rt_raw.where("spin"),
                            key="scan.realtime.spin")

@@ -94,7 +94,7 @@ class Stat:
         """count, mean, min, max (and p50, p99 with a histogram), in units of ``1/scale`` ns (default us)."""
         if not self.count:
             return {"count": 0}
-        r = lambda v: round(v * scale, 3)  # noqa: E731
+        r = lambda v: round(v * scale, 3)  # noqa: E731  a one-line local shorthand
         out: dict[str, Any] = {"count": self.count, "mean": r(self.total / self.count)}
         if self.hist is not None:
             out["p50"] = r(self.percentile(0.5))

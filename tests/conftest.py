@@ -7,14 +7,14 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).parent))  # for `import fakes`: hence the noqa: E402 below
 
 import fakes  # noqa: E402
 
+from hilsplc.assembly import build  # noqa: E402
 from hilsplc.clock import VirtualClock  # noqa: E402
 from hilsplc.errors import StationError  # noqa: E402
 from hilsplc.executive import Executive  # noqa: E402
-from hilsplc.assembly import build  # noqa: E402
 from hilsplc.plugins import load_registry  # noqa: E402
 from hilsplc.record import Recorder  # noqa: E402
 from hilsplc.station import parse_station  # noqa: E402

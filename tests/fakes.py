@@ -1,7 +1,10 @@
 """Small inline fake plugin for the tests: devices and blocks whose behaviour a test controls."""
 from __future__ import annotations
 
-from hilsplc import Block, Device, Param, Status, hookimpl
+from collections.abc import Mapping
+from typing import Any
+
+from hilsplc import Block, Context, Device, Param, Status, hookimpl
 
 EVENTS: list[tuple[str, str]] = []
 """Every lifecycle call of a fake device, as (instance name, step): tests inspect and clear it."""
@@ -13,7 +16,7 @@ INSTANCES: list[Device] = []
 class _FakeDevice(Device):
     """Registers each instance in INSTANCES (not a device type itself: it has neither read nor write)."""
 
-    def __init__(self, name, params, ctx):  # type: ignore[no-untyped-def]
+    def __init__(self, name: str, params: Mapping[str, Any], ctx: Context):
         super().__init__(name, params, ctx)
         INSTANCES.append(self)
 
@@ -35,7 +38,7 @@ class FakeSensor(_FakeDevice):
     )
     WRITES = {"y": "m"}
 
-    def __init__(self, name, params, ctx):  # type: ignore[no-untyped-def]
+    def __init__(self, name: str, params: Mapping[str, Any], ctx: Context):
         super().__init__(name, params, ctx)
         self.scan = 0
         self.closed = 0
@@ -90,7 +93,7 @@ class FakeActuator(_FakeDevice):
                     doc="this lifecycle step raises RuntimeError (after recording its event)"))
     READS = {"u": "m"}
 
-    def __init__(self, name, params, ctx):  # type: ignore[no-untyped-def]
+    def __init__(self, name: str, params: Mapping[str, Any], ctx: Context):
         super().__init__(name, params, ctx)
         self.commands: list[float] = []
         self.output: float | None = None
@@ -186,10 +189,10 @@ class RowCounter(Block):
 
 
 @hookimpl
-def hilsplc_device_types():  # type: ignore[no-untyped-def]
+def hilsplc_device_types() -> list[type[Device]]:
     return [FakeSensor, FakeActuator]
 
 
 @hookimpl
-def hilsplc_block_types():  # type: ignore[no-untyped-def]
+def hilsplc_block_types() -> list[type[Block]]:
     return [Gain, Noop, Const, RowCounter]

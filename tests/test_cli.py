@@ -7,8 +7,8 @@ import subprocess
 import sys
 
 import pytest
-
 from conftest import ROOT
+
 from hilsplc.testing import wait_until
 
 STATIONS = ROOT / "stations"
@@ -109,7 +109,8 @@ def test_compare_bad_run_dir(tmp_path):
 def test_signal_stops_a_realtime_run_safely(tmp_path, signum):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", str(STATIONS / "sim-exp1-hils.yaml"),
-                             "--clock", "realtime", "--duration", "60", "--set", "scan.period=0.01", *TOLERANT, "--out", str(out)],
+                             "--clock", "realtime", "--duration", "60", "--set", "scan.period=0.01", *TOLERANT,
+                             "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     csv = out / "scan.csv"
     wait_until(lambda: rows_in(csv) >= 20, 30, interval=0.05, what=lambda: f"20 rows in {csv}, {rows_in(csv)}")
@@ -129,7 +130,8 @@ def test_signal_stops_a_realtime_run_safely(tmp_path, signum):
 def test_sigkill_loses_no_completed_scan(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", str(STATIONS / "sim-exp1-hils.yaml"),
-                             "--clock", "realtime", "--duration", "60", "--set", "scan.period=0.005", *TOLERANT, "--out", str(out)],
+                             "--clock", "realtime", "--duration", "60", "--set", "scan.period=0.005", *TOLERANT,
+                             "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     csv = out / "scan.csv"
     wait_until(lambda: rows_in(csv) >= 50, 30, interval=0.02, what=lambda: f"50 rows in {csv}, {rows_in(csv)}")

@@ -5,19 +5,19 @@ import math
 
 import numpy as np
 import pytest
+from conftest import ROOT
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import ROOT
-from hilsplc.testing import standalone
 from hilsplc import FaultError
+from hilsplc.analysis.compare import load_run
 from hilsplc.analysis.lags import lag_radius
 from hilsplc.analysis.linear import critical, loop_gain, spectral_radius
 from hilsplc.analysis.loop import station_lags, station_loop
 from hilsplc.analysis.operating_point import model_operating_point
 from hilsplc.blocks.dynamics import FORMS, Dynamics
-from hilsplc.analysis.compare import load_run
 from hilsplc.station import load_station
+from hilsplc.testing import standalone
 
 HILS = ROOT / "stations/sim-exp1-hils.yaml"
 NO_LAGS = ["devices.testbed.tau_servo=0", "devices.testbed.force_lag=0"]
@@ -286,7 +286,7 @@ def test_per_scan_cost():
         i_f = ix["F_hat"]
         k = [0]
 
-        def step():
+        def step(img=img, i_f=i_f, blk=blk, k=k):
             img[i_f] = 10.0 - 20.0 * blk._v1 + 1e-3 * (k[0] % 7)
             k[0] += 1
             blk.update(k[0] * 0.1)

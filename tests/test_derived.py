@@ -4,12 +4,11 @@ from __future__ import annotations
 import math
 
 import pytest
+from conftest import ROOT
+from test_dynamics import make
 
 from hilsplc.blocks.derived import DrawbarPull, Sinkage, Slip
 from hilsplc.station import load_station
-
-from conftest import ROOT
-from test_dynamics import make
 
 W10 = math.radians(10.0)  # 10 deg/s in rad/s; r omega = 0.017453292519943295 m/s with r = 0.1 m
 

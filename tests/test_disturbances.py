@@ -6,12 +6,12 @@ import timeit
 
 import numpy as np
 import pytest
+from conftest import assert_names_key, param_error
+from test_loads import grid, make, run_times
 
 from hilsplc.blocks.disturbances import Disturbance
 from hilsplc.blocks.dynamics import Dynamics
 from hilsplc.errors import StationError
-from conftest import assert_names_key, param_error
-from test_loads import grid, make, run_times
 
 
 def series(period, until, **params):

@@ -2,12 +2,13 @@
 from __future__ import annotations
 
 import inspect
+from pathlib import Path
 
 from conftest import ROOT
+
 from hilsplc import hookspecs
 from hilsplc.plugins import load_registry
-from hilsplc.station import (OVERRUN_SCHEMA, REALTIME_SCHEMA, RECORD_SCHEMA, SCAN_SCHEMA, SECTIONS,
-                             STATION_SCHEMA)
+from hilsplc.station import OVERRUN_SCHEMA, REALTIME_SCHEMA, RECORD_SCHEMA, SCAN_SCHEMA, SECTIONS, STATION_SCHEMA
 
 
 def test_every_station_key_is_documented():
@@ -55,3 +56,20 @@ def test_readme_table_is_what_the_first_command_prints(registry, run_station):
     readme = (ROOT / "README.md").read_text()
     for line in table[:4]:
         assert line in readme, line
+
+
+def test_the_readme_layout_lists_every_module():
+    text = (ROOT / "README.md").read_text()
+    layout = text[text.index("## Layout"):]
+    missing = []
+    for path in sorted((ROOT / "hilsplc").rglob("*.py")):
+        rel = path.relative_to(ROOT / "hilsplc")
+        if rel.name == "__init__.py" and rel.parent != Path("."):
+            continue  # a subpackage's __init__ is listed as its folder
+        if rel.name == "plugin.py":
+            folder = f"hilsplc/{rel.parent}/"
+            if folder in layout and "registered by plugin.py" in layout:
+                continue
+        if f"  {rel.name} " not in layout or (rel.parent != Path(".") and f"hilsplc/{rel.parent}/" not in layout):
+            missing.append(str(rel))
+    assert not missing, f"README 'Layout' does not list: {missing}"

@@ -3,13 +3,13 @@ from __future__ import annotations
 
 import json
 
-import pytest
-
 import fakes
+import pytest
 from conftest import FAKE_STATION
-from hilsplc.executive import EXIT_FAULT, EXIT_OK, Executive, StopRequest
-from hilsplc.clock import VirtualClock
+
 from hilsplc.assembly import build
+from hilsplc.clock import VirtualClock
+from hilsplc.executive import EXIT_FAULT, EXIT_OK, Executive, StopRequest
 
 
 def sensor_actuator(assembly):
@@ -155,7 +155,8 @@ def test_stale_sensor_faults_after_its_limit(station_from, run_station):
 def test_rows_reach_the_file_every_scan(station_from, run_station, tmp_path):
     # a block reads the record back during the run: the previous scan's row is already in the file
     csv = tmp_path / "run1" / "scan.csv"
-    st = station_from(FAKE_STATION.replace("blocks:\n", f"blocks:\n  count: {{type: fake.row_counter, path: '{csv}'}}\n"))
+    row_counter = f"  count: {{type: fake.row_counter, path: '{csv}'}}\n"
+    st = station_from(FAKE_STATION.replace("blocks:\n", "blocks:\n" + row_counter))
     result, _, out = run_station(st, duration=1.0)
     assert out == tmp_path / "run1"
     rows = [line.split(",") for line in csv.read_text().splitlines()]

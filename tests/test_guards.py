@@ -4,18 +4,17 @@ from __future__ import annotations
 import math
 import random
 
-import pytest
-
 import fakes
+import pytest
 from conftest import FAKE_STATION, ROOT
+from test_dynamics import make
+
+from hilsplc.assembly import build
 from hilsplc.blocks.guards import DivergenceGuard, Limit
 from hilsplc.clock import VirtualClock
 from hilsplc.errors import FaultError, StationError
 from hilsplc.executive import EXIT_FAULT, EXIT_OK
-from hilsplc.assembly import build
 from hilsplc.station import load_station
-
-from test_dynamics import make
 
 HILS = ROOT / "stations/sim-exp1-hils.yaml"
 

@@ -17,7 +17,6 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-
 from conftest import ROOT
 
 PACKAGE = ROOT / "hilsplc"
@@ -153,7 +152,8 @@ def private_imports(path: Path) -> list[str]:
         elif names:
             for a in node.names:
                 sub = f"{mod}.{a.name}"
-                if ROOT.joinpath(*sub.split(".")).with_suffix(".py").exists() or ROOT.joinpath(*sub.split(".")).is_dir():
+                sub_path = ROOT.joinpath(*sub.split("."))
+                if sub_path.with_suffix(".py").exists() or sub_path.is_dir():
                     aliases[a.asname or a.name] = sub
     for node in ast.walk(tree):
         if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.attr.startswith("_")

@@ -11,10 +11,10 @@ import subprocess
 import sys
 import warnings
 
-import pytest
-
 import fakes
+import pytest
 from conftest import FAKE_STATION, open_fakes
+
 from hilsplc import Device, Status
 from hilsplc.assembly import build
 from hilsplc.clock import VirtualClock

@@ -6,16 +6,16 @@ import timeit
 
 import numpy as np
 import pytest
-
 from conftest import ROOT, assert_names_key, param_error
-from hilsplc.testing import standalone
+
+from hilsplc.analysis.compare import load_run
+from hilsplc.assembly import build
 from hilsplc.blocks.loads import Load, SpringLoad
 from hilsplc.clock import VirtualClock
-from hilsplc.analysis.compare import load_run
 from hilsplc.errors import StationError
-from hilsplc.assembly import build
 from hilsplc.sim.soil import SlipCurve, SoilParams, WheelGeometry
 from hilsplc.station import load_station
+from hilsplc.testing import standalone
 
 EXP2_LOADS = (3.9, 9.8, 19.6, 28.4, 38.3, 46.1)  # N, the constant-force springs of the paper's Exp. 2
 

@@ -8,8 +8,8 @@ import sys
 import threading
 
 from conftest import ROOT
-from hilsplc.notify import Notifier
 
+from hilsplc.notify import Notifier
 
 # real-time tests on a shared CI machine: count overruns, never fault on them
 TOLERANT = ("--set", "scan.overrun.max_scan_periods=1e6", "--set", "scan.overrun.max_consecutive=1000000000")
@@ -37,7 +37,7 @@ def test_run_notifies_systemd(tmp_path):
         while not done.is_set():
             try:
                 messages.append(server.recv(4096).decode())
-            except socket.timeout:
+            except TimeoutError:
                 pass
 
     listener = threading.Thread(target=listen)

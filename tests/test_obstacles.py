@@ -6,14 +6,14 @@ import timeit
 
 import numpy as np
 import pytest
-
 from conftest import ROOT, assert_names_key, param_error
-from hilsplc.blocks.obstacles import Obstacle
-from hilsplc.analysis.compare import load_run
-from hilsplc.sim.bar import BarProfile
-from hilsplc.errors import StationError
-from hilsplc.station import load_station
 from test_loads import make
+
+from hilsplc.analysis.compare import load_run
+from hilsplc.blocks.obstacles import Obstacle
+from hilsplc.errors import StationError
+from hilsplc.sim.bar import BarProfile
+from hilsplc.station import load_station
 
 # r = 0.1 m, bar 30 mm on the surface, sinkage 20 mm: H = 50 mm, r - H = 50 mm,
 # contact from d_c = sqrt(0.1^2 - 0.05^2) = 0.0866 m before the edge (x0 = 0.5 m).
@@ -37,7 +37,7 @@ def fresh(**over):
 @pytest.mark.parametrize("period", [0.001, 1.0])
 def test_profile_by_hand(period):
     blk, img, ix = make(Obstacle, period=period, **BASE)
-    at = lambda x: f_obs(blk, img, ix, x)  # noqa: E731
+    at = lambda x: f_obs(blk, img, ix, x)  # noqa: E731  a one-line local shorthand
     assert "sinkage" not in ix
     assert at(0.4) == 0.0  # d = 0.1 > d_c: no contact yet
     assert at(0.5 - DC - 1e-6) == 0.0
@@ -220,7 +220,7 @@ def test_hils_with_virtual_bar_passes_like_the_actual(registry, run_station):
 
 def test_bad_testbed_obstacle(registry):
     with pytest.raises(StationError) as info:
-        from hilsplc.clock import VirtualClock
         from hilsplc.assembly import build
+        from hilsplc.clock import VirtualClock
         build(load_station(ACTUAL, registry, BAR + ["devices.testbed.obstacle_buried=0.05"]), VirtualClock())
     assert info.value.key == "devices.testbed.obstacle_buried"

@@ -48,7 +48,8 @@ def test_a_plugin_that_fails_to_import_breaks_only_itself(tmp_path):
     types = {row["type"] for row in json.loads(r.stdout)}
     assert {"hils.dynamics", "sim.testbed"} <= types
     assert "plugin 'broken' from hilsplc-broken 0.3: failed to import 'hilsplc_broken': ModuleNotFoundError" in r.stderr
-    assert "plugin 'raises' from hilsplc-raises 0.3: hilsplc_device_types() raised RuntimeError: license check failed" in r.stderr
+    assert ("plugin 'raises' from hilsplc-raises 0.3: hilsplc_device_types() raised RuntimeError: "
+            "license check failed") in r.stderr
     # a station that uses only healthy plugins still checks fine
     from conftest import ROOT
     r = subprocess.run([sys.executable, "-m", "hilsplc", "check", str(ROOT / "stations/sim-exp1-hils.yaml")],
@@ -131,7 +132,8 @@ def test_a_hook_not_marked_hookimpl_is_never_called():
     reg = load_registry({"unmarked": module, "unmarked_obj": Unmarked()})
     assert calls == [] and not reg.broken, reg.broken
     assert {p.name for p in reg.plugins} >= {"unmarked", "unmarked_obj"}
-    assert not [t for t in list(reg.devices.values()) + list(reg.blocks.values()) if t.plugin.name.startswith("unmarked")]
+    infos = list(reg.devices.values()) + list(reg.blocks.values())
+    assert not [t for t in infos if t.plugin.name.startswith("unmarked")]
 
 
 def test_a_class_that_breaks_its_contract_is_refused_naming_plugin_and_class(tmp_path):

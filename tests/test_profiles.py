@@ -4,10 +4,9 @@ from __future__ import annotations
 import math
 
 import pytest
+from test_dynamics import make
 
 from hilsplc.blocks.profiles import CarriageProfile, WheelProfile
-
-from test_dynamics import make
 
 DEG = math.pi / 180.0
 

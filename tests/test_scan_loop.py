@@ -6,8 +6,8 @@ import subprocess
 import sys
 
 import pytest
-
 from conftest import FAKE_STATION, ROOT
+
 from hilsplc.assembly import build
 from hilsplc.clock import VirtualClock
 from hilsplc.component import Status

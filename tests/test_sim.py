@@ -5,8 +5,8 @@ import math
 
 import numpy as np
 import pytest
-
 from conftest import ROOT
+
 from hilsplc.analysis.compare import load_run
 from hilsplc.sim.soil import SlipCurve, SoilParams, WheelGeometry
 from hilsplc.station import load_station

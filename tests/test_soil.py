@@ -1,4 +1,6 @@
-"""Tests of hilsplc.sim.terramechanics and hilsplc.sim.soil: Wong-Reece / Bekker wheel on Toyoura sand, and its slip curve.
+"""Tests of hilsplc.sim.terramechanics and hilsplc.sim.soil.
+
+A Wong-Reece / Bekker wheel on Toyoura sand, and its slip curve.
 
 Reference numbers: shared/notes/physics.md section 3 (r = b = 0.10 m, Toyoura sand).
 Independent checks: closed-form resultants for n = 1 with no shear / fully saturated shear.

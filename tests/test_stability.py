@@ -8,19 +8,19 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import ROOT
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import ROOT
+from hilsplc.analysis.compare import load_run
 from hilsplc.analysis.estimate import estimate_from_record
 from hilsplc.analysis.lags import lag_poles
 from hilsplc.analysis.linear import FORMS, critical, poles, spectral_radius, stable_range
 from hilsplc.analysis.loop import station_loop
 from hilsplc.analysis.operating_point import model_operating_point
 from hilsplc.analysis.stability import report
-from hilsplc.errors import StabilityError
 from hilsplc.cli import main
-from hilsplc.analysis.compare import load_run
+from hilsplc.errors import StabilityError
 from hilsplc.station import load_station
 
 HILS = ROOT / "stations/sim-exp1-hils.yaml"
@@ -113,7 +113,7 @@ def test_lag_model_without_lags_is_the_simple_model(form, d, beta):
 def test_sub_stepped_lags_approach_the_continuous_ones():
     a = lag_poles("effective_mass", G, 0.97, 0.0, 0.1, 0.05, 0.05, substep=1e-4)
     b = lag_poles("effective_mass", G, 0.97, 0.0, 0.1, 0.05, 0.05, substep=None)
-    key = lambda z: (round(z.real, 3), z.imag)  # noqa: E731
+    key = lambda z: (round(z.real, 3), z.imag)  # noqa: E731  a one-line local shorthand
     assert np.allclose(sorted(a, key=key), sorted(b, key=key), atol=2e-3)
     # equal time constants: the limit form of the exact solution
     c = lag_poles("effective_mass", G, 0.97, 0.0, 0.1, 0.05, 0.05 * (1 + 1e-12), substep=None)

@@ -4,12 +4,11 @@ from __future__ import annotations
 import re
 
 import pytest
+from conftest import FAKE_STATION
 
-from hilsplc.errors import StationError, WiringError
 from hilsplc.assembly import build
 from hilsplc.clock import VirtualClock
-
-from conftest import FAKE_STATION
+from hilsplc.errors import StationError, WiringError
 
 
 def error_of(station_from, text, overrides=()):

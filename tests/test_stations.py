@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from conftest import ROOT
-from hilsplc.cli import main
+
 from hilsplc.analysis.compare import compare, load_run
+from hilsplc.cli import main
 from hilsplc.station import load_station
 
 STATIONS = sorted((ROOT / "stations").glob("*.yaml"))

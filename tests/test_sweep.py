@@ -4,10 +4,10 @@ from __future__ import annotations
 import csv
 
 import pytest
-
 from conftest import ROOT
-from hilsplc.errors import StationError
+
 from hilsplc.analysis.sweep import Axis, combinations, parse_vary, sweep
+from hilsplc.errors import StationError
 
 
 def test_parse_and_combine():

@@ -5,11 +5,11 @@ import math
 
 import numpy as np
 import pytest
-
 from conftest import ROOT
+
+from hilsplc.analysis.compare import load_run
 from hilsplc.assembly import build
 from hilsplc.clock import VirtualClock
-from hilsplc.analysis.compare import load_run
 from hilsplc.sim import testbed as tb
 from hilsplc.station import load_station
 

@@ -101,7 +101,9 @@ def estimate_from_record(t: np.ndarray, F_hat: np.ndarray, v: np.ndarray, *, ome
 
 def estimate_from_run(path: str | Path, *, dv_min: float = 0.0, window: tuple[float, float] | None = None,
                       v_max: float | None = None, force: str = "F_hat", velocity: str = "v") -> Estimate:
-    """:func:`estimate_from_record` on a run directory (its ``scan.csv``; see :func:`hilsplc.analysis.compare.load_run`)."""
+    """:func:`estimate_from_record` on a run directory.
+
+    It reads the run's ``scan.csv`` (see :func:`hilsplc.analysis.compare.load_run`)."""
     try:
         run = load_run(path)
         F, v = run.signal(force), run.signal(velocity)

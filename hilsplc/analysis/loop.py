@@ -88,8 +88,8 @@ def station_loop(station: Any) -> Loop:
     adaptive = {k: p[k] for k in ("target", "d_min", "d_max") if k in p}
     if p.get("tau_target") is not None:
         adaptive["tau_target"] = p["tau_target"]
-    return Loop(name=station.name, dt=station.scan.period, m=p["m"], F_D=p["F_D"], F_vir=float(f_vir), loads=tuple(loads),
-                form=p["form"], d=p["d"], b=p.get("b", 0.0), adaptive=adaptive,
+    return Loop(name=station.name, dt=station.scan.period, m=p["m"], F_D=p["F_D"], F_vir=float(f_vir),
+                loads=tuple(loads), form=p["form"], d=p["d"], b=p.get("b", 0.0), adaptive=adaptive,
                 omega=cmds[0].params["omega"] if cmds else None,
                 testbed=dict(beds[0].params) if beds else None,
                 v_max=sim_carriage.params["v_max"] if sim_carriage is not None else None)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -21,7 +21,6 @@ from .lags import Lags, lag_poles, lag_scan
 from .linear import FORMS, TUNED, adaptive_d, critical, damper_gain, loop_gain, poles, stable_range
 from .loop import Loop, station_lags, station_loop
 from .operating_point import model_operating_point
-
 
 # ---------------------------------------------------------------------------------------------
 # the table: every form at the station's period and at fractions of it
@@ -110,7 +109,8 @@ def analyse(loop: Loop, c_s: float, *, divisors: Sequence[int] = DIVISORS, lags:
 
 def _fmt_poles(ps: list[list[float]], digits: int = 4, most: int = 3) -> str:
     """Poles as text, conjugate pairs as ``re±imj``, at most ``most`` of them (largest first)."""
-    bits, i = [], 0
+    bits: list[str] = []
+    i = 0
     while i < len(ps) and len(bits) < most:
         re, im = ps[i]
         if abs(im) < 1e-12:
@@ -197,7 +197,7 @@ MODEL_NOTE = ("one scan of delay (F_hat of scan k answers the velocity commanded
 
 
 def report(station: Any, *, run: str | Path | None = None, dv_min: float = 0.0,
-           window: tuple[float, float] | None = None, lags: Lags | None | str = "auto",
+           window: tuple[float, float] | None = None, lags: Lags | None | Literal["auto"] = "auto",
            divisors: Sequence[int] = DIVISORS) -> dict[str, Any]:
     """Everything ``hilsplc stability`` prints, as plain data.
 
@@ -220,7 +220,7 @@ def report(station: Any, *, run: str | Path | None = None, dv_min: float = 0.0,
                 op = None
     if lags == "auto":
         lags = station_lags(loop)
-    rows = analyse(loop, c_s, divisors=divisors, lags=lags)  # type: ignore[arg-type]
+    rows = analyse(loop, c_s, divisors=divisors, lags=lags)
     return {
         "station": loop.name,
         "source": station.source,
@@ -232,7 +232,7 @@ def report(station: Any, *, run: str | Path | None = None, dv_min: float = 0.0,
         "estimate": None if est is None else {**est.__dict__},
         "c_s": c_s,
         "c_s_source": source,
-        "lags": None if lags is None else dict(lags.__dict__),  # type: ignore[union-attr]
+        "lags": None if lags is None else dict(lags.__dict__),
         "periods": rows,
     }
 
@@ -250,7 +250,8 @@ def format_report(rep: dict[str, Any]) -> str:
         b_part = " + b v" if op["b"] else ""
         out.append(f"  operating point (sim.testbed soil model, W = {op['W']:g} N, r = {op['r']:g} m, "
                    f"omega = {lp['omega_deg_s']:g} deg/s, r omega = {op['r_omega']:.4e} m/s):")
-        out.append(f"    slip s = {op['slip']:.4f} where DP = F_D + F_vir{b_part} = {op['F_res'] + op['b'] * op['v']:.4g} N; "
+        out.append(f"    slip s = {op['slip']:.4f} where DP = F_D + F_vir{b_part} = "
+                   f"{op['F_res'] + op['b'] * op['v']:.4g} N; "
                    f"v = {op['v']:.4e} m/s; dDP/ds = {op['slope']:.2f} N; "
                    f"c_s = {'(dDP/ds) / (r omega)' if op['slip'] >= 0 else '(dDP/ds) (1 + s)^2 / (r omega)'}"
                    f" = {op['c_s']:.0f} N s/m")

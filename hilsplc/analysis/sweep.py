@@ -55,13 +55,13 @@ def run_dir_name(index: int, assignment: Sequence[str]) -> str:
 
 def _one(job: tuple[str, Sequence[str], float, str, str | None, str]) -> dict[str, Any]:
     """Run one combination in this (worker) process and summarise it."""
-    from ..clock import VirtualClock
-    from .compare import CompareError, compare, load_run, steady_state
-    from ..executive import Executive
     from ..assembly import build
+    from ..clock import VirtualClock
+    from ..executive import Executive
     from ..plugins import load_registry
     from ..record import Recorder
     from ..station import load_station
+    from .compare import CompareError, compare, load_run, steady_state
 
     station_path, overrides, duration, out, against, signal = job
     row: dict[str, Any] = {"run": out}

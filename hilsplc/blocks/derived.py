@@ -47,7 +47,8 @@ class Slip(Block):
                   "unified: driving when |r omega| >= |v|, else braking"),
         Param("velocity", "str", default="v", check=check_signal_name,
               doc="the travel-velocity signal [m/s] (v in HILS from the dynamics, or v_c measured)"),
-        Param("omega", "str", default="omega", check=check_signal_name, doc="the wheel angular-velocity signal [rad/s]"),
+        Param("omega", "str", default="omega", check=check_signal_name,
+              doc="the wheel angular-velocity signal [rad/s]"),
         Param("v_eps", unit="m/s", default=1e-4, minimum=0.0, exclusive_minimum=True,
               doc="denominators smaller than this are replaced by it (with their sign)"),
     )
@@ -148,7 +149,7 @@ class _Tared(Block):
 
 
 class Sinkage(_Tared):
-    """Wheel sinkage [m] from a raw vertical position [m]: sign (z - tare), tare given or the mean of the first scans."""
+    """Wheel sinkage [m] from a raw vertical position [m]: sign (z - tare), tare given or mean of the first scans."""
 
     TYPE = "hils.sinkage"
     PARAMS: ClassVar[tuple[Param, ...]] = (

@@ -1,4 +1,6 @@
-"""External disturbance forces F_dist (added to F_t by the dynamics' ``forces``): impulse, step, sine, band-limited noise.
+"""External disturbance forces F_dist: impulse, step, sine, band-limited noise.
+
+F_dist is added to F_t by the dynamics' ``forces``.
 
 The disturbance is triggered at the first scan with ``t >= at`` (``trigger: time``) or
 ``x >= at`` (``trigger: position``, reads ``x``); ``t0`` is that scan's time and
@@ -31,9 +33,10 @@ from __future__ import annotations
 import math
 import random
 import zlib
-from typing import ClassVar
+from collections.abc import Mapping
+from typing import Any, ClassVar
 
-from ..component import Block, Ports
+from ..component import Block, Context, Ports
 from ..errors import StationError
 from ..params import Param
 from .loads import check_abscissa, require_and_forbid, to_unit
@@ -50,7 +53,9 @@ def rng_for(seed: int, name: str) -> random.Random:
 
 
 class Disturbance(Block):
-    """External disturbance F_dist: impulse (area, width), step, sine or band-limited noise, triggered by time or position."""
+    """External disturbance F_dist: impulse (area, width), step, sine or band-limited noise.
+
+    Triggered by time or position (see the module docstring)."""
 
     TYPE = "hils.disturbance"
     PARAMS: ClassVar[tuple[Param, ...]] = (
@@ -76,7 +81,7 @@ class Disturbance(Block):
               doc="noise: order of the low-pass, 1 or 2 (default 1)"),
     )
 
-    def __init__(self, name, params, ctx):  # type: ignore[no-untyped-def]
+    def __init__(self, name: str, params: Mapping[str, Any], ctx: Context):
         super().__init__(name, params, ctx)
         p = params
         prefix = f"blocks.{name}"

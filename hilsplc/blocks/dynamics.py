@@ -51,9 +51,10 @@ diverged, or an input is NaN) faults the run (FaultError).
 from __future__ import annotations
 
 import math
-from typing import ClassVar
+from collections.abc import Mapping
+from typing import Any, ClassVar
 
-from ..component import Block, Ports
+from ..component import Block, Context, Ports
 from ..errors import FaultError
 from ..params import Param
 
@@ -119,7 +120,7 @@ class Dynamics(Block):
               doc="adaptive: memory of the estimator (forgetting factor exp(-dt/T_forget) per update)"),
     )
 
-    def __init__(self, name, params, ctx):  # type: ignore[no-untyped-def]
+    def __init__(self, name: str, params: Mapping[str, Any], ctx: Context):
         super().__init__(name, params, ctx)
         written = {"F_hat", "F_t", "a", "v"}
         if self._writes_d():

@@ -29,7 +29,7 @@ from collections.abc import Mapping
 from typing import Any, ClassVar
 
 from .. import units
-from ..component import Block, Ports
+from ..component import Block, Context, Ports
 from ..errors import StationError
 from ..params import Param
 
@@ -156,7 +156,9 @@ _OPTIONAL = {"step": ("F0",), "ramp": ("F0",)}
 
 
 class Load(Block):
-    """Virtual traction load F_vir (Eq. 6): constant, step, ramp or table over time or carriage position, with start/end conditions."""
+    """Virtual traction load F_vir (Eq. 6): constant, step, ramp or table over time or carriage position.
+
+    With start and end conditions."""
 
     TYPE = "hils.load"
     PARAMS: ClassVar[tuple[Param, ...]] = (
@@ -180,7 +182,7 @@ class Load(Block):
         Param("x_stop", unit="m", default=None, nullable=True, doc="end for good at x >= x_stop (reads x)"),
     )
 
-    def __init__(self, name, params, ctx):  # type: ignore[no-untyped-def]
+    def __init__(self, name: str, params: Mapping[str, Any], ctx: Context):
         super().__init__(name, params, ctx)
         p = params
         prefix = f"blocks.{name}"
@@ -276,7 +278,9 @@ class Load(Block):
 
 
 class SpringLoad(Block):
-    """Constant-force spring on the carriage: F_vir = F while extended within its travel from the attach position, 0 once released."""
+    """Constant-force spring on the carriage: F_vir = F while extended within its travel, 0 once released.
+
+    The travel counts from the attach position."""
 
     TYPE = "hils.spring_load"
     PARAMS: ClassVar[tuple[Param, ...]] = (
@@ -294,7 +298,7 @@ class SpringLoad(Block):
     READS = {"x": "m"}
     WRITES = {"F_vir": "N"}
 
-    def __init__(self, name, params, ctx):  # type: ignore[no-untyped-def]
+    def __init__(self, name: str, params: Mapping[str, Any], ctx: Context):
         super().__init__(name, params, ctx)
         _check_window(params, f"blocks.{name}")
 

@@ -8,16 +8,19 @@ from the signal ``sinkage`` (``sinkage_from: signal``) or the parameter ``sinkag
 """
 from __future__ import annotations
 
-from typing import ClassVar
+from collections.abc import Mapping
+from typing import Any, ClassVar
 
-from ..component import Block, Ports
+from ..component import Block, Context, Ports
 from ..errors import StationError
 from ..params import Param
 from ..sim.bar import BarProfile
 
 
 class Obstacle(Block):
-    """Virtual rigid bar: obstacle resistance F_obs over carriage position from the wheel-edge contact geometry (W tan(alpha - phi))."""
+    """Virtual rigid bar: obstacle resistance F_obs over carriage position.
+
+    F_obs comes from the wheel-edge contact geometry (W tan(alpha - phi))."""
 
     TYPE = "hils.obstacle"
     PARAMS: ClassVar[tuple[Param, ...]] = (
@@ -43,7 +46,7 @@ class Obstacle(Block):
     )
     WRITES = {"F_obs": "N"}
 
-    def __init__(self, name, params, ctx):  # type: ignore[no-untyped-def]
+    def __init__(self, name: str, params: Mapping[str, Any], ctx: Context):
         super().__init__(name, params, ctx)
         p = params
         prefix = f"blocks.{name}"

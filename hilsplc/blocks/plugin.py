@@ -4,6 +4,7 @@ Each module of the block library lists its block classes in ``BLOCKS``.
 """
 from __future__ import annotations
 
+from ..component import Block
 from ..hookspecs import hookimpl
 from . import derived, disturbances, dynamics, guards, loads, obstacles, profiles, sources
 
@@ -11,5 +12,5 @@ MODULES = (sources, profiles, loads, obstacles, disturbances, derived, dynamics,
 
 
 @hookimpl
-def hilsplc_block_types():  # type: ignore[no-untyped-def]
+def hilsplc_block_types() -> list[type[Block]]:
     return [cls for module in MODULES for cls in module.BLOCKS]

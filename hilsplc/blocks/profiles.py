@@ -123,7 +123,7 @@ class WheelProfile(_Profile):
 
 
 class CarriageProfile(_Profile):
-    """Carriage velocity profile for open-loop tests: delay, start ramp, hold at v [m/s], brake ramp; writes v_cmd [m/s]."""
+    """Carriage velocity profile for open-loop tests: delay, start ramp, hold at v, brake ramp; writes v_cmd [m/s]."""
 
     TYPE = "hils.carriage_profile"
     PARAMS: ClassVar[tuple[Param, ...]] = (

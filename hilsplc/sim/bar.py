@@ -38,7 +38,9 @@ import math
 
 
 class BarProfile:
-    """The resistance of one rigid bar over the wheel-centre position (shared by ``hils.obstacle`` and ``sim.testbed``)."""
+    """The resistance of one rigid bar over the wheel-centre position.
+
+    Shared by ``hils.obstacle`` and ``sim.testbed``."""
 
     __slots__ = ("x0", "e", "w", "r", "W", "mu", "transfer", "descent", "f_max", "_h_max", "_far",
                  "_locked", "_h", "_dc")

@@ -73,7 +73,9 @@ class ForceSensor(_SimDevice):
 
 
 class Carriage(_SimDevice):
-    """Simulated carriage: follows v_cmd through a servo lag (mode servo, HILS) or moves by its own dynamics (mode free)."""
+    """Simulated carriage: follows v_cmd through a servo lag (mode servo, HILS) or moves by itself (mode free).
+
+    In mode free it moves by its own dynamics (the testbed's)."""
 
     TYPE = "sim.carriage"
     PARAMS = (_TESTBED,

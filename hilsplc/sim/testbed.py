@@ -45,9 +45,10 @@ of two ways:
   range holds a node of the (piecewise-linear) table, the order of its slope jump times the
   range; and first order in a simultaneous change of ``omega`` if ``tau_motor`` differs from
   ``tau_servo``. On ``sim-exp1-hils`` the force differs from the sub-steps' by 9 mN at most (at
-  the second scan, where the carriage starts) and by 1e-8 N after 10 s. Two soil evaluations a scan instead of ``n``. Where both wheel and carriage
-  rest a node has no slip (``DP = 0``, the sinkage holds) as in the sub-steps; a scan that starts
-  at rest takes its first node's values from the middle one (the limit at ``t = 0+``).
+  the second scan, where the carriage starts) and by 1e-8 N after 10 s. Two soil evaluations a
+  scan instead of ``n``. Where both wheel and carriage rest a node has no slip (``DP = 0``, the
+  sinkage holds) as in the sub-steps; a scan that starts at rest takes its first node's values
+  from the middle one (the limit at ``t = 0+``).
 * **sub-steps** one by one (the free carriage, whose implicit step is the one place where the
   soil's non-linearity enters the dynamics of ``v`` and needs them; a bar, whose edge force
   depends on the path of ``x`` and ``h``; or ``integration: substep``, the reference).
@@ -61,7 +62,7 @@ from bisect import bisect_right
 from collections.abc import Callable, Mapping
 from typing import Any, ClassVar, NamedTuple
 
-from ..component import Device
+from ..component import Context, Device
 from ..errors import DeviceError, StationError
 from ..params import Param
 from .bar import BarProfile
@@ -84,7 +85,8 @@ class Testbed(Device):
         Param("b", unit="m", default=0.10, minimum=0.01, maximum=2.0, doc="wheel width"),
         Param("W", unit="N", default=60.0, minimum=1.0, doc="vertical load on the wheel"),
         Param("F_D", unit="N", default=4.33, minimum=0.0, doc="Coulomb friction of the slide guide (free carriage)"),
-        Param("F_load", unit="N", default=0.0, minimum=0.0, doc="constant traction load, e.g. a constant-force spring (free carriage)"),
+        Param("F_load", unit="N", default=0.0, minimum=0.0,
+              doc="constant traction load, e.g. a constant-force spring (free carriage)"),
         Param("m_c", unit="kg", default=10.0, minimum=0.01, doc="mass of the moving frame (free carriage)"),
         Param("tau_servo", unit="s", default=0.05, minimum=0.0, doc="carriage servo lag (ball screw attached)"),
         Param("tau_motor", unit="s", default=0.05, minimum=0.0, doc="wheel motor lag"),
@@ -121,7 +123,7 @@ class Testbed(Device):
     )
     MODES: ClassVar[tuple[str, ...]] = ("servo", "free")
 
-    def __init__(self, name, params, ctx):  # type: ignore[no-untyped-def]
+    def __init__(self, name: str, params: Mapping[str, Any], ctx: Context):
         super().__init__(name, params, ctx)
         p = params
         if len(p["kappa"]) != 3:
@@ -254,7 +256,8 @@ class Testbed(Device):
             self.s, dp_c, hs_c = soil_at(v_c, rw)
             self.dp = dp_c
             self._node0 = (v_c, w_c, dp_c, hs_c)
-        if dp_a is None:  # a scan that starts at rest: the middle node's values (the limit at 0+)
+        # a scan that starts at rest (DP and h_ss are None together): the middle node's values (the limit at 0+)
+        if dp_a is None or hs_a is None:
             dp_a, hs_a = dp_b, hs_b
         self.f_meas = f0 + wf0 * (dp_a - f0) + wf1 * (dp_b - f0) + wf2 * (dp_c - f0)
         self.h = h0 + wh0 * (hs_a - h0) + wh1 * (hs_b - h0) + wh2 * (hs_c - h0)
@@ -359,7 +362,7 @@ class Testbed(Device):
             v_new = 0.0  # friction stops the carriage; it cannot reverse it
         return v_new
 
-    def info(self):  # type: ignore[no-untyped-def]
+    def info(self) -> Mapping[str, Any]:
         return {"mode": self.mode, "W": self.params["W"], "r": self.params["r"], "b": self.params["b"],
                 "model": "Wong-Reece (Toyoura defaults), quasi-static in slip"}
 
@@ -428,6 +431,7 @@ def _scan_plan(span: float, params: Mapping[str, Any]) -> _ScanPlan:
                                / ((yn[i] - others[0]) * (yn[i] - others[1])) for j in range(1, n + 1)))
         weights.append((w[0], w[1], w[2]))
     x_gain = dt * math.fsum(decay(j, tau_s) for j in range(1, n + 1))
-    zs = [decay(j, tau_s) for j in nodes]
-    zm = [decay(j, tau_m) for j in nodes]
-    return _ScanPlan(span, *zs, *zm, x_gain, *weights[0], *weights[1])
+    zs0, zs1, zs2 = (decay(j, tau_s) for j in nodes)
+    zm0, zm1, zm2 = (decay(j, tau_m) for j in nodes)
+    (wf0, wf1, wf2), (wh0, wh1, wh2) = weights
+    return _ScanPlan(span, zs0, zs1, zs2, zm0, zm1, zm2, x_gain, wf0, wf1, wf2, wh0, wh1, wh2)

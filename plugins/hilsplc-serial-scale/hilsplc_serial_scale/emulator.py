@@ -109,7 +109,7 @@ class ScaleEmulator:
 
     # ------------------------------------------------------------- lifecycle
 
-    def start(self) -> "ScaleEmulator":
+    def start(self) -> ScaleEmulator:
         if self._thread is not None:
             return self
         self._master, self._slave = os.openpty()
@@ -137,7 +137,7 @@ class ScaleEmulator:
                     pass
         self._master = self._slave = -1
 
-    def __enter__(self) -> "ScaleEmulator":
+    def __enter__(self) -> ScaleEmulator:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:

@@ -4,12 +4,12 @@ Registers one device type, ``serial.scale`` (:class:`~hilsplc_serial_scale.scale
 """
 from __future__ import annotations
 
-from hilsplc import hookimpl
+from hilsplc import Device, hookimpl
 
 from .scale import SerialScale
 
 
 @hookimpl
-def hilsplc_device_types():
+def hilsplc_device_types() -> list[type[Device]]:
     """The device classes of this plugin."""
     return [SerialScale]
