@@ -7,8 +7,20 @@ from __future__ import annotations
 
 from .clock import Clock, RealtimeClock, VirtualClock
 from .component import Block, Component, Context, Device, Ports, Status
-from .errors import (CompareError, DeviceError, FaultError, HilsError, Location, PluginError, RecordError,
-                     StabilityError, StationError, UnitError, UsageError, WiringError)
+from .errors import (
+    CompareError,
+    DeviceError,
+    FaultError,
+    HilsError,
+    Location,
+    PluginError,
+    RecordError,
+    StabilityError,
+    StationError,
+    UnitError,
+    UsageError,
+    WiringError,
+)
 from .hookspecs import hookimpl
 from .params import REQUIRED, Param
 
