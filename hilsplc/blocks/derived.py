@@ -102,10 +102,20 @@ def _tare_params(unit: str, what: str) -> tuple[Param, ...]:
 
 
 class _Tared(Block):
-    """Common part of the tared blocks: y = sign (raw - tare)."""
+    """Common part of the tared blocks: y = sign (raw - tare).
+
+    A subclass names its output, unit, default raw input and what the raw signal is in the
+    class statement: ``class Sinkage(_Tared, out="sinkage", unit="m", raw="z", what="position")``.
+    """
 
     _OUT: ClassVar[str] = ""
     _UNIT: ClassVar[str] = ""
+
+    def __init_subclass__(cls, *, out: str, unit: str, raw: str, what: str, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls._OUT, cls._UNIT = out, unit
+        cls.PARAMS = (Param("input", "str", default=raw, check=check_signal_name,
+                            doc=f"the raw {what} signal [{unit}]"),) + _tare_params(unit, what)
 
     def __init__(self, name: str, params: Any, ctx: Any):
         super().__init__(name, params, ctx)
@@ -148,26 +158,16 @@ class _Tared(Block):
         img[self._o] = self._sign * (raw - tare)
 
 
-class Sinkage(_Tared):
+class Sinkage(_Tared, out="sinkage", unit="m", raw="z", what="vertical-position"):
     """Wheel sinkage [m] from a raw vertical position [m]: sign (z - tare), tare given or mean of the first scans."""
 
     TYPE = "hils.sinkage"
-    PARAMS: ClassVar[tuple[Param, ...]] = (
-        Param("input", "str", default="z", check=check_signal_name, doc="the raw vertical-position signal [m]"),
-    ) + _tare_params("m", "position")
-    _OUT = "sinkage"
-    _UNIT = "m"
 
 
-class DrawbarPull(_Tared):
+class DrawbarPull(_Tared, out="DP", unit="N", raw="F_hat", what="force"):
     """Drawbar pull DP [N] from a raw force [N]: sign (F - tare), tare given or the mean of the first scans."""
 
     TYPE = "hils.drawbar_pull"
-    PARAMS: ClassVar[tuple[Param, ...]] = (
-        Param("input", "str", default="F_hat", check=check_signal_name, doc="the raw force signal [N]"),
-    ) + _tare_params("N", "force")
-    _OUT = "DP"
-    _UNIT = "N"
 
 
 BLOCKS = [Slip, Sinkage, DrawbarPull]

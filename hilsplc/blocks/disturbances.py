@@ -39,7 +39,7 @@ from typing import Any, ClassVar
 from ..component import Block, Context, Ports
 from ..errors import StationError
 from ..params import Param
-from .loads import check_abscissa, require_and_forbid, to_unit
+from .loads import check_abscissa, chosen, to_unit
 
 SHAPES = ("impulse", "step", "sine", "noise")
 _NEEDS = {"impulse": ("area",), "step": ("F",), "sine": ("amplitude", "frequency"), "noise": ("std", "cutoff")}
@@ -84,9 +84,7 @@ class Disturbance(Block):
     def __init__(self, name: str, params: Mapping[str, Any], ctx: Context):
         super().__init__(name, params, ctx)
         p = params
-        prefix = f"blocks.{name}"
-        shape = p["shape"]
-        require_and_forbid(p, prefix, "shape", shape, _NEEDS, _OPTIONAL)
+        prefix, shape = chosen(p, name, "shape", _NEEDS, _OPTIONAL)
         if shape == "impulse" and p["duration"] is not None:
             raise StationError("an impulse lasts its 'width', not a 'duration'", key=f"{prefix}.duration")
         unit = "s" if p["trigger"] == "time" else "m"

@@ -114,6 +114,15 @@ def _given(params: Mapping[str, Any], names: tuple[str, ...]) -> list[str]:
     return [n for n in names if params.get(n) is not None]
 
 
+def chosen(params: Mapping[str, Any], name: str, selector: str, needs: Mapping[str, tuple[str, ...]],
+           optional: Mapping[str, tuple[str, ...]]) -> tuple[str, str]:
+    """``(key prefix, value)`` of block ``name``'s ``selector`` parameter, once
+    :func:`require_and_forbid` has checked the parameters that value needs and forbids."""
+    prefix, value = f"blocks.{name}", params[selector]
+    require_and_forbid(params, prefix, selector, value, needs, optional)
+    return prefix, value
+
+
 def require_and_forbid(params: Mapping[str, Any], key_prefix: str, selector: str, value: str,
                        needs: Mapping[str, tuple[str, ...]], optional: Mapping[str, tuple[str, ...]]) -> None:
     """Raise StationError when a parameter the chosen ``selector: value`` needs is missing, or one it
@@ -185,9 +194,7 @@ class Load(Block):
     def __init__(self, name: str, params: Mapping[str, Any], ctx: Context):
         super().__init__(name, params, ctx)
         p = params
-        prefix = f"blocks.{name}"
-        profile = p["profile"]
-        require_and_forbid(p, prefix, "profile", profile, _NEEDS, _OPTIONAL)
+        prefix, profile = chosen(p, name, "profile", _NEEDS, _OPTIONAL)
         _check_window(p, prefix)
         unit = "s" if p["over"] == "time" else "m"
         self._kind = PROFILES.index(profile)

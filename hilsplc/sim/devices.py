@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import random
 import zlib
+from collections.abc import Mapping
+from typing import ClassVar
 
 from ..component import Device, Ports, Status
 from ..errors import StationError
@@ -43,6 +45,15 @@ class _SimDevice(Device):
 
     def _rng(self) -> random.Random:
         return random.Random((self.ctx.seed << 32) ^ zlib.crc32(self.name.encode()))
+
+    _SAFE_COMMAND: ClassVar[str] = ""
+    """The testbed command this device drives, set to 0 by ``safe()`` ("" for an input only)."""
+
+    def safe(self) -> None:
+        bed = getattr(self, "bed", None)
+        if bed is not None and self._SAFE_COMMAND:
+            setattr(bed, self._SAFE_COMMAND, 0.0)
+        self.safe_applied = True
 
 
 class ForceSensor(_SimDevice):
@@ -78,15 +89,20 @@ class Carriage(_SimDevice):
     In mode free it moves by its own dynamics (the testbed's)."""
 
     TYPE = "sim.carriage"
+    _SAFE_COMMAND = "v_cmd"
     PARAMS = (_TESTBED,
               Param("mode", "choice", default="servo", choices=Testbed.MODES,
                     doc="servo: ball screw attached, follows v_cmd (HILS); free: self-propelled"),
               Param("v_max", unit="m/s", default=0.2, minimum=0.0, exclusive_minimum=True,
                     doc="largest velocity command accepted (clamped)"))
 
+    _PORTS: ClassVar[Mapping[str, Ports]] = {
+        "servo": Ports(reads={"v_cmd": "m/s"}, writes={"v_c": "m/s"}),  # follows the HILS's command
+        "free": Ports(writes={"v_c": "m/s"}),                           # self-propelled: reads nothing
+    }
+
     def ports(self) -> Ports:
-        reads = {"v_cmd": "m/s"} if self.params["mode"] == "servo" else {}
-        return Ports(reads=reads, writes={"v_c": "m/s"})
+        return self._PORTS[self.params["mode"]]
 
     def on_bind(self) -> None:
         self._i_v = self.slot["v_c"]
@@ -108,17 +124,12 @@ class Carriage(_SimDevice):
             self.bed.v_cmd = vmax if v > vmax else (-vmax if v < -vmax else v)
         return Status.OK
 
-    def safe(self) -> None:
-        bed = getattr(self, "bed", None)
-        if bed is not None:
-            bed.v_cmd = 0.0
-        self.safe_applied = True
-
 
 class WheelMotor(_SimDevice):
     """Simulated in-wheel motor: omega follows omega_cmd with the testbed's motor lag."""
 
     TYPE = "sim.wheel_motor"
+    _SAFE_COMMAND = "omega_cmd"
     PARAMS = (_TESTBED,)
     READS = {"omega_cmd": "rad/s"}
     WRITES = {"omega": "rad/s"}
@@ -135,12 +146,6 @@ class WheelMotor(_SimDevice):
     def write(self, t: float) -> int:
         self.bed.omega_cmd = self.image[self._i_cmd]
         return Status.OK
-
-    def safe(self) -> None:
-        bed = getattr(self, "bed", None)
-        if bed is not None:
-            bed.omega_cmd = 0.0
-        self.safe_applied = True
 
 
 class Scale(_SimDevice):
