@@ -16,18 +16,20 @@ import sys
 from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Literal, NoReturn
+from typing import Literal, NoReturn
 
 from . import __version__
 from .assembly import build
 from .clock import RealtimeClock, VirtualClock
 from .errors import HilsError, StationError, UsageError
-from .executive import EXIT_FAULT, EXIT_INVALID, EXIT_OK, Executive, StopRequest
+from .executive import EXIT_FAULT, EXIT_INVALID, EXIT_OK, Executive
 from .lifecycle import apply_safe_outputs
 from .notify import Notifier
 from .plugins import Registry, load_registry
 from .record import Recorder
 from .station import Station, load_station
+from .stop import StopNow, StopRequest
+from .stop import install as install_stop_handlers
 
 log = logging.getLogger("hilsplc")
 
@@ -70,12 +72,14 @@ def cmd_safe(args: argparse.Namespace) -> int:
     reg = _registry()
     station = _load(args, reg)
     assembly = build(station, RealtimeClock())
-    problems = apply_safe_outputs(assembly)
-    for line in problems:
+    report = apply_safe_outputs(assembly)
+    for line in report.problems:
         _err(line)
-    print(f"{station.name}: safe outputs applied to {len(assembly.devices) - len(problems)} of "
-          f"{len(assembly.devices)} devices" if problems else f"{station.name}: safe outputs applied to every device")
-    return EXIT_FAULT if problems else EXIT_OK
+    unsafe = report.unsafe
+    print(f"{station.name}: safe outputs applied to {len(assembly.devices) - len(unsafe)} of "
+          f"{len(assembly.devices)} devices" if report.problems
+          else f"{station.name}: safe outputs applied to every device")
+    return EXIT_FAULT if report.problems else EXIT_OK
 
 
 def cmd_plugins(args: argparse.Namespace) -> int:
@@ -129,25 +133,18 @@ def cmd_run(args: argparse.Namespace) -> int:
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise UsageError(f"run directory {out} exists and is not an empty directory", option="--out")
     recorder = Recorder(out, assembly.image, station_text=station.text, fsync_interval=station.record.fsync_interval)
-    stop = StopRequest()
-
-    def on_signal(signum: int, _frame: Any) -> None:
-        stop.request(signal.Signals(signum).name)
-
-    # SIGHUP too: a run started over ssh without nohup must still stop safely on hang-up
-    previous = {signum: signal.signal(signum, on_signal) for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
-    try:
-        seed = args.seed if args.seed is not None else station.seed
-        exe = Executive(assembly, recorder=recorder, duration=duration, stop=stop, notifier=Notifier.from_env(),
-                        summary_base={"command": sys.argv, "seed": seed})
-        if not args.quiet:
-            print(f"run {station.name!r} ({clock_name} clock, period {station.scan.period:g} s, "
-                  f"{'duration ' + format(duration, 'g') + ' s' if duration else 'until stopped'}) -> {out}",
-                  file=sys.stderr)
-        result = exe.run()
-    finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
+    stop: StopRequest = args.stop
+    if stop.requested:  # a stop signal while the station was being loaded: nothing was opened
+        print(f"{station.name}: stopped by {stop.why} before the run started (nothing was opened)", file=sys.stderr)
+        return EXIT_OK
+    seed = args.seed if args.seed is not None else station.seed
+    exe = Executive(assembly, recorder=recorder, duration=duration, stop=stop, notifier=Notifier.from_env(),
+                    summary_base={"command": sys.argv, "seed": seed})
+    if not args.quiet:
+        print(f"run {station.name!r} ({clock_name} clock, period {station.scan.period:g} s, "
+              f"{'duration ' + format(duration, 'g') + ' s' if duration else 'until stopped'}) -> {out}",
+              file=sys.stderr)
+    result = exe.run()
     s = result.summary
     late = s["timing"]["lateness"]
     exe_t = s["timing"]["execution"]
@@ -159,7 +156,14 @@ def cmd_run(args: argparse.Namespace) -> int:
               f"wake lateness p50/p99/max {late['p50']:.1f}/{late['p99']:.1f}/{late['max']:.1f} us")
     print(f"  record: {out}")
     if result.exit_code == EXIT_FAULT:
-        _err(f"run ended by a fault: {result.reason} (safe outputs written)")
+        unsafe = [n for n, st in s.get("safe_state", {}).items() if st.get("safe", "").startswith(("failed", "timed"))]
+        if not result.started:
+            safety = "nothing had been started"
+        elif unsafe:
+            safety = f"safe outputs NOT confirmed on {', '.join(unsafe)}: check the hardware"
+        else:
+            safety = "safe outputs written"
+        _err(f"run ended by a fault: {result.reason} ({safety})")
     return result.exit_code
 
 
@@ -344,8 +348,21 @@ def make_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    args = make_parser().parse_args(argv)
+def main(argv: Sequence[str] | None = None, *, stop: StopRequest | None = None) -> int:
+    """The ``hilsplc`` command. ``stop``: the request the stop signals set (``hilsplc.entry``
+    installs the handlers first thing); without one, the handlers are installed here.
+
+    A stop signal while a command other than ``run`` works ends it with status 130 (SIGINT),
+    143 (SIGTERM) or 129 (SIGHUP); for ``run`` see :mod:`hilsplc.stop`.
+    """
+    if stop is None:
+        stop = StopRequest()
+        install_stop_handlers(stop)
+    try:
+        args = make_parser().parse_args(argv)
+    except StopNow:
+        return _stopped(stop)
+    args.stop = stop
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="hilsplc: %(levelname)s: %(message)s")
     try:
@@ -353,12 +370,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     except HilsError as exc:  # UsageError, StationError, PluginError, CompareError, ...: nothing was started
         _err(str(exc))
         return EXIT_INVALID
-    except KeyboardInterrupt:  # e.g. Ctrl-C during a sweep (whose table of finished runs is written)
-        _err("interrupted")
-        return 130
+    except (KeyboardInterrupt, StopNow):  # e.g. Ctrl-C during a sweep (whose table of finished runs is written)
+        return _stopped(stop)
     except OSError as exc:  # a path given on the command line that cannot be used
         _err(f"{exc.filename or ''}: {exc.strerror or exc}")
         return EXIT_INVALID
+
+
+def _stopped(stop: StopRequest) -> int:
+    why = stop.why or "SIGINT"
+    _err(f"interrupted by {why}")
+    first = why.split(",")[0]
+    return 128 + int(getattr(signal.Signals, first, signal.SIGINT))
 
 
 if __name__ == "__main__":

@@ -254,6 +254,11 @@ class Device(Component, metaclass=_DeviceMeta):
     """True for a device that exchanges no signals itself but is used by other devices of the
     station (through ``ctx.lookup``), e.g. the simulated testbed. Only such a device may
     implement neither ``read`` nor ``write``."""
+    SAFE_TIMEOUT: ClassVar[float] = 2.0
+    """Deadline [s] of each of ``safe()``, ``deactivate()`` and ``close()`` at shutdown (and of
+    ``configure()`` in ``hilsplc safe``): a step still running then is reported as timed out,
+    the device gets no later step, and the others go on (:mod:`hilsplc.lifecycle`). Set it
+    to what the hardware needs (a drive's quick stop can take longer)."""
     fault_reason: str = ""
     state: DeviceState = "built"
     """Where the device is in its lifecycle (:data:`DEVICE_STATES`); set by the base class."""

@@ -12,59 +12,129 @@ The order across devices (the state of each device is its own, see :mod:`hilsplc
 :func:`shutdown` is what every exit path of a run ends with; :func:`apply_safe_outputs`
 is ``hilsplc safe`` (for systemd's ``ExecStopPost=``). Both give every device its turn
 whatever the others do, and return the failures as one message each.
+
+**Deadlines.** Each step of each device runs in a worker thread and is waited for at most
+its deadline: the device's ``SAFE_TIMEOUT`` (class attribute, 2 s by default; a station can
+override it per device). A step that does not return by then is reported as *timed out*, the
+device gets no later step (its thread may still hold it), and the next device goes on: one
+hung ``safe()`` never keeps the others from going safe. :class:`ShutdownReport` says, per
+device and step, what happened (``done``, ``failed: ...``, ``timed out after X s``, or
+``skipped: ...``); a device whose ``safe()`` did not finish is a fault of the run.
 """
+
 from __future__ import annotations
 
-from collections.abc import Sequence
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 
 from .assembly import Assembly
 from .component import Device
 
+STEPS = ("safe", "deactivate", "close")
 
-def _each(step: str, devices: Sequence[Device], problems: list[str]) -> None:
-    """Call ``step`` on every device in reverse order; a failure becomes a message, the next one goes on."""
-    for dev in reversed(devices):
+
+@dataclass
+class ShutdownReport:
+    """What the shutdown did: per device, per step, ``"done"`` or what went wrong."""
+
+    steps: dict[str, dict[str, str]] = field(default_factory=dict)
+    problems: list[str] = field(default_factory=list)
+    """One message per failed or timed-out step, naming the device and the step."""
+
+    def record(self, dev: Device, step: str, outcome: str) -> None:
+        self.steps.setdefault(dev.name, {})[step] = outcome
+        if outcome != "done" and not outcome.startswith("skipped"):
+            self.problems.append(f"device {dev.name!r}: {step}() {outcome}")
+
+    @property
+    def unsafe(self) -> list[str]:
+        """Devices that were configured but whose ``safe()`` did not finish."""
+        return [name for name, st in self.steps.items() if st.get("safe", "done") != "done"
+                and not st["safe"].startswith("skipped")]
+
+
+def run_with_deadline(fn: Callable[[], object], timeout: float, name: str) -> str:
+    """Call ``fn`` in a daemon thread; return ``"done"``, ``"failed: TYPE: msg"`` or ``"timed out ..."``.
+
+    Any exception, ``KeyboardInterrupt`` and ``SystemExit`` included, becomes ``failed``; a call
+    still running after ``timeout`` seconds is abandoned in its thread (it cannot be killed).
+    """
+    outcome: list[str] = []
+
+    def call() -> None:
         try:
-            getattr(dev, step)()
-        except BaseException as exc:  # keep going (a KeyboardInterrupt too): every device must get its turn
-            problems.append(f"device {dev.name!r}: {step}() failed: {type(exc).__name__}: {exc}")
+            fn()
+            outcome.append("done")
+        except BaseException as exc:  # every failure is reported, whatever it is
+            outcome.append(f"failed: {type(exc).__name__}: {exc}")
+
+    worker = threading.Thread(target=call, name=f"hilsplc-{name}", daemon=True)
+    t0 = time.monotonic()
+    worker.start()
+    while True:  # join in slices: a signal handler in the main thread still runs meanwhile
+        left = timeout - (time.monotonic() - t0)
+        if left <= 0 or not worker.is_alive():
+            break
+        worker.join(min(left, 0.05))
+    if outcome:
+        return outcome[0]
+    return f"timed out after {timeout:g} s"
 
 
-def shutdown(configured: Sequence[Device], devices: Sequence[Device]) -> list[str]:
-    """Stop ``devices`` (all of the station's, in station order) safely; return the failures.
+def timeout_of(dev: Device) -> float:
+    """The deadline of each lifecycle step of ``dev`` [s]."""
+    own = getattr(dev, "__dict__", {}).get("safe_timeout")  # a station's per-device override
+    return float(own if own is not None else getattr(type(dev), "SAFE_TIMEOUT", 2.0))
+
+
+def shutdown(configured: Sequence[Device], devices: Sequence[Device]) -> ShutdownReport:
+    """Stop ``devices`` (all of the station's, in station order) safely; report what happened.
 
     ``configured`` are the devices whose ``configure()`` was called (a prefix of ``devices``,
     in station order; a failed configure included). In reverse station order: ``safe()`` on
     every configured device, then ``deactivate()`` on those among them that were activated
-    (``state == "active"``), then ``close()`` on every device. Never raises: each failure
-    (any exception, a ``KeyboardInterrupt`` included) becomes one message naming the device
-    and the step, and the next device gets its turn.
+    (``state == "active"``), then ``close()`` on every device; each step with the device's
+    deadline. Never raises; a device whose step timed out gets no later step.
     """
-    problems: list[str] = []
-    _each("safe", configured, problems)
-    _each("deactivate", [d for d in configured if d.state == "active"], problems)
-    _each("close", devices, problems)
-    return problems
+    report = ShutdownReport()
+    hung: set[str] = set()
+    was_active = {d.name for d in configured if d.state == "active"}
+    for step in STEPS:
+        for dev in reversed(devices):
+            if step != "close" and dev not in configured:
+                report.record(dev, step, "skipped: never configured")
+                continue
+            if step == "deactivate" and dev.name not in was_active:
+                report.record(dev, step, "skipped: never activated")
+                continue
+            if dev.name in hung:
+                report.record(dev, step, "skipped: an earlier step timed out")
+                continue
+            outcome = run_with_deadline(getattr(dev, step), timeout_of(dev), f"{dev.name}-{step}")
+            if outcome.startswith("timed out"):
+                hung.add(dev.name)
+            report.record(dev, step, outcome)
+    return report
 
 
-def apply_safe_outputs(assembly: Assembly) -> list[str]:
+def apply_safe_outputs(assembly: Assembly) -> ShutdownReport:
     """Configure every device, apply its safe outputs and close it, without running a scan.
 
     For ``hilsplc safe`` (e.g. systemd's ``ExecStopPost=`` after a crash or a watchdog
-    kill, when the run itself could not). Every device is configured in station order (a
-    failure is reported and the next one goes on), then :func:`shutdown` applies the safe
-    outputs and closes them in reverse order; nothing is activated, so nothing is
-    deactivated. Returns the failures, one line each.
+    kill, when the run itself could not). Every device is configured in station order with
+    its deadline (a failure is reported and the next one goes on), then :func:`shutdown`
+    applies the safe outputs and closes them in reverse order; nothing is activated, so
+    nothing is deactivated.
     """
-    problems: list[str] = []
     configured: list[Device] = []
-    try:
-        for dev in assembly.devices:
-            configured.append(dev)
-            try:
-                dev.configure()
-            except Exception as exc:
-                problems.append(f"device {dev.name!r}: configure() failed: {type(exc).__name__}: {exc}")
-    finally:
-        problems += shutdown(configured, assembly.devices)
-    return problems
+    failed: list[str] = []
+    for dev in assembly.devices:
+        configured.append(dev)
+        outcome = run_with_deadline(dev.configure, timeout_of(dev), f"{dev.name}-configure")
+        if outcome != "done":
+            failed.append(f"device {dev.name!r}: configure() {outcome}")
+    report = shutdown(configured, assembly.devices)
+    report.problems[:0] = failed
+    return report

@@ -44,6 +44,10 @@ class ScanPlan:
         self.stale_limit: list[int] = [sys.maxsize if n is None else n for n in limits]
         self._stale = [0] * len(inputs)
         self._stale_scan = [-2] * len(inputs)
+        self._stale_total = [0] * len(inputs)
+        self._image = assembly.image
+        order = {c: n for n, c in enumerate(self.components)}
+        self._writer_rank = [order.get(s.writer, len(order)) for s in assembly.image.signals]
         self.stamps = ScanStamps(len(inputs), len(assembly.blocks), len(outputs))
 
     def input_status(self, k: int, status: int, scan: int) -> None:
@@ -52,11 +56,36 @@ class ScanPlan:
         if status == Status.STALE:
             self._stale[k] = self._stale[k] + 1 if self._stale_scan[k] == scan - 1 else 1
             self._stale_scan[k] = scan
+            self._stale_total[k] += 1
             if self._stale[k] > self.stale_limit[k]:
                 raise FaultError(f"no fresh data for {self._stale[k]} consecutive scans "
                                  f"(stale_limit {self.stale_limit[k]})", component=f"devices.{dev.name}")
             return
         raise FaultError(dev.fault_reason or f"read returned status {status!r}", component=f"devices.{dev.name}")
+
+    def stale_total(self, device: str) -> int:
+        """How many scans input ``device`` returned STALE so far (0 for a device that is no input)."""
+        for k, dev in enumerate(self.inputs):
+            if dev.name == device:
+                return self._stale_total[k]
+        return 0
+
+    def check_finite(self, values: list[float]) -> None:
+        """The image's sum is not finite: fault naming the first non-finite signal in scan order.
+
+        The signal reported is the one whose writer ran first this scan (a device's read before
+        any block), so the fault names where the value came from, not where it spread to. A
+        sum that overflowed with every value finite is no fault, and returns.
+        """
+        bad = [n for n, v in enumerate(values) if v - v != 0.0]
+        if not bad:
+            return
+        first = min(bad, key=lambda n: self._writer_rank[n])
+        sig = self._image.signals[first]
+        others = [self._image.signals[n].name for n in bad if n != first]
+        also = f" (also non-finite: {', '.join(others)})" if others else ""
+        raise FaultError(f"signal {sig.name} is {values[first]!r}: a non-finite value never reaches an output{also}",
+                         component=sig.writer)
 
     def output_status(self, position: int, status: int) -> None:
         """The output device at scan ``position`` (see :meth:`who`) returned ``status`` (not OK): fault."""

@@ -239,13 +239,19 @@ def test_write_fault_faults_the_run_naming_the_device(station_from, run_station)
 @pytest.mark.parametrize("step", ["safe", "deactivate", "close"])
 def test_a_step_that_raises_during_shutdown_stops_no_other_device(station_from, run_station, step):
     result, assembly, out = run_station(line(station_from, f"devices.actuator.fails_in={step}"), duration=0.5)
-    assert result.exit_code == EXIT_OK and result.ended == "duration"
+    if step == "safe":  # outputs that were not confirmed safe are a fault of the run (exit 3)
+        assert result.exit_code == EXIT_FAULT and result.fault["component"] == "devices.actuator"
+        assert "safe outputs not confirmed on actuator" in result.reason
+    else:  # the outputs are safe: a failed deactivate or close is a warning
+        assert result.exit_code == EXIT_OK and result.ended == "duration"
     for s in ("safe", "deactivate", "close"):
         assert calls(s) == ORDER[::-1], s  # actuator got its turn (and failed), the others theirs
     summary = json.loads((out / "summary.json").read_text())
     assert f"device 'actuator': {step}() failed: RuntimeError: {step} went wrong" in summary["warnings"]
     assert assembly.devices[2].output == -2.0 and assembly.devices[1].output == -1.0
     assert [d.state for d in assembly.devices] == ["closed"] * 3
+    assert summary["safe_state"]["actuator"][step] == f"failed: RuntimeError: {step} went wrong"
+    assert summary["safe_state"]["sensor"] == {"safe": "done", "deactivate": "done", "close": "done"}
 
 
 def test_shutdown_sequence_on_its_own():
@@ -260,13 +266,13 @@ def test_shutdown_sequence_on_its_own():
             return lambda: log.append((self.name, step))
 
     a, b, c = Stub("a", "active"), Stub("b", "configured"), Stub("c", "built")
-    assert shutdown([a, b], [a, b, c]) == []
+    assert shutdown([a, b], [a, b, c]).problems == []
     assert log == [("b", "safe"), ("a", "safe"), ("a", "deactivate"), ("c", "close"), ("b", "close"), ("a", "close")]
 
 
 def test_apply_safe_outputs_order(station_from):
     assembly = build(line(station_from, "devices.drive2.fails_in=safe"), VirtualClock())
-    problems = apply_safe_outputs(assembly)
+    problems = apply_safe_outputs(assembly).problems
     assert problems == ["device 'drive2': safe() failed: RuntimeError: safe went wrong"]
     assert calls("configure") == ORDER
     assert calls("safe") == ORDER[::-1] and calls("close") == ORDER[::-1]
