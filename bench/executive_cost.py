@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import time
+import timeit
 
 from _common import bare_scan, machine, median, run, station
 
@@ -98,6 +99,11 @@ def main() -> None:
     print(f"  of which the components themselves (bare loop of the same bound methods): {base:.2f} us")
     print(f"  executive overhead (difference): {total - base:.2f} us (target <= 3 us); scan execution p50 from "
           f"the run's own statistics: {median(exec_p50):.2f} us")
+    image = build(st, VirtualClock()).image.values
+    check = min(timeit.repeat(lambda: (s := sum(image)) - s, number=100_000, repeat=5)) / 100_000 * 1e6
+    empty = min(timeit.repeat(lambda: None, number=100_000, repeat=5)) / 100_000 * 1e6
+    print(f"  of which the non-finite check of the image ({len(image)} signals, one sum a scan): "
+          f"{max(check - empty, 0.0):.3f} us")
     print("result:", "PASS" if total - base <= 3 else "ABOVE TARGET")
 
 

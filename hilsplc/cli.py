@@ -366,7 +366,10 @@ def main(argv: Sequence[str] | None = None, *, stop: StopRequest | None = None) 
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="hilsplc: %(levelname)s: %(message)s")
     try:
-        return int(args.fn(args))
+        code = int(args.fn(args))
+        if stop.requested and args.command not in ("run", "safe"):  # run and safe end safely on their own
+            return _stopped(stop)
+        return code
     except HilsError as exc:  # UsageError, StationError, PluginError, CompareError, ...: nothing was started
         _err(str(exc))
         return EXIT_INVALID

@@ -1,6 +1,7 @@
 """Small inline fake plugin for the tests: devices and blocks whose behaviour a test controls."""
 from __future__ import annotations
 
+import threading
 from collections.abc import Mapping
 from typing import Any
 
@@ -8,6 +9,12 @@ from hilsplc import Block, Context, Device, Param, Status, hookimpl
 
 EVENTS: list[tuple[str, str]] = []
 """Every lifecycle call of a fake device, as (instance name, step): tests inspect and clear it."""
+
+RELEASE = threading.Event()
+"""Set by the tests' teardown: a fake step that hangs (``hangs_in``) returns then."""
+
+_RAISES = {"ZeroDivisionError": ZeroDivisionError, "SystemExit": SystemExit,
+           "KeyboardInterrupt": KeyboardInterrupt}
 
 INSTANCES: list[Device] = []
 """Every fake device built since the current test began: conftest fails a test that leaves one open."""
@@ -31,6 +38,7 @@ class FakeSensor(_FakeDevice):
         Param("fault_at", "int", default=-1, doc="return FAULT at this scan"),
         Param("stale_from", "int", default=-1, doc="return STALE from this scan on"),
         Param("raise_at", "int", default=-1, doc="raise RuntimeError at this scan"),
+        Param("nonfinite_at", "int", default=-1, doc="read a NaN into y at this scan"),
         Param("slow_at", "int", default=-1, doc="advance virtual time at this scan"),
         Param("slow_periods", default=3.0, doc="by this many periods"),
         Param("slow_every", "bool", default=False, doc="from slow_at on, every scan is slow"),
@@ -60,6 +68,9 @@ class FakeSensor(_FakeDevice):
         self.scan += 1
         if k == p["raise_at"]:
             raise RuntimeError("wire came loose")
+        if k == p["nonfinite_at"]:
+            self.image[self._i] = float("nan")
+            return Status.OK
         if k == p["fault_at"]:
             self.fault_reason = "overload"
             return Status.FAULT
@@ -89,8 +100,13 @@ class FakeActuator(_FakeDevice):
     PARAMS = (Param("safe_value", default=0.0),
               Param("write_fault_at", "int", default=-1, doc="write() returns FAULT at this scan"),
               Param("fails_in", "choice", default="none",
-                    choices=("none", "activate", "safe", "deactivate", "close"),
-                    doc="this lifecycle step raises RuntimeError (after recording its event)"))
+                    choices=("none", "configure", "activate", "safe", "deactivate", "close"),
+                    doc="this lifecycle step raises (after recording its event)"),
+              Param("fails_with", "choice", default="RuntimeError",
+                    choices=("RuntimeError", "SystemExit", "KeyboardInterrupt"), doc="what fails_in raises"),
+              Param("hangs_in", "choice", default="none",
+                    choices=("none", "configure", "activate", "safe", "deactivate", "close"),
+                    doc="this lifecycle step hangs (until fakes.RELEASE is set, at most 60 s)"))
     READS = {"u": "m"}
 
     def __init__(self, name: str, params: Mapping[str, Any], ctx: Context):
@@ -100,8 +116,12 @@ class FakeActuator(_FakeDevice):
 
     def _step(self, step: str) -> None:
         EVENTS.append((self.name, step))
+        if self.params["hangs_in"] == step:
+            RELEASE.wait(60.0)
         if self.params["fails_in"] == step:
-            raise RuntimeError(f"{step} went wrong")
+            exc = {"SystemExit": SystemExit, "KeyboardInterrupt": KeyboardInterrupt}.get(
+                self.params["fails_with"], RuntimeError)
+            raise exc(f"{step} went wrong")
 
     def configure(self) -> None:
         self._step("configure")
@@ -132,7 +152,11 @@ class Gain(Block):
     """u = k * y; raises at a given scan if asked."""
 
     TYPE = "fake.gain"
-    PARAMS = (Param("k", default=2.0), Param("raise_at", "int", default=-1))
+    PARAMS = (Param("k", default=2.0), Param("raise_at", "int", default=-1),
+              Param("raises", "choice", default="ZeroDivisionError", choices=tuple(_RAISES),
+                    doc="what raise_at raises"),
+              Param("nonfinite_at", "int", default=-1, doc="write a non-finite u at this scan"),
+              Param("nonfinite", "choice", default="nan", choices=("nan", "inf", "-inf")))
     READS = {"y": "m"}
     WRITES = {"u": "m"}
 
@@ -141,9 +165,11 @@ class Gain(Block):
 
     def update(self, t: float) -> None:
         if self.scan == self.params["raise_at"]:
-            raise ZeroDivisionError("gain blew up")
+            raise _RAISES[self.params["raises"]]("gain blew up")
+        bad = self.scan == self.params["nonfinite_at"]
         self.scan += 1
-        self.image[self.slot["u"]] = self.params["k"] * self.image[self.slot["y"]]
+        u = float(self.params["nonfinite"]) if bad else self.params["k"] * self.image[self.slot["y"]]
+        self.image[self.slot["u"]] = u
 
 
 class Noop(Block):
