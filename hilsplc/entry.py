@@ -7,18 +7,29 @@ still starting, before this module runs (a few milliseconds), ends it by the sig
 """
 from __future__ import annotations
 
+import signal
 import sys
 
-from .stop import StopRequest, install
+from .stop import SIGNALS, StopRequest, install
 
 
 def main() -> int:
-    """Install the stop handlers, then run :func:`hilsplc.cli.main` with them."""
+    """Install the stop handlers, then run :func:`hilsplc.cli.main` with them.
+
+    Once the command has returned, the stop signals are *ignored*: the interpreter's
+    finalisation puts Python-level handlers back to the default action (which would end
+    the process by the signal in its last milliseconds), but leaves ignored signals alone,
+    so the exit status stays the command's.
+    """
     stop = StopRequest()
     install(stop)
-    from .cli import main as cli_main
+    try:
+        from .cli import main as cli_main
 
-    return cli_main(sys.argv[1:], stop=stop)
+        return cli_main(sys.argv[1:], stop=stop)
+    finally:
+        for signum in SIGNALS:
+            signal.signal(signum, signal.SIG_IGN)
 
 
 if __name__ == "__main__":

@@ -4,7 +4,10 @@ Plugins are found through the entry-point group ``hilsplc`` (the built-in blocks
 the simulated station register there too, from hilsplc's own distribution). Each
 entry point is loaded on its own: one that fails to import, or whose hook raises,
 is recorded as broken (a :class:`PluginError` naming it and its distribution) and
-breaks only itself. ``HILSPLC_DISABLE_PLUGINS`` (comma-separated entry-point names)
+breaks only itself. ``HILSPLC_PLUGINS`` (comma-separated module names, importable from
+``sys.path``/``PYTHONPATH``) registers more plugins without packaging them, e.g. a lab's
+in-house rig module or a test's fake plugin; each is named after its module, from the
+distribution ``<HILSPLC_PLUGINS>``. ``HILSPLC_DISABLE_PLUGINS`` (comma-separated entry-point names)
 skips plugins without loading them.
 
 Hooks are called through pluggy's hook callers, one plugin at a time
@@ -19,6 +22,7 @@ hooks once and returns plain dictionaries of classes.
 """
 from __future__ import annotations
 
+import importlib
 import os
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -168,6 +172,20 @@ def load_registry(extra: Iterable[Any] | Mapping[str, Any] = (), *, entry_points
                 _collect(pm, obj, info, reg)
             except PluginError as err:
                 reg.broken.append(err)
+    for module in (s.strip() for s in os.environ.get("HILSPLC_PLUGINS", "").split(",")):
+        if not module or module in disabled:
+            continue
+        info = PluginInfo(module, "<HILSPLC_PLUGINS>", "0")
+        try:
+            obj = importlib.import_module(module)
+        except Exception as exc:  # a module that does not import breaks only itself
+            reg.broken.append(PluginError(f"failed to import {module!r} (HILSPLC_PLUGINS): {type(exc).__name__}: "
+                                          f"{exc}", plugin=module, distribution=info.distribution))
+            continue
+        try:
+            _collect(pm, obj, info, reg)
+        except PluginError as err:
+            reg.broken.append(err)
     items = extra.items() if isinstance(extra, Mapping) else ((None, o) for o in extra)
     for i, (name, obj) in enumerate(items):
         label = name or getattr(obj, "__name__", None) or f"extra-{i}"

@@ -17,6 +17,7 @@ from hilsplc.clock import VirtualClock
 from hilsplc.executive import EXIT_FAULT, EXIT_OK, Executive
 from hilsplc.lifecycle import apply_safe_outputs
 from hilsplc.stop import StopRequest
+from hilsplc.testing import wait_until
 
 TWO_OUTPUTS = FAKE_STATION.replace("blocks:", "  drive2: {type: fake.actuator, safe_value: -2.0}\nblocks:")
 
@@ -55,7 +56,10 @@ def test_a_hung_step_does_not_keep_the_other_devices_from_going_safe(station_fro
         assert result.exit_code == EXIT_OK
         assert f"device 'actuator': {step}() timed out after 0.2 s" in result.summary["warnings"]
     fakes.RELEASE.set()
-    actuator.close()  # what the shutdown had to leave undone (its thread held the device)
+    if step == "close":  # the abandoned close() finishes in its own thread once released
+        wait_until(lambda: actuator.state == "closed", timeout=10, what="the released close() to finish")
+    else:
+        actuator.close()  # what the shutdown had to leave undone (its thread held the device)
 
 
 def test_hilsplc_safe_gives_a_hung_configure_its_deadline(station_from):

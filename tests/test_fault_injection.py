@@ -1,0 +1,296 @@
+"""Fault injection through real ``hilsplc`` processes, and the report it writes: docs/reliability.md.
+
+Each case runs ``hilsplc run`` (or ``hilsplc safe``) in a subprocess on a station of the witness
+plugin (``tests/witness.py``: an output device that logs every lifecycle step to a file, fsynced,
+so the log survives even a SIGKILL), injects one failure, and checks the four things that must
+hold whatever happens:
+
+* **safe**: every output device that was configured got ``safe()`` (from the run itself, or,
+  after a SIGKILL, from ``hilsplc safe``), unless the run says which device it could not make safe;
+* **record**: ``summary.json`` is valid and final (or, after a SIGKILL, the one written at the
+  start), ``scan.csv`` has only complete rows, as many as the summary counts;
+* **status**: the exit status is the documented one for what happened;
+* **no traceback** on stderr.
+
+The campaigns run a few processes in parallel (the machine has 2 cores). They are marked
+``faults`` (selected by default; ``-m "not faults"`` skips them). After a full run the results are
+written to ``docs/reliability.md``.
+"""
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+from conftest import ROOT
+
+pytestmark = pytest.mark.faults
+
+TESTS = Path(__file__).resolve().parent
+ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")]),
+       "HILSPLC_PLUGINS": "witness"}
+ENV.pop("NOTIFY_SOCKET", None)
+
+STATION = """\
+station: {{name: witness}}
+scan: {{period: {period}, duration: {duration}, clock: realtime}}
+devices:
+  source: {{type: witness.source{source}}}
+  out: {{type: witness.output, log: '{log}'{out}}}
+  out2: {{type: witness.output, log: '{log}', signals: {{u: y}}}}
+blocks:
+  scale: {{type: witness.scale{scale}}}
+"""
+# out reads u straight from the source; out2 reads y, the block's output
+
+
+@dataclass
+class Outcome:
+    case: str
+    detail: str
+    held: bool
+    problems: list[str] = field(default_factory=list)
+    kind: str = ""
+    """What happened, to group the outcomes of a campaign by (e.g. the phase a signal hit)."""
+
+
+RESULTS: dict[str, list[Outcome]] = {}
+
+
+def station(tmp: Path, *, period: float = 0.01, duration: float = 1.0, source: str = "", out: str = "",
+            scale: str = "") -> tuple[Path, Path]:
+    log = tmp / "witness.log"
+    text = STATION.format(period=period, duration=duration, source=source, out=out, scale=scale, log=log)
+    path = tmp / "station.yaml"
+    path.write_text(text)
+    return path, log
+
+
+def hilsplc(*args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen([sys.executable, "-m", "hilsplc", *args], cwd=ROOT, env=ENV, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def witness(log: Path) -> list[tuple[int, str, str, float]]:
+    if not log.exists():
+        return []
+    rows = []
+    for line in log.read_text().splitlines():
+        pid, name, step, last = line.split()
+        rows.append((int(pid), name, step, float(last)))
+    return rows
+
+
+def check_record(run: Path, *, killed: bool = False) -> list[str]:
+    """The record's problems (empty when it is intact)."""
+    if not run.exists():
+        return []
+    problems = []
+    try:
+        summary = json.loads((run / "summary.json").read_text())
+    except (OSError, ValueError) as exc:
+        return [f"summary.json unreadable: {exc}"]
+    if summary.get("ended") is None and not killed:
+        problems.append("summary.json was never finalised")
+    csv = run / "scan.csv"
+    if csv.exists():
+        text = csv.read_text()
+        if text and not text.endswith("\n"):
+            problems.append("scan.csv ends with a partial row")
+        lines = text.splitlines()
+        widths = {len(line.split(",")) for line in lines}
+        if len(widths) > 1:
+            problems.append(f"scan.csv rows of different widths {sorted(widths)}")
+        if summary.get("ended") is not None and len(lines) - 1 != summary["scans"]:
+            problems.append(f"scan.csv has {len(lines) - 1} rows, the summary {summary['scans']} scans")
+    return problems
+
+
+def check_safe(log: Path, pid: int, exempt: frozenset[str] = frozenset()) -> list[str]:
+    """Every output configured by process ``pid`` was made safe (by it) and closed."""
+    rows = [r for r in witness(log) if r[0] == pid]
+    problems = []
+    for name in sorted({r[1] for r in rows if r[2] == "configure"} - exempt):
+        steps = [r[2] for r in rows if r[1] == name]
+        if "safe" not in steps:
+            problems.append(f"{name} configured but never made safe")
+        elif "close" not in steps[steps.index("safe"):]:
+            problems.append(f"{name} made safe but not closed")
+    return problems
+
+
+def record(campaign: str, outcome: Outcome) -> Outcome:
+    RESULTS.setdefault(campaign, []).append(outcome)
+    return outcome
+
+
+def run_case(tmp: Path, args: list[str], *, signal_at: float | None = None, sig: int = signal.SIGTERM,
+             timeout: float = 60) -> tuple[subprocess.Popen[str], str, str]:
+    p = hilsplc(*args)
+    if signal_at is not None:
+        time.sleep(signal_at)  # the injection itself: a signal at this moment of the process's life
+        p.send_signal(sig)
+    out, err = p.communicate(timeout=timeout)
+    return p, out, err
+
+
+# ---- SIGTERM at random moments -------------------------------------------------------------
+
+def _sigterm_case(base: Path, k: int, at: float) -> Outcome:
+    tmp = base / f"term{k}"
+    tmp.mkdir()
+    path, log = station(tmp)
+    run = tmp / "run"
+    p, _, err = run_case(tmp, ["run", str(path), "--out", str(run), "-q"], signal_at=at)
+    problems = []
+    if "Traceback" in err:
+        problems.append("traceback on stderr")
+    if p.returncode == -signal.SIGTERM:
+        phase = "interpreter start-up (killed by the signal, documented)"
+        if run.exists() or witness(log):
+            problems.append("killed by the signal after hilsplc had started")
+    elif p.returncode != 0:
+        phase = f"exit {p.returncode}"
+        problems.append(f"exit status {p.returncode}, documented 0")
+    elif "before the run started" in err:
+        phase = "while loading (stopped before anything was opened)"
+        if run.exists() or witness(log):
+            problems.append("something was opened")
+    else:
+        summary = json.loads((run / "summary.json").read_text())
+        phase = "during the run" if summary["ended"] == "stopped" else "after the run (ignored)"
+        if summary["ended"] == "stopped" and summary["reason"] != "SIGTERM":
+            problems.append(f"stopped for {summary['reason']!r}")
+    problems += check_record(run) + check_safe(log, p.pid)
+    return Outcome("SIGTERM", f"at {at * 1e3:.0f} ms: {phase}", not problems, problems, kind=phase)
+
+
+def test_sigterm_at_50_random_moments_of_the_process_life(tmp_path):
+    path, log = station(tmp_path)
+    t0 = time.monotonic()
+    p, _, err = run_case(tmp_path, ["run", str(path), "--out", str(tmp_path / "calib"), "-q"])
+    life = time.monotonic() - t0
+    assert p.returncode == 0, err
+    rng = random.Random(7)
+    times = sorted(rng.uniform(0.0, life * 1.1) for _ in range(50))
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        outcomes = list(pool.map(lambda kt: _sigterm_case(tmp_path, *kt), enumerate(times)))
+    for o in outcomes:
+        record("SIGTERM at a random moment", o)
+    bad = [f"{o.detail}: {o.problems}" for o in outcomes if not o.held]
+    assert not bad, bad
+    phases = {o.kind for o in outcomes}
+    assert "during the run" in phases, phases  # the campaign reached the scan loop
+
+
+# ---- SIGKILL, then hilsplc safe ------------------------------------------------------------
+
+def _sigkill_case(base: Path, k: int, at: float) -> Outcome:
+    tmp = base / f"kill{k}"
+    tmp.mkdir()
+    path, log = station(tmp)
+    run = tmp / "run"
+    p, _, _ = run_case(tmp, ["run", str(path), "--out", str(run), "-q"], signal_at=at, sig=signal.SIGKILL)
+    problems = check_record(run, killed=True)
+    s, _, err = run_case(tmp, ["safe", str(path)])
+    if s.returncode != 0 or "Traceback" in err:
+        problems.append(f"hilsplc safe exited {s.returncode}: {err.strip()[-200:]}")
+    safe_rows = [r for r in witness(log) if r[0] == s.pid and r[2] == "safe"]
+    if {r[1] for r in safe_rows} != {"out", "out2"}:
+        problems.append(f"hilsplc safe reached {sorted(r[1] for r in safe_rows)}")
+    configured = [r for r in witness(log) if r[0] == p.pid and r[2] == "configure"]
+    phase = "before configure" if not configured else "after configure"
+    return Outcome("SIGKILL", f"at {at * 1e3:.0f} ms ({phase}), then hilsplc safe", not problems, problems,
+                   kind=f"killed {phase}, then made safe by hilsplc safe")
+
+
+def test_sigkill_at_20_random_moments_then_hilsplc_safe(tmp_path):
+    rng = random.Random(11)
+    times = sorted(rng.uniform(0.05, 1.6) for _ in range(20))
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        outcomes = list(pool.map(lambda kt: _sigkill_case(tmp_path, *kt), enumerate(times)))
+    for o in outcomes:
+        record("SIGKILL at a random moment, then `hilsplc safe`", o)
+    bad = [f"{o.detail}: {o.problems}" for o in outcomes if not o.held]
+    assert not bad, bad
+
+
+# ---- one failure each, in a run -------------------------------------------------------------
+
+CASES = {
+    # name: (station overrides as keyword arguments, documented exit status, faulting component or None)
+    "a hung safe()": (dict(out=", hang_in_safe: true"), 3, "devices.out"),
+    "a raising safe()": (dict(out=", raise_in_safe: true"), 3, "devices.out"),
+    "NaN from a device's read": (dict(source=", bad_at: 20, bad: nan"), 3, "devices.source"),
+    "infinity from a device's read": (dict(source=", bad_at: 20, bad: inf"), 3, "devices.source"),
+    "NaN from a block": (dict(scale=", bad_at: 20, bad: nan"), 3, "blocks.scale"),
+    "-infinity from a block": (dict(scale=", bad_at: 20, bad: -inf"), 3, "blocks.scale"),
+    "a silent device (STALE)": (dict(source=", bad_at: 20, bad: silent"), 3, "devices.source"),
+    "a device that raises (unplugged)": (dict(source=", bad_at: 20, bad: raise"), 3, "devices.source"),
+    "an overrun storm": (dict(source=", bad_at: 20, bad: slow"), 3, "scan"),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_one_failure_in_a_run(tmp_path, case):
+    overrides, status, component = CASES[case]
+    path, log = station(tmp_path, duration=1.0, **overrides)
+    run = tmp_path / "run"
+    p, _, err = run_case(tmp_path, ["run", str(path), "--out", str(run), "-q"])
+    problems = []
+    if "Traceback" in err:
+        problems.append("traceback on stderr")
+    if p.returncode != status:
+        problems.append(f"exit status {p.returncode}, documented {status}")
+    summary = json.loads((run / "summary.json").read_text())
+    if (summary.get("fault") or {}).get("component") != component:
+        problems.append(f"fault component {(summary.get('fault') or {}).get('component')!r}, expected {component!r}")
+    unsafe = frozenset({"out"}) if case == "a hung safe()" else frozenset()
+    problems += check_record(run) + check_safe(log, p.pid, exempt=unsafe)
+    if case == "a hung safe()":
+        if summary["safe_state"]["out"]["safe"] != "timed out after 1 s":
+            problems.append(f"safe_state of out: {summary['safe_state']['out']}")
+        if "safe outputs NOT confirmed on out" not in err:
+            problems.append("stderr does not name the device left unsafe")
+    o = record("one failure in a run", Outcome(case, f"exit {p.returncode}, fault of {component}", not problems,
+                                                problems))
+    assert o.held, o.problems
+
+
+# ---- the report ----------------------------------------------------------------------------
+
+def test_write_the_reliability_report():
+    """Runs last in this module: writes docs/reliability.md from what the campaigns above saw."""
+    if len(RESULTS) < 3:
+        pytest.skip("the campaigns did not all run (e.g. -k selected a few): no report")
+    lines = ["# Reliability: fault injection", "",
+             "Written by `tests/test_fault_injection.py` (part of the test suite; "
+             "`python -m pytest tests/test_fault_injection.py` reruns it). Every case runs real `hilsplc` processes "
+             "on a station of the witness plugin (`tests/witness.py`), injects one failure and checks that "
+             "**safe** outputs reached every device, the **record** was intact, the exit **status** was the "
+             "documented one and there was **no traceback**.", "",
+             f"Latest run: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+             f"CPython {sys.version.split()[0]}, {os.cpu_count()} CPUs.", "",
+             "| injected | times | held | outcomes |", "|---|---|---|---|"]
+    for campaign, outcomes in RESULTS.items():
+        held = sum(o.held for o in outcomes)
+        if campaign == "one failure in a run":
+            for o in outcomes:
+                lines.append(f"| {o.case} | 1 | {'yes' if o.held else 'NO'} | {o.detail} |")
+            continue
+        kinds: dict[str, int] = {}
+        for o in outcomes:
+            kinds[o.kind] = kinds.get(o.kind, 0) + 1
+        summary = "; ".join(f"{k}: {n}" for k, n in sorted(kinds.items()))
+        lines.append(f"| {campaign} | {len(outcomes)} | {held}/{len(outcomes)} | {summary} |")
+    failures = [f"- {c}: {o.detail}: {o.problems}" for c, os_ in RESULTS.items() for o in os_ if not o.held]
+    lines += ["", "Failures:" if failures else "Every case held.", *failures, ""]
+    (ROOT / "docs" / "reliability.md").write_text("\n".join(lines))
