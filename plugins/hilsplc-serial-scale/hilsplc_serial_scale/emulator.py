@@ -5,7 +5,7 @@ In-process::
     with ScaleEmulator(position=12.5) as emu:      # wire units (mm by default)
         ...  # open emu.port (the slave tty path) with serial.scale
         emu.position = 13.0
-        emu.corrupt_next(2); emu.error_next(1); emu.silent = True
+        emu.corrupt_next(2); emu.error_next(1); emu.non_finite_next(3); emu.silent = True
 
 As a process (prints the pty path, runs until Ctrl-C or SIGTERM)::
 
@@ -17,7 +17,8 @@ of ``request`` in the incoming bytes is answered with one line; with
 ``latency`` [s] delays each answer (a slow DRO); the position is taken when it is sent.
 A line is ``fmt.format(position) + terminator``; ``corrupt_next(n)`` makes the next
 ``n`` lines garbage (no number, no error prefix), ``error_next(n)`` makes them
-``error_prefix + error_code``; ``silent`` swallows requests and stops streaming.
+``error_prefix + error_code``, ``non_finite_next(n)`` makes them non-finite numbers
+(``+1e999``, ``nan``, ``inf``, in turn); ``silent`` swallows requests and stops streaming.
 Writes to the master are non-blocking: lines the client does not read are dropped
 (counted in ``dropped``), so the emulator never stalls. ``position`` moves at
 ``velocity`` [wire units/s]. The attributes may be changed from any thread.
@@ -36,6 +37,9 @@ import tty
 
 GARBAGE = b"~\x15%garbage%\xff"
 """A corrupt line: no digits, not starting with the error prefix."""
+
+NON_FINITE = (b"+1e999", b"nan", b"inf")
+"""The lines of ``non_finite_next``, in turn: numbers that parse to an infinity or NaN."""
 
 
 class ScaleEmulator:
@@ -61,6 +65,8 @@ class ScaleEmulator:
         self.silent = False
         self._corrupt = 0
         self._errors = 0
+        self._non_finite = 0
+        self._non_finite_sent = 0
         self.requests = 0
         self.lines_sent = 0
         self.dropped = 0
@@ -102,6 +108,11 @@ class ScaleEmulator:
         """Make the next ``n`` answers device error lines (``#E01``)."""
         with self._lock:
             self._errors += n
+
+    def non_finite_next(self, n: int = 1) -> None:
+        """Make the next ``n`` answers non-finite numbers (``+1e999``, ``nan``, ``inf``, in turn)."""
+        with self._lock:
+            self._non_finite += n
 
     def send_raw(self, data: bytes) -> None:
         """Write ``data`` to the client as is (e.g. half a line)."""
@@ -153,6 +164,11 @@ class ScaleEmulator:
             if self._corrupt:
                 self._corrupt -= 1
                 return GARBAGE + self.terminator
+            if self._non_finite:
+                self._non_finite -= 1
+                line = NON_FINITE[self._non_finite_sent % len(NON_FINITE)]
+                self._non_finite_sent += 1
+                return line + self.terminator
         return self.fmt.format(self.position).encode() + self.terminator
 
     def _write(self, data: bytes) -> None:

@@ -17,7 +17,10 @@ Contract
 * ``read(t)`` never blocks: it reads what the OS has buffered (timeout 0), splits
   complete lines with an incremental buffer (partial lines wait for the next scan;
   a line longer than ``MAX_LINE`` bytes is dropped and counted malformed), and
-  keeps the newest valid reading. Returns ``OK`` when a fresh reading arrived,
+  keeps the newest valid reading. A number that is not finite (``+1e999``, ``nan``,
+  ``inf`` if the pattern lets them through), or whose position ``x`` is not finite,
+  is a corrupt line: counted in ``malformed`` (and ``non_finite``), never written to
+  the image. Returns ``OK`` when a fresh reading arrived,
   ``STALE`` when none did (the image keeps the last value), ``FAULT`` with
   ``fault_reason`` set when an error line arrived, when no valid reading came for
   more than ``stale_timeout`` seconds of ``ctx.clock`` time, or on an I/O error.
@@ -32,6 +35,7 @@ Contract
 from __future__ import annotations
 
 import errno
+import math
 import re
 import time
 from collections.abc import Mapping
@@ -117,6 +121,7 @@ class SerialScale(Device):
         self.malformed = 0
         self.errors = 0
         self.overflows = 0
+        self.non_finite = 0
         self.requests = 0
 
     # ---------------------------------------------------------------- lifecycle
@@ -172,6 +177,7 @@ class SerialScale(Device):
             "malformed": self.malformed,
             "errors": self.errors,
             "overflows": self.overflows,
+            "non_finite": self.non_finite,
             "requests": self.requests,
             "last_line": self._last_raw.decode("utf-8", "replace"),
             "x": self._x if self._have_value else None,
@@ -244,8 +250,13 @@ class SerialScale(Device):
             except (TypeError, ValueError):
                 self.malformed += 1
                 continue
+            x = value * self._gain - self._zero + self._offset
+            if not math.isfinite(x):  # +1e999, nan, inf: a corrupt frame, never a position
+                self.malformed += 1
+                self.non_finite += 1
+                continue
             self.lines_ok += 1
-            self._x = value * self._gain - self._zero + self._offset
+            self._x = x
             fresh += 1
         if start:
             del buf[:start]

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import importlib.metadata as md
+import math
 import re
 import subprocess
 import sys
@@ -282,6 +283,39 @@ def test_corrupt_lines_are_counted_and_ignored(make, emu):
     read_until(dev, lambda s: s == Status.OK and image[0] == pytest.approx(0.02))
     info = dev.info()
     assert info["malformed"] == 3 and info["errors"] == 0 and info["lines_ok"] >= 2
+
+
+@pytest.mark.parametrize("pattern,non_finite", [
+    (DEFAULT_PATTERN, 1),        # only "+1e999" looks like a number to the default pattern
+    (r"^\s*(\S+)\s*$", 3),       # a permissive pattern lets "nan" and "inf" through to float()
+])
+def test_non_finite_numbers_are_corrupt_lines_never_positions(make, emu, pattern, non_finite):
+    dev, image = make(emu.port, pattern=pattern)
+    fresh(dev)
+    emu.non_finite_next(3)       # "+1e999", "nan", "inf"
+    seen = []
+
+    def scan_until_all_counted(status):
+        seen.append((status, image[0]))
+        return dev.info()["malformed"] == 3
+    read_until(dev, scan_until_all_counted, timeout=2.0)
+    assert all(status != Status.FAULT and math.isfinite(x) for status, x in seen), seen
+    assert image[0] == pytest.approx(0.0125)
+    info = dev.info()
+    assert info["non_finite"] == non_finite and info["last_line"] in ("+1e999", "nan", "inf")
+    fresh(dev)                   # the scale answers again with a finite number
+    assert image[0] == pytest.approx(0.0125)
+
+
+def test_a_position_that_overflows_is_a_corrupt_line(make, emu):
+    dev, image = make(emu.port, unit="m", scale=1e10)   # 1e300 m * 1e10 = inf
+    fresh(dev)
+    value = image[0]
+    emu.silent = True
+    dev._ser.reset_input_buffer()
+    emu.send_raw(b"+1e300\r")
+    read_until(dev, lambda s: dev.info()["non_finite"] == 1)
+    assert image[0] == value and dev.info()["malformed"] == 1
 
 
 def test_error_line_faults_with_reason(make, emu):
