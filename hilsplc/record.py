@@ -118,8 +118,8 @@ class Recorder:
             left = self._undo(made_files, made_dirs)
             if isinstance(exc, RecordError):
                 raise
-            name = os.fsdecode(exc.filename) if exc.filename is not None else None
-            what = f"{name}: " if name is not None and Path(name) != self.dir else ""
+            name = made_files[-1] if made_files else exc.filename and os.fsdecode(exc.filename)
+            what = f"{name}: " if name and Path(name) != self.dir else ""
             raise RecordError(f"cannot write run directory {self.dir}: {what}{_why(exc)}{left}") from None
         self._opened = True
         if self.fsync_interval > 0:
