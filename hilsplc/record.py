@@ -41,6 +41,8 @@ SCAN_CSV = "scan.csv"
 SUMMARY = "summary.json"
 SUMMARY_TMP = "summary.json.tmp"
 STATION_COPY = "station.yaml"
+SUMMARY_RESERVE = 64 * 1024
+"""Bytes the first summary.json takes (blank-padded): the final summary can overwrite it on a full disk."""
 
 
 class Recorder:
@@ -108,7 +110,7 @@ class Recorder:
             made_files.append(STATION_COPY)
             self._create(STATION_COPY, self.station_text.encode("utf-8"))
             made_files.append(SUMMARY)
-            self.write_summary(summary)
+            self.write_summary(summary, reserve=SUMMARY_RESERVE)
             made_files.append(SCAN_CSV)
             header = (",".join(["t[s]"] + self.image.header()) + "\n").encode("ascii")
             self._fd = self._create(SCAN_CSV, header, keep_open=True)
@@ -254,11 +256,15 @@ class Recorder:
         return f" (now at {where})" if where else ""
 
     # ---- summary and close -------------------------------------------------------------------
-    def write_summary(self, summary: dict[str, Any]) -> None:
+    def write_summary(self, summary: dict[str, Any], *, reserve: int = 0) -> None:
         """Write summary.json atomically (temporary file, fsync, rename, fsync of the directory).
 
+        ``reserve``: pad the file with blanks (valid JSON) to at least this many bytes, so that
+        the space stays allocated for a final summary written in place on a full disk.
         Raises OSError; the temporary file is removed whenever a step fails."""
-        data = (json.dumps(_finite(summary), indent=2, sort_keys=False, default=str, allow_nan=False) + "\n").encode()
+        data = _encode(summary)
+        if len(data) < reserve:
+            data += b" " * (reserve - len(data) - 1) + b"\n"
         dirfd = self._dirfd
         try:
             fd = os.open(SUMMARY_TMP, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, 0o644, dir_fd=dirfd)
@@ -275,6 +281,26 @@ class Recorder:
                 pass
             raise
         os.fsync(dirfd)
+
+    def _overwrite_summary(self, summary: dict[str, Any]) -> bool:
+        """On a full disk: write the summary over the space the first one reserved (not atomic, but
+        it needs no new blocks). False when it does not fit or cannot be written."""
+        data = _encode(summary)
+        try:
+            fd = os.open(SUMMARY, os.O_WRONLY | os.O_CLOEXEC, dir_fd=self._dirfd)
+        except OSError:
+            return False
+        try:
+            size = os.fstat(fd).st_size
+            if len(data) > size:
+                return False
+            _write_all(fd, data[:-1] + b" " * (size - len(data)) + b"\n", 0)
+            os.fsync(fd)
+            return True
+        except OSError:
+            return False
+        finally:
+            os.close(fd)
 
     def close(self, summary: dict[str, Any] | None = None) -> list[str]:
         """Finish the record and write the final summary; return the problems. See the class docstring."""
@@ -328,6 +354,10 @@ class Recorder:
         except OSError as exc:
             if self._deleted():
                 return [f"{SUMMARY} not written: the run directory {self.dir} was deleted"]
+            if exc.errno in (errno.ENOSPC, errno.EDQUOT) and self._overwrite_summary(summary):
+                log.warning("record: %s written in place, over the space reserved at the start: %s",
+                            SUMMARY, _why(exc))
+                return []
             return [f"{SUMMARY}: {_why(exc)}"]
         where = self._where_now()
         if where is not None and Path(where) != self.dir.resolve():
@@ -387,6 +417,10 @@ def _id(st: os.stat_result) -> tuple[int, int]:
 
 def _why(exc: OSError) -> str:
     return exc.strerror or str(exc)
+
+
+def _encode(summary: dict[str, Any]) -> bytes:
+    return (json.dumps(_finite(summary), indent=2, sort_keys=False, default=str, allow_nan=False) + "\n").encode()
 
 
 def _finite(value: Any) -> Any:

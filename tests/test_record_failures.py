@@ -33,16 +33,21 @@ ENOSPC = os.strerror(errno.ENOSPC)  # "No space left on device"
 
 class FullDisk:
     """os.pwrite as a disk that fills up: ``rows`` more rows of scan.csv fit, the next one only half,
-    and from then on every write (to any file) fails with ENOSPC, as on a real full file system."""
+    and from then on every write fails with ENOSPC, as on a real full file system. With
+    ``overwrite=True`` a write within a file's allocated size still succeeds (ext4, tmpfs); without,
+    even that fails (a copy-on-write file system)."""
 
-    def __init__(self, monkeypatch: pytest.MonkeyPatch, rows: int):
+    def __init__(self, monkeypatch: pytest.MonkeyPatch, rows: int, *, overwrite: bool = False):
         self.rows = rows
         self.full = False
+        self.overwrite = overwrite
         self._real = os.pwrite
         monkeypatch.setattr(os, "pwrite", self.pwrite)
 
     def pwrite(self, fd: int, data: bytes, offset: int) -> int:
         if self.full:
+            if self.overwrite and offset + len(data) <= os.fstat(fd).st_size:
+                return self._real(fd, data, offset)
             raise OSError(errno.ENOSPC, ENOSPC)
         if os.readlink(f"/proc/self/fd/{fd}").endswith("/scan.csv") and bytes(data[:1]).isdigit():
             if self.rows == 0:
@@ -112,6 +117,23 @@ def test_a_full_disk_mid_row_raises_record_error_and_leaves_no_partial_row(recor
     assert f"summary.json: {ENOSPC}" in caplog.text
     assert_complete_rows(recorder.csv_path, 3)
     assert json.loads((recorder.dir / "summary.json").read_text())["ended"] is None
+    assert_no_temporary_file(recorder.dir)
+
+
+def test_on_a_full_disk_the_final_summary_overwrites_the_space_the_first_one_reserved(recorder, monkeypatch):
+    first = (recorder.dir / "summary.json").read_bytes()
+    assert len(first) >= 64 * 1024 and json.loads(first)["ended"] is None  # blank-padded, valid JSON
+    FullDisk(monkeypatch, rows=1, overwrite=True)
+    row = recorder.bind_row()
+    row(0.0)
+    with pytest.raises(RecordError) as info:
+        row(0.1)
+    problems = recorder.close({"station": "fake", "ended": "fault", "timing": {"p99": 1.5}})
+    assert problems == [str(info.value)]  # the summary got written: not a problem
+    summary = json.loads((recorder.dir / "summary.json").read_text())
+    assert summary["ended"] == "fault" and summary["record_problems"] == problems
+    assert summary["timing"] == {"p99": 1.5}
+    assert_complete_rows(recorder.csv_path, 1)
     assert_no_temporary_file(recorder.dir)
 
 
