@@ -9,10 +9,13 @@
     written whole (a full disk) is cut back to it at once, and the file is cut back to
     it again at close, so ``scan.csv`` never ends in a partial row.
 ``summary.json``
-    written when the run starts (``"ended": null``) and replaced atomically when it ends
-    (temporary file, fsync, rename, fsync of the directory; the temporary file is removed
-    when any step fails): the station name, the resolved station and its hash, start time,
-    versions, duration, scan counts, timing statistics, how the run ended and any fault.
+    written when the run starts (``"ended": null``, blank-padded to ``SUMMARY_RESERVE``
+    bytes) and replaced atomically when it ends (temporary file, fsync, rename, fsync of
+    the directory; the temporary file is removed when any step fails). On a full disk
+    (ENOSPC, EDQUOT) the final summary is written over the first one in place instead,
+    which needs no new blocks where the file system overwrites in place. It holds the
+    station name, the resolved station and its hash, start time, versions, duration, scan
+    counts, timing statistics, how the run ended and any fault.
 ``station.yaml``
     a byte-for-byte copy of the station file (``--set`` overrides are in the summary).
 
