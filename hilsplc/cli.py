@@ -154,7 +154,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if exe_t.get("count"):
         print(f"  scan execution p50/p99/max {exe_t['p50']:.1f}/{exe_t['p99']:.1f}/{exe_t['max']:.1f} us; "
               f"wake lateness p50/p99/max {late['p50']:.1f}/{late['p99']:.1f}/{late['max']:.1f} us")
-    print(f"  record: {out}")
+    print(f"  record: {out if result.started else 'none (the run directory could not be made)'}")
     if result.exit_code == EXIT_FAULT:
         unsafe = [n for n, st in s.get("safe_state", {}).items() if st.get("safe", "").startswith(("failed", "timed"))]
         if not result.started:

@@ -226,10 +226,12 @@ class Executive:
         summary = self._summary(running=False, extra={
             "safe_state": report.steps, "signals_during_shutdown": list(self.stop.during_shutdown)})
         if self.recorder is not None and opened:
-            try:
-                self.recorder.close(summary)
-            except OSError as exc:
-                log.error("cannot write the run summary: %s", exc)
+            problems = self.recorder.close(summary)  # logs each problem itself; never raises for OSError
+            if problems and state.ended != "fault":  # the record failed at its end: the run is no success
+                self._fault(problems[0], "record", problems[0])
+                state.exit_code = EXIT_FAULT
+                summary.update({"ended": "fault", "reason": state.reason, "fault": state.fault,
+                                "exit_code": EXIT_FAULT})
         self._publish()
         log.info("ended by %s after %d scans; execution p99 %s us, lateness p99 %s us", state.ended, state.scans,
                  summary["timing"]["execution"].get("p99"), summary["timing"]["lateness"].get("p99"))

@@ -266,7 +266,9 @@ def test_a_run_directory_deleted_under_the_executive_is_reported_by_close(fake, 
     gain.update = deleting_update  # type: ignore[method-assign]
     rec = Recorder(out, assembly.image, station_text=st.text, fsync_interval=0)
     with caplog.at_level(logging.ERROR, logger="hilsplc"):
-        Executive(assembly, recorder=rec, duration=2.0).run()
+        result = Executive(assembly, recorder=rec, duration=2.0).run()
+    assert result.exit_code == 3 and result.fault["component"] == "record"
+    assert result.reason == f"run directory {out} was deleted"
     assert rec.problems[0] == f"run directory {out} was deleted"
     assert f"summary.json not written: the run directory {out} was deleted" in rec.problems
     assert "was deleted" in caplog.text
@@ -376,3 +378,25 @@ def test_an_unwritable_out_faults_the_run_without_a_traceback(tmp_path):
     assert r.returncode == EXIT_FAULT, r.stderr
     assert f"cannot write run directory {out}: " in r.stderr and "Traceback" not in r.stderr
     assert not Path(out).exists()
+
+
+def test_a_run_directory_deleted_mid_run_faults_the_run_within_a_second(fake, tmp_path):
+    """On the real-time clock the executive asks the record's health about once a second."""
+    from hilsplc.clock import RealtimeClock
+    _, st = fake
+    assembly = build(st, RealtimeClock())
+    out = tmp_path / "run"
+    gain = assembly.blocks[0]
+    update = gain.update
+
+    def deleting_update(t: float) -> None:
+        if t == 0.5:
+            shutil.rmtree(out)
+        update(t)
+    gain.update = deleting_update  # type: ignore[method-assign]
+    rec = Recorder(out, assembly.image, station_text=st.text, fsync_interval=0)
+    result = Executive(assembly, recorder=rec, duration=30.0).run()
+    assert result.exit_code == 3 and result.fault["component"] == "record"
+    assert result.fault["reason"] == f"run directory {out} was deleted"
+    assert result.summary["duration"] < 3.0  # stopped at the next beat, not at the end of the 30 s
+    assert ("actuator", "safe") in fakes.EVENTS and ("actuator", "close") in fakes.EVENTS
