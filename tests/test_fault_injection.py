@@ -265,6 +265,121 @@ def test_one_failure_in_a_run(tmp_path, case):
     assert o.held, o.problems
 
 
+# ---- the record's disk ---------------------------------------------------------------------
+
+def test_a_full_disk(tmp_path):
+    """A 100 KiB tmpfs in a private mount namespace (root, util-linux's unshare) holds the record."""
+    path, log = station(tmp_path, duration=60.0)
+    mnt, copy = tmp_path / "small", tmp_path / "copy"
+    mnt.mkdir()
+    script = (f"mount -t tmpfs -o size=100k tmpfs {mnt} || exit 97; "
+              f"{sys.executable} -m hilsplc run {path} --clock virtual --out {mnt}/run -q; rc=$?; "
+              f"cp -a {mnt}/run {copy}; exit $rc")
+    p = subprocess.run(["unshare", "--mount", "sh", "-c", script], cwd=ROOT, env=ENV, capture_output=True,
+                       text=True, timeout=120)
+    if p.returncode == 97 or "unshare failed" in p.stderr or "Operation not permitted" in p.stderr[:200]:
+        pytest.skip(f"no private mount namespace here: {p.stderr.strip()[:200]}")
+    problems = []
+    if "Traceback" in p.stderr:
+        problems.append("traceback on stderr")
+    if p.returncode != 3:
+        problems.append(f"exit status {p.returncode}, documented 3")
+    summary = json.loads((copy / "summary.json").read_text())
+    if (summary.get("fault") or {}).get("component") != "record" or summary.get("ended") != "fault":
+        problems.append(f"summary: ended {summary.get('ended')}, fault {summary.get('fault')}")
+    if "No space left on device" not in p.stderr:
+        problems.append("stderr does not say the disk is full")
+    if [f.name for f in copy.iterdir() if f.name.startswith(".") or f.suffix == ".tmp"]:
+        problems.append("a stray temporary file")
+    problems += check_record(copy) + check_safe(log, _pid_of(log))
+    o = record("one failure in a run", Outcome("a full disk (100 KiB tmpfs)", f"exit {p.returncode}, fault of "
+                                               f"record after {summary.get('scans')} complete rows", not problems,
+                                               problems))
+    assert o.held, o.problems
+
+
+def _pid_of(log: Path) -> int:
+    rows = witness(log)
+    return rows[0][0] if rows else -1
+
+
+def test_a_deleted_run_directory(tmp_path):
+    import shutil
+    path, log = station(tmp_path, duration=20.0)
+    run = tmp_path / "run"
+    p = hilsplc("run", str(path), "--out", str(run), "-q")
+    from hilsplc.testing import wait_until
+    wait_until(lambda: (run / "scan.csv").exists() and (run / "scan.csv").stat().st_size > 200, timeout=30,
+               what="the run to start recording")
+    shutil.rmtree(run)
+    t0 = time.monotonic()
+    _, err = p.communicate(timeout=60)
+    took = time.monotonic() - t0
+    problems = []
+    if "Traceback" in err:
+        problems.append("traceback on stderr")
+    if p.returncode != 3:
+        problems.append(f"exit status {p.returncode}, documented 3")
+    if f"run directory {run} was deleted" not in err:
+        problems.append("stderr does not say the run directory was deleted")
+    if took > 10:
+        problems.append(f"the run went on for {took:.0f} s after the deletion")
+    problems += check_safe(log, p.pid)
+    o = record("one failure in a run", Outcome("a deleted run directory", f"exit {p.returncode}, stopped "
+                                               f"{took:.1f} s after the deletion, stderr says why", not problems,
+                                               problems))
+    assert o.held, o.problems
+
+
+# ---- corrupt frames from a real serial device (the serial-scale emulator on a pty) -----------
+
+@pytest.mark.parametrize("corrupt", ["every 10th line", "every line"])
+def test_corrupt_frames_from_a_serial_scale(tmp_path, corrupt):
+    pytest.importorskip("hilsplc_serial_scale")
+    import threading
+
+    from hilsplc_serial_scale.emulator import ScaleEmulator
+
+    emu = ScaleEmulator(position=0.0, velocity=15.6).start()
+    stop = threading.Event()
+
+    def corrupting() -> None:
+        while not stop.is_set():
+            emu.corrupt_next(1 if corrupt == "every 10th line" else 50)
+            stop.wait(0.5 if corrupt == "every 10th line" else 0.05)  # lines are requested every 50 ms
+
+    feeder = threading.Thread(target=corrupting, daemon=True)
+    feeder.start()
+    run = tmp_path / "run"
+    try:
+        p, _, err = run_case(tmp_path, ["run", "stations/sim-exp1-hils-serial-scale.yaml", "--duration", "3",
+                                        "--set", f"devices.x_scale.port={emu.port}", "--set", "scan.period=0.05",
+                                        "--out", str(run), "-q"])
+    finally:
+        stop.set()
+        feeder.join()
+        emu.stop()
+    expected = 0 if corrupt == "every 10th line" else 3
+    problems = []
+    if "Traceback" in err:
+        problems.append("traceback on stderr")
+    if p.returncode != expected:
+        problems.append(f"exit status {p.returncode}, documented {expected}: {err.strip()[-300:]}")
+    summary = json.loads((run / "summary.json").read_text())
+    not_safe = {n: st for n, st in summary["safe_state"].items() if st.get("safe") not in ("done", None)
+                and not st.get("safe", "").startswith("skipped")}
+    if not_safe:
+        problems.append(f"not made safe: {not_safe}")
+    if expected == 3 and (summary.get("fault") or {}).get("component") != "devices.x_scale":
+        problems.append(f"fault {summary.get('fault')}")
+    problems += check_record(run)
+    o = record("one failure in a run", Outcome(f"corrupt frames from a serial scale, {corrupt}",
+                                               f"exit {p.returncode}" + (", fault of devices.x_scale" if expected
+                                                                          else ", counted, run completed"),
+                                               not problems, problems))
+    assert o.held, o.problems
+
+
 # ---- the report ----------------------------------------------------------------------------
 
 def test_write_the_reliability_report():
