@@ -1,4 +1,4 @@
-"""The ``hilsplc`` command: run, check, plugins, compare, stability.
+"""The ``hilsplc`` command: run, check, safe, plugins, compare, stability, sweep, unit, status.
 
 Exit status: 0 the run ended normally (duration reached, or stopped by SIGINT/SIGTERM);
 2 the station file or the command line is invalid (nothing was started); 3 the run was
@@ -24,6 +24,7 @@ from .clock import RealtimeClock, VirtualClock
 from .errors import HilsError, StationError, UsageError
 from .executive import EXIT_FAULT, EXIT_INVALID, EXIT_OK, Executive, StopRequest
 from .lifecycle import apply_safe_outputs
+from .logs import configure_logging
 from .notify import Notifier
 from .plugins import Registry, load_registry
 from .record import Recorder
@@ -47,6 +48,7 @@ def _registry() -> Registry:
 
 def _load(args: argparse.Namespace, reg: Registry) -> Station:
     station = load_station(args.station, reg, overrides=args.set or ())
+    configure_logging(args.verbose, station.log)
     log.info("station %r from %s (sha256 %s), %d overrides", station.name, station.source, station.digest[:12],
              len(station.overrides))
     return station
@@ -161,6 +163,52 @@ def cmd_run(args: argparse.Namespace) -> int:
     if result.exit_code == EXIT_FAULT:
         _err(f"run ended by a fault: {result.reason} (safe outputs written)")
     return result.exit_code
+
+
+def cmd_unit(args: argparse.Namespace) -> int:
+    import getpass
+
+    from .unit import hilsplc_command, unit_text
+
+    reg = _registry()
+    station = _load(args, reg)
+    build(station, VirtualClock())  # the wiring too: a unit must not start a station that cannot run
+    clock = args.clock or station.default_clock
+    duration = args.duration if args.duration is not None else station.scan.duration
+    if clock == "virtual" and (duration is None or not station.simulated):
+        raise UsageError("a virtual-clock run needs a duration and simulated devices only", option="--clock")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise UsageError(f"must be a positive number of seconds, got {args.duration}", option="--duration")
+    if args.watchdog_sec is not None and args.watchdog_sec < 2 * station.scan.period:
+        raise UsageError(f"must be at least twice the scan period ({2 * station.scan.period:g} s)",
+                         option="--watchdog-sec")
+    print(unit_text(station, station_path=Path(args.station), exe=hilsplc_command(), user=args.user,
+                    run_as=None if args.user else (args.run_as or getpass.getuser()), workdir=Path.cwd(),
+                    clock=clock, overrides=args.set or (), duration=args.duration, clock_option=args.clock,
+                    watchdog=args.watchdog_sec), end="")
+    return EXIT_OK
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    import time
+
+    from .status import format_status, read_run
+
+    tty = sys.stdout.isatty()
+    try:
+        while True:
+            run = read_run(args.run_dir)
+            if args.json:
+                print(json.dumps(run, indent=None if args.watch else 2, default=str), flush=True)
+            else:
+                print(("\033[H\033[J" if args.watch and tty else "") + format_status(run), flush=True)
+            if not args.watch or run.get("state") == "ended" or run.get("alive") is False:
+                return EXIT_OK
+            if not tty and not args.json:
+                print(flush=True)
+            time.sleep(args.interval)
+    except KeyboardInterrupt:
+        return EXIT_OK
 
 
 def _window(text: str | None) -> tuple[float, float] | None:
@@ -331,6 +379,22 @@ def make_parser() -> argparse.ArgumentParser:
     sb.add_argument("--json", action="store_true")
     sb.set_defaults(fn=cmd_stability)
 
+    un = sub.add_parser("unit", help="print a systemd unit that runs the station headless (to stdout)")
+    station_args(un)
+    un.add_argument("--user", action="store_true", help="a user unit (systemctl --user) instead of a system unit")
+    un.add_argument("--run-as", metavar="USER", help="User= of a system unit (default: the current user)")
+    un.add_argument("--duration", type=float, metavar="SECONDS", help="passed to 'hilsplc run'")
+    un.add_argument("--clock", choices=("realtime", "virtual"), help="passed to 'hilsplc run'")
+    un.add_argument("--watchdog-sec", type=int, metavar="S", help="WatchdogSec= (default max(2, 4 periods))")
+    un.set_defaults(fn=cmd_unit)
+
+    stt = sub.add_parser("status", help="show a running or finished run (status.json, summary.json)")
+    stt.add_argument("run_dir", help="run directory, or a folder of runs (its newest run)")
+    stt.add_argument("--watch", action="store_true", help="refresh until the run ends (or Ctrl-C)")
+    stt.add_argument("--interval", type=float, default=1.0, metavar="S", help="--watch refresh period (default 1 s)")
+    stt.add_argument("--json", action="store_true", help="print the status as JSON")
+    stt.set_defaults(fn=cmd_status)
+
     sw = sub.add_parser("sweep", help="run a simulated station for every combination of varied values")
     station_args(sw)
     sw.add_argument("--vary", action="append", required=True, metavar="KEY=V1,V2,...",
@@ -346,8 +410,7 @@ def make_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = make_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
-                        format="hilsplc: %(levelname)s: %(message)s")
+    configure_logging(args.verbose)
     try:
         return int(args.fn(args))
     except HilsError as exc:  # UsageError, StationError, PluginError, CompareError, ...: nothing was started

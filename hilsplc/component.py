@@ -69,6 +69,7 @@ from __future__ import annotations
 import abc
 import enum
 import functools
+import logging
 import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -76,6 +77,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
+from .logs import component_logger
 from .params import Param, Schema
 
 if TYPE_CHECKING:
@@ -146,6 +148,13 @@ class Component:
         self.ctx = ctx
         self.image = []
         self.slot = {}
+
+    @functools.cached_property
+    def log(self) -> logging.Logger:
+        """This instance's logger, ``hilsplc.<plugin>.<instance>`` (``<plugin>``: the plugin's entry-point
+        name; see :mod:`hilsplc.logs`). For configure-time and rare events: per-scan methods never log.
+        A subclass may assign ``self.log`` to something else (it is not a data descriptor)."""
+        return component_logger(type(self), self.name)
 
     @classmethod
     def schema(cls) -> Schema:

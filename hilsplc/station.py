@@ -20,11 +20,12 @@ from pathlib import Path
 from typing import Any
 
 from .errors import Location, StationError
+from .logs import LEVELS, LogSpec, log_spec
 from .params import Param, Schema, did_you_mean
 from .plugins import Registry, TypeInfo
 from .yamlsrc import LocMap, loads
 
-SECTIONS = ("station", "scan", "devices", "blocks", "record")
+SECTIONS = ("station", "scan", "devices", "blocks", "record", "log")
 INSTANCE_KEYS_DEVICE = ("type", "signals", "stale_limit")
 INSTANCE_KEYS_BLOCK = ("type", "signals")
 DEFAULT_STALE_LIMIT = 3
@@ -69,6 +70,12 @@ RECORD_SCHEMA = Schema((
           doc="folder under which run directories are made (relative to the working directory)"),
     Param("fsync_interval", unit="s", default=1.0, minimum=0.0,
           doc="fsync the record this often, off the scan path (0 = never)"),
+))
+LOG_SCHEMA = Schema((
+    Param("level", "choice", default="warning", choices=LEVELS,
+          doc="level of every logger not named in loggers (-v lowers it to info)"),
+    Param("loggers", "mapping", default={},
+          doc="logger name -> level, e.g. {canopen: error, hilsplc.serial_scale: debug}"),
 ))
 
 
@@ -145,6 +152,7 @@ class Station:
     record: RecordSpec
     resolved: Mapping[str, Any]
     overrides: tuple[str, ...]
+    log: LogSpec = LogSpec()
 
     @property
     def digest(self) -> str:
@@ -299,6 +307,8 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
     rt = REALTIME_SCHEMA.validate(rt_raw, prefix="scan.realtime", where=rt_raw, what="keys of this section")
     rec_raw = _section(tree, "record", False)
     rec = RECORD_SCHEMA.validate(rec_raw, prefix="record", where=rec_raw, what="keys of this section")
+    log_raw = _section(tree, "log", False)
+    log = log_spec(LOG_SCHEMA.validate(log_raw, prefix="log", where=log_raw, what="keys of this section"), log_raw)
     devices = _instances(tree, "devices", registry)
     blocks = _instances(tree, "blocks", registry)
     names: dict[str, str] = {}
@@ -339,11 +349,12 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
         "devices": {i.name: inst_plain(i) for i in devices},
         "blocks": {i.name: inst_plain(i) for i in blocks},
         "record": _plain(rec),
+        "log": {"level": log.level, "loggers": dict(log.loggers)},
     }
     return Station(name=st["name"], description=st["description"], seed=st["seed"], path=path, text=text,
                    scan=scan_spec, devices=devices, blocks=blocks,
                    record=RecordSpec(rec["dir"], rec["fsync_interval"]), resolved=resolved,
-                   overrides=tuple(overrides))
+                   overrides=tuple(overrides), log=log)
 
 
 def load_station(path: str | Path, registry: Registry, overrides: Sequence[str] = ()) -> Station:
