@@ -1,0 +1,144 @@
+"""hilsplc unit: the systemd unit of a station, checked line by line and by systemd-analyze verify."""
+from __future__ import annotations
+
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+import textwrap
+
+import pytest
+from conftest import ROOT
+
+from hilsplc.unit import SAFE_DEADLINE, quote
+
+RIG = """\
+station: {name: rig}
+scan:
+  period: 0.1 s
+  clock: realtime
+  realtime: {fifo_priority: 50, cpus: [1]}
+devices:
+  testbed: {type: sim.testbed}
+  force: {type: sim.force_sensor}
+"""
+
+
+def unit(station, *args, cwd):
+    r = subprocess.run([sys.executable, "-m", "hilsplc", "unit", str(station), *args], capture_output=True,
+                       text=True, cwd=cwd, timeout=60)
+    return r
+
+
+def settings(text: str) -> dict[str, list[str]]:
+    """KEY -> values of the unit's (uncommented) settings."""
+    out: dict[str, list[str]] = {}
+    for line in text.splitlines():
+        if "=" in line and not line.startswith("#"):
+            k, _, v = line.partition("=")
+            out.setdefault(k, []).append(v)
+    return out
+
+
+def exec_args(value: str) -> list[str]:
+    """An Exec*= value split as systemd does for the quoting hilsplc uses (%% and $$ unescaped)."""
+    return shlex.split(value.replace("%%", "%").replace("$$", "$"))
+
+
+@pytest.fixture
+def rig(tmp_path):
+    path = tmp_path / "rig.yaml"
+    path.write_text(RIG)
+    return path
+
+
+def test_system_unit_content(rig, tmp_path):
+    r = unit(rig, "--duration", "7200", "--set", "devices.force.noise=0.1", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    s = settings(r.stdout)
+    one = {k: v[0] for k, v in s.items()}
+    assert one["Type"] == "notify" and int(one["WatchdogSec"]) >= 2
+    assert one["Restart"] == "on-failure" and one["RestartPreventExitStatus"].split() == ["2", "3"]
+    assert int(one["StartLimitBurst"]) >= 1 and int(one["StartLimitIntervalSec"]) > int(one["RestartSec"])
+    assert int(one["TimeoutStopSec"]) > 2 * SAFE_DEADLINE  # two devices in the station
+    run, safe = exec_args(one["ExecStart"]), exec_args(one["ExecStopPost"])
+    k = run.index("run")
+    assert run[k + 1:] == [str(rig), "--set", "devices.force.noise=0.1", "--duration", "7200"]
+    assert safe[:k] == run[:k] and safe[k:] == ["safe", str(rig), "--set", "devices.force.noise=0.1"]
+    assert run[0].startswith("/") and (run[1:k] in ([], ["-m", "hilsplc"]))  # the script, or python -m hilsplc
+    assert one["WorkingDirectory"] == str(tmp_path) and "User" in one
+    assert (one["CPUSchedulingPolicy"], one["CPUSchedulingPriority"], one["LimitRTPRIO"]) == ("fifo", "50", "50")
+    assert (one["LimitMEMLOCK"], one["CPUAffinity"], one["TimerSlackNSec"]) == ("infinity", "1", "1")
+    assert one["WantedBy"] == "multi-user.target"
+    assert "[Unit]" in r.stdout and "[Service]" in r.stdout and "[Install]" in r.stdout
+
+
+def test_stop_timeout_grows_with_the_devices(tmp_path):
+    names = [f"s{i}" for i in range(6)]
+    station = tmp_path / "six.yaml"
+    station.write_text("station: {name: six}\nscan: {period: 0.1 s, duration: 1 s}\ndevices:\n  testbed: {type: sim.testbed}\n"
+                       + "".join(f"  {n}: {{type: sim.scale, axis: vertical, signals: {{x: {n}}}}}\n" for n in names))
+    r = unit(station, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    s = settings(r.stdout)
+    assert int(s["TimeoutStopSec"][0]) > 7 * SAFE_DEADLINE
+    assert "CPUSchedulingPolicy" not in s and "TimerSlackNSec" not in s  # virtual clock: no real-time settings
+
+
+def test_user_unit(rig, tmp_path):
+    r = unit(rig, "--user", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    s = settings(r.stdout)
+    assert s["WantedBy"] == ["default.target"] and "User" not in s
+    assert "CPUSchedulingPolicy" not in s and "LimitRTPRIO" not in s  # a user manager cannot grant them
+    assert "# CPUSchedulingPolicy=fifo" in r.stdout and s["CPUAffinity"] == ["1"]
+
+
+def test_readme_shows_what_the_command_prints(rig, tmp_path):
+    r = unit(rig, "--duration", "7200", "--run-as", "lab", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    exe = r.stdout.split("ExecStart=", 1)[1].split(" run ", 1)[0]
+    text = r.stdout[r.stdout.index("[Unit]"):].replace(exe, "/opt/hilsplc/.venv/bin/hilsplc")
+    text = text.replace(str(rig), "/etc/hilsplc/rig.yaml").replace(str(tmp_path), "/var/lib/hilsplc")
+    readme = (ROOT / "README.md").read_text()
+    section = readme[readme.index("## Running headless"):readme.index("## Benchmarks")]
+    shown = re.search(r"```ini\n(.*?)```", section, re.S)
+    assert shown and shown.group(1) == text
+    assert "hilsplc unit" in section and "systemctl daemon-reload" in section
+
+
+def test_invalid_station_prints_no_unit(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("station: {name: x}\nscan: {period: 0.1}\nblocks:\n  dyn: {type: hils.dynamics, d: 1.5}\n")
+    r = unit(bad, cwd=tmp_path)
+    assert r.returncode == 2 and r.stdout == "" and "Traceback" not in r.stderr
+    assert f"{bad}:4:33: blocks.dyn.d: must be at most 1.0" in r.stderr
+    r = unit(ROOT / "stations/sim-exp1-hils-serial-scale.yaml", "--clock", "virtual", cwd=tmp_path)
+    assert r.returncode == 2 and r.stdout == "" and "--clock" in r.stderr
+
+
+def test_quote_round_trips_through_systemd_syntax():
+    for arg in ("plain", "with space", 'q"uote', "back\\slash", "50%", "$HOME", "a;b", ""):
+        assert exec_args(quote(arg)) == [arg], arg
+    assert quote("50%") == "50%%" and quote("$HOME") == "$$HOME"
+
+
+SYSTEMD_ANALYZE = shutil.which("systemd-analyze")
+
+
+@pytest.mark.skipif(SYSTEMD_ANALYZE is None, reason="systemd-analyze is not installed (apt-get install systemd)")
+@pytest.mark.parametrize("user", [False, True])
+def test_systemd_analyze_verify_accepts_the_unit(tmp_path, user):
+    folder = tmp_path / "odd dir %"  # paths that need quoting and escaping
+    folder.mkdir()
+    station = folder / "rig.yaml"
+    station.write_text(textwrap.dedent(RIG))
+    r = unit(station, *(["--user"] if user else []), "--set", "station.description=a $1 50% rig", cwd=folder)
+    assert r.returncode == 0, r.stderr
+    path = folder / "hils-rig.service"
+    path.write_text(r.stdout)
+    v = subprocess.run([SYSTEMD_ANALYZE, "verify", str(path)], capture_output=True, text=True, timeout=60)
+    if "Failed to initialize manager" in v.stderr or "Failed to lookup RuntimeDirectory" in v.stderr:
+        pytest.skip(f"systemd-analyze cannot run here: {v.stderr.strip()}")
+    assert v.returncode == 0 and "hils-rig.service" not in v.stderr, v.stderr  # no "Unknown key", no bad value
