@@ -194,6 +194,8 @@ def cmd_status(args: argparse.Namespace) -> int:
 
     from .status import format_status, read_run
 
+    if not (math.isfinite(args.interval) and args.interval > 0):
+        raise UsageError(f"must be a positive number of seconds, got {args.interval}", option="--interval")
     tty = sys.stdout.isatty()
     try:
         while True:

@@ -77,7 +77,8 @@ def test_system_unit_content(rig, tmp_path):
 def test_stop_timeout_grows_with_the_devices(tmp_path):
     names = [f"s{i}" for i in range(6)]
     station = tmp_path / "six.yaml"
-    station.write_text("station: {name: six}\nscan: {period: 0.1 s, duration: 1 s}\ndevices:\n  testbed: {type: sim.testbed}\n"
+    station.write_text("station: {name: six}\nscan: {period: 0.1 s, duration: 1 s}\n"
+                       "devices:\n  testbed: {type: sim.testbed}\n"
                        + "".join(f"  {n}: {{type: sim.scale, axis: vertical, signals: {{x: {n}}}}}\n" for n in names))
     r = unit(station, cwd=tmp_path)
     assert r.returncode == 0, r.stderr

@@ -1,0 +1,179 @@
+"""The status observers (status.json, the terminal line) and hilsplc status, from hand-made snapshots."""
+from __future__ import annotations
+
+import io
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from hilsplc.status import StatusFile, TerminalLine, read_run
+
+
+@pytest.fixture
+def run_pid():
+    """The pid of a live process whose command line names hilsplc, as a running run's does."""
+    p = subprocess.Popen([sys.executable, "-c", "import sys; sys.stdin.read()", "hilsplc", "run"],
+                         stdin=subprocess.PIPE)
+    yield p.pid
+    p.stdin.close()
+    p.wait(timeout=30)
+
+
+def snap(**kw):
+    base = {"state": "running", "station": "rig", "clock": "virtual", "period": 0.1, "t": 3.0, "duration": 12.0,
+            "scans": 31, "overruns": 0, "skipped": 0, "lateness_p99_us": None, "execution_p99_us": 40.0,
+            "devices": {"force": {"ok": 30, "stale": 1, "fault": 0, "warnings": 0}}, "warnings": [],
+            "fault": None, "ended": None, "exit_code": None, "wall": 0.5, "pid": os.getpid()}
+    base.update(kw)
+    return base
+
+
+def hilsplc(*args, timeout=60):
+    return subprocess.run([sys.executable, "-m", "hilsplc", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_status_file_is_replaced_atomically(tmp_path):
+    obs = StatusFile(tmp_path)
+    obs(snap())
+    first = json.loads((tmp_path / "status.json").read_text())
+    assert first["scans"] == 31 and first["state"] == "running" and first["host"] and first["updated"] > 0
+    obs(snap(scans=62, t=6.0, lateness_p99_us=float("nan")))  # a NaN still gives valid JSON
+    second = json.loads((tmp_path / "status.json").read_text())
+    assert second["scans"] == 62 and second["lateness_p99_us"] is None
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["status.json"]  # no temporary file left
+
+
+def test_status_file_write_failure_leaves_no_temp_and_does_not_raise(tmp_path, monkeypatch, caplog):
+    obs = StatusFile(tmp_path)
+    obs(snap())
+
+    def refuse(src, dst):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(os, "replace", refuse)
+    obs(snap(scans=99))
+    obs(snap(scans=100))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["status.json"]
+    assert json.loads((tmp_path / "status.json").read_text())["scans"] == 31  # the last good one stays whole
+    warnings = [r for r in caplog.records if "cannot write" in r.getMessage()]
+    assert len(warnings) == 1 and "Permission denied" in warnings[0].getMessage()  # rate-limited
+    monkeypatch.undo()
+    obs(snap(scans=101))
+    assert json.loads((tmp_path / "status.json").read_text())["scans"] == 101  # it recovers
+
+
+def test_status_file_never_creates_the_run_directory(tmp_path, caplog):
+    StatusFile(tmp_path / "not-yet")(snap())
+    assert not (tmp_path / "not-yet").exists() and not caplog.records
+
+
+class Tty(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_terminal_line_on_a_tty():
+    out = Tty()
+    line = TerminalLine(out)
+    line(snap(state="running", scans=0, t=0.0))
+    line(snap())
+    line(snap(state="ended", ended="duration", t=12.0, exit_code=0))
+    text = out.getvalue()
+    assert text.count("\r\033[K") == 3 and text.endswith("\n") and text.count("\n") == 1
+    assert "t 3.0 / 12 s (25 %)" in text and "31 scans" in text and "1 stale" in text
+    assert "ended by duration" in text.split("\r\033[K")[-1]
+
+
+def test_terminal_line_real_time_shows_overruns_and_lateness():
+    out = Tty()
+    TerminalLine(out)(snap(clock="realtime", duration=None, overruns=4, lateness_p99_us=123.4,
+                           fault={"reason": "stale", "component": "devices.force"}))
+    text = out.getvalue()
+    assert "t 3.0 s" in text and "4 overruns" in text and "late p99 123 us" in text
+    assert "FAULT devices.force: stale" in text
+
+
+def test_terminal_line_writes_nothing_when_not_a_tty():
+    out = io.StringIO()
+    line = TerminalLine(out)
+    line(snap())
+    line(snap(state="ended", ended="duration"))
+    assert out.getvalue() == ""
+
+
+def test_status_of_a_running_run(tmp_path, run_pid):
+    StatusFile(tmp_path)(snap(warnings=["x: slow"], pid=run_pid))
+    r = hilsplc("status", tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "running (process" in r.stdout and "alive" in r.stdout
+    assert "t 3.0 / 12 s (25 %), 31 scans, 0 overruns" in r.stdout
+    assert "device force: OK 30, STALE 1, FAULT 0, warnings 0" in r.stdout and "warning: x: slow" in r.stdout
+    j = json.loads(hilsplc("status", tmp_path, "--json").stdout)
+    assert j["alive"] is True and j["scans"] == 31
+
+
+def test_status_of_a_killed_run(tmp_path):
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    StatusFile(tmp_path)(snap(pid=int(dead.stdout)))
+    run = read_run(tmp_path)
+    assert run["alive"] is False
+    StatusFile(tmp_path)(snap(pid=os.getpid()))  # alive, but not a hilsplc: the pid was reused
+    assert read_run(tmp_path)["alive"] is False
+    r = hilsplc("status", tmp_path, "--watch")  # returns: the run will never end
+    assert r.returncode == 0 and "NOT RUNNING" in r.stdout and "hilsplc safe" in r.stdout
+
+
+def test_status_of_a_finished_run_reads_the_summary(tmp_path):
+    StatusFile(tmp_path)(snap())  # the last status before the end
+    summary = {"station": "rig", "clock": "realtime", "period": 0.1, "requested_duration": 12.0, "ended": "fault",
+               "reason": "devices.force: stale", "exit_code": 3, "scans": 40, "skipped_scans": 2, "duration": 4.0,
+               "wall_time": 4.1, "warnings": ["w1"], "fault": {"reason": "stale", "component": "devices.force"},
+               "timing": {"overruns": 1, "lateness": {"p99": 55.0}, "execution": {"p99": 41.0}}}
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    run = read_run(tmp_path)
+    assert (run["state"], run["scans"], run["t"], run["overruns"], run["exit_code"]) == ("ended", 40, 4.0, 1, 3)
+    assert run["devices"]["force"]["stale"] == 1  # the counts come from the last status
+    r = hilsplc("status", tmp_path.parent / tmp_path.name, "--watch")
+    assert r.returncode == 0
+    assert "ended by fault (devices.force: stale), exit status 3" in r.stdout
+    assert "FAULT in devices.force: stale" in r.stdout and "lateness p99 55 us" in r.stdout
+    (tmp_path / "status.json").unlink()  # an older run, or a status never written: the summary alone
+    assert read_run(tmp_path.parent)["scans"] == 40  # a folder of runs: its newest run
+
+
+def test_status_of_no_run_is_a_user_error(tmp_path):
+    r = hilsplc("status", tmp_path)
+    assert r.returncode == 2 and "not a run directory" in r.stderr and "Traceback" not in r.stderr
+    (tmp_path / "status.json").write_text("{not json")
+    r = hilsplc("status", tmp_path)
+    assert r.returncode == 2 and "status.json: cannot read" in r.stderr
+
+
+def test_status_watch_follows_the_run_until_it_ends(tmp_path, run_pid):
+    obs = StatusFile(tmp_path)
+    obs(snap(pid=run_pid))
+    p = subprocess.Popen([sys.executable, "-m", "hilsplc", "status", str(tmp_path), "--watch", "--json",
+                          "--interval", "0.05"], stdout=subprocess.PIPE, text=True)
+    try:
+        first = json.loads(p.stdout.readline())
+        assert first["state"] == "running"
+        obs(snap(state="ended", ended="stopped", exit_code=0, scans=50))
+        lines = p.stdout.read().splitlines()
+        assert p.wait(timeout=30) == 0
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert json.loads(lines[-1])["state"] == "ended" and json.loads(lines[-1])["scans"] == 50
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan"])
+def test_status_watch_interval_must_be_positive(tmp_path, value):
+    StatusFile(tmp_path)(snap())
+    r = hilsplc("status", tmp_path, "--watch", "--interval", value)
+    assert r.returncode == 2 and "--interval" in r.stderr
+
