@@ -182,6 +182,7 @@ def from_summary(summary: Mapping[str, Any]) -> dict[str, Any]:
             "reason": summary.get("reason"),
             "exit_code": summary.get("exit_code"),
             "wall": summary.get("wall_time"),
+            "devices": summary.get("device_counts"),
         })
     return out
 
