@@ -80,8 +80,11 @@ def _us(value: Any) -> str:
 
 
 def progress(snapshot: Mapping[str, Any]) -> str:
-    """``t 12.3 / 60 s (20 %)`` (with a duration) or ``t 12.3 s``."""
-    t, duration = float(snapshot.get("t") or 0.0), snapshot.get("duration")
+    """``t 12.3 / 60 s (20 %)`` (with a duration) or ``t 12.3 s``: the station time the scans have
+    covered (the last scan's ``t`` plus a period), as ``summary.json``'s ``duration`` counts it."""
+    scans, period = snapshot.get("scans") or 0, snapshot.get("period") or 0.0
+    t = float(snapshot.get("t") or 0.0) + period if scans else 0.0
+    duration = snapshot.get("duration")
     if duration:
         return f"t {t:.1f} / {duration:g} s ({100 * t / duration:.0f} %)"
     return f"t {t:.1f} s"
@@ -172,7 +175,8 @@ def from_summary(summary: Mapping[str, Any]) -> dict[str, Any]:
     }
     if ended:
         out.update({
-            "t": summary.get("duration", 0.0),
+            "t": round(float(summary.get("duration") or 0.0) - float(summary.get("period") or 0.0), 9)
+            if summary.get("scans") else 0.0,
             "overruns": timing.get("overruns", 0),
             "skipped": summary.get("skipped_scans", 0),
             "lateness_p99_us": (timing.get("lateness") or {}).get("p99"),

@@ -4,12 +4,16 @@ from __future__ import annotations
 import io
 import json
 import os
+import pty
+import signal
 import subprocess
 import sys
 
 import pytest
+from conftest import ROOT
 
 from hilsplc.status import StatusFile, TerminalLine, read_run
+from hilsplc.testing import wait_until
 
 
 @pytest.fixture
@@ -23,9 +27,9 @@ def run_pid():
 
 
 def snap(**kw):
-    base = {"state": "running", "station": "rig", "clock": "virtual", "period": 0.1, "t": 3.0, "duration": 12.0,
-            "scans": 31, "overruns": 0, "skipped": 0, "lateness_p99_us": None, "execution_p99_us": 40.0,
-            "devices": {"force": {"ok": 30, "stale": 1, "fault": 0, "warnings": 0}}, "warnings": [],
+    base = {"state": "running", "station": "rig", "clock": "virtual", "period": 0.1, "t": 2.9, "duration": 12.0,
+            "scans": 30, "overruns": 0, "skipped": 0, "lateness_p99_us": None, "execution_p99_us": 40.0,
+            "devices": {"force": {"ok": 29, "stale": 1, "fault": 0, "warnings": 0}}, "warnings": [],
             "fault": None, "ended": None, "exit_code": None, "wall": 0.5, "pid": os.getpid()}
     base.update(kw)
     return base
@@ -40,7 +44,7 @@ def test_status_file_is_replaced_atomically(tmp_path):
     obs = StatusFile(tmp_path)
     obs(snap())
     first = json.loads((tmp_path / "status.json").read_text())
-    assert first["scans"] == 31 and first["state"] == "running" and first["host"] and first["updated"] > 0
+    assert first["scans"] == 30 and first["state"] == "running" and first["host"] and first["updated"] > 0
     obs(snap(scans=62, t=6.0, lateness_p99_us=float("nan")))  # a NaN still gives valid JSON
     second = json.loads((tmp_path / "status.json").read_text())
     assert second["scans"] == 62 and second["lateness_p99_us"] is None
@@ -58,7 +62,7 @@ def test_status_file_write_failure_leaves_no_temp_and_does_not_raise(tmp_path, m
     obs(snap(scans=99))
     obs(snap(scans=100))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["status.json"]
-    assert json.loads((tmp_path / "status.json").read_text())["scans"] == 31  # the last good one stays whole
+    assert json.loads((tmp_path / "status.json").read_text())["scans"] == 30  # the last good one stays whole
     warnings = [r for r in caplog.records if "cannot write" in r.getMessage()]
     assert len(warnings) == 1 and "Permission denied" in warnings[0].getMessage()  # rate-limited
     monkeypatch.undo()
@@ -81,10 +85,11 @@ def test_terminal_line_on_a_tty():
     line = TerminalLine(out)
     line(snap(state="running", scans=0, t=0.0))
     line(snap())
-    line(snap(state="ended", ended="duration", t=12.0, exit_code=0))
+    line(snap(state="ended", ended="duration", t=11.9, scans=120, exit_code=0))
     text = out.getvalue()
     assert text.count("\r\033[K") == 3 and text.endswith("\n") and text.count("\n") == 1
-    assert "t 3.0 / 12 s (25 %)" in text and "31 scans" in text and "1 stale" in text
+    assert "t 3.0 / 12 s (25 %)" in text and "30 scans" in text and "1 stale" in text
+    assert "t 12.0 / 12 s (100 %)" in text
     assert "ended by duration" in text.split("\r\033[K")[-1]
 
 
@@ -110,10 +115,10 @@ def test_status_of_a_running_run(tmp_path, run_pid):
     r = hilsplc("status", tmp_path)
     assert r.returncode == 0, r.stderr
     assert "running (process" in r.stdout and "alive" in r.stdout
-    assert "t 3.0 / 12 s (25 %), 31 scans, 0 overruns" in r.stdout
-    assert "device force: OK 30, STALE 1, FAULT 0, warnings 0" in r.stdout and "warning: x: slow" in r.stdout
+    assert "t 3.0 / 12 s (25 %), 30 scans, 0 overruns" in r.stdout
+    assert "device force: OK 29, STALE 1, FAULT 0, warnings 0" in r.stdout and "warning: x: slow" in r.stdout
     j = json.loads(hilsplc("status", tmp_path, "--json").stdout)
-    assert j["alive"] is True and j["scans"] == 31
+    assert j["alive"] is True and j["scans"] == 30
 
 
 def test_status_of_a_killed_run(tmp_path):
@@ -135,12 +140,13 @@ def test_status_of_a_finished_run_reads_the_summary(tmp_path):
                "timing": {"overruns": 1, "lateness": {"p99": 55.0}, "execution": {"p99": 41.0}}}
     (tmp_path / "summary.json").write_text(json.dumps(summary))
     run = read_run(tmp_path)
-    assert (run["state"], run["scans"], run["t"], run["overruns"], run["exit_code"]) == ("ended", 40, 4.0, 1, 3)
+    assert (run["state"], run["scans"], run["t"], run["overruns"], run["exit_code"]) == ("ended", 40, 3.9, 1, 3)
     assert run["devices"]["force"]["stale"] == 1  # the counts come from the last status
     r = hilsplc("status", tmp_path.parent / tmp_path.name, "--watch")
     assert r.returncode == 0
     assert "ended by fault (devices.force: stale), exit status 3" in r.stdout
     assert "FAULT in devices.force: stale" in r.stdout and "lateness p99 55 us" in r.stdout
+    assert "t 4.0 / 12 s (33 %), 40 scans, 1 overruns, 2 skipped" in r.stdout
     (tmp_path / "status.json").unlink()  # an older run, or a status never written: the summary alone
     assert read_run(tmp_path.parent)["scans"] == 40  # a folder of runs: its newest run
 
@@ -177,3 +183,89 @@ def test_status_watch_interval_must_be_positive(tmp_path, value):
     r = hilsplc("status", tmp_path, "--watch", "--interval", value)
     assert r.returncode == 2 and "--interval" in r.stderr
 
+
+
+# ---- end to end, through hilsplc run ---------------------------------------------------------------
+
+STATION = ROOT / "stations/sim-exp1-hils.yaml"
+TOLERANT = ("--set", "scan.overrun.max_scan_periods=1e6", "--set", "scan.overrun.max_consecutive=1000000000")
+
+
+def test_a_virtual_run_leaves_its_final_status(tmp_path):
+    out = tmp_path / "run"
+    r = hilsplc("run", STATION, "--duration", "2", "--out", out)
+    assert r.returncode == 0, r.stderr
+    status = json.loads((out / "status.json").read_text())
+    assert (status["state"], status["ended"], status["scans"], status["exit_code"]) == ("ended", "duration", 20, 0)
+    assert status["devices"]["force"]["ok"] == 20 and not list(out.glob(".status*"))
+    assert "\r" not in r.stderr  # stderr is not a terminal: no live line
+    s = hilsplc("status", out)
+    assert s.returncode == 0 and "ended by duration, exit status 0" in s.stdout
+    assert "t 2.0 / 2 s (100 %), 20 scans" in s.stdout and "device force: OK 20, STALE 0, FAULT 0" in s.stdout
+
+
+def start_realtime(out, *extra):
+    return subprocess.Popen([sys.executable, "-m", "hilsplc", "run", str(STATION), "--clock", "realtime",
+                             "--duration", "600", *TOLERANT, "--out", str(out), *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def running_status(out):
+    try:
+        s = json.loads((out / "status.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return s if s["state"] == "running" and s["scans"] > 0 else None
+
+
+def test_a_real_time_run_publishes_its_status_while_it_runs(tmp_path):
+    out = tmp_path / "run"
+    p = start_realtime(out)
+    try:
+        first = wait_until(lambda: running_status(out), 30, what="a status.json with scans")
+        later = wait_until(lambda: (s := running_status(out)) and s["scans"] > first["scans"] and s, 30,
+                           what="a newer status.json")
+        assert later["pid"] == p.pid and later["lateness_p99_us"] is not None
+        s = hilsplc("status", out)
+        assert f"running (process {p.pid} alive" in s.stdout and "lateness p99" in s.stdout
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(timeout=60) == 0
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    s = hilsplc("status", out)
+    assert "ended by stopped (SIGTERM), exit status 0" in s.stdout, s.stdout
+
+
+def test_status_of_a_run_killed_with_sigkill(tmp_path):
+    out = tmp_path / "run"
+    p = start_realtime(out)
+    try:
+        wait_until(lambda: running_status(out), 30, what="a status.json with scans")
+    finally:
+        p.kill()
+        p.wait()
+    s = hilsplc("status", out)
+    assert "NOT RUNNING" in s.stdout and f"process {p.pid} is gone" in s.stdout
+
+
+def test_the_live_line_on_a_terminal(tmp_path):
+    master, slave = pty.openpty()
+    p = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", str(STATION), "--duration", "2", "--out",
+                          str(tmp_path / "run")], stdout=subprocess.DEVNULL, stderr=slave)
+    os.close(slave)
+    chunks = []
+    while True:
+        try:
+            data = os.read(master, 4096)
+        except OSError:  # EIO: the process closed the terminal
+            break
+        if not data:
+            break
+        chunks.append(data)
+    os.close(master)
+    assert p.wait(timeout=60) == 0
+    text = b"".join(chunks).decode()
+    assert "\r\x1b[K" in text and "t 2.0 / 2 s (100 %)" in text and "ended by duration" in text
+    assert text.endswith("\n")
