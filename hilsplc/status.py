@@ -9,8 +9,9 @@ An observer returns quickly and never raises.
 
 * :class:`StatusFile` writes each snapshot to ``RUN_DIR/status.json`` atomically (a temporary
   file, then ``os.replace``; the temporary file is removed when a write fails), adding
-  ``updated`` (Unix time) and ``host``. It never creates the run directory (the recorder does);
-  a failed write is logged (rate-limited) and the next snapshot tries again.
+  ``updated`` (Unix time) and ``host``, from a writer thread (the final snapshot at once). It
+  never creates the run directory (the recorder does); a failed write is logged (rate-limited)
+  and the next snapshot tries again.
 * :class:`TerminalLine` keeps one live line on a terminal (``\\r`` + clear-to-end): progress
   ``t / duration`` and % for a virtual run, scans, overruns and lateness p99 for a real-time
   one; a newline after the ``ended`` snapshot. It writes nothing when the stream is not a TTY.
@@ -25,6 +26,7 @@ import logging
 import os
 import shutil
 import socket
+import threading
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -41,17 +43,67 @@ _TMP = ".status.json.tmp"
 
 
 class StatusFile:
-    """Observer: writes every snapshot to ``run_dir/status.json``, atomically (see the module docstring)."""
+    """Observer: writes every snapshot to ``run_dir/status.json``, atomically (see the module docstring).
 
-    def __init__(self, run_dir: str | Path):
+    With ``background`` (the default) a call only hands the snapshot to a writer thread (a few
+    microseconds: the write itself, 0.1-3 ms on a VM's disk, happens off the scan thread, and
+    a snapshot not yet written is replaced by a newer one); the ``ended`` snapshot is written
+    before the call returns, and nothing after it. :meth:`flush` waits for the pending write.
+    """
+
+    def __init__(self, run_dir: str | Path, *, background: bool = True):
         self.dir = Path(run_dir)
         self.path = self.dir / STATUS_FILE
         self._tmp = self.dir / _TMP
         self._host = socket.gethostname()
         self._errors = RateLimitedLog(log, 60.0)
+        self._background = background
+        self._lock = threading.Lock()  # held while writing: the final write waits for a running one
+        self._wake = threading.Condition()
+        self._pending: dict[str, Any] | None = None
+        self._thread: threading.Thread | None = None
+        self._ended = False
 
     def __call__(self, snapshot: Mapping[str, Any]) -> None:
         data = dict(snapshot, updated=round(time.time(), 3), host=self._host)
+        if not self._background or data.get("state") == "ended":
+            with self._wake:
+                self._pending = None
+                self._ended = data.get("state") == "ended"
+                self._wake.notify_all()
+            with self._lock:
+                self._write(data)
+            return
+        with self._wake:
+            if self._ended:
+                return
+            self._pending = data
+            self._wake.notify_all()
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._writer, name="hilsplc-status", daemon=True)
+            self._thread.start()
+
+    def flush(self, timeout: float = 10.0) -> bool:
+        """Wait until no snapshot is pending (True), or ``timeout`` seconds (False)."""
+        with self._wake:
+            return self._wake.wait_for(lambda: self._pending is None, timeout)
+
+    def _writer(self) -> None:
+        while True:
+            with self._wake:
+                self._wake.wait_for(lambda: self._pending is not None or self._ended)
+                if self._ended:
+                    return
+                data = self._pending
+            with self._lock:
+                if data is not None:
+                    self._write(data)
+            with self._wake:
+                if self._pending is data:
+                    self._pending = None
+                self._wake.notify_all()
+
+    def _write(self, data: Mapping[str, Any]) -> None:
         try:
             text = json.dumps(data, default=str, allow_nan=False)
         except ValueError:  # a NaN or an infinity somewhere: keep the file valid JSON

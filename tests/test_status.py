@@ -41,7 +41,7 @@ def hilsplc(*args, timeout=60):
 
 
 def test_status_file_is_replaced_atomically(tmp_path):
-    obs = StatusFile(tmp_path)
+    obs = StatusFile(tmp_path, background=False)
     obs(snap())
     first = json.loads((tmp_path / "status.json").read_text())
     assert first["scans"] == 30 and first["state"] == "running" and first["host"] and first["updated"] > 0
@@ -52,7 +52,7 @@ def test_status_file_is_replaced_atomically(tmp_path):
 
 
 def test_status_file_write_failure_leaves_no_temp_and_does_not_raise(tmp_path, monkeypatch, caplog):
-    obs = StatusFile(tmp_path)
+    obs = StatusFile(tmp_path, background=False)
     obs(snap())
 
     def refuse(src, dst):
@@ -70,8 +70,20 @@ def test_status_file_write_failure_leaves_no_temp_and_does_not_raise(tmp_path, m
     assert json.loads((tmp_path / "status.json").read_text())["scans"] == 101  # it recovers
 
 
+def test_status_file_writes_from_a_thread_and_the_end_at_once(tmp_path):
+    obs = StatusFile(tmp_path)
+    obs(snap(scans=1))
+    assert obs.flush() and json.loads((tmp_path / "status.json").read_text())["scans"] == 1
+    obs(snap(scans=2))
+    obs(snap(state="ended", ended="duration", scans=3))  # written before the call returns
+    assert json.loads((tmp_path / "status.json").read_text())["scans"] == 3
+    obs(snap(scans=4))  # nothing after the end
+    obs._thread.join(timeout=30)
+    assert not obs._thread.is_alive() and json.loads((tmp_path / "status.json").read_text())["scans"] == 3
+
+
 def test_status_file_never_creates_the_run_directory(tmp_path, caplog):
-    StatusFile(tmp_path / "not-yet")(snap())
+    StatusFile(tmp_path / "not-yet", background=False)(snap())
     assert not (tmp_path / "not-yet").exists() and not caplog.records
 
 
@@ -111,7 +123,7 @@ def test_terminal_line_writes_nothing_when_not_a_tty():
 
 
 def test_status_of_a_running_run(tmp_path, run_pid):
-    StatusFile(tmp_path)(snap(warnings=["x: slow"], pid=run_pid))
+    StatusFile(tmp_path, background=False)(snap(warnings=["x: slow"], pid=run_pid))
     r = hilsplc("status", tmp_path)
     assert r.returncode == 0, r.stderr
     assert "running (process" in r.stdout and "alive" in r.stdout
@@ -123,17 +135,17 @@ def test_status_of_a_running_run(tmp_path, run_pid):
 
 def test_status_of_a_killed_run(tmp_path):
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
-    StatusFile(tmp_path)(snap(pid=int(dead.stdout)))
+    StatusFile(tmp_path, background=False)(snap(pid=int(dead.stdout)))
     run = read_run(tmp_path)
     assert run["alive"] is False
-    StatusFile(tmp_path)(snap(pid=os.getpid()))  # alive, but not a hilsplc: the pid was reused
+    StatusFile(tmp_path, background=False)(snap(pid=os.getpid()))  # alive, but not a hilsplc: the pid was reused
     assert read_run(tmp_path)["alive"] is False
     r = hilsplc("status", tmp_path, "--watch")  # returns: the run will never end
     assert r.returncode == 0 and "NOT RUNNING" in r.stdout and "hilsplc safe" in r.stdout
 
 
 def test_status_of_a_finished_run_reads_the_summary(tmp_path):
-    StatusFile(tmp_path)(snap())  # the last status before the end
+    StatusFile(tmp_path, background=False)(snap())  # the last status before the end
     summary = {"station": "rig", "clock": "realtime", "period": 0.1, "requested_duration": 12.0, "ended": "fault",
                "reason": "devices.force: stale", "exit_code": 3, "scans": 40, "skipped_scans": 2, "duration": 4.0,
                "wall_time": 4.1, "warnings": ["w1"], "fault": {"reason": "stale", "component": "devices.force"},
@@ -160,7 +172,7 @@ def test_status_of_no_run_is_a_user_error(tmp_path):
 
 
 def test_status_watch_follows_the_run_until_it_ends(tmp_path, run_pid):
-    obs = StatusFile(tmp_path)
+    obs = StatusFile(tmp_path, background=False)
     obs(snap(pid=run_pid))
     p = subprocess.Popen([sys.executable, "-m", "hilsplc", "status", str(tmp_path), "--watch", "--json",
                           "--interval", "0.05"], stdout=subprocess.PIPE, text=True)
@@ -179,7 +191,7 @@ def test_status_watch_follows_the_run_until_it_ends(tmp_path, run_pid):
 
 @pytest.mark.parametrize("value", ["0", "-1", "nan"])
 def test_status_watch_interval_must_be_positive(tmp_path, value):
-    StatusFile(tmp_path)(snap())
+    StatusFile(tmp_path, background=False)(snap())
     r = hilsplc("status", tmp_path, "--watch", "--interval", value)
     assert r.returncode == 2 and "--interval" in r.stderr
 
