@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import math
 import signal
 import sys
 from collections.abc import Sequence
@@ -27,7 +26,8 @@ from .lifecycle import apply_safe_outputs
 from .notify import Notifier
 from .plugins import Registry, load_registry
 from .record import Recorder
-from .station import Station, load_station
+from .station import Station, check_runnable, load_station
+from .yamlsrc import bad_char, shown
 
 log = logging.getLogger("hilsplc")
 
@@ -55,6 +55,7 @@ def _load(args: argparse.Namespace, reg: Registry) -> Station:
 def cmd_check(args: argparse.Namespace) -> int:
     reg = _registry()
     station = _load(args, reg)
+    check_runnable(station, station.default_clock, station.scan.duration, need_duration=False)
     clock = VirtualClock()
     assembly = build(station, clock)
     print(f"{station.source}: station {station.name!r} is valid")
@@ -113,17 +114,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     reg = _registry()
     station = _load(args, reg)
     clock_name = args.clock or station.default_clock
-    clock = VirtualClock() if clock_name == "virtual" else RealtimeClock(spin=station.scan.realtime.spin)
     duration = args.duration if args.duration is not None else station.scan.duration
-    if duration is not None and not (math.isfinite(duration) and duration > 0):
-        raise UsageError(f"must be a positive number of seconds, got {duration}", option="--duration")
-    if duration is None and clock_name == "virtual":
-        raise UsageError("a virtual-clock run needs a duration (scan.duration or --duration): "
-                           "it would never end", option="--duration")
-    if clock_name == "virtual" and not station.simulated:
-        hardware = [d.name for d in station.devices if not getattr(d.type.cls, "SIMULATED", False)]
-        raise UsageError(f"devices {', '.join(hardware)} drive real hardware: a virtual clock would scan them "
-                           "as fast as the CPU allows; use --clock realtime", option="--clock")
+    check_runnable(station, clock_name, duration)
+    if args.seed is not None and not 0 <= args.seed < 2**63:
+        raise UsageError(f"must be a whole number from 0 to 2**63 - 1, got {args.seed}", option="--seed")
+    if args.out and bad_char(args.out, key=True):
+        raise UsageError(f"{bad_char(args.out, key=True)} in the path {shown(args.out)}", option="--out")
+    clock = VirtualClock() if clock_name == "virtual" else RealtimeClock(spin=station.scan.realtime.spin)
     assembly = build(station, clock, seed=args.seed)
     out = _run_dir(args, station)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):

@@ -18,6 +18,7 @@ from typing import Any
 
 from . import units
 from .errors import Location, StationError
+from .yamlsrc import bad_char, shown
 
 
 class _Required:
@@ -41,8 +42,11 @@ class Param:
     ``unit`` applies to float and list kinds: values are returned in this unit.
     ``minimum``/``maximum`` bound numbers (inclusive unless ``exclusive_minimum``);
     ``choices`` lists the allowed values of a choice. ``nullable`` allows ``null``.
+    ``finite`` (float and list kinds): NaN and infinities are refused unless it is False.
+    A str (or each of names) may hold no control character but tab, LF and CR.
     ``check``, when given, is called with the converted value and returns an error
     message (reported with the value's file, line and column) or None.
+    Messages show at most about 60 characters of an offending value.
     """
 
     name: str
@@ -54,6 +58,7 @@ class Param:
     exclusive_minimum: bool = False
     choices: tuple[Any, ...] = ()
     nullable: bool = False
+    finite: bool = True
     doc: str = ""
     check: Callable[[Any], str | None] | None = field(default=None, compare=False, repr=False)
 
@@ -103,32 +108,35 @@ class Param:
             out: Any = self._number(value, bad)  # float, int, str or bool, by kind
         elif kind == "int":
             if isinstance(value, bool) or not isinstance(value, int):
-                raise bad(f"expected an integer, got {value!r}")
+                raise bad(f"expected an integer, got {shown(value)}")
             out = value
         elif kind == "str":
             if not isinstance(value, str):
-                raise bad(f"expected a string, got {value!r}")
+                raise bad(f"expected a string, got {shown(value)}")
+            if bad_char(value):
+                raise bad(f"{bad_char(value)}: {shown(value)}")
             out = value
         elif kind == "bool":
             if not isinstance(value, bool):
-                raise bad(f"expected true or false, got {value!r}")
+                raise bad(f"expected true or false, got {shown(value)}")
             out = value
         elif kind == "choice":
             if value not in self.choices:
-                hint = _hint(str(value), [str(c) for c in self.choices])
-                raise bad(f"expected one of {', '.join(map(str, self.choices))}, got {value!r}{hint}")
+                hint = _hint(str(value)[:100], [str(c) for c in self.choices])
+                raise bad(f"expected one of {', '.join(map(str, self.choices))}, got {shown(value)}{hint}")
             return value
         elif kind == "list":
             if not isinstance(value, (list, tuple)):
-                raise bad(f"expected a list, got {value!r}")
+                raise bad(f"expected a list, got {shown(value)}")
             return tuple(self._number(v, bad) for v in value)
         elif kind == "names":
-            if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) and v for v in value):
-                raise bad(f"expected a list of names, got {value!r}")
+            if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) and v and not bad_char(v, key=True)
+                                                               for v in value):
+                raise bad(f"expected a list of names (no control characters), got {shown(value)}")
             return tuple(value)
         elif kind == "mapping":
             if not isinstance(value, Mapping):
-                raise bad(f"expected a mapping, got {value!r}")
+                raise bad(f"expected a mapping, got {shown(value)}")
             return value
         else:
             return value
@@ -138,7 +146,7 @@ class Param:
 
     def _number(self, value: Any, bad: Any) -> float:
         try:
-            num = units.value_in(value, self.unit or "1")
+            num = units.value_in(value, self.unit or "1", finite=self.finite)
         except units.UnitError as exc:
             raise bad(str(exc)) from None
         self._bounds(num, bad)

@@ -7,39 +7,70 @@ overrides by dotted path, validates every section and every device and block
 instance against the schema its type declares, and returns a :class:`Station`.
 
 Every error is a :class:`~hilsplc.errors.StationError` naming the file, line and
-column, and the key. ``--set`` values go through the same validation and are
-located as ``--set KEY=VALUE``.
+column, and the key, never another exception, whatever the file holds (``yamlsrc`` bounds
+its size, nesting, aliases, characters and tags). ``--set`` values go through the same
+validation and are located as ``--set KEY=VALUE``.
+
+Beyond each key's schema: instance names (keys under ``devices``/``blocks``) are
+identifiers (``[A-Za-z_][A-Za-z0-9_]*``: they become ``devices.NAME`` keys and CSV headers;
+signal names are checked as the wiring is, in ``image``); ``scan.realtime.cpus`` must be
+CPUs this process may run on. :func:`check_runnable` holds what a run needs beyond a valid station (the clock,
+the duration); ``hilsplc check`` and ``hilsplc run`` both call it.
 """
 from __future__ import annotations
 
 import hashlib
 import json
+import math
+import os
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import Location, StationError
+from .errors import Location, StationError, UsageError
 from .params import Param, Schema, did_you_mean
 from .plugins import Registry, TypeInfo
-from .yamlsrc import LocMap, loads
+from .yamlsrc import MAX_BYTES, LocMap, bad_char, decode, loads, shown
 
 SECTIONS = ("station", "scan", "devices", "blocks", "record")
 INSTANCE_KEYS_DEVICE = ("type", "signals", "stale_limit")
 INSTANCE_KEYS_BLOCK = ("type", "signals")
 DEFAULT_STALE_LIMIT = 3
 """Consecutive STALE scans a device may return before the run faults (``stale_limit: null``: no limit)."""
+IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+"""Instance names (matched whole)."""
+MIN_PERIOD, MAX_PERIOD = 1e-3, 10.0
+"""Bounds of ``scan.period`` [s]."""
+MAX_DURATION = 365 * 86400.0
+"""Longest ``scan.duration`` or ``--duration`` [s] (one year; null runs until stopped)."""
+MIN_FSYNC, MAX_FSYNC = 0.01, 3600.0
+"""Bounds of a non-zero ``record.fsync_interval`` [s]."""
+
+
+def _station_name(value: str) -> str | None:
+    if not value.strip() or value != value.strip() or "/" in value or "\\" in value or value.startswith("."):
+        return "expected a name usable in a directory name (no '/' or '\\', no leading '.' or spaces)"
+    return None
+
+
+def _fsync_interval(value: float) -> str | None:
+    if value != 0 and not MIN_FSYNC <= value <= MAX_FSYNC:
+        return f"must be 0 (never) or from {MIN_FSYNC} s to {MAX_FSYNC:g} s, got {value} s"
+    return None
+
 
 STATION_SCHEMA = Schema((
-    Param("name", "str", doc="station name (used in records)"),
+    Param("name", "str", check=_station_name, doc="station name (used in records and run directory names)"),
     Param("description", "str", default=""),
     Param("seed", "int", default=0, minimum=0, doc="random seed of the run (noise, disturbances)"),
 ))
 SCAN_SCHEMA = Schema((
-    Param("period", unit="s", minimum=0.0, exclusive_minimum=True, maximum=10.0, doc="scan period"),
+    Param("period", unit="s", minimum=MIN_PERIOD, maximum=MAX_PERIOD, doc="scan period"),
     Param("clock", "choice", default=None, choices=("virtual", "realtime"), nullable=True,
           doc="default clock; when absent: virtual if every device is simulated, else realtime"),
-    Param("duration", unit="s", default=None, nullable=True, minimum=0.0, exclusive_minimum=True,
+    Param("duration", unit="s", default=None, nullable=True, minimum=0.0, exclusive_minimum=True, maximum=MAX_DURATION,
           doc="default run duration; absent = until stopped"),
     Param("overrun", "mapping", default={}),
     Param("realtime", "mapping", default={}),
@@ -67,7 +98,7 @@ REALTIME_SCHEMA = Schema((
 RECORD_SCHEMA = Schema((
     Param("dir", "str", default="runs",
           doc="folder under which run directories are made (relative to the working directory)"),
-    Param("fsync_interval", unit="s", default=1.0, minimum=0.0,
+    Param("fsync_interval", unit="s", default=1.0, minimum=0.0, check=_fsync_interval,
           doc="fsync the record this often, off the scan path (0 = never)"),
 ))
 
@@ -167,15 +198,27 @@ class Station:
 
 
 def apply_override(tree: LocMap, assignment: str) -> None:
-    """Apply ``KEY=VALUE`` (dotted KEY, YAML VALUE) to the raw tree, in place."""
-    where = Location(f"--set {assignment}")
-    if "=" not in assignment:
+    """Apply ``KEY=VALUE`` (dotted KEY, YAML VALUE) to the raw tree, in place.
+
+    The value is YAML within the limits of a station file; errors are located as
+    ``--set KEY=VALUE`` (shortened and escaped when long or unprintable)."""
+    key, eq, text = assignment.partition("=")
+    where = Location("--set " + (shown(assignment, 80)[1:-1] if bad_char(assignment, key=True) or
+                                 len(assignment) > 100 else assignment))
+    if not eq:
         raise StationError("expected KEY=VALUE (e.g. blocks.dynamics.d=0.992)", location=where)
-    key, _, text = assignment.partition("=")
+    problem = bad_char(key, key=True)
+    if problem or len(key) > 200:
+        raise StationError(f"{problem or 'too long'} in the key {shown(key)}", location=where)
     path = [p for p in key.strip().split(".")]
     if not path or any(not p for p in path):
         raise StationError("empty key in dotted path", location=where, key=key)
+    if len(text.encode("utf-8", "surrogatepass")) > MAX_BYTES:
+        raise StationError(f"value too large: at most {MAX_BYTES} bytes", location=where, key=key)
     try:
+        problem = bad_char(text)
+        if problem:
+            raise StationError(problem)
         value = loads(text, where.source) if text.strip() else text  # KEY= gives "", KEY=null gives null
     except StationError as exc:
         raise StationError(exc.message, location=where, key=key) from None
@@ -242,6 +285,10 @@ def _instances(tree: LocMap, section: str, registry: Registry) -> tuple[Instance
     out = []
     for name, raw in sec.items():
         key = f"{section}.{name}"
+        if not IDENTIFIER.fullmatch(name):
+            raise StationError("an instance name must be an identifier (letters, digits, '_'; not starting "
+                               "with a digit): it becomes a key and a CSV column",
+                               location=sec.key_loc.get(name, sec.loc), key=key)
         if not isinstance(raw, LocMap):
             raise StationError("expected a mapping with a 'type' key", location=sec.where(name), key=key)
         if "type" not in raw:
@@ -257,9 +304,10 @@ def _instances(tree: LocMap, section: str, registry: Registry) -> tuple[Instance
         params = info.cls.schema().validate(raw, prefix=key, where=raw, reserved=reserved)
         signals_raw = raw.get("signals") or {}
         if not isinstance(signals_raw, Mapping) or not all(
-                isinstance(k, str) and isinstance(v, str) for k, v in signals_raw.items()):
-            raise StationError("expected a mapping of port: signal name", location=raw.where("signals"),
-                               key=f"{key}.signals")
+                isinstance(k, str) and isinstance(v, str) and not bad_char(v, key=True)
+                for k, v in signals_raw.items()):
+            raise StationError("expected a mapping of port: signal name (no line breaks or control characters)",
+                               location=raw.where("signals"), key=f"{key}.signals")
         stale_limit = raw.get("stale_limit", DEFAULT_STALE_LIMIT)
         if stale_limit is not None and (isinstance(stale_limit, bool) or not isinstance(stale_limit, int)
                                         or stale_limit < 0):
@@ -267,6 +315,61 @@ def _instances(tree: LocMap, section: str, registry: Registry) -> tuple[Instance
                                location=raw.where("stale_limit"), key=f"{key}.stale_limit")
         out.append(InstanceSpec(kind, name, info, params, dict(signals_raw), stale_limit, raw.loc, raw))
     return tuple(out)
+
+
+def available_cpus() -> frozenset[int]:
+    """The CPUs this process may run on (its affinity mask; all of ``os.cpu_count()`` where there is none)."""
+    if hasattr(os, "sched_getaffinity"):
+        return frozenset(os.sched_getaffinity(0))
+    return frozenset(range(os.cpu_count() or 1))
+
+
+def _ranges(cpus: frozenset[int]) -> str:
+    out: list[str] = []
+    for c in sorted(cpus):
+        if out and out[-1].split("-")[-1] == str(c - 1):
+            out[-1] = f"{out[-1].split('-')[0]}-{c}"
+        else:
+            out.append(str(c))
+    return ",".join(out)
+
+
+def _cpus(raw: Any, rt_raw: LocMap) -> tuple[int, ...] | None:
+    """``scan.realtime.cpus`` as CPU numbers this process may run on (the raw list: floats are refused)."""
+    if raw is None:
+        return None
+    where, key = rt_raw.where("cpus"), "scan.realtime.cpus"
+    given = rt_raw.get("cpus")
+    if not given or not all(isinstance(c, int) and not isinstance(c, bool) for c in given):
+        raise StationError(f"expected a non-empty list of CPU numbers (integers), or null, got {shown(given)}",
+                           location=where, key=key)
+    have = available_cpus()
+    missing = sorted(set(given) - have)
+    if missing:
+        raise StationError(f"CPU {', '.join(map(str, missing))} not available on this machine "
+                           f"(this process may run on CPUs {_ranges(have)})", location=where, key=key)
+    return tuple(given)
+
+
+def check_runnable(station: Station, clock_name: str, duration: float | None, *, need_duration: bool = True) -> None:
+    """Refuse what a run of ``station`` on ``clock_name`` for ``duration`` [s] cannot do (UsageError).
+
+    ``duration`` is the run's (``--duration`` or ``scan.duration``): positive, finite, at most
+    MAX_DURATION. A virtual clock needs a duration (unless ``need_duration`` is False:
+    ``hilsplc check``, which cannot know ``--duration``) and only simulated devices (it
+    would scan hardware as fast as the CPU allows). ``hilsplc check`` and ``hilsplc run``
+    both call this, so check refuses everything run refuses before it starts."""
+    if duration is not None and not (math.isfinite(duration) and 0 < duration <= MAX_DURATION):
+        raise UsageError(f"must be a positive number of seconds up to {MAX_DURATION:g} (one year), got {duration}",
+                         option="--duration")
+    if duration is None and clock_name == "virtual" and need_duration:
+        raise UsageError("a virtual-clock run needs a duration (scan.duration or --duration): "
+                         "it would never end", option="--duration")
+    if clock_name == "virtual" and not station.simulated:
+        hardware = [d.name for d in station.devices if not getattr(d.type.cls, "SIMULATED", False)]
+        where = "--clock" if station.scan.clock != "virtual" else "scan.clock"
+        raise UsageError(f"devices {', '.join(hardware)} drive real hardware: a virtual clock would scan them "
+                         "as fast as the CPU allows; use the realtime clock", option=where)
 
 
 def _plain(value: Any) -> Any:
@@ -309,15 +412,13 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
         names[inst.name] = f"{inst.kind}s.{inst.name}"
     if not devices and not blocks:
         raise StationError("a station needs at least one device or block", location=tree.loc, key="devices")
-    cpus = rt["cpus"]
-    if cpus is not None and any(c != int(c) or c < 0 for c in cpus):
-        raise StationError("expected a list of CPU numbers", location=rt_raw.where("cpus"), key="scan.realtime.cpus")
+    cpus = _cpus(rt["cpus"], rt_raw)
     scan_spec = ScanSpec(
         period=scan["period"], clock=scan["clock"], duration=scan["duration"],
         overrun=OverrunPolicy(ov["max_consecutive"], ov["max_scan_periods"], ov["grace_scans"]),
         timing=scan["timing"],
         realtime=RealtimeOptions(default_spin(scan["period"]) if rt["spin"] is None else rt["spin"],
-                                 rt["fifo_priority"], tuple(int(c) for c in cpus) if cpus is not None else None,
+                                 rt["fifo_priority"], cpus,
                                  rt["timer_slack"]))
     if scan_spec.realtime.spin >= scan_spec.period:
         raise StationError("spin must be shorter than the scan period", location=rt_raw.where("spin"),
@@ -352,14 +453,14 @@ def load_station(path: str | Path, registry: Registry, overrides: Sequence[str] 
     Raises StationError (file:line:col, key, message) for anything wrong; touches no hardware.
     """
     p = Path(path)
+    source = str(p) if not bad_char(str(p), key=True) else shown(str(p), 200)
     try:
-        text = p.read_text(encoding="utf-8")
+        with p.open("rb") as f:
+            data = f.read(MAX_BYTES + 1)  # a bounded read: /dev/zero or a huge file is refused, not read
     except OSError as exc:
-        raise StationError(f"cannot read station file: {exc.strerror}", location=Location(str(p))) from None
-    except UnicodeDecodeError as exc:
-        raise StationError(f"not UTF-8 text ({exc.reason})", location=Location(str(p))) from None
-    return parse_station(text, registry, source=str(p), path=p, overrides=overrides)
+        raise StationError(f"cannot read station file: {exc.strerror or exc}", location=Location(source)) from None
+    return parse_station(decode(data, source), registry, source=source, path=p, overrides=overrides)
 
 
 __all__ = ["Station", "ScanSpec", "RecordSpec", "InstanceSpec", "OverrunPolicy", "RealtimeOptions",
-           "load_station", "parse_station", "apply_override"]
+           "load_station", "parse_station", "apply_override", "check_runnable", "available_cpus"]

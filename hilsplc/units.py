@@ -42,6 +42,8 @@ _UNITS: dict[str, tuple[str, float]] = {
     "degC": ("temperature", 1.0),
 }
 
+MAX_QUANTITY = 100
+"""Longest quantity string [characters] (longer ones are refused before they are parsed)."""
 _QUANTITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.*?)\s*$")
 
 
@@ -84,10 +86,10 @@ def value_in(value: object, unit: str, *, finite: bool = True) -> float:
         try:
             num = float(value)
         except OverflowError:
-            raise UnitError(f"number too large: {str(value)[:20]}...") from None
+            raise UnitError("number too large for a float") from None
     else:
         where = "" if unit in ("1", "-") else f" in {unit}"
-        raise UnitError(f"expected a number{where}, got {value!r}")
+        raise UnitError(f"expected a number{where}, got {repr(value)[:80]}")
     if finite and not math.isfinite(num):
         raise UnitError(f"expected a finite number, got {value!r}")
     return num
@@ -95,6 +97,9 @@ def value_in(value: object, unit: str, *, finite: bool = True) -> float:
 
 def _parse(text: str, unit: str) -> float:
     """Parse ``"<number> [<unit>]"``; a number without a unit is taken in ``unit``."""
+    if len(text) > MAX_QUANTITY:
+        raise UnitError(f"expected a number with an optional unit (e.g. '1.5 {unit}'), "
+                        f"got a string of {len(text)} characters")
     m = _QUANTITY.match(text)
     if not m:
         raise UnitError(f"expected a number with an optional unit (e.g. '1.5 {unit}'), got {text!r}")

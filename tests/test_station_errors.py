@@ -36,7 +36,7 @@ def test_valid_station(station_from):
      3, 11, "scan.period", "cannot convert"),
     # out of bounds
     ("station: {name: x}\nscan: {period: -1}\nblocks: {c: {type: fake.const}}\n",
-     2, 16, "scan.period", "greater than 0"),
+     2, 16, "scan.period", "must be at least 0.001 s"),
     # unknown type, with a hint
     ("station: {name: x}\nscan: {period: 0.1}\nblocks:\n  c:\n    type: fake.cnst\n",
      5, 11, "blocks.c.type", "did you mean 'fake.const'"),
