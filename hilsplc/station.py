@@ -50,8 +50,10 @@ MIN_FSYNC, MAX_FSYNC = 0.01, 3600.0
 
 
 def _station_name(value: str) -> str | None:
-    if not value.strip() or value != value.strip() or "/" in value or "\\" in value or value.startswith("."):
-        return "expected a name usable in a directory name (no '/' or '\\', no leading '.' or spaces)"
+    if (not value.strip() or value != value.strip() or bad_char(value, key=True) or "/" in value or "\\" in value
+            or value.startswith(".")):
+        return ("expected a name usable in a directory name (no '/', '\\', line breaks or control characters; "
+                "no leading '.' or spaces)")
     return None
 
 
@@ -203,8 +205,8 @@ def apply_override(tree: LocMap, assignment: str) -> None:
     The value is YAML within the limits of a station file; errors are located as
     ``--set KEY=VALUE`` (shortened and escaped when long or unprintable)."""
     key, eq, text = assignment.partition("=")
-    where = Location("--set " + (shown(assignment, 80)[1:-1] if bad_char(assignment, key=True) or
-                                 len(assignment) > 100 else assignment))
+    short = assignment if len(assignment) <= 100 else assignment[:80] + f"... ({len(assignment)} characters)"
+    where = Location("--set " + (repr(short)[1:-1] if bad_char(short, key=True) else short))
     if not eq:
         raise StationError("expected KEY=VALUE (e.g. blocks.dynamics.d=0.992)", location=where)
     problem = bad_char(key, key=True)
@@ -360,7 +362,7 @@ def check_runnable(station: Station, clock_name: str, duration: float | None, *,
     would scan hardware as fast as the CPU allows). ``hilsplc check`` and ``hilsplc run``
     both call this, so check refuses everything run refuses before it starts."""
     if duration is not None and not (math.isfinite(duration) and 0 < duration <= MAX_DURATION):
-        raise UsageError(f"must be a positive number of seconds up to {MAX_DURATION:g} (one year), got {duration}",
+        raise UsageError(f"must be a positive number of seconds up to {MAX_DURATION:.0f} (one year), got {duration}",
                          option="--duration")
     if duration is None and clock_name == "virtual" and need_duration:
         raise UsageError("a virtual-clock run needs a duration (scan.duration or --duration): "
