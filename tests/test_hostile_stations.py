@@ -354,3 +354,13 @@ def test_cli_refuses_with_one_line_and_exit_2(cli_results, name):
         assert lines[0].startswith(f"hilsplc: error: {target}"), lines[0]
     elif name in CLI_SETS:
         assert lines[0].startswith("hilsplc: error: --set ") or "scan.clock: " in lines[0], lines[0]
+
+
+@pytest.mark.parametrize("text, tag", [("a: !!set {x, y}", "!!set"), ("a: !!omap [x: 1]", "!!omap"),
+                                       ("a: !!python/object:os.system {}", "!!python/object:os.system"),
+                                       ("a: !!binary aGk=", "!!binary"), ("a: !!timestamp 2001-12-14", "!!timestamp"),
+                                       ("a: !local [1]", "!local")])
+def test_only_the_plain_tags_are_allowed(text, tag):
+    with pytest.raises(StationError, match=f"tag {re.escape(tag)} is not allowed") as info:
+        loads(text, "x.yaml")
+    assert str(info.value).startswith("x.yaml:1:4: ")
