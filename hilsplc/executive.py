@@ -118,6 +118,7 @@ class Executive:
         self.warnings = self.state.warnings
         self._configured: list[Device] = []
         self._scan_plan: ScanPlan | None = None
+        self._monitor: OverrunMonitor | None = None
         self._next_beat_wall = 0.0
 
     # ---- lifecycle -------------------------------------------------------------------------
@@ -223,6 +224,8 @@ class Executive:
             state.fault["image"] = dict(zip(assembly.image.names, assembly.image.values))
         state.exit_code = EXIT_FAULT if state.ended == "fault" else EXIT_OK
         self._count_devices()
+        if self._monitor is not None:
+            self._monitor.log.flush()  # the overrun warnings the rate limit held back
         summary = self._summary(running=False, extra={
             "safe_state": report.steps, "signals_during_shutdown": list(self.stop.during_shutdown)})
         if self.recorder is not None and opened:
@@ -260,7 +263,7 @@ class Executive:
         eps = 1e-9 * period
         beat_every = self._beat_every(period)
         t0 = now()
-        monitor = OverrunMonitor(self.assembly.station.scan.overrun, period, t0, tm)
+        monitor = self._monitor = OverrunMonitor(self.assembly.station.scan.overrun, period, t0, tm)
         slot = scans = i = j = jb = 0
         beat_next, deadline, t = beat_every, t0, 0.0
         try:

@@ -20,7 +20,7 @@ from .component import Component
 from .errors import Location, WiringError
 from .params import did_you_mean
 
-_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
 
 @dataclass(frozen=True)
@@ -73,7 +73,7 @@ def wire(items: Sequence[Wired]) -> tuple[ProcessImage, list[dict[str, int]]]:
     port_maps: list[tuple[dict[str, str], dict[str, str]]] = []
     for it in items:
         for port, sig in it.signals.items():
-            if not _NAME.match(sig) or sig == "t":
+            if not _NAME.fullmatch(sig) or sig == "t":
                 raise WiringError(f"invalid signal name {sig!r}: a letter or _ then letters, digits or _ "
                                   "('t' is the scan time)", location=it.location, key=f"{it.label}.signals.{port}")
         ports = it.component.ports()

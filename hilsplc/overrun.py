@@ -13,11 +13,16 @@ next deadline; a scan that does not overrun costs nothing here.
 """
 from __future__ import annotations
 
+import logging
 import math
 
 from .errors import FaultError
+from .logs import RateLimitedLog
 from .station import OverrunPolicy
 from .timing import RunTiming
+
+LOG_INTERVAL = 10.0
+"""Seconds of wall time between two overrun warnings in the log (the others are counted)."""
 
 
 class OverrunMonitor:
@@ -30,6 +35,7 @@ class OverrunMonitor:
         self.timing = timing
         self.consecutive = 0
         self._last_scan = -2  # index of the last scan that overran
+        self.log = RateLimitedLog(logging.getLogger("hilsplc.scan"), LOG_INTERVAL)
 
     def overrun(self, end: float, deadline: float, next_slot: int, scan: int, t: float) -> int:
         """Scan number ``scan`` (0-based, at scan time ``t``, due at ``deadline``) ended at ``end``,
@@ -45,6 +51,9 @@ class OverrunMonitor:
         if first_free > next_slot:
             tm.skipped += first_free - next_slot
             next_slot = first_free
+        self.log.warning("overrun", "scan at t=%g s overran: it ended %.1f ms after the next deadline "
+                         "(%d overruns, %d skipped scans so far)", t, (end - deadline - self.period) * 1e3,
+                         tm.overruns, tm.skipped)
         if scan >= pol.grace_scans:
             if end - deadline > pol.max_scan_periods * self.period:
                 raise FaultError(f"scan at t={t} s took {(end - deadline) / self.period:.1f} periods "

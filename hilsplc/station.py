@@ -29,14 +29,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import Location, StationError, UsageError
+from .errors import Location, StationError, UnitError, UsageError
 from .logs import LEVELS, LogSpec, log_spec
 from .params import Param, Schema, did_you_mean
 from .plugins import Registry, TypeInfo
+from .units import value_in
 from .yamlsrc import MAX_BYTES, LocMap, bad_char, decode, loads, shown
 
 SECTIONS = ("station", "scan", "devices", "blocks", "record", "log")
-INSTANCE_KEYS_DEVICE = ("type", "signals", "stale_limit")
+INSTANCE_KEYS_DEVICE = ("type", "signals", "stale_limit", "safe_timeout")
 INSTANCE_KEYS_BLOCK = ("type", "signals")
 DEFAULT_STALE_LIMIT = 3
 """Consecutive STALE scans a device may return before the run faults (``stale_limit: null``: no limit)."""
@@ -168,6 +169,15 @@ class InstanceSpec:
     stale_limit: int | None  # None: a device may stay stale for ever (it faults by its own timeout)
     location: Location
     raw: LocMap
+    safe_timeout: float | None = None
+    """Devices: the deadline [s] of each stopping step, overriding the type's ``SAFE_TIMEOUT``."""
+
+    @property
+    def stop_deadline(self) -> float:
+        """The deadline [s] of each of this device's stopping steps (``safe_timeout`` or the type's)."""
+        if self.safe_timeout is not None:
+            return self.safe_timeout
+        return float(getattr(self.type.cls, "SAFE_TIMEOUT", 2.0))
 
 
 @dataclass(frozen=True)
@@ -323,7 +333,16 @@ def _instances(tree: LocMap, section: str, registry: Registry) -> tuple[Instance
                                         or stale_limit < 0):
             raise StationError("expected a whole number of scans >= 0, or null (no limit)",
                                location=raw.where("stale_limit"), key=f"{key}.stale_limit")
-        out.append(InstanceSpec(kind, name, info, params, dict(signals_raw), stale_limit, raw.loc, raw))
+        safe_timeout = None
+        if "safe_timeout" in raw:
+            try:
+                safe_timeout = value_in(raw["safe_timeout"], "s")
+            except UnitError as exc:
+                raise StationError(str(exc), location=raw.where("safe_timeout"), key=f"{key}.safe_timeout") from None
+            if not 0.01 <= safe_timeout <= 600:
+                raise StationError(f"must be from 10 ms to 10 min, got {safe_timeout:g} s",
+                                   location=raw.where("safe_timeout"), key=f"{key}.safe_timeout")
+        out.append(InstanceSpec(kind, name, info, params, dict(signals_raw), stale_limit, raw.loc, raw, safe_timeout))
     return tuple(out)
 
 
@@ -442,6 +461,7 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
             d["signals"] = dict(inst.signals)
         if inst.kind == "device":
             d["stale_limit"] = inst.stale_limit
+            d["safe_timeout"] = inst.stop_deadline
         return d
 
     resolved = {

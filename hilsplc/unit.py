@@ -72,9 +72,14 @@ def unit_name(station: Station) -> str:
     return f"hils-{re.sub(r'[^A-Za-z0-9:_.-]', '_', station.name)}.service"
 
 
-def stop_timeout(n_devices: int) -> int:
-    """``TimeoutStopSec=`` [s]: every device's safe-state deadline plus the margin."""
-    return math.ceil(SAFE_DEADLINE * n_devices + STOP_MARGIN)
+def stop_timeout(deadlines: int | Sequence[float]) -> int:
+    """``TimeoutStopSec=`` [s]: every device's safe-state deadlines plus the margin.
+
+    ``deadlines``: each device's deadline per stopping step (``InstanceSpec.stop_deadline``), or a
+    number of devices at the default :data:`SAFE_DEADLINE`. Each device has three stopping steps
+    (safe, deactivate, close), each bounded by its deadline."""
+    per = [SAFE_DEADLINE] * deadlines if isinstance(deadlines, int) else list(deadlines)
+    return math.ceil(sum(per) + STOP_MARGIN)
 
 
 def watchdog_sec(period: float) -> int:
@@ -127,8 +132,9 @@ def unit_text(station: Station, *, station_path: Path, exe: Sequence[str], user:
         "Restart=on-failure",
         "RestartPreventExitStatus=2 3",
         f"RestartSec={RESTART_SEC}",
-        f"# {n} device(s) x {SAFE_DEADLINE:g} s safe-state deadline + {STOP_MARGIN:g} s",
-        f"TimeoutStopSec={stop_timeout(n)}",
+        f"# {n} device(s) x 3 stopping steps (safe, deactivate, close) x each one's deadline "
+        f"+ {STOP_MARGIN:g} s",
+        f"TimeoutStopSec={stop_timeout([3 * d.stop_deadline for d in station.devices])}",
     ]
     lines += _scheduling(station, clock, user)
     lines += ["", "[Install]", f"WantedBy={'default.target' if user else 'multi-user.target'}", ""]

@@ -29,16 +29,21 @@ def _release_hung_steps():
     fakes.RELEASE.set()  # let the abandoned worker threads of hung steps finish
 
 
-def fast_deadlines(assembly, seconds=0.2):
-    for dev in assembly.devices:
-        dev.safe_timeout = seconds  # the per-device override the station gives
-    return assembly
+@pytest.mark.parametrize("value, message", [("0", "must be from 10 ms to 10 min"), ("1 h", "must be from 10 ms"),
+                                            ("fast", "safe_timeout"), ("nan", "safe_timeout")])
+def test_safe_timeout_is_checked(station_from, value, message):
+    from hilsplc.errors import StationError
+    with pytest.raises(StationError, match=message) as info:
+        station_from(FAKE_STATION, [f"devices.actuator.safe_timeout={value}"])
+    assert info.value.key == "devices.actuator.safe_timeout"
 
 
 @pytest.mark.parametrize("step", ["safe", "deactivate", "close"])
 def test_a_hung_step_does_not_keep_the_other_devices_from_going_safe(station_from, tmp_path, step):
-    st = station_from(TWO_OUTPUTS, [f"devices.actuator.hangs_in={step}"])
-    assembly = fast_deadlines(build(st, VirtualClock()))
+    st = station_from(TWO_OUTPUTS, [f"devices.actuator.hangs_in={step}", "devices.actuator.safe_timeout=200 ms"])
+    assert st.resolved["devices"]["actuator"]["safe_timeout"] == 0.2
+    assert st.resolved["devices"]["drive2"]["safe_timeout"] == 2.0  # the type's SAFE_TIMEOUT
+    assembly = build(st, VirtualClock())
     t0 = time.monotonic()
     result = Executive(assembly, duration=0.5).run()
     assert time.monotonic() - t0 < 30  # bounded (a hang guard, not a timing assertion)
@@ -63,8 +68,8 @@ def test_a_hung_step_does_not_keep_the_other_devices_from_going_safe(station_fro
 
 
 def test_hilsplc_safe_gives_a_hung_configure_its_deadline(station_from):
-    st = station_from(TWO_OUTPUTS, ["devices.actuator.hangs_in=configure"])
-    report = apply_safe_outputs(fast_deadlines(build(st, VirtualClock())))
+    st = station_from(TWO_OUTPUTS, ["devices.actuator.hangs_in=configure", "devices.actuator.safe_timeout=0.2"])
+    report = apply_safe_outputs(build(st, VirtualClock()))
     assert report.problems[0] == "device 'actuator': configure() timed out after 0.2 s"
     assert report.steps["drive2"] == {"safe": "done", "deactivate": "skipped: never activated", "close": "done"}
 

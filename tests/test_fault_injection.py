@@ -380,6 +380,59 @@ def test_corrupt_frames_from_a_serial_scale(tmp_path, corrupt):
     assert o.held, o.problems
 
 
+# ---- malformed station files -----------------------------------------------------------------
+
+def _check_refused(rc: int, stdout: str, stderr: str) -> list[str]:
+    problems = []
+    if rc != 2:
+        problems.append(f"exit status {rc}, documented 2")
+    if "Traceback" in stderr:
+        problems.append("traceback on stderr")
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    if len(lines) != 1 or not lines[0].startswith("hilsplc: error: "):
+        problems.append(f"not one error line: {stderr.strip()[:300]!r}")
+    return problems
+
+
+def test_every_malformed_station_file_is_refused(tmp_path):
+    """Every file of tests/hostile.py through `hilsplc check` in this process, and a sample of them
+    through `hilsplc run` in real processes: exit 2, one error line, no traceback."""
+    import contextlib
+    import io
+
+    from hostile import malformed_stations
+
+    from hilsplc import cli
+
+    items = list(malformed_stations())
+    outcomes = []
+    for k, (name, data) in enumerate(items):
+        path = tmp_path / f"m{k}.yaml"
+        path.write_bytes(data)
+        out, err = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            rc = cli.main(["check", str(path)])
+        problems = _check_refused(rc, out.getvalue(), err.getvalue())
+        outcomes.append(Outcome(name, "hilsplc check", not problems, problems, kind="refused by check (in process)"))
+    sample = random.Random(5).sample(range(len(items)), 40)
+
+    def through_run(k: int) -> Outcome:
+        run = tmp_path / f"run{k}"
+        p, out, err = run_case(tmp_path, ["run", str(tmp_path / f"m{k}.yaml"), "--out", str(run)])
+        problems = _check_refused(p.returncode, out, err)
+        if run.exists():
+            problems.append("a run directory was made")
+        return Outcome(items[k][0], "hilsplc run", not problems, problems, kind="refused by run (a process)")
+
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        outcomes += list(pool.map(through_run, sample))
+    for o in outcomes:
+        record("a malformed station file", o)
+    bad = [f"{o.case} ({o.detail}): {o.problems}" for o in outcomes if not o.held]
+    assert not bad, bad[:10]
+    assert len(items) >= 400
+
+
 # ---- the report ----------------------------------------------------------------------------
 
 def test_write_the_reliability_report():
