@@ -25,6 +25,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -142,6 +143,19 @@ def run_case(tmp: Path, args: list[str], *, signal_at: float | None = None, sig:
     return p, out, err
 
 
+def campaign(name: str, case: Callable[[Path, int, float], Outcome], base: Path, rng: random.Random, n: int,
+             lo: float, hi: float) -> list[Outcome]:
+    """Run ``case`` at ``n`` random moments in [lo, hi) s, three processes at a time; every one must hold."""
+    times = sorted(rng.uniform(lo, hi) for _ in range(n))
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        outcomes = list(pool.map(lambda kt: case(base, *kt), enumerate(times)))
+    for o in outcomes:
+        record(name, o)
+    bad = [f"{o.detail}: {o.problems}" for o in outcomes if not o.held]
+    assert not bad, bad
+    return outcomes
+
+
 # ---- SIGTERM at random moments -------------------------------------------------------------
 
 def _sigterm_case(base: Path, k: int, at: float) -> Outcome:
@@ -179,14 +193,8 @@ def test_sigterm_at_50_random_moments_of_the_process_life(tmp_path):
     p, _, err = run_case(tmp_path, ["run", str(path), "--out", str(tmp_path / "calib"), "-q"])
     life = time.monotonic() - t0
     assert p.returncode == 0, err
-    rng = random.Random(7)
-    times = sorted(rng.uniform(0.0, life * 1.1) for _ in range(50))
-    with ThreadPoolExecutor(max_workers=3) as pool:
-        outcomes = list(pool.map(lambda kt: _sigterm_case(tmp_path, *kt), enumerate(times)))
-    for o in outcomes:
-        record("SIGTERM at a random moment", o)
-    bad = [f"{o.detail}: {o.problems}" for o in outcomes if not o.held]
-    assert not bad, bad
+    outcomes = campaign("SIGTERM at a random moment", _sigterm_case, tmp_path,
+                        random.Random(7), 50, 0.0, life * 1.1)
     phases = {o.kind for o in outcomes}
     assert "during the run" in phases, phases  # the campaign reached the scan loop
 
@@ -213,14 +221,8 @@ def _sigkill_case(base: Path, k: int, at: float) -> Outcome:
 
 
 def test_sigkill_at_20_random_moments_then_hilsplc_safe(tmp_path):
-    rng = random.Random(11)
-    times = sorted(rng.uniform(0.05, 1.6) for _ in range(20))
-    with ThreadPoolExecutor(max_workers=3) as pool:
-        outcomes = list(pool.map(lambda kt: _sigkill_case(tmp_path, *kt), enumerate(times)))
-    for o in outcomes:
-        record("SIGKILL at a random moment, then `hilsplc safe`", o)
-    bad = [f"{o.detail}: {o.problems}" for o in outcomes if not o.held]
-    assert not bad, bad
+    campaign("SIGKILL at a random moment, then `hilsplc safe`", _sigkill_case, tmp_path, random.Random(11), 20,
+             0.05, 1.6)
 
 
 # ---- one failure each, in a run -------------------------------------------------------------

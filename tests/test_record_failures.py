@@ -253,18 +253,23 @@ def test_a_deleted_run_directory_is_seen_by_health_in_a_scan_loop(fake, tmp_path
     assert not out.exists()
 
 
-def test_a_run_directory_deleted_under_the_executive_is_reported_by_close(fake, tmp_path, caplog):
-    assembly, st = fake
-    out = tmp_path / "run"
+def deleting_at(assembly, st, out: Path, at: float) -> Recorder:
+    """A Recorder of ``out``, and the station's block made to delete ``out`` at scan time ``at``."""
     gain = assembly.blocks[0]
     update = gain.update
 
     def deleting_update(t: float) -> None:
-        if t == 0.5:
+        if t == at:
             shutil.rmtree(out)
         update(t)
     gain.update = deleting_update  # type: ignore[method-assign]
-    rec = Recorder(out, assembly.image, station_text=st.text, fsync_interval=0)
+    return Recorder(out, assembly.image, station_text=st.text, fsync_interval=0)
+
+
+def test_a_run_directory_deleted_under_the_executive_is_reported_by_close(fake, tmp_path, caplog):
+    assembly, st = fake
+    out = tmp_path / "run"
+    rec = deleting_at(assembly, st, out, 0.5)
     with caplog.at_level(logging.ERROR, logger="hilsplc"):
         result = Executive(assembly, recorder=rec, duration=2.0).run()
     assert result.exit_code == 3 and result.fault["component"] == "record"
@@ -386,15 +391,7 @@ def test_a_run_directory_deleted_mid_run_faults_the_run_within_a_second(fake, tm
     _, st = fake
     assembly = build(st, RealtimeClock())
     out = tmp_path / "run"
-    gain = assembly.blocks[0]
-    update = gain.update
-
-    def deleting_update(t: float) -> None:
-        if t == 0.5:
-            shutil.rmtree(out)
-        update(t)
-    gain.update = deleting_update  # type: ignore[method-assign]
-    rec = Recorder(out, assembly.image, station_text=st.text, fsync_interval=0)
+    rec = deleting_at(assembly, st, out, 0.5)
     result = Executive(assembly, recorder=rec, duration=30.0).run()
     assert result.exit_code == 3 and result.fault["component"] == "record"
     assert result.fault["reason"] == f"run directory {out} was deleted"
