@@ -14,7 +14,8 @@ from .clock import Clock
 from .component import Block, Context, Device
 from .errors import HilsError, StationError
 from .image import ProcessImage, Wired, wire
-from .station import InstanceSpec, Station
+from .instances import InstanceSpec
+from .station import Station
 
 
 @dataclass

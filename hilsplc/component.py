@@ -269,6 +269,10 @@ class Device(Component, metaclass=_DeviceMeta):
     the device gets no later step, and the others go on (:mod:`hilsplc.lifecycle`). Set it
     to what the hardware needs (a drive's quick stop can take longer)."""
     fault_reason: str = ""
+    """Why the device returned ``Status.FAULT`` (quoted by the fault: "overload bit set, status 0x04")."""
+    stale_reason: str = ""
+    """Why the last ``read`` returned ``Status.STALE`` ("no frame for 12 ms", "CAN message 0x181
+    missing"); the stale fault quotes the last one. Set it before returning STALE."""
     state: DeviceState = "built"
     """Where the device is in its lifecycle (:data:`DEVICE_STATES`); set by the base class."""
 
@@ -295,6 +299,30 @@ class Device(Component, metaclass=_DeviceMeta):
     def implements(cls, method: str) -> bool:
         """Whether the class overrides ``method`` (``"read"``, ``"write"``) of :class:`Device`."""
         return getattr(cls, method) is not getattr(Device, method)
+
+    def warn(self, kind: str, detail: str = "") -> None:
+        """Count one warning of ``kind`` without faulting: a corrupt frame, a retry, a bus error.
+
+        Cheap enough for ``read``/``write`` (two dict updates): pass a constant ``kind`` such as
+        ``"corrupt_frame"`` and a ``detail`` you already have (no formatting on the scan path). The
+        executive reports the counts per device and kind (console, ``summary.json``, ``status.json``,
+        the log, rate-limited) and faults the run when the station's ``max_warnings`` is exceeded.
+        """
+        counts = self.__dict__.get("warning_counts")
+        if counts is None:
+            counts = self.warning_counts = {}
+            self.last_warning: dict[str, str] = {}
+        counts[kind] = counts.get(kind, 0) + 1
+        if detail:
+            self.last_warning[kind] = detail
+
+    warning_counts: dict[str, int]
+    """Warnings so far by kind (see :meth:`warn`); absent until the first one."""
+
+    @property
+    def warning_count(self) -> int:
+        """Every warning so far, of every kind."""
+        return sum(self.__dict__.get("warning_counts", {}).values())
 
     def configure(self) -> None:
         """Open the connection and check the device (identity, rated values). No motion.

@@ -58,8 +58,9 @@ class ScanPlan:
             self._stale_scan[k] = scan
             self._stale_total[k] += 1
             if self._stale[k] > self.stale_limit[k]:
+                why = f": {dev.stale_reason}" if dev.stale_reason else ""
                 raise FaultError(f"no fresh data for {self._stale[k]} consecutive scans "
-                                 f"(stale_limit {self.stale_limit[k]})", component=f"devices.{dev.name}")
+                                 f"(stale_limit {self.stale_limit[k]}){why}", component=f"devices.{dev.name}")
             return
         raise FaultError(dev.fault_reason or f"read returned status {status!r}", component=f"devices.{dev.name}")
 

@@ -23,25 +23,19 @@ import hashlib
 import json
 import math
 import os
-import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import Location, StationError, UnitError, UsageError
+from .errors import Location, StationError, UsageError
+from .instances import InstanceSpec, instances
 from .logs import LEVELS, LogSpec, log_spec
 from .params import Param, Schema, did_you_mean
-from .plugins import Registry, TypeInfo
-from .units import value_in
+from .plugins import Registry
 from .yamlsrc import MAX_BYTES, LocMap, bad_char, decode, loads, shown
 
 SECTIONS = ("station", "scan", "devices", "blocks", "record", "log")
-INSTANCE_KEYS_DEVICE = ("type", "signals", "stale_limit", "safe_timeout")
-INSTANCE_KEYS_BLOCK = ("type", "signals")
-DEFAULT_STALE_LIMIT = 3
-"""Consecutive STALE scans a device may return before the run faults (``stale_limit: null``: no limit)."""
-IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 """Instance names (matched whole)."""
 MIN_PERIOD, MAX_PERIOD = 1e-3, 10.0
 """Bounds of ``scan.period`` [s]."""
@@ -155,29 +149,6 @@ class ScanSpec:
 class RecordSpec:
     dir: str = "runs"
     fsync_interval: float = 1.0
-
-
-@dataclass(frozen=True)
-class InstanceSpec:
-    """One device or block of the station, validated against its type's schema."""
-
-    kind: str  # "device" | "block"
-    name: str
-    type: TypeInfo
-    params: Mapping[str, Any]
-    signals: Mapping[str, str]  # port -> signal name (ports not listed keep their own name)
-    stale_limit: int | None  # None: a device may stay stale for ever (it faults by its own timeout)
-    location: Location
-    raw: LocMap
-    safe_timeout: float | None = None
-    """Devices: the deadline [s] of each stopping step, overriding the type's ``SAFE_TIMEOUT``."""
-
-    @property
-    def stop_deadline(self) -> float:
-        """The deadline [s] of each of this device's stopping steps (``safe_timeout`` or the type's)."""
-        if self.safe_timeout is not None:
-            return self.safe_timeout
-        return float(getattr(self.type.cls, "SAFE_TIMEOUT", 2.0))
 
 
 @dataclass(frozen=True)
@@ -297,55 +268,6 @@ def _sub(parent: LocMap, key: str, value: Any) -> LocMap:
     raise StationError("expected a mapping", location=parent.where(key), key=key)
 
 
-def _instances(tree: LocMap, section: str, registry: Registry) -> tuple[InstanceSpec, ...]:
-    sec = _section(tree, section, required=False)
-    kind = "device" if section == "devices" else "block"
-    table = registry.devices if kind == "device" else registry.blocks
-    reserved = INSTANCE_KEYS_DEVICE if kind == "device" else INSTANCE_KEYS_BLOCK
-    out = []
-    for name, raw in sec.items():
-        key = f"{section}.{name}"
-        if not IDENTIFIER.fullmatch(name):
-            raise StationError("an instance name must be an identifier (letters, digits, '_'; not starting "
-                               "with a digit): it becomes a key and a CSV column",
-                               location=sec.key_loc.get(name, sec.loc), key=key)
-        if not isinstance(raw, LocMap):
-            raise StationError("expected a mapping with a 'type' key", location=sec.where(name), key=key)
-        if "type" not in raw:
-            raise StationError("missing 'type'", location=raw.loc, key=key)
-        type_name = raw["type"]
-        if not isinstance(type_name, str) or type_name not in table:
-            extra = ""
-            if registry.broken:
-                extra = "; plugins that failed to load: " + "; ".join(str(e) for e in registry.broken)
-            raise StationError(f"unknown {kind} type {type_name!r}{did_you_mean(str(type_name), table)} "
-                               f"(see 'hilsplc plugins'){extra}", location=raw.where("type"), key=f"{key}.type")
-        info = table[type_name]
-        params = info.cls.schema().validate(raw, prefix=key, where=raw, reserved=reserved)
-        signals_raw = raw.get("signals") or {}
-        if not isinstance(signals_raw, Mapping) or not all(
-                isinstance(k, str) and isinstance(v, str) and not bad_char(v, key=True)
-                for k, v in signals_raw.items()):
-            raise StationError("expected a mapping of port: signal name (no line breaks or control characters)",
-                               location=raw.where("signals"), key=f"{key}.signals")
-        stale_limit = raw.get("stale_limit", DEFAULT_STALE_LIMIT)
-        if stale_limit is not None and (isinstance(stale_limit, bool) or not isinstance(stale_limit, int)
-                                        or stale_limit < 0):
-            raise StationError("expected a whole number of scans >= 0, or null (no limit)",
-                               location=raw.where("stale_limit"), key=f"{key}.stale_limit")
-        safe_timeout = None
-        if "safe_timeout" in raw:
-            try:
-                safe_timeout = value_in(raw["safe_timeout"], "s")
-            except UnitError as exc:
-                raise StationError(str(exc), location=raw.where("safe_timeout"), key=f"{key}.safe_timeout") from None
-            if not 0.01 <= safe_timeout <= 600:
-                raise StationError(f"must be from 10 ms to 10 min, got {safe_timeout:g} s",
-                                   location=raw.where("safe_timeout"), key=f"{key}.safe_timeout")
-        out.append(InstanceSpec(kind, name, info, params, dict(signals_raw), stale_limit, raw.loc, raw, safe_timeout))
-    return tuple(out)
-
-
 def available_cpus() -> frozenset[int]:
     """The CPUs this process may run on (its affinity mask; all of ``os.cpu_count()`` where there is none)."""
     if hasattr(os, "sched_getaffinity"):
@@ -433,8 +355,8 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
     rec = RECORD_SCHEMA.validate(rec_raw, prefix="record", where=rec_raw, what="keys of this section")
     log_raw = _section(tree, "log", False)
     log = log_spec(LOG_SCHEMA.validate(log_raw, prefix="log", where=log_raw, what="keys of this section"), log_raw)
-    devices = _instances(tree, "devices", registry)
-    blocks = _instances(tree, "blocks", registry)
+    devices = instances(_section(tree, "devices", False), "devices", registry, scan["period"])
+    blocks = instances(_section(tree, "blocks", False), "blocks", registry, scan["period"])
     names: dict[str, str] = {}
     for inst in devices + blocks:
         if inst.name in names:

@@ -140,3 +140,26 @@ def test_a_write_that_returns_fault_names_the_output_and_its_reason(station_from
     result = Executive(assembly, duration=1.0).run()
     assert result.exit_code == EXIT_FAULT and result.scans == 2
     assert result.fault == {"reason": "drive tripped", "component": "devices.second", "image": result.fault["image"]}
+
+
+@pytest.mark.parametrize("period, value, scans", [("0.1", None, 3), ("1 ms", None, 100), ("1 ms", "50 ms", 50),
+                                                 ("0.1", "50 ms", 1), ("0.1", "0.35 s", 3), ("1 ms", "7", 7),
+                                                 ("0.1", "null", None)])
+def test_stale_limit_in_scans_or_time_with_a_default_that_fits_any_period(station_from, period, value, scans):
+    over = [f"scan.period={period}"] + ([f"devices.sensor.stale_limit={value}"] if value is not None else [])
+    st = station_from(FAKE_STATION, over)
+    assert st.devices[0].stale_limit == scans and st.resolved["devices"]["sensor"]["stale_limit"] == scans
+
+
+def test_a_stale_fault_quotes_the_device_reason(station_from):
+    st = station_from(FAKE_STATION, ["devices.sensor.stale_limit=2"])
+    assembly = build(st, VirtualClock())
+    sensor = assembly.devices[0]
+
+    def read(t: float) -> int:
+        sensor.stale_reason = "no frame for 12 ms"
+        return Status.STALE
+
+    sensor.read = read
+    result = Executive(assembly, duration=1.0).run()
+    assert result.reason.endswith("no fresh data for 3 consecutive scans (stale_limit 2): no frame for 12 ms")
