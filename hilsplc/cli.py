@@ -28,6 +28,7 @@ from .logs import configure_logging
 from .notify import Notifier
 from .plugins import Registry, load_registry
 from .record import Recorder
+from .report import describe_end
 from .station import Station, check_runnable, load_station
 from .status import StatusFile, TerminalLine
 from .stop import StopNow, StopRequest
@@ -150,12 +151,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     s = result.summary
     late = s["timing"]["lateness"]
     exe_t = s["timing"]["execution"]
-    print(f"{station.name}: ended by {result.ended}{' (' + result.reason + ')' if result.reason else ''}; "
-          f"{result.scans} scans, {s['duration']:g} s station time in {s['wall_time']:.2f} s wall; "
+    print(f"{station.name}: {describe_end(result.ended, result.reason)}; {result.scans} scans, "
+          f"{s['duration']:g} s station time in {s['wall_time']:.2f} s wall; "
           f"overruns {s['timing']['overruns']}, skipped {s['skipped_scans']}")
     if exe_t.get("count"):
         print(f"  scan execution p50/p99/max {exe_t['p50']:.1f}/{exe_t['p99']:.1f}/{exe_t['max']:.1f} us; "
               f"wake lateness p50/p99/max {late['p50']:.1f}/{late['p99']:.1f}/{late['max']:.1f} us")
+    for name, kinds in (s.get("device_warnings") or {}).items():
+        print(f"  warnings of {name}: " + ", ".join(f"{k} {n}" for k, n in sorted(kinds.items())))
     print(f"  record: {out if result.started else 'none (the run directory could not be made)'}")
     if result.exit_code == EXIT_FAULT:
         unsafe = [n for n, st in s.get("safe_state", {}).items() if st.get("safe", "").startswith(("failed", "timed"))]

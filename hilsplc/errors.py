@@ -105,6 +105,7 @@ class DeviceError(HilsError):
 
     def __init__(self, device: str, message: str):
         self.device = device
+        self.message = message
         super().__init__(f"device {device!r}: {message}")
 
 

@@ -50,13 +50,14 @@ from typing import Any
 
 from .assembly import Assembly
 from .component import Device
-from .errors import FaultError, HilsError, RecordError
+from .errors import DeviceError, FaultError, HilsError, RecordError
+from .health import WarningWatch
 from .lifecycle import ShutdownReport, shutdown
 from .notify import Notifier
 from .overrun import OverrunMonitor
 from .plan import ScanPlan
 from .record import Recorder
-from .report import RunState, run_summary, snapshot
+from .report import RunState, describe_end, run_summary, snapshot
 from .scheduler import SchedulerState, apply_realtime, describe_realtime
 from .stop import StopNow, StopRequest
 from .timing import CHUNK, RunTiming
@@ -119,6 +120,8 @@ class Executive:
         self._configured: list[Device] = []
         self._scan_plan: ScanPlan | None = None
         self._monitor: OverrunMonitor | None = None
+        self.device_warnings = WarningWatch(assembly.devices, {
+            s.name: s.max_warnings for s in assembly.station.devices if s.max_warnings is not None})
         self._next_beat_wall = 0.0
 
     # ---- lifecycle -------------------------------------------------------------------------
@@ -194,6 +197,8 @@ class Executive:
             log.info("%s: %s done in %.1f ms", who, step, (time.perf_counter() - t0) * 1e3)
         except (FaultError, StopNow):
             raise
+        except DeviceError as exc:  # the component names the device: do not name it twice
+            raise FaultError(f"{step} failed: {exc.message}", component=who) from exc
         except HilsError as exc:
             raise FaultError(f"{step} failed: {exc}", component=who) from exc
         except (Exception, KeyboardInterrupt, SystemExit) as exc:  # plugin code: a fault of the component
@@ -226,8 +231,14 @@ class Executive:
         self._count_devices()
         if self._monitor is not None:
             self._monitor.log.flush()  # the overrun warnings the rate limit held back
+        try:
+            self.device_warnings.check(state.t_last, state.scans)  # log what is new (no fault now: it ended)
+        except FaultError:
+            pass
+        self.device_warnings.log.flush()
         summary = self._summary(running=False, extra={
-            "safe_state": report.steps, "signals_during_shutdown": list(self.stop.during_shutdown)})
+            "safe_state": report.steps, "signals_during_shutdown": list(self.stop.during_shutdown),
+            "device_warnings": self.device_warnings.summary()})
         if self.recorder is not None and opened:
             problems = self.recorder.close(summary)  # logs each problem itself; never raises for OSError
             if problems and state.ended != "fault":  # the record failed at its end: the run is no success
@@ -236,7 +247,8 @@ class Executive:
                 summary.update({"ended": "fault", "reason": state.reason, "fault": state.fault,
                                 "exit_code": EXIT_FAULT})
         self._publish()
-        log.info("ended by %s after %d scans; execution p99 %s us, lateness p99 %s us", state.ended, state.scans,
+        log.info("%s; %d scans; execution p99 %s us, lateness p99 %s us", describe_end(state.ended, state.reason),
+                 state.scans,
                  summary["timing"]["execution"].get("p99"), summary["timing"]["lateness"].get("p99"))
         assert state.ended is not None
         return RunResult(state.ended, state.reason, state.scans, state.exit_code, state.fault, summary,
@@ -359,6 +371,7 @@ class Executive:
         health = getattr(self.recorder, "health", None)
         if health is not None and (problem := health()) is not None:
             raise FaultError(problem, component="record")
+        self.device_warnings.check(state.t_last, state.scans)
         self._count_devices()
         self._publish()
 

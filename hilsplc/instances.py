@@ -3,8 +3,10 @@
 :func:`instances` validates the ``devices:`` or ``blocks:`` section: each instance name is
 an identifier, its ``type`` is a registered type, its parameters go through the type's schema,
 and the common keys are checked: ``signals`` (port -> signal name), and for devices
-``stale_limit`` (scans, a time, or null; see :func:`stale_scans`) and ``safe_timeout`` (the
-deadline of each stopping step, see :mod:`hilsplc.lifecycle`).
+``stale_limit`` (scans, a time, or null; see :func:`stale_scans`), ``safe_timeout`` (the
+deadline of each stopping step, see :mod:`hilsplc.lifecycle`) and ``max_warnings`` (the
+largest share of scans with a warning over a window before the run faults, see
+:class:`WarningLimit`).
 """
 from __future__ import annotations
 
@@ -20,7 +22,7 @@ from .plugins import Registry, TypeInfo
 from .units import value_in
 from .yamlsrc import LocMap, bad_char
 
-INSTANCE_KEYS_DEVICE = ("type", "signals", "stale_limit", "safe_timeout")
+INSTANCE_KEYS_DEVICE = ("type", "signals", "stale_limit", "safe_timeout", "max_warnings")
 INSTANCE_KEYS_BLOCK = ("type", "signals")
 DEFAULT_STALE_LIMIT = 3
 """Consecutive STALE scans a device may return before the run faults, at least (see :func:`stale_scans`)."""
@@ -28,6 +30,31 @@ IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 """What an instance name must be: it becomes a key (``devices.NAME``) and a CSV column."""
 DEFAULT_STALE_TIME = 0.1
 """... or this much time [s] of them, whichever is longer."""
+
+
+@dataclass(frozen=True)
+class WarningLimit:
+    """``max_warnings: {per_scan: 0.1, window: 10 s}``: the run faults when, over the last
+    ``window`` seconds of station time, the device reported more than ``per_scan`` warnings per
+    scan (``Device.warn``: corrupt frames, retries, bus errors). Checked about once a second."""
+
+    per_scan: float
+    window: float = 10.0
+
+
+def _warning_limit(raw: Any, where: LocMap, key: str) -> WarningLimit:
+    if not isinstance(raw, Mapping) or set(raw) - {"per_scan", "window"} or "per_scan" not in raw:
+        raise StationError("expected {per_scan: FRACTION, window: TIME}, e.g. {per_scan: 0.1, window: 10 s}",
+                           location=where.where("max_warnings"), key=key)
+    try:
+        per_scan = value_in(raw["per_scan"], "1")
+        window = value_in(raw.get("window", 10.0), "s")
+    except UnitError as exc:
+        raise StationError(str(exc), location=where.where("max_warnings"), key=key) from None
+    if not (per_scan >= 0 and 0 < window <= 3600):
+        raise StationError(f"per_scan must be >= 0 and window from 0 to 1 h, got {per_scan:g} and {window:g} s",
+                           location=where.where("max_warnings"), key=key)
+    return WarningLimit(per_scan, window)
 
 
 @dataclass(frozen=True)
@@ -44,6 +71,8 @@ class InstanceSpec:
     raw: LocMap
     safe_timeout: float | None = None
     """Devices: the deadline [s] of each stopping step, overriding the type's ``SAFE_TIMEOUT``."""
+    max_warnings: WarningLimit | None = None
+    """Devices: fault the run when the device's warnings exceed this (None: never)."""
 
     @property
     def stop_deadline(self) -> float:
@@ -120,7 +149,9 @@ def instances(sec: LocMap, section: str, registry: Registry, period: float) -> t
             if not 0.01 <= safe_timeout <= 600:
                 raise StationError(f"must be from 10 ms to 10 min, got {safe_timeout:g} s",
                                    location=raw.where("safe_timeout"), key=f"{key}.safe_timeout")
-        out.append(InstanceSpec(kind, name, info, params, dict(signals_raw), stale_limit, raw.loc, raw, safe_timeout))
+        limit = _warning_limit(raw["max_warnings"], raw, f"{key}.max_warnings") if "max_warnings" in raw else None
+        out.append(InstanceSpec(kind, name, info, params, dict(signals_raw), stale_limit, raw.loc, raw, safe_timeout,
+                                limit))
     return tuple(out)
 
 

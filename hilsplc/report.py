@@ -37,6 +37,18 @@ class RunState:
     """Per device: scans that were ``ok``, ``stale`` or ``fault``, and ``warnings``."""
 
 
+def describe_end(ended: str | None, reason: str = "") -> str:
+    """How a run ended, in words: "ran its full duration", "stopped by SIGTERM",
+    "ended by a fault: devices.force: overload"."""
+    if ended == "duration":
+        return "ran its full duration"
+    if ended == "stopped":
+        return f"stopped by {reason}" if reason else "stopped"
+    if ended == "fault":
+        return f"ended by a fault: {reason}" if reason else "ended by a fault"
+    return f"ended ({ended})"
+
+
 def versions(assembly: Assembly) -> dict[str, str]:
     """hilsplc's version and that of every plugin distribution the station uses."""
     out = {"hilsplc": __version__}
@@ -111,6 +123,7 @@ def snapshot(assembly: Assembly, state: RunState, timing: RunTiming) -> dict[str
         "fault": None if state.fault is None else {"reason": state.fault.get("reason"),
                                                    "component": state.fault.get("component")},
         "ended": state.ended,
+        "reason": state.reason,
         "exit_code": state.exit_code,
         "wall": round(time.monotonic() - state.wall0, 3),
         "pid": os.getpid(),

@@ -34,6 +34,7 @@ from typing import Any, TextIO
 
 from .errors import UsageError
 from .logs import CLEAR_LINE, RateLimitedLog
+from .report import describe_end
 
 log = logging.getLogger("hilsplc")
 
@@ -161,7 +162,7 @@ def one_line(snapshot: Mapping[str, Any]) -> str:
         who = fault.get("component")
         parts.append(f"FAULT {who + ': ' if who else ''}{fault.get('reason', '')}")
     elif snapshot.get("state") == "ended":
-        parts.append(f"ended by {snapshot.get('ended')}")
+        parts.append(describe_end(snapshot.get("ended"), snapshot.get("reason") or ""))
     return "  ".join(p for p in parts if p)
 
 
@@ -288,9 +289,8 @@ def format_status(run: Mapping[str, Any]) -> str:
              f"period {run.get('period')} s"]
     state = run.get("state")
     if state == "ended":
-        why = f" ({run['reason']})" if run.get("reason") else ""
         code = f", exit status {run['exit_code']}" if run.get("exit_code") is not None else ""
-        lines.append(f"  ended by {run.get('ended')}{why}{code}")
+        lines.append(f"  {describe_end(run.get('ended'), run.get('reason') or '')}{code}")
     elif run.get("alive") is False:
         lines.append(f"  NOT RUNNING: process {run.get('pid')} is gone but the run never ended (killed?); "
                      f"safe outputs may not have been written: run 'hilsplc safe' on the station")

@@ -150,4 +150,4 @@ def test_station_log_levels_reach_a_run(tmp_path):
     r = subprocess.run([sys.executable, "-m", "hilsplc", "run", str(station), "--duration", "0.5", "--out",
                         str(tmp_path / "run")], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
-    assert "hilsplc: INFO: ended by duration" in r.stderr and "\r" not in r.stderr
+    assert "hilsplc: INFO: ran its full duration" in r.stderr and "\r" not in r.stderr

@@ -121,7 +121,7 @@ def test_verbose_logs_the_configure_time_details(tmp_path):
     assert loud.returncode == 0, loud.stderr
     for line in ("INFO: plugins: ", "INFO: station 'sim-exp1-hils' from stations/sim-exp1-hils.yaml",
                  "INFO: devices.testbed: configure done in", "INFO: devices.wheel: activate done in",
-                 "INFO: blocks.dynamics: reset done in", "INFO: ended by duration after 5 scans"):
+                 "INFO: blocks.dynamics: reset done in", "INFO: ran its full duration; 5 scans"):
         assert line in loud.stderr, loud.stderr
 
 

@@ -102,7 +102,7 @@ def test_terminal_line_on_a_tty():
     assert text.count("\r\033[K") == 3 and text.endswith("\n") and text.count("\n") == 1
     assert "t 3.0 / 12 s (25 %)" in text and "30 scans" in text and "1 stale" in text
     assert "t 12.0 / 12 s (100 %)" in text
-    assert "ended by duration" in text.split("\r\033[K")[-1]
+    assert "ran its full duration" in text.split("\r\033[K")[-1]
 
 
 def test_terminal_line_real_time_shows_overruns_and_lateness():
@@ -156,7 +156,7 @@ def test_status_of_a_finished_run_reads_the_summary(tmp_path):
     assert run["devices"]["force"]["stale"] == 1  # the counts come from the last status
     r = hilsplc("status", tmp_path.parent / tmp_path.name, "--watch")
     assert r.returncode == 0
-    assert "ended by fault (devices.force: stale), exit status 3" in r.stdout
+    assert "ended by a fault: devices.force: stale, exit status 3" in r.stdout
     assert "FAULT in devices.force: stale" in r.stdout and "lateness p99 55 us" in r.stdout
     assert "t 4.0 / 12 s (33 %), 40 scans, 1 overruns, 2 skipped" in r.stdout
     (tmp_path / "status.json").unlink()  # an older run, or a status never written: the summary alone
@@ -212,7 +212,7 @@ def test_a_virtual_run_leaves_its_final_status(tmp_path):
     assert status["devices"]["force"]["ok"] == 20 and not list(out.glob(".status*"))
     assert "\r" not in r.stderr  # stderr is not a terminal: no live line
     s = hilsplc("status", out)
-    assert s.returncode == 0 and "ended by duration, exit status 0" in s.stdout
+    assert s.returncode == 0 and "ran its full duration, exit status 0" in s.stdout
     assert "t 2.0 / 2 s (100 %), 20 scans" in s.stdout and "device force: OK 20, STALE 0, FAULT 0" in s.stdout
 
 
@@ -247,7 +247,7 @@ def test_a_real_time_run_publishes_its_status_while_it_runs(tmp_path):
             p.kill()
             p.wait()
     s = hilsplc("status", out)
-    assert "ended by stopped (SIGTERM), exit status 0" in s.stdout, s.stdout
+    assert "stopped by SIGTERM, exit status 0" in s.stdout, s.stdout
 
 
 def test_status_of_a_run_killed_with_sigkill(tmp_path):
@@ -279,5 +279,5 @@ def test_the_live_line_on_a_terminal(tmp_path):
     os.close(master)
     assert p.wait(timeout=60) == 0
     text = b"".join(chunks).decode()
-    assert "\r\x1b[K" in text and "t 2.0 / 2 s (100 %)" in text and "ended by duration" in text
+    assert "\r\x1b[K" in text and "t 2.0 / 2 s (100 %)" in text and "ran its full duration" in text
     assert text.endswith("\n")

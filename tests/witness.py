@@ -68,7 +68,7 @@ class WitnessSource(Device):
     TYPE = "witness.source"
     SIMULATED = True
     PARAMS = (Param("bad_at", "int", default=-1, doc="from this scan on, misbehave as 'bad' says"),
-              Param("bad", "choice", default="nan", choices=("nan", "inf", "silent", "raise", "slow")))
+              Param("bad", "choice", default="nan", choices=("nan", "inf", "silent", "raise", "slow", "warn")))
     WRITES = {"u": "1"}
 
     def __init__(self, name: str, params: Mapping[str, Any], ctx: Context):
@@ -82,6 +82,11 @@ class WitnessSource(Device):
             bad = p["bad"]
             if bad == "silent":
                 return Status.STALE
+            if bad == "warn":  # a corrupt frame every 10th scan; the reading goes on
+                if k % 10 == 0:
+                    self.warn("corrupt_frame", "bad BCC")
+                self.image[self.slot["u"]] = t
+                return Status.OK
             if bad == "raise":
                 raise OSError("device unplugged")
             if bad == "slow":
