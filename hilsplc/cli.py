@@ -11,12 +11,13 @@ import argparse
 import json
 import logging
 import math
+import os
 import signal
 import sys
 from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Literal, NoReturn
+from typing import Any, Literal, NoReturn
 
 from . import __version__
 from .assembly import build
@@ -26,7 +27,8 @@ from .executive import EXIT_FAULT, EXIT_INVALID, EXIT_OK, Executive
 from .lifecycle import apply_safe_outputs
 from .logs import configure_logging
 from .notify import Notifier
-from .plugins import Registry, load_registry
+from .params import did_you_mean
+from .plugins import Registry, TypeInfo, load_registry
 from .record import Recorder
 from .report import describe_end
 from .station import Station, check_runnable, load_station
@@ -90,22 +92,44 @@ def cmd_safe(args: argparse.Namespace) -> int:
 
 def cmd_plugins(args: argparse.Namespace) -> int:
     reg = load_registry()
-    rows = [(t.kind, t.name, t.plugin.distribution, t.plugin.version, t.summary, t)
-            for t in list(reg.devices.values()) + list(reg.blocks.values())]
+    types = {**reg.devices, **reg.blocks}
+    if args.type is not None:
+        if args.type not in types:
+            raise UsageError(f"no device or block type {args.type!r}{did_you_mean(args.type, types)}", option="TYPE")
+        types = {args.type: types[args.type]}
+    infos = [t.describe() if args.params or args.type else
+             {k: v for k, v in t.describe().items() if k in ("kind", "type", "distribution", "version", "summary")}
+             for t in types.values()]
     if args.json:
-        print(json.dumps([{"kind": k, "type": n, "distribution": d, "version": v, "summary": s}
-                          for k, n, d, v, s, _ in rows], indent=2))
+        print(json.dumps(infos, indent=2))
     else:
         for kind in ("device", "block"):
-            print(f"{kind} types:")
-            for _k, n, d, v, s, t in sorted(r for r in rows if r[0] == kind):
-                print(f"  {n:24s} {d + ' ' + v:28s} {s}")
-                if args.params:
-                    for p in t.cls.PARAMS:
-                        print(f"      {p.describe()}")
+            rows = sorted((i for i in infos if i["kind"] == kind), key=lambda i: i["type"])
+            if rows:
+                print(f"{kind} types:")
+            for i in rows:
+                print(f"  {i['type']:24s} {i['distribution'] + ' ' + i['version']:28s} {i['summary']}")
+                if args.params or args.type:
+                    _print_type(i, types[i["type"]])
     for broken in reg.broken:
         print(f"broken: {broken}", file=sys.stderr)
     return EXIT_OK
+
+
+def _print_type(info: dict[str, Any], t: TypeInfo) -> None:
+    """The ``--params`` lines of one type: parameters, ports with units, the common keys."""
+    for p in t.cls.PARAMS:
+        print(f"      {p.describe()}")
+    extra = " (they may depend on the parameters)" if info["ports_depend_on_params"] else ""
+    for what in ("reads", "writes"):
+        if info[what]:
+            print(f"    {what}{extra}: " + ", ".join(f"{n} [{u}]" for n, u in info[what].items()))
+    if info["ports_depend_on_params"] and not (info["reads"] or info["writes"]):
+        print("    ports: set by the parameters (hilsplc check STATION prints a station's signals)")
+    print("    common keys: " + ", ".join(info["common_keys"]))
+    if info["kind"] == "device":
+        flags = [f for f in ("simulated", "shared_resource") if info[f]]
+        print(f"    safe_timeout {info['safe_timeout']:g} s" + (f"; {', '.join(flags)}" if flags else ""))
 
 
 def _run_dir(args: argparse.Namespace, station: Station) -> Path:
@@ -358,7 +382,9 @@ def make_parser() -> argparse.ArgumentParser:
     sf.set_defaults(fn=cmd_safe)
 
     pl = sub.add_parser("plugins", help="list device and block types and who provides them")
-    pl.add_argument("--params", action="store_true", help="also list each type's parameters")
+    pl.add_argument("type", nargs="?", help="show this type only, with its parameters, ports and common keys")
+    pl.add_argument("--params", action="store_true",
+                    help="also list each type's parameters, ports with units and the common keys")
     pl.add_argument("--json", action="store_true")
     pl.set_defaults(fn=cmd_plugins)
 
@@ -443,6 +469,9 @@ def main(argv: Sequence[str] | None = None, *, stop: StopRequest | None = None) 
         return EXIT_INVALID
     except (KeyboardInterrupt, StopNow):  # e.g. Ctrl-C during a sweep (whose table of finished runs is written)
         return _stopped(stop)
+    except BrokenPipeError:  # the reader went away (hilsplc plugins | head): nothing more to say
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
     except OSError as exc:  # a path given on the command line that cannot be used
         _err(f"{exc.filename or ''}: {exc.strerror or exc}")
         return EXIT_INVALID

@@ -23,6 +23,7 @@ hooks once and returns plain dictionaries of classes.
 from __future__ import annotations
 
 import importlib
+import inspect
 import os
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -32,7 +33,7 @@ from typing import Any
 import pluggy
 
 from . import hookspecs
-from .component import Block, Device
+from .component import Block, Component, Device
 from .errors import PluginError
 from .params import Schema
 
@@ -59,6 +60,61 @@ class TypeInfo:
     def summary(self) -> str:
         doc = (self.cls.__doc__ or "").strip().splitlines()
         return doc[0] if doc else ""
+
+    def describe(self) -> dict[str, Any]:
+        """Everything a station author needs of the type (``hilsplc plugins --params --json``)."""
+        cls = self.cls
+        out: dict[str, Any] = {
+            "kind": self.kind, "type": self.name, "distribution": self.plugin.distribution,
+            "version": self.plugin.version, "plugin": self.plugin.name, "summary": self.summary,
+            "doc": inspect.cleandoc(cls.__doc__ or ""),
+            "params": [{"name": p.name, "kind": p.kind, "unit": p.unit or None, "required": p.required,
+                        "default": None if p.required else p.default, "choices": list(p.choices) or None,
+                        "minimum": p.minimum, "maximum": p.maximum, "doc": p.doc} for p in cls.PARAMS],
+            **_default_ports(cls),
+            "common_keys": dict(COMMON_KEYS[self.kind]),
+        }
+        if self.kind == "device":
+            out.update({"simulated": bool(getattr(cls, "SIMULATED", False)),
+                        "shared_resource": bool(getattr(cls, "SHARED_RESOURCE", False)),
+                        "safe_timeout": float(getattr(cls, "SAFE_TIMEOUT", 2.0))})
+        return out
+
+
+def _default_ports(cls: type[Device] | type[Block]) -> dict[str, Any]:
+    """The type's ports (``reads``, ``writes``: name -> unit) with its default parameters.
+
+    ``ports_depend_on_params`` says when ``ports()`` is the type's own (other parameters may
+    give other ports); the ports are then those of the defaults, or the class's ``READS`` and
+    ``WRITES`` when the defaults do not make an instance (a required parameter)."""
+    own = cls.ports is not Component.ports
+    reads, writes = dict(cls.READS), dict(cls.WRITES)
+    if own and not any(p.required for p in cls.PARAMS):
+        probe = cls.__new__(cls)  # no __init__: nothing is opened; ports() reads only the parameters
+        probe.params = {p.name: p.default for p in cls.PARAMS}
+        try:
+            ports = cls.ports(probe)
+            reads, writes = dict(ports.reads), dict(ports.writes)
+        except Exception:  # a ports() that needs more than the parameters: show the class's
+            pass
+    return {"reads": reads, "writes": writes, "ports_depend_on_params": own}
+
+
+COMMON_KEYS: dict[str, dict[str, str]] = {
+    "device": {
+        "type": "the device type",
+        "signals": "{port: signal}: wire a port to a signal of another name",
+        "stale_limit": "consecutive STALE scans allowed (scans, a time such as 50 ms, or null); "
+                       "default 3 scans or 100 ms, whichever is longer",
+        "safe_timeout": "deadline of each stopping step (default: the type's safe_timeout)",
+        "max_warnings": "{per_scan: FRACTION, window: TIME}: fault on too many warnings (default: none)",
+    },
+    "block": {
+        "type": "the block type",
+        "signals": "{port: signal}: wire a port to a signal of another name",
+    },
+}
+"""The keys every instance of a kind takes besides its type's parameters (docs/stations.md)."""
 
 
 @dataclass

@@ -1,0 +1,63 @@
+"""hilsplc plugins: one type or all, parameters, ports with units, the common keys; --json has everything."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from conftest import ROOT
+
+
+def hilsplc(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "hilsplc", *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=60)
+
+
+def test_one_type_with_its_ports_and_common_keys():
+    r = hilsplc("plugins", "sim.carriage")
+    assert r.returncode == 0, r.stderr
+    assert "mode: choice one of servo|free default 'servo'" in r.stdout
+    assert "reads (they may depend on the parameters): v_cmd [m/s]" in r.stdout  # the defaults' ports
+    assert "writes (they may depend on the parameters): v_c [m/s]" in r.stdout
+    assert "common keys: type, signals, stale_limit, safe_timeout, max_warnings" in r.stdout
+    assert "block types" not in r.stdout
+
+
+def test_params_json_has_everything():
+    r = hilsplc("plugins", "--params", "--json")
+    assert r.returncode == 0, r.stderr
+    types = {t["type"]: t for t in json.loads(r.stdout)}
+    dyn = types["hils.dynamics"]
+    assert dyn["kind"] == "block" and dyn["distribution"] == "hilsplc"
+    d = next(p for p in dyn["params"] if p["name"] == "d")
+    assert d["kind"] == "float" and "doc" in d
+    assert dyn["ports_depend_on_params"] is True  # a required 'form': no ports without a station
+    assert set(dyn["common_keys"]) == {"type", "signals"}
+    slip = types["hils.slip"]
+    assert slip["reads"] == {"v": "m/s", "omega": "rad/s"} and slip["writes"] == {"slip": "1"}
+    bed = types["sim.testbed"]
+    assert bed["shared_resource"] is True and bed["safe_timeout"] == 2.0 and bed["simulated"] is True
+    assert "stale_limit" in bed["common_keys"]
+
+
+def test_without_params_json_keeps_the_short_listing():
+    r = hilsplc("plugins", "--json")
+    first = json.loads(r.stdout)[0]
+    assert set(first) == {"kind", "type", "distribution", "version", "summary"}
+
+
+def test_an_unknown_type_is_a_usage_error_with_a_hint():
+    r = hilsplc("plugins", "sim.carriag")
+    assert r.returncode == 2
+    assert r.stderr.strip() == ("hilsplc: error: TYPE: no device or block type 'sim.carriag' "
+                                "(did you mean 'sim.carriage'?)")
+
+
+def test_a_closed_pipe_ends_quietly():
+    p = subprocess.Popen([sys.executable, "-m", "hilsplc", "plugins", "--params", "--json"], cwd=ROOT,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert p.stdout is not None
+    p.stdout.read(10)
+    p.stdout.close()  # like `| head`
+    _, err = p.communicate(timeout=60)
+    assert b"Traceback" not in err and b"Broken pipe" not in err
