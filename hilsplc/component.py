@@ -196,7 +196,7 @@ DeviceState = Literal["built", "configured", "active", "closed"]
 DEVICE_STATES: tuple[DeviceState, ...] = ("built", "configured", "active", "closed")
 """The lifecycle states of a device, in order (see the module docstring)."""
 
-LIFECYCLE_STEPS = ("configure", "activate", "safe", "deactivate", "close")
+LIFECYCLE_STEPS = ("configure", "safe_open", "activate", "safe", "deactivate", "close")
 """The device methods the base class wraps (the template method; see the module docstring)."""
 
 
@@ -211,11 +211,11 @@ def _lifecycle_step(step: str, fn: Callable[[Any], None]) -> Callable[[Any], Non
             fn(self)
             return
         state = d.get("state", "built")
-        if step == "configure" or step == "activate":
-            needed = "built" if step == "configure" else "configured"
+        if step == "configure" or step == "safe_open" or step == "activate":
+            needed = "configured" if step == "activate" else "built"
             if state != needed:
                 raise RuntimeError(f"device {self.name!r}: {step}() in state {state!r} (needs {needed!r})")
-            self.state = "configured" if step == "configure" else "active"
+            self.state = "active" if step == "activate" else "configured"
         elif step == "safe":
             if state == "built" or state == "closed":
                 return
@@ -330,6 +330,17 @@ class Device(Component, metaclass=_DeviceMeta):
         Time-outs of configure-time I/O (waiting for a first reading, a state change) are
         wall time (``time.monotonic``), not station time: a virtual clock does not advance
         while the station is being configured."""
+
+    def safe_open(self) -> None:
+        """Open just enough to apply the safe outputs, for ``hilsplc safe`` after a crash.
+
+        ``hilsplc safe`` (systemd's ``ExecStopPost=``) calls this instead of ``configure()``,
+        then ``safe()`` and ``close()``, each with the device's deadline. Override it when the
+        full configure does more than stopping needs: identity checks, reading rated values,
+        PDO mapping, a tare. A drive in fault must still get its stop. The default runs
+        ``configure()``. The state moves to ``configured`` as with ``configure()``."""
+        configure = type(self).configure
+        getattr(configure, "__wrapped__", configure)(self)  # the subclass's own, without the state check
 
     def activate(self) -> None:
         """Enable the hardware for the run (e.g. enable a drive with a zero command)."""

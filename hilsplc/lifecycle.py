@@ -123,7 +123,8 @@ def apply_safe_outputs(assembly: Assembly) -> ShutdownReport:
     """Configure every device, apply its safe outputs and close it, without running a scan.
 
     For ``hilsplc safe`` (e.g. systemd's ``ExecStopPost=`` after a crash or a watchdog
-    kill, when the run itself could not). Every device is configured in station order with
+    kill, when the run itself could not). Every device is opened with ``safe_open()`` (by
+    default its ``configure()``; a device may open with fewer checks) in station order with
     its deadline (a failure is reported and the next one goes on), then :func:`shutdown`
     applies the safe outputs and closes them in reverse order; nothing is activated, so
     nothing is deactivated.
@@ -132,9 +133,9 @@ def apply_safe_outputs(assembly: Assembly) -> ShutdownReport:
     failed: list[str] = []
     for dev in assembly.devices:
         configured.append(dev)
-        outcome = run_with_deadline(dev.configure, timeout_of(dev), f"{dev.name}-configure")
+        outcome = run_with_deadline(dev.safe_open, timeout_of(dev), f"{dev.name}-safe_open")
         if outcome != "done":
-            failed.append(f"device {dev.name!r}: configure() {outcome}")
+            failed.append(f"device {dev.name!r}: safe_open() {outcome}")
     report = shutdown(configured, assembly.devices)
     report.problems[:0] = failed
     return report

@@ -256,6 +256,6 @@ def test_apply_safe_outputs_without_a_run(station_from):
     st = station_from(FAKE_STATION, ["devices.sensor.configure_fails=true"])
     assembly = build(st, VirtualClock())
     problems = apply_safe_outputs(assembly).problems
-    assert problems == ["device 'sensor': configure() failed: RuntimeError: sensor not found"]
+    assert problems == ["device 'sensor': safe_open() failed: RuntimeError: sensor not found"]
     assert ("actuator", "safe") in fakes.EVENTS and ("actuator", "close") in fakes.EVENTS
     assert ("sensor", "close") in fakes.EVENTS and assembly.devices[1].output == -1.0

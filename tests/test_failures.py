@@ -70,7 +70,7 @@ def test_a_hung_step_does_not_keep_the_other_devices_from_going_safe(station_fro
 def test_hilsplc_safe_gives_a_hung_configure_its_deadline(station_from):
     st = station_from(TWO_OUTPUTS, ["devices.actuator.hangs_in=configure", "devices.actuator.safe_timeout=0.2"])
     report = apply_safe_outputs(build(st, VirtualClock()))
-    assert report.problems[0] == "device 'actuator': configure() timed out after 0.2 s"
+    assert report.problems[0] == "device 'actuator': safe_open() timed out after 0.2 s"
     assert report.steps["drive2"] == {"safe": "done", "deactivate": "skipped: never activated", "close": "done"}
 
 
@@ -222,3 +222,27 @@ def test_an_unwritable_out_says_nothing_was_started(tmp_path):
     _, stderr = p.communicate(timeout=60)
     assert p.returncode in (2, 3), stderr
     assert "safe outputs written" not in stderr and "Traceback" not in stderr
+
+
+def test_hilsplc_safe_opens_a_device_with_its_own_safe_open_not_its_full_configure(station_from):
+    """A device whose full configure would refuse (a busy port, an identity check) is still stopped."""
+    import fakes as fk
+
+    class QuickStop(fk.FakeActuator):
+        TYPE = "fake.quick_stop"
+
+        def configure(self) -> None:
+            raise RuntimeError("identity check failed: the port is busy")
+
+        def safe_open(self) -> None:
+            fk.EVENTS.append((self.name, "safe_open"))
+
+    st = station_from(FAKE_STATION)
+    assembly = build(st, VirtualClock())
+    actuator = assembly.devices[1]
+    actuator.__class__ = QuickStop  # the same instance, with the plugin's own minimal open
+    report = apply_safe_outputs(assembly)
+    assert report.problems == []
+    assert ("actuator", "safe_open") in fk.EVENTS and ("actuator", "safe") in fk.EVENTS
+    assert actuator.output == -1.0 and actuator.state == "closed"
+    assert ("sensor", "configure") in fk.EVENTS  # the default safe_open is the full configure
