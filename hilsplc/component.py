@@ -358,6 +358,13 @@ class Device(Component, metaclass=_DeviceMeta):
         The base class's version is "no outputs" (:attr:`has_write` is False)."""
         return Status.OK
 
+    def end_of_scan(self, t: float) -> int:
+        """Act once per scan after every output device has written (a CANopen SYNC after the
+        drives' target writes). Return a :class:`Status`; called in station order, only on
+        devices (or shared resources) that implement it. The per-scan rules apply: cheap,
+        no blocking without a timeout."""
+        return Status.OK
+
     def safe(self) -> None:
         """Apply the safe outputs (stop motion, outputs to defaults). May be called more than
         once; the base class skips it on a device never configured, or closed."""
@@ -381,6 +388,11 @@ class Device(Component, metaclass=_DeviceMeta):
     def has_write(self) -> bool:
         """The class implements ``write``: the executive calls it every scan."""
         return type(self).implements("write")
+
+    @property
+    def has_end_of_scan(self) -> bool:
+        """The class implements ``end_of_scan``: the executive calls it after every write."""
+        return type(self).implements("end_of_scan")
 
     def __del__(self) -> None:
         state = self.__dict__.get("state", "built")

@@ -8,7 +8,8 @@ One scan at slot ``k`` (scan time ``t = k * period``, deadline ``t0 + t``):
 4. **check**: no signal of the image is NaN or infinite (one ``sum`` of the image; the
    rare branch names the signal and the component that wrote it), so no non-finite value
    ever reaches an output;
-5. **write**: every device with a ``write`` sends its outputs;
+5. **write**: every device with a ``write`` sends its outputs, then every device with an
+   ``end_of_scan`` acts (in station order: a CANopen SYNC after the drives' targets);
 6. **record**: one CSV row of the image.
 
 Policy lives here, not in devices:
@@ -111,7 +112,8 @@ class Executive:
         self.summary_base = dict(summary_base or {})
         self.timing = RunTiming([d.name for d in assembly.devices], [d.name for d in assembly.devices if d.has_read],
                                 [b.name for b in assembly.blocks], [d.name for d in assembly.devices if d.has_write],
-                                detailed=assembly.station.scan.timing == "detailed")
+                                detailed=assembly.station.scan.timing == "detailed",
+                                ends=[d.name for d in assembly.devices if d.has_end_of_scan])
         self.notifier = notifier
         """systemd notification (READY, WATCHDOG from the scan loop, STATUS, STOPPING), or None."""
         self.observers = list(observers)
@@ -267,7 +269,7 @@ class Executive:
         stop, tm, image = self.stop, self.timing, self.assembly.image.values
         clock, period = self.assembly.clock, self.assembly.station.scan.period
         now, sleep_until, perf, total = clock.now, clock.sleep_until, time.perf_counter_ns, sum
-        in_fns, blk_fns, out_fns, row = plan.in_fns, plan.blk_fns, plan.out_fns, plan.row
+        in_fns, blk_fns, out_fns, end_fns, row = plan.in_fns, plan.blk_fns, plan.out_fns, plan.end_fns, plan.row
         stamps, late, wakes = plan.stamps.stamps, plan.stamps.late, plan.stamps.wake
         n_slots = sys.maxsize if self.duration is None else max(1, math.ceil(self.duration / period - 1e-9))
         rate = round(1 / period)  # scan time t = slot / rate is exact in decimal when 1/period is whole
@@ -303,6 +305,11 @@ class Executive:
                 for write in out_fns:
                     if st := write(t):
                         plan.output_status(j - jb - 1, st)  # raises: a write that is not OK faults the run
+                    stamps[j] = perf()
+                    j += 1
+                for act in end_fns:  # after every output: e.g. a CANopen SYNC
+                    if st := act(t):
+                        plan.output_status(j - jb - 1, st)
                     stamps[j] = perf()
                     j += 1
                 if row is not None:

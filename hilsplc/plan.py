@@ -33,12 +33,16 @@ class ScanPlan:
         self.in_fns: list[Callable[[float], int]] = [d.read for d in inputs]
         self.blk_fns: list[Callable[[float], None]] = [b.update for b in assembly.blocks]
         self.out_fns: list[Callable[[float], int]] = [d.write for d in outputs]
+        ends = [d for d in assembly.devices if d.has_end_of_scan]
+        self.ends: list[Device] = ends
+        self.end_fns: list[Callable[[float], int]] = [d.end_of_scan for d in ends]
         self.row = row
         self.components: list[str] = ([f"devices.{d.name}" for d in inputs]
                                       + [f"blocks.{b.name}" for b in assembly.blocks]
-                                      + [f"devices.{d.name}" for d in outputs] + ["record"])
+                                      + [f"devices.{d.name}" for d in outputs + ends] + ["record"])
         """Who runs at each position of a scan (the position of the stamp taken after it)."""
-        self.phases = ["read"] * len(inputs) + ["blocks"] * len(assembly.blocks) + ["write"] * len(outputs) + ["record"]
+        self.phases = (["read"] * len(inputs) + ["blocks"] * len(assembly.blocks) + ["write"] * len(outputs)
+                       + ["end of scan"] * len(ends) + ["record"])
         specs = {s.name: s for s in assembly.station.devices}
         limits = [specs[d.name].stale_limit for d in inputs]
         self.stale_limit: list[int] = [sys.maxsize if n is None else n for n in limits]
@@ -48,7 +52,7 @@ class ScanPlan:
         self._image = assembly.image
         order = {c: n for n, c in enumerate(self.components)}
         self._writer_rank = [order.get(s.writer, len(order)) for s in assembly.image.signals]
-        self.stamps = ScanStamps(len(inputs), len(assembly.blocks), len(outputs))
+        self.stamps = ScanStamps(len(inputs), len(assembly.blocks), len(outputs), len(ends))
 
     def input_status(self, k: int, status: int, scan: int) -> None:
         """Input device ``k`` returned ``status`` (not OK) in scan number ``scan``: count or fault."""
@@ -89,8 +93,9 @@ class ScanPlan:
                          component=sig.writer)
 
     def output_status(self, position: int, status: int) -> None:
-        """The output device at scan ``position`` (see :meth:`who`) returned ``status`` (not OK): fault."""
-        dev = self.outputs[position - len(self.in_fns) - len(self.blk_fns)]
+        """The output device (or end-of-scan action) at scan ``position`` (see :meth:`who`) returned
+        ``status`` (not OK): fault."""
+        dev = (self.outputs + self.ends)[position - len(self.in_fns) - len(self.blk_fns)]
         raise FaultError(dev.fault_reason or f"write returned status {status!r}", component=f"devices.{dev.name}")
 
     def who(self, position: int) -> tuple[str, str]:

@@ -108,12 +108,13 @@ class ScanStamps:
     """The raw per-scan record that the scan loop fills: ``CHUNK`` rows, written in place.
 
     Row ``i`` holds ``stamps[i * width : (i + 1) * width]``: ``perf_counter_ns()`` at the start
-    of the scan and after each input device, block, output device and the record; and
+    of the scan and after each input device, block, output device, end-of-scan action and the
+    record; and
     ``wake[i] - deadline[i]`` / ``wake[i]`` on the station clock [s].
     """
 
-    def __init__(self, n_in: int, n_blk: int, n_out: int) -> None:
-        self.width = 1 + n_in + n_blk + n_out + 1
+    def __init__(self, n_in: int, n_blk: int, n_out: int, n_end: int = 0) -> None:
+        self.width = 1 + n_in + n_blk + n_out + n_end + 1
         self.stamps = array("q", bytes(8 * self.width * CHUNK))
         self.late = array("d", bytes(8 * CHUNK))
         self.wake = array("d", bytes(8 * CHUNK))
@@ -123,7 +124,7 @@ class RunTiming:
     """Every timing statistic of one run; :meth:`fold` fills it from :class:`ScanStamps`."""
 
     def __init__(self, devices: Sequence[str], inputs: Sequence[str], blocks: Sequence[str],
-                 outputs: Sequence[str], *, detailed: bool = False) -> None:
+                 outputs: Sequence[str], *, detailed: bool = False, ends: Sequence[str] = ()) -> None:
         self.devices = list(devices)
         self.inputs, self.block_names, self.outputs = list(inputs), list(blocks), list(outputs)
         self.detailed = detailed
@@ -136,6 +137,8 @@ class RunTiming:
         self.record = Stat()
         self.device_read = {n: Stat(detailed) for n in self.inputs}
         self.device_write = {n: Stat(detailed) for n in self.outputs}
+        self.ends = list(ends)
+        self.device_end = {n: Stat(detailed) for n in self.ends}
         self.block = {n: Stat(detailed) for n in self.block_names}
         self.overruns = 0
         self.skipped = 0
@@ -161,6 +164,8 @@ class RunTiming:
             self.block[name].add_many(d[:, a + k])
         for k, name in enumerate(self.outputs):
             self.device_write[name].add_many(d[:, b + k])
+        for k, name in enumerate(self.ends):  # end-of-scan actions: part of the write phase
+            self.device_end[name].add_many(d[:, b + len(self.outputs) + k])
         self.lateness.add_many(np.rint(np.frombuffer(buf.late, np.float64, rows) * 1e9).astype(np.int64))
         wake = np.frombuffer(buf.wake, np.float64, rows)
         if self._prev_wake is not None:
@@ -180,7 +185,8 @@ class RunTiming:
             "phases": {"read": self.read.summary(), "blocks": self.blocks.summary(),
                        "write": self.write.summary(), "record": self.record.summary()},
             "devices": {n: {"read": self.device_read[n].summary() if n in self.device_read else empty,
-                            "write": self.device_write[n].summary() if n in self.device_write else empty}
+                            "write": self.device_write[n].summary() if n in self.device_write else empty,
+                            **({"end_of_scan": self.device_end[n].summary()} if n in self.device_end else {})}
                         for n in self.devices},
             "blocks": {n: s.summary() for n, s in self.block.items()},
             "overruns": self.overruns,

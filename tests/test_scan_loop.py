@@ -163,3 +163,56 @@ def test_a_stale_fault_quotes_the_device_reason(station_from):
     sensor.read = read
     result = Executive(assembly, duration=1.0).run()
     assert result.reason.endswith("no fresh data for 3 consecutive scans (stale_limit 2): no frame for 12 ms")
+
+
+def test_end_of_scan_actions_run_after_every_write_in_station_order(station_from):
+    from hilsplc import Device
+    order: list[str] = []
+
+    class Bus(Device):
+        """A shared bus that sends SYNC after every output has been written."""
+        TYPE = "test.bus"
+        SIMULATED = True
+        SHARED_RESOURCE = True
+
+        def end_of_scan(self, t: float) -> int:
+            order.append(f"{self.name}.sync@{t:g}")
+            return Status.OK
+
+    st = station_from(FAKE_STATION.replace("blocks:", "  drive2: {type: fake.actuator}\nblocks:"))
+    assembly = build(st, VirtualClock())
+    bus = Bus("bus", {}, assembly.devices[0].ctx)
+    assembly.devices.insert(0, bus)  # declared first, like a resource in a station
+    for dev in assembly.devices[1:]:
+        if dev.has_write:
+            write = dev.write
+
+            def logged(t: float, _w=write, _n=dev.name) -> int:
+                order.append(f"{_n}.write@{t:g}")
+                return _w(t)
+            dev.write = logged
+    result = Executive(assembly, duration=0.2).run()
+    assert result.exit_code == EXIT_OK
+    assert order == ["actuator.write@0", "drive2.write@0", "bus.sync@0",
+                     "actuator.write@0.1", "drive2.write@0.1", "bus.sync@0.1"]
+    assert result.summary["timing"]["devices"]["bus"]["end_of_scan"]["count"] == 2
+
+
+def test_an_end_of_scan_action_that_fails_faults_the_run_naming_its_device(station_from):
+    from hilsplc import Device
+
+    class Bus(Device):
+        """A bus whose SYNC cannot be sent."""
+        TYPE = "test.bus2"
+        SIMULATED = True
+        SHARED_RESOURCE = True
+
+        def end_of_scan(self, t: float) -> int:
+            self.fault_reason = "bus off"
+            return Status.FAULT if t > 0.15 else Status.OK
+
+    assembly = build(station_from(FAKE_STATION), VirtualClock())
+    assembly.devices.append(Bus("bus", {}, assembly.devices[0].ctx))
+    result = Executive(assembly, duration=1.0).run()
+    assert result.exit_code == EXIT_FAULT and result.fault["component"] == "devices.bus"
+    assert result.fault["reason"] == "bus off" and result.scans == 2
