@@ -7,6 +7,7 @@ process image. Nothing is opened: that is the executive's ``configure`` step.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -54,16 +55,32 @@ def _construct(spec: InstanceSpec, ctx: Context) -> Device | Block:
                            key=f"{spec.kind}s.{spec.name}") from None
 
 
+def _check_order(station: Station, uses: list[tuple[InstanceSpec, str]]) -> None:
+    """A device used by another (a shared resource) must be declared before it: it is configured
+    and activated before its users and made safe and closed after them (station order)."""
+    order = {d.name: k for k, d in enumerate(station.devices)}
+    for user, name in uses:
+        if user.kind == "device" and order[name] > order[user.name]:
+            raise StationError(f"uses device {name!r}, which is declared after it: declare a shared resource "
+                               f"before the devices that use it (it is opened before them and closed after them)",
+                               location=user.location, key=f"devices.{user.name}")
+
+
 def build(station: Station, clock: Clock, *, seed: int | None = None) -> Assembly:
     """Construct, wire and bind the station's components (no hardware is touched)."""
     devices: dict[str, Device] = {}
+    uses: list[tuple[InstanceSpec, str]] = []  # (user, device it looked up)
 
-    def lookup(name: str) -> Device:
-        try:
-            return devices[name]
-        except KeyError:
-            raise StationError(f"no device named {name!r} (devices: {', '.join(devices) or 'none'})",
-                               location=None) from None
+    def lookup_for(user: InstanceSpec) -> Callable[[str], Device]:
+        def lookup(name: str) -> Device:
+            try:
+                dev = devices[name]
+            except KeyError:
+                raise StationError(f"no device named {name!r} (devices: {', '.join(devices) or 'none'})",
+                                   location=None) from None
+            uses.append((user, name))
+            return dev
+        return lookup
 
     station_dir = station.path.parent if station.path else Path.cwd()
     run_seed = station.seed if seed is None else seed
@@ -71,7 +88,7 @@ def build(station: Station, clock: Clock, *, seed: int | None = None) -> Assembl
     built: list[Device | Block] = []
     for spec in station.devices + station.blocks:
         ctx = Context(name=spec.name, period=station.scan.period, clock=clock, seed=run_seed,
-                      station_dir=station_dir, lookup=lookup, source=str(spec.location))
+                      station_dir=station_dir, lookup=lookup_for(spec), source=str(spec.location))
         comp = _construct(spec, ctx)
         if spec.kind == "device":
             devices[spec.name] = comp  # type: ignore[assignment]  # the registry checked a device type is a Device
@@ -92,5 +109,6 @@ def build(station: Station, clock: Clock, *, seed: int | None = None) -> Assembl
         except Exception as exc:
             raise StationError(f"{type(exc).__name__} while binding: {exc}", location=spec.location,
                                key=f"{spec.kind}s.{spec.name}") from None
+    _check_order(station, uses)
     return Assembly(station, [c for c in built if isinstance(c, Device)], [c for c in built if isinstance(c, Block)],
                     image, clock)

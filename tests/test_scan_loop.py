@@ -216,3 +216,13 @@ def test_an_end_of_scan_action_that_fails_faults_the_run_naming_its_device(stati
     result = Executive(assembly, duration=1.0).run()
     assert result.exit_code == EXIT_FAULT and result.fault["component"] == "devices.bus"
     assert result.fault["reason"] == "bus off" and result.scans == 2
+
+
+def test_a_shared_resource_declared_after_its_user_is_refused(station_from):
+    from hilsplc.errors import StationError
+    text = ("station: {name: s}\nscan: {period: 0.1}\ndevices:\n"
+            "  force: {type: sim.force_sensor}\n  testbed: {type: sim.testbed}\n")
+    with pytest.raises(StationError) as info:
+        build(station_from(text), VirtualClock())
+    assert info.value.key == "devices.force" and "declared after it" in str(info.value)
+    assert str(info.value.location).endswith(":4:10")
