@@ -21,9 +21,10 @@ measurement frames at ``rate`` [Hz] until STOP; each carries the forces set last
 gives every K-th frame a bad BCC; ``garbage`` sends :data:`GARBAGE` before every 10th frame;
 ``silent`` sends nothing at all (no replies, no frames); ``not_leptrino`` answers every
 incoming chunk with :data:`GARBAGE` and nothing else; ``nak`` answers every command with
-``DLE NAK``. ``silent_after`` / ``overload_after`` [s, from start()] set ``silent`` /
-``overload`` once that time has passed. Writes are non-blocking: frames the client does not
-read are dropped (counted in ``dropped``), so the emulator never stalls.
+``DLE NAK``; a command in ``refuse`` gets result 2. ``silent_after`` / ``overload_after``
+[s, from start()] set ``silent`` / ``overload`` once that time has passed. Writes are
+non-blocking: frames the client does not read are dropped (counted in ``dropped``), so the
+emulator never stalls.
 """
 from __future__ import annotations
 
@@ -69,6 +70,7 @@ class LeptrinoEmulator:
         self.sensor_error = False
         self.not_leptrino = not_leptrino
         self.nak = False
+        self.refuse: set[int] = set()
         self.silent_after = silent_after
         self.overload_after = overload_after
         self.filter = 0
@@ -186,7 +188,9 @@ class LeptrinoEmulator:
             if not self.silent:
                 self._write(bytes((0x10, NAK)))
             return
-        if cmd == msg.STOP:
+        if cmd in self.refuse:
+            self._send(msg.header(4, cmd, 2))
+        elif cmd == msg.STOP:
             self.streaming = False
             self._send(msg.header(4, msg.STOP))
         elif cmd == msg.START:

@@ -156,11 +156,6 @@ class Decoder:
                     self._carry, self._quiet = buf[j:], max(0, quiet - j)
                     i = n
                     break
-                if d - s - stuffed > MAX_BODY:
-                    self._error("too_long", f"no end after {MAX_BODY} bytes")
-                    quiet = max(quiet, d)
-                    i = s
-                    break
                 if d + 1 >= n:
                     self._carry, self._quiet = buf[j:], max(0, quiet - j)
                     i = n
@@ -171,8 +166,11 @@ class Decoder:
                     k = d + 2
                     continue
                 if e != ETX:
-                    self._error("bad_escape", f"DLE followed by 0x{e:02X} inside a frame")
-                    quiet = max(quiet, d)
+                    if d - s - stuffed > MAX_BODY:
+                        self._error("too_long", f"no end after {MAX_BODY} bytes")
+                    else:
+                        self._error("bad_escape", f"DLE followed by 0x{e:02X} inside a frame")
+                    quiet = max(quiet, d if e == STX else d + 2)      # DLE STX: a new frame starts there
                     i = s
                     break
                 if d + 2 >= n:                                # state BCC, at the end of the chunk
@@ -183,7 +181,9 @@ class Decoder:
                 body = raw.replace(_DLE2, _DLE_B) if stuffed else raw
                 got = buf[d + 2]
                 want = bcc(body)
-                if got != want:
+                if len(body) > MAX_BODY:
+                    self._error("too_long", f"a body of {len(body)} bytes (at most {MAX_BODY})")
+                elif got != want:
                     self._error("bad_bcc", f"BCC 0x{got:02X}, expected 0x{want:02X}")
                 elif len(body) < 4 or body[0] != len(body):
                     self._error("bad_length", f"length byte {body[0] if body else 0}, body of {len(body)} bytes")

@@ -123,7 +123,7 @@ class LeptrinoFTSensor(Device):
         self._decoder = Decoder()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
-        self._scale = (0.0,) * 6
+        self._scale: tuple[float, ...] = (0.0,) * 6
         self.product: msg.ProductInfo | None = None
         self.rated: tuple[float, ...] | None = None
         # published by the reader thread: (values, status, arrival time, sequence number)
@@ -132,7 +132,7 @@ class LeptrinoFTSensor(Device):
         self.samples = 0                       # measurement frames of the current activation
         self._first = threading.Event()        # the first sample arrived, or the reader failed
         self._tare_want = 0
-        self._tare_got: list[tuple[float, ...]] = []
+        self._tare_got: list[tuple[tuple[float, ...], int]] = []
         self._tare_done = threading.Event()
         self._seen = dict.fromkeys(("bad_bcc", "bad_length", "too_long", "bad_escape", "garbage", "nak"), 0)
         self._slot_f = -1
