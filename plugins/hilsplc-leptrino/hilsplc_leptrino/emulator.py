@@ -29,7 +29,9 @@ emulator never stalls.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import pty
 import select
 import signal
 import sys
@@ -79,8 +81,7 @@ class LeptrinoEmulator:
         self.frames_sent = 0
         self.dropped = 0
         self.port = ""
-        self._master = -1
-        self._slave = -1
+        self._fds: tuple[int, ...] = ()        # pty master, slave
         self._t0 = 0.0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -124,31 +125,29 @@ class LeptrinoEmulator:
     # ------------------------------------------------------------- lifecycle
 
     def start(self) -> LeptrinoEmulator:
-        if self._thread is not None:
-            return self
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)
-        os.set_blocking(self._master, False)
-        self.port = os.ttyname(self._slave)      # the slave stays open: no EIO when the client closes
-        self._t0 = time.monotonic()
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name=f"leptrino-emulator {self.port}", daemon=True)
-        self._thread.start()
+        """Open the pty and start the thread (once); ``port`` is then the path to open."""
+        if self._thread is None:
+            master, slave = pty.openpty()
+            tty.setraw(slave)                    # no echo, no CR/LF translation
+            os.set_blocking(master, False)
+            self._fds = (master, slave)          # the slave stays open: no EIO when the client closes
+            self.port = os.ttyname(slave)
+            self._t0 = time.monotonic()
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._run, name=f"leptrino-emulator {self.port}", daemon=True)
+            self._thread.start()
         return self
 
     def stop(self) -> None:
         """Stop the thread and close the pty (the client then sees an I/O error). Idempotent."""
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        for fd in (self._master, self._slave):
-            if fd >= 0:
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
-        self._master = self._slave = -1
+        thread, self._thread = self._thread, None
+        if thread is not None:
+            thread.join(2.0)
+        fds, self._fds = self._fds, ()
+        for fd in fds:
+            with contextlib.suppress(OSError):
+                os.close(fd)
 
     def __enter__(self) -> LeptrinoEmulator:
         return self.start()
@@ -160,12 +159,13 @@ class LeptrinoEmulator:
 
     def _write(self, data: bytes) -> None:
         with self._wlock:
+            if not self._fds:
+                return
             try:
-                os.write(self._master, data)
-            except (BlockingIOError, InterruptedError):
-                self.dropped += 1
-            except OSError:
-                pass                              # closed while stopping
+                os.write(self._fds[0], data)
+            except OSError as exc:               # full (the client does not read), or closed while stopping
+                if isinstance(exc, (BlockingIOError, InterruptedError)):
+                    self.dropped += 1
 
     def _send(self, body: bytes, corrupt: bool = False) -> None:
         if self.silent:
@@ -224,12 +224,12 @@ class LeptrinoEmulator:
             if self.streaming and self.rate > 0:
                 wait = max(0.0, min(wait, next_emit - now))
             try:
-                ready, _, _ = select.select([self._master], [], [], wait)
+                ready, _, _ = select.select(self._fds[:1], [], [], wait)
             except (OSError, ValueError):
                 return
             if ready:
                 try:
-                    data = os.read(self._master, 4096)
+                    data = os.read(self._fds[0], 4096)
                 except (BlockingIOError, InterruptedError):
                     data = b""
                 except OSError:
@@ -241,14 +241,12 @@ class LeptrinoEmulator:
                     for body in decoder.feed(data):
                         self._answer(body)
             now = time.monotonic()
-            if self.streaming and self.rate > 0:
-                if now >= next_emit:
-                    self._emit()
-                    next_emit += 1.0 / self.rate
-                    if next_emit < now:           # fell behind: do not burst
-                        next_emit = now + 1.0 / self.rate
-            else:
+            if not (self.streaming and self.rate > 0):
                 next_emit = now
+            elif now >= next_emit:
+                self._emit()
+                step = 1.0 / self.rate
+                next_emit = max(next_emit, now - step) + step     # fell behind: no burst to catch up
 
     def _emit(self) -> None:
         self.frames_sent += 1

@@ -30,6 +30,7 @@ Contract
 """
 from __future__ import annotations
 
+import contextlib
 import errno
 import threading
 import time
@@ -356,10 +357,8 @@ class LeptrinoFTSensor(Device):
         self._stop_reader()
         ser, self._ser = self._ser, None
         if ser is not None:
-            try:
+            with contextlib.suppress(Exception):   # closing must never raise
                 ser.close()
-            except Exception:  # noqa: BLE001 - closing must never raise
-                pass
 
     def _stop_reader(self) -> None:
         self._stop.set()

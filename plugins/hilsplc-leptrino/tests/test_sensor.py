@@ -141,12 +141,14 @@ def test_default_max_age_is_three_output_periods(make):
         assert dev2_max_age == pytest.approx(0.005)
 
 
-def test_missing_port_is_a_device_error_naming_it(make):
-    with pytest.raises(DeviceError, match="/dev/does-not-exist-leptrino does not exist") as err:
-        make("/dev/does-not-exist-leptrino")
+@pytest.mark.parametrize("port, message", [
+    ("/dev/does-not-exist-leptrino", "port /dev/does-not-exist-leptrino does not exist"),
+    ("nosuchscheme://x", "cannot open port nosuchscheme://x"),
+])
+def test_a_port_that_cannot_be_opened_is_a_device_error_naming_it(make, port, message):
+    with pytest.raises(DeviceError, match=message) as err:
+        make(port)
     assert err.value.device == "force"
-    with pytest.raises(DeviceError, match="cannot open port nosuchscheme://x"):
-        make("nosuchscheme://x")
 
 
 def test_busy_port(make, emu):
