@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 from _common import machine
+
 from hilsplc_leptrino import LeptrinoFTSensor
 from hilsplc_leptrino import messages as msg
 from hilsplc_leptrino.emulator import LeptrinoEmulator
