@@ -335,7 +335,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         n *= len(a.values)
     print(f"sweep {station.name!r}: {n} runs of {duration:g} s -> {out}", file=sys.stderr)
     rows = sweep(args.station, axes, overrides=args.set or (), duration=duration, out=out,
-                 against=args.against, signal=args.signal, jobs=args.jobs)
+                 against=args.against, signal=args.signal, jobs=args.jobs, should_stop=lambda: args.stop.requested)
     keys = [a.key for a in axes]
     head = keys + ["ended", "steady_mean"] + (["relative_error"] if args.against else [])
     print("  ".join(f"{h:>16s}" for h in head))

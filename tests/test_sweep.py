@@ -54,3 +54,20 @@ def test_sweep_command_line(tmp_path):
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "--set blocks.dynamics.d=1.5: blocks.dynamics.d: must be at most 1.0" in bad.stderr
     assert not (tmp_path / "bad").exists()  # nothing ran
+
+
+def test_a_stop_request_cancels_the_runs_not_started_and_writes_the_table(tmp_path):
+    axes = [Axis("station.seed", tuple(str(k) for k in range(12)))]
+    asked = []
+
+    def should_stop() -> bool:
+        asked.append(1)
+        return True  # as if Ctrl-C came at once
+
+    rows = sweep(str(ROOT / "stations/sim-exp1-hils.yaml"), axes, duration=20.0, out=tmp_path / "s", jobs=1,
+                 should_stop=should_stop)
+    assert asked and len(rows) == 12
+    ended = [r["ended"] for r in rows]
+    assert "not run" in ended and ended.count("duration") < 12  # the queue was cancelled
+    table = list(csv.DictReader((tmp_path / "s" / "sweep.csv").open()))
+    assert [r["ended"] for r in table] == ended and table[-1]["station.seed"] == "11"

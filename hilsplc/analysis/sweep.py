@@ -15,8 +15,8 @@ from __future__ import annotations
 import csv
 import itertools
 import os
-from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -84,8 +84,13 @@ def _one(job: tuple[str, Sequence[str], float, str, str | None, str]) -> dict[st
 
 
 def sweep(station_path: str, axes: Sequence[Axis], *, overrides: Sequence[str] = (), duration: float,
-          out: Path, against: str | None = None, signal: str = "v", jobs: int | None = None) -> list[dict[str, Any]]:
-    """Run every combination and write ``out/sweep.csv``; return its rows."""
+          out: Path, against: str | None = None, signal: str = "v", jobs: int | None = None,
+          should_stop: Callable[[], bool] | None = None) -> list[dict[str, Any]]:
+    """Run every combination and write ``out/sweep.csv``; return its rows.
+
+    ``should_stop`` (a stop signal's flag) is polled while the runs go on: once it is true, the
+    runs not started are cancelled, the running ones finish, and the table is written (the
+    cancelled rows say ``not run``)."""
     combos = combinations(axes)
     out.mkdir(parents=True, exist_ok=True)
     jobs_list = [(station_path, tuple(overrides) + combo, duration, str(out / run_dir_name(i, combo)),
@@ -95,12 +100,20 @@ def sweep(station_path: str, axes: Sequence[Axis], *, overrides: Sequence[str] =
     pool = ProcessPoolExecutor(max_workers=min(n, len(jobs_list)))
     try:
         futures = {pool.submit(_one, job): i for i, job in enumerate(jobs_list)}
-        for future in as_completed(futures):
-            i = futures[future]
-            try:
-                rows[i] = future.result()
-            except Exception as exc:  # a run that broke: say so in its row, keep the others
-                rows[i] = {"run": jobs_list[i][3], "ended": "error", "reason": f"{type(exc).__name__}: {exc}"}
+        pending = set(futures)
+        while pending:
+            if should_stop is not None and should_stop():
+                for future in pending:
+                    future.cancel()
+                pending = {f for f in pending if not f.cancelled()}
+                should_stop = None  # cancel once; wait for the runs already going
+            done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            for future in done:
+                i = futures[future]
+                try:
+                    rows[i] = future.result()
+                except Exception as exc:  # a run that broke: say so in its row, keep the others
+                    rows[i] = {"run": jobs_list[i][3], "ended": "error", "reason": f"{type(exc).__name__}: {exc}"}
     finally:  # also on Ctrl-C: the table of what finished is written
         pool.shutdown(wait=False, cancel_futures=True)
         for combo, row in zip(combos, rows):
