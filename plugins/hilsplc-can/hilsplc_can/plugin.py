@@ -1,0 +1,11 @@
+"""Registers ``can.bus`` (entry point ``can_bus`` of group ``hilsplc``)."""
+from __future__ import annotations
+
+from hilsplc import Device, hookimpl
+
+from .bus import CanBus
+
+
+@hookimpl
+def hilsplc_device_types() -> list[type[Device]]:
+    return [CanBus]
