@@ -1,0 +1,239 @@
+"""``dbc.device``: a generic CAN device described by a DBC file, on a station's ``can.bus``.
+
+Parameters (resolved against the DBC at build time by :mod:`hilsplc_can_dbc.dbc`, so
+``hilsplc check`` refuses a bad one with the file, the message and the signal): ``bus`` (a
+``can.bus`` device of the station, declared before this one), ``dbc`` (path relative to the
+station file), ``inputs`` / ``outputs`` (port -> ``MESSAGE.SIGNAL``), ``units`` (port -> unit,
+converted from the DBC's), ``max_age``, ``send``, ``defaults``, ``safe_values``,
+``first_timeout``.
+
+Contract:
+
+* ``configure()`` listens on the bus and waits (wall time, at most ``first_timeout``) until every
+  received message has arrived once; a message still missing then is a ``DeviceError`` naming
+  its id and name. ``safe_open()`` only listens (a missing sensor must not keep its command
+  from being made safe).
+* ``read(t)`` never blocks: it writes the newest decoded value of each input port (decoding
+  happens in the bus's Notifier thread, :mod:`hilsplc_can_dbc.decoder`) and returns ``STALE``
+  when a port's message is older than its ``max_age`` (``time.monotonic()``), with the reason
+  "CAN message 0x181 ForceSensor missing for 35 ms". Frames of the wrong length
+  (``bad_dlc``), values outside the DBC range (``out_of_range``, still used) and undecodable
+  frames (``corrupt_frame``) are counted warnings, reported from ``read``.
+* ``write(t)`` encodes each transmitted message from its output ports (converted to the DBC
+  unit) and its other signals' defaults, and sends it (``can.bus``'s send never raises; a failed
+  send is the bus's warning), every scan or, with ``send: cycle_time``, every
+  round(cycle time / period) scans, counting scans. An output outside its DBC range is
+  **clamped** to the range and counted (``clamped``); a non-finite one is replaced by its safe
+  value and counted (``non_finite``).
+* ``safe()`` sends each transmitted message once with its outputs at their safe values
+  (bounded: one send of 5 ms timeout per message). The bus itself reports error frames, failed
+  sends and an adapter that fails (its ``end_of_scan``).
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import can
+
+from hilsplc import Context, Device, DeviceError, Param, Ports, StationError, Status
+from hilsplc_can import CanBus
+
+from . import dbc
+from .decoder import RxDecoder
+
+
+class DbcDevice(Device):
+    """Inputs and outputs are signals of the CAN messages of a DBC file."""
+
+    TYPE = "dbc.device"
+    SAFE_TIMEOUT = 1.0
+    PARAMS = (
+        Param("bus", "str", default="can0", doc="the station's can.bus device (declared before this one)"),
+        Param("dbc", "str", doc="the DBC file, relative to the station file"),
+        Param("inputs", "mapping", default={}, doc="input port -> MESSAGE.SIGNAL of a received message"),
+        Param("outputs", "mapping", default={}, doc="output port -> MESSAGE.SIGNAL of a transmitted message"),
+        Param("units", "mapping", default={}, doc="port -> unit of the port, converted from the DBC signal's unit"),
+        Param("max_age", unit="s", default=None, nullable=True, minimum=0.0, exclusive_minimum=True,
+              doc="a received message older than this is STALE (null: 3 x its DBC cycle time)"),
+        Param("send", "choice", default="every_scan", choices=("every_scan", "cycle_time"),
+              doc="send transmitted messages every scan, or at their DBC cycle time"),
+        Param("defaults", "mapping", default={},
+              doc="MESSAGE.SIGNAL -> value (DBC unit) of the other signals of a transmitted message"),
+        Param("safe_values", "mapping", default={},
+              doc="output port -> safe value (port unit; default the DBC initial value, else 0)"),
+        Param("first_timeout", unit="s", default=1.0, minimum=0.0, exclusive_minimum=True,
+              doc="configure waits this long for every received message to arrive once"),
+    )
+
+    def __init__(self, name: str, params: Mapping[str, Any], ctx: Context):
+        super().__init__(name, params, ctx)
+        for key in ("inputs", "outputs", "units"):
+            for port, value in params[key].items():
+                if not isinstance(port, str) or not isinstance(value, str):
+                    raise StationError(f"{key}: expected port -> string, got {port!r}: {value!r}",
+                                       key=f"devices.{name}.{key}")
+        self.plan = dbc.plan(params, ctx.station_dir, ctx.period, f"devices.{name}")
+        self._in_ports = tuple(self.plan.inputs)
+        self.decoder = RxDecoder(self.plan.rx, self._in_ports)
+        self.can: CanBus | None = None
+        self._listening = False
+        self._scan = 0
+        self._seen = (0, 0, 0)
+        # per input port: (slot, max_age, message text for the stale reason); filled in on_bind
+        self._in: tuple[tuple[int, float, str], ...] = ()
+        # per transmitted message: (TxMessage, can.Message, values dict, [(signal, slot, factor, lo, hi, safe)])
+        self._out: list[tuple[dbc.TxMessage, can.Message, dict[str, float],
+                              tuple[tuple[str, int, float, float, float, float], ...]]] = []
+        self._last: list[tuple[float, ...] | None] = []
+
+    def ports(self) -> Ports:
+        """Inputs are signals this device writes into the image; outputs, signals it reads from it."""
+        return Ports({p.port: p.unit for p in self.plan.outputs.values()},
+                     {p.port: p.unit for p in self.plan.inputs.values()})
+
+    def on_bind(self) -> None:
+        ages = {p.port: r.max_age for r in self.plan.rx for p in r.inputs}
+        ins = []
+        for port in self._in_ports:
+            p = self.plan.inputs[port]
+            what = f"CAN message 0x{p.message.frame_id:X} {p.message.name}"
+            if p.message.is_multiplexed():
+                what += f" (multiplexed signal {p.signal.name})"
+            ins.append((self.slot[port], ages[port], what))
+        self._in = tuple(ins)
+        self._out = []
+        for tx in self.plan.tx:
+            m = tx.message
+            frame = can.Message(arbitration_id=m.frame_id, is_extended_id=m.is_extended_frame,
+                                data=bytes(m.length))
+            sigs = tuple((p.signal.name, self.slot[p.port], 1.0 / p.to_port, p.lo, p.hi, tx.safe[p.signal.name])
+                         for p in tx.outputs)
+            self._out.append((tx, frame, dict(tx.defaults), sigs))
+        self._last = [None] * len(self._out)
+
+    def link(self) -> None:
+        name = self.params["bus"]
+        dev = self.ctx.lookup(name)
+        if not isinstance(dev, CanBus):
+            raise StationError(f"bus: device {name!r} is a {getattr(dev, 'TYPE', type(dev).__name__)}, "
+                               f"not a can.bus", key=f"devices.{self.name}.bus")
+        self.can = dev
+
+    # ---- lifecycle -------------------------------------------------------------------------
+    def _listen(self) -> CanBus:
+        bus = self.can
+        if bus is None:
+            raise DeviceError(self.name, "configure() before link(): no can.bus")
+        if not self._listening:
+            bus.add_listener(self.decoder)
+            self._listening = True
+        return bus
+
+    def configure(self) -> None:
+        self._listen()
+        wanted = {r.message.frame_id: r.message for r in self.plan.rx}
+        deadline = time.monotonic() + self.params["first_timeout"]
+        while not set(wanted) <= self.decoder.seen and time.monotonic() < deadline:
+            time.sleep(0.002)
+        missing = [m for i, m in wanted.items() if i not in self.decoder.seen]
+        if missing:
+            names = ", ".join(f"0x{m.frame_id:X} {m.name}" for m in missing)
+            raise DeviceError(self.name, f"no CAN message {names} received within {self.params['first_timeout']:g} s "
+                                         f"on bus {self.params['bus']!r} ({self.plan.path.name})")
+
+    def safe_open(self) -> None:
+        """Only listen: ``safe()`` needs no received message."""
+        self._listen()
+
+    def activate(self) -> None:
+        self._scan = 0
+        self._last = [None] * len(self._out)
+
+    def safe(self) -> None:
+        """Send every transmitted message once with its outputs at their safe values."""
+        bus = self.can
+        if bus is None:
+            return
+        for tx, frame, values, sigs in self._out:
+            data = {**values, **tx.safe}
+            frame.data = bytearray(tx.message.encode(data, scaling=True, strict=False))
+            if not bus.send(frame):
+                self.log.warning("safe: message 0x%X %s not sent", tx.message.frame_id, tx.message.name)
+        self._last = [None] * len(self._out)
+
+    def close(self) -> None:
+        if self.can is not None and self._listening:
+            self.can.remove_listener(self.decoder)
+            self._listening = False
+
+    def info(self) -> Mapping[str, Any]:
+        d = self.decoder
+        return {"dbc": str(self.plan.path), "bus": self.params["bus"],
+                "received": {f"0x{r.message.frame_id:X}": r.message.name for r in self.plan.rx},
+                "transmitted": {f"0x{t.message.frame_id:X}": t.message.name for t in self.plan.tx},
+                "frames": d.frames, "bad_dlc": d.bad_dlc, "out_of_range": d.out_of_range, "corrupt": d.corrupt}
+
+    # ---- per scan --------------------------------------------------------------------------
+    def read(self, t: float) -> int:
+        d = self.decoder
+        counts = (d.bad_dlc, d.out_of_range, d.corrupt)
+        if counts != self._seen:
+            self._report(counts)
+        now = time.monotonic()
+        values = d.values
+        stamps = d.stamps
+        image = self.image
+        stale = -1
+        for k, (slot, max_age, _) in enumerate(self._in):
+            if now - stamps[k] > max_age:
+                if stale < 0:
+                    stale = k
+            else:
+                image[slot] = values[k]
+        if stale < 0:
+            return Status.OK
+        age = now - stamps[stale]
+        what = self._in[stale][2]
+        self.stale_reason = (f"{what} missing for {age * 1000:.0f} ms" if math.isfinite(age)
+                             else f"{what} never received")
+        return Status.STALE
+
+    def _report(self, counts: tuple[int, int, int]) -> None:
+        detail = self.decoder.last_problem
+        for kind, now, before in zip(("bad_dlc", "out_of_range", "corrupt_frame"), counts, self._seen):
+            for _ in range(now - before):
+                self.warn(kind, detail)
+        self._seen = counts
+
+    def write(self, t: float) -> int:
+        bus = self.can
+        if bus is None:
+            self.fault_reason = "not configured: no can.bus"
+            return Status.FAULT
+        scan = self._scan
+        self._scan = scan + 1
+        image = self.image
+        for j, (tx, frame, values, sigs) in enumerate(self._out):
+            if scan % tx.every:
+                continue
+            for name, slot, factor, lo, hi, safe in sigs:
+                v = image[slot] * factor
+                if v < lo:
+                    v = lo
+                    self.warn("clamped", name)
+                elif v > hi:
+                    v = hi
+                    self.warn("clamped", name)
+                elif v != v:
+                    v = safe
+                    self.warn("non_finite", name)
+                values[name] = v
+            key = tuple(values.values())
+            if key != self._last[j]:
+                frame.data = bytearray(tx.message.encode(values, scaling=True, strict=False))
+                self._last[j] = key
+            bus.send(frame)
+        return Status.OK
