@@ -121,7 +121,8 @@ def _port(path: Path, db: Database, port: str, ref: str, wanted: str | None, key
         message = db.get_message_by_name(msg_name)
     except KeyError:
         names = ", ".join(m.name for m in db.messages)
-        raise StationError(f"{port}: DBC file {path} has no message {msg_name!r} (messages: {names})", key=key) from None
+        raise StationError(f"{port}: DBC file {path} has no message {msg_name!r} (messages: {names})",
+                           key=key) from None
     try:
         signal = message.get_signal_by_name(sig_name)
     except KeyError:
@@ -159,10 +160,11 @@ def plan(params: Mapping[str, Any], station_dir: Path, period: float, prefix: st
         raise StationError("the device has neither inputs nor outputs", key=f"{prefix}.inputs")
     for p in set(inputs) & set(outputs):
         raise StationError(f"port {p!r} is both an input and an output", key=f"{prefix}.outputs")
-    for p in wanted:
-        if p not in inputs and p not in outputs:
-            raise StationError(f"units: {p!r} is neither an input nor an output port", key=f"{prefix}.units")
-    return Plan(path, db, _rx(path, inputs, params, prefix), _tx(path, outputs, params, period, prefix), inputs, outputs)
+    for name in wanted:
+        if name not in inputs and name not in outputs:
+            raise StationError(f"units: {name!r} is neither an input nor an output port", key=f"{prefix}.units")
+    return Plan(path, db, _rx(path, inputs, params, prefix), _tx(path, outputs, params, period, prefix),
+                inputs, outputs)
 
 
 def _rx(path: Path, inputs: Mapping[str, Port], params: Mapping[str, Any], prefix: str) -> tuple[RxMessage, ...]:
@@ -182,12 +184,13 @@ def _rx(path: Path, inputs: Mapping[str, Port], params: Mapping[str, Any], prefi
     return tuple(out)
 
 
-def _tx(path: Path, outputs: Mapping[str, Port], params: Mapping[str, Any], period: float, prefix: str) -> tuple[TxMessage, ...]:
+def _tx(path: Path, outputs: Mapping[str, Port], params: Mapping[str, Any], period: float,
+        prefix: str) -> tuple[TxMessage, ...]:
     defaults: Mapping[str, Any] = params["defaults"]
     safe_values: Mapping[str, Any] = params["safe_values"]
-    for p in safe_values:
-        if p not in outputs:
-            raise StationError(f"safe_values: {p!r} is not an output port", key=f"{prefix}.safe_values")
+    for name in safe_values:
+        if name not in outputs:
+            raise StationError(f"safe_values: {name!r} is not an output port", key=f"{prefix}.safe_values")
     by_msg: dict[str, list[Port]] = {}
     for p in outputs.values():
         if p.message.is_multiplexed():

@@ -157,7 +157,7 @@ class DbcDevice(Device):
         bus = self.can
         if bus is None:
             return
-        for tx, frame, values, sigs in self._out:
+        for tx, frame, values, _sigs in self._out:
             data = {**values, **tx.safe}
             frame.data = bytearray(tx.message.encode(data, scaling=True, strict=False))
             if not bus.send(frame):

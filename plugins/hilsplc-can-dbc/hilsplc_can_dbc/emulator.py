@@ -50,14 +50,14 @@ def _mux_values(message: Message) -> list[int | None]:
     ids: set[int] = set()
     for s in message.signals:
         ids.update(s.multiplexer_ids or ())
-    return sorted(ids) or [None]
+    return list(sorted(ids)) if ids else [None]
 
 
 class DbcEmulator:
     """One node of a DBC file on a python-can bus (see the module docstring)."""
 
     def __init__(self, dbc: str | Path = EXAMPLE_DBC, *, channel: Any = "dbc-emulator", interface: str = "virtual",
-                 node: str | None = None, values: Mapping[str, float] | None = None):
+                 node: str | None = None, values: Mapping[str, float] | None = None, missing: Iterable[str] = ()):
         loaded = cantools.database.load_file(str(dbc), database_format="dbc")
         assert isinstance(loaded, Database)
         self.db = loaded
@@ -68,7 +68,7 @@ class DbcEmulator:
             for m in self.sends}
         for ref, v in (values or {}).items():
             self.set(ref, v)
-        self.missing: set[str] = set()
+        self.missing: set[str] = set(missing)
         self.bad_dlc: set[str] = set()
         self.error_frames = False
         self.received: dict[str, dict[str, float]] = {}
