@@ -1,0 +1,110 @@
+"""dbc.device on python-can's slcan interface, against the emulator in another process behind a fake adapter."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from collections.abc import Iterator
+
+import can
+import pytest
+
+from hilsplc import Status
+from hilsplc.testing import standalone, wait_until
+from hilsplc_can import CanBus
+from hilsplc_can_dbc import DbcDevice
+from hilsplc_can_dbc.emulator import EXAMPLE_DBC
+
+from .conftest import COMMAND, SENSOR
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="needs a pty")
+
+
+class Remote:
+    """``python -m hilsplc_can_dbc.emulator`` in a child process, driven through its stdin."""
+
+    def __init__(self, *args: str):
+        self.proc = subprocess.Popen([sys.executable, "-m", "hilsplc_can_dbc.emulator", *args],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        assert self.proc.stdout is not None
+        self.port = self.proc.stdout.readline().strip()
+        assert self.port.startswith("/dev/"), self.port
+
+    def command(self, line: str) -> str:
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        self.proc.stdin.write(line + "\n")
+        self.proc.stdin.flush()
+        return self.proc.stdout.readline().strip()
+
+    def close(self) -> None:
+        if self.proc.stdin is not None:
+            self.proc.stdin.close()
+        try:
+            self.proc.wait(10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(10)
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
+
+
+@pytest.fixture
+def remote() -> Iterator[Remote]:
+    r = Remote("--dbc", str(EXAMPLE_DBC), "--set", "ForceSensor.Fx=4.33", "--set", "ForceSensor.Fz=60")
+    yield r
+    r.close()
+
+
+@pytest.fixture
+def slcan_bus(remote: Remote) -> Iterator[CanBus]:
+    bus, _, _ = standalone(CanBus, name="can0", interface="slcan", channel=remote.port,
+                           options={"sleep_after_open": 0})
+    bus.configure()
+    yield bus
+    try:
+        bus.close()
+    except can.CanOperationError:  # can.bus's close() after an unplug: python-can's slcan shutdown writes "C"
+        pass
+
+
+def build(bus: CanBus, **params: object) -> tuple[DbcDevice, list[float], dict[str, int]]:
+    dev, image, slots = standalone(DbcDevice, period=0.01, name="dbc", lookup=lambda n: bus, dbc=str(EXAMPLE_DBC),
+                                   **params)
+    dev.link()
+    return dev, image, slots
+
+
+def test_reads_across_processes_and_an_unplugged_adapter_is_a_fault_and_stale(remote, slcan_bus):
+    dev, image, slots = build(slcan_bus, inputs=SENSOR, outputs=COMMAND)
+    try:
+        dev.configure()
+        dev.activate()
+        assert dev.read(0.0) == Status.OK
+        assert image[slots["F_hat"]] == pytest.approx(4.33) and image[slots["Fz"]] == pytest.approx(60.0)
+        image[slots["omega"]] = 10.0
+        assert dev.write(0.0) == Status.OK and slcan_bus.frames_sent == 1
+        assert remote.command("set ForceSensor.Fx -2.5") == "ok set ForceSensor.Fx -2.5"
+        wait_until(lambda: dev.read(0.0) == Status.OK and image[slots["F_hat"]] == pytest.approx(-2.5), 5.0,
+                   what="the new Fx across the pty")
+        assert remote.command("missing ForceSensor") == "ok missing ForceSensor"
+        wait_until(lambda: dev.read(0.0) == Status.STALE, 5.0, what="STALE with the message missing")
+        assert "CAN message 0x181 ForceSensor" in dev.stale_reason
+        remote.command("present ForceSensor")
+        wait_until(lambda: dev.read(0.0) == Status.OK, 5.0, what="OK again")
+        assert remote.command("unplug") == "ok unplug"
+        wait_until(lambda: slcan_bus.end_of_scan(0.0) == Status.FAULT, 5.0, what="the bus to report the adapter")
+        assert "the CAN adapter failed" in slcan_bus.fault_reason
+        wait_until(lambda: dev.read(0.0) == Status.STALE, 5.0, what="STALE after unplugging")
+        assert dev.write(0.0) == Status.OK  # sending to a gone adapter never raises: the bus counts it
+    finally:
+        dev.close()
+
+
+def test_bad_dlc_across_processes_is_a_counted_warning(remote, slcan_bus):
+    dev, _, _ = build(slcan_bus, inputs=SENSOR)
+    try:
+        dev.configure()
+        remote.command("bad_dlc ForceSensor")
+        wait_until(lambda: dev.read(0.0) == Status.STALE and dev.warning_counts.get("bad_dlc"), 5.0,
+                   what="bad_dlc warnings")
+    finally:
+        dev.close()
