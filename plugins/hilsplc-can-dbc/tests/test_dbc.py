@@ -104,3 +104,10 @@ def test_send_cycle_time_counts_scans():
 def test_a_port_both_input_and_output_is_refused():
     with pytest.raises(StationError, match="port 'x' is both an input and an output"):
         build(inputs={"x": "ForceSensor.Fx"}, outputs={"x": "WheelCommand.omega_cmd"})
+
+
+def test_the_bus_must_be_a_can_bus():
+    dev, _, _ = standalone(DbcDevice, period=0.01, name="dbc", dbc=str(EXAMPLE_DBC), inputs=SENSOR, bus="testbed",
+                           lookup=lambda n: object())
+    with pytest.raises(StationError, match="bus: device 'testbed' is a object, not a can.bus"):
+        dev.link()

@@ -1,0 +1,64 @@
+"""The example station: checked without opening the bus, refused with file:line:col for a bad DBC unit, and run
+against the emulator in another process behind a fake slcan adapter."""
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hilsplc_can_dbc.emulator import EXAMPLE_DBC
+
+from .test_slcan import Remote
+
+ROOT = Path(__file__).resolve().parents[3]
+STATION = ROOT / "stations" / "can-dbc-example.yaml"
+
+
+def hilsplc(*args: object, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "hilsplc", *map(str, args)], capture_output=True, text=True,
+                          timeout=120, cwd=cwd)
+
+
+def test_check_accepts_the_example_station():
+    r = hilsplc("check", STATION)
+    assert r.returncode == 0, r.stderr
+    assert "force (dbc.device)" in r.stdout and "F_hat[N]" in r.stdout
+
+
+def test_check_refuses_a_dbc_unit_hilsplc_cannot_convert_naming_file_line_and_signal(tmp_path):
+    (tmp_path / "odd.dbc").write_text(EXAMPLE_DBC.read_text().replace('[-300|300] "N" Rig\n SG_ Fy',
+                                                                      '[-300|300] "lbf" Rig\n SG_ Fy'))
+    text = STATION.read_text().replace("../plugins/hilsplc-can-dbc/hilsplc_can_dbc/example.dbc", "odd.dbc")
+    (tmp_path / "station.yaml").write_text(text)
+    r = hilsplc("check", tmp_path / "station.yaml")
+    assert r.returncode != 0 and "Traceback" not in r.stderr
+    line = next(k for k, t in enumerate(text.splitlines(), 1) if t.strip().startswith("inputs:"))
+    assert f"station.yaml:{line}:" in r.stderr
+    assert "devices.force.inputs" in r.stderr
+    assert "odd.dbc: message ForceSensor signal Fx has unit 'lbf', which hilsplc cannot convert" in r.stderr
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="needs a pty")
+def test_runs_against_the_emulator_over_slcan(tmp_path):
+    remote = Remote("--set", "ForceSensor.Fx=4.33", "--set", "ForceSensor.Fz=60")
+    try:
+        out = tmp_path / "run"
+        r = hilsplc("run", STATION, "--duration", "2", "--out", out, "--set", "devices.can0.interface=slcan",
+                    "--set", f"devices.can0.channel={remote.port}",
+                    "--set", "devices.can0.options={sleep_after_open: 0}", "--set", "devices.can0.bitrate=null")
+    finally:
+        remote.close()
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["versions"]["hilsplc-can-dbc"] == "0.1.0"
+    info = summary["devices"]["force"]
+    assert info["received"] == {"0x181": "ForceSensor"} and info["bad_dlc"] == 0 and info["frames"] > 100
+    with (out / "scan.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 20
+    assert all(float(row["F_hat[N]"]) == pytest.approx(4.33) for row in rows)
+    assert all(float(row["Fz[N]"]) == pytest.approx(60.0) for row in rows)
