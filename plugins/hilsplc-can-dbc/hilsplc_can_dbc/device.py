@@ -133,14 +133,17 @@ class DbcDevice(Device):
         return bus
 
     def configure(self) -> None:
+        """Listen, and wait until every input port has a value (each multiplexer value of a message too)."""
         self._listen()
-        wanted = {r.message.frame_id: r.message for r in self.plan.rx}
+        stamps = self.decoder.stamps
         deadline = time.monotonic() + self.params["first_timeout"]
-        while not set(wanted) <= self.decoder.seen and time.monotonic() < deadline:
+        while not all(s > -math.inf for s in stamps) and time.monotonic() < deadline:
             time.sleep(0.002)
-        missing = [m for i, m in wanted.items() if i not in self.decoder.seen]
+        missing = {p.message.frame_id: p.message for p, s in zip(self.plan.inputs.values(), stamps) if s == -math.inf}
         if missing:
-            names = ", ".join(f"0x{m.frame_id:X} {m.name}" for m in missing)
+            seen = self.decoder.seen
+            names = ", ".join(f"0x{m.frame_id:X} {m.name}" + (" (some multiplexed signals)" if i in seen else "")
+                              for i, m in missing.items())
             raise DeviceError(self.name, f"no CAN message {names} received within {self.params['first_timeout']:g} s "
                                          f"on bus {self.params['bus']!r} ({self.plan.path.name})")
 

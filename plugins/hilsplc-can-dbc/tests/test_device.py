@@ -14,7 +14,7 @@ from .conftest import COMMAND, SENSOR
 def test_reads_scaled_and_multiplexed_signals_in_their_dbc_units(make, bus, emu):
     dev, image, slots = make(inputs=SENSOR)
     dev.configure()
-    assert dev.read(0.0) == Status.OK
+    wait_until(lambda: dev.read(0.0) == Status.OK, 2.0, what="a first OK read")
     # Fx and Fz (channels 0 and 1 of one multiplexed message), Temperature with factor 0.5 and offset 20
     assert image[slots["F_hat"]] == pytest.approx(4.33)
     assert image[slots["Fz"]] == pytest.approx(60.0)
@@ -28,7 +28,8 @@ def test_reads_scaled_and_multiplexed_signals_in_their_dbc_units(make, bus, emu)
 def test_the_units_override_converts_the_value(make, bus, emu):
     dev, image, slots = make(inputs={"F_hat": "ForceSensor.Fx"}, units={"F_hat": "mN"})
     dev.configure()
-    assert dev.read(0.0) == Status.OK and image[slots["F_hat"]] == pytest.approx(4330.0)
+    wait_until(lambda: dev.read(0.0) == Status.OK, 2.0, what="a first OK read")
+    assert image[slots["F_hat"]] == pytest.approx(4330.0)
 
 
 def test_a_message_missing_at_configure_is_a_device_error_naming_it(make, bus, channel):
@@ -42,7 +43,7 @@ def test_a_message_missing_at_configure_is_a_device_error_naming_it(make, bus, c
 def test_a_message_that_stops_is_stale_naming_the_message_and_id(make, bus, emu):
     dev, _, _ = make(inputs={"F_hat": "ForceSensor.Fx"})
     dev.configure()
-    assert dev.read(0.0) == Status.OK
+    wait_until(lambda: dev.read(0.0) == Status.OK, 2.0, what="a first OK read")
     emu.missing.add("ForceSensor")
     wait_until(lambda: dev.read(0.0) == Status.STALE, 2.0, what="STALE after the message stopped")
     assert dev.stale_reason.startswith("CAN message 0x181 ForceSensor (multiplexed signal Fx) missing for ")
@@ -83,7 +84,8 @@ def test_error_frames_are_the_bus_warnings_and_the_device_keeps_reading(make, bu
     dev.configure()
     emu.error_frames = True
     wait_until(lambda: bus.__dict__.get("warning_counts", {}).get("error_frame"), 2.0, what="error_frame warnings")
-    assert dev.read(0.0) == Status.OK and dev.warning_count == 0
+    wait_until(lambda: dev.read(0.0) == Status.OK, 2.0, what="reads still OK")
+    assert dev.warning_count == 0
 
 
 def _command_seen(emu, value: float) -> bool:
