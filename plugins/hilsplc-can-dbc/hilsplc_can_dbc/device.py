@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import can
@@ -43,6 +43,7 @@ from hilsplc_can import CanBus
 
 from . import dbc
 from .decoder import RxDecoder
+from .packer import packer
 
 
 class DbcDevice(Device):
@@ -84,8 +85,9 @@ class DbcDevice(Device):
         self._seen = (0, 0, 0)
         # per input port: (slot, max_age, message text for the stale reason); filled in on_bind
         self._in: tuple[tuple[int, float, str], ...] = ()
-        # per transmitted message: (TxMessage, can.Message, values dict, [(signal, slot, factor, lo, hi, safe)])
-        self._out: list[tuple[dbc.TxMessage, can.Message, dict[str, float],
+        # per transmitted message: (TxMessage, can.Message, values dict, encoder,
+        #                           [(signal, slot, factor, lo, hi, safe)])
+        self._out: list[tuple[dbc.TxMessage, can.Message, dict[str, float], Callable[[Mapping[str, float]], bytes],
                               tuple[tuple[str, int, float, float, float, float], ...]]] = []
         self._last: list[tuple[float, ...] | None] = []
 
@@ -111,7 +113,7 @@ class DbcDevice(Device):
                                 data=bytes(m.length))
             sigs = tuple((p.signal.name, self.slot[p.port], 1.0 / p.to_port, p.lo, p.hi, tx.safe[p.signal.name])
                          for p in tx.outputs)
-            self._out.append((tx, frame, dict(tx.defaults), sigs))
+            self._out.append((tx, frame, dict(tx.defaults), packer(m), sigs))
         self._last = [None] * len(self._out)
 
     def link(self) -> None:
@@ -160,9 +162,8 @@ class DbcDevice(Device):
         bus = self.can
         if bus is None:
             return
-        for tx, frame, values, _sigs in self._out:
-            data = {**values, **tx.safe}
-            frame.data = bytearray(tx.message.encode(data, scaling=True, strict=False))
+        for tx, frame, values, encode, _sigs in self._out:
+            frame.data = bytearray(encode({**values, **tx.safe}))
             if not bus.send(frame):
                 self.log.warning("safe: message 0x%X %s not sent", tx.message.frame_id, tx.message.name)
         self._last = [None] * len(self._out)
@@ -219,7 +220,7 @@ class DbcDevice(Device):
         scan = self._scan
         self._scan = scan + 1
         image = self.image
-        for j, (tx, frame, values, sigs) in enumerate(self._out):
+        for j, (tx, frame, values, encode, sigs) in enumerate(self._out):
             if scan % tx.every:
                 continue
             for name, slot, factor, lo, hi, safe in sigs:
@@ -236,7 +237,7 @@ class DbcDevice(Device):
                 values[name] = v
             key = tuple(values.values())
             if key != self._last[j]:
-                frame.data = bytearray(tx.message.encode(values, scaling=True, strict=False))
+                frame.data = bytearray(encode(values))
                 self._last[j] = key
             bus.send(frame)
         return Status.OK
