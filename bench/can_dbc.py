@@ -37,6 +37,17 @@ def _device(period: float, bus):  # type: ignore[no-untyped-def]  # a bench scri
     return DbcDevice("force", p, ctx)
 
 
+def _sleep_until(deadline: float) -> float:
+    """Sleep to 0.3 ms before ``deadline`` (perf_counter), then spin, as the executive does: a loop that
+    only spins holds the GIL and starves the Notifier and emulator threads. Returns ``deadline``."""
+    rest = deadline - time.perf_counter() - 0.0003
+    if rest > 0:
+        time.sleep(rest)
+    while time.perf_counter() < deadline:
+        pass
+    return deadline
+
+
 def decoder_rate(frames: int = 100_000) -> float:
     dev = _device(0.001, None)
     m = dev.plan.rx[0].message
@@ -56,6 +67,7 @@ def decoder_rate(frames: int = 100_000) -> float:
 def scan_cost(seconds: float, send: bool = True) -> tuple[np.ndarray, np.ndarray, int, int]:
     """Per-scan read and write times [s], and the OK and STALE read counts, at 1 kHz (``send=False``:
     the python-can bus's own send replaced by a no-op, to see the device's part of a write)."""
+    from hilsplc import Status
     from hilsplc.testing import standalone
     from hilsplc_can import CanBus
     channel = "bench-can-dbc"
@@ -79,23 +91,17 @@ def scan_cost(seconds: float, send: bool = True) -> tuple[np.ndarray, np.ndarray
             perf = time.perf_counter
             deadline = perf()
             for k in range(n):
-                deadline += 0.001
                 t = k * 0.001
                 t0 = perf()
                 s = read(t)
                 t1 = perf()
-                image[0] = 0.1 + 1e-4 * (k % 100)
+                image[0] = 0.1 + 1e-4 * (k % 100)  # a new command every scan: every write encodes
                 t2 = perf()
                 write(t)
-                reads[k] = t1 - t0
-                writes[k] = perf() - t2
-                ok += s == 0
-                stale += s == 1
-                rest = deadline - perf() - 0.0003
-                if rest > 0:
-                    time.sleep(rest)
-                while perf() < deadline:
-                    pass
+                reads[k], writes[k] = t1 - t0, perf() - t2
+                ok += s == Status.OK
+                stale += s == Status.STALE
+                deadline = _sleep_until(deadline + 0.001)
         finally:
             dev.safe()
             dev.close()

@@ -77,6 +77,8 @@ class TxMessage:
 
 @dataclass(frozen=True)
 class Plan:
+    """A device's DBC file, its received and transmitted messages, and its ports by name."""
+
     path: Path
     db: Database
     rx: tuple[RxMessage, ...]
