@@ -62,3 +62,33 @@ def test_runs_against_the_emulator_over_slcan(tmp_path):
     assert len(rows) == 20
     assert all(float(row["F_hat[N]"]) == pytest.approx(4.33) for row in rows)
     assert all(float(row["Fz[N]"]) == pytest.approx(60.0) for row in rows)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="needs a pty")
+def test_a_sensor_that_stops_mid_run_faults_the_run_quoting_the_message(tmp_path):
+    from hilsplc.testing import wait_until
+    remote = Remote("--set", "ForceSensor.Fx=4.33")
+    out = tmp_path / "run"
+    try:
+        run = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", str(STATION), "--duration", "60", "--out",
+                                str(out), "--set", "devices.can0.interface=slcan",
+                                "--set", f"devices.can0.channel={remote.port}",
+                                "--set", "devices.can0.options={sleep_after_open: 0}",
+                                "--set", "devices.can0.bitrate=null"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+        try:
+            scan_csv = out / "scan.csv"
+            wait_until(lambda: scan_csv.exists() and len(scan_csv.read_text().splitlines()) > 3, 30.0,
+                       what="the run's first scans")
+            assert remote.command("missing ForceSensor") == "ok missing ForceSensor"
+            _, stderr = run.communicate(timeout=30)  # a hang guard: the stale fault ends the run in a few scans
+        finally:
+            if run.poll() is None:
+                run.kill()
+                run.communicate()
+    finally:
+        remote.close()
+    assert run.returncode != 0 and "Traceback" not in stderr
+    assert "devices.force" in stderr and "CAN message 0x181 ForceSensor (multiplexed signal" in stderr, stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["devices"]["force"]["bad_dlc"] == 0
