@@ -92,3 +92,14 @@ def test_a_sensor_that_stops_mid_run_faults_the_run_quoting_the_message(tmp_path
     assert "devices.force" in stderr and "CAN message 0x181 ForceSensor (multiplexed signal" in stderr, stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["devices"]["force"]["bad_dlc"] == 0
+
+
+def test_check_refuses_a_dbc_unit_the_station_does_not_expect(tmp_path):
+    text = STATION.read_text()
+    text = text.replace("../plugins/hilsplc-can-dbc/hilsplc_can_dbc/example.dbc", str(EXAMPLE_DBC))
+    text = "\n".join(t for t in text.splitlines() if not t.strip().startswith("units:"))
+    (tmp_path / "station.yaml").write_text(text)
+    r = hilsplc("check", tmp_path / "station.yaml")
+    assert r.returncode != 0 and "Traceback" not in r.stderr
+    assert ("signal 'omega_cmd' is written by blocks.command in [rad/s] but read by devices.force in [deg/s]"
+            in r.stderr), r.stderr
