@@ -163,3 +163,19 @@ def test_safe_open_does_not_wait_for_a_missing_sensor(make, bus, emu):
     dev.safe_open()  # would wait 60 s (and fail) in configure()
     dev.safe()
     wait_until(lambda: _command_seen(emu, 0.0), 2.0, what="the safe command")
+
+
+def test_sends_failing_on_a_bus_off_never_raise_and_the_bus_faults(make, bus, emu, monkeypatch):
+    dev, image, slots = make(outputs=COMMAND)
+    dev.configure()
+    dev.activate()
+
+    def bus_off(msg, timeout=None):
+        raise can.CanOperationError("bus off")
+    monkeypatch.setattr(bus.bus, "send", bus_off)
+    for k in range(5):
+        image[slots["omega"]] = float(k)
+        assert dev.write(k * 0.01) == Status.OK
+    assert bus.warning_counts == {"bus_error": 5}
+    assert bus.end_of_scan(0.05) == Status.FAULT and "5 consecutive sends failed" in bus.fault_reason
+    dev.safe()  # bounded, never raises: the failed send is logged
