@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 from _common import machine
+
 from hilsplc_can_dbc.decoder import RxDecoder
 from hilsplc_can_dbc.emulator import EXAMPLE_DBC, DbcEmulator
 
@@ -27,9 +28,8 @@ OUTPUTS = {"omega_cmd": "WheelCommand.omega_cmd"}
 
 
 def _device(period: float, bus):  # type: ignore[no-untyped-def]  # a bench script, as the others
-    from hilsplc_can_dbc import DbcDevice
-
     from hilsplc import Context, RealtimeClock
+    from hilsplc_can_dbc import DbcDevice
     ctx = Context(name="force", period=period, clock=RealtimeClock(), seed=0, station_dir=Path("."),
                   lookup=lambda n: bus)
     p = DbcDevice.schema().validate({"dbc": str(EXAMPLE_DBC), "inputs": INPUTS, "outputs": OUTPUTS,

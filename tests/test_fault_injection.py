@@ -229,7 +229,7 @@ def test_sigkill_at_20_random_moments_then_hilsplc_safe(tmp_path):
 
 CASES = {
     # name: (station overrides as keyword arguments, documented exit status, faulting component or None)
-    "a hung safe()": (dict(out=", hang_in_safe: true"), 3, "devices.out"),
+    "a hung safe()": (dict(out=", hang_in_safe: true, safe_timeout: 1 s"), 3, "devices.out"),
     "a raising safe()": (dict(out=", raise_in_safe: true"), 3, "devices.out"),
     "NaN from a device's read": (dict(source=", bad_at: 20, bad: nan"), 3, "devices.source"),
     "infinity from a device's read": (dict(source=", bad_at: 20, bad: inf"), 3, "devices.source"),

@@ -23,7 +23,7 @@ class WitnessOutput(Device):
     PARAMS = (Param("log", "str", doc="the file to append the lifecycle to"),
               Param("hang_in_safe", "bool", default=False, doc="safe() never returns"),
               Param("raise_in_safe", "bool", default=False, doc="safe() raises (after logging)"))
-    SAFE_TIMEOUT = 1.0
+    SAFE_TIMEOUT = 10.0  # generous: each step fsyncs its log line, which a loaded CI disk can make slow
     READS = {"u": "1"}
 
     def __init__(self, name: str, params: Mapping[str, Any], ctx: Context):

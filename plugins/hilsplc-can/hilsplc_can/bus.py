@@ -88,6 +88,8 @@ class CanBus(Device):
         if self.bus is not None:
             try:
                 self.bus.shutdown()
+            except (can.CanError, OSError) as exc:  # an unplugged adapter: nothing left to close
+                log.warning("can.bus %r: shutting the interface down failed: %s", self.name, exc)
             finally:
                 self.bus = None
 
