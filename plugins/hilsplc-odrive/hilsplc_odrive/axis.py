@@ -1,0 +1,289 @@
+"""``odrive.axis``: one ODrive axis, velocity-controlled over CAN simple on a shared ``can.bus``.
+
+Contract
+--------
+* Ports: READS ``cmd``, WRITES ``vel``, ``pos``, ``axis_state``, ``axis_error``. With
+  ``quantity: angular`` ``cmd``/``vel`` are the wheel's rad/s and ``pos`` rad (motor rev /
+  ``gear_ratio``); with ``linear`` m/s and m (motor rev * ``lead`` [m/rev]). ``axis_state`` is
+  the heartbeat's state number, ``axis_error`` its error bits (as a float; exact below 2**24).
+* ``link()`` resolves ``bus`` to a ``hilsplc_can.CanBus`` of the station (else a StationError
+  naming the key).
+* ``configure()`` adds a bus listener that decodes this node's frames
+  (:func:`hilsplc_odrive.protocol.decode`) into the newest heartbeat and encoder estimates, each
+  published with its arrival time (``time.monotonic``) as one tuple (an atomic store: no lock);
+  frames it cannot decode are counted and reported by ``read`` as ``corrupt_frame`` warnings.
+  It waits at most ``timeout`` [s] for a heartbeat (none: a DeviceError naming node and bus),
+  sends clear errors if ``clear_errors`` and waits for a heartbeat without error, refuses an
+  axis with an error (DeviceError naming the error bits), then sends the controller mode
+  (velocity control, input mode ``input_mode``). CAN simple has no reply to the controller mode:
+  a mode the firmware does not accept cannot be seen here.
+* ``activate()`` sends set input vel 0 and set axis state closed loop, and waits at most
+  ``timeout`` for a heartbeat saying closed loop (8); an error or another state then is a
+  DeviceError naming both.
+* ``read(t)`` never blocks: FAULT when the last heartbeat is older than ``heartbeat_timeout``,
+  carries an axis error (decoded to names), or a state other than closed loop while active;
+  STALE when the newest encoder estimate is older than ``encoder_timeout``; else OK with the ports
+  written.
+* ``write(t)`` converts ``cmd`` to motor rev/s, limits its rate to ``ramp`` [rev/s^2 of the motor]
+  when given (host-side, one step per scan period) and sends set input vel (through
+  ``CanBus.send``: never raises; failures are the bus's warnings and fault). A non-finite ``cmd``
+  sends 0 and is a FAULT.
+* ``safe()`` sends set input vel 0, then set axis state idle (``safe_state: idle``) or estop
+  (``estop``), and waits at most ``SAFE_WAIT`` for a heartbeat saying idle; none is a DeviceError
+  (the axis is not known to be stopped). ``safe_open()`` only attaches the listener (no heartbeat
+  wait, no error check), so ``hilsplc safe`` gets the stop to an axis in fault too.
+  ``deactivate()`` sends idle; ``close()`` removes the listener.
+* Watchdog: CAN simple in firmware 0.5 cannot set ``axis.config.watchdog_timeout``; ``watchdog``
+  states the value set beforehand with odrivetool (``enable_watchdog``), is reported in
+  ``info()``, and is fed by the set input vel sent every scan. See the README.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import can
+
+from hilsplc import Context, Device, DeviceError, Param, Ports, StationError, Status
+from hilsplc_can import CanBus
+
+from . import protocol as p
+
+SAFE_WAIT = 0.5
+"""safe() waits at most this long [s] for the heartbeat that confirms idle."""
+
+
+class ODriveAxis(Device):
+    """One ODrive axis over CAN simple; see the module docstring."""
+
+    TYPE = "odrive.axis"
+    SAFE_TIMEOUT = 2.0
+    PARAMS = (
+        Param("bus", "str", default="can0", doc="the can.bus device of the station"),
+        Param("node_id", "int", minimum=0, maximum=p.MAX_NODE, doc="the axis's CAN node id (axis.config.can.node_id)"),
+        Param("quantity", "choice", default="angular", choices=("angular", "linear"),
+              doc="angular: cmd/vel in rad/s, pos in rad of the wheel; linear: m/s and m"),
+        Param("gear_ratio", "float", default=1.0, minimum=0.0, exclusive_minimum=True,
+              doc="motor revolutions per wheel revolution (quantity: angular)"),
+        Param("lead", "float", default=None, unit="m", nullable=True, minimum=0.0, exclusive_minimum=True,
+              doc="metres per motor revolution (quantity: linear; required there)"),
+        Param("input_mode", "choice", default="passthrough", choices=("passthrough", "vel_ramp"),
+              doc="the controller's input mode (velocity control)"),
+        Param("ramp", "float", default=None, nullable=True, minimum=0.0, exclusive_minimum=True,
+              doc="host-side limit of the command's rate [rev/s^2 of the motor]; null: none"),
+        Param("clear_errors", "bool", default=False, doc="send clear errors at configure"),
+        Param("heartbeat_timeout", "float", default=0.3, unit="s", minimum=0.0, exclusive_minimum=True,
+              doc="no heartbeat this long: FAULT"),
+        Param("encoder_timeout", "float", default=0.05, unit="s", minimum=0.0, exclusive_minimum=True,
+              doc="no encoder estimate this long: STALE"),
+        Param("watchdog", "float", default=None, unit="s", nullable=True, minimum=0.0, exclusive_minimum=True,
+              doc="axis.config.watchdog_timeout set with odrivetool (CAN simple 0.5 cannot set it); reported"),
+        Param("safe_state", "choice", default="idle", choices=("idle", "estop"),
+              doc="what safe() sends after a zero velocity"),
+        Param("timeout", "float", default=1.0, unit="s", minimum=0.0, exclusive_minimum=True,
+              doc="configure/activate waits: the first heartbeat, closed loop"),
+    )
+
+    def __init__(self, name: str, params: Mapping[str, Any], ctx: Context):
+        super().__init__(name, params, ctx)
+        q = self.params
+        if q["quantity"] == "linear" and q["lead"] is None:
+            raise StationError("quantity: linear needs lead [m/rev]", key=f"devices.{name}.lead")
+        self.node_id: int = q["node_id"]
+        # motor rev -> port unit
+        self._scale = float(q["lead"]) if q["quantity"] == "linear" else 2.0 * math.pi / float(q["gear_ratio"])
+        self._hb_timeout = float(q["heartbeat_timeout"])
+        self._enc_timeout = float(q["encoder_timeout"])
+        self._ramp_step = None if q["ramp"] is None else float(q["ramp"]) * ctx.period
+        self._timeout = float(q["timeout"])
+        self.can: CanBus | None = None
+        self._hb: tuple[p.Heartbeat, float] | None = None
+        self._enc: tuple[p.EncoderEstimates, float] | None = None
+        self._hb_event = threading.Event()
+        self._bad_frames = 0
+        self._bad_reported = 0
+        self._last_bad = ""
+        self._listening = False
+        self._sent_vel = 0.0
+        self._ids = {c: p.frame_id(self.node_id, c) for c in
+                     (p.ESTOP, p.SET_AXIS_STATE, p.SET_CONTROLLER_MODE, p.SET_INPUT_VEL, p.CLEAR_ERRORS)}
+        self._s_cmd = self._s_vel = self._s_pos = self._s_state = self._s_err = -1
+
+    def ports(self) -> Ports:
+        lin = self.params["quantity"] == "linear"
+        return Ports({"cmd": "m/s" if lin else "rad/s"},
+                     {"vel": "m/s" if lin else "rad/s", "pos": "m" if lin else "rad", "axis_state": "1",
+                      "axis_error": "1"})
+
+    def on_bind(self) -> None:
+        s = self.slot
+        self._s_cmd, self._s_vel, self._s_pos = s["cmd"], s["vel"], s["pos"]
+        self._s_state, self._s_err = s["axis_state"], s["axis_error"]
+
+    def link(self) -> None:
+        name = self.params["bus"]
+        try:
+            bus = self.ctx.lookup(name)
+        except Exception:
+            bus = None
+        if not isinstance(bus, CanBus):
+            raise StationError(f"{name!r} is not a can.bus device of this station (declare it before {self.name!r})",
+                               key=f"devices.{self.name}.bus")
+        self.can = bus
+
+    # ---------------------------------------------------------------- frames (notifier thread)
+    def _on_frame(self, msg: can.Message) -> None:
+        if msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame or msg.arbitration_id >> 5 != self.node_id:
+            return
+        try:
+            value = p.decode(msg.arbitration_id & 0x1F, msg.data)
+        except p.FrameError as exc:
+            self._last_bad = str(exc)
+            self._bad_frames += 1
+            return
+        if isinstance(value, p.Heartbeat):
+            self._hb = (value, time.monotonic())
+            self._hb_event.set()
+        elif value is not None:
+            self._enc = (value, time.monotonic())
+
+    def _where(self) -> str:
+        bp = self.can.params if self.can is not None else {}
+        return f"node {self.node_id} on bus {self.params['bus']!r} ({bp.get('interface')} {bp.get('channel')})"
+
+    def _send(self, cmd: int, data: bytes) -> bool:
+        if self.can is None:
+            return False
+        return bool(self.can.send(can.Message(arbitration_id=self._ids[cmd], data=data, is_extended_id=False)))
+
+    def _listen(self) -> None:
+        if self.can is None:
+            self.link()
+        assert self.can is not None  # link() raised otherwise
+        if not self._listening:
+            self.can.add_listener(self._on_frame)
+            self._listening = True
+
+    def _wait_heartbeat(self, ok: Any, timeout: float) -> p.Heartbeat | None:
+        """The first heartbeat arriving from now on for which ``ok(hb)`` holds, or None at the deadline."""
+        deadline = time.monotonic() + timeout
+        start = time.monotonic()
+        while True:
+            self._hb_event.clear()
+            got = self._hb
+            if got is not None and got[1] >= start and ok(got[0]):
+                return got[0]
+            rest = deadline - time.monotonic()
+            if rest <= 0:
+                return None
+            self._hb_event.wait(min(rest, 0.05))
+
+    # ---------------------------------------------------------------- lifecycle
+    def configure(self) -> None:
+        self._listen()
+        hb = self._wait_heartbeat(lambda h: True, self._timeout)
+        if hb is None:
+            raise DeviceError(self.name, f"no heartbeat from {self._where()} within {self._timeout:g} s "
+                                         f"(powered? node_id? bit rate? CAN heartbeat rate set?)")
+        if self.params["clear_errors"] and hb.axis_error:
+            self._send(p.CLEAR_ERRORS, p.clear_errors())
+            hb = self._wait_heartbeat(lambda h: not h.axis_error, self._timeout) or hb
+        if hb.axis_error:
+            raise DeviceError(self.name, f"{self._where()} reports axis error 0x{hb.axis_error:X} "
+                                         f"({p.axis_error_text(hb.axis_error)}); fix it or set clear_errors: true")
+        mode = p.INPUT_VEL_RAMP if self.params["input_mode"] == "vel_ramp" else p.INPUT_PASSTHROUGH
+        self._send(p.SET_CONTROLLER_MODE, p.controller_mode(p.CONTROL_VELOCITY, mode))
+
+    def safe_open(self) -> None:
+        self._listen()
+
+    def activate(self) -> None:
+        self._sent_vel = 0.0
+        self._send(p.SET_INPUT_VEL, p.set_input_vel(0.0))
+        self._send(p.SET_AXIS_STATE, p.set_axis_state(p.STATE_CLOSED_LOOP))
+        hb = self._wait_heartbeat(lambda h: h.axis_state == p.STATE_CLOSED_LOOP or h.axis_error, self._timeout)
+        if hb is None or hb.axis_state != p.STATE_CLOSED_LOOP or hb.axis_error:
+            last = self._hb[0] if self._hb is not None else None
+            seen = "no heartbeat" if last is None else (
+                f"state {p.state_text(last.axis_state)}, axis error 0x{last.axis_error:X} "
+                f"({p.axis_error_text(last.axis_error)})")
+            raise DeviceError(self.name, f"{self._where()} refused closed loop within {self._timeout:g} s: {seen}")
+
+    def safe(self) -> None:
+        if self.can is None or self.can.bus is None:
+            raise DeviceError(self.name, f"cannot stop {self._where()}: the bus is not open")
+        self._sent_vel = 0.0
+        self._send(p.SET_INPUT_VEL, p.set_input_vel(0.0))
+        if self.params["safe_state"] == "estop":
+            self._send(p.ESTOP, p.estop())
+        else:
+            self._send(p.SET_AXIS_STATE, p.set_axis_state(p.STATE_IDLE))
+        if self._wait_heartbeat(lambda h: h.axis_state == p.STATE_IDLE, SAFE_WAIT) is None:
+            raise DeviceError(self.name, f"{self._where()}: no heartbeat saying idle within {SAFE_WAIT:g} s "
+                                         f"after the stop (the axis is not known to be stopped)")
+
+    def deactivate(self) -> None:
+        self._send(p.SET_AXIS_STATE, p.set_axis_state(p.STATE_IDLE))
+
+    def close(self) -> None:
+        if self._listening and self.can is not None:
+            self.can.remove_listener(self._on_frame)
+        self._listening = False
+
+    def info(self) -> Mapping[str, Any]:
+        q = self.params
+        wd = q["watchdog"]
+        return {"node_id": self.node_id, "bus": q["bus"], "input_mode": q["input_mode"],
+                "hardware_watchdog": (f"axis watchdog {wd * 1e3:g} ms, set with odrivetool (not verifiable over "
+                                      f"CAN simple), fed by set input vel every scan") if wd else "none",
+                "corrupt_frames": self._bad_frames}
+
+    # ---------------------------------------------------------------- per scan
+    def read(self, t: float) -> int:
+        if self._bad_frames != self._bad_reported:
+            self._bad_reported = self._bad_frames
+            self.warn("corrupt_frame", self._last_bad)
+        now = time.monotonic()
+        got = self._hb
+        if got is None or now - got[1] > self._hb_timeout:
+            age = "never" if got is None else f"for {now - got[1]:.3f} s"
+            self.fault_reason = f"no heartbeat from {self._where()} {age} (heartbeat_timeout {self._hb_timeout:g} s)"
+            return Status.FAULT
+        hb = got[0]
+        img = self.image
+        img[self._s_state] = hb.axis_state
+        img[self._s_err] = hb.axis_error
+        if hb.axis_error:
+            self.fault_reason = f"axis error 0x{hb.axis_error:X} ({p.axis_error_text(hb.axis_error)}), " \
+                                f"state {p.state_text(hb.axis_state)}"
+            return Status.FAULT
+        if self.state == "active" and hb.axis_state != p.STATE_CLOSED_LOOP:
+            self.fault_reason = f"the axis left closed loop: state {p.state_text(hb.axis_state)}"
+            return Status.FAULT
+        enc = self._enc
+        if enc is None or now - enc[1] > self._enc_timeout:
+            self.stale_reason = ("no encoder estimate yet" if enc is None else
+                                 f"no encoder estimate for {(now - enc[1]) * 1e3:.0f} ms")
+            return Status.STALE
+        est = enc[0]
+        img[self._s_vel] = est.vel * self._scale
+        img[self._s_pos] = est.pos * self._scale
+        return Status.OK
+
+    def write(self, t: float) -> int:
+        cmd = self.image[self._s_cmd]
+        if not math.isfinite(cmd):
+            self._sent_vel = 0.0
+            self._send(p.SET_INPUT_VEL, p.set_input_vel(0.0))
+            self.fault_reason = f"non-finite command {cmd!r}: sent 0"
+            return Status.FAULT
+        vel = cmd / self._scale
+        step = self._ramp_step
+        if step is not None:
+            vel = self._sent_vel + max(-step, min(step, vel - self._sent_vel))
+        self._sent_vel = vel
+        self._send(p.SET_INPUT_VEL, p.set_input_vel(vel))
+        return Status.OK
