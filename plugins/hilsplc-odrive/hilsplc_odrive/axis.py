@@ -254,8 +254,8 @@ class ODriveAxis(Device):
             return Status.FAULT
         hb = got[0]
         img = self.image
-        img[self._s_state] = hb.axis_state
-        img[self._s_err] = hb.axis_error
+        img[self._s_state] = float(hb.axis_state)   # the image holds floats only (the recorder relies on it)
+        img[self._s_err] = float(hb.axis_error)
         if hb.axis_error:
             self.fault_reason = f"axis error 0x{hb.axis_error:X} ({p.axis_error_text(hb.axis_error)}), " \
                                 f"state {p.state_text(hb.axis_state)}"

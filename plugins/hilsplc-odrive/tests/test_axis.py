@@ -70,6 +70,7 @@ def test_the_wheel_follows_the_command_in_rad_per_s(make_axis, emu):
     wait_until(following, 3.0, what=lambda: f"vel {image[slots['vel']]} (want 1.0 rad/s)")
     assert emu.input_vel == pytest.approx(10.0 / (2 * math.pi), rel=1e-6)
     assert image[slots["axis_state"]] == 8 and image[slots["axis_error"]] == 0
+    assert all(type(v) is float for v in image), image  # the recorder needs floats
 
 
 def test_linear_quantity_uses_the_lead(make_axis, emu):

@@ -1,0 +1,47 @@
+"""The station odrive-example: checked as shipped, and run two seconds against the emulator process over slcan."""
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[3]
+STATION = ROOT / "stations" / "odrive-example.yaml"
+
+
+def hilsplc(*args: object) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "hilsplc", *map(str, args)], capture_output=True, text=True,
+                          timeout=120, cwd=ROOT)
+
+
+def test_check_accepts_the_example_station():
+    r = hilsplc("check", STATION)
+    assert r.returncode == 0, r.stderr
+    assert "wheel (odrive.axis)" in r.stdout
+
+
+def test_runs_two_seconds_with_the_wheel_following_its_command(tmp_path):
+    emu = subprocess.Popen([sys.executable, "-m", "hilsplc_odrive.emulator", "--node", "1"],
+                           stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        path = emu.stdout.readline().strip()
+        out = tmp_path / "run"
+        r = hilsplc("run", STATION, "--duration", "2", "--out", out, "--set", "devices.can0.interface=slcan",
+                    "--set", f"devices.can0.channel={path}", "--set", "devices.can0.options.sleep_after_open=0")
+    finally:
+        emu.stdin.close()
+        emu.wait(timeout=10)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["versions"]["hilsplc-odrive"] == "0.1.0"
+    assert summary["safe_state"]["wheel"]["safe"] == "done"
+    with (out / "scan.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 200
+    late = rows[100:]
+    assert all(float(row["omega[rad/s]"]) == pytest.approx(float(row["omega_cmd[rad/s]"]), rel=1e-3) for row in late)
+    assert all(float(row["wheel_axis_state[1]"]) == 8.0 for row in late)
