@@ -110,6 +110,8 @@ class ODriveAxis(Device):
         self._sent_vel = 0.0
         self._ids = {c: p.frame_id(self.node_id, c) for c in
                      (p.ESTOP, p.SET_AXIS_STATE, p.SET_CONTROLLER_MODE, p.SET_INPUT_VEL, p.CLEAR_ERRORS)}
+        # the per-scan frame, reused: python-can interfaces serialise (or copy) a frame inside send()
+        self._vel_msg = can.Message(arbitration_id=self._ids[p.SET_INPUT_VEL], data=bytearray(8), is_extended_id=False)
         self._s_cmd = self._s_vel = self._s_pos = self._s_state = self._s_err = -1
 
     def ports(self) -> Ports:
@@ -285,5 +287,7 @@ class ODriveAxis(Device):
         if step is not None:
             vel = self._sent_vel + max(-step, min(step, vel - self._sent_vel))
         self._sent_vel = vel
-        self._send(p.SET_INPUT_VEL, p.set_input_vel(vel))
+        msg = self._vel_msg
+        p.pack_input_vel(msg.data, vel)
+        self.can.send(msg)  # type: ignore[union-attr]  # write() runs only after configure()
         return Status.OK

@@ -107,6 +107,11 @@ def set_input_vel(vel: float, torque_ff: float = 0.0) -> bytes:
     return _FF.pack(vel, torque_ff)
 
 
+def pack_input_vel(buf: bytearray, vel: float, torque_ff: float = 0.0) -> None:
+    """:func:`set_input_vel` into an 8-byte ``buf`` (the per-scan path: no allocation)."""
+    _FF.pack_into(buf, 0, vel, torque_ff)
+
+
 def estop() -> bytes:
     return b""
 
