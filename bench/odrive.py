@@ -40,6 +40,16 @@ def decode_rate(frames: int = 200_000) -> float:
     return frames / best
 
 
+def pace(deadline: float, spin: float = 0.0003) -> None:
+    """Sleep to ``spin`` [s] before ``deadline`` (perf_counter time), then spin, as the executive does:
+    a loop that only spins holds the GIL and starves the notifier and emulator threads."""
+    rest = deadline - time.perf_counter() - spin
+    if rest > 0:
+        time.sleep(rest)
+    while time.perf_counter() < deadline:
+        pass
+
+
 def scan_cost(seconds: float) -> tuple[np.ndarray, np.ndarray, int, float]:
     """Per-scan read and write times [s] at 1 kHz against the emulator, and the OK count of read."""
     from hilsplc import Context, RealtimeClock
@@ -77,11 +87,7 @@ def scan_cost(seconds: float) -> tuple[np.ndarray, np.ndarray, int, float]:
             t2 = perf()
             rt[k], wt[k] = t1 - t0, t2 - t1
             ok += s == 0
-            rest = deadline - perf() - 0.0003
-            if rest > 0:
-                time.sleep(rest)
-            while perf() < deadline:
-                pass
+            pace(deadline)
         own = own_write_cost(axis, bus)
         axis.safe()
     finally:
