@@ -222,3 +222,15 @@ def test_a_bus_that_is_not_a_can_bus_is_a_station_error(bus):
     axis, _, _ = standalone(ODriveAxis, node_id=1, bus="nope", lookup=lambda n: None)
     with pytest.raises(StationError, match="'nope' is not a can.bus device"):
         axis.link()
+
+
+def test_failed_sends_never_raise_from_write_and_the_bus_faults(make_axis, bus, emu, monkeypatch):
+    axis, image, slots = run(make_axis)
+
+    def broken(msg, timeout=None):
+        raise can.CanOperationError("bus off")
+    monkeypatch.setattr(bus.bus, "send", broken)
+    image[slots["cmd"]] = 1.0
+    for _ in range(5):
+        assert axis.write(0.0) == Status.OK
+    assert bus.end_of_scan(0.0) == Status.FAULT and "5 consecutive sends failed" in bus.fault_reason

@@ -45,3 +45,29 @@ def test_runs_two_seconds_with_the_wheel_following_its_command(tmp_path):
     late = rows[100:]
     assert all(float(row["omega[rad/s]"]) == pytest.approx(float(row["omega_cmd[rad/s]"]), rel=1e-3) for row in late)
     assert all(float(row["wheel_axis_state[1]"]) == 8.0 for row in late)
+
+
+def test_a_heartbeat_lost_mid_run_ends_it_with_a_fault_naming_the_node_and_no_traceback(tmp_path):
+    from hilsplc.testing import wait_until
+    emu = subprocess.Popen([sys.executable, "-m", "hilsplc_odrive.emulator", "--node", "1"],
+                           stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    out = tmp_path / "run"
+    try:
+        path = emu.stdout.readline().strip()
+        run = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", str(STATION), "--duration", "30", "--out",
+                                str(out), "--set", "devices.can0.interface=slcan", "--set",
+                                f"devices.can0.channel={path}", "--set", "devices.can0.options.sleep_after_open=0"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+        wait_until(lambda: (out / "scan.csv").exists() and (out / "scan.csv").stat().st_size > 2000, 30.0,
+                   what="the run to record some scans")
+        emu.stdin.write("heartbeat off\n")
+        emu.stdin.flush()
+        _, err = run.communicate(timeout=30)
+    finally:
+        emu.stdin.close()
+        emu.wait(timeout=10)
+    assert run.returncode == 3, err
+    assert "no heartbeat from node 1 on bus 'can0' (slcan" in err and "Traceback" not in err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ended"] == "fault" and "no heartbeat from node 1" in summary["reason"], summary["reason"]
+    assert summary["safe_state"]["wheel"]["close"] == "done"
