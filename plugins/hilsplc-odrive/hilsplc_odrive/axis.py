@@ -196,6 +196,9 @@ class ODriveAxis(Device):
         if hb.axis_error:
             raise DeviceError(self.name, f"{self._where()} reports axis error 0x{hb.axis_error:X} "
                                          f"({p.axis_error_text(hb.axis_error)}); fix it or set clear_errors: true")
+        if self.params["watchdog"] is None:
+            self.log.warning("%s: no axis watchdog declared (watchdog: null): if this process is killed, the axis "
+                             "keeps its last velocity; set axis.config.watchdog_timeout with odrivetool", self._where())
         mode = p.INPUT_VEL_RAMP if self.params["input_mode"] == "vel_ramp" else p.INPUT_PASSTHROUGH
         self._send(p.SET_CONTROLLER_MODE, p.controller_mode(p.CONTROL_VELOCITY, mode))
 

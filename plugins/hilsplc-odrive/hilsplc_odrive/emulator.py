@@ -274,7 +274,10 @@ class SlcanAdapter:
 
     def bus_to_host(self) -> None:
         while not self.unplugged.is_set():
-            msg = self.bus.recv(timeout=0.05)
+            try:
+                msg = self.bus.recv(timeout=0.05)
+            except (can.CanError, OSError):
+                return
             if msg is not None and not msg.is_error_frame:
                 self._write(slcan_frame(msg))
 
@@ -342,6 +345,8 @@ def main(argv: list[str] | None = None) -> int:
         pass
     emu.stop()
     adapter.unplug()
+    emu_bus.shutdown()
+    adapter.bus.shutdown()
     return 0
 
 

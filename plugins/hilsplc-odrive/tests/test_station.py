@@ -47,7 +47,12 @@ def test_runs_two_seconds_with_the_wheel_following_its_command(tmp_path):
     assert all(float(row["wheel_axis_state[1]"]) == 8.0 for row in late)
 
 
-def test_a_heartbeat_lost_mid_run_ends_it_with_a_fault_naming_the_node_and_no_traceback(tmp_path):
+@pytest.mark.parametrize(("inject", "reasons"), [
+    ("heartbeat off", ("no heartbeat from node 1 on bus 'can0' (slcan",)),
+    ("unplug", ("the CAN adapter failed", "no heartbeat from node 1 on bus 'can0' (slcan")),
+])
+def test_a_failure_mid_run_ends_it_with_a_fault_naming_it_and_no_traceback(tmp_path, inject, reasons):
+    """The emulator stops its heartbeat, or its adapter is unplugged, while ``hilsplc run`` runs."""
     from hilsplc.testing import wait_until
     emu = subprocess.Popen([sys.executable, "-m", "hilsplc_odrive.emulator", "--node", "1"],
                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
@@ -60,14 +65,14 @@ def test_a_heartbeat_lost_mid_run_ends_it_with_a_fault_naming_the_node_and_no_tr
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
         wait_until(lambda: (out / "scan.csv").exists() and (out / "scan.csv").stat().st_size > 2000, 30.0,
                    what="the run to record some scans")
-        emu.stdin.write("heartbeat off\n")
+        emu.stdin.write(inject + "\n")
         emu.stdin.flush()
         _, err = run.communicate(timeout=30)
     finally:
         emu.stdin.close()
         emu.wait(timeout=10)
     assert run.returncode == 3, err
-    assert "no heartbeat from node 1 on bus 'can0' (slcan" in err and "Traceback" not in err
+    assert any(r in err for r in reasons) and "Traceback" not in err, err
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["ended"] == "fault" and "no heartbeat from node 1" in summary["reason"], summary["reason"]
+    assert summary["ended"] == "fault" and any(r in summary["reason"] for r in reasons), summary["reason"]
     assert summary["safe_state"]["wheel"]["close"] == "done"
