@@ -214,8 +214,9 @@ def test_safe_open_stops_an_axis_in_fault_without_the_handshake(make_axis, make_
     emu = make_emu(axis_error=0x40)
     axis, _, _ = make_axis()
     axis.safe_open()
-    axis.safe()
-    assert emu.commands(p.SET_INPUT_VEL) == [p.set_input_vel(0.0)] and emu.commands(p.SET_AXIS_STATE)
+    axis.safe()  # the axis is idle already: a heartbeat in flight may confirm it before the stop arrives
+    wait_until(lambda: emu.commands(p.SET_INPUT_VEL) == [p.set_input_vel(0.0)] and emu.commands(p.SET_AXIS_STATE),
+               2.0, what="the zero velocity and idle at the emulator")
 
 
 def test_a_bus_that_is_not_a_can_bus_is_a_station_error(bus):
