@@ -21,11 +21,11 @@ from pathlib import Path
 import can
 import numpy as np
 from _common import machine
+
+from hilsplc_can import CanBus
 from hilsplc_odrive import ODriveAxis
 from hilsplc_odrive import protocol as p
 from hilsplc_odrive.emulator import ODriveEmulator
-
-from hilsplc_can import CanBus
 
 
 def decode_rate(frames: int = 200_000) -> float:

@@ -42,7 +42,7 @@ ENV.pop("NOTIFY_SOCKET", None)
 
 STATION = """\
 station: {{name: witness}}
-scan: {{period: {period}, duration: {duration}, clock: realtime}}
+scan: {{period: {period}, duration: {duration}, clock: realtime, overrun: {overrun}}}
 devices:
   source: {{type: witness.source{source}}}
   out: {{type: witness.output, log: '{log}'{out}}}
@@ -66,10 +66,16 @@ class Outcome:
 RESULTS: dict[str, list[Outcome]] = {}
 
 
+RELAXED = "{max_consecutive: 1000000, max_scan_periods: 1000}"
+"""The overrun policy of the campaigns: three processes at a time on two cores overrun now and then, and
+an overrun fault is not what they inject (the overrun storm case keeps the default policy)."""
+
+
 def station(tmp: Path, *, period: float = 0.01, duration: float = 1.0, source: str = "", out: str = "",
-            scale: str = "") -> tuple[Path, Path]:
+            scale: str = "", overrun: str = RELAXED) -> tuple[Path, Path]:
     log = tmp / "witness.log"
-    text = STATION.format(period=period, duration=duration, source=source, out=out, scale=scale, log=log)
+    text = STATION.format(period=period, duration=duration, source=source, out=out, scale=scale, log=log,
+                          overrun=overrun)
     path = tmp / "station.yaml"
     path.write_text(text)
     return path, log
@@ -237,7 +243,7 @@ CASES = {
     "-infinity from a block": (dict(scale=", bad_at: 20, bad: -inf"), 3, "blocks.scale"),
     "a silent device (STALE)": (dict(source=", bad_at: 20, bad: silent"), 3, "devices.source"),
     "a device that raises (unplugged)": (dict(source=", bad_at: 20, bad: raise"), 3, "devices.source"),
-    "an overrun storm": (dict(source=", bad_at: 20, bad: slow"), 3, "scan"),
+    "an overrun storm": (dict(source=", bad_at: 20, bad: slow", overrun="{}"), 3, "scan"),
 }
 
 
