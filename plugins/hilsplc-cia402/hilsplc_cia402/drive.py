@@ -170,7 +170,7 @@ class Cia402Drive(Device):
             raise DeviceError(self.name, f"cannot read eds: {type(exc).__name__}: {exc}") from None
         network.add_node(node)
         node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT
-        node.sdo.MAX_RETRIES = 0
+        node.sdo.MAX_RETRIES = 1                 # one try (0 would retry forever in canopen 2.4.1)
         self.node = node
         if not self._listener_on:
             self.can.add_listener(self._on_frame)

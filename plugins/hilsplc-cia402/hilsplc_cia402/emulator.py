@@ -82,6 +82,7 @@ class DriveEmulator:
         self._lock = threading.RLock()
         self._maps_dirty = True
         self.network = canopen.Network()
+        self.network.NOTIFIER_CYCLE = 0.05      # close() returns within this
         self.network.connect(interface=interface, channel=channel, receive_own_messages=False)
         self.node = self.network.create_node(node_id, str(EDS))
         self.node._write_callbacks.remove(self.node.nmt.on_write)
@@ -181,7 +182,7 @@ class DriveEmulator:
             if s in (READY, ENABLED):
                 self.state = SWITCHED_ON
         elif cw & 0x8F == 0x0F:                                # enable operation
-            if s in (SWITCHED_ON, QUICK_STOP) and "refuse_enable" not in self.faults:
+            if s == SWITCHED_ON and "refuse_enable" not in self.faults:
                 self.state = ENABLED
 
     def _on_rpdo(self, pdo_map: Any) -> None:
