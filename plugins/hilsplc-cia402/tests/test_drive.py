@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from hilsplc import DeviceError, Status, StationError
+from hilsplc import DeviceError, StationError, Status
 from hilsplc.testing import standalone, wait_until
 from hilsplc_cia402 import Cia402Drive
 from hilsplc_cia402 import cia402 as c
