@@ -1,0 +1,78 @@
+"""stations/cia402-example.yaml: checked without hardware, run in a hilsplc process against two emulated
+drives behind a fake slcan adapter, and SIGKILLed: the drives must stop by themselves (consumer heartbeat)."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hilsplc.testing import wait_until
+from hilsplc_cia402.emulator import ENABLED, QUICK_STOP, DriveEmulator, SlcanAdapter
+
+ROOT = Path(__file__).resolve().parents[3]
+STATION = ROOT / "stations" / "cia402-example.yaml"
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="needs a pty")
+
+
+def slcan_args(port: str) -> list[str]:
+    return ["--set", "devices.can0.interface=slcan", "--set", f"devices.can0.channel={port}",
+            "--set", "devices.can0.options={sleep_after_open: 0}"]
+
+
+@pytest.fixture
+def drives(request):
+    channel = f"cia402-station-{request.node.name}"
+    with SlcanAdapter(channel) as adapter, DriveEmulator(channel, 2) as wheel, DriveEmulator(channel, 3) as carriage:
+        yield adapter, wheel, carriage
+
+
+def test_check_validates_the_example_without_hardware():
+    r = subprocess.run([sys.executable, "-m", "hilsplc", "check", STATION], capture_output=True, text=True,
+                       timeout=60, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert "wheel (cia402.drive), carriage (cia402.drive)" in r.stdout
+
+
+def test_a_run_over_slcan_drives_both_with_one_sync_per_scan(drives, tmp_path):
+    adapter, wheel, carriage = drives
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "hilsplc", "run", STATION, "--duration", "1", "--out", out,
+                        *slcan_args(adapter.port)], capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["devices"]["wheel"]["serial"] == 0x1234 and summary["device_warnings"] == {}
+    assert summary["safe_state"]["wheel"] == {"safe": "done", "deactivate": "done", "close": "done"}
+    with (out / "scan.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 100 and wheel.syncs == 100 and carriage.syncs == 100
+    assert float(rows[-1]["omega[rad/s]"]) == pytest.approx(0.174533, rel=1e-3)
+    assert float(rows[-1]["v[m/s]"]) == pytest.approx(0.005, rel=1e-3)
+    assert wheel.target == 0 and wheel.consumer_ms == 0                # safe, then disarmed
+
+
+def test_after_sigkill_the_drives_stop_within_their_consumer_heartbeat(drives, tmp_path):
+    adapter, wheel, carriage = drives
+    proc = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", STATION, "--duration", "60", "--out",
+                             tmp_path / "run", *slcan_args(adapter.port)], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_until(lambda: wheel.state == ENABLED and wheel.velocity > 1000 and carriage.velocity > 1000
+                   or proc.poll() is not None, 30.0, what="both drives turning")
+        assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+        consumer = 0.3
+        wait_until(lambda: wheel.velocity == 0.0 and carriage.velocity == 0.0, consumer + 0.5,
+                   what=lambda: f"both stopped (wheel {wheel.velocity}, carriage {carriage.velocity})")
+        assert wheel.heartbeat_expired and wheel.state == QUICK_STOP and carriage.state == QUICK_STOP
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
