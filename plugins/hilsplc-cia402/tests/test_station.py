@@ -76,3 +76,18 @@ def test_after_sigkill_the_drives_stop_within_their_consumer_heartbeat(drives, t
         if proc.poll() is None:
             proc.kill()
             proc.wait(10)
+
+
+def test_the_reset_command_clears_a_fault_without_a_run(request):
+    channel = f"cia402-station-{request.node.name}"
+    with SlcanAdapter(channel) as adapter, DriveEmulator(channel, 2, faults=["fault"]) as wheel:
+        def reset(device: str) -> subprocess.CompletedProcess[str]:
+            return subprocess.run([sys.executable, "-m", "hilsplc_cia402.reset", STATION, device,
+                                   *slcan_args(adapter.port)], capture_output=True, text=True, timeout=60, cwd=ROOT)
+        r = reset("wheel")
+        assert r.returncode == 0, r.stderr
+        assert "wheel: node 2: fault reset" in r.stdout and wheel.state == 0x40 and wheel.error_code == 0
+        assert "is not in FAULT (SWITCH ON DISABLED): nothing to reset" in reset("wheel").stdout
+        r = reset("can0")
+        assert r.returncode == 1 and "'can0': a can.bus, not a cia402.drive (cia402 drives: wheel, carriage)" in r.stderr
+        assert "Traceback" not in r.stderr
