@@ -89,5 +89,6 @@ def test_the_reset_command_clears_a_fault_without_a_run(request):
         assert "wheel: node 2: fault reset" in r.stdout and wheel.state == 0x40 and wheel.error_code == 0
         assert "is not in FAULT (SWITCH ON DISABLED): nothing to reset" in reset("wheel").stdout
         r = reset("can0")
-        assert r.returncode == 1 and "'can0': a can.bus, not a cia402.drive (cia402 drives: wheel, carriage)" in r.stderr
+        assert r.returncode == 1
+        assert "'can0': a can.bus, not a cia402.drive (cia402 drives: wheel, carriage)" in r.stderr
         assert "Traceback" not in r.stderr
