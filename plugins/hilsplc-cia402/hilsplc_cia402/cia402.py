@@ -78,6 +78,8 @@ _EMCY_CLASSES = (
 )
 
 _TPDO1 = struct.Struct("<Hi")
+RPDO1 = _TPDO1
+"""RPDO 1 and TPDO 1 layout: a U16 (controlword / statusword) and an I32 (target / actual velocity)."""
 _TPDO2 = struct.Struct("<i")
 _EMCY = struct.Struct("<HB")
 

@@ -117,6 +117,7 @@ class Cia402Drive(Device):
         self._emcy_seen = 0
         self._armed = False
         self._slots = (0, 0, 0, 0)
+        self._rpdo = can.Message(arbitration_id=0x200 + self.node_id, data=bytes(6), is_extended_id=False)
 
     def ports(self) -> Ports:
         unit = "m/s" if self.params["quantity"] == "linear" else "rad/s"
@@ -394,10 +395,10 @@ class Cia402Drive(Device):
         return Status.OK
 
     def _send_rpdo(self, controlword: int, target: int) -> bool:
+        """RPDO 1 (one preallocated message, its data packed in place: no allocation per scan)."""
         assert self.can is not None
-        msg = can.Message(arbitration_id=0x200 + self.node_id, data=c.rpdo1_payload(controlword, target),
-                          is_extended_id=False)
-        return self.can.send(msg)
+        c.RPDO1.pack_into(self._rpdo.data, 0, controlword & 0xFFFF, target)
+        return self.can.send(self._rpdo)
 
     # ---------------------------------------------------------------- stopping
 

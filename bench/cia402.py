@@ -1,0 +1,84 @@
+"""CiA 402 plugin costs: ``cia402.drive.read`` and ``write`` per scan against the emulator on the virtual bus.
+
+A ``can.bus`` on python-can's ``virtual`` interface, one ``cia402.drive`` (node 2) enabled against
+:class:`hilsplc_cia402.emulator.DriveEmulator` in the same process, scanned every 1 ms for
+``--seconds`` like the executive (read, write, the bus's end of scan = the SYNC, then sleep to
+0.3 ms before the deadline and spin the rest). Prints p50, p99 and max [us] of ``read`` and of
+``write`` (target <= 50 us each), and how many scans were OK / STALE. ``write`` includes the RPDO
+send through python-can; the max includes waits for the GIL held by the notifier and emulator
+threads.
+
+    python bench/cia402.py [--seconds 5]
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from _common import machine
+from hilsplc_cia402 import Cia402Drive
+from hilsplc_cia402.emulator import DriveEmulator
+
+from hilsplc.testing import standalone
+from hilsplc_can import CanBus
+
+
+def scan_costs(seconds: float) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """Per-scan read and write times [s], and the OK and STALE counts, at 1 kHz."""
+    channel = "bench-cia402"
+    with DriveEmulator(channel, 2):
+        bus, _, _ = standalone(CanBus, name="can0", period=0.001, interface="virtual", channel=channel)
+        drive, image, slots = standalone(Cia402Drive, name="wheel", period=0.001, lookup=lambda n: bus,
+                                         node_id=2, gear_ratio=100.0, watchdog=0.5)
+        drive.link()
+        bus.configure()
+        try:
+            drive.configure()
+            drive.activate()
+            image[slots["cmd"]] = 0.17
+            n = int(seconds * 1000)
+            reads, writes = np.empty(n), np.empty(n)
+            ok = stale = 0
+            perf = time.perf_counter
+            deadline = perf()
+            for k in range(n):
+                deadline += 0.001
+                t = k * 0.001
+                t0 = perf()
+                s = drive.read(t)
+                t1 = perf()
+                drive.write(t)
+                t2 = perf()
+                bus.end_of_scan(t)
+                reads[k], writes[k] = t1 - t0, t2 - t1
+                ok += s == 0
+                stale += s == 1
+                rest = deadline - perf() - 0.0003
+                if rest > 0:
+                    time.sleep(rest)
+                while perf() < deadline:
+                    pass
+        finally:
+            drive.safe()
+            drive.deactivate()
+            drive.close()
+            bus.close()
+    return reads, writes, ok, stale
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=5.0)
+    args = ap.parse_args()
+    print(machine())
+    reads, writes, ok, stale = scan_costs(args.seconds)
+    for name, times in (("read", reads), ("write", writes)):
+        us = times * 1e6
+        print(f"{name} at 1 kHz for {args.seconds:g} s: p50/p99/max {np.percentile(us, 50):.1f}/"
+              f"{np.percentile(us, 99):.1f}/{us.max():.1f} us (target <= 50 us)")
+    print(f"{ok} OK, {stale} STALE of {len(reads)} scans")
+
+
+if __name__ == "__main__":
+    main()
