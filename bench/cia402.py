@@ -39,7 +39,7 @@ def scan_costs(seconds: float) -> tuple[np.ndarray, np.ndarray, int, int]:
             image[slots["cmd"]] = 0.17
             n = int(seconds * 1000)
             reads, writes = np.empty(n), np.empty(n)
-            ok = stale = 0
+            statuses = np.empty(n, dtype=int)
             perf = time.perf_counter
             deadline = perf()
             for k in range(n):
@@ -51,20 +51,23 @@ def scan_costs(seconds: float) -> tuple[np.ndarray, np.ndarray, int, int]:
                 drive.write(t)
                 t2 = perf()
                 bus.end_of_scan(t)
-                reads[k], writes[k] = t1 - t0, t2 - t1
-                ok += s == 0
-                stale += s == 1
-                rest = deadline - perf() - 0.0003
-                if rest > 0:
-                    time.sleep(rest)
-                while perf() < deadline:
-                    pass
+                reads[k], writes[k], statuses[k] = t1 - t0, t2 - t1, s
+                _wait_until_deadline(deadline)
         finally:
             drive.safe()
             drive.deactivate()
             drive.close()
             bus.close()
-    return reads, writes, ok, stale
+    return reads, writes, int((statuses == 0).sum()), int((statuses == 1).sum())
+
+
+def _wait_until_deadline(deadline: float) -> None:
+    """Sleep to 0.3 ms before ``deadline``, spin the rest (as the executive does)."""
+    rest = deadline - time.perf_counter() - 0.0003
+    if rest > 0:
+        time.sleep(rest)
+    while time.perf_counter() < deadline:
+        pass
 
 
 def main() -> None:
