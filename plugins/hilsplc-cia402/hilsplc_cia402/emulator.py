@@ -79,6 +79,7 @@ class DriveEmulator:
         self.last_master_heartbeat: float | None = None
         self.heartbeat_expired = False
         self.syncs = 0
+        self.tpdo_maps_written = 0
         self._lock = threading.RLock()
         self._maps_dirty = True
         self.network = canopen.Network()
@@ -161,6 +162,8 @@ class DriveEmulator:
                     self.node.nmt.on_write(index=index, data=data)
             elif 0x1400 <= index <= 0x1BFF:
                 self._maps_dirty = True
+                self.tpdo_maps_written += 0x1800 <= index
+
 
     def _controlword(self, cw: int) -> None:
         old, self.controlword = self.controlword, cw

@@ -92,3 +92,34 @@ def test_the_reset_command_clears_a_fault_without_a_run(request):
         assert r.returncode == 1
         assert "'can0': a can.bus, not a cia402.drive (cia402 drives: wheel, carriage)" in r.stderr
         assert "Traceback" not in r.stderr
+
+
+def test_hilsplc_safe_stops_a_drive_in_fault_through_safe_open(request):
+    channel = f"cia402-station-{request.node.name}"
+    with SlcanAdapter(channel) as adapter, DriveEmulator(channel, 2, faults=["fault"]) as wheel, \
+            DriveEmulator(channel, 3) as carriage:
+        wheel.target = carriage.target = 700
+        r = subprocess.run([sys.executable, "-m", "hilsplc", "safe", STATION, *slcan_args(adapter.port)],
+                           capture_output=True, text=True, timeout=60, cwd=ROOT)
+        assert r.returncode == 0, r.stderr
+        assert wheel.target == 0 and carriage.target == 0 and wheel.controlword == 0 and carriage.state == 0x40
+        assert wheel.tpdo_maps_written == 0                              # safe_open mapped nothing
+
+
+def test_an_adapter_unplugged_mid_run_is_a_fault_and_no_hang(drives, tmp_path):
+    adapter, wheel, carriage = drives
+    proc = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", STATION, "--duration", "60", "--out",
+                             tmp_path / "run", *slcan_args(adapter.port)], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_until(lambda: wheel.velocity > 1000 or proc.poll() is not None, 30.0, what="the wheel turning")
+        adapter.close()                                                    # the pty goes away
+        _, err = proc.communicate(timeout=30)
+        assert proc.returncode == 3, err
+        assert "Traceback" not in err and "devices.can0: the CAN adapter failed" in err, err
+        assert "safe outputs NOT confirmed on carriage, wheel" in err             # honest: no SDO confirmed it
+        wait_until(lambda: wheel.velocity == 0.0 and carriage.velocity == 0.0, 2.0, what="both drives stopped (consumer heartbeat)")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
