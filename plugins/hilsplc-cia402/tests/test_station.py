@@ -118,7 +118,8 @@ def test_an_adapter_unplugged_mid_run_is_a_fault_and_no_hang(drives, tmp_path):
         assert proc.returncode == 3, err
         assert "Traceback" not in err and "devices.can0: the CAN adapter failed" in err, err
         assert "safe outputs NOT confirmed on carriage, wheel" in err             # honest: no SDO confirmed it
-        wait_until(lambda: wheel.velocity == 0.0 and carriage.velocity == 0.0, 2.0, what="both drives stopped (consumer heartbeat)")
+        wait_until(lambda: wheel.velocity == 0.0 and carriage.velocity == 0.0, 2.0,
+                   what="both drives stopped (consumer heartbeat)")
     finally:
         if proc.poll() is None:
             proc.kill()
