@@ -26,6 +26,23 @@ def slcan_args(port: str) -> list[str]:
             "--set", "devices.can0.options={sleep_after_open: 0}"]
 
 
+def start_turning(adapter: SlcanAdapter, wheel: DriveEmulator, carriage: DriveEmulator,
+                  tmp_path: Path) -> subprocess.Popen[str]:
+    """A 60 s ``hilsplc run`` of the station over slcan, returned once both drives turn."""
+    proc = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", STATION, "--duration", "60", "--out",
+                             tmp_path / "run", *slcan_args(adapter.port)], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_until(lambda: wheel.state == ENABLED and wheel.velocity > 1000 and carriage.velocity > 1000
+                   or proc.poll() is not None, 30.0, what="both drives turning")
+    except AssertionError:
+        proc.kill()
+        proc.wait(10)
+        raise
+    assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+    return proc
+
+
 @pytest.fixture
 def drives(request):
     channel = f"cia402-station-{request.node.name}"
@@ -59,13 +76,8 @@ def test_a_run_over_slcan_drives_both_with_one_sync_per_scan(drives, tmp_path):
 
 def test_after_sigkill_the_drives_stop_within_their_consumer_heartbeat(drives, tmp_path):
     adapter, wheel, carriage = drives
-    proc = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", STATION, "--duration", "60", "--out",
-                             tmp_path / "run", *slcan_args(adapter.port)], cwd=ROOT,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = start_turning(adapter, wheel, carriage, tmp_path)
     try:
-        wait_until(lambda: wheel.state == ENABLED and wheel.velocity > 1000 and carriage.velocity > 1000
-                   or proc.poll() is not None, 30.0, what="both drives turning")
-        assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(10)
         consumer = 0.3
@@ -108,11 +120,8 @@ def test_hilsplc_safe_stops_a_drive_in_fault_through_safe_open(request):
 
 def test_an_adapter_unplugged_mid_run_is_a_fault_and_no_hang(drives, tmp_path):
     adapter, wheel, carriage = drives
-    proc = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", STATION, "--duration", "60", "--out",
-                             tmp_path / "run", *slcan_args(adapter.port)], cwd=ROOT,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = start_turning(adapter, wheel, carriage, tmp_path)
     try:
-        wait_until(lambda: wheel.velocity > 1000 or proc.poll() is not None, 30.0, what="the wheel turning")
         adapter.close()                                                    # the pty goes away
         _, err = proc.communicate(timeout=30)
         assert proc.returncode == 3, err
