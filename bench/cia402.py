@@ -17,11 +17,11 @@ import time
 
 import numpy as np
 from _common import machine
-from hilsplc_cia402 import Cia402Drive
-from hilsplc_cia402.emulator import DriveEmulator
 
 from hilsplc.testing import standalone
 from hilsplc_can import CanBus
+from hilsplc_cia402 import Cia402Drive
+from hilsplc_cia402.emulator import DriveEmulator
 
 
 def scan_costs(seconds: float) -> tuple[np.ndarray, np.ndarray, int, int]:
