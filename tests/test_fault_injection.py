@@ -101,6 +101,10 @@ def check_record(run: Path, *, killed: bool = False) -> list[str]:
     if not run.exists():
         return []
     problems = []
+    if killed and not (run / "summary.json").exists():
+        # killed while the record was being created (before its first summary): nothing was recorded yet
+        csv = run / "scan.csv"
+        return ["rows recorded without a summary"] if csv.exists() and csv.read_text().count("\n") > 1 else []
     try:
         summary = json.loads((run / "summary.json").read_text())
     except (OSError, ValueError) as exc:
