@@ -81,3 +81,22 @@ def bare_scan(assembly):
             f(t)
 
     return scan
+
+
+def seconds_option(doc: str, default: float = 5.0) -> float:
+    """Parse ``--seconds`` (how long each per-scan cost loop runs) and print the machine line."""
+    import argparse
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=default)
+    seconds = ap.parse_args().seconds
+    print(machine())
+    return seconds
+
+
+def print_scan_costs(seconds: float, costs: dict, target_us: float = 50.0) -> None:
+    """One line per entry of ``costs`` (name -> array of per-call seconds): p50/p99/max at 1 kHz."""
+    import numpy as np
+    for name, times in costs.items():
+        us = np.asarray(times) * 1e6
+        print(f"{name} at 1 kHz for {seconds:g} s: p50/p99/max {np.percentile(us, 50):.1f}/"
+              f"{np.percentile(us, 99):.1f}/{us.max():.1f} us (target <= {target_us:g} us)")

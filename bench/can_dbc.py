@@ -13,12 +13,11 @@
 """
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
 import numpy as np
-from _common import machine
+from _common import print_scan_costs, seconds_option
 
 from hilsplc_can_dbc.decoder import RxDecoder
 from hilsplc_can_dbc.emulator import EXAMPLE_DBC, DbcEmulator
@@ -110,18 +109,12 @@ def scan_cost(seconds: float, send: bool = True) -> tuple[np.ndarray, np.ndarray
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=5.0)
-    args = ap.parse_args()
-    print(machine())
+    seconds = seconds_option(__doc__)
     print(f"decoder: {decoder_rate():,.0f} frames/s (the sensor sends 200 frames/s)")
-    reads, writes, ok, stale = scan_cost(args.seconds)
-    for name, times in (("read", reads), ("write", writes)):
-        us = times * 1e6
-        print(f"{name} at 1 kHz for {args.seconds:g} s: p50/p99/max {np.percentile(us, 50):.1f}/"
-              f"{np.percentile(us, 99):.1f}/{us.max():.1f} us (target <= 50 us)")
+    reads, writes, ok, stale = scan_cost(seconds)
+    print_scan_costs(seconds, {"read": reads, "write": writes})
     print(f"reads: {ok} OK, {stale} STALE of {len(reads)} scans")
-    _, writes, _, _ = scan_cost(args.seconds, send=False)
+    _, writes, _, _ = scan_cost(seconds, send=False)
     us = writes * 1e6
     print(f"write without python-can's virtual send: p50/p99/max {np.percentile(us, 50):.1f}/"
           f"{np.percentile(us, 99):.1f}/{us.max():.1f} us")

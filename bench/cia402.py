@@ -12,11 +12,10 @@ threads.
 """
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
-from _common import machine
+from _common import print_scan_costs, seconds_option
 
 from hilsplc.testing import standalone
 from hilsplc_can import CanBus
@@ -71,15 +70,9 @@ def _wait_until_deadline(deadline: float) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=5.0)
-    args = ap.parse_args()
-    print(machine())
-    reads, writes, ok, stale = scan_costs(args.seconds)
-    for name, times in (("read", reads), ("write", writes)):
-        us = times * 1e6
-        print(f"{name} at 1 kHz for {args.seconds:g} s: p50/p99/max {np.percentile(us, 50):.1f}/"
-              f"{np.percentile(us, 99):.1f}/{us.max():.1f} us (target <= 50 us)")
+    seconds = seconds_option(__doc__)
+    reads, writes, ok, stale = scan_costs(seconds)
+    print_scan_costs(seconds, {"read": reads, "write": writes})
     print(f"{ok} OK, {stale} STALE of {len(reads)} scans")
 
 

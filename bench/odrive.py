@@ -14,13 +14,12 @@
 """
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
 import can
 import numpy as np
-from _common import machine
+from _common import print_scan_costs, seconds_option
 
 from hilsplc_can import CanBus
 from hilsplc_odrive import ODriveAxis
@@ -117,16 +116,10 @@ def own_write_cost(axis: ODriveAxis, bus: CanBus, n: int = 20_000) -> float:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=5.0)
-    args = ap.parse_args()
-    print(machine())
+    seconds = seconds_option(__doc__)
     print(f"decode: {decode_rate():,.0f} frames/s (heartbeat and encoder estimates)")
-    rt, wt, ok, own = scan_cost(args.seconds)
-    for what, times in (("read", rt), ("write", wt)):
-        us = times * 1e6
-        print(f"{what} at 1 kHz for {args.seconds:g} s: p50/p99/max {np.percentile(us, 50):.1f}/"
-              f"{np.percentile(us, 99):.1f}/{us.max():.1f} us (target <= 50 us)")
+    rt, wt, ok, own = scan_cost(seconds)
+    print_scan_costs(seconds, {"read": rt, "write": wt})
     print(f"read OK in {ok} of {len(rt)} scans; write without the virtual interface's send: p50 {own * 1e6:.1f} us")
 
 
