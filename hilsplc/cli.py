@@ -17,12 +17,12 @@ import sys
 from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Literal, NoReturn
+from typing import Any, NoReturn
 
 from . import __version__
 from .assembly import build
 from .clock import RealtimeClock, VirtualClock
-from .errors import HilsError, StationError, UsageError
+from .errors import HilsError, UsageError
 from .executive import EXIT_FAULT, EXIT_INVALID, EXIT_OK, Executive
 from .lifecycle import apply_safe_outputs
 from .logs import configure_logging
@@ -44,7 +44,8 @@ def _err(msg: str) -> None:
     print(f"hilsplc: error: {msg}", file=sys.stderr)
 
 
-def _registry() -> Registry:
+def command_registry() -> Registry:
+    """The plugin registry for a command, with -v logging of what loaded and a warning per broken plugin."""
     reg = load_registry()
     log.info("plugins: %s", ", ".join(f"{p.name} ({p.distribution} {p.version})" for p in reg.plugins) or "none")
     log.info("types: %d device, %d block", len(reg.devices), len(reg.blocks))
@@ -53,7 +54,8 @@ def _registry() -> Registry:
     return reg
 
 
-def _load(args: argparse.Namespace, reg: Registry) -> Station:
+def load_command_station(args: argparse.Namespace, reg: Registry) -> Station:
+    """The station of ``args.station`` with the ``--set`` overrides, and its logging configured."""
     station = load_station(args.station, reg, overrides=args.set or ())
     configure_logging(args.verbose, station.log)
     log.info("station %r from %s (sha256 %s), %d overrides", station.name, station.source, station.digest[:12],
@@ -62,8 +64,8 @@ def _load(args: argparse.Namespace, reg: Registry) -> Station:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    reg = _registry()
-    station = _load(args, reg)
+    reg = command_registry()
+    station = load_command_station(args, reg)
     check_runnable(station, station.default_clock, station.scan.duration, need_duration=False)
     clock = VirtualClock()
     assembly = build(station, clock)
@@ -77,8 +79,8 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_safe(args: argparse.Namespace) -> int:
-    reg = _registry()
-    station = _load(args, reg)
+    reg = command_registry()
+    station = load_command_station(args, reg)
     assembly = build(station, RealtimeClock())
     report = apply_safe_outputs(assembly)
     for line in report.problems:
@@ -144,8 +146,8 @@ def _run_dir(args: argparse.Namespace, station: Station) -> Path:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    reg = _registry()
-    station = _load(args, reg)
+    reg = command_registry()
+    station = load_command_station(args, reg)
     clock_name = args.clock or station.default_clock
     duration = args.duration if args.duration is not None else station.scan.duration
     check_runnable(station, clock_name, duration)
@@ -201,8 +203,8 @@ def cmd_unit(args: argparse.Namespace) -> int:
 
     from .unit import hilsplc_command, unit_text
 
-    reg = _registry()
-    station = _load(args, reg)
+    reg = command_registry()
+    station = load_command_station(args, reg)
     build(station, VirtualClock())  # the wiring too: a unit must not start a station that cannot run
     clock = args.clock or station.default_clock
     duration = args.duration if args.duration is not None else station.scan.duration
@@ -244,111 +246,11 @@ def cmd_status(args: argparse.Namespace) -> int:
         return EXIT_OK
 
 
-def _window(text: str | None) -> tuple[float, float] | None:
-    if not text:
-        return None
-    try:
-        a, b = (float(x) for x in text.split(":"))
-    except ValueError:
-        raise UsageError("expected A:B in seconds, e.g. 20:60", option="--window") from None
-    return a, b
-
-
-def cmd_compare(args: argparse.Namespace) -> int:
-    from .analysis.compare import compare, load_run
-
-    if not args.tol > 0:
-        raise UsageError(f"must be > 0, got {args.tol}", option="--tol")
-    if not 0 < args.ref_fraction <= 1:
-        raise UsageError(f"must be in (0, 1], got {args.ref_fraction}", option="--ref-fraction")
-    hils, actual = load_run(args.hils_run), load_run(args.actual_run)
-    result = compare(hils, actual, signal=args.signal, force=args.force, tol=args.tol,
-                     ref_fraction=args.ref_fraction, window=_window(args.window))
-    if args.json:
-        print(json.dumps(result.as_dict(), indent=2))
-    else:
-        print(result.table())
-    return EXIT_OK
-
-
-def _lags_arg(text: str) -> tuple[float, float]:
-    try:
-        a, b = (float(x) for x in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError("expected TAU_SERVO,TAU_FORCE in seconds, e.g. 0.05,0.05") from None
-    if a < 0 or b < 0:
-        raise argparse.ArgumentTypeError("lags must be >= 0 s")
-    return a, b
-
-
-def cmd_stability(args: argparse.Namespace) -> int:
-    from .analysis import stability
-
-    reg = _registry()
-    station = _load(args, reg)
-    if args.no_lags:
-        lags: stability.Lags | None | Literal["auto"] = None
-    elif args.lags is not None:
-        lags = stability.Lags(args.lags[0], args.lags[1], None)
-    else:
-        lags = "auto"
-    rep = stability.report(station, run=args.run, dv_min=args.dv_min, window=_window(args.window),
-                           lags=lags)
-    if args.json:
-        print(json.dumps(rep, indent=2, default=str))
-    else:
-        print(stability.format_report(rep), end="")
-    return EXIT_OK
-
-
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:  # argparse exits 2: keep it, with our prefix
         self.print_usage(sys.stderr)
         _err(message)
         raise SystemExit(EXIT_INVALID)
-
-
-def cmd_sweep(args: argparse.Namespace) -> int:
-    from .analysis.sweep import parse_vary, sweep
-
-    reg = _registry()
-    axes = [parse_vary(v) for v in args.vary]
-    # validate every combination before anything runs: a bad value fails the whole sweep (exit 2)
-    from .analysis.sweep import combinations
-    station = None
-    for combo in combinations(axes):
-        station = load_station(args.station, reg, list(args.set or ()) + list(combo))
-        build(station, VirtualClock())
-    assert station is not None
-    if not station.simulated:
-        raise StationError("a sweep runs on the virtual clock: only stations whose devices are all simulated",
-                           key="sweep")
-    duration = args.duration if args.duration is not None else station.scan.duration
-    if duration is None:
-        raise UsageError("a sweep needs a duration (scan.duration or --duration)", option="--duration")
-    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
-    out = Path(args.out) if args.out else Path(station.record.dir) / f"sweep-{station.name}-{stamp}"
-    if out.exists() and any(out.iterdir()):
-        raise UsageError(f"sweep directory {out} exists and is not empty", option="--out")
-    n = 1
-    for a in axes:
-        n *= len(a.values)
-    print(f"sweep {station.name!r}: {n} runs of {duration:g} s -> {out}", file=sys.stderr)
-    rows = sweep(args.station, axes, overrides=args.set or (), duration=duration, out=out,
-                 against=args.against, signal=args.signal, jobs=args.jobs, should_stop=lambda: args.stop.requested)
-    keys = [a.key for a in axes]
-    head = keys + ["ended", "steady_mean"] + (["relative_error"] if args.against else [])
-    print("  ".join(f"{h:>16s}" for h in head))
-    for row in rows:
-        cells = [str(row.get(k, "")) for k in keys] + [str(row.get("ended", ""))]
-        mean = row.get("steady_mean")
-        cells.append(f"{mean:.4e}" if isinstance(mean, float) else "-")
-        if args.against:
-            err = row.get("relative_error")
-            cells.append(f"{err * 100:.2f} %" if isinstance(err, float) else "-")
-        print("  ".join(f"{c:>16s}" for c in cells))
-    print(f"table: {out / 'sweep.csv'}")
-    return EXIT_OK
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -388,32 +290,6 @@ def make_parser() -> argparse.ArgumentParser:
     pl.add_argument("--json", action="store_true")
     pl.set_defaults(fn=cmd_plugins)
 
-    cp = sub.add_parser("compare", help="the rows of the paper's Table 2 for a HILS run and an actual run")
-    cp.add_argument("hils_run")
-    cp.add_argument("actual_run")
-    cp.add_argument("--signal", default="v", help="velocity signal (default v)")
-    cp.add_argument("--force", default="F_hat", help="force signal for the t = dt row (default F_hat)")
-    cp.add_argument("--tol", type=float, default=0.1, help="steady band, relative (default 0.1)")
-    cp.add_argument("--ref-fraction", type=float, default=0.2,
-                    help="fraction of the run at its end that gives the steady reference (default 0.2)")
-    cp.add_argument("--window", metavar="A:B", help="use this steady window [s] for both runs")
-    cp.add_argument("--json", action="store_true")
-    cp.set_defaults(fn=cmd_compare)
-
-    sb = sub.add_parser("stability", help="poles and stable ranges of the loop for every damping form")
-    station_args(sb)
-    sb.add_argument("--run", metavar="DIR", help="estimate the soil's velocity stiffness from this recorded run "
-                    "(needed for a station that is not simulated)")
-    sb.add_argument("--dv-min", type=float, default=0.0, metavar="M_PER_S",
-                    help="with --run: use only scan pairs with |dv| above this (default 0: every dv != 0)")
-    sb.add_argument("--window", metavar="A:B", help="with --run: use only the scans in this time window [s]")
-    lg = sb.add_mutually_exclusive_group()
-    lg.add_argument("--no-lags", action="store_true", help="omit the extension with the testbed's lags")
-    lg.add_argument("--lags", type=_lags_arg, metavar="TAU_SERVO,TAU_FORCE",
-                    help="servo and force lags [s] for the extension (default: the sim.testbed's)")
-    sb.add_argument("--json", action="store_true")
-    sb.set_defaults(fn=cmd_stability)
-
     un = sub.add_parser("unit", help="print a systemd unit that runs the station headless (to stdout)")
     station_args(un)
     un.add_argument("--user", action="store_true", help="a user unit (systemctl --user) instead of a system unit")
@@ -430,16 +306,8 @@ def make_parser() -> argparse.ArgumentParser:
     stt.add_argument("--json", action="store_true", help="print the status as JSON")
     stt.set_defaults(fn=cmd_status)
 
-    sw = sub.add_parser("sweep", help="run a simulated station for every combination of varied values")
-    station_args(sw)
-    sw.add_argument("--vary", action="append", required=True, metavar="KEY=V1,V2,...",
-                    help="a dotted key and its values (repeatable: the runs are the cartesian product)")
-    sw.add_argument("--duration", type=float, metavar="SECONDS")
-    sw.add_argument("--out", metavar="DIR", help="sweep directory (default RECORD_DIR/sweep-NAME-TIMESTAMP)")
-    sw.add_argument("--against", metavar="ACTUAL_RUN", help="compare every run with this run (Table 2 rows)")
-    sw.add_argument("--signal", default="v", help="velocity signal (default v)")
-    sw.add_argument("--jobs", type=int, help="parallel runs (default: the number of CPUs)")
-    sw.set_defaults(fn=cmd_sweep)
+    from .analysis.commands import add_parsers  # light: each command imports its analysis when it runs
+    add_parsers(sub, station_args)
     return p
 
 

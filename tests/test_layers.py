@@ -3,7 +3,7 @@
 * the runtime never imports the offline tools of ``hilsplc.analysis``: not when it is
   imported (a fresh interpreter imports every runtime module and the plugins), and not in
   its source (no module outside ``hilsplc/analysis/`` imports it, except ``hilsplc/cli.py``
-  inside the command functions that need it);
+  inside ``make_parser``, which adds the light ``hilsplc.analysis.commands``);
 * no module of the package is over 500 lines;
 * no module imports a private name (``_x``) of another package.
 """
@@ -21,7 +21,7 @@ from conftest import ROOT
 
 PACKAGE = ROOT / "hilsplc"
 ANALYSIS = "hilsplc.analysis"
-LAZY_ANALYSIS = {"hilsplc.cli": {"cmd_compare", "cmd_stability", "cmd_sweep"}}
+LAZY_ANALYSIS = {"hilsplc.cli": {"make_parser"}}
 """Modules that may import hilsplc.analysis, and the functions they may do it in."""
 MAX_LINES = 500
 

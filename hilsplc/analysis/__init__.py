@@ -1,9 +1,9 @@
 """Offline analysis of stations and recorded runs: never part of a running station.
 
 Contract: nothing in the runtime (station loading, assembly, executive, record, blocks,
-sim, plugins, clocks) imports this package; ``hilsplc.cli`` imports it only inside the
-commands that need it (``compare``, ``stability``, ``sweep``). ``tests/test_layers.py``
-enforces both. The modules:
+sim, plugins, clocks) imports this package; ``hilsplc.cli`` imports only the light
+:mod:`.commands` (the analysis commands' parsers), inside ``make_parser``, and each command
+imports its tool when it runs. ``tests/test_layers.py`` enforces both. The modules:
 
 * :mod:`.compare`: the paper's Table 2 for a HILS run and a self-propelled run;
 * :mod:`.sweep`: one station run for every combination of varied values;

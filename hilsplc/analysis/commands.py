@@ -1,0 +1,165 @@
+"""The analysis commands of ``hilsplc`` (``compare``, ``stability``, ``sweep``): parsers and runners.
+
+Contract: importing this module is cheap and imports no other analysis module; each command
+function imports what it needs when it runs, so ``hilsplc run`` never loads the analysis.
+:func:`add_parsers` adds the commands to the ``hilsplc`` parser (``hilsplc.cli.make_parser``
+calls it); each command returns an exit status and raises :class:`~hilsplc.errors.HilsError`
+for what the user must fix (``hilsplc.cli.main`` prints it and exits 2).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, Literal
+
+from ..assembly import build
+from ..cli import command_registry, load_command_station
+from ..clock import VirtualClock
+from ..errors import StationError, UsageError
+from ..executive import EXIT_OK
+from ..station import load_station
+
+
+def _window(text: str | None) -> tuple[float, float] | None:
+    if not text:
+        return None
+    try:
+        a, b = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise UsageError("expected A:B in seconds, e.g. 20:60", option="--window") from None
+    return a, b
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from .compare import compare, load_run
+
+    if not args.tol > 0:
+        raise UsageError(f"must be > 0, got {args.tol}", option="--tol")
+    if not 0 < args.ref_fraction <= 1:
+        raise UsageError(f"must be in (0, 1], got {args.ref_fraction}", option="--ref-fraction")
+    hils, actual = load_run(args.hils_run), load_run(args.actual_run)
+    result = compare(hils, actual, signal=args.signal, force=args.force, tol=args.tol,
+                     ref_fraction=args.ref_fraction, window=_window(args.window))
+    if args.json:
+        print(json.dumps(result.as_dict(), indent=2))
+    else:
+        print(result.table())
+    return EXIT_OK
+
+
+def _lags_arg(text: str) -> tuple[float, float]:
+    try:
+        a, b = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError("expected TAU_SERVO,TAU_FORCE in seconds, e.g. 0.05,0.05") from None
+    if a < 0 or b < 0:
+        raise argparse.ArgumentTypeError("lags must be >= 0 s")
+    return a, b
+
+
+def cmd_stability(args: argparse.Namespace) -> int:
+    from . import stability
+
+    reg = command_registry()
+    station = load_command_station(args, reg)
+    if args.no_lags:
+        lags: stability.Lags | None | Literal["auto"] = None
+    elif args.lags is not None:
+        lags = stability.Lags(args.lags[0], args.lags[1], None)
+    else:
+        lags = "auto"
+    rep = stability.report(station, run=args.run, dv_min=args.dv_min, window=_window(args.window),
+                           lags=lags)
+    if args.json:
+        print(json.dumps(rep, indent=2, default=str))
+    else:
+        print(stability.format_report(rep), end="")
+    return EXIT_OK
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import parse_vary, sweep
+
+    reg = command_registry()
+    axes = [parse_vary(v) for v in args.vary]
+    # validate every combination before anything runs: a bad value fails the whole sweep (exit 2)
+    from .sweep import combinations
+    station = None
+    for combo in combinations(axes):
+        station = load_station(args.station, reg, list(args.set or ()) + list(combo))
+        build(station, VirtualClock())
+    assert station is not None
+    if not station.simulated:
+        raise StationError("a sweep runs on the virtual clock: only stations whose devices are all simulated",
+                           key="sweep")
+    duration = args.duration if args.duration is not None else station.scan.duration
+    if duration is None:
+        raise UsageError("a sweep needs a duration (scan.duration or --duration)", option="--duration")
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+    out = Path(args.out) if args.out else Path(station.record.dir) / f"sweep-{station.name}-{stamp}"
+    if out.exists() and any(out.iterdir()):
+        raise UsageError(f"sweep directory {out} exists and is not empty", option="--out")
+    n = 1
+    for a in axes:
+        n *= len(a.values)
+    print(f"sweep {station.name!r}: {n} runs of {duration:g} s -> {out}", file=sys.stderr)
+    rows = sweep(args.station, axes, overrides=args.set or (), duration=duration, out=out,
+                 against=args.against, signal=args.signal, jobs=args.jobs, should_stop=lambda: args.stop.requested)
+    keys = [a.key for a in axes]
+    head = keys + ["ended", "steady_mean"] + (["relative_error"] if args.against else [])
+    print("  ".join(f"{h:>16s}" for h in head))
+    for row in rows:
+        cells = [str(row.get(k, "")) for k in keys] + [str(row.get("ended", ""))]
+        mean = row.get("steady_mean")
+        cells.append(f"{mean:.4e}" if isinstance(mean, float) else "-")
+        if args.against:
+            err = row.get("relative_error")
+            cells.append(f"{err * 100:.2f} %" if isinstance(err, float) else "-")
+        print("  ".join(f"{c:>16s}" for c in cells))
+    print(f"table: {out / 'sweep.csv'}")
+    return EXIT_OK
+
+
+
+def add_parsers(sub: Any, station_args: Callable[[argparse.ArgumentParser], None]) -> None:
+    """Add ``compare``, ``stability`` and ``sweep`` to the subparsers ``sub`` of ``hilsplc``."""
+    cp = sub.add_parser("compare", help="the rows of the paper's Table 2 for a HILS run and an actual run")
+    cp.add_argument("hils_run")
+    cp.add_argument("actual_run")
+    cp.add_argument("--signal", default="v", help="velocity signal (default v)")
+    cp.add_argument("--force", default="F_hat", help="force signal for the t = dt row (default F_hat)")
+    cp.add_argument("--tol", type=float, default=0.1, help="steady band, relative (default 0.1)")
+    cp.add_argument("--ref-fraction", type=float, default=0.2,
+                    help="fraction of the run at its end that gives the steady reference (default 0.2)")
+    cp.add_argument("--window", metavar="A:B", help="use this steady window [s] for both runs")
+    cp.add_argument("--json", action="store_true")
+    cp.set_defaults(fn=cmd_compare)
+
+    sb = sub.add_parser("stability", help="poles and stable ranges of the loop for every damping form")
+    station_args(sb)
+    sb.add_argument("--run", metavar="DIR", help="estimate the soil's velocity stiffness from this recorded run "
+                    "(needed for a station that is not simulated)")
+    sb.add_argument("--dv-min", type=float, default=0.0, metavar="M_PER_S",
+                    help="with --run: use only scan pairs with |dv| above this (default 0: every dv != 0)")
+    sb.add_argument("--window", metavar="A:B", help="with --run: use only the scans in this time window [s]")
+    lg = sb.add_mutually_exclusive_group()
+    lg.add_argument("--no-lags", action="store_true", help="omit the extension with the testbed's lags")
+    lg.add_argument("--lags", type=_lags_arg, metavar="TAU_SERVO,TAU_FORCE",
+                    help="servo and force lags [s] for the extension (default: the sim.testbed's)")
+    sb.add_argument("--json", action="store_true")
+    sb.set_defaults(fn=cmd_stability)
+
+    sw = sub.add_parser("sweep", help="run a simulated station for every combination of varied values")
+    station_args(sw)
+    sw.add_argument("--vary", action="append", required=True, metavar="KEY=V1,V2,...",
+                    help="a dotted key and its values (repeatable: the runs are the cartesian product)")
+    sw.add_argument("--duration", type=float, metavar="SECONDS")
+    sw.add_argument("--out", metavar="DIR", help="sweep directory (default RECORD_DIR/sweep-NAME-TIMESTAMP)")
+    sw.add_argument("--against", metavar="ACTUAL_RUN", help="compare every run with this run (Table 2 rows)")
+    sw.add_argument("--signal", default="v", help="velocity signal (default v)")
+    sw.add_argument("--jobs", type=int, help="parallel runs (default: the number of CPUs)")
+    sw.set_defaults(fn=cmd_sweep)
