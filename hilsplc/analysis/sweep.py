@@ -14,14 +14,13 @@ from __future__ import annotations
 
 import csv
 import itertools
-import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from ..errors import StationError
+from .batch import run_all, run_station
 
 
 @dataclass(frozen=True)
@@ -55,21 +54,10 @@ def run_dir_name(index: int, assignment: Sequence[str]) -> str:
 
 def _one(job: tuple[str, Sequence[str], float, str, str | None, str]) -> dict[str, Any]:
     """Run one combination in this (worker) process and summarise it."""
-    from ..assembly import build
-    from ..clock import VirtualClock
-    from ..executive import Executive
-    from ..plugins import load_registry
-    from ..record import Recorder
-    from ..station import load_station
     from .compare import CompareError, compare, load_run, steady_state
 
     station_path, overrides, duration, out, against, signal = job
-    row: dict[str, Any] = {"run": out}
-    st = load_station(station_path, load_registry(), overrides)
-    assembly = build(st, VirtualClock())
-    rec = Recorder(Path(out), assembly.image, station_text=st.text, fsync_interval=0)
-    result = Executive(assembly, recorder=rec, duration=duration).run()
-    row.update(ended=result.ended, reason=result.reason, scans=result.scans)
+    row = run_station(station_path, overrides, duration, out)
     try:
         run = load_run(out)
         v = run.signal(signal)
@@ -85,37 +73,27 @@ def _one(job: tuple[str, Sequence[str], float, str, str | None, str]) -> dict[st
 
 def sweep(station_path: str, axes: Sequence[Axis], *, overrides: Sequence[str] = (), duration: float,
           out: Path, against: str | None = None, signal: str = "v", jobs: int | None = None,
-          should_stop: Callable[[], bool] | None = None) -> list[dict[str, Any]]:
+          should_stop: Callable[[], bool] | None = None,
+          on_done: Callable[[int, dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
     """Run every combination and write ``out/sweep.csv``; return its rows.
 
     ``should_stop`` (a stop signal's flag) is polled while the runs go on: once it is true, the
     runs not started are cancelled, the running ones finish, and the table is written (the
-    cancelled rows say ``not run``)."""
+    cancelled rows say ``not run``). ``on_done(index, row)``: see :func:`.batch.run_all`."""
     combos = combinations(axes)
     out.mkdir(parents=True, exist_ok=True)
     jobs_list = [(station_path, tuple(overrides) + combo, duration, str(out / run_dir_name(i, combo)),
                   against, signal) for i, combo in enumerate(combos)]
-    n = jobs or os.cpu_count() or 1
     rows: list[dict[str, Any]] = [{"run": job[3], "ended": "not run"} for job in jobs_list]
-    pool = ProcessPoolExecutor(max_workers=min(n, len(jobs_list)))
+
+    def finished(i: int, row: dict[str, Any]) -> None:  # kept as each run ends: a Ctrl-C loses none
+        rows[i] = {"run": jobs_list[i][3], **row}
+        if on_done is not None:
+            on_done(i, rows[i])
+
     try:
-        futures = {pool.submit(_one, job): i for i, job in enumerate(jobs_list)}
-        pending = set(futures)
-        while pending:
-            if should_stop is not None and should_stop():
-                for future in pending:
-                    future.cancel()
-                pending = {f for f in pending if not f.cancelled()}
-                should_stop = None  # cancel once; wait for the runs already going
-            done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-            for future in done:
-                i = futures[future]
-                try:
-                    rows[i] = future.result()
-                except Exception as exc:  # a run that broke: say so in its row, keep the others
-                    rows[i] = {"run": jobs_list[i][3], "ended": "error", "reason": f"{type(exc).__name__}: {exc}"}
+        run_all(_one, jobs_list, workers=jobs, should_stop=should_stop, on_done=finished)
     finally:  # also on Ctrl-C: the table of what finished is written
-        pool.shutdown(wait=False, cancel_futures=True)
         for combo, row in zip(combos, rows):
             for assignment in combo:
                 k, _, v = assignment.partition("=")
