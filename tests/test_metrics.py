@@ -1,0 +1,129 @@
+"""hilsplc.analysis.metrics: steady state, transient and bar metrics over fixed, documented windows."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hilsplc.analysis.compare import Run
+from hilsplc.analysis.metrics import (
+    STEADY_WINDOW,
+    bar_metrics,
+    metrics_table,
+    station_bar,
+    steady_state,
+    transient_metrics,
+)
+from hilsplc.errors import CompareError
+
+DT = 0.1
+
+
+def make_run(path: Path, v: np.ndarray, **columns: np.ndarray) -> Run:
+    t = np.arange(len(v)) * DT
+    return Run(path, t, {"t": t, "v": np.asarray(v, dtype=float), **columns}, DT, path.name)
+
+
+def step_response(n: int = 600, v_ss: float = 0.02, zeta: float = 0.3, wn: float = 1.0) -> np.ndarray:
+    """An underdamped second-order step response: known overshoot and settling."""
+    t = np.arange(n) * DT
+    wd = wn * np.sqrt(1 - zeta ** 2)
+    return v_ss * (1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / np.sqrt(1 - zeta ** 2) * np.sin(wd * t)))
+
+
+def test_steady_state_is_reached_only_over_enough_samples():
+    t = np.arange(100) * DT
+    v = np.full(100, 1.0)
+    v[-5:] = 2.0  # leaves the band in the last five scans: the reference sits between the levels
+    ss = steady_state(t, v, min_samples=10)
+    assert ss is not None and not ss.reached and ss.mean is None and ss.samples < 10
+    ok = steady_state(t, np.full(100, 1.0))
+    assert ok is not None and ok.reached and ok.start == 0.0 and ok.mean == 1.0 and ok.samples == 100
+    assert steady_state(t[:0], v[:0]) is None
+
+
+def test_steady_velocity_does_not_move_with_the_steady_start(tmp_path):
+    # two runs with the same last 10 s and very different transients: same steady velocity,
+    # while the detector's window (and so its mean) starts at different times
+    slow = step_response(600, zeta=0.05)
+    fast = step_response(600, zeta=0.7)
+    t = np.arange(600) * DT
+    tail = t >= t[-1] - STEADY_WINDOW
+    fast[tail] = slow[tail]
+    ms, mf = transient_metrics(make_run(tmp_path / "a", slow)), transient_metrics(make_run(tmp_path / "b", fast))
+    assert ms["steady_velocity"] == mf["steady_velocity"] == pytest.approx(float(np.mean(slow[tail])), rel=1e-12)
+    s_slow, s_fast = steady_state(t, slow), steady_state(t, fast)
+    assert s_slow is not None and s_fast is not None and s_slow.start > s_fast.start + 10
+
+
+def test_overshoot_peak_and_settling_of_a_known_response(tmp_path):
+    zeta, wn, v_ss = 0.3, 1.0, 0.02
+    m = transient_metrics(make_run(tmp_path / "r", step_response(600, v_ss, zeta, wn)))
+    assert m["steady_reached"] is True
+    assert m["overshoot"] == pytest.approx(np.exp(-zeta * np.pi / np.sqrt(1 - zeta ** 2)), abs=0.005)
+    assert m["peak_time"] == pytest.approx(np.pi / (wn * np.sqrt(1 - zeta ** 2)), abs=DT)
+    # 2 % settling of the envelope: about 4 / (zeta wn); the response itself settles a little earlier
+    assert m["settling_time"] is not None and 9.0 < m["settling_time"] <= 4 / (zeta * wn) + 0.5
+    assert m["final_sinkage"] is None
+
+
+def test_negative_and_zero_steady_velocity(tmp_path):
+    m = transient_metrics(make_run(tmp_path / "r", -step_response()))
+    assert m["overshoot"] is not None and m["overshoot"] > 0.3 and m["steady_velocity"] < 0
+    z = transient_metrics(make_run(tmp_path / "z", np.zeros(300)))
+    assert z["steady_velocity"] == 0.0 and z["overshoot"] is None and z["settling_time"] is None
+
+
+def test_a_run_that_never_settles_has_no_settling_time(tmp_path):
+    t = np.arange(600) * DT
+    v = 0.02 * (1 + 0.5 * np.sin(2 * np.pi * t / 3))  # a sustained oscillation
+    m = transient_metrics(make_run(tmp_path / "r", v))
+    assert m["settling_time"] is None and m["steady_reached"] is False
+
+
+def test_a_run_shorter_than_the_window_has_no_steady_figures(tmp_path):
+    m = transient_metrics(make_run(tmp_path / "r", step_response(50)))  # 4.9 s < 10 s
+    assert m["steady_velocity"] is None and m["overshoot"] is None and m["settling_time"] is None
+
+
+def test_final_sinkage_is_the_mean_over_the_last_window(tmp_path):
+    h = np.linspace(0.0, 0.03, 600)
+    m = transient_metrics(make_run(tmp_path / "r", step_response(), sinkage=h))
+    assert m["final_sinkage"] == pytest.approx(float(np.mean(h[-101:])), rel=1e-12)
+
+
+def test_bar_dip_and_surge(tmp_path):
+    n = 400
+    v = np.full(n, 0.015)
+    x = np.cumsum(v) * DT
+    i_in = int(np.argmax(x >= 0.15 - 0.1))
+    v[i_in + 10] = 0.010    # the dip on contact
+    v[i_in + 30] = 0.025    # the surge sliding off
+    v[i_in + 5] = 0.020     # a peak before the dip is no surge
+    run = make_run(tmp_path / "r", v, x=x)
+    m = bar_metrics(run, bar_x=0.15, width=0.03, reach=0.1)
+    assert m["v_before"] == pytest.approx(0.015)
+    assert m["dip"] == pytest.approx(0.005) and m["dip_time"] == pytest.approx((i_in + 10) * DT)
+    assert m["surge"] == pytest.approx(0.010) and m["surge_time"] == pytest.approx((i_in + 30) * DT)
+    assert m["dip_relative"] == pytest.approx(1 / 3) and m["surge_relative"] == pytest.approx(2 / 3)
+    with pytest.raises(CompareError, match="no bar"):
+        bar_metrics(run)
+
+
+def test_the_bar_comes_from_the_resolved_station(tmp_path):
+    run = make_run(tmp_path, np.full(10, 0.01), x=np.zeros(10))
+    (tmp_path / "summary.json").write_text(json.dumps({"resolved_station": {"devices": {"testbed": {
+        "type": "sim.testbed", "r": 0.12, "obstacle_x": 0.2, "obstacle_width": 0.04}}}}))
+    bar = station_bar(run)
+    assert bar is not None and (bar.x, bar.width, bar.reach) == (0.2, 0.04, 0.12)
+    assert bar_metrics(run)["t_in"] is None  # never reached
+
+
+def test_metrics_table():
+    text = metrics_table([{"run": "runs/a", "steady_velocity": 0.0155, "overshoot": 0.011, "peak_time": 2.0,
+                           "settling_time": None, "final_sinkage": 0.0237, "steady_reached": True}])
+    head, row = text.splitlines()
+    assert "v_ss [m/s]" in head and "dip" not in head
+    assert "1.5500e-02" in row and "1.10%" in row and "23.70" in row and " - " in row + " " and "yes" in row
