@@ -11,11 +11,13 @@ from hilsplc.analysis.compare import Run
 from hilsplc.analysis.metrics import (
     STEADY_WINDOW,
     bar_metrics,
+    diverged,
     metrics_table,
     station_bar,
     steady_state,
     transient_metrics,
 )
+from hilsplc.cli import main
 from hilsplc.errors import CompareError
 
 DT = 0.1
@@ -35,10 +37,12 @@ def step_response(n: int = 600, v_ss: float = 0.02, zeta: float = 0.3, wn: float
 
 def test_steady_state_is_reached_only_over_enough_samples():
     t = np.arange(100) * DT
-    v = np.full(100, 1.0)
-    v[-5:] = 2.0  # leaves the band in the last five scans: the reference sits between the levels
-    ss = steady_state(t, v, min_samples=10)
-    assert ss is not None and not ss.reached and ss.mean is None and ss.samples < 10
+    v = np.full(100, 2.0)
+    v[-5:] = 1.0  # the reference is the last five scans' mean; only they are within the band
+    ss = steady_state(t, v, ref_fraction=0.05, min_samples=10)
+    assert ss is not None and not ss.reached and ss.mean is None and ss.samples == 5
+    five = steady_state(t, v, ref_fraction=0.05, min_samples=5)
+    assert five is not None and five.reached and five.mean == 1.0 and five.start == pytest.approx(9.5)
     ok = steady_state(t, np.full(100, 1.0))
     assert ok is not None and ok.reached and ok.start == 0.0 and ok.mean == 1.0 and ok.samples == 100
     assert steady_state(t[:0], v[:0]) is None
@@ -127,3 +131,32 @@ def test_metrics_table():
     head, row = text.splitlines()
     assert "v_ss [m/s]" in head and "dip" not in head
     assert "1.5500e-02" in row and "1.10%" in row and "23.70" in row and " - " in row + " " and "yes" in row
+
+
+def test_diverged():
+    assert diverged(np.array([0.01, 0.05, 0.01]), 0.01) is True   # 5 x the steady velocity
+    assert diverged(np.array([0.01, 0.025, 0.01]), 0.01) is False
+    assert diverged(np.array([0.01, np.inf]), None) is True
+    assert diverged(np.array([0.01, 0.02]), None) is None          # too short a run to say
+    assert diverged(np.zeros(5), 0.0) is False                     # at rest throughout
+
+
+def test_the_metrics_command(tmp_path, capsys):
+    run = tmp_path / "run"
+    run.mkdir()
+    t = np.arange(600) * DT
+    v = step_response(600)
+    x = np.cumsum(v) * DT
+    rows = "".join(f"{float(a)!r},{float(b)!r},{float(c)!r}\n" for a, b, c in zip(t, v, x))
+    (run / "scan.csv").write_text("t[s],v[m/s],x[m]\n" + rows)
+    (run / "summary.json").write_text(json.dumps({"resolved_station": {"blocks": {"bar": {
+        "type": "hils.obstacle", "x0": 0.15, "width": 0.03, "r": 0.1}}}}))
+    assert main(["metrics", str(run), "--json"]) == 0
+    (row,) = json.loads(capsys.readouterr().out)
+    assert row["run"] == str(run) and row["steady_reached"] is True and row["diverged"] is False
+    assert row["overshoot"] == pytest.approx(0.372, abs=0.005) and row["t_in"] is not None
+    assert main(["metrics", str(run), "--window", "20"]) == 0
+    text = capsys.readouterr().out
+    assert "v_ss [m/s]" in text and "t_dip [s]" in text and str(run) in text
+    assert main(["metrics", str(tmp_path / "nothing")]) == 2
+    assert "scan.csv" in capsys.readouterr().err

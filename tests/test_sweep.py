@@ -37,6 +37,9 @@ def test_sweep_runs_every_combination(tmp_path):
     stable, unstable = float(table[1]["relative_error"]), float(table[0]["v_max"])
     assert stable < 0.05
     assert unstable > 5 * 1.56e-2
+    # the table flags the run that diverged: max |v| beyond 3 x its last-10 s mean
+    assert [r["diverged"] for r in table] == ["True", "False"]
+    assert float(table[1]["steady_velocity"]) == pytest.approx(1.556e-2, rel=0.01)
 
 
 def test_sweep_command_line(tmp_path):

@@ -1,4 +1,4 @@
-"""The analysis commands of ``hilsplc`` (``compare``, ``stability``, ``sweep``): parsers and runners.
+"""The analysis commands of ``hilsplc`` (``compare``, ``metrics``, ``stability``, ``sweep``): parsers and runners.
 
 Contract: importing this module is cheap and imports no other analysis module; each command
 function imports what it needs when it runs, so ``hilsplc run`` never loads the analysis.
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 from collections.abc import Callable
 from datetime import UTC, datetime
@@ -23,6 +24,8 @@ from ..errors import StationError, UsageError
 from ..executive import EXIT_OK
 from ..station import load_station
 
+log = logging.getLogger("hilsplc")
+
 
 def _window(text: str | None) -> tuple[float, float] | None:
     if not text:
@@ -32,6 +35,16 @@ def _window(text: str | None) -> tuple[float, float] | None:
     except ValueError:
         raise UsageError("expected A:B in seconds, e.g. 20:60", option="--window") from None
     return a, b
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0 s, got {text}")
+    return value
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
@@ -44,10 +57,30 @@ def cmd_compare(args: argparse.Namespace) -> int:
     hils, actual = load_run(args.hils_run), load_run(args.actual_run)
     result = compare(hils, actual, signal=args.signal, force=args.force, tol=args.tol,
                      ref_fraction=args.ref_fraction, window=_window(args.window))
+    for warning in result.warnings:  # not steady, zero velocity: said, and still a result (exit 0)
+        log.warning("compare: %s", warning)
     if args.json:
         print(json.dumps(result.as_dict(), indent=2))
     else:
         print(result.table())
+    return EXIT_OK
+
+
+def cmd_metrics(args: argparse.Namespace) -> int:
+    from .compare import load_run
+    from .metrics import bar_metrics, metrics_table, station_bar, transient_metrics
+
+    rows: list[dict[str, object]] = []
+    for path in args.run_dirs:
+        run = load_run(path)
+        row: dict[str, object] = {"run": str(path), **transient_metrics(run, args.signal, args.window)}
+        if station_bar(run) is not None and "x" in run.columns:
+            row.update(bar_metrics(run, args.signal))
+        rows.append(row)
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    else:
+        print(metrics_table(rows))
     return EXIT_OK
 
 
@@ -110,12 +143,15 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     rows = sweep(args.station, axes, overrides=args.set or (), duration=duration, out=out,
                  against=args.against, signal=args.signal, jobs=args.jobs, should_stop=lambda: args.stop.requested)
     keys = [a.key for a in axes]
-    head = keys + ["ended", "steady_mean"] + (["relative_error"] if args.against else [])
+    head = keys + ["ended", "steady_mean", "v_ss(last 10 s)", "diverged"] + (["relative_error"] if args.against else [])
     print("  ".join(f"{h:>16s}" for h in head))
     for row in rows:
         cells = [str(row.get(k, "")) for k in keys] + [str(row.get("ended", ""))]
-        mean = row.get("steady_mean")
-        cells.append(f"{mean:.4e}" if isinstance(mean, float) else "-")
+        for key in ("steady_mean", "steady_velocity"):
+            mean = row.get(key)
+            cells.append(f"{mean:.4e}" if isinstance(mean, float) else "-")
+        flag = row.get("diverged")
+        cells.append("DIVERGED" if flag is True else "no" if flag is False else "-")
         if args.against:
             err = row.get("relative_error")
             cells.append(f"{err * 100:.2f} %" if isinstance(err, float) else "-")
@@ -126,7 +162,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def add_parsers(sub: Any, station_args: Callable[[argparse.ArgumentParser], None]) -> None:
-    """Add ``compare``, ``stability`` and ``sweep`` to the subparsers ``sub`` of ``hilsplc``."""
+    """Add ``compare``, ``metrics``, ``stability`` and ``sweep`` to the subparsers ``sub`` of ``hilsplc``."""
     cp = sub.add_parser("compare", help="the rows of the paper's Table 2 for a HILS run and an actual run")
     cp.add_argument("hils_run")
     cp.add_argument("actual_run")
@@ -138,6 +174,14 @@ def add_parsers(sub: Any, station_args: Callable[[argparse.ArgumentParser], None
     cp.add_argument("--window", metavar="A:B", help="use this steady window [s] for both runs")
     cp.add_argument("--json", action="store_true")
     cp.set_defaults(fn=cmd_compare)
+
+    mt = sub.add_parser("metrics", help="steady velocity, overshoot, settling, sinkage, the bar's dip and surge")
+    mt.add_argument("run_dirs", nargs="+", metavar="RUN_DIR")
+    mt.add_argument("--signal", default="v", help="velocity signal (default v)")
+    mt.add_argument("--window", type=_seconds, default=10.0, metavar="S",
+                    help="steady velocity and final sinkage: the mean over the last S seconds (default 10)")
+    mt.add_argument("--json", action="store_true")
+    mt.set_defaults(fn=cmd_metrics)
 
     sb = sub.add_parser("stability", help="poles and stable ranges of the loop for every damping form")
     station_args(sb)

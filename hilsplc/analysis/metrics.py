@@ -22,10 +22,13 @@ no figure is ever reported over a window of one or a few samples.
   ``v_ss`` is ``None`` or zero; ``peak_time``: the time of ``v_peak`` [s];
 * ``settling_time``: the time [s, on the record's clock] of the first scan after which the
   signal stays within ``band`` (default :data:`SETTLING_BAND`, 2 %) of ``|v_ss|`` until the
-  end of the run; ``None`` when ``v_ss`` is ``None`` or zero, or the last scan is outside;
+  end of the run; ``None`` when ``v_ss`` is ``None`` or zero, or the signal is not within the
+  band for the last ``min_samples`` scans (default 10);
 * ``final_sinkage``: the mean of the ``sinkage`` signal over the same last ``window`` [m];
   ``None`` when the run has no ``sinkage`` signal;
-* ``steady_reached``: :func:`steady_state` with its defaults reached steady state.
+* ``steady_reached``: :func:`steady_state` with its defaults reached steady state;
+* ``diverged``: a velocity that is not finite, or ``max |v| > 3 |v_ss|``
+  (:data:`DIVERGED_RATIO`; :func:`diverged`); ``None`` when ``v_ss`` is ``None``.
 
 **The bar passage** (:func:`bar_metrics`, Exp. 3): with the bar's front edge at ``bar_x``
 along the travel, the wheel of radius ``reach`` cannot touch it before its centre is at
@@ -64,6 +67,8 @@ BEFORE_BAR = 2.0
 """Seconds before the wheel can reach the bar over which the velocity before the bar is averaged."""
 MIN_SAMPLES = 10
 """Fewest scans a window must hold for a figure to be computed over it."""
+DIVERGED_RATIO = 3.0
+"""A run whose largest |v| exceeds this many times its steady velocity diverged."""
 
 Metrics = dict[str, float | bool | None]
 
@@ -118,10 +123,11 @@ def transient_metrics(run: Run, signal: str = "v", window: float = STEADY_WINDOW
     """Steady velocity, overshoot, peak time, settling time, final sinkage of one run (module docstring)."""
     t, v = run.t, run.signal(signal)
     out: Metrics = {"steady_velocity": None, "overshoot": None, "peak_time": None, "settling_time": None,
-                    "final_sinkage": None, "steady_reached": False}
+                    "final_sinkage": None, "steady_reached": False, "diverged": None}
     ss = steady_state(t, v, min_samples=min_samples)
     out["steady_reached"] = bool(ss is not None and ss.reached)
     tail = _tail(t, window, min_samples)
+    out["diverged"] = diverged(v, None if tail is None else float(np.mean(v[tail])))
     if tail is None:
         return out
     if sinkage in run.columns:
@@ -139,11 +145,24 @@ def transient_metrics(run: Run, signal: str = "v", window: float = STEADY_WINDOW
     out["overshoot"] = max(0.0, (float(finite[i_peak]) - abs(v_ss)) / abs(v_ss))
     with np.errstate(invalid="ignore"):
         outside = np.nonzero(~(np.abs(v - v_ss) <= band * abs(v_ss)))[0]
-    if not len(outside):
-        out["settling_time"] = float(t[0])
-    elif outside[-1] < len(v) - 1:
-        out["settling_time"] = float(t[outside[-1] + 1])
+    i_settle = int(outside[-1]) + 1 if len(outside) else 0
+    if len(v) - i_settle >= min_samples:
+        out["settling_time"] = float(t[i_settle])
     return out
+
+
+def diverged(v: np.ndarray, steady_velocity: float | None, *, ratio: float = DIVERGED_RATIO) -> bool | None:
+    """Whether a run diverged: a non-finite velocity, or ``max |v| > ratio * |steady_velocity|``.
+
+    ``steady_velocity`` is :func:`transient_metrics`' (the fixed last window); None when it is None
+    and every value is finite (too short a run to say). A run at rest at the end (``v_ss == 0``)
+    diverged only if some velocity is not finite."""
+    v = np.asarray(v, dtype=float)
+    if not bool(np.all(np.isfinite(v))):
+        return True
+    if steady_velocity is None:
+        return None
+    return bool(float(np.max(np.abs(v))) > ratio * abs(steady_velocity)) if steady_velocity != 0.0 else False
 
 
 @dataclass(frozen=True)
@@ -227,6 +246,7 @@ _COLUMNS = (  # key, heading, format of a float
     ("settling_time", "t_settle [s]", "{:.1f}"),
     ("final_sinkage", "sinkage [mm]", "{:.2f}"),
     ("steady_reached", "steady", "{}"),
+    ("diverged", "diverged", "{}"),
     ("dip", "dip [m/s]", "{:.3e}"),
     ("dip_time", "t_dip [s]", "{:.1f}"),
     ("surge", "surge [m/s]", "{:.3e}"),

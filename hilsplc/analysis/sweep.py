@@ -4,8 +4,12 @@
 combination of the varied values (the cartesian product, in order), each as if with
 ``--set KEY=V`` (same validation), on the virtual clock, into ``OUT/<k>-<key=value,...>/``,
 and writes ``OUT/sweep.csv``: one row per run with the varied values, how it ended, the
-scans, and the steady-state mean of the velocity signal (see :mod:`hilsplc.analysis.compare`);
-with ``--against ACTUAL_RUN`` also each run's Table 2 rows against that run.
+scans, the steady-state mean of the velocity signal (see :mod:`hilsplc.analysis.compare`;
+empty for a run that never reaches steady state), ``steady_velocity`` (the mean over the last
+10 s, which does not depend on where steady state starts), ``v_max`` and ``diverged``
+(``max |v| > 3 |steady_velocity|`` or a non-finite velocity: see
+:func:`hilsplc.analysis.metrics.diverged`); with ``--against ACTUAL_RUN`` also each run's
+Table 2 rows against that run.
 
 Runs go to separate processes (``--jobs``, default the number of CPUs): a sweep never
 shares a process with a real-time loop.
@@ -62,6 +66,7 @@ def _one(job: tuple[str, Sequence[str], float, str, str | None, str]) -> dict[st
     from ..record import Recorder
     from ..station import load_station
     from .compare import CompareError, compare, load_run, steady_state
+    from .metrics import transient_metrics
 
     station_path, overrides, duration, out, against, signal = job
     row: dict[str, Any] = {"run": out}
@@ -74,7 +79,10 @@ def _one(job: tuple[str, Sequence[str], float, str, str | None, str]) -> dict[st
         run = load_run(out)
         v = run.signal(signal)
         ss = steady_state(run.t, v)
-        row.update(steady_start=ss.start, steady_mean=ss.mean, v_max=float(abs(v).max()))
+        if ss is not None and ss.reached:
+            row.update(steady_start=ss.start, steady_mean=ss.mean)
+        tm = transient_metrics(run, signal)  # the last-10 s mean, and the diverged flag (hilsplc.analysis.metrics)
+        row.update(steady_velocity=tm["steady_velocity"], diverged=tm["diverged"], v_max=float(abs(v).max()))
         if against:
             c = compare(run, load_run(against), signal=signal)
             row.update(relative_error=c.relative_error, v_actual=c.v_actual, f_max_at_dt=c.f_max_hils)
@@ -125,7 +133,8 @@ def sweep(station_path: str, axes: Sequence[Axis], *, overrides: Sequence[str] =
 
 
 def _write_table(path: Path, axes: Sequence[Axis], rows: list[dict[str, Any]], against: str | None) -> None:
-    columns = [a.key for a in axes] + ["ended", "scans", "steady_start", "steady_mean", "v_max"]
+    columns = [a.key for a in axes] + ["ended", "scans", "steady_start", "steady_mean", "steady_velocity", "v_max",
+                                       "diverged"]
     if against:
         columns += ["v_actual", "relative_error", "f_max_at_dt"]
     columns += ["reason", "note", "run"]
