@@ -318,3 +318,25 @@ def test_decay_per_scan_is_the_spectral_radius(registry, run_station, overrides,
     k = np.flatnonzero(sel)
     ratio = math.exp(np.polyfit(k, np.log(dev[sel]), 1)[0])
     assert ratio == pytest.approx(rho, abs=0.01)
+
+
+def test_a_record_whose_force_never_varies_cannot_carry_an_estimate(tmp_path, capsys):
+    n = 200
+    t = np.arange(n) * 0.1
+    v = 0.0156 * (1 - np.exp(-t / 2.0))  # the velocity changes, the force does not answer
+    with pytest.raises(StabilityError, match="the force never varies"):
+        estimate_from_record(t, np.full(n, 4.33), v)
+    run = tmp_path / "flat"
+    run.mkdir()
+    (run / "scan.csv").write_text("t[s],F_hat[N],v[m/s]\n" + "".join(
+        f"{float(a)!r},4.33,{float(b)!r}\n" for a, b in zip(t, v)))
+    assert main(["stability", str(HILS), "--run", str(run), "--json"]) == 0
+    cap = capsys.readouterr()
+    data = json.loads(cap.out)
+    assert data["c_s"] is None and data["periods"] == [] and data["estimate"] is None
+    assert data["cannot_estimate"]["source"] == str(run) and "never varies" in data["cannot_estimate"]["reason"]
+    assert "cannot estimate" in cap.err
+    assert main(["stability", str(HILS), "--run", str(run)]) == 0
+    text = capsys.readouterr().out
+    assert "cannot estimate c_s: the force never varies" in text and "standard error" not in text
+    assert "c_s used" not in text

@@ -107,6 +107,9 @@ def cmd_stability(args: argparse.Namespace) -> int:
         lags = "auto"
     rep = stability.report(station, run=args.run, dv_min=args.dv_min, window=_window(args.window),
                            lags=lags)
+    if rep["cannot_estimate"] is not None:
+        log.warning("stability: %s: cannot estimate c_s: %s", rep["cannot_estimate"]["source"],
+                    rep["cannot_estimate"]["reason"])
     if args.json:
         print(json.dumps(rep, indent=2, default=str))
     else:

@@ -2,8 +2,10 @@
 
 Contract: :func:`estimate_from_record` fits ``dF_hat_k = -c_s dv_{k-1}`` on arrays of a
 record (robust: pairs without excitation or with other causes are left out, then a Huber
-fit); :func:`estimate_from_run` does it on a run directory. Raises StabilityError when the
-record cannot carry an estimate.
+fit); :func:`estimate_from_run` does it on a run directory. Raises :class:`CannotEstimate`
+(a StabilityError) when the record cannot carry an estimate: too few scan pairs with a
+velocity change, or a force that never changes over them (its variance is zero: the fit would
+say ``c_s = 0`` with a standard error of 0); ``reason`` says which, with the numbers.
 """
 from __future__ import annotations
 
@@ -15,6 +17,15 @@ import numpy as np
 
 from ..errors import CompareError, StabilityError
 from .compare import load_run
+
+
+class CannotEstimate(StabilityError):
+    """The record cannot carry an estimate of c_s; ``reason`` says why (without the record's name)."""
+
+    def __init__(self, source: str, reason: str):
+        self.source = source
+        self.reason = reason
+        super().__init__(f"{source}: cannot estimate c_s: {reason}")
 
 
 @dataclass(frozen=True)
@@ -42,12 +53,13 @@ def estimate_from_record(t: np.ndarray, F_hat: np.ndarray, v: np.ndarray, *, ome
     outside ``window`` (scan times [s]) or where ``|v|`` reached the carriage clamp ``v_max``
     are left out; the fit is then iteratively reweighted (Huber, k = 1.345, scale from the
     median absolute deviation), so that a few force steps of other causes (an obstacle, a
-    disturbance) do not carry it. Raises StabilityError with fewer than ``min_samples`` pairs.
+    disturbance) do not carry it. Raises CannotEstimate with fewer than ``min_samples`` pairs,
+    or when the force does not vary over them.
     """
     t, F, v = (np.asarray(a, dtype=float) for a in (t, F_hat, v))
     n = len(F)
     if n < 3:
-        raise StabilityError(f"{source}: fewer than three scans recorded: nothing to estimate from")
+        raise CannotEstimate(source, "fewer than three scans recorded: nothing to estimate from")
     dF = F[2:] - F[1:-1]
     dv = v[1:-1] - v[:-2]
     tk = t[2:]
@@ -71,8 +83,12 @@ def estimate_from_record(t: np.ndarray, F_hat: np.ndarray, v: np.ndarray, *, ome
         mask &= ok
     x, y = -dv[mask], dF[mask]
     if len(x) < min_samples:
-        raise StabilityError(f"{source}: only {len(x)} usable scan pairs (need {min_samples}): the record has no "
+        raise CannotEstimate(source, f"only {len(x)} usable scan pairs (need {min_samples}): the record has no "
                              "velocity changes to estimate the soil's stiffness from")
+    if not np.any(y):
+        raise CannotEstimate(source, f"the force never varies over the {len(x)} usable scan pairs (every dF_hat is "
+                             f"0: the force's variance is 0 N^2, the dv's {float(np.var(x)):.3g} (m/s)^2): it does not "
+                             "answer the velocity, so the record says nothing of the soil's stiffness")
     sxx = float(np.dot(x, x))
     c = float(np.dot(x, y)) / sxx
     wts = np.ones_like(x)

@@ -16,7 +16,7 @@ from typing import Any, Literal
 import numpy as np
 
 from ..errors import StabilityError
-from .estimate import estimate_from_run
+from .estimate import CannotEstimate, estimate_from_run
 from .lags import Lags, lag_poles, lag_scan
 from .linear import FORMS, TUNED, adaptive_d, critical, damper_gain, loop_gain, poles, stable_range
 from .loop import Loop, station_lags, station_loop
@@ -204,15 +204,22 @@ def report(station: Any, *, run: str | Path | None = None, dv_min: float = 0.0,
     c_s comes from the station's ``sim.testbed`` model, or, with ``run``, from the record
     (:func:`estimate_from_run`). ``lags``: ``"auto"`` (the testbed's, if any), None (off)
     or a :class:`Lags`. Raises StabilityError when neither a model nor a record is available.
+    A record that cannot carry an estimate (:class:`~.estimate.CannotEstimate`) is no error:
+    ``cannot_estimate`` holds its source and reason, ``c_s`` is None and ``periods`` empty.
     """
     loop = station_loop(station)
     op = est = None
+    cannot: dict[str, str] | None = None
+    c_s: float | None
     if run is None:
         op = model_operating_point(loop)
         c_s, source = op.c_s, "model"
     else:
-        est = estimate_from_run(run, dv_min=dv_min, window=window, v_max=loop.v_max)
-        c_s, source = est.c_s, "record"
+        try:
+            est = estimate_from_run(run, dv_min=dv_min, window=window, v_max=loop.v_max)
+            c_s, source = est.c_s, "record"
+        except CannotEstimate as exc:  # said in the report, not a command-line error
+            cannot, c_s, source = {"source": exc.source, "reason": exc.reason}, None, "record"
         if loop.testbed is not None and loop.omega is not None:
             try:
                 op = model_operating_point(loop)
@@ -220,7 +227,7 @@ def report(station: Any, *, run: str | Path | None = None, dv_min: float = 0.0,
                 op = None
     if lags == "auto":
         lags = station_lags(loop)
-    rows = analyse(loop, c_s, divisors=divisors, lags=lags)
+    rows = [] if c_s is None else analyse(loop, c_s, divisors=divisors, lags=lags)
     return {
         "station": loop.name,
         "source": station.source,
@@ -230,6 +237,7 @@ def report(station: Any, *, run: str | Path | None = None, dv_min: float = 0.0,
         "model": {"delay_scans": 1, "lags_neglected": True, "note": MODEL_NOTE},
         "operating_point": None if op is None else dict(op.__dict__),
         "estimate": None if est is None else {**est.__dict__},
+        "cannot_estimate": cannot,
         "c_s": c_s,
         "c_s_source": source,
         "lags": None if lags is None else dict(lags.__dict__),
@@ -264,6 +272,12 @@ def format_report(rep: dict[str, Any]) -> str:
                    f"by the Huber fit; left out: {excl})")
         if abs(est["period"] - lp["dt"]) > 1e-9 * lp["dt"]:
             out.append(f"  note: the record's period ({est['period']:g} s) is not the station's ({lp['dt']:g} s)")
+    cannot = rep.get("cannot_estimate")
+    if cannot is not None:
+        out.append(f"  record {cannot['source']}: cannot estimate c_s: {cannot['reason']}")
+        out.append("  c_s: cannot estimate: no poles or stable ranges computed (record a run with velocity "
+                   "changes, or leave out --run for a simulated station's model)")
+        return "\n".join(out) + "\n"
     out.append(f"  c_s used: {rep['c_s']:.0f} N s/m (from the {rep['c_s_source']})")
     out.append(f"  model: {rep['model']['note']}.")
     lg = rep["lags"]
