@@ -160,3 +160,25 @@ def test_the_metrics_command(tmp_path, capsys):
     assert "v_ss [m/s]" in text and "t_dip [s]" in text and str(run) in text
     assert main(["metrics", str(tmp_path / "nothing")]) == 2
     assert "scan.csv" in capsys.readouterr().err
+
+
+def test_exp4_steady_velocity_does_not_fall_with_d_only_the_detected_window_mean(registry, run_station):
+    # the README's Exp. 4 row (numbers from examples/exp4_trend.py): the last-10 s mean is the same
+    # for d = 0.990 and 0.998 at 15 deg/s; the larger d settles later, and the mean over the detected
+    # steady window (which then starts later and takes in more of the rise) is what falls
+    from conftest import ROOT
+
+    from hilsplc.analysis.compare import load_run
+    from hilsplc.station import load_station
+
+    m, detected = {}, {}
+    for d in ("0.990", "0.998"):
+        st = load_station(ROOT / "stations/sim-exp4-hils-w15.yaml", registry, [f"blocks.dynamics.d={d}"])
+        _, _, out = run_station(st, duration=60.0)
+        run = load_run(out)
+        m[d] = transient_metrics(run)
+        detected[d] = steady_state(run.t, run.signal("v"))
+    assert m["0.990"]["steady_velocity"] == pytest.approx(m["0.998"]["steady_velocity"], rel=1e-4)
+    assert m["0.998"]["settling_time"] > 3 * m["0.990"]["settling_time"]
+    assert detected["0.998"].start > detected["0.990"].start + 5
+    assert detected["0.998"].mean < detected["0.990"].mean * (1 - 5e-3)
