@@ -96,3 +96,20 @@ def test_a_window_with_too_few_scans_is_a_command_line_error(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "holds 1 scans" in err and "--window" in err and str(h) in err
     assert main(["compare", str(h), str(a), "--window", "5:15"]) == 0
+
+
+def test_the_paper_form_run_is_never_steady(registry, run_station, capsys):
+    # Eq. 3 as printed runs away on this soil (docs/physics.md): compare says so rather than
+    # quoting an error from the last scan
+    from conftest import ROOT
+
+    from hilsplc.station import load_station
+
+    hils = ROOT / "stations/sim-exp1-hils.yaml"
+    _, _, h = run_station(load_station(hils, registry, ["blocks.dynamics.form=paper"]), duration=30.0)
+    _, _, a = run_station(load_station(ROOT / "stations/sim-exp1-actual.yaml", registry), duration=30.0)
+    assert main(["compare", str(h), str(a), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["steady_reached"] is False and data["hils"]["average_velocity"] is None
+    assert data["average_relative_error"] is None
+    assert data["actual"]["average_velocity"] == pytest.approx(1.556e-2, rel=0.01)

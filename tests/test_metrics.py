@@ -182,3 +182,24 @@ def test_exp4_steady_velocity_does_not_fall_with_d_only_the_detected_window_mean
     assert m["0.998"]["settling_time"] > 3 * m["0.990"]["settling_time"]
     assert detected["0.998"].start > detected["0.990"].start + 5
     assert detected["0.998"].mean < detected["0.990"].mean * (1 - 5e-3)
+
+
+def test_exp3_dip_and_surge_from_the_stations(registry, run_station):
+    # the bar comes from each run's resolved station: a virtual bar (hils.obstacle) and a physical one
+    # (sim.testbed obstacle_x); the HILS shows the smaller spikes, as in the paper
+    from conftest import ROOT
+
+    from hilsplc.analysis.compare import load_run
+    from hilsplc.station import load_station
+
+    m = {}
+    for name in ("sim-exp3-hils-surface", "sim-exp3-actual-surface"):
+        _, _, out = run_station(load_station(ROOT / "stations" / f"{name}.yaml", registry), duration=60.0)
+        run = load_run(out)
+        m[name] = bar_metrics(run)
+        i_in = int(np.argmax(run.signal("x") >= 0.15 - 0.10))
+        assert m[name]["bar_x"] == 0.15 and m[name]["t_in"] == run.t[i_in]
+        assert m[name]["dip"] > 0 and m[name]["surge"] > 0 and m[name]["t_in"] < m[name]["dip_time"]
+        assert m[name]["dip_time"] < m[name]["surge_time"] <= m[name]["t_out"]
+    hils, actual = m["sim-exp3-hils-surface"], m["sim-exp3-actual-surface"]
+    assert hils["dip"] < actual["dip"] and hils["surge"] < actual["surge"]

@@ -36,7 +36,8 @@ along the travel, the wheel of radius ``reach`` cannot touch it before its centr
 is the time from the first scan at ``x >= bar_x - reach`` (``t_in``) to the first scan at
 ``x >= bar_x + width + reach`` (``t_out``, the end of the run if never). ``v_before`` is the
 mean of the signal over the ``before`` seconds before ``t_in`` (default
-:data:`BEFORE_BAR`, 2 s). ``dip = v_before - min v`` over the passage, at ``dip_time``;
+:data:`BEFORE_BAR`, 2 s; ``None``, and no dip or surge, when that holds fewer than
+``min_samples`` scans). ``dip = v_before - min v`` over the passage, at ``dip_time``;
 ``surge = max v - v_before`` over the passage after the dip, at ``surge_time`` (both in
 m/s, positive for a drop and a rise); ``dip_relative`` and ``surge_relative`` divide them by
 ``|v_before|``. The bar's position, width and the wheel radius come from the run's resolved
@@ -225,11 +226,13 @@ def bar_metrics(run: Run, signal: str = "v", bar_x: float | None = None, *, widt
     i_out = int(left[0]) if len(left) else len(t) - 1
     out["t_in"], out["t_out"] = float(t[i_in]), float(t[i_out])
     pre = (t >= t[i_in] - before) & (t < t[i_in])
-    if int(np.count_nonzero(pre)) < min_samples or i_out <= i_in:
+    seg = v[i_in:i_out + 1]
+    if int(np.count_nonzero(pre)) < min_samples or i_out <= i_in or not np.all(np.isfinite(v[pre])):
         return out
     v_before = float(np.mean(v[pre]))
     out["v_before"] = v_before
-    seg = v[i_in:i_out + 1]
+    if not np.all(np.isfinite(seg)):  # a diverged run: no dip or surge to speak of
+        return out
     i_dip = i_in + int(np.argmin(seg))
     i_surge = i_dip + int(np.argmax(v[i_dip:i_out + 1]))
     dip, surge = v_before - float(v[i_dip]), float(v[i_surge]) - v_before
