@@ -86,6 +86,8 @@ def _one(job: tuple[str, Sequence[str], float, str, str | None, str]) -> dict[st
         if against:
             c = compare(run, load_run(against), signal=signal)
             row.update(relative_error=c.relative_error, v_actual=c.v_actual, f_max_at_dt=c.f_max_hils)
+            if c.warnings:  # never steady, zero actual velocity: why a figure is empty
+                row["note"] = "; ".join(c.warnings)
     except CompareError as exc:
         row["note"] = str(exc)
     return row
