@@ -1,4 +1,4 @@
-"""The ``hilsplc`` command: run, check, safe, plugins, compare, stability, sweep, unit, status.
+"""The ``hilsplc`` command: run, check, safe, plugins, compare, stability, sweep, unit, status, replay.
 
 Exit status: 0 the run ended normally (duration reached, or stopped by SIGINT/SIGTERM);
 2 the station file or the command line is invalid (nothing was started); 3 the run was
@@ -160,7 +160,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = _run_dir(args, station)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise UsageError(f"run directory {out} exists and is not an empty directory", option="--out")
-    recorder = Recorder(out, assembly.image, station_text=station.text, fsync_interval=station.record.fsync_interval)
+    recorder = Recorder(out, assembly.image, station_text=station.text, fsync_interval=station.record.fsync_interval,
+                        format=station.record.format)
     stop: StopRequest = args.stop
     if stop.requested:  # a stop signal while the station was being loaded: nothing was opened
         print(f"{station.name}: stopped by {stop.why} before the run started (nothing was opened)", file=sys.stderr)
@@ -306,6 +307,8 @@ def make_parser() -> argparse.ArgumentParser:
     stt.add_argument("--json", action="store_true", help="print the status as JSON")
     stt.set_defaults(fn=cmd_status)
 
+    from .replay import add_parser as add_replay_parser
+    add_replay_parser(sub)
     from .analysis.commands import add_parsers  # light: each command imports its analysis when it runs
     add_parsers(sub, station_args)
     return p

@@ -18,6 +18,10 @@
     counts, timing statistics, how the run ended and any fault.
 ``station.yaml``
     a byte-for-byte copy of the station file (``--set`` overrides are in the summary).
+``scan.mcap``
+    with ``format`` ``"mcap"`` or ``"both"`` (``record.format``): the same rows in MCAP, written
+    by :class:`hilsplc.record_mcap.McapSink` off the scan path (see that module); ``"mcap"``
+    writes no ``scan.csv``.
 
 Every file is reached through a descriptor kept open on the run directory, so a
 directory renamed away mid-run still gets its rows and its final summary, in its new
@@ -37,6 +41,7 @@ from typing import Any, NoReturn
 
 from .errors import RecordError
 from .image import ProcessImage
+from .record_mcap import MCAP_FILE, RECORD_FORMATS, McapSink
 
 log = logging.getLogger("hilsplc")
 
@@ -58,7 +63,8 @@ class Recorder:
         disk, a directory that is not empty) it raises :class:`~hilsplc.errors.RecordError`
         saying which path and why, after removing every file and directory it created.
     ``bind_row()`` -> ``row(t)``
-        the per-scan call: appends the process image as one CSV line. When the line cannot
+        the per-scan call: appends the process image as one CSV line (and, with ``format``
+        ``mcap`` or ``both``, queues it for ``scan.mcap``: no formatting on the scan path). When the line cannot
         be written whole it cuts ``scan.csv`` back to its last complete row and raises
         ``RecordError("<dir>/scan.csv: No space left on device")`` (never a bare OSError);
         :meth:`health` then returns that reason too.
@@ -80,8 +86,13 @@ class Recorder:
         summary are on disk. Idempotent: a second call writes nothing.
     """
 
-    def __init__(self, out_dir: Path, image: ProcessImage, *, station_text: str, fsync_interval: float = 1.0):
+    def __init__(self, out_dir: Path, image: ProcessImage, *, station_text: str, fsync_interval: float = 1.0,
+                 format: str = "csv"):
+        if format not in RECORD_FORMATS:
+            raise ValueError(f"record format must be one of {', '.join(RECORD_FORMATS)}, got {format!r}")
         self.dir = Path(out_dir)
+        self.format = format
+        self._mcap: McapSink | None = None
         self.image = image
         self.station_text = station_text
         self.fsync_interval = fsync_interval
@@ -89,7 +100,7 @@ class Recorder:
         """What went wrong with the record (filled by :meth:`close`); empty when nothing did."""
         self._dirfd = -1
         self._fd = -1                     # scan.csv
-        self._ids: tuple[tuple[int, int], tuple[int, int]] | None = None  # (dev, ino) of the directory, scan.csv
+        self._ids: tuple[tuple[int, int], tuple[int, int] | None] | None = None  # (dev, ino) of the dir, scan.csv
         self._end = 0                     # byte offset after the last complete row of scan.csv
         self._reason: str | None = None   # the first reason the record is no longer fine (see health())
         self._stop = threading.Event()
@@ -114,11 +125,17 @@ class Recorder:
             self._create(STATION_COPY, self.station_text.encode("utf-8"))
             made_files.append(SUMMARY)
             self.write_summary(summary, reserve=SUMMARY_RESERVE)
-            made_files.append(SCAN_CSV)
-            header = (",".join(["t[s]"] + self.image.header()) + "\n").encode("ascii")
-            self._fd = self._create(SCAN_CSV, header, keep_open=True)
-            self._end = len(header)
-            self._ids = (_id(os.fstat(self._dirfd)), _id(os.fstat(self._fd)))
+            if self.format != "mcap":
+                made_files.append(SCAN_CSV)
+                header = (",".join(["t[s]"] + self.image.header()) + "\n").encode("ascii")
+                self._fd = self._create(SCAN_CSV, header, keep_open=True)
+                self._end = len(header)
+            if self.format != "csv":
+                made_files.append(MCAP_FILE)
+                self._mcap = McapSink(self._dirfd, self.dir, self.image, flush_interval=self.fsync_interval or 1.0,
+                                      fsync=self.fsync_interval > 0, on_fail=self._fail)
+                self._mcap.open()
+            self._ids = (_id(os.fstat(self._dirfd)), _id(os.fstat(self._fd)) if self._fd >= 0 else None)
         except (OSError, RecordError) as exc:
             left = self._undo(made_files, made_dirs)
             if isinstance(exc, RecordError):
@@ -127,7 +144,7 @@ class Recorder:
             what = f"{name}: " if name and Path(name) != self.dir else ""
             raise RecordError(f"cannot write run directory {self.dir}: {what}{_why(exc)}{left}") from None
         self._opened = True
-        if self.fsync_interval > 0:
+        if self.fsync_interval > 0 and self._fd >= 0:
             self._thread = threading.Thread(target=self._fsync_loop, name="hilsplc-fsync", daemon=True)
             self._thread.start()
 
@@ -147,6 +164,9 @@ class Recorder:
     def _undo(self, files: list[str], dirs: list[Path]) -> str:
         """Remove what a failed open() created; return "" or a note of what could not be removed."""
         left: list[str] = []
+        if self._mcap is not None:
+            self._mcap.abort()
+            self._mcap = None
         if self._fd >= 0:
             os.close(self._fd)
             self._fd = -1
@@ -169,8 +189,22 @@ class Recorder:
 
     # ---- the scan path ---------------------------------------------------------------------
     def bind_row(self) -> Callable[[float], None]:
-        """Return the per-scan function ``row(t)`` that appends the image as one CSV line."""
-        assert self._fd >= 0, "open() first"
+        """Return the per-scan function ``row(t)``: the image as one CSV line, and/or one MCAP row queued."""
+        assert self._dirfd >= 0, "open() first"
+        if self._mcap is None:
+            return self._csv_row()
+        mcap_row = self._mcap.bind_row()
+        if self._fd < 0:
+            return mcap_row
+        csv_row = self._csv_row()
+
+        def row(t: float) -> None:
+            csv_row(t)
+            mcap_row(t)
+
+        return row
+
+    def _csv_row(self) -> Callable[[float], None]:
         fd = self._fd
         pwrite = os.pwrite
         values = self.image.values
@@ -221,7 +255,7 @@ class Recorder:
     # ---- health ----------------------------------------------------------------------------
     def health(self) -> str | None:
         """None while the record is fine, else the reason it is not (kept); see the class docstring."""
-        if self._reason is None and self._ids is not None and self._fd >= 0:
+        if self._reason is None and self._ids is not None and self._dirfd >= 0:
             try:
                 why = self._check(*self._ids)
             except OSError as exc:
@@ -230,16 +264,18 @@ class Recorder:
                 self._fail(why)
         return self._reason
 
-    def _check(self, dir_id: tuple[int, int], csv_id: tuple[int, int]) -> str | None:
+    def _check(self, dir_id: tuple[int, int], csv_id: tuple[int, int] | None) -> str | None:
         if os.fstat(self._dirfd).st_nlink == 0:
             return f"run directory {self.dir} was deleted"
-        if os.fstat(self._fd).st_nlink == 0:
+        if csv_id is not None and os.fstat(self._fd).st_nlink == 0:
             return f"{self.csv_path} was deleted"
         try:
             if _id(os.stat(self.dir)) != dir_id:
                 return f"run directory {self.dir} was replaced by another{self._now_at()}"
         except FileNotFoundError:
             return f"run directory {self.dir} was moved away{self._now_at()}"
+        if csv_id is None:
+            return None
         try:
             if _id(os.stat(SCAN_CSV, dir_fd=self._dirfd)) != csv_id:
                 return f"{self.csv_path} was replaced by another file"
@@ -314,9 +350,13 @@ class Recorder:
                 self._fail(f"{self.csv_path}: the fsync thread did not return within 5 s")
             self._thread = None
         found: list[str] = []
-        if self._fd >= 0:
+        if self._dirfd >= 0 and self._opened:
             reason = self.health()
-            found += self._finish_csv()
+            if self._fd >= 0:
+                found += self._finish_csv()
+            if self._mcap is not None:
+                found += [p for p in self._mcap.close(summary) if p not in found and p != reason]
+                self._mcap = None
             if reason is not None and reason not in found:
                 found.insert(0, reason)
         if summary is not None and self._opened:

@@ -57,6 +57,23 @@ def versions(assembly: Assembly) -> dict[str, str]:
     return out
 
 
+def replay_facts(assembly: Assembly) -> dict[str, Any]:
+    """What ``hilsplc replay`` needs beyond ``signals`` (whose ``writer`` says which device wrote each
+    input): ``replayable`` (bool), ``replay.inputs`` (the signals devices write, loaded from each row),
+    ``replay.seed`` (the seed the blocks drew their generators from) and ``replay.not_replayable``
+    (why not, or None)."""
+    st = assembly.station
+    why = None
+    if not assembly.blocks:
+        why = "the station has no blocks"
+    elif st.record.format == "mcap":
+        why = "record.format is mcap: a replay reads scan.csv (record.format csv or both)"
+    comps: list[Any] = [*assembly.blocks, *assembly.devices]
+    seed = comps[0].ctx.seed if comps else st.seed
+    inputs = [s.name for s in assembly.image.signals if s.writer.startswith("devices.")]
+    return {"replayable": why is None, "replay": {"inputs": inputs, "seed": seed, "not_replayable": why}}
+
+
 def run_summary(assembly: Assembly, state: RunState, timing: RunTiming, base: Mapping[str, Any], *,
                 running: bool, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The run summary; ``running`` for the one written at the start."""
@@ -75,6 +92,7 @@ def run_summary(assembly: Assembly, state: RunState, timing: RunTiming, base: Ma
         "versions": versions(assembly),
         "signals": [{"name": s.name, "unit": s.unit, "writer": s.writer, "readers": list(s.readers)}
                     for s in assembly.image.signals],
+        **replay_facts(assembly),
     })
     if running:
         out.update({"ended": None, "scans": 0})

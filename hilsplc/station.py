@@ -33,6 +33,7 @@ from .instances import InstanceSpec, instances
 from .logs import LEVELS, LogSpec, log_spec
 from .params import Param, Schema, did_you_mean
 from .plugins import Registry
+from .record_mcap import RECORD_FORMATS, mcap_missing
 from .yamlsrc import MAX_BYTES, LocMap, bad_char, decode, loads, shown
 
 SECTIONS = ("station", "scan", "devices", "blocks", "record", "log")
@@ -51,6 +52,10 @@ def _station_name(value: str) -> str | None:
         return ("expected a name usable in a directory name (no '/', '\\', line breaks or control characters; "
                 "no leading '.' or spaces)")
     return None
+
+
+def _record_format(value: str) -> str | None:
+    return mcap_missing() if value != "csv" else None
 
 
 def _fsync_interval(value: float) -> str | None:
@@ -98,6 +103,8 @@ RECORD_SCHEMA = Schema((
           doc="folder under which run directories are made (relative to the working directory)"),
     Param("fsync_interval", unit="s", default=1.0, minimum=0.0, check=_fsync_interval,
           doc="fsync the record this often, off the scan path (0 = never)"),
+    Param("format", "choice", default="csv", choices=RECORD_FORMATS, check=_record_format,
+          doc="scan.csv, scan.mcap (Foxglove, PlotJuggler; needs the mcap extra) or both"),
 ))
 LOG_SCHEMA = Schema((
     Param("level", "choice", default="warning", choices=LEVELS,
@@ -149,6 +156,8 @@ class ScanSpec:
 class RecordSpec:
     dir: str = "runs"
     fsync_interval: float = 1.0
+    format: str = "csv"
+    """``csv``, ``mcap`` or ``both`` (:data:`hilsplc.record_mcap.RECORD_FORMATS`)."""
 
 
 @dataclass(frozen=True)
@@ -398,7 +407,7 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
     }
     return Station(name=st["name"], description=st["description"], seed=st["seed"], path=path, text=text,
                    scan=scan_spec, devices=devices, blocks=blocks,
-                   record=RecordSpec(rec["dir"], rec["fsync_interval"]), resolved=resolved,
+                   record=RecordSpec(rec["dir"], rec["fsync_interval"], rec["format"]), resolved=resolved,
                    overrides=tuple(overrides), log=log)
 
 
