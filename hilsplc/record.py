@@ -92,7 +92,8 @@ class Recorder:
             raise ValueError(f"record format must be one of {', '.join(RECORD_FORMATS)}, got {format!r}")
         self.dir = Path(out_dir)
         self.format = format
-        self._mcap: McapSink | None = None
+        self.mcap: McapSink | None = None
+        """The MCAP writer while the record is open with format ``mcap`` or ``both``, else None."""
         self.image = image
         self.station_text = station_text
         self.fsync_interval = fsync_interval
@@ -132,9 +133,9 @@ class Recorder:
                 self._end = len(header)
             if self.format != "csv":
                 made_files.append(MCAP_FILE)
-                self._mcap = McapSink(self._dirfd, self.dir, self.image, flush_interval=self.fsync_interval or 1.0,
+                self.mcap = McapSink(self._dirfd, self.dir, self.image, flush_interval=self.fsync_interval or 1.0,
                                       fsync=self.fsync_interval > 0, on_fail=self._fail)
-                self._mcap.open()
+                self.mcap.open()
             self._ids = (_id(os.fstat(self._dirfd)), _id(os.fstat(self._fd)) if self._fd >= 0 else None)
         except (OSError, RecordError) as exc:
             left = self._undo(made_files, made_dirs)
@@ -164,9 +165,9 @@ class Recorder:
     def _undo(self, files: list[str], dirs: list[Path]) -> str:
         """Remove what a failed open() created; return "" or a note of what could not be removed."""
         left: list[str] = []
-        if self._mcap is not None:
-            self._mcap.abort()
-            self._mcap = None
+        if self.mcap is not None:
+            self.mcap.abort()
+            self.mcap = None
         if self._fd >= 0:
             os.close(self._fd)
             self._fd = -1
@@ -191,9 +192,9 @@ class Recorder:
     def bind_row(self) -> Callable[[float], None]:
         """Return the per-scan function ``row(t)``: the image as one CSV line, and/or one MCAP row queued."""
         assert self._dirfd >= 0, "open() first"
-        if self._mcap is None:
+        if self.mcap is None:
             return self._csv_row()
-        mcap_row = self._mcap.bind_row()
+        mcap_row = self.mcap.bind_row()
         if self._fd < 0:
             return mcap_row
         csv_row = self._csv_row()
@@ -354,9 +355,9 @@ class Recorder:
             reason = self.health()
             if self._fd >= 0:
                 found += self._finish_csv()
-            if self._mcap is not None:
-                found += [p for p in self._mcap.close(summary) if p not in found and p != reason]
-                self._mcap = None
+            if self.mcap is not None:
+                found += [p for p in self.mcap.close(summary) if p not in found and p != reason]
+                self.mcap = None
             if reason is not None and reason not in found:
                 found.insert(0, reason)
         if summary is not None and self._opened:

@@ -26,7 +26,7 @@ through ``on_fail`` (the recorder's health, so the run faults with component ``r
 """
 from __future__ import annotations
 
-import importlib.util
+import importlib
 import json
 import math
 import os
@@ -48,7 +48,9 @@ SCHEMA_NAME = "hilsplc.scan"
 
 def mcap_missing() -> str | None:
     """None when the ``mcap`` package can be imported, else the message that says how to install it."""
-    if importlib.util.find_spec("mcap") is None:
+    try:
+        importlib.import_module("mcap.writer")
+    except ImportError:
         return "needs the mcap package, which is not installed: pip install 'hilsplc[mcap]'"
     return None
 

@@ -1,0 +1,119 @@
+"""The MCAP record (record.format: mcap | both): read back with mcap's own reader, against scan.csv."""
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+import pytest
+from conftest import ROOT
+from mcap.reader import make_reader
+
+from hilsplc.assembly import build
+from hilsplc.cli import main
+from hilsplc.clock import VirtualClock
+from hilsplc.errors import StationError
+from hilsplc.record import Recorder
+from hilsplc.stop import StopRequest
+from hilsplc.testing import wait_until
+
+EXP1 = str(ROOT / "stations" / "sim-exp1-hils.yaml")
+
+
+def run(tmp_path, fmt: str, duration: float = 10.0):
+    out = tmp_path / fmt
+    assert main(["run", EXP1, "--duration", str(duration), "--out", str(out), "-q", "--set",
+                 f"record.format={fmt}"], stop=StopRequest()) == 0
+    return out
+
+
+def read_mcap(path):
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        messages = list(reader.iter_messages())
+        attachments = {a.name: a for a in reader.iter_attachments()}
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+    return messages, attachments, metadata
+
+
+def test_format_both_writes_every_csv_row_as_one_mcap_message(tmp_path):
+    out = run(tmp_path, "both")
+    lines = (out / "scan.csv").read_text().splitlines()
+    header = [h.split("[") for h in lines[0].split(",")]
+    names, units = [n for n, _ in header], [u.rstrip("]") for _, u in header]
+    rows = [[float(x) for x in line.split(",")] for line in lines[1:]]
+    messages, attachments, metadata = read_mcap(out / "scan.mcap")
+    assert len(messages) == len(rows) == 100
+    schema, channel, _ = messages[0]
+    assert channel.topic == "scan" and channel.message_encoding == "json"
+    assert schema.encoding == "jsonschema" and schema.name == "hilsplc.scan"
+    props = json.loads(schema.data)["properties"]
+    assert list(props) == names and [p["unit"] for p in props.values()] == units  # every column, with its unit
+    assert props["F_hat"]["unit"] == "N" and props["v"]["unit"] == "m/s"
+    for k, ((_, ch, msg), row) in enumerate(zip(messages, rows)):
+        data = json.loads(msg.data)
+        assert list(data) == names and list(data.values()) == row  # the same values, exactly
+        assert msg.log_time == msg.publish_time == round(row[0] * 1e9) and msg.sequence == k
+        assert ch.id == channel.id
+    assert messages[0][2].log_time == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert json.loads(attachments["summary.json"].data)["scans"] == summary["scans"] == 100
+    assert attachments["summary.json"].media_type == "application/json"
+    assert metadata["hilsplc.run"]["ended"] == "duration" and metadata["hilsplc.run"]["station"] == "sim-exp1-hils"
+
+
+def test_format_mcap_writes_no_csv(tmp_path):
+    out = run(tmp_path, "mcap", duration=3.0)
+    assert not (out / "scan.csv").exists()
+    messages, _, _ = read_mcap(out / "scan.mcap")
+    assert [m.log_time for _, _, m in messages] == [k * 100_000_000 for k in range(30)]
+
+
+def recorder(registry, tmp_path, fmt="mcap", fsync_interval=0.02):
+    from hilsplc.station import load_station
+    assembly = build(load_station(EXP1, registry), VirtualClock())
+    rec = Recorder(tmp_path / "run", assembly.image, station_text="x: 1\n", fsync_interval=fsync_interval, format=fmt)
+    rec.open({"station": "t", "ended": None})
+    return rec, assembly.image
+
+
+def test_rows_are_written_by_the_writer_thread_while_the_run_goes_on(registry, tmp_path):
+    rec, image = recorder(registry, tmp_path)
+    assert rec.mcap is not None
+    row = rec.bind_row()
+    for k in range(50):
+        image.values[0] = float(k)
+        row(k * 0.1)
+    wait_until(lambda: rec.mcap is not None and rec.mcap.written == 50)  # drained off the scan path
+    assert not rec.mcap.rows
+    assert rec.close({"station": "t", "ended": "duration", "scans": 50}) == []
+    messages, _, _ = read_mcap(tmp_path / "run" / "scan.mcap")
+    assert [json.loads(m.data)["t"] for _, _, m in messages] == [k * 0.1 for k in range(50)]
+
+
+def test_a_failed_mcap_write_is_a_record_problem(registry, tmp_path):
+    rec, _ = recorder(registry, tmp_path, fmt="both")
+    row = rec.bind_row()
+    assert rec.mcap is not None and rec.mcap._file is not None
+    os.close(rec.mcap._file.fileno())  # the file goes bad under the writer thread
+    row(0.0)
+    wait_until(lambda: rec.health() is not None)
+    assert rec.health() == f"{tmp_path / 'run' / 'scan.mcap'}: Bad file descriptor"
+    problems = rec.close({"station": "t", "ended": "duration", "scans": 1})
+    assert problems and problems[0].endswith("scan.mcap: Bad file descriptor")
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["ended"] == "fault" and summary["fault"]["component"] == "record"
+    assert (tmp_path / "run" / "scan.csv").read_text().count("\n") == 2  # the CSV still has its row
+
+
+@pytest.mark.parametrize("fmt", ["mcap", "both"])
+def test_asking_for_mcap_without_the_package_fails_at_load(station_from, monkeypatch, fmt):
+    monkeypatch.setitem(sys.modules, "mcap", None)
+    monkeypatch.setitem(sys.modules, "mcap.writer", None)
+    text = f"station: {{name: s}}\nscan: {{period: 0.1}}\nblocks:\n  c: {{type: hils.constant_load}}\nrecord:\n  format: {fmt}\n"
+    with pytest.raises(StationError) as info:
+        station_from(text)
+    msg = str(info.value)
+    assert msg.endswith(":6:11: record.format: needs the mcap package, which is not installed: "
+                        "pip install 'hilsplc[mcap]'"), msg
+    assert station_from(text.replace(fmt, "csv")).record.format == "csv"  # csv needs nothing more
