@@ -110,7 +110,8 @@ def test_a_failed_mcap_write_is_a_record_problem(registry, tmp_path):
 def test_asking_for_mcap_without_the_package_fails_at_load(station_from, monkeypatch, fmt):
     monkeypatch.setitem(sys.modules, "mcap", None)
     monkeypatch.setitem(sys.modules, "mcap.writer", None)
-    text = f"station: {{name: s}}\nscan: {{period: 0.1}}\nblocks:\n  c: {{type: hils.constant_load}}\nrecord:\n  format: {fmt}\n"
+    text = (f"station: {{name: s}}\nscan: {{period: 0.1}}\nblocks:\n  c: {{type: hils.constant_load}}\n"
+            f"record:\n  format: {fmt}\n")
     with pytest.raises(StationError) as info:
         station_from(text)
     msg = str(info.value)
