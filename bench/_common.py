@@ -54,7 +54,8 @@ def run(st, duration: float, *, clock=None, record: bool = True):
     assembly = build(st, clock)
     tmp = Path(tempfile.mkdtemp(prefix="hilsplc-bench-"))
     try:
-        rec = Recorder(tmp / "run", assembly.image, station_text=st.text, fsync_interval=0) if record else None
+        rec = (Recorder(tmp / "run", assembly.image, station_text=st.text, fsync_interval=0, format=st.record.format)
+               if record else None)
         t0 = time.perf_counter()
         result = Executive(assembly, recorder=rec, duration=duration).run()
         return result, time.perf_counter() - t0

@@ -118,3 +118,16 @@ def test_asking_for_mcap_without_the_package_fails_at_load(station_from, monkeyp
     assert msg.endswith(":6:11: record.format: needs the mcap package, which is not installed: "
                         "pip install 'hilsplc[mcap]'"), msg
     assert station_from(text.replace(fmt, "csv")).record.format == "csv"  # csv needs nothing more
+
+
+def test_a_failed_open_removes_the_mcap_file_too(registry, tmp_path, monkeypatch):
+    import mcap.writer
+
+    def full(self, *a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(mcap.writer.Writer, "register_channel", full)
+    from hilsplc.errors import RecordError
+    with pytest.raises(RecordError, match=r"cannot write run directory .*/run: scan.mcap: No space left on device"):
+        recorder(registry, tmp_path, fmt="both")
+    assert not (tmp_path / "run").exists()

@@ -165,3 +165,32 @@ def test_an_mcap_only_record_says_it_is_not_replayable(tmp_path):
     s = summary(run)
     assert s["replayable"] is False and "record.format is mcap" in s["replay"]["not_replayable"]
     not_replayable(run, match="summary.json: not replayable: record.format is mcap")
+
+
+def test_a_killed_run_replays_its_complete_rows(tmp_path):
+    run = record(tmp_path, duration=3.0)
+    killed = tmp_path / "killed"
+    killed.mkdir()
+    (killed / "station.yaml").write_bytes((run / "station.yaml").read_bytes())
+    s = summary(run)
+    start = {k: v for k, v in s.items() if k not in ("reason", "fault", "exit_code", "skipped_scans", "duration",
+                                                      "timing", "safe_state")}
+    (killed / "summary.json").write_text(json.dumps({**start, "ended": None, "scans": 0}))  # as written at the start
+    text = (run / "scan.csv").read_text()
+    (killed / "scan.csv").write_text(text[:-7])  # the last row cut off by the kill
+    code, out, r = replay(killed, [], tmp_path / "re", load_registry())
+    assert code == 0 and r["scans"] == 29
+    assert (out / "scan.csv").read_text() == text[:text.rindex("\n", 0, -1) + 1]
+
+
+def test_skipped_scans_stay_skipped(tmp_path):
+    run = record(tmp_path, duration=3.0)
+    lines = (run / "scan.csv").read_text().splitlines(keepends=True)
+    gap = tmp_path / "gap"
+    gap.mkdir()
+    (gap / "station.yaml").write_bytes((run / "station.yaml").read_bytes())
+    (gap / "summary.json").write_text(json.dumps({**summary(run), "skipped_scans": 1}))  # a real-time overrun
+    (gap / "scan.csv").write_text("".join(lines[:11] + lines[12:]))  # the slot at t = 1.0 s was skipped
+    code, out, r = replay(gap, [], tmp_path / "re", load_registry())
+    assert code == 0 and r["scans"] == 29 and r["skipped_scans"] == 1
+    assert list(columns(out)["t"]) == list(columns(gap)["t"]) and 1.0 not in columns(out)["t"]
