@@ -41,7 +41,7 @@ from typing import Any, NoReturn
 
 from .errors import RecordError
 from .image import ProcessImage
-from .record_mcap import MCAP_FILE, RECORD_FORMATS, McapSink
+from .record_mcap import MCAP_FILE, RECORD_FORMATS, THREAD_JOIN, McapSink, stop_thread
 
 log = logging.getLogger("hilsplc")
 
@@ -344,12 +344,9 @@ class Recorder:
 
     def close(self, summary: dict[str, Any] | None = None) -> list[str]:
         """Finish the record and write the final summary; return the problems. See the class docstring."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5)
-            if self._thread.is_alive():
-                self._fail(f"{self.csv_path}: the fsync thread did not return within 5 s")
-            self._thread = None
+        if not stop_thread(self._stop, self._thread):
+            self._fail(f"{self.csv_path}: the fsync thread did not return within {THREAD_JOIN:g} s")
+        self._thread = None
         found: list[str] = []
         if self._dirfd >= 0 and self._opened:
             reason = self.health()

@@ -55,6 +55,19 @@ def mcap_missing() -> str | None:
     return None
 
 
+THREAD_JOIN = 5.0
+"""Seconds close() waits for a record's background thread."""
+
+
+def stop_thread(stop: threading.Event, thread: threading.Thread | None) -> bool:
+    """Set ``stop`` and wait up to THREAD_JOIN seconds for ``thread``; False when it still runs."""
+    stop.set()
+    if thread is None:
+        return True
+    thread.join(timeout=THREAD_JOIN)
+    return not thread.is_alive()
+
+
 def json_schema(image: ProcessImage) -> dict[str, Any]:
     """The JSON Schema of one message of the ``scan`` channel: ``t`` and every signal, with units."""
     props: dict[str, Any] = {"t": {"type": "number", "unit": "s", "description": "t [s], the scan time"}}
@@ -158,12 +171,9 @@ class McapSink:
     def close(self, summary: dict[str, Any] | None) -> list[str]:
         """Stop the thread, write the rows left, the summary (attachment and metadata) and the footer,
         fsync and close the file. Returns the problems (empty when every row is in the file)."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5)
-            if self._thread.is_alive():
-                self._fail(f"{self.path}: the MCAP writer thread did not return within 5 s")
-            self._thread = None
+        if not stop_thread(self._stop, self._thread):
+            self._fail(f"{self.path}: the MCAP writer thread did not return within {THREAD_JOIN:g} s")
+        self._thread = None
         problems = [self._failed] if self._failed else []
         if self._file is None:
             return problems
