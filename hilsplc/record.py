@@ -275,6 +275,8 @@ class Recorder:
                 return f"run directory {self.dir} was replaced by another{self._now_at()}"
         except FileNotFoundError:
             return f"run directory {self.dir} was moved away{self._now_at()}"
+        if self.mcap is not None and (why := self.mcap.check()) is not None:
+            return why
         if csv_id is None:
             return None
         try:

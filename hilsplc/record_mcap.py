@@ -95,7 +95,7 @@ class McapSink:
         self.on_fail = on_fail
         self.rows: deque[tuple[float, ...]] = deque()
         self.written = 0
-        """Messages written so far (the ``sequence`` of the next one)."""
+        """Messages in the file so far (flushed to the OS)."""
         self._file: IO[bytes] | None = None
         self._writer: Any = None  # mcap.writer.Writer (imported in open: mcap is optional)
         self._channel = 0
@@ -134,12 +134,36 @@ class McapSink:
         return row
 
     def _loop(self) -> None:
+        rows = self.rows
         while not self._stop.wait(self.flush_interval):
+            if self._failed is not None:  # the file is lost: drop the rows queued until the run faults
+                for _ in range(len(rows)):
+                    rows.popleft()
+                continue
             try:
                 self.drain()
             except OSError as exc:
                 self._fail(f"{self.path}: {exc.strerror or exc}")
-                return
+
+    def check(self) -> str | None:
+        """None while ``scan.mcap`` is where it was made, else what happened to it (deleted, moved
+        away, replaced, or its descriptor unusable): on Linux writes to a deleted file succeed silently."""
+        f = self._file
+        if f is None:
+            return None
+        try:
+            st = os.fstat(f.fileno())
+        except (OSError, ValueError) as exc:  # ValueError: the file object is closed
+            return f"{self.path}: {getattr(exc, 'strerror', None) or exc}"
+        if st.st_nlink == 0:
+            return f"{self.path} was deleted"
+        try:
+            now = os.stat(MCAP_FILE, dir_fd=self.dirfd)
+        except FileNotFoundError:
+            return f"{self.path} was moved away"
+        if (now.st_dev, now.st_ino) != (st.st_dev, st.st_ino):
+            return f"{self.path} was replaced by another file"
+        return None
 
     def _fail(self, reason: str) -> None:
         if self._failed is None:
@@ -163,8 +187,8 @@ class McapSink:
                 ns = round(row[0] * 1e9)
                 add(channel, log_time=ns, data=data.encode(), publish_time=ns, sequence=n)
                 n += 1
-            self.written = n
             writer.flush()
+            self.written = n
             if self.fsync and self._file is not None:
                 os.fsync(self._file.fileno())
 
@@ -194,8 +218,8 @@ class McapSink:
             problems.append(f"{self.path}: {getattr(exc, 'strerror', None) or exc}")
         finally:
             self.abort()
-        if self.rows:
-            problems.append(f"{self.path}: {len(self.rows)} rows not written")
+        if problems:
+            problems.append(f"{self.path}: holds the first {self.written} rows only")
         return problems
 
     def abort(self) -> None:

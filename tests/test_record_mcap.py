@@ -131,3 +131,20 @@ def test_a_failed_open_removes_the_mcap_file_too(registry, tmp_path, monkeypatch
     with pytest.raises(RecordError, match=r"cannot write run directory .*/run: scan.mcap: No space left on device"):
         recorder(registry, tmp_path, fmt="both")
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("how", ["deleted", "moved away", "replaced by another file"])
+def test_health_says_what_happened_to_scan_mcap(registry, tmp_path, how):
+    rec, _ = recorder(registry, tmp_path, fmt="mcap")
+    path = tmp_path / "run" / "scan.mcap"
+    assert rec.health() is None
+    if how == "deleted":
+        path.unlink()
+    else:
+        path.rename(tmp_path / "elsewhere.mcap")
+        if how.startswith("replaced"):
+            path.write_bytes(b"")
+    assert rec.health() == f"{path} was {how}"
+    problems = rec.close({"station": "t", "ended": "duration", "scans": 0})
+    assert problems[0] == f"{path} was {how}"
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["fault"]["component"] == "record"
