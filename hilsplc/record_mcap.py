@@ -14,27 +14,40 @@ a station asking for it without the package is refused at load, see :func:`mcap_
   ``sequence`` is the row number;
 * at close, the final summary as the attachment ``summary.json`` (``application/json``) and the
   metadata record ``hilsplc.run`` (station, start, how it ended, scans), then mcap's summary
-  section and footer (``Writer.finish``).
+  section and footer.
 
-The scan path only appends one tuple (``t`` and the values) to a deque: a writer thread drains
-it every ``flush_interval`` seconds, encodes the messages, writes them as one chunk
-(``Writer.flush``) and fsyncs the file when ``fsync`` is set; :meth:`McapSink.close` drains what
-is left. A killed process loses the rows since the last drain from ``scan.mcap`` (whose index is
-then missing: mcap's stream reader still reads the chunks written), never from ``scan.csv``:
-choose ``both`` when the record must lose nothing. A failure of the writer thread is reported
-through ``on_fail`` (the recorder's health, so the run faults with component ``record``).
+**Off the scan path, and out of the process.** Encoding a row as JSON and as an MCAP record
+costs ~20 us of Python: done in a thread of the run's process it would hold the interpreter
+lock in bursts and make the scan thread late (a CPU-busy thread moved the lateness p50 from
+~50 us to ~3 ms, ``docs/realtime`` notes). So the scan path only appends one tuple (``t`` and the
+values) to a deque; a feeder thread packs the queued rows as binary doubles every
+``FEED_INTERVAL`` seconds (about 0.5 us a row, and a pipe write that releases the lock) and sends
+them to a **writer process** (``python -m hilsplc.record_mcap``, in its own session, ignoring
+SIGINT, SIGTERM and SIGHUP: it ends when its input does), which writes the MCAP file the
+recorder created and passed to it, as one chunk every ``flush_interval`` seconds (fsynced when
+``fsync``). A killed run: the writer process reads what it was sent, then finishes the file
+(summary section and footer, without the run summary): ``scan.mcap`` lacks the rows of the last
+``FEED_INTERVAL`` at most; ``scan.csv`` lacks none (choose ``both`` when the record must lose
+nothing). A writer process that fails or dies is reported through ``on_fail`` (the recorder's
+health: the run faults with component ``record``) and by :meth:`McapSink.close`.
 """
 from __future__ import annotations
 
+import errno
 import importlib
 import json
 import math
 import os
+import signal
+import struct
+import subprocess
+import sys
 import threading
+import time
 from collections import deque
 from collections.abc import Callable
 from pathlib import Path
-from typing import IO, Any
+from typing import Any, BinaryIO
 
 from .image import ProcessImage
 
@@ -77,12 +90,21 @@ def json_schema(image: ProcessImage) -> dict[str, Any]:
             "properties": props, "required": list(props)}
 
 
+FEED_INTERVAL = 0.05
+"""Seconds between two batches of rows sent to the writer process."""
+CLOSE_TIMEOUT = 60.0
+"""Seconds close() waits for the writer process to write what it was sent and finish the file."""
+_BATCH, _SUMMARY = b"R", b"S"  # the two records of the pipe: a batch of rows, the run summary
+_COUNT, _LENGTH = struct.Struct("<I"), struct.Struct("<Q")
+
+
 class McapSink:
     """Writes ``scan.mcap`` in the run directory open as ``dirfd`` (see the module docstring).
 
-    ``open()`` creates the file (it must not exist) and starts the writer thread; ``bind_row()``
-    returns the per-scan ``row(t)``; ``close(summary)`` returns the problems (never raises for an
-    OSError). ``abort()`` closes the file without finishing it (a failed ``Recorder.open``).
+    ``open()`` creates the file (it must not exist), starts the writer process and the feeder
+    thread (raises OSError); ``bind_row()`` returns the per-scan ``row(t)``; ``check()`` says what
+    went wrong so far (None: nothing); ``close(summary)`` returns the problems (never raises for an
+    OSError); ``abort()`` stops everything without finishing the file (a failed ``Recorder.open``).
     """
 
     def __init__(self, dirfd: int, run_dir: Path, image: ProcessImage, *, flush_interval: float, fsync: bool,
@@ -94,37 +116,32 @@ class McapSink:
         self.fsync = fsync
         self.on_fail = on_fail
         self.rows: deque[tuple[float, ...]] = deque()
-        self.written = 0
-        """Messages in the file so far (flushed to the OS)."""
-        self._file: IO[bytes] | None = None
-        self._writer: Any = None  # mcap.writer.Writer (imported in open: mcap is optional)
-        self._channel = 0
-        self._lock = threading.Lock()  # one drain at a time: the thread's or close()'s
+        self.sent = 0
+        """Rows sent to the writer process so far."""
+        self.proc: subprocess.Popen[bytes] | None = None
+        self._fd = -1
+        self._pack = struct.Struct(f"<{1 + len(image.names)}d").pack
+        self._lock = threading.Lock()  # one feed at a time: the thread's or close()'s
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._failed: str | None = None
-        names = ("t",) + self.image.names
-        self._template = "{" + ",".join(f'"{n}":%r' for n in names) + "}"  # names are identifiers: no escaping
 
     def open(self) -> None:
-        """Create ``scan.mcap``, write its header, schema and channel, start the writer thread. Raises OSError."""
-        from mcap.writer import CompressionType, Writer
-
+        """Create ``scan.mcap``, start the writer process and the feeder thread. Raises OSError."""
         from . import __version__
 
-        fd = os.open(MCAP_FILE, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644, dir_fd=self.dirfd)
-        self._file = os.fdopen(fd, "wb")
-        self._writer = Writer(self._file, compression=CompressionType.NONE)
-        self._writer.start(profile="", library=f"hilsplc {__version__}")
-        schema = self._writer.register_schema(SCHEMA_NAME, "jsonschema",
-                                              json.dumps(json_schema(self.image)).encode())
-        self._channel = self._writer.register_channel(TOPIC, "json", schema)
-        self._writer.flush()
+        self._fd = os.open(MCAP_FILE, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644, dir_fd=self.dirfd)
+        header = {"fd": self._fd, "names": ["t", *self.image.names], "schema": json_schema(self.image),
+                  "library": f"hilsplc {__version__}", "flush_interval": self.flush_interval, "fsync": self.fsync}
+        self.proc = subprocess.Popen([sys.executable, "-m", "hilsplc.record_mcap"], stdin=subprocess.PIPE,
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, pass_fds=(self._fd,),
+                                     start_new_session=True)
+        self._send(json.dumps(header).encode() + b"\n")
         self._thread = threading.Thread(target=self._loop, name="hilsplc-mcap", daemon=True)
         self._thread.start()
 
     def bind_row(self) -> Callable[[float], None]:
-        """The per-scan ``row(t)``: one tuple appended to the queue the writer thread drains."""
+        """The per-scan ``row(t)``: one tuple appended to the queue the feeder thread drains."""
         put = self.rows.append
         values = self.image.values
 
@@ -133,28 +150,72 @@ class McapSink:
 
         return row
 
+    def _send(self, data: bytes) -> None:
+        stdin = self.proc.stdin if self.proc is not None else None
+        if stdin is None or stdin.closed:
+            raise BrokenPipeError(errno.EPIPE, "the pipe to the MCAP writer process is closed")
+        fd = stdin.fileno()
+        view = memoryview(data)
+        while view:
+            view = view[os.write(fd, view):]
+
+    def feed(self) -> None:
+        """Send every queued row to the writer process as one batch. Raises OSError."""
+        with self._lock:
+            rows, pack = self.rows, self._pack
+            n = len(rows)
+            if not n:
+                return
+            data = b"".join([pack(*rows.popleft()) for _ in range(n)])
+            self._send(_BATCH + _COUNT.pack(n) + data)
+            self.sent += n
+
     def _loop(self) -> None:
         rows = self.rows
-        while not self._stop.wait(self.flush_interval):
-            if self._failed is not None:  # the file is lost: drop the rows queued until the run faults
+        while not self._stop.wait(FEED_INTERVAL):
+            if self._failed is not None:  # the writer is gone: drop the rows queued until the run faults
                 for _ in range(len(rows)):
                     rows.popleft()
                 continue
             try:
-                self.drain()
-            except OSError as exc:
-                self._fail(f"{self.path}: {exc.strerror or exc}")
+                self.feed()
+            except OSError:
+                self._fail(self._ended() or f"{self.path}: the MCAP writer process stopped reading")
 
-    def check(self) -> str | None:
-        """None while ``scan.mcap`` is where it was made, else what happened to it (deleted, moved
-        away, replaced, or its descriptor unusable): on Linux writes to a deleted file succeed silently."""
-        f = self._file
-        if f is None:
+    def _fail(self, reason: str) -> None:
+        if self._failed is None:
+            self._failed = reason
+            self.on_fail(reason)
+
+    def _ended(self, wait: float = 1.0) -> str | None:
+        """Why the writer process ended (its exit status and last error line), or None if it runs."""
+        proc = self.proc
+        if proc is None:
             return None
         try:
-            st = os.fstat(f.fileno())
-        except (OSError, ValueError) as exc:  # ValueError: the file object is closed
-            return f"{self.path}: {getattr(exc, 'strerror', None) or exc}"
+            code = proc.wait(wait) if wait else proc.poll()
+        except subprocess.TimeoutExpired:
+            return None
+        if code is None:
+            return None
+        err = proc.stderr.read().decode(errors="replace").strip().splitlines() if proc.stderr else []
+        how = f"killed by signal {-code}" if code < 0 else f"exit status {code}"
+        return f"{self.path}: the MCAP writer process ended ({how}){': ' + err[-1] if err else ''}"
+
+    def check(self) -> str | None:
+        """None while the MCAP record is fine, else why not: the writer process failed or ended, or
+        ``scan.mcap`` was deleted, moved away or replaced (writes to a deleted file succeed silently)."""
+        if self._failed is not None:
+            return self._failed
+        if self._fd < 0:
+            return None
+        if self._thread is not None and (why := self._ended(wait=0)) is not None:
+            self._fail(why)
+            return why
+        try:
+            st = os.fstat(self._fd)
+        except OSError as exc:
+            return f"{self.path}: {exc.strerror or exc}"
         if st.st_nlink == 0:
             return f"{self.path} was deleted"
         try:
@@ -165,69 +226,112 @@ class McapSink:
             return f"{self.path} was replaced by another file"
         return None
 
-    def _fail(self, reason: str) -> None:
-        if self._failed is None:
-            self._failed = reason
-            self.on_fail(reason)
-
-    def drain(self) -> None:
-        """Write every queued row as one chunk (and fsync when asked). Raises OSError."""
-        with self._lock:
-            rows, writer, add, channel = self.rows, self._writer, self._writer.add_message, self._channel
-            template, n = self._template, self.written
-            if not rows:
-                return
-            while rows:
-                row = rows.popleft()
-                if (s := sum(row)) - s:  # NaN or infinity (the executive records none): null in JSON
-                    data = json.dumps(dict(zip(("t",) + self.image.names,
-                                               [v if math.isfinite(v) else None for v in row])))
-                else:
-                    data = template % row
-                ns = round(row[0] * 1e9)
-                add(channel, log_time=ns, data=data.encode(), publish_time=ns, sequence=n)
-                n += 1
-            writer.flush()
-            self.written = n
-            if self.fsync and self._file is not None:
-                os.fsync(self._file.fileno())
-
     def close(self, summary: dict[str, Any] | None) -> list[str]:
-        """Stop the thread, write the rows left, the summary (attachment and metadata) and the footer,
-        fsync and close the file. Returns the problems (empty when every row is in the file)."""
+        """Send the rows left and the summary, wait for the writer process to finish the file (up to
+        CLOSE_TIMEOUT s). Returns the problems (empty when every row is in the file)."""
         if not stop_thread(self._stop, self._thread):
-            self._fail(f"{self.path}: the MCAP writer thread did not return within {THREAD_JOIN:g} s")
+            self._fail(f"{self.path}: the MCAP feeder thread did not return within {THREAD_JOIN:g} s")
         self._thread = None
-        problems = [self._failed] if self._failed else []
-        if self._file is None:
-            return problems
+        proc = self.proc
+        if proc is None:
+            return []
         try:
             if self._failed is None:
-                self.drain()
+                self.feed()
                 if summary is not None:
                     blob = json.dumps(summary, default=str).encode()
-                    ns = round(float(summary.get("duration") or 0.0) * 1e9)
-                    self._writer.add_attachment(create_time=ns, log_time=ns, name="summary.json",
-                                                media_type="application/json", data=blob)
-                    self._writer.add_metadata("hilsplc.run", {k: str(summary.get(k)) for k in
-                                                              ("station", "started", "ended", "reason", "scans")})
-                self._writer.finish()
-                self._file.flush()
-                os.fsync(self._file.fileno())
-        except (OSError, ValueError) as exc:  # ValueError: the file object was closed under us
-            problems.append(f"{self.path}: {getattr(exc, 'strerror', None) or exc}")
-        finally:
-            self.abort()
-        if problems:
-            problems.append(f"{self.path}: holds the first {self.written} rows only")
+                    self._send(_SUMMARY + _LENGTH.pack(len(blob)) + blob)
+        except OSError:
+            self._fail(self._ended() or f"{self.path}: the MCAP writer process stopped reading")
+        if proc.stdin is not None:
+            try:
+                proc.stdin.close()
+            except OSError:
+                pass
+        if self._failed is None:
+            try:
+                if proc.wait(CLOSE_TIMEOUT) != 0:
+                    self._fail(self._ended() or f"{self.path}: the MCAP writer process failed")
+            except subprocess.TimeoutExpired:
+                self._fail(f"{self.path}: the MCAP writer process did not finish within {CLOSE_TIMEOUT:g} s")
+        problems = [self._failed] if self._failed else []
+        self.abort()
+        if problems and self.sent:
+            problems.append(f"{self.path}: may lack rows of the {self.sent + len(self.rows)} recorded")
         return problems
 
     def abort(self) -> None:
-        """Close the file as it is (no footer); idempotent."""
-        f, self._file = self._file, None
+        """Stop the feeder thread, kill the writer process if it still runs, close the file; idempotent."""
         self._stop.set()
-        if f is not None:
-            try:
-                f.close()
-            except OSError:
-                pass
+        proc, self.proc = self.proc, None
+        if proc is not None:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait()
+            for f in (proc.stdin, proc.stderr):
+                if f is not None:
+                    try:
+                        f.close()
+                    except OSError:
+                        pass
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
+
+def write_mcap(inp: BinaryIO) -> None:
+    """The writer process: read the header line, then batches of rows and the summary from ``inp``
+    until its end; write them to the file descriptor the header names; finish the file."""
+    from mcap.writer import CompressionType, Writer
+
+    hdr = json.loads(inp.readline())
+    names = hdr["names"]
+    row_struct = struct.Struct(f"<{len(names)}d")
+    template = "{" + ",".join(f'"{n}":%r' for n in names) + "}"  # names are identifiers: no escaping
+    with os.fdopen(hdr["fd"], "wb") as f:
+        writer = Writer(f, compression=CompressionType.NONE)
+        writer.start(profile="", library=hdr["library"])
+        schema = writer.register_schema(SCHEMA_NAME, "jsonschema", json.dumps(hdr["schema"]).encode())
+        channel = writer.register_channel(TOPIC, "json", schema)
+        add, seq = writer.add_message, 0
+        interval, last = float(hdr["flush_interval"]), time.monotonic()
+        while tag := inp.read(1):
+            if tag == _BATCH:
+                (n,) = _COUNT.unpack(inp.read(_COUNT.size))
+                data = inp.read(n * row_struct.size)
+                for row in row_struct.iter_unpack(data[:len(data) - len(data) % row_struct.size]):
+                    if (s := sum(row)) - s:  # NaN or infinity (the executive records none): null in JSON
+                        text = json.dumps({k: v if math.isfinite(v) else None for k, v in zip(names, row)})
+                    else:
+                        text = template % row
+                    ns = round(row[0] * 1e9)
+                    add(channel, log_time=ns, data=text.encode(), publish_time=ns, sequence=seq)
+                    seq += 1
+                if time.monotonic() - last >= interval:
+                    writer.flush()
+                    if hdr["fsync"]:
+                        os.fsync(f.fileno())
+                    last = time.monotonic()
+            elif tag == _SUMMARY:
+                (n,) = _LENGTH.unpack(inp.read(_LENGTH.size))
+                summary = json.loads(inp.read(n))
+                ns = round(float(summary.get("duration") or 0.0) * 1e9)
+                writer.add_attachment(create_time=ns, log_time=ns, name="summary.json", media_type="application/json",
+                                      data=json.dumps(summary).encode())
+                writer.add_metadata("hilsplc.run", {k: str(summary.get(k)) for k in
+                                                    ("station", "started", "ended", "reason", "scans")})
+            else:
+                raise ValueError(f"unknown record {tag!r} from the recorder")
+        writer.finish()
+        f.flush()
+        os.fsync(f.fileno())
+
+
+if __name__ == "__main__":
+    for _sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(_sig, signal.SIG_IGN)  # the recorder ends this process by closing its input
+    try:
+        write_mcap(sys.stdin.buffer)
+    except Exception as _exc:
+        print(f"{type(_exc).__name__}: {_exc}", file=sys.stderr)
+        sys.exit(1)

@@ -77,30 +77,49 @@ def recorder(registry, tmp_path, fmt="mcap", fsync_interval=0.02):
     return rec, assembly.image
 
 
-def test_rows_are_written_by_the_writer_thread_while_the_run_goes_on(registry, tmp_path):
+def test_rows_go_to_the_writer_process_while_the_run_goes_on(registry, tmp_path):
     rec, image = recorder(registry, tmp_path)
-    assert rec.mcap is not None
+    sink = rec.mcap
+    assert sink is not None and sink.proc is not None and sink.proc.pid != os.getpid()
     row = rec.bind_row()
     for k in range(50):
         image.values[0] = float(k)
         row(k * 0.1)
-    wait_until(lambda: rec.mcap is not None and rec.mcap.written == 50)  # drained off the scan path
-    assert not rec.mcap.rows
+    wait_until(lambda: sink.sent == 50)  # sent by the feeder thread, off the scan path
+    assert not sink.rows
     assert rec.close({"station": "t", "ended": "duration", "scans": 50}) == []
-    messages, _, _ = read_mcap(tmp_path / "run" / "scan.mcap")
+    messages, attachments, _ = read_mcap(tmp_path / "run" / "scan.mcap")
     assert [json.loads(m.data)["t"] for _, _, m in messages] == [k * 0.1 for k in range(50)]
+    assert json.loads(attachments["summary.json"].data)["scans"] == 50
 
 
-def test_a_failed_mcap_write_is_a_record_problem(registry, tmp_path):
+def test_when_the_run_dies_the_writer_process_finishes_the_file(registry, tmp_path):
+    rec, _ = recorder(registry, tmp_path, fmt="mcap")
+    sink = rec.mcap
+    assert sink is not None and sink.proc is not None and sink.proc.stdin is not None
+    row = rec.bind_row()
+    for k in range(20):
+        row(k * 0.1)
+    sink.feed()
+    sink.proc.stdin.close()  # what the writer process sees when the run is killed
+    assert sink.proc.wait(timeout=30) == 0
+    messages, attachments, _ = read_mcap(tmp_path / "run" / "scan.mcap")  # indexed: summary section, footer
+    assert len(messages) == 20 and not attachments
+    problems = rec.close({"station": "t", "ended": "duration", "scans": 20})
+    assert problems and "the pipe to the MCAP writer process is closed" not in problems[0]
+
+
+def test_a_dead_writer_process_is_a_record_problem(registry, tmp_path):
     rec, _ = recorder(registry, tmp_path, fmt="both")
     row = rec.bind_row()
-    assert rec.mcap is not None and rec.mcap._file is not None
-    os.close(rec.mcap._file.fileno())  # the file goes bad under the writer thread
+    assert rec.mcap is not None and rec.mcap.proc is not None
+    rec.mcap.proc.kill()
     row(0.0)
     wait_until(lambda: rec.health() is not None)
-    assert rec.health() == f"{tmp_path / 'run' / 'scan.mcap'}: Bad file descriptor"
+    why = f"{tmp_path / 'run' / 'scan.mcap'}: the MCAP writer process ended (killed by signal 9)"
+    assert rec.health() == why
     problems = rec.close({"station": "t", "ended": "duration", "scans": 1})
-    assert problems and problems[0].endswith("scan.mcap: Bad file descriptor")
+    assert problems[0] == why
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["ended"] == "fault" and summary["fault"]["component"] == "record"
     assert (tmp_path / "run" / "scan.csv").read_text().count("\n") == 2  # the CSV still has its row
@@ -121,14 +140,14 @@ def test_asking_for_mcap_without_the_package_fails_at_load(station_from, monkeyp
 
 
 def test_a_failed_open_removes_the_mcap_file_too(registry, tmp_path, monkeypatch):
-    import mcap.writer
-
-    def full(self, *a, **k):
-        raise OSError(28, "No space left on device")
-
-    monkeypatch.setattr(mcap.writer.Writer, "register_channel", full)
+    from hilsplc import record_mcap
     from hilsplc.errors import RecordError
-    with pytest.raises(RecordError, match=r"cannot write run directory .*/run: scan.mcap: No space left on device"):
+
+    def no_process(*a, **k):
+        raise OSError(11, "Resource temporarily unavailable")
+
+    monkeypatch.setattr(record_mcap.subprocess, "Popen", no_process)
+    with pytest.raises(RecordError, match=r"cannot write run directory .*/run: scan.mcap: Resource temporarily"):
         recorder(registry, tmp_path, fmt="both")
     assert not (tmp_path / "run").exists()
 
@@ -148,3 +167,35 @@ def test_health_says_what_happened_to_scan_mcap(registry, tmp_path, how):
     problems = rec.close({"station": "t", "ended": "duration", "scans": 0})
     assert problems[0] == f"{path} was {how}"
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["fault"]["component"] == "record"
+
+
+def test_a_sigkilled_run_leaves_a_finished_mcap_with_its_rows(tmp_path):
+    import subprocess
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", EXP1, "--clock", "realtime", "--duration", "60",
+                             "--set", "scan.period=0.005", "--set", "scan.overrun.max_scan_periods=1e6",
+                             "--set", "scan.overrun.max_consecutive=1000000000", "--set", "record.format=both",
+                             "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    csv = out / "scan.csv"
+
+    def rows() -> int:
+        return len(csv.read_text().splitlines()) - 1 if csv.exists() else 0
+
+    try:
+        wait_until(lambda: rows() >= 60, 30, interval=0.02)
+    finally:
+        proc.kill()
+        proc.wait(timeout=10)
+
+    def finished():  # the writer process reads what it was sent, then finishes the file
+        try:
+            return read_mcap(out / "scan.mcap")
+        except Exception:
+            return None
+
+    messages, attachments, _ = wait_until(finished, 30, interval=0.05)
+    lines = csv.read_text().splitlines()[1:]
+    assert len(lines) - 100 <= len(messages) <= len(lines) and not attachments  # 0.05 s of rows (more under load)
+    for (_, _, msg), line in zip(messages, lines):
+        assert list(json.loads(msg.data).values()) == [float(x) for x in line.split(",")]
