@@ -4,9 +4,10 @@ Runs the station for ``--duration`` seconds of station time, ``--repeat`` times,
 the median scans per second (wall), the times-real-time factor, the median per-phase
 cost of one scan from the run's own timing statistics, and the simulated devices' share of it.
 Then the record formats side by side, interleaved in the same repeats: ``record.format`` csv,
-mcap and both, each with its median scans/s and the median p50 of the record phase (the
-per-scan cost on the scan thread; MCAP's encoding runs in its writer thread, which competes
-for the interpreter: the scans/s show that share).
+mcap and both, each with the median p50 of the record phase (the per-scan cost on the scan
+thread), the median scans/s of the scan loop (``wall_time`` of the summary: until the end of the
+run, before the record is closed) and the median time the record's close took (for MCAP:
+waiting for the writer process, which encodes the rows on another core, to finish the file).
 
     python bench/throughput.py [--duration 600] [--repeat 5]
 """
@@ -19,6 +20,12 @@ from _common import machine, median, run, station
 TARGET = 50_000  # scans/s with recording
 
 
+def cost(res, wall: float) -> tuple[float, float, float]:
+    """(record phase p50 [us], scans/s of the scan loop, seconds after the loop: the record's close)."""
+    loop = res.summary["wall_time"]
+    return res.summary["timing"]["phases"]["record"]["p50"], res.scans / loop, wall - loop
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=600.0, help="station time per run [s] (default 600 = 6000 scans)")
@@ -28,17 +35,17 @@ def main() -> None:
     run(st, 10.0)  # warm-up: the soil table is built once per process
     formats = {f: station("stations/sim-exp1-hils.yaml", [f"record.format={f}"]) for f in ("mcap", "both")}
     rates, rates_norec, phases = [], [], []
-    by_format: dict[str, list[tuple[float, float]]] = {"csv": [], "mcap": [], "both": []}  # (scans/s, record p50)
+    by_format: dict[str, list[tuple[float, float, float]]] = {"csv": [], "mcap": [], "both": []}
     for _ in range(args.repeat):
         res, wall = run(st, args.duration)
         rates.append(res.scans / wall)
         phases.append(res.summary["timing"])
-        by_format["csv"].append((res.scans / wall, res.summary["timing"]["phases"]["record"]["p50"]))
+        by_format["csv"].append(cost(res, wall))
         res2, wall2 = run(st, args.duration, record=False)
         rates_norec.append(res2.scans / wall2)
         for f, st_f in formats.items():
             res3, wall3 = run(st_f, args.duration)
-            by_format[f].append((res3.scans / wall3, res3.summary["timing"]["phases"]["record"]["p50"]))
+            by_format[f].append(cost(res3, wall3))
     med = median(rates)
     print(f"# throughput: sim-exp1-hils, virtual clock ({machine()})")
     print(f"scans per run: {res.scans}; runs: {args.repeat} (interleaved with/without recording)")
@@ -53,9 +60,10 @@ def main() -> None:
             for name, d in phases[0]["devices"].items() for ph in ("read", "write") if d[ph]["count"]}
     print(f"devices, median of the mean [us]: {sum(devs.values()):.1f} = "
           + " + ".join(f"{k} {v:.1f}" for k, v in devs.items()))
-    print("record.format, median of the runs: scans/s, record phase p50 per scan [us]")
+    print("record.format (medians of the runs): record phase p50 per scan, scan loop rate, close of the record")
     for f, xs in by_format.items():
-        print(f"  {f:5s} {median([x[0] for x in xs]):9,.0f} scans/s   record {median([x[1] for x in xs]):5.1f} us")
+        rec, loop, close = (median([x[k] for x in xs]) for k in range(3))
+        print(f"  {f:5s} record {rec:5.1f} us/scan   loop {loop:9,.0f} scans/s   close {close * 1e3:6.0f} ms")
     print("result:", "PASS" if med >= TARGET else "BELOW TARGET")
 
 

@@ -19,10 +19,10 @@ a station asking for it without the package is refused at load, see :func:`mcap_
 **Off the scan path, and out of the process.** Encoding a row as JSON and as an MCAP record
 costs ~20 us of Python: done in a thread of the run's process it would hold the interpreter
 lock in bursts and make the scan thread late (a CPU-busy thread moved the lateness p50 from
-~50 us to ~3 ms, ``docs/realtime`` notes). So the scan path only appends one tuple (``t`` and the
-values) to a deque; a feeder thread packs the queued rows as binary doubles every
-``FEED_INTERVAL`` seconds (about 0.5 us a row, and a pipe write that releases the lock) and sends
-them to a **writer process** (``python -m hilsplc.record_mcap``, in its own session, ignoring
+~50 us to ~3 ms, measured on these machines). So the scan path only appends ``t`` and the
+values to a flat ``array("d")`` (two C calls); a feeder thread takes the whole rows queued every
+``FEED_INTERVAL`` seconds (one copy of their bytes, then a pipe write that releases the lock) and
+sends them to a **writer process** (``python -m hilsplc.record_mcap``, in its own session, ignoring
 SIGINT, SIGTERM and SIGHUP: it ends when its input does), which writes the MCAP file the
 recorder created and passed to it, as one chunk every ``flush_interval`` seconds (fsynced when
 ``fsync``). A killed run: the writer process reads what it was sent, then finishes the file
@@ -44,7 +44,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections import deque
+from array import array
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -115,12 +115,13 @@ class McapSink:
         self.flush_interval = flush_interval
         self.fsync = fsync
         self.on_fail = on_fail
-        self.rows: deque[tuple[float, ...]] = deque()
+        self.rows = array("d")
+        """The rows queued for the writer process, flat: ``t`` then the values, row after row."""
+        self._width = 1 + len(image.names)
         self.sent = 0
         """Rows sent to the writer process so far."""
         self.proc: subprocess.Popen[bytes] | None = None
         self._fd = -1
-        self._pack = struct.Struct(f"<{1 + len(image.names)}d").pack
         self._lock = threading.Lock()  # one feed at a time: the thread's or close()'s
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -141,12 +142,14 @@ class McapSink:
         self._thread.start()
 
     def bind_row(self) -> Callable[[float], None]:
-        """The per-scan ``row(t)``: one tuple appended to the queue the feeder thread drains."""
-        put = self.rows.append
+        """The per-scan ``row(t)``: ``t`` and the values appended to the flat queue (two C calls, no
+        object per value); the feeder thread takes whole rows only."""
+        append, extend = self.rows.append, self.rows.extend
         values = self.image.values
 
         def row(t: float) -> None:
-            put((t, *values))
+            append(t)
+            extend(values)
 
         return row
 
@@ -162,11 +165,12 @@ class McapSink:
     def feed(self) -> None:
         """Send every queued row to the writer process as one batch. Raises OSError."""
         with self._lock:
-            rows, pack = self.rows, self._pack
-            n = len(rows)
+            rows, width = self.rows, self._width
+            n = len(rows) // width  # whole rows: the scan thread may be between its two appends
             if not n:
                 return
-            data = b"".join([pack(*rows.popleft()) for _ in range(n)])
+            data = rows[:n * width].tobytes()  # native doubles: the writer process runs on this machine
+            del rows[:n * width]
             self._send(_BATCH + _COUNT.pack(n) + data)
             self.sent += n
 
@@ -174,8 +178,7 @@ class McapSink:
         rows = self.rows
         while not self._stop.wait(FEED_INTERVAL):
             if self._failed is not None:  # the writer is gone: drop the rows queued until the run faults
-                for _ in range(len(rows)):
-                    rows.popleft()
+                del rows[:len(rows) // self._width * self._width]
                 continue
             try:
                 self.feed()
@@ -257,7 +260,7 @@ class McapSink:
         problems = [self._failed] if self._failed else []
         self.abort()
         if problems and self.sent:
-            problems.append(f"{self.path}: may lack rows of the {self.sent + len(self.rows)} recorded")
+            problems.append(f"{self.path}: may lack rows of the {self.sent + len(self.rows) // self._width} recorded")
         return problems
 
     def abort(self) -> None:
@@ -286,7 +289,7 @@ def write_mcap(inp: BinaryIO) -> None:
 
     hdr = json.loads(inp.readline())
     names = hdr["names"]
-    row_struct = struct.Struct(f"<{len(names)}d")
+    row_struct = struct.Struct(f"={len(names)}d")  # native order, as array("d").tobytes() wrote them
     template = "{" + ",".join(f'"{n}":%r' for n in names) + "}"  # names are identifiers: no escaping
     with os.fdopen(hdr["fd"], "wb") as f:
         writer = Writer(f, compression=CompressionType.NONE)
