@@ -53,6 +53,7 @@ from .clock import VirtualClock
 from .component import Block, Component, Context, Device, Ports
 from .errors import FaultError, HilsError, Location, StationError
 from .image import ProcessImage, Wired, wire
+from .plugins import Registry
 from .record import SCAN_CSV, STATION_COPY, SUMMARY, Recorder
 from .station import Station, parse_station
 
@@ -170,7 +171,7 @@ class Recording:
         return count
 
 
-def replay_station(rec: Recording, sets: Sequence[str], registry: Any) -> Station:
+def replay_station(rec: Recording, sets: Sequence[str], registry: Registry) -> Station:
     """The station of the replay: the recorded text, the run's overrides, ``sets``, no devices."""
     for s in sets:
         key = s.partition("=")[0].strip()
@@ -258,7 +259,8 @@ class Replay:
         return done, None, diff
 
 
-def replay(run_dir: Path, sets: Sequence[str], out: Path | None, registry: Any) -> tuple[int, Path, dict[str, Any]]:
+def replay(run_dir: Path, sets: Sequence[str], out: Path | None,
+           registry: Registry) -> tuple[int, Path, dict[str, Any]]:
     """Replay ``run_dir`` with ``sets`` into ``out`` (default ``run_dir/replay-<UTC time>``).
 
     Returns (exit status, the replay's directory, its summary). Raises NotReplayable."""
