@@ -194,3 +194,33 @@ def test_skipped_scans_stay_skipped(tmp_path):
     code, out, r = replay(gap, [], tmp_path / "re", load_registry())
     assert code == 0 and r["scans"] == 29 and r["skipped_scans"] == 1
     assert list(columns(out)["t"]) == list(columns(gap)["t"]) and 1.0 not in columns(out)["t"]
+
+
+def test_a_rig_record_replays_without_its_hardware_or_its_device_plugins(tmp_path, monkeypatch):
+    # a record as a rig run leaves it (Leptrino sensor, CiA 402 drives on CAN, serial scale), made here from
+    # the station's own wiring: the replay must build none of those devices, nor need their plugins
+    from hilsplc.assembly import build
+    from hilsplc.clock import VirtualClock
+    from hilsplc.plugins import Registry
+    from hilsplc.station import load_station
+
+    path = ROOT / "stations" / "rig-single-wheel.yaml"
+    reg = load_registry()
+    image = build(load_station(path, reg), VirtualClock()).image
+    run = tmp_path / "rig"
+    run.mkdir()
+    (run / "station.yaml").write_bytes(path.read_bytes())
+    (run / "summary.json").write_text(json.dumps({
+        "station": "rig-single-wheel", "station_file": str(path), "period": 0.1, "overrides": [], "ended": None,
+        "replayable": True, "replay": {"seed": 1},
+        "signals": [{"name": s.name, "unit": s.unit, "writer": s.writer} for s in image.signals]}))
+    rows = ["t[s]," + ",".join(image.header())]
+    for k in range(50):
+        values = [12.0 if s.name == "F_hat" else 0.0 for s in image.signals]  # a steady pull, the rest at rest
+        rows.append(",".join(map(repr, [k / 10, *values])))
+    (run / "scan.csv").write_text("\n".join(rows) + "\n")
+    blocks_only = Registry(plugins=reg.plugins, devices={}, blocks=reg.blocks, broken=[])
+    code, out, s = replay(run, [], tmp_path / "re", blocks_only)
+    assert code == 0 and s["scans"] == 50
+    v = columns(out)["v"]  # the dynamics on the recorded pull: (1 - d) (F_hat - F_D) / m dt per scan
+    np.testing.assert_allclose(np.diff(v), (1 - 0.994) * (12.0 - 4.33) / 10.0 * 0.1, rtol=1e-9)
