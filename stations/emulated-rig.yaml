@@ -8,7 +8,12 @@
 #
 #   python -m hilsplc_rig_emulator --print-every 1          # plugins/hilsplc-rig-emulator
 #   hilsplc run stations/emulated-rig.yaml --duration 10
-#   hilsplc run stations/emulated-rig.yaml --duration 10 --set scan.period=0.01s     # at 100 Hz
+#   hilsplc run stations/emulated-rig.yaml --duration 10 --set scan.period=0.01s \
+#       --set scan.overrun.max_scan_periods=30 --set scan.overrun.grace_scans=50      # at 100 Hz
+#
+# (the overrun limits count periods: at 100 Hz they keep the time they mean at 10 Hz, 0.5 s of
+# start-up grace, and allow a stall up to the drives' own 0.3 s consumer heartbeat; a shared
+# machine stalls a process for 0.1 s now and then, 10 periods at 100 Hz)
 #
 # and compare with the pure simulation for the same duration and period:
 #
@@ -27,7 +32,7 @@ scan:
   period: 0.1 s                  # the paper's sampling interval; --set scan.period=0.01s for 100 Hz
   duration: 60 s
   clock: realtime                # real devices: real time (the only clock a station with hardware takes)
-  overrun: {max_consecutive: 5, max_scan_periods: 10, grace_scans: 5}
+  overrun: {max_consecutive: 5, max_scan_periods: 10, grace_scans: 5}   # 0.5 s of grace at 10 Hz
 
 devices:
   can0:                          # the CAN bus of both drives, declared before them

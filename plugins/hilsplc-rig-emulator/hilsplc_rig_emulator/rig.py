@@ -17,7 +17,7 @@ Contract
   time that passed; one more than a step late is counted in ``late_steps`` and the deadlines
   restart from now, no burst). The drives' own tick threads run their lags at the same tick.
 * The CAN frames are counted by a listener on the bus, drained every physics step:
-  ``frames_from_master`` are those hilsplc sends (NMT 0x000, SYNC 0x080, RPDOs 0x200-0x57F,
+  ``frames_from_master`` are those hilsplc sends (NMT 0x000, SYNC 0x080, RPDOs 1-4 (0x200, 0x300, 0x400, 0x500 + node),
   SDO requests 0x600-0x67F, its heartbeat 0x700 + 0x7F), ``frames_from_drives`` all others.
 * Stable names: :meth:`EmulatedRig.start` makes symlinks ``leptrino``, ``can``, ``x_scale``,
   ``z_scale`` in ``links`` to the ptys (created, or replaced atomically) and, if ``ports_file``
@@ -57,7 +57,7 @@ MM = 1000.0
 
 def from_master(can_id: int) -> bool:
     """True for a frame hilsplc (the CANopen master) sends: NMT, SYNC, RPDO, SDO request, its heartbeat."""
-    return can_id in (0x000, 0x080, MASTER_HEARTBEAT_ID) or 0x200 <= can_id < 0x580 or 0x600 <= can_id < 0x680
+    return can_id in (0x000, 0x080, MASTER_HEARTBEAT_ID) or can_id & 0x780 in (0x200, 0x300, 0x400, 0x500, 0x600)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,135 @@
+"""End to end: the emulated rig in its own process, ``hilsplc run stations/emulated-rig.yaml`` through the real
+plugins on the real-time clock for 10 s at 10 Hz and at 100 Hz, against the pure simulation
+(``sim-exp1-hils.yaml`` on the virtual clock, same duration and period): the same Table 2 steady velocity
+within 3 %, and no fault. Then SIGTERM: the emulator exits 0 and removes its links and its ports file."""
+from __future__ import annotations
+
+import csv
+import json
+import signal
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from hilsplc.analysis.compare import compare, load_run
+from hilsplc.testing import wait_until
+
+ROOT = Path(__file__).resolve().parents[3]
+STATION = ROOT / "stations" / "emulated-rig.yaml"
+SIMULATION = ROOT / "stations" / "sim-exp1-hils.yaml"
+DURATION = 10.0
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="needs a pty")
+
+
+class Emulator:
+    """``python -m hilsplc_rig_emulator`` in a subprocess, with its links and ports file under ``where``."""
+
+    def __init__(self, where: Path, *args: str):
+        self.links, self.ports_file = where / "links", where / "ports.json"
+        self.proc = subprocess.Popen([sys.executable, "-m", "hilsplc_rig_emulator", "--links", str(self.links),
+                                      "--ports-file", str(self.ports_file), *args],
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            wait_until(lambda: self.ports_file.exists() or self.proc.poll() is not None, 30.0,
+                       what="the emulator's ports file")
+        except AssertionError:
+            self.kill()
+            raise
+        assert self.proc.poll() is None, self.proc.communicate()[1]
+        self.ports: dict[str, Any] = json.loads(self.ports_file.read_text())
+
+    def station_args(self) -> list[str]:
+        """The ``--set`` options that point the station at this emulator's links."""
+        links = self.ports["links"]
+        keys = {"can": "devices.can0.channel", "leptrino": "devices.force.port", "x_scale": "devices.x_scale.port",
+                "z_scale": "devices.z_scale.port"}
+        return [arg for name, key in keys.items() for arg in ("--set", f"{key}={links[name]}")]
+
+    def stop(self) -> tuple[int, str, str]:
+        self.proc.send_signal(signal.SIGTERM)
+        out, err = self.proc.communicate(timeout=20)
+        return self.proc.returncode, out, err
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.communicate(timeout=20)
+
+
+@pytest.fixture(scope="module")
+def emulator(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Emulator]:
+    emu = Emulator(tmp_path_factory.mktemp("rig"))
+    try:
+        yield emu
+    finally:
+        emu.kill()
+
+
+def hilsplc(*args: Any) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "hilsplc", *map(str, args)], capture_output=True, text=True,
+                          timeout=120, cwd=ROOT)
+
+
+def rate_args(period: float) -> list[str]:
+    """The station at ``period``; at 100 Hz with the overrun limits of the station's comment (in periods:
+    0.3 s of stall, the drives' consumer heartbeat, and 0.5 s of start-up grace)."""
+    args = ["--set", f"scan.period={period} s"]
+    if period < 0.1:
+        args += ["--set", f"scan.overrun.max_scan_periods={round(0.3 / period)}",
+                 "--set", f"scan.overrun.grace_scans={round(0.5 / period)}"]
+    return args
+
+
+@pytest.mark.parametrize("period", [0.1, 0.01], ids=["10Hz", "100Hz"])
+def test_the_emulated_rig_runs_experiment_1_at_the_simulations_steady_velocity(emulator, tmp_path, period):
+    rig_run, sim_run = tmp_path / "rig", tmp_path / "sim"
+    r = hilsplc("run", STATION, "--duration", DURATION, "--out", rig_run, *rate_args(period), *emulator.station_args())
+    assert r.returncode == 0, r.stderr
+    assert "Traceback" not in r.stderr
+    s = hilsplc("run", SIMULATION, "--duration", DURATION, "--clock", "virtual", "--out", sim_run,
+                "--set", f"scan.period={period} s", "-q")
+    assert s.returncode == 0, s.stderr
+
+    summary = json.loads((rig_run / "summary.json").read_text())
+    assert summary["ended"] == "duration" and summary["fault"] is None and summary["clock"] == "realtime"
+    assert {name: c["fault"] for name, c in summary["device_counts"].items()} == dict.fromkeys(
+        ("can0", "force", "wheel", "carriage", "x_scale", "z_scale"), 0)
+    assert summary["scans"] + summary["skipped_scans"] == pytest.approx(DURATION / period, abs=1)
+
+    table = compare(load_run(rig_run), load_run(sim_run))
+    assert table.v_actual == pytest.approx(1.54e-2, rel=0.02)               # the simulation's Exp. 1 (README)
+    assert abs(table.v_hils - table.v_actual) / table.v_actual < 0.03, table.table()
+
+    with (rig_run / "scan.csv").open() as f:
+        last = list(csv.DictReader(f))[-1]
+    assert float(last["F_hat[N]"]) == pytest.approx(4.33, abs=0.15)          # DP = F_D at steady state
+    assert float(last["Fz[N]"]) == pytest.approx(60.0, abs=0.05)
+    assert float(last["omega[rad/s]"]) == pytest.approx(0.174533, rel=1e-3)
+    assert 0.02 < float(last["sinkage[m]"]) < 0.03
+    # the x scale and the carriage encoder see the same motion over the second half of the run (about 78 mm;
+    # the two readings come over different ports, a few ms apart)
+    with (rig_run / "scan.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    moved_scale = float(rows[-1]["x[m]"]) - float(rows[len(rows) // 2]["x[m]"])
+    moved_drive = float(rows[-1]["x_c[m]"]) - float(rows[len(rows) // 2]["x_c[m]"])
+    assert moved_scale == pytest.approx(moved_drive, rel=0.01) and moved_drive > 0.07
+
+
+def test_sigterm_stops_the_emulator_and_removes_its_links(tmp_path):
+    emu = Emulator(tmp_path, "--print-every", "0.2")
+    try:
+        wait_until(lambda: all((emu.links / name).is_symlink() for name in emu.ports["links"]), 5.0, what="links")
+        code, out, err = emu.stop()
+    finally:
+        emu.kill()
+    assert code == 0, err
+    lines = out.splitlines()
+    assert lines[:5] == [f"{name} {emu.ports['links'][name]} -> {emu.ports['ptys'][name]}"
+                         for name in ("leptrino", "can", "x_scale", "z_scale")] + ["ready"]
+    assert all(line.startswith("t=") for line in lines[5:])
+    assert list(emu.links.iterdir()) == [] and not emu.ports_file.exists()
