@@ -5,7 +5,9 @@ parameter the rig uses, with its default and SI unit), prints one line per port
 (``NAME LINK -> PTY``), then a line ``ready`` once the ports file (if any) is written, then, with
 ``--print-every S``, a state line every ``S`` seconds (:meth:`~.rig.EmulatedRig.state_line`).
 A stop signal closes the rig (the links and the ports file are removed) and exits 0; an invalid
-option or a rig that cannot start prints ``hilsplc-rig-emulator: error: ...`` on stderr and exits 2.
+option or a rig that cannot start prints ``hilsplc-rig-emulator: error: ...`` on stderr and exits 2;
+a physics thread that failed (:attr:`~.rig.EmulatedRig.failure`) is printed the same way, the rig is
+closed and the exit status is 1.
 The drives stop by themselves when hilsplc dies: their consumer heartbeat, which hilsplc arms.
 """
 from __future__ import annotations
@@ -14,6 +16,7 @@ import argparse
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -91,8 +94,14 @@ def main(argv: list[str] | None = None) -> int:
         for name in PORT_NAMES:
             print(f"{name} {args.links / name} -> {rig.ptys[name]}", flush=True)
         print("ready", flush=True)
-        while not stop.wait(args.print_every if args.print_every > 0 else 3600.0):
-            if args.print_every > 0:
+        poll = min(args.print_every, 0.5) if args.print_every > 0 else 0.5
+        due = time.monotonic() + args.print_every
+        while not stop.wait(poll):
+            if rig.failure is not None:
+                print(f"hilsplc-rig-emulator: error: {rig.failure}", file=sys.stderr)
+                return 1
+            if args.print_every > 0 and time.monotonic() >= due:
+                due += args.print_every
                 print(rig.state_line(), flush=True)
     finally:
         rig.close()

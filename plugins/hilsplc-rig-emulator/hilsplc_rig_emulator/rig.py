@@ -16,6 +16,8 @@ Contract
   with the measured time since the previous step as ``dt`` (a late step integrates the real
   time that passed; one more than a step late is counted in ``late_steps`` and the deadlines
   restart from now, no burst). The drives' own tick threads run their lags at the same tick.
+  An exception ends the physics thread with ``failure`` set to what it was (the physics then
+  stands still: the command exits on it).
 * The CAN frames are counted by a listener on the bus, drained every physics step:
   ``frames_from_master`` are those hilsplc sends (NMT 0x000, SYNC 0x080, RPDOs 1-4 (0x200, 0x300, 0x400, 0x500 + node),
   SDO requests 0x600-0x67F, its heartbeat 0x700 + 0x7F), ``frames_from_drives`` all others.
@@ -145,6 +147,7 @@ class EmulatedRig:
         self.frames_from_drives = 0
         self.steps = 0
         self.late_steps = 0
+        self.failure: str | None = None
         self.t0 = 0.0
         self._closers: list[Any] = []
         self._made_links: dict[Path, str] = {}
@@ -245,6 +248,12 @@ class EmulatedRig:
     # ------------------------------------------------------------- physics thread
 
     def _run(self) -> None:
+        try:
+            self._loop()
+        except Exception as exc:  # an emulator that went away, a bug: said, never a silently frozen rig
+            self.failure = f"physics thread: {type(exc).__name__}: {exc}"
+
+    def _loop(self) -> None:
         coupling, counter, step = self.coupling, self.counter, self.step
         assert coupling is not None
         last = deadline = time.monotonic()

@@ -58,6 +58,19 @@ def test_a_links_directory_that_cannot_be_made_is_a_usage_error(tmp_path):
     assert alive == []                                        # closed: nothing left running
 
 
+class BrokenSensor:
+    def set_forces(self, *forces: float) -> None:
+        raise OSError(5, "Input/output error")
+
+
+def test_a_physics_thread_that_fails_says_why(tmp_path):
+    with EmulatedRig(RigParams.from_mapping({}), links=tmp_path / "links") as rig:
+        assert rig.failure is None and rig.coupling is not None
+        rig.coupling.sensor = BrokenSensor()
+        wait_until(lambda: rig.failure, 5.0, what="the failure")
+        assert rig.failure == "physics thread: OSError: [Errno 5] Input/output error"
+
+
 def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "hilsplc_rig_emulator", *args], capture_output=True, text=True,
                           timeout=60)
