@@ -356,3 +356,93 @@ def test_slip_at_outside_range() -> None:
 def test_kappa_fit_is_even_in_slip() -> None:
     assert SAND.kappa_at(0.0) == pytest.approx(0.8151)
     assert SAND.kappa_at(0.5) == SAND.kappa_at(-0.5) == pytest.approx(2.1033 * 0.25 - 1.9494 * 0.5 + 0.8151)
+
+
+# --- the soil's force for both directions of travel and rotation (soil.make_soil_at) -------
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from hilsplc.sim.soil import make_soil_at, soil_force  # noqa: E402
+
+EXP1 = slip_curve(GEOM, SAND, 60.0)  # the Exp. 1 wheel (r = b = 0.1 m, W = 60 N)
+SOIL_AT = make_soil_at(EXP1)
+# Lipschitz bound of DP over the direction phi of (v, r omega) = R (sin phi, cos phi): |ds/dphi| <= 2
+# on the driving and braking branches and |dw/dphi| <= 1 on the blend, so |dDP/dphi| <= 2 L with
+L_PHI = 2.0 * max(float(np.max(np.abs(np.diff(EXP1.dp) / np.diff(EXP1.slips)))),
+                  abs(EXP1.drawbar_pull(1.0)) + abs(EXP1.drawbar_pull(-1.0)))
+H_PHI = 2.0 * max(float(np.max(np.abs(np.diff(EXP1.h) / np.diff(EXP1.slips)))),
+                  abs(EXP1.sinkage(1.0) - EXP1.sinkage(-1.0)))
+
+
+def _at_angle(phi: float, radius: float) -> tuple[float, float, float]:
+    return SOIL_AT(radius * math.sin(phi), radius * math.cos(phi))
+
+
+@settings(max_examples=40, deadline=None)
+@given(offset=st.floats(0.0, 1.0), radius=st.floats(1e-4, 1.0), n=st.integers(2000, 20000))
+def test_soil_force_is_continuous_in_the_direction_of_motion(offset: float, radius: float, n: int) -> None:
+    # around the whole circle of directions (both signs of v and omega), from a drawn grid offset:
+    # no jump larger than L_PHI * step between neighbouring grid points
+    step = 2.0 * math.pi / n
+    prev = _at_angle(-math.pi + offset * step, radius)
+    for k in range(1, n + 1):
+        phi = -math.pi + (offset + k) * step
+        cur = _at_angle(phi, radius)
+        assert abs(cur[1] - prev[1]) <= L_PHI * step + 1e-9, (phi, step, prev[1], cur[1])
+        assert abs(cur[2] - prev[2]) <= H_PHI * step + 1e-12
+        prev = cur
+
+
+def test_soil_force_is_continuous_on_a_grid_of_both_signs() -> None:
+    # the former mirroring on the sign of v + r omega jumped from +24.9 N to +68.7 N at v = -r omega
+    rw = 0.1 * math.radians(10.0)
+    vs = np.linspace(-3 * rw, 3 * rw, 6001)
+    step = float(vs[1] - vs[0])
+    for sign in (1.0, -1.0):
+        dps = [SOIL_AT(float(v), sign * rw)[1] for v in vs]
+        # |dDP/dv| = |dDP/dphi| |dphi/dv| <= L_PHI / |(v, r omega)|, and |(v, r omega)| >= r omega
+        assert max(abs(b - a) for a, b in zip(dps, dps[1:])) <= L_PHI * step / rw
+    assert SOIL_AT(-rw, rw)[1] == pytest.approx(0.5 * (EXP1.drawbar_pull(1.0) - EXP1.drawbar_pull(-1.0)))
+
+
+@settings(max_examples=300, deadline=None)
+@given(v=st.floats(-1.0, 1.0), r_omega=st.floats(-1.0, 1.0))
+def test_soil_force_is_odd_under_mirroring_v_and_omega(v: float, r_omega: float) -> None:
+    if abs(v) < 1e-9 and abs(r_omega) < 1e-9:
+        return  # at rest the model has no direction (the testbed gives DP = 0 there)
+    s, dp, h = SOIL_AT(v, r_omega)
+    s_m, dp_m, h_m = SOIL_AT(-v, -r_omega)
+    assert dp_m == pytest.approx(-dp, abs=1e-12)
+    assert h_m == pytest.approx(h, abs=1e-15)
+    assert s_m == s == slip_ratio(v, r_omega) or abs(abs(v) - abs(r_omega)) < 1e-12
+
+
+@pytest.mark.parametrize("v, r_omega, expected", [
+    (0.0156, 0.0174533, "driving"),      # Exp. 1 steady driving
+    (0.0, 0.0174533, "spinning"),        # spinning in place: DP(1) = 24.9 N
+    (0.02, 0.01, "braking"),
+    (0.01, 0.0, "locked"),               # DP(-1) = -68.7 N
+    (-0.0156, -0.0174533, "driving"),    # the same, reversed
+])
+def test_soil_force_keeps_the_wong_reece_values_where_the_wheel_turns_with_its_travel(
+        v: float, r_omega: float, expected: str) -> None:
+    s, dp, h = soil_force(EXP1, v, r_omega)
+    sign = 1.0 if v + r_omega > 0 else -1.0
+    assert s == slip_ratio(v, r_omega)
+    assert dp == sign * EXP1.drawbar_pull(s)
+    assert h == EXP1.sinkage(s)
+    assert dp == {"spinning": EXP1.drawbar_pull(1.0), "locked": EXP1.drawbar_pull(-1.0)}.get(expected, dp)
+
+
+def test_soil_force_against_the_rotation_lies_between_spinning_and_dragged_locked() -> None:
+    # wheel turning forwards while the carriage moves backwards: from DP(1) at v = 0 up to -DP(-1) at omega = 0
+    rw = 0.0174533
+    spin, lock = EXP1.drawbar_pull(1.0), -EXP1.drawbar_pull(-1.0)
+    assert (spin, lock) == (pytest.approx(24.9, abs=0.05), pytest.approx(68.7, abs=0.05))
+    prev = spin
+    for v in (-1e-6, -0.3 * rw, -rw, -3 * rw, -1e6 * rw):
+        dp = SOIL_AT(v, rw)[1]
+        assert spin < dp < lock and dp > prev
+        prev = dp
+    assert SOIL_AT(-1e9 * rw, rw)[1] == pytest.approx(lock, rel=1e-6)

@@ -7,19 +7,44 @@ read per scan by pure-Python linear interpolation (about half a microsecond). Th
 parameter types and :func:`~.terramechanics.slip_ratio` are re-exported here so that a user
 of the soil (``sim.testbed``, ``hilsplc.analysis``) needs this module only. The equations are
 in :mod:`.terramechanics` (see ``shared/notes/physics.md`` section 3).
+
+:func:`soil_force` (and the fast closure :func:`make_soil_at` that ``sim.testbed`` calls every
+sub-step) is the soil's force for *any* carriage velocity ``v`` and rim speed ``r*omega``, both
+signs. It is odd under mirroring both (``F(-v, -r omega) = -F(v, r omega)``, the sinkage even)
+and continuous everywhere but at rest (where the quasi-static model has no direction). In the
+frame where the wheel turns forwards (``r omega >= 0``; the mirrored frame otherwise, and the
+travel's frame for a locked wheel):
+
+* ``v >= 0``: Wong-Reece on the curve, driving slip ``(r omega - v) / (r omega)`` when
+  ``r omega >= v``, braking slip ``(r omega - v) / v`` otherwise (``-1``: locked);
+* ``v < 0``: the wheel turns forwards while the carriage moves backwards (driving slip above 1,
+  or in the travel's frame a wheel turning against its travel, beyond locked). The rim slides
+  backwards over the whole contact at ``r omega - v``, so the shear is saturated as at full slip
+  (spinning, ``s = 1``) and locked (``s = -1``), which have the same contact angles (both at
+  ``|s| = 1``). What changes across the quadrant is the leading edge of the contact: the rotation's
+  side while the wheel spins in place (``v = 0``), the travel's side for a locked wheel dragged
+  backwards (``omega = 0``). Wong-Reece, a model of steady travel, has nothing in between; the model
+  blends the two limits by the share of the travel in the sliding speed,
+  ``w = -v / (r omega - v)`` in (0, 1): ``F = (1 - w) DP(1) - w DP(-1)`` (the sinkage alike).
+  At ``v = -r omega`` (``w = 1/2``) that is the mean of +24.9 N and +68.7 N on the Exp. 1 wheel
+  instead of the jump between them of the former mirroring on the sign of ``v + r omega``.
 """
 from __future__ import annotations
 
 import math
 from bisect import bisect_right
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from functools import lru_cache
 
 import numpy as np
 
 from .terramechanics import DEFAULT_NODES, SoilParams, WheelGeometry, slip_ratio, steady_state
 
-__all__ = ["SlipCurve", "SoilParams", "WheelGeometry", "default_slips", "slip_curve", "slip_ratio"]
+__all__ = ["SlipCurve", "SoilAt", "SoilParams", "WheelGeometry", "default_slips", "make_soil_at", "slip_curve",
+           "slip_ratio", "soil_force"]
+
+SoilAt = Callable[[float, float], tuple[float, float, float]]
+"""``(v, r_omega) -> (slip, DP, steady sinkage)``: see :func:`make_soil_at`."""
 
 
 def default_slips() -> tuple[float, ...]:
@@ -153,3 +178,54 @@ def slip_curve(geom: WheelGeometry, soil: SoilParams, W: float) -> SlipCurve:
     :func:`default_slips`, built once per (geometry, soil, load) and shared (a curve is
     read-only). Raises ValueError as :meth:`SlipCurve.build` does."""
     return SlipCurve.build(geom, soil, W)
+
+
+def make_soil_at(curve: SlipCurve) -> SoilAt:
+    """The soil model of the module docstring as a fast closure over ``curve``:
+    ``soil_at(v, r_omega) -> (s, DP, h_ss)`` for any signs of ``v`` and ``r_omega`` [m/s].
+
+    ``s`` is :func:`slip_ratio`'s unified slip (a descriptor: it jumps from 1 to -1 at
+    ``v = -r omega`` where the wheel turns against the travel; the force does not). One bisection
+    over the slip grid, pure Python (the scan loop's hot path). Not for both at rest (the caller
+    handles rest: there is no direction); ``(0, 0)`` gives slip 0 and the curve at s = 0.
+    """
+    xs = list(curve.slips)
+    dps = [float(x) for x in curve.dp]
+    hs = [float(x) for x in curve.h]
+    inv = [1.0 / (b - a) for a, b in zip(xs, xs[1:])]
+    last = len(xs) - 2
+    lo, hi = xs[0], xs[-1]
+    dp_spin, h_spin = curve.drawbar_pull(1.0), curve.sinkage(1.0)
+    dp_lock, h_lock = curve.drawbar_pull(-1.0), curve.sinkage(-1.0)
+
+    def soil_at(v: float, r_omega: float) -> tuple[float, float, float]:
+        sign = 1.0
+        if r_omega < 0.0 or (r_omega == 0.0 and v < 0.0):
+            v, r_omega, sign = -v, -r_omega, -1.0
+        if v < 0.0:  # turning forwards against a backward travel (module docstring)
+            w = v / (v - r_omega)
+            return (1.0 if r_omega > -v else -1.0), sign * ((1.0 - w) * dp_spin - w * dp_lock), \
+                (1.0 - w) * h_spin + w * h_lock
+        if r_omega >= v:
+            s = (r_omega - v) / r_omega if r_omega > 0.0 else 0.0
+        else:
+            s = (r_omega - v) / v
+        if s < lo:
+            s = lo
+        elif s > hi:
+            s = hi
+        i = bisect_right(xs, s) - 1
+        if i > last:
+            i = last
+        f = (s - xs[i]) * inv[i]
+        d0, h0 = dps[i], hs[i]
+        return s, sign * (d0 + (dps[i + 1] - d0) * f), h0 + (hs[i + 1] - h0) * f
+
+    return soil_at
+
+
+def soil_force(curve: SlipCurve, v: float, r_omega: float) -> tuple[float, float, float]:
+    """``(s, DP [N], h_ss [m])`` of the module docstring's model at carriage velocity ``v`` and rim
+    speed ``r_omega`` [m/s] (any signs; not both zero). A one-off call; the scan loop keeps the
+    closure of :func:`make_soil_at`."""
+    return make_soil_at(curve)(v, r_omega)

@@ -6,8 +6,10 @@ The model, in continuous time, with the commands last written by the devices hel
 
 * wheel motor: first-order lag ``tau_motor`` of ``omega`` to the command;
 * slip ``s`` from ``v`` and ``r*omega`` (:func:`~hilsplc.sim.soil.slip_ratio`),
-  soil force ``DP(s)`` and steady sinkage ``h_ss(s)`` from a Wong-Reece table at the
-  station's vertical load (quasi-static in slip; zero when wheel and carriage rest);
+  soil force ``DP`` and steady sinkage ``h_ss`` from a Wong-Reece table at the
+  station's vertical load, for either direction of travel and rotation
+  (:func:`~hilsplc.sim.soil.make_soil_at`: continuous, odd under mirroring ``v`` and ``omega``;
+  quasi-static in slip; zero when wheel and carriage rest);
 * sinkage relaxes to ``h_ss`` with time constant ``tau_sinkage``;
 * the measured force (soil plus sensor chain) lags ``DP`` with ``force_lag``;
 * carriage, ball screw attached (``servo``, HILS): ``v`` follows the commanded
@@ -58,15 +60,14 @@ Time comes only from the station clock, through the scan time the devices pass.
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from typing import Any, ClassVar, NamedTuple
 
 from ..component import Context, Device
 from ..errors import DeviceError, StationError
 from ..params import Param
 from .bar import BarProfile
-from .soil import SlipCurve, SoilParams, WheelGeometry, slip_curve
+from .soil import SlipCurve, SoilAt, SoilParams, WheelGeometry, make_soil_at, slip_curve
 
 _REST = 1e-7  # [m/s] below this both rim speed and carriage speed count as at rest
 
@@ -304,38 +305,10 @@ class Testbed(Device):
         self._alphas = (_alpha(dt, p["tau_motor"]), _alpha(dt, p["tau_servo"]),
                         _alpha(dt, p["force_lag"]), _alpha(dt, p["tau_sinkage"]))
 
-    def _make_soil_at(self) -> Callable[[float, float], tuple[float, float, float]]:
-        """(slip, DP, steady sinkage) from (v, r*omega): slip_ratio and the table in one call.
-
-        Interpolates DP and h over the slip grid of the table with one bisection; when the
-        wheel travels backwards (v + r*omega < 0) the frame is mirrored and DP changes sign.
-        """
-        curve = self.curve
-        assert curve is not None
-        xs = list(curve.slips)
-        dps = [float(x) for x in curve.dp]
-        hs = [float(x) for x in curve.h]
-        inv = [1.0 / (b - a) for a, b in zip(xs, xs[1:])]
-        last = len(xs) - 2
-        lo, hi = xs[0], xs[-1]
-
-        def soil_at(v: float, r_omega: float) -> tuple[float, float, float]:
-            sign = 1.0
-            if v + r_omega < 0.0:
-                v, r_omega, sign = -v, -r_omega, -1.0
-            s = (r_omega - v) / r_omega if r_omega >= v else (r_omega - v) / v
-            if s < lo:
-                s = lo
-            elif s > hi:
-                s = hi
-            i = bisect_right(xs, s) - 1
-            if i > last:
-                i = last
-            f = (s - xs[i]) * inv[i]
-            d0, h0 = dps[i], hs[i]
-            return s, sign * (d0 + (dps[i + 1] - d0) * f), h0 + (hs[i + 1] - h0) * f
-
-        return soil_at
+    def _make_soil_at(self) -> SoilAt:
+        """(slip, DP, steady sinkage) from (v, r*omega), any signs: :func:`~.soil.make_soil_at`."""
+        assert self.curve is not None
+        return make_soil_at(self.curve)
 
     def _free_step(self, v: float, r_omega: float, dt: float, f_obs: float = 0.0) -> float:
         """One implicit step of m_c dv/dt = DP(s(v)) - F_load - F_obs - F_D sign(v), with sticking at rest."""
