@@ -1,5 +1,6 @@
 # Experiment 2 of the paper, self-propelled ("actual") drive with a constant-force spring
-# of 3.9 N on the free carriage (m_c dv/dt = DP - F_D - F_load), on the simulated testbed.
+# of 3.9 N on the free carriage (m_c dv/dt = DP - F_D - F_load), on the simulated testbed; the
+# spring is a cable (F_load_slack: true, the default): slack behind its attach point x = 0.
 # Compare with sim-exp2-hils-3.9.yaml (see there).
 
 station:

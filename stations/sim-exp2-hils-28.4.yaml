@@ -8,12 +8,15 @@
 #   hilsplc compare runs/exp2-hils-28.4 runs/exp2-actual-28.4
 #
 # With W = 60 N the simulated wheel's drawbar pull is 24.9 N at full slip, so it cannot
-# pull the three largest loads: self-propelled, static friction then holds the carriage
-# (24.9 - F_load is within F_D = 4.33 N for 28.4 N) or the spring pulls it back (38.3,
-# 46.1 N). The paper's Eq. 1 subtracts a constant F_D whatever the direction of motion,
-# so the HILS computes a backward velocity in all three cases: a limit of the model, not
-# of the rig. The divergence guard stops the run (exit 3, safe outputs) if the computed
-# velocity oscillates or runs away.
+# pull the three largest loads. Self-propelled, static friction then holds the carriage at
+# the start (24.9 - 28.4 N is within F_D = 4.33 N) or the cable spring pulls it back to its
+# attach point, where it goes slack and the carriage stalls (38.3, 46.1 N; with
+# F_load_slack: false the spring kept pulling it behind the start). The paper's Eq. 1
+# subtracts a constant F_D whatever the direction of motion, so the HILS computes a backward
+# velocity in all three cases; with the slack virtual spring (slack: true, the default)
+# the computed velocity then chatters around the attach point and the divergence guard
+# stops the run (exit 3, safe outputs) after 2-5 s: a limit of the model, not of the rig.
+# With slack: false the HILS drives backwards for the whole run.
 
 station:
   name: sim-exp2-hils-28.4

@@ -172,6 +172,15 @@ def test_spring_fixed_attach_build_up_and_ramp():
     assert got == pytest.approx([0.0, 0.0, 5.0, 5.0, 0.0, 10.0])
 
 
+@pytest.mark.parametrize("slack, behind", [(True, 0.0), (False, 46.1)])
+def test_spring_is_a_cable_slack_behind_its_attach_point(slack, behind):
+    # a cable spring pulls at and ahead of x_attach only; slack: false keeps pulling behind it
+    blk, img, ix = make(SpringLoad, F=46.1, x_attach=0.0, slack=slack)
+    xs = [0.0, 0.01, -0.001, -0.5, 0.0, 0.2]
+    got = run_times(blk, img, ix, [0.1 * k for k in range(len(xs))], xs)
+    assert got == [46.1, 46.1, behind, behind, 46.1, 46.1]
+
+
 def test_spring_stop_time():
     blk, img, ix = make(SpringLoad, F=9.8, stop=0.2)
     assert run_times(blk, img, ix, [0.0, 0.1, 0.2, 0.3], [0, 0, 0, 0]) == [9.8, 9.8, 0.0, 0.0]

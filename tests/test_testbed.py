@@ -111,3 +111,28 @@ def test_whole_scan_stays_close_to_the_sub_steps_on_exp1(registry, run_station):
 def test_only_the_servo_carriage_without_a_bar_skips_the_sub_steps(registry, station, overrides, expected):
     bed = active_testbed(registry, overrides, station=STATIONS / station)
     assert bed.whole_scan is expected
+
+
+@pytest.mark.parametrize("load, slack, x_end", [
+    (46.1, True, 0.0),       # cannot pull it: the spring pulls the carriage back to its attach point, no further
+    (38.3, True, 0.0),
+    (46.1, False, -0.1),     # the former load kept pulling behind the start: at most this far after 20 s
+    (3.9, True, 0.25),       # pulls it: the carriage travels on, as without slack
+])
+def test_free_carriage_cable_spring_is_slack_behind_its_attach_point(registry, run_station, load, slack, x_end):
+    st = load_station(ROOT / f"stations/sim-exp2-actual-{load}.yaml", registry,
+                      [f"devices.testbed.F_load_slack={str(slack).lower()}"])
+    result, assembly, out = run_station(st, duration=20.0)
+    assert result.exit_code == 0
+    run = load_run(out)
+    x, v = run.signal("x"), run.signal("v")
+    if slack and x_end == 0.0:
+        assert np.all(x >= 0.0) and x[-1] == 0.0 and np.all(v[run.t > 1.0] == 0.0)
+    elif slack:
+        assert x[-1] > x_end
+        st2 = load_station(ROOT / f"stations/sim-exp2-actual-{load}.yaml", registry,
+                           ["devices.testbed.F_load_slack=false"])
+        _, _, out2 = run_station(st2, duration=20.0)
+        assert np.array_equal(load_run(out2).signal("x"), x)  # never behind its attach point: slack changes nothing
+    else:
+        assert x[-1] < x_end

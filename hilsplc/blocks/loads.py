@@ -11,7 +11,10 @@ position ``x`` [m] (``over``), and ``P`` one of::
 
 ``hils.spring_load`` is a constant-force spring hooked to the carriage at ``x_attach``::
 
-    F_vir = F * b(e) * q(t)     while e = x - x_attach <= travel, then 0 for good (released)
+    F_vir = F * b(e) * q(t)     while 0 <= e = x - x_attach <= travel, then 0 for good (released)
+    F_vir = 0                   while e < 0: the carriage is behind the attach point and the
+                                cable is slack (``slack: true``, the default; ``slack: false``
+                                keeps pulling there, the former model)
     b(e)  = clamp(e / build_up, 0, 1)    (1 when build_up = 0)
     q(t)  = clamp((t - t_on) / ramp, 0, 1)   (1 when ramp = 0)
 
@@ -300,6 +303,8 @@ class SpringLoad(Block):
               doc="extension over which the force builds up linearly from 0 to F (0: full force at once)"),
         Param("ramp", unit="s", default=0.0, minimum=0.0,
               doc="time from the start over which the force rises linearly from 0 to F (0: at once)"),
+        Param("slack", "bool", default=True,
+              doc="a cable: no force while the carriage is behind x_attach (false: F there too)"),
         *_gate_params(),
     )
     READS = {"x": "m"}
@@ -318,6 +323,7 @@ class SpringLoad(Block):
         self._attach_fixed = p["x_attach"]
         self._build = p["build_up"]
         self._ramp = p["ramp"]
+        self._slack = bool(p["slack"])
         self._start = p["start"]
         self._stop = _INF if p["stop"] is None else p["stop"]
 
@@ -347,6 +353,9 @@ class SpringLoad(Block):
         if e > self._travel:
             self._ended = True  # released: the spring has run out of travel
             img[self._i] = 0.0
+            return
+        if e < 0.0 and self._slack:
+            img[self._i] = 0.0  # behind the attach point: the cable is slack
             return
         f = self._f
         if self._build > 0.0:

@@ -17,6 +17,12 @@ The model, in continuous time, with the commands last written by the devices hel
   ball screw detached (``free``, self-propelled): ``m_c dv/dt = DP - F_D - F_load``
   with Coulomb guide friction ``F_D`` (the carriage sticks while ``|DP - F_load| <= F_D``
   at rest), integrated implicitly (the equation is stiff: ms time constant);
+* the load ``F_load`` is a cable spring (``F_load_slack``, the default): it pulls while the
+  carriage is at or ahead of its attach point ``x >= F_load_attach`` and is slack behind it (0).
+  At the attach point the cable's force is anything in ``[0, F_load]``: a carriage pulled back
+  across it stays there (``x = F_load_attach``, ``v = 0``) while the soil's force at rest ``DP0``
+  can be held, ``-F_D <= DP0 <= F_load + F_D``, the stall of a wheel that cannot pull its load;
+  ``F_load_slack: false`` is the former load that pulls wherever the carriage is;
 * ``dx/dt = v``;
 * optionally a physical rigid bar (``obstacle_x`` not none): the edge force ``F_obs(x, h)`` of
   :class:`~hilsplc.sim.bar.BarProfile` (the model of ``hils.obstacle``, with this
@@ -88,6 +94,10 @@ class Testbed(Device):
         Param("F_D", unit="N", default=4.33, minimum=0.0, doc="Coulomb friction of the slide guide (free carriage)"),
         Param("F_load", unit="N", default=0.0, minimum=0.0,
               doc="constant traction load, e.g. a constant-force spring (free carriage)"),
+        Param("F_load_slack", "bool", default=True,
+              doc="the load is a cable: it pulls only while x >= F_load_attach, slack behind (false: always)"),
+        Param("F_load_attach", unit="m", default=0.0,
+              doc="carriage position of the load's attach point (the carriage starts at x = 0)"),
         Param("m_c", unit="kg", default=10.0, minimum=0.01, doc="mass of the moving frame (free carriage)"),
         Param("tau_servo", unit="s", default=0.05, minimum=0.0, doc="carriage servo lag (ball screw attached)"),
         Param("tau_motor", unit="s", default=0.05, minimum=0.0, doc="wheel motor lag"),
@@ -280,13 +290,21 @@ class Testbed(Device):
         s, dp = self.s, self.dp
         bar = self.bar
         f_obs = 0.0
+        f_load = float(self.params["F_load"])
+        slack = bool(self.params["F_load_slack"]) and f_load > 0.0
+        x_attach = float(self.params["F_load_attach"])
         for _ in range(n):
             omega += (omega_cmd - omega) * a_motor
             r_omega = r * omega
             if bar is not None:
                 f_obs = bar.force(x, h)
             if free:
-                v = self._free_step(v, r_omega, dt, f_obs)
+                if not slack:
+                    v = self._free_step(v, r_omega, dt, f_load + f_obs)
+                else:
+                    v = self._free_step(v, r_omega, dt, (f_load if x >= x_attach else 0.0) + f_obs)
+                    if x >= x_attach > x + v * dt and self._held_at_attach(r_omega, f_obs):
+                        v, x = 0.0, x_attach  # the cable holds the carriage at its attach point
             else:
                 v += (v_cmd - v) * a_servo
             if -_REST < r_omega < _REST and -_REST < v < _REST:
@@ -310,10 +328,18 @@ class Testbed(Device):
         assert self.curve is not None
         return make_soil_at(self.curve)
 
-    def _free_step(self, v: float, r_omega: float, dt: float, f_obs: float = 0.0) -> float:
-        """One implicit step of m_c dv/dt = DP(s(v)) - F_load - F_obs - F_D sign(v), with sticking at rest."""
+    def _held_at_attach(self, r_omega: float, f_obs: float) -> bool:
+        """Whether the slack cable at its attach point holds the carriage at rest: the soil's force
+        at rest less the bar's, ``DP0``, balanced by a cable force in [0, F_load] and static friction."""
         p = self.params
-        m, f_d, f_load = p["m_c"], p["F_D"], p["F_load"] + f_obs
+        dp0 = -f_obs if -_REST < r_omega < _REST else self._soil_at(0.0, r_omega)[1] - f_obs
+        return -p["F_D"] <= dp0 <= p["F_load"] + p["F_D"]
+
+    def _free_step(self, v: float, r_omega: float, dt: float, f_load: float) -> float:
+        """One implicit step of m_c dv/dt = DP(s(v)) - f_load - F_D sign(v), with sticking at rest
+        (``f_load``: the spring's and the bar's force this sub-step)."""
+        p = self.params
+        m, f_d = p["m_c"], p["F_D"]
         soil_at = self._soil_at
 
         def drive(vel: float) -> float:
