@@ -60,7 +60,7 @@ blocks:                  # run in this order every scan
     F_D: 4.33 N          # Table 1
     d: 0.994             # Table 1
     # Eq. 3 printed in the paper is form: paper. Against this soil at 0.1 s it diverges
-    # (g = c_s dt / m ~ 17 > 2 (1 - d) = 0.012; see docs/physics.md). The effective-mass
+    # (g = c_s dt / m = 20.8 > 2 (1 - d) = 0.012: hilsplc stability). The effective-mass
     # form v_t = v_{t-1} + (1 - d) a_t dt behaves as the paper reports. Try both:
     #   hilsplc run stations/sim-exp1-hils.yaml --set blocks.dynamics.form=paper
     form: effective_mass

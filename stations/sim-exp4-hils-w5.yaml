@@ -28,10 +28,14 @@ devices:
     type: sim.testbed
     r: 0.10 m            # wheel radius
     b: 0.10 m            # wheel width
-    W: 60 N              # vertical load: DP = F_D near s = 0.11 -> v ~ 1.56e-2 m/s
+    W: 60 N              # vertical load: DP = F_D near s = 0.11 -> v ~ 7.78e-3 m/s at 5 deg/s
     F_D: 4.33 N          # guide friction (acts on the carriage only when it is free)
     tau_servo: 0.05 s    # carriage servo lag (ball screw attached)
     force_lag: 0.05 s    # measured force behind the soil force
+    # With these 50 ms lags the effective-mass form is overdamped: no overshoot. The
+    # overshoot of the paper's Figure 12 (falling as d rises) appears with a slower
+    # carriage servo, keeping Exp. 1's force at t = dt (docs/experiments-physics.md):
+    #   --set devices.testbed.tau_servo=0.5
   force:                 # the force-torque sensor
     type: sim.force_sensor
     noise: 0.05 N
@@ -55,15 +59,15 @@ blocks:                  # run in this order every scan
     omega: 5 deg/s       # Experiment 4: 5 and 15 deg/s
   load:
     type: hils.constant_load
-    F_vir: 0 N           # Experiment 1: no virtual traction load (Eq. 6 with F_vir = 0)
+    F_vir: 0 N           # Experiment 4: no virtual traction load (Eq. 6 with F_vir = 0)
   dynamics:
     type: hils.dynamics
     m: 10 kg             # Table 1
     F_D: 4.33 N          # Table 1
     d: 0.990             # Experiment 4: 0.990, 0.992, 0.994, 0.996, 0.998
     # Eq. 3 printed in the paper is form: paper. Against this soil at 0.1 s it diverges
-    # (g = c_s dt / m ~ 17 > 2 (1 - d) = 0.012; see docs/physics.md). The effective-mass
-    # form v_t = v_{t-1} + (1 - d) a_t dt behaves as the paper reports. Try both:
+    # (g = c_s dt / m = 41.6 > 2 (1 - d) = 0.02: hilsplc stability). The effective-mass
+    # form v_t = v_{t-1} + (1 - d) a_t dt settles (overdamped with the shipped lags). Try both:
     #   hilsplc run stations/sim-exp4-hils-w5.yaml --set blocks.dynamics.form=paper
     form: effective_mass
 
