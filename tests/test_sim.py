@@ -99,3 +99,20 @@ def test_testbed_rejects_a_load_the_soil_cannot_carry(registry, run_station):
     st = load_station(STATIONS / "sim-exp1-hils.yaml", registry, ["devices.testbed.W=1e6"])
     result, _, _ = run_station(st, duration=1.0)
     assert result.exit_code == 3 and "soil model" in result.reason
+
+
+def _overshoot(run_station, registry, sets, d):
+    st = load_station(ROOT / "stations/sim-exp4-hils-w5.yaml", registry,
+                      ["devices.force.noise=0", f"blocks.dynamics.d={d}"] + sets)
+    _, _, out = run_station(st, duration=40.0)
+    t, v, _ = velocity(out)
+    v_ss = np.mean(v[t > 30.0])
+    return (v.max() - v_ss) / v_ss
+
+
+def test_exp4_overshoot_falls_as_d_rises_with_a_slow_servo_and_not_with_the_shipped_lags(registry, run_station):
+    # the paper's Figure 12 at 5 deg/s; docs/experiments-physics.md (examples/exp4_transients.py)
+    slow = [_overshoot(run_station, registry, ["devices.testbed.tau_servo=0.5"], d) for d in (0.990, 0.994, 0.998)]
+    assert slow[0] > 0.3 and slow[0] > slow[1] > slow[2]
+    shipped = [_overshoot(run_station, registry, [], d) for d in (0.990, 0.998)]
+    assert max(shipped) < 0.005  # overdamped: no overshoot

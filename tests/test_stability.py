@@ -318,3 +318,25 @@ def test_decay_per_scan_is_the_spectral_radius(registry, run_station, overrides,
     k = np.flatnonzero(sel)
     ratio = math.exp(np.polyfit(k, np.log(dev[sel]), 1)[0])
     assert ratio == pytest.approx(rho, abs=0.01)
+
+
+@pytest.mark.parametrize("tau_servo, overshoots", [(0.5, True), (0.05, False)])
+def test_lag_model_predicts_the_exp4_overshoot_falling_with_d(registry, tau_servo, overshoots):
+    # the stability tool's lags are the testbed's: a slow servo gives the overshoot that falls as d rises
+    from hilsplc.analysis.lags import lag_matrix, overshoot_from_rest
+    from hilsplc.analysis.linear import loop_gain
+    from hilsplc.analysis.loop import station_lags
+    found = []
+    for d in (0.990, 0.994, 0.998):
+        st_ = load_station(ROOT / "stations/sim-exp4-hils-w5.yaml", registry,
+                           [f"blocks.dynamics.d={d}", f"devices.testbed.tau_servo={tau_servo}"])
+        loop = station_loop(st_)
+        lags = station_lags(loop)
+        assert lags is not None and lags.tau_servo == tau_servo
+        g = loop_gain(model_operating_point(loop).c_s, loop.dt, loop.m)
+        M = lag_matrix("effective_mass", g, d, 0.0, loop.dt, lags.tau_servo, lags.tau_force, lags.substep)
+        found.append(overshoot_from_rest(M, 600))
+    if overshoots:
+        assert found[0] > 0.5 and found[0] > found[1] > found[2]
+    else:
+        assert max(found) < 0.02

@@ -3,7 +3,8 @@
 Contract: extends :mod:`.linear` (same forms, same ``g``, ``beta`` and settings) with the
 carriage servo lag and the force lag, discretised as the testbed integrates them (in
 sub-steps of ``substep``) or exactly; returns transition matrices, poles, radii and the
-stable interval of the tuning parameter found numerically. No station, no I/O.
+stable interval of the tuning parameter found numerically, and the overshoot of the loop's
+response from rest (:func:`overshoot_from_rest`). No station, no I/O.
 """
 from __future__ import annotations
 
@@ -97,6 +98,22 @@ def lag_poles(form: str, g: float, d: float, beta: float, dt: float, tau_servo: 
     ev = np.linalg.eigvals(lag_matrix(form, g, d, beta, dt, tau_servo, tau_force, substep, **adaptive))
     ev = ev[np.abs(ev) > 1e-12]
     return ev if len(ev) else np.zeros(1, dtype=complex)
+
+
+def overshoot_from_rest(M: np.ndarray, scans: int) -> float:
+    """Overshoot [-] of the linearised loop of :func:`lag_matrix` started from rest: every
+    velocity of the state at 0, i.e. a deviation of -1 in units of the operating velocity; the
+    largest ``v_k - 1`` over ``scans`` scans, 0 when ``v`` never passes the operating point.
+
+    The soil is linear here: from rest it pulls ``F* + c_s v*``, more than the saturating
+    Wong-Reece soil does, so the overshoot of a run is smaller; the trend over d is the loop's.
+    """
+    x = -np.ones(M.shape[0])
+    peak = 0.0
+    for _ in range(scans):
+        x = M @ x
+        peak = max(peak, float(x[2]))
+    return peak
 
 
 def lag_radius(form: str, g: float, d: float, beta: float, dt: float, tau_servo: float, tau_force: float,
