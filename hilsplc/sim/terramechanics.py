@@ -132,7 +132,9 @@ def slip_ratio(v: float, r_omega: float, eps: float = 1e-9) -> float:
     Negative travel: slip describes relative motion, so it is unchanged when both ``v`` and
     ``r_omega`` change sign; the frame is mirrored when ``v + r_omega < 0``. Forces from
     :func:`wheel_forces` are then along that mirrored direction: a caller reversing
-    multiplies DP and T by -1.
+    multiplies DP and T by -1. The slip jumps from 1 to -1 at ``v = -r_omega`` (a wheel turning
+    against its travel is both "beyond spinning" and "beyond locked"); the soil's force there,
+    continuous, is :func:`hilsplc.sim.soil.make_soil_at`'s.
     """
     if abs(v) < eps and abs(r_omega) < eps:
         return 0.0
