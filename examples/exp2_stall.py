@@ -10,33 +10,21 @@ former spring that pulls behind its attach point (``false``), and prints per run
 """
 from __future__ import annotations
 
-import argparse
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
+from _experiments import ROOT, arguments, run_recorded
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))  # run from a checkout: hence the noqa: E402 below
-
-from hilsplc.analysis.compare import load_run  # noqa: E402
-from hilsplc.assembly import build  # noqa: E402
-from hilsplc.clock import VirtualClock  # noqa: E402
-from hilsplc.executive import Executive  # noqa: E402
-from hilsplc.plugins import load_registry  # noqa: E402
-from hilsplc.record import Recorder  # noqa: E402
-from hilsplc.station import load_station  # noqa: E402
+from hilsplc.plugins import load_registry
+from hilsplc.station import load_station
 
 LOADS = ("3.9", "9.8", "19.6", "28.4", "38.3", "46.1")
 SLACK_KEY = {"hils": "blocks.load.slack", "actual": "devices.testbed.F_load_slack"}
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--duration", type=float, default=60.0, help="station time per run [s]")
-    ap.add_argument("--markdown", action="store_true", help="print a table for docs/experiments-physics.md")
-    args = ap.parse_args()
+    args = arguments(__doc__)
     reg = load_registry()
     tmp = Path(tempfile.mkdtemp(prefix="exp2-stall-"))
     if args.markdown:
@@ -47,10 +35,7 @@ def main() -> None:
             for slack in ("true", "false"):
                 st = load_station(ROOT / f"stations/sim-exp2-{mode}-{load}.yaml", reg, [f"{SLACK_KEY[mode]}={slack}"])
                 out = tmp / f"{mode}-{load}-{slack}"
-                assembly = build(st, VirtualClock())
-                recorder = Recorder(out, assembly.image, station_text=st.text, fsync_interval=0)
-                result = Executive(assembly, recorder=recorder, duration=args.duration).run()
-                run = load_run(out)
+                result, run = run_recorded(st, args.duration, out)
                 x, v = run.signal("x"), run.signal("v")
                 fault = result.fault or {}
                 ended = "ok" if result.exit_code == 0 else f"fault: {fault.get('component', '?')}"

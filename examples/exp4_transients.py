@@ -21,27 +21,19 @@ clock, seeded stations): the same checkout prints the same numbers.
 """
 from __future__ import annotations
 
-import argparse
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
+from _experiments import ROOT, arguments, run_recorded
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))  # run from a checkout: hence the noqa: E402 below
-
-from hilsplc.analysis.compare import compare, load_run  # noqa: E402
-from hilsplc.analysis.lags import lag_matrix, overshoot_from_rest  # noqa: E402
-from hilsplc.analysis.linear import loop_gain  # noqa: E402
-from hilsplc.analysis.loop import station_lags, station_loop  # noqa: E402
-from hilsplc.analysis.operating_point import model_operating_point  # noqa: E402
-from hilsplc.assembly import build  # noqa: E402
-from hilsplc.clock import VirtualClock  # noqa: E402
-from hilsplc.executive import Executive  # noqa: E402
-from hilsplc.plugins import load_registry  # noqa: E402
-from hilsplc.record import Recorder  # noqa: E402
-from hilsplc.station import Station, load_station  # noqa: E402
+from hilsplc.analysis.compare import compare
+from hilsplc.analysis.lags import lag_matrix, overshoot_from_rest
+from hilsplc.analysis.linear import loop_gain
+from hilsplc.analysis.loop import station_lags, station_loop
+from hilsplc.analysis.operating_point import model_operating_point
+from hilsplc.plugins import load_registry
+from hilsplc.station import Station, load_station
 
 DS = ("0.990", "0.992", "0.994", "0.996", "0.998")
 QUIET = ["devices.force.noise=0"]
@@ -58,10 +50,7 @@ CANDIDATES: tuple[tuple[str, list[str]], ...] = (
 
 def overshoot_of_run(station: Station, duration: float, out: Path) -> tuple[float, float]:
     """``(overshoot [-], v_ss [m/s])`` of one run of ``station`` recorded into ``out``."""
-    assembly = build(station, VirtualClock())
-    recorder = Recorder(out, assembly.image, station_text=station.text, fsync_interval=0)
-    Executive(assembly, recorder=recorder, duration=duration).run()
-    run = load_run(out)
+    _, run = run_recorded(station, duration, out)
     t, v = run.t, run.signal("v")
     v_ss = float(np.mean(v[t > t[-1] - 12.0]))
     return (float(np.max(v)) - v_ss) / v_ss, v_ss
@@ -81,20 +70,14 @@ def overshoot_of_model(station: Station, scans: int) -> float:
 
 def table2(reg: object, sets: list[str], duration: float, out: Path) -> tuple[float, float, float]:
     """Exp. 1 under the candidate ``sets``: ``(v_hils [m/s], error [-], F_hat at t = dt [N])``."""
-    runs = []
-    for name in ("sim-exp1-hils", "sim-exp1-actual"):
-        st = load_station(ROOT / f"stations/{name}.yaml", reg, sets)
-        overshoot_of_run(st, duration, out / name)
-        runs.append(load_run(out / name))
+    runs = [run_recorded(load_station(ROOT / f"stations/{name}.yaml", reg, sets), duration, out / name)[1]
+            for name in ("sim-exp1-hils", "sim-exp1-actual")]
     c = compare(*runs)
     return c.v_hils, c.relative_error, c.f_max_hils
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--duration", type=float, default=60.0, help="station time per run [s]")
-    ap.add_argument("--markdown", action="store_true", help="print the table of docs/experiments-physics.md")
-    args = ap.parse_args()
+    args = arguments(__doc__)
     reg = load_registry()
     tmp = Path(tempfile.mkdtemp(prefix="exp4-transients-"))
     k = 0

@@ -1,0 +1,37 @@
+"""What the experiment scripts of ``examples/`` share: their command line and one recorded run.
+
+``run_recorded`` runs a loaded station on the virtual clock into a run directory and returns how
+it ended and the record, as ``hilsplc run`` would (without the CLI); ``arguments`` parses the
+scripts' common ``--duration`` and ``--markdown``.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))  # run from a checkout: hence the noqa: E402 below
+
+from hilsplc.analysis.compare import Run, load_run  # noqa: E402
+from hilsplc.assembly import build  # noqa: E402
+from hilsplc.clock import VirtualClock  # noqa: E402
+from hilsplc.executive import Executive, RunResult  # noqa: E402
+from hilsplc.record import Recorder  # noqa: E402
+from hilsplc.station import Station  # noqa: E402
+
+
+def arguments(doc: str) -> argparse.Namespace:
+    """``--duration`` (station time per run, default 60 s) and ``--markdown`` (tables for the docs)."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=60.0, help="station time per run [s]")
+    ap.add_argument("--markdown", action="store_true", help="print the tables of docs/experiments-physics.md")
+    return ap.parse_args()
+
+
+def run_recorded(station: Station, duration: float, out: Path) -> tuple[RunResult, Run]:
+    """Run ``station`` for ``duration`` s on the virtual clock, recorded into ``out``."""
+    assembly = build(station, VirtualClock())
+    recorder = Recorder(out, assembly.image, station_text=station.text, fsync_interval=0)
+    result = Executive(assembly, recorder=recorder, duration=duration).run()
+    return result, load_run(out)
