@@ -270,7 +270,7 @@ def assert_sim_safe(assembly):
 
 
 @pytest.mark.parametrize("period, reason", [
-    ("0.1 s", "|v| = 0.55"),  # v jumps to 0.551 m/s at the second scan (t = 0.1 s)
+    ("0.1 s", "|v| = 0.44"),  # v jumps to 0.442 m/s at the second scan (t = 0.1 s)
     ("1 ms", "v oscillates: 4 reversals"),  # slower growth: the oscillation test sees it first
 ])
 def test_guard_trips_on_the_paper_form(registry, run_station, period, reason):
