@@ -264,14 +264,29 @@ def behaviour(registry, run_station, overrides, duration=30.0):
     (["blocks.dynamics.form=paper"], False, False),
     (["blocks.dynamics.form=paper", "blocks.dynamics.d=0.5"], False, False),
     # Eq. 3 at 20 Hz: the simple model calls every d unstable (g = 10.4 > 2); the lags make
-    # 0.43 < d < 0.54 stable, and so does the run (noise off: the loop amplifies it)
-    (["blocks.dynamics.form=paper", "scan.period=0.05", "blocks.dynamics.d=0.5", "devices.force.noise=0"], False, True),
+    # 0.43 < d < 0.54 stable (locally: test_paper_form_at_20_hz_is_stable_only_locally)
     (["blocks.dynamics.form=paper", "scan.period=0.05", "blocks.dynamics.d=0.3"], False, False),
 ])
 def test_runs_agree_with_both_models(registry, run_station, overrides, simple, lagged):
     form = "paper" if "blocks.dynamics.form=paper" in overrides else "effective_mass"
     assert predicted(registry, overrides, form) == (simple, lagged)
     assert behaviour(registry, run_station, overrides) == ("settles" if lagged else "diverges")
+
+
+@pytest.mark.parametrize("d", ["0.44", "0.5", "0.54"])
+def test_paper_form_at_20_hz_is_stable_only_locally(registry, run_station, d):
+    # the lag model: stable in 0.43 < d < 0.54 at the operating point. From rest, the first scan
+    # commands -F_D dt / m = -0.022 m/s, faster backwards than the rim turns forwards, and the run
+    # is caught in a bounded limit cycle (period 3 scans, v from -0.09 to +0.08 m/s) instead of
+    # settling: the continuous reverse-travel soil has no jump at v = -r omega to push it back
+    # (the former model's 43.8 N step did; docs/experiments-physics.md)
+    over = ["blocks.dynamics.form=paper", "scan.period=0.05", f"blocks.dynamics.d={d}", "devices.force.noise=0"]
+    assert predicted(registry, over, "paper") == (False, True)
+    result, _, out = run_station(load_station(HILS, registry, over), duration=30.0)
+    assert result.exit_code == 0
+    run = load_run(out)
+    late = run.signal("v")[run.t > 25.0]
+    assert 0.1 < np.ptp(late) < 0.3 and np.allclose(late[3:], late[:-3], atol=1e-6)  # a limit cycle
 
 
 def test_effective_mass_d_085_the_lags_decide(registry, run_station):
