@@ -277,7 +277,7 @@ def test_runs_agree_with_both_models(registry, run_station, overrides, simple, l
 def test_paper_form_at_20_hz_is_stable_only_locally(registry, run_station, d):
     # the lag model: stable in 0.43 < d < 0.54 at the operating point. From rest, the first scan
     # commands -F_D dt / m = -0.022 m/s, faster backwards than the rim turns forwards, and the run
-    # is caught in a bounded limit cycle (period 3 scans, v from -0.09 to +0.08 m/s) instead of
+    # is caught in a bounded limit cycle (period 3 scans, v within about +-0.09 m/s) instead of
     # settling: the continuous reverse-travel soil has no jump at v = -r omega to push it back
     # (the former model's 43.8 N step did; docs/experiments-physics.md)
     over = ["blocks.dynamics.form=paper", "scan.period=0.05", f"blocks.dynamics.d={d}", "devices.force.noise=0"]
