@@ -6,8 +6,10 @@ The model, in continuous time, with the commands last written by the devices hel
 
 * wheel motor: first-order lag ``tau_motor`` of ``omega`` to the command;
 * slip ``s`` from ``v`` and ``r*omega`` (:func:`~hilsplc.sim.soil.slip_ratio`),
-  soil force ``DP(s)`` and steady sinkage ``h_ss(s)`` from a Wong-Reece table at the
-  station's vertical load (quasi-static in slip; zero when wheel and carriage rest);
+  soil force ``DP`` and steady sinkage ``h_ss`` from a Wong-Reece table at the
+  station's vertical load, for either direction of travel and rotation
+  (:func:`~hilsplc.sim.soil.make_soil_at`: continuous, odd under mirroring ``v`` and ``omega``;
+  quasi-static in slip; zero when wheel and carriage rest);
 * sinkage relaxes to ``h_ss`` with time constant ``tau_sinkage``;
 * the measured force (soil plus sensor chain) lags ``DP`` with ``force_lag``;
 * carriage, ball screw attached (``servo``, HILS): ``v`` follows the commanded
@@ -15,6 +17,12 @@ The model, in continuous time, with the commands last written by the devices hel
   ball screw detached (``free``, self-propelled): ``m_c dv/dt = DP - F_D - F_load``
   with Coulomb guide friction ``F_D`` (the carriage sticks while ``|DP - F_load| <= F_D``
   at rest), integrated implicitly (the equation is stiff: ms time constant);
+* the load ``F_load`` is a cable spring (``F_load_slack``, the default): it pulls while the
+  carriage is at or ahead of its attach point ``x >= F_load_attach`` and is slack behind it (0).
+  At the attach point the cable's force is anything in ``[0, F_load]``: a carriage pulled back
+  across it stays there (``x = F_load_attach``, ``v = 0``) while the soil's force at rest ``DP0``
+  can be held, ``-F_D <= DP0 <= F_load + F_D``, the stall of a wheel that cannot pull its load;
+  ``F_load_slack: false`` is the former load that pulls wherever the carriage is;
 * ``dx/dt = v``;
 * optionally a physical rigid bar (``obstacle_x`` not none): the edge force ``F_obs(x, h)`` of
   :class:`~hilsplc.sim.bar.BarProfile` (the model of ``hils.obstacle``, with this
@@ -58,15 +66,14 @@ Time comes only from the station clock, through the scan time the devices pass.
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from typing import Any, ClassVar, NamedTuple
 
 from ..component import Context, Device
 from ..errors import DeviceError, StationError
 from ..params import Param
 from .bar import BarProfile
-from .soil import SlipCurve, SoilParams, WheelGeometry, slip_curve
+from .soil import SlipCurve, SoilAt, SoilParams, WheelGeometry, make_soil_at, slip_curve
 
 _REST = 1e-7  # [m/s] below this both rim speed and carriage speed count as at rest
 
@@ -87,6 +94,10 @@ class Testbed(Device):
         Param("F_D", unit="N", default=4.33, minimum=0.0, doc="Coulomb friction of the slide guide (free carriage)"),
         Param("F_load", unit="N", default=0.0, minimum=0.0,
               doc="constant traction load, e.g. a constant-force spring (free carriage)"),
+        Param("F_load_slack", "bool", default=True,
+              doc="the load is a cable: it pulls only while x >= F_load_attach, slack behind (false: always)"),
+        Param("F_load_attach", unit="m", default=0.0,
+              doc="carriage position of the load's attach point (the carriage starts at x = 0)"),
         Param("m_c", unit="kg", default=10.0, minimum=0.01, doc="mass of the moving frame (free carriage)"),
         Param("tau_servo", unit="s", default=0.05, minimum=0.0, doc="carriage servo lag (ball screw attached)"),
         Param("tau_motor", unit="s", default=0.05, minimum=0.0, doc="wheel motor lag"),
@@ -279,13 +290,21 @@ class Testbed(Device):
         s, dp = self.s, self.dp
         bar = self.bar
         f_obs = 0.0
+        f_load = float(self.params["F_load"])
+        slack = bool(self.params["F_load_slack"]) and f_load > 0.0
+        x_attach = float(self.params["F_load_attach"])
         for _ in range(n):
             omega += (omega_cmd - omega) * a_motor
             r_omega = r * omega
             if bar is not None:
                 f_obs = bar.force(x, h)
             if free:
-                v = self._free_step(v, r_omega, dt, f_obs)
+                if not slack:
+                    v = self._free_step(v, r_omega, dt, f_load + f_obs)
+                else:
+                    v = self._free_step(v, r_omega, dt, (f_load if x >= x_attach else 0.0) + f_obs)
+                    if x >= x_attach > x + v * dt and self._held_at_attach(r_omega, f_obs):
+                        v, x = 0.0, x_attach  # the cable holds the carriage at its attach point
             else:
                 v += (v_cmd - v) * a_servo
             if -_REST < r_omega < _REST and -_REST < v < _REST:
@@ -304,43 +323,23 @@ class Testbed(Device):
         self._alphas = (_alpha(dt, p["tau_motor"]), _alpha(dt, p["tau_servo"]),
                         _alpha(dt, p["force_lag"]), _alpha(dt, p["tau_sinkage"]))
 
-    def _make_soil_at(self) -> Callable[[float, float], tuple[float, float, float]]:
-        """(slip, DP, steady sinkage) from (v, r*omega): slip_ratio and the table in one call.
+    def _make_soil_at(self) -> SoilAt:
+        """(slip, DP, steady sinkage) from (v, r*omega), any signs: :func:`~.soil.make_soil_at`."""
+        assert self.curve is not None
+        return make_soil_at(self.curve)
 
-        Interpolates DP and h over the slip grid of the table with one bisection; when the
-        wheel travels backwards (v + r*omega < 0) the frame is mirrored and DP changes sign.
-        """
-        curve = self.curve
-        assert curve is not None
-        xs = list(curve.slips)
-        dps = [float(x) for x in curve.dp]
-        hs = [float(x) for x in curve.h]
-        inv = [1.0 / (b - a) for a, b in zip(xs, xs[1:])]
-        last = len(xs) - 2
-        lo, hi = xs[0], xs[-1]
-
-        def soil_at(v: float, r_omega: float) -> tuple[float, float, float]:
-            sign = 1.0
-            if v + r_omega < 0.0:
-                v, r_omega, sign = -v, -r_omega, -1.0
-            s = (r_omega - v) / r_omega if r_omega >= v else (r_omega - v) / v
-            if s < lo:
-                s = lo
-            elif s > hi:
-                s = hi
-            i = bisect_right(xs, s) - 1
-            if i > last:
-                i = last
-            f = (s - xs[i]) * inv[i]
-            d0, h0 = dps[i], hs[i]
-            return s, sign * (d0 + (dps[i + 1] - d0) * f), h0 + (hs[i + 1] - h0) * f
-
-        return soil_at
-
-    def _free_step(self, v: float, r_omega: float, dt: float, f_obs: float = 0.0) -> float:
-        """One implicit step of m_c dv/dt = DP(s(v)) - F_load - F_obs - F_D sign(v), with sticking at rest."""
+    def _held_at_attach(self, r_omega: float, f_obs: float) -> bool:
+        """Whether the slack cable at its attach point holds the carriage at rest: the soil's force
+        at rest less the bar's, ``DP0``, balanced by a cable force in [0, F_load] and static friction."""
         p = self.params
-        m, f_d, f_load = p["m_c"], p["F_D"], p["F_load"] + f_obs
+        dp0 = -f_obs if -_REST < r_omega < _REST else self._soil_at(0.0, r_omega)[1] - f_obs
+        return -p["F_D"] <= dp0 <= p["F_load"] + p["F_D"]
+
+    def _free_step(self, v: float, r_omega: float, dt: float, f_load: float) -> float:
+        """One implicit step of m_c dv/dt = DP(s(v)) - f_load - F_D sign(v), with sticking at rest
+        (``f_load``: the spring's and the bar's force this sub-step)."""
+        p = self.params
+        m, f_d = p["m_c"], p["F_D"]
         soil_at = self._soil_at
 
         def drive(vel: float) -> float:
