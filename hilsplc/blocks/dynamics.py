@@ -63,6 +63,27 @@ FORMS = ("paper", "effective_mass", "viscous", "adaptive")
 _PAPER, _EFFECTIVE_MASS, _VISCOUS, _ADAPTIVE = range(4)
 
 
+def damped_velocity(form: int, v1: float, v2: float, a: float, dt: float, d: float) -> float:
+    """One velocity step of a damping form (module docstring), shared by every block that integrates
+    a velocity the paper's way (``hils.dynamics``, ``rover.body``).
+
+    ``form`` is an index into :data:`FORMS` (:func:`form_index`); ``v1``, ``v2`` are ``v_{t-1}``,
+    ``v_{t-2}``, ``a`` the acceleration of this scan, ``dt`` the period and ``d`` the damping
+    coefficient. The adaptive form is the effective-mass step with its ``d_t``: pass
+    ``form_index("effective_mass")`` and ``d_t``.
+    """
+    if form == _PAPER:
+        return v1 + a * dt - d * (v1 - v2)
+    if form == _VISCOUS:
+        return v1 + a * dt
+    return v1 + (1.0 - d) * a * dt
+
+
+def form_index(form: str) -> int:
+    """The index of a damping form's name in :data:`FORMS` (ValueError for an unknown name)."""
+    return FORMS.index(form)
+
+
 def _distinct(names: tuple[str, ...]) -> str | None:
     return "names must not repeat" if len(set(names)) != len(names) else None
 
@@ -220,14 +241,10 @@ class Dynamics(Block):
             f_t += img[i]
         a = f_t / self._m
         form = self._form
-        if form == _PAPER:
-            v = v1 + a * self._dt - self._dd * (v1 - self._v2)
-        elif form == _EFFECTIVE_MASS:
-            v = v1 + (1.0 - self._dd) * a * self._dt
-        elif form == _VISCOUS:
-            v = v1 + a * self._dt
+        if form == _ADAPTIVE:
+            v = damped_velocity(_EFFECTIVE_MASS, v1, self._v2, a, self._dt, self._adapt(t, f_hat, v1))
         else:
-            v = v1 + (1.0 - self._adapt(t, f_hat, v1)) * a * self._dt
+            v = damped_velocity(form, v1, self._v2, a, self._dt, self._dd)
         if v - v != 0.0:  # inf or NaN: the loop diverged (or an input is not finite)
             raise FaultError(f"velocity is not finite (v = {v}, F_hat = {f_hat}): the loop diverged; "
                              "see 'hilsplc stability'", component=f"blocks.{self.name}")

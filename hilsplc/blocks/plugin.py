@@ -6,9 +6,9 @@ from __future__ import annotations
 
 from ..component import Block
 from ..hookspecs import hookimpl
-from . import derived, disturbances, dynamics, guards, loads, obstacles, profiles, sources
+from . import derived, disturbances, dynamics, guards, loads, obstacles, profiles, rover_body, rover_wheels, sources
 
-MODULES = (sources, profiles, loads, obstacles, disturbances, derived, dynamics, guards)
+MODULES = (sources, profiles, loads, obstacles, disturbances, derived, dynamics, guards, rover_wheels, rover_body)
 
 
 @hookimpl
