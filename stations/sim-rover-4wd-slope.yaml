@@ -1,5 +1,5 @@
 # A four-wheel rover climbing a ramp whose slope rises from 0 to 20 deg, wheel 1 (front left) on
-# the simulated testbed, the other three virtual (docs/rover.md).
+# the simulated testbed with a vertical load actuator, the other three virtual (docs/rover.md).
 #
 # The slope is the terrain's (rover.body terrain_x/terrain_slope): 0 deg up to x = 0.5 m, rising
 # linearly to 20 deg at x = 2.5 m, 20 deg beyond. Each wheel sees the slope at its own position;
@@ -21,7 +21,7 @@ devices:
     type: sim.testbed
     r: 0.10 m
     b: 0.10 m
-    W: 60 N              # the rig's fixed load (hardware_load: fixed; W_err is the computed load less this)
+    W: 60 N              # the rig's nominal load: the load actuator's safe state
     tau_servo: 0.05 s
     force_lag: 0.05 s
   force:
@@ -39,6 +39,8 @@ devices:
     type: sim.scale
     axis: vertical
     signals: {x: sinkage}
+  load:                  # the rig's vertical load actuator: wheel 1 carries the body's W_1 (W_cmd)
+    type: sim.load_actuator
 
 blocks:
   command:
@@ -59,8 +61,7 @@ blocks:
     form: effective_mass
     d: 0.994
     hardware_wheel: 1
-    hardware_load: fixed
-    W_fixed: 60 N
+    hardware_load: actuated           # writes W_cmd, the load actuator's command
 
 record:
   dir: runs

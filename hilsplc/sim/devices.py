@@ -11,6 +11,7 @@ type                   stands in for                               ports
 ``sim.carriage``       the translational actuator and ball screw   reads ``v_cmd``, writes ``v_c``
 ``sim.wheel_motor``    the in-wheel drive                          reads ``omega_cmd``, writes ``omega``
 ``sim.scale``          a linear scale (horizontal or vertical)     writes ``x`` [m]
+``sim.load_actuator``  a vertical load actuator on the wheel       reads ``W_cmd`` [N]
 =====================  ==========================================  ====================
 """
 from __future__ import annotations
@@ -170,3 +171,42 @@ class Scale(_SimDevice):
             value = round(value / self._res) * self._res
         self.image[self._i] = value
         return Status.OK
+
+
+DEFAULT_LOADS = (5.0, 10.0, 20.0, 30.0, 45.0, 60.0, 80.0, 100.0, 130.0)
+
+
+class LoadActuator(_SimDevice):
+    """Simulated vertical load actuator: the soil carries W_cmd (clamped to [W_min, W_max]) instead of the testbed's W.
+
+    Its ``safe()`` returns the load to the testbed's ``W`` (the rig's nominal load)."""
+
+    TYPE = "sim.load_actuator"
+    PARAMS = (_TESTBED,
+              Param("W_grid", "list", unit="N", default=DEFAULT_LOADS,
+                    doc="loads at which the soil model is solved (interpolated between)"),
+              Param("W_min", unit="N", default=1.0, minimum=0.0, doc="smallest load applied (clamped)"),
+              Param("W_max", unit="N", default=200.0, minimum=0.0, exclusive_minimum=True,
+                    doc="largest load applied (clamped)"))
+    READS = {"W_cmd": "N"}
+
+    def on_bind(self) -> None:
+        self._i = self.slot["W_cmd"]
+        self._lo, self._hi = self.params["W_min"], self.params["W_max"]
+
+    def configure(self) -> None:
+        if self._lo > self._hi:
+            raise StationError(f"W_min ({self._lo:g} N) exceeds W_max ({self._hi:g} N)",
+                               key=f"devices.{self.name}.W_min")
+        self.bed.attach_load_actuator(tuple(self.params["W_grid"]))
+
+    def write(self, t: float) -> int:
+        w = self.image[self._i]
+        self.bed.set_load(self._lo if w < self._lo else (self._hi if w > self._hi else w))
+        return Status.OK
+
+    def safe(self) -> None:
+        bed = getattr(self, "bed", None)
+        if bed is not None and bed.loaded is not None:
+            bed.set_load(float(bed.params["W"]))
+        self.safe_applied = True

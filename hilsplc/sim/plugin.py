@@ -3,10 +3,10 @@ from __future__ import annotations
 
 from ..component import Device
 from ..hookspecs import hookimpl
-from .devices import Carriage, ForceSensor, Scale, WheelMotor
+from .devices import Carriage, ForceSensor, LoadActuator, Scale, WheelMotor
 from .testbed import Testbed
 
 
 @hookimpl
 def hilsplc_device_types() -> list[type[Device]]:
-    return [Testbed, ForceSensor, Carriage, WheelMotor, Scale]
+    return [Testbed, ForceSensor, Carriage, WheelMotor, Scale, LoadActuator]

@@ -24,6 +24,10 @@ The model, in continuous time, with the commands last written by the devices hel
   can be held, ``-F_D <= DP0 <= F_load + F_D``, the stall of a wheel that cannot pull its load;
   ``F_load_slack: false`` is the former load that pulls wherever the carriage is;
 * ``dx/dt = v``;
+* optionally a vertical load actuator (a ``sim.load_actuator`` device, the input ``W_cmd``): the
+  soil then carries the commanded load, held between scans, instead of ``W``: the model at the
+  actuator's grid of loads interpolated in W (:class:`~hilsplc.blocks.rover_soil.LoadedSoil`, the
+  rover's virtual wheels' model); without one, the load is ``W``;
 * optionally a physical rigid bar (``obstacle_x`` not none): the edge force ``F_obs(x, h)`` of
   :class:`~hilsplc.sim.bar.BarProfile` (the model of ``hils.obstacle``, with this
   testbed's ``r`` and ``W`` and the sinkage state ``h``) resists the wheel: the free carriage
@@ -67,13 +71,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import Any, ClassVar, NamedTuple
+from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple
 
 from ..component import Context, Device
 from ..errors import DeviceError, StationError
 from ..params import Param
 from .bar import BarProfile
 from .soil import SlipCurve, SoilAt, SoilParams, WheelGeometry, make_soil_at, slip_curve
+
+if TYPE_CHECKING:
+    from ..blocks.rover_soil import LoadedSoil
 
 _REST = 1e-7  # [m/s] below this both rim speed and carriage speed count as at rest
 
@@ -161,6 +168,7 @@ class Testbed(Device):
         self.mode: str | None = None
         self.curve: SlipCurve | None = None
         self.whole_scan = False  # set at activate: advance whole scans (module docstring)
+        self.loaded: LoadedSoil | None = None  # the soil over loads, with a load actuator
         self.reset_state()
 
     def reset_state(self) -> None:
@@ -176,8 +184,10 @@ class Testbed(Device):
         self.omega_cmd = 0.0
         self.f_obs = 0.0
         self._started = False
+        self.w_cmd = float(self.params["W"])  # a load actuator's command (W until the first one)
         if self.bar is not None:
             self.bar.reset()
+            self.bar.W = self.w_cmd
 
     def attach_carriage(self, mode: str) -> None:
         """Called by the carriage device: ``servo`` (ball screw attached) or ``free`` (self-propelled)."""
@@ -186,6 +196,26 @@ class Testbed(Device):
         if self.mode is not None and self.mode != mode:
             raise DeviceError(self.name, f"two carriages attached ({self.mode} and {mode})")
         self.mode = mode
+
+    def attach_load_actuator(self, loads: tuple[float, ...]) -> None:
+        """Called by a ``sim.load_actuator`` in its configure: from now on the soil carries the load
+        :meth:`set_load` commands, its model solved at ``loads`` [N] and interpolated in W."""
+        from ..blocks.rover_soil import LoadedSoil  # the rover's soil over loads (no import at load time)
+        if self.loaded is not None:
+            raise DeviceError(self.name, "two load actuators attached")
+        try:
+            self.loaded = LoadedSoil(self.geom, self.soil, loads)
+        except ValueError as exc:
+            raise DeviceError(self.name, f"soil model over loads: {exc}") from None
+        self._soil_at = self._make_soil_at()
+
+    def set_load(self, W: float) -> None:
+        """The load actuator's command [N], held until the next one (only with a load actuator)."""
+        if W != self.w_cmd:
+            self.w_cmd = W
+            self._node0 = None  # the cached soil of the scan's first node was at the former load
+            if self.bar is not None:
+                self.bar.W = W
 
     def configure(self) -> None:
         if self.curve is None:
@@ -324,7 +354,15 @@ class Testbed(Device):
                         _alpha(dt, p["force_lag"]), _alpha(dt, p["tau_sinkage"]))
 
     def _make_soil_at(self) -> SoilAt:
-        """(slip, DP, steady sinkage) from (v, r*omega), any signs: :func:`~.soil.make_soil_at`."""
+        """(slip, DP, steady sinkage) from (v, r*omega), any signs: :func:`~.soil.make_soil_at`
+        (with a load actuator: at the commanded load, :meth:`LoadedSoil.at`)."""
+        loaded = self.loaded
+        if loaded is not None:
+            at = loaded.at
+
+            def soil_at(v: float, r_omega: float) -> tuple[float, float, float]:
+                return at(v, r_omega, self.w_cmd)
+            return soil_at
         assert self.curve is not None
         return make_soil_at(self.curve)
 
@@ -362,7 +400,8 @@ class Testbed(Device):
         return v_new
 
     def info(self) -> Mapping[str, Any]:
-        return {"mode": self.mode, "W": self.params["W"], "r": self.params["r"], "b": self.params["b"],
+        return {"mode": self.mode, "W": self.params["W"] if self.loaded is None else "actuated",
+                "r": self.params["r"], "b": self.params["b"],
                 "model": "Wong-Reece (Toyoura defaults), quasi-static in slip"}
 
 
