@@ -169,6 +169,7 @@ class Testbed(Device):
         self.curve: SlipCurve | None = None
         self.whole_scan = False  # set at activate: advance whole scans (module docstring)
         self.loaded: LoadedSoil | None = None  # the soil over loads, with a load actuator
+        self._node0: tuple[float, float, float | None, float | None] | None = None  # v, omega, DP, h_ss
         self.reset_state()
 
     def reset_state(self) -> None:
@@ -238,7 +239,7 @@ class Testbed(Device):
         self.whole_scan = (self.mode != "free" and self.bar is None
                            and self.params["integration"] == "scan")
         self._plan: _ScanPlan | None = None
-        self._node0: tuple[float, float, float | None, float | None] | None = None  # v, omega, DP, h_ss
+        self._node0 = None
 
     def advance_to(self, t: float) -> None:
         """Integrate the testbed up to station time ``t`` [s] (no-op if already there).
