@@ -1,4 +1,5 @@
-"""The cost per scan of each built-in block (target < 5 us each; < 20 us for the adaptive damper).
+"""The cost per scan of each built-in block (target < 5 us each; < 20 us for the adaptive damper;
+< 50 us for a six-wheel rover with five virtual wheels, both rover blocks together).
 
 Every block type registered by hilsplc's own ``blocks`` entry point is built with the
 example parameters below (defaults otherwise), bound to a process image whose input
@@ -6,16 +7,25 @@ signals change every call, and its ``update(t)`` timed over ``--calls`` calls, b
 ``--repeat`` (the minimum is the cost; noise only adds). The dynamics block is timed once
 per damping form.
 
+The rover case (``rover: 6 wheels, 5 virtual``) runs ``rover.virtual_wheels`` and
+``rover.body`` of a rocker-bogie rover over a bar on one process image, the physics moving
+as in a run (the rig's wheel a constant 5 N), and prints the p50 and p99 of ``--calls`` scans
+timed one by one.
+
     python bench/blocks.py [--calls 100000] [--repeat 5]
 """
 from __future__ import annotations
 
 import argparse
+import statistics
 import time
 
 from _common import machine
 
+from hilsplc.assembly import build
+from hilsplc.clock import VirtualClock
 from hilsplc.plugins import load_registry
+from hilsplc.station import parse_station
 from hilsplc.testing import standalone
 
 # Parameters for types whose defaults are not enough (required parameters), or that
@@ -34,8 +44,47 @@ EXAMPLES: dict[str, dict] = {
     "hils.obstacle": {"x0": 1.05, "r": 0.10, "W": 60.0, "mu": 0.8},  # x ~ 1 m: the wheel is on the edge
     "hils.limit": {"signal": "v", "unit": "m/s", "min": -0.05, "max": 0.05, "rate": 0.1},
     "hils.divergence_guard": {"max_abs": 10.0, "amplitude": 0.05},
+    "rover.body": {"M": 36.7, "wheel_x": [0.3, 0.0, -0.3, 0.3, 0.0, -0.3], "form": "effective_mass",
+                   "suspension": "rocker_bogie", "bogie_x": [-0.15, -0.15], "h_cg": 0.15},
+    "rover.virtual_wheels": {"wheels": [2, 3, 4, 5, 6]},  # inputs near 1: loads below the grid (the cheap path)
 }
-LIMITS = {"default": 5.0, "hils.dynamics:adaptive": 20.0}
+LIMITS = {"default": 5.0, "hils.dynamics:adaptive": 20.0, "rover.body": 50.0, "rover.virtual_wheels": 50.0,
+          "rover: 6 wheels, 5 virtual (p99)": 50.0}
+
+ROVER = """
+station: {name: bench-rover}
+scan: {period: 1 ms}
+blocks:
+  command: {type: hils.wheel_command, omega: 30 deg/s}
+  rig: {type: hils.constant_load, F_vir: 5 N, signals: {F_vir: F_hat}}
+  wheels: {type: rover.virtual_wheels, wheels: [2, 3, 4, 5, 6], bar_x0: 0.32 m, model_wheel: 1,
+          model_omega: omega_cmd}
+  body: {type: rover.body, M: 36.7 kg, I_pitch: 2.0, h_cg: 0.15 m, wheel_x: [0.3, 0.0, -0.3, 0.3, 0.0, -0.3],
+         suspension: rocker_bogie, bogie_x: [-0.15, -0.15], terrain_x: [0.0, 2.0], terrain_slope: [0, 10],
+         form: effective_mass, hardware_wheel: 1, W_fixed: 60 N}
+"""
+
+
+def time_rover(reg, calls: int) -> tuple[float, float]:
+    """(p50, p99) [s] of one scan of the rover's two blocks (module docstring), timed scan by scan."""
+    assembly = build(parse_station(ROVER, reg, source="bench-rover"), VirtualClock())
+    blocks = [b for b in assembly.blocks if b.name in ("command", "rig")]
+    rover = [b for b in assembly.blocks if b.name in ("wheels", "body")]
+    for b in assembly.blocks:
+        b.reset()
+    period = 1e-3
+    costs = [0.0] * calls
+    clock = time.perf_counter
+    for k in range(calls):
+        t = k * period
+        for b in blocks:
+            b.update(t)
+        t0 = clock()
+        for b in rover:
+            b.update(t)
+        costs[k] = clock() - t0
+    costs.sort()
+    return statistics.median(costs), costs[int(0.99 * (calls - 1))]
 
 
 def variants(reg):
@@ -98,6 +147,13 @@ def main() -> None:
         if not ok:
             failed.append(label)
         print(f"{label:40s} {cost:8.2f} {'< ' + format(limit, 'g'):>7s}{'' if ok else '  ABOVE TARGET'}")
+    p50, p99 = (x * 1e6 for x in time_rover(reg, args.calls))
+    label = "rover: 6 wheels, 5 virtual (p99)"
+    ok = p99 < LIMITS[label]
+    if not ok:
+        failed.append(label)
+    print(f"{'rover: 6 wheels, 5 virtual (p50)':40s} {p50:8.2f}")
+    print(f"{label:40s} {p99:8.2f} {'< 50':>7s}{'' if ok else '  ABOVE TARGET'}")
     print("result:", "PASS" if not failed else f"ABOVE TARGET or not measured: {', '.join(failed)}")
 
 

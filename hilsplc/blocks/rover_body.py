@@ -167,8 +167,12 @@ class RoverBody(Block):
         self._i_werr = s.get("W_err", -1)
         self._w_fixed = 0.0 if p["W_fixed"] is None else float(p["W_fixed"])
         self._off = [float(x) for x in p["wheel_x"]]
-        self._front = max(range(n), key=lambda i: self._off[i])
-        self._rear = min(range(n), key=lambda i: self._off[i])
+        self._uoff = sorted(set(self._off), reverse=True)  # distinct offsets, front first
+        self._umap = [self._uoff.index(x) for x in self._off]
+        self._front, self._rear = 0, len(self._uoff) - 1
+        nu = len(self._uoff)
+        self._ux, self._usl, self._ucd, self._usd = [0.0] * nu, [0.0] * nu, [1.0] * nu, [0.0] * nu
+        self._constant = len(p["terrain_x"]) <= 1  # one slope everywhere: pitch and deltas never change
         self._m, self._inertia, self._h, self._g = p["M"], p["I_pitch"], p["h_cg"], p["g"]
         self._fd, self._d, self._dt = p["F_D"], p["d"], self.ctx.period
         self._form = form_index(p["form"])
@@ -189,8 +193,11 @@ class RoverBody(Block):
         self._v1 = self._v2 = p["v0"]
         self._x = p["x0"]
         self._th = self._th1 = self._th2 = 0.0
+        self._cos_th = 1.0
+        constant, self._constant = self._constant, False
         self._place()  # pitch at rest at x0 (iterated twice: the wheels' positions depend on it)
         self._place()
+        self._constant = constant
         self._th1 = self._th2 = self._th
         self._solve_loads(self._m * self._g * math.sin(self._th), 0.0)
         img[self._i_v] = self._v1
@@ -200,20 +207,36 @@ class RoverBody(Block):
         self._write_state()
 
     def _place(self) -> None:
-        """Wheel positions, their slopes and the chassis pitch from ``self._x`` and the current pitch."""
-        terrain, c = self.terrain, math.cos(self._th)
-        x, off, xs, sl = self._x, self._off, self._wheel_x, self._slope
-        for i in range(self.n):
-            xi = x + off[i] * c
-            xs[i] = xi
-            sl[i] = terrain.slope(xi)
-        th = self.terrain.pitch(xs[self._front], xs[self._rear]) if self.n > 1 else sl[0]
+        """Wheel positions, their slopes and the chassis pitch from ``self._x`` and the current pitch.
+
+        Once per distinct offset (a left and a right wheel share theirs); on a constant slope only
+        the positions move."""
+        c = self._cos_th
+        x, xs = self._x, self._wheel_x
+        if self._constant:
+            off = self._off
+            for i in range(self.n):
+                xs[i] = x + off[i] * c
+            return
+        terrain, uoff, ux, usl, ucd, usd = self.terrain, self._uoff, self._ux, self._usl, self._ucd, self._usd
+        nu = len(uoff)
+        for u in range(nu):
+            xi = x + uoff[u] * c
+            ux[u] = xi
+            usl[u] = terrain.slope(xi)
+        th = terrain.pitch(ux[self._front], ux[self._rear]) if nu > 1 else usl[0]
         self._th = th
-        cd, sd = self._cos_d, self._sin_d
+        self._cos_th = math.cos(th)
+        for u in range(nu):
+            delta = usl[u] - th
+            ucd[u] = math.cos(delta)
+            usd[u] = math.sin(delta)
+        umap, cd, sd = self._umap, self._cos_d, self._sin_d
         for i in range(self.n):
-            delta = sl[i] - th
-            cd[i] = math.cos(delta)
-            sd[i] = math.sin(delta)
+            k = umap[i]
+            xs[i] = ux[k]
+            cd[i] = ucd[k]
+            sd[i] = usd[k]
 
     def _solve_loads(self, traction: float, th_dd: float) -> None:
         """The normal loads from the pitch-plane balance (module docstring) into ``self._load``."""
@@ -277,7 +300,7 @@ class RoverBody(Block):
             raise FaultError(f"velocity is not finite (v = {v}, sum of wheel forces = {traction}): the loop "
                              "diverged; see 'hilsplc stability'", component=f"blocks.{self.name}")
         self._v2, self._v1 = v1, v
-        self._x += v * math.cos(th) * self._dt
+        self._x += v * self._cos_th * self._dt
         self._place()
         dt = self._dt
         th_dd = (self._th - 2.0 * self._th1 + self._th2) / (dt * dt)

@@ -207,6 +207,7 @@ class VirtualWheels(Block):
         r, a_m, a_h, a_f = self._r, self._a_motor, self._a_sink, self._a_force
         omega, cmd, hs, fs, bars = self._omega, self._cmd, self._h, self._f, self.bars
         i_w, i_x, i_cmd = self._i_w, self._i_x, self._i_cmd
+        patch_x, patch0 = self._patch_x, self.patches[0]
         for j in range(self._n):
             w = omega[j] + (cmd[j] - omega[j]) * a_m
             omega[j] = w
@@ -218,7 +219,7 @@ class VirtualWheels(Block):
             if -_REST < rw < _REST and -_REST < v < _REST:
                 s = dp = 0.0
             else:
-                s, dp, h_ss = self._soil(x).at(v, rw, load)
+                s, dp, h_ss = (self._soil(x) if patch_x else patch0).at(v, rw, load)
                 h += (h_ss - h) * a_h
                 hs[j] = h
             if bars:
