@@ -10,7 +10,7 @@ from conftest import ROOT, assert_names_key, param_error
 
 from hilsplc.analysis.compare import load_run
 from hilsplc.blocks.rover_body import G, RoverBody
-from hilsplc.blocks.rover_soil import LoadedSoil, soil_params
+from hilsplc.blocks.rover_soil import LoadedSoil, gradeability, soil_params
 from hilsplc.blocks.rover_wheels import VirtualWheels
 from hilsplc.sim.soil import SoilParams, WheelGeometry, make_soil_at, slip_curve
 from hilsplc.station import load_station
@@ -61,10 +61,11 @@ def steady(run, signal: str = "v", window: float = 5.0) -> float:
 # --- consistency --------------------------------------------------------------------------------------------
 
 
-def test_one_wheel_on_the_testbed_agrees_with_every_wheel_virtual(registry, run_station, run_text):
+def test_one_wheel_on_the_testbed_agrees_with_every_wheel_virtual(registry, run_station):
     st = load_station(ROOT / "stations/sim-rover-4wd-flat.yaml", registry, ["blocks.body.h_cg=0"])
     _, _, out = run_station(st, duration=30.0)
-    hils, virtual = load_run(out), run_text(virtual_rover())
+    _, _, ref = run_station(load_station(ROOT / "stations/sim-rover-4wd-flat-virtual.yaml", registry), duration=30.0)
+    hils, virtual = load_run(out), load_run(ref)
     v_h, v_v = hils.signal("v"), virtual.signal("v")
     v_ss = steady(virtual)
     assert v_ss == pytest.approx(1.556e-2, rel=0.01)  # Exp. 1's slip: 4.33 N per wheel
@@ -95,21 +96,8 @@ blocks:
 # --- physics ------------------------------------------------------------------------------------------------
 
 
-def gradeability_direct(mass: float, n: int) -> float:
-    """The slope [deg] where n wheels' largest steady drawbar pull at W = M g cos(slope) / n equals M g sin(slope)."""
-    def excess(deg: float) -> float:
-        th = math.radians(deg)
-        curve = slip_curve(GEOM, SoilParams(), mass * G * math.cos(th) / n)
-        return n * float(np.max(curve.dp)) - mass * G * math.sin(th)
-    lo, hi = 0.0, 45.0
-    for _ in range(30):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if excess(mid) > 0.0 else (lo, mid)
-    return 0.5 * (lo + hi)
-
-
 def test_gradeability_matches_the_soil_model(run_text):
-    direct = gradeability_direct(M4, 4)
+    direct = gradeability(GEOM, SoilParams(), M4, 4)
 
     def climbs(deg: float) -> bool:
         run = run_text(virtual_rover(slope_deg=deg, f_vir=0.0, duration=40.0))

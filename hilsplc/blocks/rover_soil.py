@@ -8,11 +8,13 @@ grid loads around ``W``, interpolated linearly in ``W`` (extrapolated from the l
 ``W_m``; below ``W_0`` both DP and the sinkage are scaled by ``W / W_0``, to 0 for a lifted
 wheel). Two closure calls and one bisection on the grid: no table is built per call.
 
+:func:`gradeability` is the steepest slope equally loaded wheels climb, straight from the model.
 :func:`soil_params` reads a station's soil mapping (the keys and defaults of ``sim.testbed``'s
 soil parameters) into a :class:`~hilsplc.sim.soil.SoilParams`.
 """
 from __future__ import annotations
 
+import math
 from bisect import bisect_right
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -21,7 +23,6 @@ from ..sim.soil import SoilAt, SoilParams, WheelGeometry, make_soil_at, slip_cur
 
 SOIL_KEYS = ("c", "phi", "n", "k_c", "k_phi", "rho", "K", "a0", "a1", "kappa")
 """Keys of a soil mapping (units as ``sim.testbed``'s parameters: Pa, deg, 1, 1, 1, kg/m^3, m, 1, 1)."""
-
 
 def soil_params(spec: Mapping[str, Any]) -> SoilParams:
     """A :class:`SoilParams` from a mapping of :data:`SOIL_KEYS` (missing keys: Toyoura sand).
@@ -42,10 +43,8 @@ def soil_params(spec: Mapping[str, Any]) -> SoilParams:
             kwargs[names.get(key, key)] = float(value)
     return SoilParams(**kwargs)
 
-
 def _number(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
-
 
 class LoadedSoil:
     """One soil under one wheel geometry at every load of a grid; see the module docstring."""
@@ -82,3 +81,22 @@ class LoadedSoil:
             return s, d0, h0
         _, d1, h1 = self._at[i + 1](v, r_omega)
         return s, d0 + (d1 - d0) * f, h0 + (h1 - h0) * f
+
+
+def gradeability(geom: WheelGeometry, soil: SoilParams, mass: float, n: int, g: float = 9.80665) -> float:
+    """The steepest slope [deg] ``n`` equally loaded wheels climb at steady state: where their
+    largest steady drawbar pull at ``W = mass g cos(slope) / n`` equals ``mass g sin(slope)``
+    (bisection to 1e-6 deg on the model of :func:`~hilsplc.sim.soil.slip_curve`; not for the scan)."""
+
+    def excess(deg: float) -> float:
+        th = math.radians(deg)
+        curve = slip_curve(geom, soil, mass * g * math.cos(th) / n)
+        return n * float(curve.dp.max()) - mass * g * math.sin(th)
+
+    lo, hi = 0.0, 60.0
+    if excess(lo) <= 0.0:
+        return 0.0
+    while hi - lo > 1e-6:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if excess(mid) > 0.0 else (lo, mid)
+    return 0.5 * (lo + hi)
