@@ -214,3 +214,17 @@ def test_station_errors_name_the_key():
                      "phy: unknown soil key")
     assert_names_key(param_error(VirtualWheels, wheels=[1], patch_soil=["sand", "sand"]), "patch_x",
                      "patch_x must hold 1")
+
+
+def test_each_wheel_follows_its_own_command_with_the_motor_lag():
+    w, img, slot = standalone(VirtualWheels, wheels=[1, 2], omega=["omega_a", "omega_b"], tau_motor=0.05)
+    img[slot["v"]] = 0.01
+    img[slot["W_1"]] = img[slot["W_2"]] = 60.0
+    img[slot["omega_a"]], img[slot["omega_b"]] = 0.1, 0.3
+    w.update(0.0)
+    assert img[slot["DP_1"]] < 0.0 and img[slot["DP_2"]] < 0.0  # the commands act from the next scan: dragged
+    w.update(0.1)
+    closed = -math.expm1(-0.1 / 0.05)
+    soil = LoadedSoil(GEOM, SoilParams(), w.params["W_grid"])
+    for i, cmd in ((1, 0.1), (2, 0.3)):
+        assert img[slot[f"DP_{i}"]] == pytest.approx(soil.at(0.01, 0.1 * cmd * closed, 60.0)[1])

@@ -51,7 +51,7 @@ diverged, or an input is NaN) faults the run (FaultError).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar
 
 from ..component import Block, Context, Ports
@@ -77,6 +77,16 @@ def damped_velocity(form: int, v1: float, v2: float, a: float, dt: float, d: flo
     if form == _VISCOUS:
         return v1 + a * dt
     return v1 + (1.0 - d) * a * dt
+
+
+def net_force(image: Sequence[float], f: float, loads: Sequence[int], forces: Sequence[int]) -> float:
+    """``f`` less the signals at the slots ``loads`` and plus those at ``forces`` (in that order), as
+    every block that integrates a velocity takes its loads and forces."""
+    for i in loads:
+        f -= image[i]
+    for i in forces:
+        f += image[i]
+    return f
 
 
 def form_index(form: str) -> int:
@@ -235,10 +245,7 @@ class Dynamics(Block):
         f_t = f_hat - self._fd
         if self._b:
             f_t -= self._b * v1
-        for i in self._i_loads:
-            f_t -= img[i]
-        for i in self._i_forces:
-            f_t += img[i]
+        f_t = net_force(img, f_t, self._i_loads, self._i_forces)
         a = f_t / self._m
         form = self._form
         if form == _ADAPTIVE:

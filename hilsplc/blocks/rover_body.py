@@ -47,7 +47,7 @@ from typing import Any, ClassVar
 from ..component import Block, Context, Ports
 from ..errors import FaultError, StationError
 from ..params import Param
-from .dynamics import damped_velocity, form_index
+from .dynamics import damped_velocity, form_index, net_force
 from .rover_terrain import Terrain
 
 G = 9.80665
@@ -288,11 +288,7 @@ class RoverBody(Block):
         for i in range(self.n):
             traction += img[i_f[i]] * cd[i] - w[i] * sd[i]
         th = self._th
-        f_t = traction - self._m * self._g * math.sin(th) - self._fd
-        for k in self._i_loads:
-            f_t -= img[k]
-        for k in self._i_forces:
-            f_t += img[k]
+        f_t = net_force(img, traction - self._m * self._g * math.sin(th) - self._fd, self._i_loads, self._i_forces)
         a = f_t / self._m
         v1 = self._v1
         v = damped_velocity(self._form, v1, self._v2, a, self._dt, self._d)
