@@ -228,3 +228,12 @@ def test_each_wheel_follows_its_own_command_with_the_motor_lag():
     soil = LoadedSoil(GEOM, SoilParams(), w.params["W_grid"])
     for i, cmd in ((1, 0.1), (2, 0.3)):
         assert img[slot[f"DP_{i}"]] == pytest.approx(soil.at(0.01, 0.1 * cmd * closed, 60.0)[1])
+
+
+def test_a_wheel_that_would_need_a_negative_load_is_lifted():
+    b, img, slot = body(h_cg=0.5)  # a tall rover: a hard pull unloads the front entirely
+    for i in range(1, 5):
+        img[slot[f"DP_{i}"]] = 150.0
+    b.update(0.0)
+    w = [img[slot[f"W_{i}"]] for i in range(1, 5)]
+    assert w[0] == w[1] == 0.0 and w[2] > 0.5 * 30.0 * G
