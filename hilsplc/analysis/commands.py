@@ -1,4 +1,5 @@
-"""The analysis commands of ``hilsplc`` (``compare``, ``metrics``, ``stability``, ``sweep``): parsers and runners.
+"""The analysis commands of ``hilsplc`` (``compare``, ``metrics``, ``stability``, ``sweep``, ``experiment``,
+``plot``): parsers and runners.
 
 Contract: importing this module is cheap and imports no other analysis module; each command
 function imports what it needs when it runs, so ``hilsplc run`` never loads the analysis.
@@ -163,9 +164,47 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from .experiments import run_experiments, select
+    from .figures import matplotlib_missing
+
+    select(args.experiment)
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+    out = Path(args.out) if args.out else Path("runs") / f"{args.experiment}-{stamp}"
+    missing = None if args.no_figures else matplotlib_missing()
+    if missing:  # the tables are still run, printed and written
+        log.error("experiment: %s; the tables are written without them", missing)
+    print(f"experiment {args.experiment} -> {out}", file=sys.stderr)
+    outcome = run_experiments(args.experiment, out, overrides=args.set or (), workers=args.jobs,
+                              should_stop=lambda: args.stop.requested, figures=not args.no_figures and not missing)
+    for table in outcome.tables.values():
+        print(table.as_text())
+        print()
+    for name, directory in outcome.dirs.items():
+        figures = outcome.figures.get(name) or []
+        print(f"{name}: tables {directory / outcome.tables[name].name}.txt (.json, .csv)"
+              + (f"; figures {', '.join(str(p) for p in figures)}" if figures else ""))
+    return 1 if missing else EXIT_OK
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from .figures import matplotlib_missing
+    from .plot import plot, read_runs
+
+    signals = [s.strip() for s in args.signal.split(",") if s.strip()]
+    runs = read_runs(args.run_dirs)
+    out = Path(args.output) if args.output else Path(f"plot-{runs[0].path.resolve().name}.png")
+    missing = matplotlib_missing()
+    if missing:
+        log.error("plot: %s", missing)
+        return 1
+    print(plot(args.run_dirs, signals, out))
+    return EXIT_OK
+
+
 
 def add_parsers(sub: Any, station_args: Callable[[argparse.ArgumentParser], None]) -> None:
-    """Add ``compare``, ``metrics``, ``stability`` and ``sweep`` to the subparsers ``sub`` of ``hilsplc``."""
+    """Add the analysis commands (module docstring) to the subparsers ``sub`` of ``hilsplc``."""
     cp = sub.add_parser("compare", help="the rows of the paper's Table 2 for a HILS run and an actual run")
     cp.add_argument("hils_run")
     cp.add_argument("actual_run")
@@ -210,3 +249,18 @@ def add_parsers(sub: Any, station_args: Callable[[argparse.ArgumentParser], None
     sw.add_argument("--signal", default="v", help="velocity signal (default v)")
     sw.add_argument("--jobs", type=int, help="parallel runs (default: the number of CPUs)")
     sw.set_defaults(fn=cmd_sweep)
+
+    ex = sub.add_parser("experiment", help="run one of the paper's experiments (HILS and actual): tables, figures")
+    ex.add_argument("experiment", choices=("exp1", "exp2", "exp3", "exp4", "all"))
+    ex.add_argument("--out", metavar="DIR", help="report directory (default runs/EXPERIMENT-TIMESTAMP)")
+    ex.add_argument("--set", action="append", metavar="KEY=VALUE",
+                    help="override a value in every station of the experiment (repeatable), e.g. scan.duration=20")
+    ex.add_argument("--jobs", type=int, help="parallel runs (default: the number of CPUs)")
+    ex.add_argument("--no-figures", action="store_true", help="tables only")
+    ex.set_defaults(fn=cmd_experiment)
+
+    pt = sub.add_parser("plot", help="draw signals of run directories over time, runs overlaid (PNG)")
+    pt.add_argument("run_dirs", nargs="+", metavar="RUN_DIR")
+    pt.add_argument("--signal", default="v", metavar="NAME,...", help="signals, one panel each (default v)")
+    pt.add_argument("-o", "--output", metavar="FILE.png", help="the PNG to write (default plot-RUN.png)")
+    pt.set_defaults(fn=cmd_plot)

@@ -1,0 +1,246 @@
+"""The figures of the experiments, of the kinds the paper shows, drawn headless (Agg) as PNG.
+
+Contract: one function per kind of figure, each taking the runs to draw (``Series``: a label,
+a role ``hils`` or ``actual``, a group and the run's record) and the PNG path, and returning
+that path. Every axis is labelled with its unit, read from the header of the run's
+``scan.csv`` (:func:`units`); HILS runs are drawn solid, actual (self-propelled) runs dashed,
+overlaid within each group; every run drawn is in a legend. Figures are built on
+:class:`matplotlib.figure.Figure` with the Agg canvas (no pyplot, no display, no global
+state), at :data:`DPI`. matplotlib is imported only here and in the functions that draw:
+:func:`matplotlib_missing` says how to install it when it is not there
+(``pip install 'hilsplc[plot]'``).
+
+Kinds: ``velocity`` (v over t, a panel per group), ``force`` (F_hat over t, a panel per
+group), ``slip_sinkage`` (slip and sinkage over t: the slip is the record's ``slip`` signal,
+or ``1 - v / (r omega)`` with the wheel radius r of the run's station), ``bar`` (Exp. 3: v
+over the carriage position x, the bar and the reach of the wheel shaded, a panel per
+condition) and ``grid`` (Exp. 4: a panel per wheel speed and d, HILS against actual).
+"""
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from .compare import Run
+    from .experiments import Experiment
+
+DPI = 100
+INSTALL_HINT = "pip install 'hilsplc[plot]'"
+LINESTYLE = {"hils": "-", "actual": "--"}
+
+
+def matplotlib_missing() -> str | None:
+    """None when matplotlib can be imported; otherwise what to install."""
+    if importlib.util.find_spec("matplotlib") is None:
+        return f"figures need matplotlib, which is not installed: {INSTALL_HINT}"
+    return None
+
+
+@dataclass(frozen=True)
+class Series:
+    label: str
+    role: str
+    group: str
+    run: Run
+
+
+def units(run: Run) -> dict[str, str]:
+    """Each signal's unit from the header of the run's ``scan.csv`` (``v[m/s]`` -> ``m/s``; ``-`` without)."""
+    with open(run.path / "scan.csv", newline="") as f:
+        header = next(csv.reader(f))
+    out = {}
+    for h in header:
+        name, _, rest = h.partition("[")
+        out[name] = rest.rstrip("]") or "-"
+    return out
+
+
+def axis_label(series: Sequence[Series] | Sequence[Run], name: str, what: str = "") -> str:
+    """``what name [unit]`` with the unit of the runs' records (every unit found, if they differ)."""
+    runs = [s.run if isinstance(s, Series) else s for s in series]
+    found = sorted({units(r).get(name, "-") for r in runs if name in r.columns} or {"-"})
+    head = f"{what} {name}".strip()
+    return f"{head} [{', '.join(found)}]"
+
+
+def new_figure(rows: int, cols: int, width: float = 4.2, height: float = 2.8) -> tuple[Figure, Any]:
+    """A figure with a rows x cols array of axes on the Agg canvas."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(width * cols, height * rows), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, cols, squeeze=False)
+    return fig, axes
+
+
+def save(fig: Figure, path: Path) -> Path:
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def draw(ax: Axes, s: Series, y: np.ndarray, x: np.ndarray | None = None, color: str | None = None) -> None:
+    ax.plot(s.run.t if x is None else x, y, label=s.label, color=color, linestyle=LINESTYLE[s.role], linewidth=1.2)
+
+
+def _groups(series: Sequence[Series]) -> list[str]:
+    return list(dict.fromkeys(s.group for s in series))
+
+
+def _panels(series: Sequence[Series], signal: str, what: str, path: Path, title: str) -> Path:
+    groups = _groups(series)
+    cols = min(3, len(groups))
+    rows = -(-len(groups) // cols)
+    fig, axes = new_figure(rows, cols)
+    for i, g in enumerate(groups):
+        ax = axes[i // cols][i % cols]
+        members = [s for s in series if s.group == g]
+        for s in members:
+            if signal in s.run.columns:
+                draw(ax, s, s.run.columns[signal], color="C0" if s.role == "hils" else "k")
+        ax.set_xlabel(axis_label(members, "t", "time"))
+        ax.set_ylabel(axis_label(members, signal, what))
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+    for j in range(len(groups), rows * cols):
+        axes[j // cols][j % cols].set_visible(False)
+    fig.suptitle(title)
+    return save(fig, path)
+
+
+def velocity(series: Sequence[Series], path: Path, title: str = "velocity") -> Path:
+    """The translational velocity v over time, HILS and actual overlaid, a panel per group."""
+    return _panels(series, "v", "velocity", path, title)
+
+
+def force(series: Sequence[Series], path: Path, title: str = "traction force") -> Path:
+    """The measured traction force F_hat over time, HILS and actual overlaid, a panel per group."""
+    return _panels(series, "F_hat", "traction force", path, title)
+
+
+def _station(run: Run) -> dict[str, Any]:
+    try:
+        station = json.loads((run.path / "summary.json").read_text()).get("resolved_station") or {}
+    except (OSError, ValueError):
+        return {}
+    return station if isinstance(station, dict) else {}
+
+
+def wheel_radius(run: Run) -> float | None:
+    """The wheel radius [m] of the run's ``sim.testbed`` (its resolved station), if it has one."""
+    for spec in (_station(run).get("devices") or {}).values():
+        if isinstance(spec, dict) and spec.get("type") == "sim.testbed" and isinstance(spec.get("r"), (int, float)):
+            return float(spec["r"])
+    return None
+
+
+def slip(run: Run) -> np.ndarray | None:
+    """The record's ``slip``, or ``1 - v / (r omega)`` (NaN where omega is 0); None without omega or r."""
+    if "slip" in run.columns:
+        return run.columns["slip"]
+    r = wheel_radius(run)
+    if r is None or "omega" not in run.columns or "v" not in run.columns:
+        return None
+    rw = r * run.columns["omega"]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(rw > 0, 1.0 - run.columns["v"] / rw, np.nan)
+
+
+def slip_sinkage(series: Sequence[Series], path: Path, title: str = "slip and sinkage") -> Path:
+    """Slip and sinkage over time: a colour per group, HILS solid, actual dashed."""
+    fig, axes = new_figure(1, 2, width=5.5, height=3.4)
+    groups = _groups(series)
+    for s in series:
+        color = f"C{groups.index(s.group) % 10}"
+        sl = slip(s.run)
+        if sl is not None:
+            draw(axes[0][0], s, sl, color=color)
+        if "sinkage" in s.run.columns:
+            draw(axes[0][1], s, s.run.columns["sinkage"], color=color)
+    axes[0][0].set_ylabel("slip 1 - v / (r omega) [-]")
+    axes[0][1].set_ylabel(axis_label(series, "sinkage"))
+    for ax in axes[0]:
+        ax.set_xlabel(axis_label(series, "t", "time"))
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=6, ncol=2)
+    fig.suptitle(title)
+    return save(fig, path)
+
+
+def bar(series: Sequence[Series], path: Path, title: str = "passage over the bar") -> Path:
+    """Exp. 3: v over the carriage position x, a panel per condition, the bar and the wheel's reach shaded."""
+    from .metrics import station_bar
+    groups = _groups(series)
+    fig, axes = new_figure(1, len(groups), width=5.0, height=3.4)
+    for i, g in enumerate(groups):
+        ax = axes[0][i]
+        members = [s for s in series if s.group == g and "x" in s.run.columns]
+        for s in members:
+            draw(ax, s, s.run.columns["v"], x=s.run.columns["x"], color="C0" if s.role == "hils" else "k")
+        where = next((b for b in (station_bar(s.run) for s in members) if b is not None), None)
+        if where is not None:
+            ax.axvspan(where.x - where.reach, where.x + where.width + where.reach, color="C1", alpha=0.12,
+                       label="wheel touches the bar")
+            ax.axvspan(where.x, where.x + where.width, color="C1", alpha=0.4, label="bar")
+        ax.set_xlabel(axis_label(members, "x", "carriage position"))
+        ax.set_ylabel(axis_label(members, "v", "velocity"))
+        ax.set_title(g)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(title)
+    return save(fig, path)
+
+
+def grid(series: Sequence[Series], path: Path, title: str = "velocity by d and wheel speed") -> Path:
+    """Exp. 4: a panel per (wheel speed, d), the HILS run at that d against the actual run at that speed."""
+    groups = _groups(series)
+    hils = [[s for s in series if s.group == g and s.role == "hils"] for g in groups]
+    cols = max(len(h) for h in hils)
+    fig, axes = new_figure(len(groups), cols, width=3.0, height=2.4)
+    for i, g in enumerate(groups):
+        actual = [s for s in series if s.group == g and s.role == "actual"]
+        for j, s in enumerate(hils[i]):
+            ax = axes[i][j]
+            draw(ax, s, s.run.columns["v"], color="C0")
+            for a in actual:
+                draw(ax, a, a.run.columns["v"], color="k")
+            ax.set_title(f"{g.replace('w', 'omega = ')} deg/s, {s.label.replace('HILS ', '')}", fontsize=8)
+            ax.set_xlabel(axis_label([s, *actual], "t", "time"), fontsize=8)
+            ax.set_ylabel(axis_label([s, *actual], "v", "velocity"), fontsize=8)
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=6)
+            if j:
+                ax.sharey(axes[i][0])
+        for j in range(len(hils[i]), cols):
+            axes[i][j].set_visible(False)
+    fig.suptitle(title)
+    return save(fig, path)
+
+
+KINDS = {"velocity": velocity, "force": force, "slip_sinkage": slip_sinkage, "bar": bar, "grid": grid}
+TITLES = {"velocity": "velocity", "force": "traction force", "slip_sinkage": "slip and sinkage",
+          "bar": "velocity over the bar", "grid": "velocity by d and wheel speed"}
+
+
+def draw_experiment(exp: Experiment, out: Path, rows: Mapping[str, Mapping[str, Any]]) -> list[Path]:
+    """Every figure of ``exp`` from its finished runs under ``out``, as ``out/<kind>.png``; their paths."""
+    from .experiments import finished_run
+    series = []
+    for r in exp.runs:
+        run = finished_run(out / r.key, rows.get(r.key))
+        if run is not None:
+            series.append(Series(r.label, r.role, r.group, run))
+    if not series:
+        return []
+    return [KINDS[kind](series, out / f"{kind}.png", f"{exp.title}: {TITLES[kind]}")
+            for kind in exp.figures]

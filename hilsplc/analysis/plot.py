@@ -1,0 +1,69 @@
+"""``hilsplc plot``: any signals of any run directories on the time axis, runs overlaid.
+
+Contract: :func:`plot` reads each run directory (``scan.csv``, in the format of
+:mod:`hilsplc.record`: any run, recorded, swept or replayed), draws one panel per signal
+(stacked, sharing the time axis ``t``), every run a line labelled by its directory in one
+legend per panel, each axis labelled with the signal's unit from the records' headers, and
+writes a PNG (Agg, :mod:`hilsplc.analysis.figures`). A path that is not a run directory (no
+``scan.csv``, or one that cannot be read) and a signal that some run does not have raise
+:class:`~hilsplc.errors.UsageError` naming the run (and the signals it has); nothing is
+written then.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+from ..errors import CompareError, UsageError
+from .compare import Run, load_run
+
+
+def read_runs(paths: Sequence[str | Path]) -> list[Run]:
+    """Each run directory's record; UsageError for a path that is not a readable run."""
+    runs = []
+    for path in paths:
+        p = Path(path)
+        if not (p / "scan.csv").is_file():
+            what = "does not exist" if not p.exists() else "is not a run directory (no scan.csv)"
+            raise UsageError(f"{p} {what}", option="RUN_DIR")
+        try:
+            runs.append(load_run(p))
+        except CompareError as exc:
+            raise UsageError(str(exc), option="RUN_DIR") from None
+    return runs
+
+
+def check_signals(runs: Sequence[Run], signals: Sequence[str]) -> None:
+    """UsageError naming the first run that lacks one of ``signals``, with the signals it has."""
+    for run in runs:
+        missing = [s for s in signals if s not in run.columns or s == "t"]
+        if missing:
+            have = ", ".join(c for c in run.columns if c != "t")
+            raise UsageError(f"{run.path}: no signal {missing[0]!r} (its signals: {have})", option="--signal")
+
+
+def labels(runs: Sequence[Run]) -> list[str]:
+    """A legend label per run: its directory's name, or its whole path where two names are the same."""
+    names = [r.path.name or str(r.path) for r in runs]
+    return [n if names.count(n) == 1 else str(r.path) for n, r in zip(names, runs)]
+
+
+def plot(paths: Sequence[str | Path], signals: Sequence[str], out: Path) -> Path:
+    """Draw ``signals`` of the runs at ``paths`` over time into the PNG ``out`` (module docstring)."""
+    from .figures import axis_label, new_figure, save
+    if not signals:
+        raise UsageError("give at least one signal, e.g. --signal v,F_hat", option="--signal")
+    runs = read_runs(paths)
+    check_signals(runs, signals)
+    fig, axes = new_figure(len(signals), 1, width=8.0, height=2.6)
+    for i, name in enumerate(signals):
+        ax = axes[i][0]
+        for k, (run, label) in enumerate(zip(runs, labels(runs))):
+            ax.plot(run.t, run.columns[name], label=label, color=f"C{k % 10}", linewidth=1.1)
+        ax.set_ylabel(axis_label(runs, name))
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+        if i:
+            ax.sharex(axes[0][0])
+    axes[-1][0].set_xlabel(axis_label(runs, "t", "time"))
+    return save(fig, out)
