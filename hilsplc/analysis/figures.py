@@ -1,8 +1,9 @@
 """The figures of the experiments, of the kinds the paper shows, drawn headless (Agg) as PNG.
 
 Contract: one function per kind of figure, each taking the runs to draw (``Series``: a label,
-a role ``hils`` or ``actual``, a group and the run's record) and the PNG path, and returning
-that path. Every axis is labelled with its unit, read from the header of the run's
+a role ``hils`` or ``actual``, a group and the run's record) and a title, and returning the
+:class:`~matplotlib.figure.Figure`; :func:`draw_experiment` saves an experiment's figures as
+``<kind>.png`` in its report directory. Every axis is labelled with its unit, read from the header of the run's
 ``scan.csv`` (:func:`units`); HILS runs are drawn solid, actual (self-propelled) runs dashed,
 overlaid within each group; every run drawn is in a legend. Figures are built on
 :class:`matplotlib.figure.Figure` with the Agg canvas (no pyplot, no display, no global
@@ -97,7 +98,7 @@ def _groups(series: Sequence[Series]) -> list[str]:
     return list(dict.fromkeys(s.group for s in series))
 
 
-def _panels(series: Sequence[Series], signal: str, what: str, path: Path, title: str) -> Path:
+def _panels(series: Sequence[Series], signal: str, what: str, title: str) -> Figure:
     groups = _groups(series)
     cols = min(3, len(groups))
     rows = -(-len(groups) // cols)
@@ -115,17 +116,17 @@ def _panels(series: Sequence[Series], signal: str, what: str, path: Path, title:
     for j in range(len(groups), rows * cols):
         axes[j // cols][j % cols].set_visible(False)
     fig.suptitle(title)
-    return save(fig, path)
+    return fig
 
 
-def velocity(series: Sequence[Series], path: Path, title: str = "velocity") -> Path:
+def velocity(series: Sequence[Series], title: str = "velocity") -> Figure:
     """The translational velocity v over time, HILS and actual overlaid, a panel per group."""
-    return _panels(series, "v", "velocity", path, title)
+    return _panels(series, "v", "velocity", title)
 
 
-def force(series: Sequence[Series], path: Path, title: str = "traction force") -> Path:
+def force(series: Sequence[Series], title: str = "traction force") -> Figure:
     """The measured traction force F_hat over time, HILS and actual overlaid, a panel per group."""
-    return _panels(series, "F_hat", "traction force", path, title)
+    return _panels(series, "F_hat", "traction force", title)
 
 
 def _station(run: Run) -> dict[str, Any]:
@@ -156,7 +157,7 @@ def slip(run: Run) -> np.ndarray | None:
         return np.where(rw > 0, 1.0 - run.columns["v"] / rw, np.nan)
 
 
-def slip_sinkage(series: Sequence[Series], path: Path, title: str = "slip and sinkage") -> Path:
+def slip_sinkage(series: Sequence[Series], title: str = "slip and sinkage") -> Figure:
     """Slip and sinkage over time: a colour per group, HILS solid, actual dashed."""
     fig, axes = new_figure(1, 2, width=5.5, height=3.4)
     groups = _groups(series)
@@ -174,10 +175,10 @@ def slip_sinkage(series: Sequence[Series], path: Path, title: str = "slip and si
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=6, ncol=2)
     fig.suptitle(title)
-    return save(fig, path)
+    return fig
 
 
-def bar(series: Sequence[Series], path: Path, title: str = "passage over the bar") -> Path:
+def bar(series: Sequence[Series], title: str = "passage over the bar") -> Figure:
     """Exp. 3: v over the carriage position x, a panel per condition, the bar and the wheel's reach shaded."""
     from .metrics import station_bar
     groups = _groups(series)
@@ -198,10 +199,10 @@ def bar(series: Sequence[Series], path: Path, title: str = "passage over the bar
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
     fig.suptitle(title)
-    return save(fig, path)
+    return fig
 
 
-def grid(series: Sequence[Series], path: Path, title: str = "velocity by d and wheel speed") -> Path:
+def grid(series: Sequence[Series], title: str = "velocity by d and wheel speed") -> Figure:
     """Exp. 4: a panel per (wheel speed, d), the HILS run at that d against the actual run at that speed."""
     groups = _groups(series)
     hils = [[s for s in series if s.group == g and s.role == "hils"] for g in groups]
@@ -224,7 +225,7 @@ def grid(series: Sequence[Series], path: Path, title: str = "velocity by d and w
         for j in range(len(hils[i]), cols):
             axes[i][j].set_visible(False)
     fig.suptitle(title)
-    return save(fig, path)
+    return fig
 
 
 KINDS = {"velocity": velocity, "force": force, "slip_sinkage": slip_sinkage, "bar": bar, "grid": grid}
@@ -242,5 +243,4 @@ def draw_experiment(exp: Experiment, out: Path, rows: Mapping[str, Mapping[str, 
             series.append(Series(r.label, r.role, r.group, run))
     if not series:
         return []
-    return [KINDS[kind](series, out / f"{kind}.png", f"{exp.title}: {TITLES[kind]}")
-            for kind in exp.figures]
+    return [save(KINDS[kind](series, f"{exp.title}: {TITLES[kind]}"), out / f"{kind}.png") for kind in exp.figures]

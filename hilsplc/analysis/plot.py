@@ -13,9 +13,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..errors import CompareError, UsageError
 from .compare import Run, load_run
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 def read_runs(paths: Sequence[str | Path]) -> list[Run]:
@@ -50,11 +54,17 @@ def labels(runs: Sequence[Run]) -> list[str]:
 
 def plot(paths: Sequence[str | Path], signals: Sequence[str], out: Path) -> Path:
     """Draw ``signals`` of the runs at ``paths`` over time into the PNG ``out`` (module docstring)."""
-    from .figures import axis_label, new_figure, save
+    from .figures import save
     if not signals:
         raise UsageError("give at least one signal, e.g. --signal v,F_hat", option="--signal")
     runs = read_runs(paths)
     check_signals(runs, signals)
+    return save(figure(runs, signals), out)
+
+
+def figure(runs: Sequence[Run], signals: Sequence[str]) -> Figure:
+    """The figure of :func:`plot` for runs already read and checked."""
+    from .figures import axis_label, new_figure
     fig, axes = new_figure(len(signals), 1, width=8.0, height=2.6)
     for i, name in enumerate(signals):
         ax = axes[i][0]
@@ -66,4 +76,4 @@ def plot(paths: Sequence[str | Path], signals: Sequence[str], out: Path) -> Path
         if i:
             ax.sharex(axes[0][0])
     axes[-1][0].set_xlabel(axis_label(runs, "t", "time"))
-    return save(fig, out)
+    return fig

@@ -1,0 +1,148 @@
+"""hilsplc experiment: every run of an experiment, its table from compare and metrics, its figures."""
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import subprocess
+import sys
+
+import pytest
+from conftest import ROOT
+
+from hilsplc.analysis import figures
+from hilsplc.analysis.compare import compare, load_run
+from hilsplc.analysis.experiments import EXPERIMENTS, experiment_table, run_experiments
+from hilsplc.analysis.metrics import bar_metrics, transient_metrics
+from hilsplc.cli import main
+from hilsplc.errors import UsageError
+
+SHORT = ("scan.duration=12",)  # long enough for the last-10 s window of the metrics
+
+
+@pytest.fixture(scope="module")
+def exp1(tmp_path_factory):
+    out = tmp_path_factory.mktemp("exp1") / "report"
+    return out, run_experiments("exp1", out, overrides=SHORT, workers=1)
+
+
+def png_ok(path):
+    import matplotlib.image
+    image = matplotlib.image.imread(path)
+    return image.ndim == 3 and image.shape[0] > 100 and image.shape[1] > 100
+
+
+def test_exp1_table_is_compare_on_the_same_runs(exp1):
+    out, outcome = exp1
+    c = compare(load_run(out / "hils"), load_run(out / "actual"))
+    rows = {r["quantity"].split(" [")[0]: r for r in outcome.tables["exp1"].rows}
+    assert rows["average velocity at steady state"]["hils"] == c.v_hils
+    assert rows["average velocity at steady state"]["actual"] == c.v_actual
+    assert rows["average of relative error"]["hils"] == c.relative_error
+    assert rows["maximum driving force at t = dt"]["hils"] == c.f_max_hils
+    assert rows["maximum driving force at t = dt"]["paper_hils"] == 25.02
+    text = (out / "table2.txt").read_text()
+    assert c.table().splitlines()[1] in text and "5.39 %" in text  # ours beside the paper's
+    data = json.loads((out / "table2.json").read_text())
+    assert data["rows"][0]["hils"] == c.v_hils and data["paper"]["v_hils"] == 1.58e-2
+    table = list(csv.DictReader(open(out / "table2.csv")))
+    assert float(table[2]["actual"]) == c.f_max_actual
+
+
+def test_exp1_figures_decode_with_units_and_every_run_in_the_legend(exp1):
+    out, outcome = exp1
+    assert [p.name for p in outcome.figures["exp1"]] == ["velocity.png", "force.png", "slip_sinkage.png"]
+    assert all(png_ok(p) for p in outcome.figures["exp1"])
+    series = [figures.Series(r.label, r.role, r.group, load_run(out / r.key)) for r in EXPERIMENTS["exp1"].runs]
+    fig = figures.velocity(series)
+    ax = fig.axes[0]
+    assert ax.get_xlabel() == "time t [s]" and ax.get_ylabel() == "velocity v [m/s]"
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["HILS", "actual"]
+    assert [line.get_linestyle() for line in ax.get_lines()] == ["-", "--"]
+    assert figures.force(series).axes[0].get_ylabel() == "traction force F_hat [N]"
+    slip_ax, sink_ax = figures.slip_sinkage(series).axes
+    assert sink_ax.get_ylabel() == "sinkage [m]" and "[-]" in slip_ax.get_ylabel()
+    # the slip without a slip signal: 1 - v / (r omega) with r = 0.10 m of the station, ~0.11 at steady state
+    s = figures.slip(series[1].run)
+    assert s is not None and s[-1] == pytest.approx(1 - series[1].run.columns["v"][-1]
+                                                    / (0.10 * series[1].run.columns["omega"][-1]))
+
+
+def test_exp3_and_exp4_tables_are_the_metrics(tmp_path):
+    out = tmp_path / "all"
+    outcome = run_experiments("all", out, overrides=("scan.duration=20",), workers=2, figures=False)
+    bar = outcome.tables["exp3"].rows
+    assert [(r["condition"], r["role"]) for r in bar][:2] == [("surface", "HILS"), ("surface", "actual")]
+    m = bar_metrics(load_run(out / "exp3/hils-surface"))
+    assert bar[0]["dip"] == m["dip"] and bar[0]["surge"] == m["surge"] and m["dip"] > 0
+    grid = outcome.tables["exp4"].rows
+    assert [(r["omega"], r["d"]) for r in grid[:6]] == [(5.0, 0.990), (5.0, 0.992), (5.0, 0.994), (5.0, 0.996),
+                                                       (5.0, 0.998), (5.0, None)]
+    for r, key in ((grid[0], "hils-w5-d0.990"), (grid[5], "actual-w5"), (grid[10], "hils-w15-d0.998")):
+        assert r["steady_velocity"] == transient_metrics(load_run(out / "exp4" / key))["steady_velocity"]
+    d998 = json.loads((out / "exp4/hils-w15-d0.998/summary.json").read_text())
+    assert d998["resolved_station"]["blocks"]["dynamics"]["d"] == 0.998  # the grid's own override
+    loads = outcome.tables["exp2"].rows
+    assert [r["load"] for r in loads] == ["3.9", "9.8", "19.6", "28.4", "38.3", "46.1"]
+    assert loads[0]["v_ss_hils"] == transient_metrics(load_run(out / "exp2/hils-3.9"))["steady_velocity"]
+    assert all((out / e / f"{EXPERIMENTS[e].table}.csv").exists() for e in EXPERIMENTS)
+    assert not list(out.rglob("*.png"))
+
+
+def test_the_grid_and_bar_figures(tmp_path):
+    out = tmp_path / "e3"
+    outcome = run_experiments("exp3", out, overrides=("scan.duration=20",), workers=2)
+    assert [p.name for p in outcome.figures["exp3"]] == ["bar.png", "force.png"] and all(map(png_ok,
+                                                                                            outcome.figures["exp3"]))
+    series = [figures.Series(r.label, r.role, r.group, load_run(out / r.key)) for r in EXPERIMENTS["exp3"].runs]
+    ax = figures.bar(series).axes[0]
+    assert ax.get_xlabel() == "carriage position x [m]" and ax.get_title() == "surface"
+    assert {"HILS surface", "actual surface", "bar"} <= {t.get_text() for t in ax.get_legend().get_texts()}
+    grid = figures.grid([figures.Series(f"HILS d = {d}", "hils", f"w{w}", series[0].run)
+                         for w in (5, 15) for d in (0.99, 0.992)]
+                        + [figures.Series("actual", "actual", f"w{w}", series[1].run) for w in (5, 15)])
+    assert len([a for a in grid.axes if a.get_visible()]) == 4
+    assert grid.axes[3].get_title() == "omega = 15 deg/s, d = 0.992"
+
+
+def test_a_stop_cancels_the_runs_not_started_and_still_writes_the_table(tmp_path):
+    calls = iter([False])
+    outcome = run_experiments("exp1", tmp_path / "r", overrides=SHORT, workers=1, figures=False,
+                              should_stop=lambda: next(calls, True))
+    assert set(outcome.rows["exp1"]) == {"hils"}
+    assert (tmp_path / "r/hils/scan.csv").exists() and not (tmp_path / "r/actual").exists()
+    text = (tmp_path / "r/table2.txt").read_text()
+    assert "not run: HILS duration, actual not run" in text
+    table = experiment_table(EXPERIMENTS["exp1"], tmp_path / "r", outcome.rows["exp1"])
+    assert table.rows == []
+
+
+def test_bad_overrides_and_directories_fail_before_anything_runs(tmp_path, capsys):
+    with pytest.raises(UsageError, match="exp1 actual: .*blocks.dynamics"):
+        run_experiments("exp1", tmp_path / "x", overrides=("blocks.dynamics.d=0.99",))
+    assert not (tmp_path / "x").exists()
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full/keep").write_text("x")
+    assert main(["experiment", "exp1", "--out", str(tmp_path / "full")]) == 2
+    assert "--out: report directory" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["experiment", "exp9"])
+    assert exc.value.code == 2
+
+
+def test_without_matplotlib_the_tables_are_still_written(tmp_path, monkeypatch, capsys):
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "matplotlib" else real(name, *a))
+    assert main(["experiment", "exp1", "--set", SHORT[0], "--out", str(tmp_path / "r"), "--jobs", "1"]) == 1
+    out, err = capsys.readouterr()
+    assert "pip install 'hilsplc[plot]'" in err and "Average velocity at steady state" in out
+    assert (tmp_path / "r/table2.json").exists() and not list((tmp_path / "r").glob("*.png"))
+
+
+def test_the_command_line_prints_the_tables_and_where_the_figures_are(tmp_path):
+    out = tmp_path / "cli"
+    r = subprocess.run([sys.executable, "-m", "hilsplc", "experiment", "exp1", "--set", SHORT[0], "--out", str(out)],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert "Maximum driving force at t = dt" in r.stdout and f"figures {out / 'velocity.png'}" in r.stdout
+    assert "[2/2] exp1 " in r.stderr  # the progress, a line per run off a terminal
