@@ -44,7 +44,7 @@ def test_every_builtin_type_is_documented():
 
 
 def test_readme_table_is_what_the_first_command_prints(registry, run_station):
-    """The README quotes the Table 2 rows of examples/exp1.sh: they must be today's numbers."""
+    """The README quotes the Table 2 rows of `hilsplc experiment exp1`: they must be today's numbers."""
     from hilsplc.analysis.compare import compare, load_run
     from hilsplc.station import load_station
     runs = []

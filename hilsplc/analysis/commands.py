@@ -182,8 +182,9 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         print()
     for name, directory in outcome.dirs.items():
         figures = outcome.figures.get(name) or []
-        print(f"{name}: tables {directory / outcome.tables[name].name}.txt (.json, .csv)"
-              + (f"; figures {', '.join(str(p) for p in figures)}" if figures else ""))
+        print(f"{name}: tables {directory / outcome.tables[name].name}.txt (.json, .csv)")
+        if figures:
+            print(f"{name}: figures in {directory}: {', '.join(p.name for p in figures)}")
     return 1 if missing else EXIT_OK
 
 

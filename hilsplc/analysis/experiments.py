@@ -26,6 +26,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import textwrap
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -236,7 +237,7 @@ class Table:
             widths = [max([len(h)] + [len(c[i]) for c in cells]) + 2 for i, (_, h, _) in enumerate(self.columns)]
             lines.append("".join(f"{h:>{w}s}" for (_, h, _), w in zip(self.columns, widths)))
             lines += ["".join(f"{c:>{w}s}" for c, w in zip(row, widths)) for row in cells]
-        lines += ["", f"paper: {self.paper['statement']}"]
+        lines += ["", *textwrap.wrap(f"paper: {self.paper['statement']}", 100, subsequent_indent="  ")]
         return "\n".join(lines)
 
 
