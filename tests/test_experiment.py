@@ -144,5 +144,6 @@ def test_the_command_line_prints_the_tables_and_where_the_figures_are(tmp_path):
     r = subprocess.run([sys.executable, "-m", "hilsplc", "experiment", "exp1", "--set", SHORT[0], "--out", str(out)],
                        capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stderr
-    assert "Maximum driving force at t = dt" in r.stdout and f"exp1: figures in {out}: velocity.png, force.png, slip_sinkage.png" in r.stdout
+    assert "Maximum driving force at t = dt" in r.stdout
+    assert f"exp1: figures in {out}: velocity.png, force.png, slip_sinkage.png" in r.stdout
     assert "[2/2] exp1 " in r.stderr  # the progress, a line per run off a terminal

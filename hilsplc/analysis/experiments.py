@@ -17,7 +17,8 @@ Contract:
   tools that define each figure: Table 2 with :func:`~hilsplc.analysis.compare.compare`, the
   steady velocity, overshoot, settling time and sinkage with
   :func:`~hilsplc.analysis.metrics.transient_metrics`, the bar's dip and surge with
-  :func:`~hilsplc.analysis.metrics.bar_metrics`. A run that did not finish gives ``None``
+  :func:`~hilsplc.analysis.metrics.bar_metrics`; Exp. 2's vibration is the standard deviation
+  of ``v`` over the same last 10 s as the steady velocity (:func:`vibration`). A run that did not finish gives ``None``
   cells, never a guess. :func:`write_table` writes ``NAME.txt``, ``NAME.json`` and ``NAME.csv``.
 * The paper's own numbers and statements stand in :data:`PAPER` beside ours (in every table).
 """
@@ -304,6 +305,15 @@ def _relative(a: Any, b: Any) -> float | None:
     return (a - b) / abs(b) if isinstance(a, float) and isinstance(b, float) and b != 0.0 else None
 
 
+def vibration(run: Any, window: float = 10.0) -> float | None:
+    """The standard deviation of ``v`` over the last ``window`` seconds [m/s]; None for a shorter run."""
+    import numpy as np
+    if run is None or run.t[-1] - run.t[0] <= window:
+        return None
+    v = run.columns["v"][run.t >= run.t[-1] - window]
+    return float(np.std(v))
+
+
 def _mm(value: Any) -> float | None:
     return value * 1e3 if isinstance(value, float) else None
 
@@ -315,6 +325,7 @@ def _loads(exp: Experiment, runs: Mapping[str, Any], ended: Mapping[str, str]) -
         ("load", "load [N]", "{}"), ("hils_ended", "HILS ended", "{}"), ("v_ss_hils", "HILS v_ss [m/s]", "{:.4e}"),
         ("v_ss_actual", "act. v_ss [m/s]", "{:.4e}"), ("v_ss_difference", "v_ss diff.", "{:+.2%}"),
         ("relative_error", "rel. error", "{:.2%}"), ("overshoot_hils", "HILS overshoot", "{:.2%}"),
+        ("sd_hils", "HILS v_sd [m/s]", "{:.2e}"), ("sd_actual", "act. v_sd [m/s]", "{:.2e}"),
         ("sinkage_hils", "HILS sink. [mm]", "{:.2f}"), ("sinkage_actual", "act. sink. [mm]", "{:.2f}"),
         ("diverged_hils", "HILS diverged", "{}")]
     rows = []
@@ -327,7 +338,8 @@ def _loads(exp: Experiment, runs: Mapping[str, Any], ended: Mapping[str, str]) -
         rows.append({"load": load, "hils_ended": ended[f"hils-{load}"], "v_ss_hils": th.get("steady_velocity"),
                      "v_ss_actual": ta.get("steady_velocity"),
                      "v_ss_difference": _relative(th.get("steady_velocity"), ta.get("steady_velocity")),
-                     "relative_error": error, "overshoot_hils": th.get("overshoot"), "sinkage_hils": sink["h"],
+                     "relative_error": error, "overshoot_hils": th.get("overshoot"), "sd_hils": vibration(hils),
+                     "sd_actual": vibration(actual), "sinkage_hils": sink["h"],
                      "sinkage_actual": sink["a"], "diverged_hils": th.get("diverged")})
     return Table("loads", exp.title, columns, rows, PAPER[exp.name])
 

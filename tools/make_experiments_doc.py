@@ -1,0 +1,224 @@
+"""Write docs/experiments.md and docs/experiments/*.png from fresh runs of ``hilsplc experiment all``.
+
+    python tools/make_experiments_doc.py          # about 15 s; rewrites the doc and its figures
+
+Every number in the doc comes from these runs: the tables are the experiment's own tables
+(:mod:`hilsplc.analysis.experiments`), and the discussion is templates around the measured
+numbers, whose verdicts ("smaller", "within ...") are computed here, so a rerun keeps it true.
+The doc carries a digest of what it was generated from (:func:`digest`: the station files the
+experiments run, the simulated testbed, the blocks, the analysis that computes the tables, this
+script); ``tests/test_experiment.py`` checks it against the current files and checks Table 2
+against a fresh run of Experiment 1.
+"""
+from __future__ import annotations
+
+import hashlib
+import shutil
+import sys
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from hilsplc.analysis.experiments import EXPERIMENTS, PAPER, STATIONS, Outcome, Table, cell, run_experiments  # noqa: E402
+
+DOC = ROOT / "docs" / "experiments.md"
+FIGURES = ROOT / "docs" / "experiments"
+PHYSICS = ROOT / "docs" / "experiments-physics.md"
+
+
+def sources() -> list[Path]:
+    """The files the doc's numbers depend on, in a fixed order."""
+    stations = sorted({STATIONS / r.station for e in EXPERIMENTS.values() for r in e.runs})
+    code = sorted((ROOT / "hilsplc" / "sim").glob("*.py")) + sorted((ROOT / "hilsplc" / "blocks").glob("*.py"))
+    code += [ROOT / "hilsplc" / "analysis" / f"{m}.py" for m in ("experiments", "compare", "metrics")]
+    return stations + code + [Path(__file__).resolve()]
+
+
+def digest() -> str:
+    """sha256 over the relative path and the bytes of every file of :func:`sources`."""
+    h = hashlib.sha256()
+    for path in sources():
+        h.update(path.relative_to(ROOT).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def markdown_table(table: Table) -> list[str]:
+    """The table's rows as a Markdown table, cells formatted as in the text table."""
+    heads = [h or "quantity" for _, h, _ in table.columns]
+    lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
+    lines += ["| " + " | ".join(cell(r.get(k), f) for k, _, f in table.columns) + " |" for r in table.rows]
+    return lines
+
+
+def pct(x: float | None, digits: int = 2) -> str:
+    return "-" if x is None else f"{x * 100:.{digits}f} %"
+
+
+def sci(x: float | None) -> str:
+    return "-" if x is None else f"{x:.3e}"
+
+
+def _exp1(t: Table) -> list[str]:
+    v, err, f = t.rows[0], t.rows[1], t.rows[2]
+    close = abs(v["hils"] - v["actual"]) / abs(v["actual"])
+    return [
+        f"Agrees: the HILS reaches the self-propelled run's steady velocity ({sci(v['hils'])} against "
+        f"{sci(v['actual'])} m/s, {pct(close, 3)} apart; the paper {v['paper_hils']:.3g} against "
+        f"{v['paper_actual']:.3g}), and the driving force at the first scan is far larger in the HILS than in the "
+        f"actual run ({f['hils']:.2f} N against {f['actual']:.2f} N; the paper {f['paper_hils']:.2f} N against "
+        f"{f['paper_actual']:.2f} N): the HILS starts the carriage from rest while the wheel turns, so the wheel "
+        "slips fully for the first scans, and the damping (d = 0.994) makes the computed velocity catch up over "
+        "seconds.",
+        f"Differs: the average relative error is {pct(err['hils'])} against the paper's "
+        f"{pct(err['paper_hils'])}. The simulated testbed has none of the rig's unmodelled effects (soil "
+        "heterogeneity, sensor drift, the ball screw's own dynamics beyond one servo lag), so both runs settle on "
+        "the same drawbar-pull balance DP = F_D. The actual run's force at dt is "
+        f"{'above' if f['actual'] > f['paper_actual'] else 'below'} the paper's: the simulated free carriage "
+        "reaches its steady slip within the first scans, so its first measured force is already near F_D = 4.33 N.",
+    ]
+
+
+def _exp2(t: Table) -> list[str]:
+    pulled = [r for r in t.rows if isinstance(r["v_ss_actual"], float) and r["v_ss_actual"] > 0]
+    stuck = [r for r in t.rows if r not in pulled]
+    worst = max(abs(r["v_ss_difference"]) for r in pulled if r["v_ss_difference"] is not None)
+    sd_small = max(r["sd_hils"] for r in pulled)
+    sd_big = min(r["sd_hils"] for r in stuck) if stuck else None
+    sink = [r["sinkage_hils"] - r["sinkage_actual"] for r in t.rows]
+    out = [
+        f"Agrees: for the loads the simulated wheel can pull ({', '.join(r['load'] for r in pulled)} N) the HILS "
+        f"steady velocity is within {pct(worst, 3)} of the self-propelled run's, as the paper reports."]
+    if stuck:
+        out.append(
+            f"Differs: for {', '.join(r['load'] for r in stuck)} N the simulated wheel (W = 60 N) cannot pull the "
+            "load (its drawbar pull at full slip is 24.9 N). The self-propelled carriage then stands still or is "
+            "pulled back (steady velocity "
+            f"{', '.join(sci(r['v_ss_actual']) for r in stuck)} m/s), while Eq. 1's constant F_D, subtracted "
+            "whatever the direction of motion, drives the HILS backwards "
+            f"({', '.join(sci(r['v_ss_hils']) for r in stuck)} m/s): a limit of the paper's model. The HILS velocity "
+            f"vibrates there (standard deviation over the last 10 s at least {sci(sd_big)} m/s, against at most "
+            f"{sci(sd_small)} m/s for the loads it pulls), as the paper observes for 28.4 N and 46.1 N; so does the "
+            "self-propelled carriage where the spring pulls it back (up to "
+            f"{sci(max(r['sd_actual'] or 0.0 for r in stuck))} m/s), which sticks and slips on its guide friction.")
+    out.append(
+        "Differs: the paper finds the HILS sinkage smaller than the actual one; here the final sinkages differ by "
+        f"{min(sink):+.2f} to {max(sink):+.2f} mm (HILS minus actual). The paper explains its difference by the "
+        "spring's moment on the moving frame raising F_D, which the simulated testbed does not model.")
+    return out
+
+
+def _compared(ours: float | None, theirs: float | None) -> str:
+    if ours is None or theirs is None:
+        return "not comparable"
+    return "smaller" if ours < theirs else "larger" if ours > theirs else "the same"
+
+
+def _exp3(t: Table) -> list[str]:
+    out, words = [], []
+    for condition in ("surface", "half-buried"):
+        h, a = (next(r for r in t.rows if r["condition"] == condition and r["role"] == role)
+                for role in ("HILS", "actual"))
+        dip = _compared(h["dip_relative"], a["dip_relative"])
+        surge = _compared(h["surge_relative"], a["surge_relative"])
+        words += [dip, surge]
+        out.append(
+            f"{condition}: the velocity drops on contact and rises sliding off in both runs; relative to the velocity "
+            f"before the bar the HILS dip is {dip} than the actual one ({pct(h['dip_relative'], 1)} against "
+            f"{pct(a['dip_relative'], 1)}) and its surge is {surge} ({pct(h['surge_relative'], 1)} against "
+            f"{pct(a['surge_relative'], 1)}).")
+    explanation = ("the damping of the dynamics (d = 0.994) spreads a sudden resistance over many scans, so the "
+                   "computed velocity cannot follow a force that acts for less than a few sampling intervals")
+    if all(w == "smaller" for w in words):
+        out.append(f"Agrees: the HILS shows smaller spikes than the actual run, as in the paper: {explanation}.")
+    else:
+        out.append(f"Agrees in part: the HILS spikes are smaller except where said above, so the paper's 'no large "
+                   f"spikes' holds for those only. The paper's reason for them: {explanation}.")
+    return out
+
+
+def _exp4(t: Table) -> list[str]:
+    out = []
+    for w in (5.0, 15.0):
+        rows = [r for r in t.rows if r["omega"] == w and r["role"] == "hils"]
+        spread = max(abs(r["v_ss_difference"]) for r in rows)
+        first, last = rows[0], rows[-1]
+        out.append(
+            f"{w:g} deg/s: the steady velocity (mean over the last 10 s) is within {pct(spread, 3)} of the "
+            "self-propelled run's for every d; a larger d settles later (2 % settling time "
+            f"{first['settling_time']:.1f} s "
+            f"at d = {first['d']:.3f} to {last['settling_time']:.1f} s at {last['d']:.3f}) with less overshoot "
+            f"({pct(first['overshoot'])} to {pct(last['overshoot'])}).")
+    out += [
+        "Agrees: at 5 deg/s the HILS equals the actual run at steady state and the overshoot falls as d rises, as "
+        "the paper reports.",
+        "Differs: the paper's steady velocity at 15 deg/s varies with d; here it does not. In the effective-mass "
+        "form the computed velocity stops changing only where F_hat = F_D, whatever d, so d sets how fast the loop "
+        "settles, not where. The paper puts its variation down to d being far above critical damping; in the "
+        "simulation a d far above critical only slows the settling, so the variation must come from something "
+        "of the rig that the simulated testbed does not have, and which, the simulation cannot tell.",
+    ]
+    slower = all(r2["settling_time"] > r1["settling_time"] for r1, r2 in zip(t.rows, t.rows[1:])
+                 if r1["role"] == r2["role"] == "hils" and r1["omega"] == r2["omega"])
+    if slower:
+        out.append("Differs: the paper adds that with a larger d the velocity 'converges quickly'; here every "
+                   "larger d settles later: the damping slows the response.")
+    return out
+
+
+DISCUSSION = {"exp1": _exp1, "exp2": _exp2, "exp3": _exp3, "exp4": _exp4}
+
+
+def render(outcome: Outcome, figures: Mapping[str, Sequence[str]], stamp: str) -> str:
+    """The whole doc from an outcome of ``experiment all`` (figures: per experiment, paths relative to docs/)."""
+    lines = ["# The paper's experiments on the simulated testbed", "",
+             "<!-- generated by tools/make_experiments_doc.py from fresh runs: do not edit by hand -->",
+             f"<!-- sources digest: {stamp} -->", "",
+             "Generated by `python tools/make_experiments_doc.py`, which runs `hilsplc experiment all` (every "
+             "station of `stations/sim-exp*.yaml`, 60 s each on the virtual clock) and writes this page and its "
+             "figures. Every number below comes from those runs; the paper's numbers and statements stand beside "
+             "them. Solid lines are HILS runs, dashed lines self-propelled (actual) runs."]
+    if PHYSICS.exists():
+        lines += ["", "The testbed physics behind these results (Exp. 4's transients, the slack spring): "
+                  f"[{PHYSICS.name}]({PHYSICS.name})."]
+    for name, exp in EXPERIMENTS.items():
+        table = outcome.tables[name]
+        lines += ["", f"## {exp.title}", "", f"Paper: {PAPER[name]['statement']}.", ""]
+        lines += markdown_table(table)
+        lines += [""] + [f"![{exp.title}: {Path(p).stem}]({p})" for p in figures.get(name, ())]
+        lines += [""] + "\n\n".join(DISCUSSION[name](table)).splitlines()
+    return "\n".join(lines) + "\n"
+
+
+def generate(work: Path) -> str:
+    """Run every experiment into ``work``, copy the figures to docs/experiments/, return the doc's text."""
+    outcome = run_experiments("all", work / "report")
+    FIGURES.mkdir(parents=True, exist_ok=True)
+    for old in FIGURES.glob("*.png"):
+        old.unlink()
+    rel: dict[str, list[str]] = {}
+    for name, paths in outcome.figures.items():
+        for p in paths:
+            target = FIGURES / f"{name}-{p.name}"
+            shutil.copyfile(p, target)
+            rel.setdefault(name, []).append(target.relative_to(DOC.parent).as_posix())
+    not_run = [f"{e} {k}" for e, rows in outcome.rows.items() for k, r in rows.items() if r.get("ended") != "duration"]
+    if not_run or any(len(rows) != len(EXPERIMENTS[e].runs) for e, rows in outcome.rows.items()):
+        raise SystemExit(f"not every run ended by its duration: {not_run}; the doc is not written")
+    return render(outcome, rel, digest())
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    with tempfile.TemporaryDirectory(prefix="hilsplc-experiments-") as tmp:
+        text = generate(Path(tmp))
+    DOC.write_text(text)
+    print(f"wrote {DOC.relative_to(ROOT)} and {len(list(FIGURES.glob('*.png')))} figures in "
+          f"{FIGURES.relative_to(ROOT)}/")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
