@@ -147,3 +147,41 @@ def test_the_command_line_prints_the_tables_and_where_the_figures_are(tmp_path):
     assert "Maximum driving force at t = dt" in r.stdout
     assert f"exp1: figures in {out}: velocity.png, force.png, slip_sinkage.png" in r.stdout
     assert "[2/2] exp1 " in r.stderr  # the progress, a line per run off a terminal
+
+
+def doc_tool():
+    spec = importlib.util.spec_from_file_location("make_experiments_doc", ROOT / "tools/make_experiments_doc.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_docs_experiments_was_generated_from_the_current_sources():
+    tool, text = doc_tool(), (ROOT / "docs/experiments.md").read_text()
+    assert f"<!-- sources digest: {tool.digest()} -->" in text, \
+        "docs/experiments.md was generated from other stations or code: run python tools/make_experiments_doc.py"
+    assert ROOT / "stations/sim-exp4-hils-w15.yaml" in tool.sources()
+    figures = [line.split("](")[1].rstrip(")") for line in text.splitlines() if line.startswith("![")]
+    assert len(figures) == sum(len(e.figures) for e in EXPERIMENTS.values())
+    assert all(png_ok(ROOT / "docs" / f) for f in figures)
+
+
+def test_docs_experiments_table2_is_a_fresh_run(tmp_path):
+    outcome = run_experiments("exp1", tmp_path / "r", workers=1, figures=False)
+    text = (ROOT / "docs/experiments.md").read_text()
+    lines = doc_tool().markdown_table(outcome.tables["exp1"])
+    assert len(lines) == 5
+    for line in lines:
+        assert line in text, line
+
+
+def test_a_figure_that_cannot_be_drawn_is_named_and_the_others_are_drawn(tmp_path):
+    exp = EXPERIMENTS["exp4"]
+    for r in exp.runs:  # records without the velocity the grid draws
+        (tmp_path / r.key).mkdir()
+        (tmp_path / r.key / "scan.csv").write_text("t[s],F_hat[N]\n0.0,1.0\n0.1,2.0\n")
+    rows = {"exp4": {r.key: {"ended": "duration"} for r in exp.runs}}
+    paths, errors = figures.draw_experiments([exp], {"exp4": tmp_path}, rows, workers=1)
+    assert paths == {"exp4": []}
+    assert errors == [f"exp4: figure {tmp_path / 'grid.png'} not drawn: KeyError: 'v'"]

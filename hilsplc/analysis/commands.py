@@ -185,7 +185,9 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         print(f"{name}: tables {directory / outcome.tables[name].name}.txt (.json, .csv)")
         if figures:
             print(f"{name}: figures in {directory}: {', '.join(p.name for p in figures)}")
-    return 1 if missing else EXIT_OK
+    for error in outcome.figure_errors:
+        log.error("experiment: %s", error)
+    return 1 if missing or outcome.figure_errors else EXIT_OK
 
 
 def cmd_plot(args: argparse.Namespace) -> int:

@@ -172,6 +172,7 @@ class Outcome:
     tables: dict[str, Table]
     figures: dict[str, list[Path]]
     figure_seconds: float = 0.0
+    figure_errors: list[str] = field(default_factory=list)
 
 
 def run_experiments(name: str, out: Path, *, overrides: Sequence[str] = (), workers: int | None = None,
@@ -205,10 +206,9 @@ def run_experiments(name: str, out: Path, *, overrides: Sequence[str] = (), work
             write_table(table, dirs[exp.name])
             outcome.tables[exp.name] = table
     if figures:
-        from .figures import draw_experiment
+        from .figures import draw_experiments
         t0 = time.perf_counter()
-        for exp in experiments:
-            outcome.figures[exp.name] = draw_experiment(exp, dirs[exp.name], rows[exp.name])
+        outcome.figures, outcome.figure_errors = draw_experiments(experiments, dirs, rows, workers)
         outcome.figure_seconds = time.perf_counter() - t0
     return outcome
 

@@ -233,14 +233,57 @@ TITLES = {"velocity": "velocity", "force": "traction force", "slip_sinkage": "sl
           "bar": "velocity over the bar", "grid": "velocity by d and wheel speed"}
 
 
-def draw_experiment(exp: Experiment, out: Path, rows: Mapping[str, Mapping[str, Any]]) -> list[Path]:
-    """Every figure of ``exp`` from its finished runs under ``out``, as ``out/<kind>.png``; their paths."""
+def _series(exp: Experiment, out: Path, rows: Mapping[str, Mapping[str, Any]]) -> list[Series]:
     from .experiments import finished_run
     series = []
     for r in exp.runs:
         run = finished_run(out / r.key, rows.get(r.key))
         if run is not None:
             series.append(Series(r.label, r.role, r.group, run))
+    return series
+
+
+def draw_experiment(exp: Experiment, out: Path, rows: Mapping[str, Mapping[str, Any]],
+                    kinds: Sequence[str] | None = None) -> list[Path]:
+    """The figures of ``exp`` (or those of ``kinds``) from its finished runs under ``out``, as ``out/<kind>.png``.
+
+    Returns their paths; none when no run finished."""
+    series = _series(exp, out, rows)
     if not series:
         return []
-    return [save(KINDS[kind](series, f"{exp.title}: {TITLES[kind]}"), out / f"{kind}.png") for kind in exp.figures]
+    return [save(KINDS[kind](series, f"{exp.title}: {TITLES[kind]}"), out / f"{kind}.png")
+            for kind in (kinds if kinds is not None else exp.figures)]
+
+
+FigureJob = tuple[str, str, str, dict[str, dict[str, Any]]]
+
+
+def draw_job(job: FigureJob) -> dict[str, Any]:
+    """One figure in a worker process: ``(experiment, kind, report directory, run rows)``."""
+    from .experiments import EXPERIMENTS
+    name, kind, out, rows = job
+    paths = draw_experiment(EXPERIMENTS[name], Path(out), rows, [kind])
+    return {"ended": "drawn" if paths else "no run", "paths": [str(p) for p in paths]}
+
+
+def draw_experiments(experiments: Sequence[Experiment], dirs: Mapping[str, Path],
+                     rows: Mapping[str, Mapping[str, Mapping[str, Any]]],
+                     workers: int | None = None) -> tuple[dict[str, list[Path]], list[str]]:
+    """Every figure of every experiment, one per worker process (the largest first).
+
+    Returns the paths per experiment, in the experiment's order of figures, and a message for each figure
+    that could not be drawn (naming the experiment, the figure and why)."""
+    from .batch import run_all
+    jobs: list[FigureJob] = [(e.name, kind, str(dirs[e.name]), {k: dict(v) for k, v in rows[e.name].items()})
+                             for e in sorted(experiments, key=lambda e: -len(e.runs)) for kind in e.figures]
+    results = run_all(draw_job, jobs, workers=workers)
+    paths: dict[str, list[Path]] = {e.name: [] for e in experiments}
+    errors = []
+    by_job = {(j[0], j[1]): r for j, r in zip(jobs, results)}
+    for e in experiments:
+        for kind in e.figures:
+            r = by_job[(e.name, kind)]
+            if r.get("ended") == "error":
+                errors.append(f"{e.name}: figure {dirs[e.name] / (kind + '.png')} not drawn: {r.get('reason')}")
+            paths[e.name] += [Path(p) for p in r.get("paths", ())]
+    return paths, errors
