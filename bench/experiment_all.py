@@ -2,8 +2,9 @@
 
 Each repeat runs, side by side in fresh processes: the whole command (30 runs of 60 s in
 parallel, the four tables, the nine figures), the command with ``--no-figures``, and the
-figures alone drawn again from the first command's run directories (matplotlib's import
-included). Prints the medians of ``--repeat`` (default 3) and the verdict.
+figures alone drawn again from the first command's run directories as the command draws
+them (one per worker process, matplotlib's import included). Prints the medians of
+``--repeat`` (default 3) and the verdict.
 
     python bench/experiment_all.py [--repeat 3] [--jobs N]
 """
@@ -26,12 +27,12 @@ import sys, time
 from pathlib import Path
 t0 = time.perf_counter()
 from hilsplc.analysis.experiments import EXPERIMENTS
-from hilsplc.analysis.figures import draw_experiment
+from hilsplc.analysis.figures import draw_experiments
 out = Path(sys.argv[1])
-n = 0
-for name, exp in EXPERIMENTS.items():
-    n += len(draw_experiment(exp, out / name, {r.key: {"ended": "duration"} for r in exp.runs}))
-print(n, time.perf_counter() - t0)
+rows = {name: {r.key: {"ended": "duration"} for r in exp.runs} for name, exp in EXPERIMENTS.items()}
+paths, errors = draw_experiments(list(EXPERIMENTS.values()), {name: out / name for name in EXPERIMENTS}, rows)
+assert not errors, errors
+print(sum(len(p) for p in paths.values()), time.perf_counter() - t0)
 """
 
 
