@@ -12,25 +12,25 @@ Fault modes (change them at any time): ``missing`` (message names not sent), ``b
 python-can's ``virtual`` carries them, LAWICEL does not), and :meth:`DbcEmulator.unplug`
 (stops sending; behind the fake adapter it also closes the pseudo-terminal).
 
-:class:`SlcanAdapter` is a fake LAWICEL (slcan) adapter on a pseudo-terminal bridged to an
-in-process ``virtual`` channel: python-can's ``slcan`` interface opened on its ``port`` talks to
-whatever is on that channel. Run both in another process with
+Run one in another process behind the fake slcan adapter of the bus plugin
+(:class:`hilsplc_can.slcan_emulator.SlcanAdapter`) with
 
     python -m hilsplc_can_dbc.emulator --dbc FILE [--node N] [--set MSG.SIG=VALUE ...]
 
 which prints the pty path on its first line, then takes commands on stdin, one a line:
 ``set MSG.SIG VALUE``, ``missing MSG``, ``present MSG``, ``bad_dlc MSG``, ``good_dlc MSG``,
-``unplug``; it exits at the end of stdin.
+``unplug`` (the emulator stops and the adapter's pty is closed), and the adapter's other fault
+modes ``bus_off``, ``recover``, ``drop_tx on|off``, ``flags 0xA0``
+(:func:`hilsplc_can.slcan_emulator.adapter_command`); each is answered ``ok LINE`` or
+``error LINE: REASON``; it exits at the end of stdin.
 """
 from __future__ import annotations
 
 import argparse
 import os
-import select
 import sys
 import threading
 import time
-import tty
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -38,6 +38,8 @@ from typing import Any
 import can
 import cantools
 from cantools.database.can import Database, Message
+
+from hilsplc_can.slcan_emulator import SlcanAdapter, adapter_command
 
 EXAMPLE_DBC = Path(__file__).with_name("example.dbc")
 """The example DBC shipped with the plugin: ForceSensor (0x181, multiplexed), WheelCommand (0x201)."""
@@ -165,92 +167,6 @@ class DbcEmulator:
         self.received_count[m.name] = self.received_count.get(m.name, 0) + 1
 
 
-class SlcanAdapter:
-    """A fake LAWICEL adapter: python-can's ``slcan`` on :attr:`port` <-> ``virtual`` ``channel``."""
-
-    def __init__(self, channel: Any):
-        self._master, slave = os.openpty()
-        tty.setraw(slave)
-        self.port = os.ttyname(slave)
-        self._slave = slave
-        self.bus = can.Bus(interface="virtual", channel=channel)
-        self._stop = threading.Event()
-        self._lock = threading.Lock()
-        self._threads = [threading.Thread(target=self._from_host, daemon=True, name="slcan-rx"),
-                         threading.Thread(target=self._to_host, daemon=True, name="slcan-tx")]
-        for th in self._threads:
-            th.start()
-
-    def _write(self, data: bytes) -> None:
-        with self._lock:
-            if self._master >= 0:
-                try:
-                    os.write(self._master, data)
-                except OSError:
-                    pass
-
-    def _from_host(self) -> None:
-        buf = b""
-        while not self._stop.is_set():
-            try:
-                ready, _, _ = select.select([self._master], [], [], 0.05)
-                if not ready:
-                    continue
-                chunk = os.read(self._master, 4096)
-            except (OSError, ValueError):
-                return
-            buf += chunk
-            while b"\r" in buf:
-                line, buf = buf.split(b"\r", 1)
-                self._command(line.decode("ascii", "replace"))
-
-    def _command(self, line: str) -> None:
-        if line[:1] in ("t", "T"):
-            n = 3 if line[0] == "t" else 8
-            try:
-                ident = int(line[1:1 + n], 16)
-                dlc = int(line[1 + n], 16)
-                data = bytes.fromhex(line[2 + n:2 + n + 2 * dlc])
-            except (ValueError, IndexError):
-                self._write(b"\a")
-                return
-            self.bus.send(can.Message(arbitration_id=ident, is_extended_id=line[0] == "T", data=data))
-            self._write(b"z\r" if line[0] == "t" else b"Z\r")
-            return
-        self._write(b"\r")  # C, S6, O, the empty line, V, ...: OK
-
-    def _to_host(self) -> None:
-        while not self._stop.is_set():
-            try:
-                msg = self.bus.recv(timeout=0.05)
-            except can.CanError:
-                return
-            if msg is None or msg.is_error_frame or msg.is_remote_frame:
-                continue
-            if msg.is_extended_id:
-                text = f"T{msg.arbitration_id:08X}{msg.dlc:X}{bytes(msg.data).hex().upper()}\r"
-            else:
-                text = f"t{msg.arbitration_id:03X}{msg.dlc:X}{bytes(msg.data).hex().upper()}\r"
-            self._write(text.encode("ascii"))
-
-    def unplug(self) -> None:
-        """Close the pseudo-terminal: the host's reads and writes fail from now on."""
-        with self._lock:
-            for fd in (self._master, self._slave):
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
-            self._master = self._slave = -1
-
-    def close(self) -> None:
-        self._stop.set()
-        for th in self._threads:
-            th.join(2.0)
-        self.unplug()
-        self.bus.shutdown()
-
-
 def _commands(emu: DbcEmulator, adapter: SlcanAdapter, lines: Iterable[str]) -> None:
     for line in lines:
         words = line.split()
@@ -267,7 +183,7 @@ def _commands(emu: DbcEmulator, adapter: SlcanAdapter, lines: Iterable[str]) -> 
             elif cmd == "unplug":
                 emu.unplug()
                 adapter.unplug()
-            else:
+            elif not adapter_command(adapter, words):
                 raise ValueError(f"unknown command {cmd!r}")
             print(f"ok {line.strip()}", flush=True)
         except (IndexError, KeyError, ValueError) as exc:

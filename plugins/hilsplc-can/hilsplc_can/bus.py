@@ -21,7 +21,20 @@ What users get (from ``configure()`` on):
 
 Errors: a bus that cannot be opened is a ``DeviceError`` naming the interface and channel;
 error frames received are counted warnings (``error_frame``); the notifier thread's own
-exception (an adapter unplugged) makes ``end_of_scan`` return FAULT with its reason.
+exception (an adapter unplugged: python-can's read fails within its receive timeout) makes
+``end_of_scan`` return FAULT with its reason, naming the interface and channel (the port).
+
+slcan adapters (``interface: slcan``, :mod:`hilsplc_can.slcan`): the bus asks the adapter for its
+status flags every ``status_poll`` seconds from the notifier's thread (null: never), never from
+the scan thread. Each flag set in a reply is a counted warning named after it (``bus_error``,
+``error_passive``, ``data_overrun``, ``error_warning``, ``arbitration_lost``, ``rx_fifo_full``,
+``tx_fifo_full``), a frame the adapter refuses (BEL) a warning ``frame_refused``. ``end_of_scan``
+returns FAULT, with a reason naming the port and the flags, when ``max_bus_error_polls`` replies
+in a row had bus error or error passive set (bus-off: LAWICEL has no flag of its own for it), or
+when ``max_send_errors`` commands in a row were refused. These checks are the bus's first
+end-of-scan action (registered by ``configure``); they only read what the notifier's thread
+recorded. A sustained condition is thus a FAULT at most ``max_bus_error_polls`` x
+``status_poll`` + 0.1 s after it began, plus one scan.
 """
 from __future__ import annotations
 
@@ -33,6 +46,8 @@ from typing import Any
 import can
 
 from hilsplc import Context, Device, DeviceError, Param, Status
+
+from .slcan import AdapterStatus, StatusSlcanBus
 
 log = logging.getLogger("hilsplc.can_bus")
 
@@ -51,7 +66,13 @@ class CanBus(Device):
         Param("options", "mapping", default={},
               doc="more keyword arguments of can.Bus, e.g. {sleep_after_open: 0} for slcan"),
         Param("max_send_errors", "int", default=5, minimum=1,
-              doc="consecutive failed sends after which the bus reports FAULT"),
+              doc="consecutive failed sends (or, on slcan, frames refused by the adapter) after which the bus "
+                  "reports FAULT"),
+        Param("status_poll", "float", default=0.2, unit="s", nullable=True, minimum=0.01, maximum=60.0,
+              doc="slcan only: ask the adapter for its status flags this often (null: never)"),
+        Param("max_bus_error_polls", "int", default=3, minimum=1,
+              doc="slcan only: consecutive status replies with bus error or error passive after which the bus "
+                  "reports FAULT"),
     )
 
     def __init__(self, name: str, params: Mapping[str, Any], ctx: Context):
@@ -64,6 +85,7 @@ class CanBus(Device):
         self._lock = threading.Lock()
         self.frames_sent = 0
         self.error_frames = 0
+        self.adapter_status: AdapterStatus | None = None
 
     # ---- lifecycle -------------------------------------------------------------------------
     def configure(self) -> None:
@@ -72,10 +94,17 @@ class CanBus(Device):
         if p["bitrate"] is not None:
             kwargs["bitrate"] = p["bitrate"]
         try:
-            self.bus = can.Bus(interface=p["interface"], channel=p["channel"], **kwargs)
+            if p["interface"] == "slcan":
+                self.adapter_status = AdapterStatus(p["channel"], self.warn)
+                self.bus = StatusSlcanBus(p["channel"], status=self.adapter_status, status_poll=p["status_poll"],
+                                          **kwargs)
+            else:
+                self.bus = can.Bus(interface=p["interface"], channel=p["channel"], **kwargs)
         except (can.CanError, OSError, ValueError, ImportError) as exc:
             raise DeviceError(self.name, f"cannot open CAN interface {p['interface']!r} channel "
                                          f"{p['channel']!r}: {type(exc).__name__}: {exc}") from None
+        if self._check_adapter not in self._end_actions:
+            self.at_end_of_scan(self._check_adapter)
         self.notifier = can.Notifier(self.bus, [self._watch], timeout=0.1)
         self.notifier.add_listener(_ErrorCatcher(self))
 
@@ -97,7 +126,30 @@ class CanBus(Device):
         p = self.params
         return {"interface": p["interface"], "channel": p["channel"], "bitrate": p["bitrate"],
                 "frames_sent": self.frames_sent, "error_frames": self.error_frames,
-                "end_of_scan_actions": len(self._end_actions)}
+                "end_of_scan_actions": len(self._end_actions), **self._status_info()}
+
+    def _status_info(self) -> dict[str, Any]:
+        st = self.adapter_status
+        if st is None:
+            return {}
+        return {"status_polls": st.polls, "status_replies": st.replies, "status_flags": st.flags,
+                "frames_refused": st.refused}
+
+    def _check_adapter(self, t: float) -> int:
+        """The bus's first end-of-scan action: FAULT for a failed adapter or, on slcan, its reported state."""
+        exc = self._notifier_error
+        if exc is not None:
+            cause = f" ({type(exc.__cause__).__name__}: {exc.__cause__})" if exc.__cause__ is not None else ""
+            self.fault_reason = (f"the CAN adapter failed ({self.params['interface']} {self.params['channel']!r}): "
+                                 f"{type(exc).__name__}: {exc}{cause}")
+            return Status.FAULT
+        st = self.adapter_status
+        if st is not None:
+            reason = st.fault_reason(self.params["max_bus_error_polls"], self.params["max_send_errors"])
+            if reason is not None:
+                self.fault_reason = reason
+                return Status.FAULT
+        return Status.OK
 
     # ---- what users get ------------------------------------------------------------------------
     def add_listener(self, listener: Callable[[can.Message], object] | can.Listener) -> None:

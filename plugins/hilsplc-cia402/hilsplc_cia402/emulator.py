@@ -18,31 +18,30 @@ Contract
   (the producer stops), ``emcy`` (EMCY 0x2310 and FAULT), ``refuse_enable`` (enable operation
   is ignored), ``mode_rejected`` (0x6061 stays 0), ``fault`` (FAULT with 0x603F = 0x5530,
   an EMCY; a fault reset clears it), ``no_tpdo`` (SYNCs are not answered).
-* :class:`SlcanAdapter` is a fake LAWICEL adapter on a pseudo-terminal (``port``) bridged to
-  a ``virtual`` channel: it answers every command with CR (BEL for an unknown one), forwards
-  ``t``/``T`` frames to the bus and bus frames to the pty.
-* ``python -m hilsplc_cia402.emulator --node 2 [--fault MODE ...]`` runs both, prints the pty
-  path on its first line and then ``vel=<counts/s> sw=0x....`` lines every ``--print-every``
-  seconds; it stops on SIGTERM / SIGINT.
+* ``python -m hilsplc_cia402.emulator --node 2 [--fault MODE ...]`` runs one behind the fake
+  slcan adapter :class:`hilsplc_can.slcan_emulator.SlcanAdapter`, prints the
+  pty path on its first line and then ``vel=<counts/s> sw=0x....`` lines every ``--print-every``
+  seconds; lines on stdin switch the adapter's fault modes (``bus_off``, ``recover``,
+  ``drop_tx on|off``, ``flags 0xA0``, ``unplug``: :func:`hilsplc_can.slcan_emulator.adapter_command`)
+  and the drive's (``inject MODE``); it stops on SIGTERM / SIGINT (not at the end of stdin).
 """
 from __future__ import annotations
 
 import argparse
 import math
 import os
-import pty
-import select
 import signal
 import sys
 import threading
 import time
-import tty
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 import can
 import canopen
+
+from hilsplc_can.slcan_emulator import SlcanAdapter, adapter_command
 
 from . import cia402 as c
 
@@ -280,96 +279,17 @@ class DriveEmulator:
         self.close()
 
 
-class SlcanAdapter:
-    """A fake LAWICEL (slcan) adapter on a pty, bridged to a ``virtual`` channel; see the module docstring."""
-
-    def __init__(self, channel: Any):
-        self._master, slave = pty.openpty()
-        tty.setraw(slave)
-        self._slave = slave
-        self.port = os.ttyname(slave)
-        self.bus = can.Bus(interface="virtual", channel=channel)
-        self.open = False
-        self._stop = threading.Event()
-        self._threads = [threading.Thread(target=self._from_pty, daemon=True, name="slcan-rx"),
-                         threading.Thread(target=self._from_bus, daemon=True, name="slcan-tx")]
-        for t in self._threads:
-            t.start()
-
-    def _reply(self, text: bytes) -> None:
+def _commands(adapter: SlcanAdapter, emu: DriveEmulator) -> None:
+    """Apply the fault-mode lines of stdin (see the module docstring); errors go to stderr."""
+    for line in sys.stdin:
+        words = line.split()
         try:
-            os.write(self._master, text)
-        except OSError:
-            pass
-
-    def _from_pty(self) -> None:
-        buf = b""
-        while not self._stop.is_set():
-            r, _, _ = select.select([self._master], [], [], 0.05)
-            if not r:
-                continue
-            try:
-                chunk = os.read(self._master, 4096)
-            except OSError:
-                return
-            buf += chunk
-            while b"\r" in buf:
-                line, buf = buf.split(b"\r", 1)
-                self._command(line.decode("ascii", "replace"))
-
-    def _command(self, line: str) -> None:
-        if not line or line[0] in "CSsOLZFVNMm":
-            if line.startswith("O"):
-                self.open = True
-            elif line.startswith("C"):
-                self.open = False
-            answer = {"F": "F00\r", "V": "V1013\r", "N": "NEMU1\r"}.get(line[:1], "\r")
-            self._reply(answer.encode())
-            return
-        try:
-            if line[0] in "tr":
-                can_id, dlc, ext = int(line[1:4], 16), int(line[4]), False
-                data = bytes.fromhex(line[5:5 + 2 * dlc]) if line[0] == "t" else b""
-            elif line[0] in "TR":
-                can_id, dlc, ext = int(line[1:9], 16), int(line[9]), True
-                data = bytes.fromhex(line[10:10 + 2 * dlc]) if line[0] == "T" else b""
-            else:
-                self._reply(b"\x07")
-                return
-        except ValueError:
-            self._reply(b"\x07")
-            return
-        self.bus.send(can.Message(arbitration_id=can_id, data=data, dlc=dlc, is_extended_id=ext,
-                                  is_remote_frame=line[0] in "rR"))
-        self._reply(b"z\r" if not ext else b"Z\r")
-
-    def _from_bus(self) -> None:
-        while not self._stop.is_set():
-            msg = self.bus.recv(0.05)
-            if msg is None or not self.open:
-                continue
-            if msg.is_extended_id:
-                head = f"T{msg.arbitration_id:08X}{msg.dlc}"
-            else:
-                head = f"t{msg.arbitration_id:03X}{msg.dlc}"
-            self._reply((head + msg.data.hex().upper() + "\r").encode())
-
-    def close(self) -> None:
-        self._stop.set()
-        for t in self._threads:
-            t.join(1.0)
-        self.bus.shutdown()
-        for fd in (self._master, self._slave):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
-
-    def __enter__(self) -> SlcanAdapter:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+            if words[:1] == ["inject"] and len(words) == 2:
+                emu.inject(words[1])
+            elif words and not adapter_command(adapter, words):
+                raise ValueError(f"unknown command {line.strip()!r}")
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr, flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -386,6 +306,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, lambda *a: stop.set())
     with SlcanAdapter(channel) as adapter, DriveEmulator(channel, args.node, faults=args.fault, tau=args.tau) as emu:
         print(adapter.port, flush=True)
+        threading.Thread(target=_commands, args=(adapter, emu), daemon=True, name="cia402-stdin").start()
         while not stop.wait(args.print_every):
             print(f"vel={emu.velocity:.3f} sw=0x{emu.state:04X} target={emu.target}", flush=True)
     return 0

@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 
 from hilsplc.testing import wait_until
-from hilsplc_cia402.emulator import ENABLED, QUICK_STOP, DriveEmulator, SlcanAdapter
+from hilsplc_can.slcan_emulator import SlcanAdapter
+from hilsplc_cia402.emulator import ENABLED, QUICK_STOP, DriveEmulator
 
 ROOT = Path(__file__).resolve().parents[3]
 STATION = ROOT / "stations" / "cia402-example.yaml"

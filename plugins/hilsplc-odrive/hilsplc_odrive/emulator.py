@@ -18,8 +18,10 @@ Contract
   long: ``WATCHDOG_TIMER_EXPIRED``, idle, like the firmware's axis watchdog).
 * ``python -m hilsplc_odrive.emulator --node 1 ...`` runs it in its own process behind a fake
   slcan (LAWICEL) adapter on a pseudo-terminal and prints the pty path on the first line of stdout.
-  Lines on stdin change it while it runs: ``heartbeat off|on``, ``encoder off|on``,
-  ``error 0x40``, ``refuse on|off``, ``unplug`` (close the pty: the adapter is gone), ``quit``;
+  (:class:`hilsplc_can.slcan_emulator.SlcanAdapter`). Lines on stdin change it while it runs:
+  ``heartbeat off|on``, ``encoder off|on``, ``error 0x40``, ``refuse on|off``, the adapter's fault
+  modes (``unplug``: close the pty, the adapter is gone; ``bus_off``, ``recover``,
+  ``drop_tx on|off``, ``flags 0xA0``: :func:`hilsplc_can.slcan_emulator.adapter_command`), ``quit``;
   end of stdin also quits.
 """
 from __future__ import annotations
@@ -27,16 +29,14 @@ from __future__ import annotations
 import argparse
 import collections
 import math
-import os
-import pty
-import select
 import sys
 import threading
 import time
-import tty
 import uuid
 
 import can
+
+from hilsplc_can.slcan_emulator import SlcanAdapter, adapter_command
 
 from . import protocol as p
 
@@ -192,105 +192,6 @@ class ODriveEmulator:
             pass
 
 
-# -------------------------------------------------------------------- the fake slcan adapter
-def slcan_frame(msg: can.Message) -> bytes:
-    """The LAWICEL line of a received frame (an adapter's output)."""
-    if msg.is_extended_id:
-        head = f"{'R' if msg.is_remote_frame else 'T'}{msg.arbitration_id:08X}{msg.dlc:d}"
-    else:
-        head = f"{'r' if msg.is_remote_frame else 't'}{msg.arbitration_id:03X}{msg.dlc:d}"
-    body = "" if msg.is_remote_frame else bytes(msg.data).hex().upper()
-    return (head + body + "\r").encode()
-
-
-def parse_slcan(line: str) -> can.Message | None:
-    """A frame from a host's LAWICEL transmit command, or None when it is not one."""
-    kind = line[:1]
-    if kind in ("t", "r") and len(line) >= 5:
-        cid, dlc, ext = int(line[1:4], 16), int(line[4]), False
-        data = line[5:5 + 2 * dlc]
-    elif kind in ("T", "R") and len(line) >= 10:
-        cid, dlc, ext = int(line[1:9], 16), int(line[9]), True
-        data = line[10:10 + 2 * dlc]
-    else:
-        return None
-    remote = kind in ("r", "R")
-    return can.Message(arbitration_id=cid, is_extended_id=ext, is_remote_frame=remote, dlc=dlc,
-                       data=None if remote else bytes.fromhex(data))
-
-
-class SlcanAdapter:
-    """A fake slcan adapter on a pty, bridging the host to a virtual bus channel."""
-
-    def __init__(self, channel: str):
-        self.master, self.slave = pty.openpty()
-        tty.setraw(self.slave)
-        self.path = os.ttyname(self.slave)
-        self.bus = can.Bus(interface="virtual", channel=channel)
-        self.unplugged = threading.Event()
-        self._write_lock = threading.Lock()
-
-    def _write(self, data: bytes) -> None:
-        if self.unplugged.is_set():
-            return
-        with self._write_lock:
-            try:
-                os.write(self.master, data)
-            except OSError:
-                pass
-
-    def host_to_bus(self) -> None:
-        buf = b""
-        while not self.unplugged.is_set():
-            ready, _, _ = select.select([self.master], [], [], 0.05)
-            if not ready:
-                continue
-            try:
-                chunk = os.read(self.master, 4096)
-            except OSError:
-                return
-            buf += chunk
-            while b"\r" in buf:
-                raw, buf = buf.split(b"\r", 1)
-                self._command(raw.decode("ascii", "replace"))
-
-    def _command(self, line: str) -> None:
-        try:
-            msg = parse_slcan(line)
-        except ValueError:
-            self._write(b"\a")
-            return
-        if msg is not None:
-            self.bus.send(msg)
-            self._write(b"z\r" if line[:1] in "tr" else b"Z\r")
-        elif line[:1] == "V":
-            self._write(b"V1013\r")
-        elif line[:1] == "N":
-            self._write(b"NEMU1\r")
-        elif line[:1] == "F":
-            self._write(b"F00\r")
-        else:                                   # C, O, L, Sn, the empty line, ...
-            self._write(b"\r")
-
-    def bus_to_host(self) -> None:
-        while not self.unplugged.is_set():
-            try:
-                msg = self.bus.recv(timeout=0.05)
-            except (can.CanError, OSError):
-                return
-            if msg is not None and not msg.is_error_frame:
-                self._write(slcan_frame(msg))
-
-    def unplug(self) -> None:
-        self.unplugged.set()
-        with self._write_lock:
-            for fd in (self.master, self.slave):
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
-
-
 def _apply(line: str, emu: ODriveEmulator, adapter: SlcanAdapter) -> bool:
     """Apply one stdin command; False to quit."""
     words = line.split()
@@ -307,10 +208,14 @@ def _apply(line: str, emu: ODriveEmulator, adapter: SlcanAdapter) -> bool:
         emu.refuse_closed_loop = on
     elif words[0] == "error" and len(words) > 1:
         emu.inject_error(int(words[1], 0))
-    elif words[0] == "unplug":
-        adapter.unplug()
     else:
-        print(f"unknown command {line.strip()!r}", file=sys.stderr, flush=True)
+        try:
+            known = adapter_command(adapter, words)
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr, flush=True)
+            return True
+        if not known:
+            print(f"unknown command {line.strip()!r}", file=sys.stderr, flush=True)
     return True
 
 
@@ -325,32 +230,28 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ramp-rate", type=float, default=10.0, help="vel ramp rate [rev/s^2]")
     args = ap.parse_args(argv)
     channel = f"odrive-emulator-{uuid.uuid4().hex}"
-    adapter = SlcanAdapter(channel)
-    emu_bus = can.Bus(interface="virtual", channel=channel)
-    emu = ODriveEmulator(emu_bus, args.node, ramp_rate=args.ramp_rate)
-    emu.send_heartbeat = not args.no_heartbeat
-    emu.refuse_closed_loop = args.refuse_closed_loop
-    emu.watchdog = args.watchdog
-    if args.axis_error:
-        emu.inject_error(args.axis_error)
-    for target in (adapter.host_to_bus, adapter.bus_to_host):
-        threading.Thread(target=target, daemon=True).start()
-    emu.start()
-    print(adapter.path, flush=True)
-    try:
-        for line in sys.stdin:
-            if not _apply(line, emu, adapter):
-                break
-    except KeyboardInterrupt:
-        pass
-    emu.stop()
-    adapter.unplug()
-    emu_bus.shutdown()
-    adapter.bus.shutdown()
+    with SlcanAdapter(channel) as adapter:
+        emu_bus = can.Bus(interface="virtual", channel=channel)
+        emu = ODriveEmulator(emu_bus, args.node, ramp_rate=args.ramp_rate)
+        emu.send_heartbeat = not args.no_heartbeat
+        emu.refuse_closed_loop = args.refuse_closed_loop
+        emu.watchdog = args.watchdog
+        if args.axis_error:
+            emu.inject_error(args.axis_error)
+        emu.start()
+        print(adapter.port, flush=True)
+        try:
+            for line in sys.stdin:
+                if not _apply(line, emu, adapter):
+                    break
+        except KeyboardInterrupt:
+            pass
+        emu.stop()
+        emu_bus.shutdown()
     return 0
 
 
-__all__ = ["ODriveEmulator", "SlcanAdapter", "main", "parse_slcan", "slcan_frame"]
+__all__ = ["ODriveEmulator", "main"]
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -1,0 +1,150 @@
+"""python-can's ``slcan`` bus, made to report the adapter's status flags and refusals to ``can.bus``.
+
+python-can 4.6's ``slcanBus`` discards every line from the adapter that is not a frame, so the
+LAWICEL status flags (the ``F`` command's ``Fxx`` reply) and a refused command (BEL) never reach
+its user. :class:`StatusSlcanBus` is that bus with two additions, both in the thread that
+receives (the bus's one ``Notifier``), never in the scan thread:
+
+* every ``status_poll`` seconds (None: never) it writes ``F`` to the adapter; the poll happens
+  when the receiving thread next reads, so at most once per ``status_poll`` and at least every
+  ``status_poll`` plus the notifier's receive timeout (0.1 s) while the thread runs;
+* it reads what the adapter answers before handing the rest to python-can's own parser: an
+  ``Fxx`` line, a BEL and the ``z``/``Z``/CR acknowledgements go to :class:`AdapterStatus`.
+
+Writes are serialized by a lock (the scan thread's :meth:`StatusSlcanBus.send` and the poll's
+two bytes). :meth:`StatusSlcanBus.shutdown` closes the serial port even when the adapter is gone
+(python-can's own leaves it open when its ``C`` fails).
+
+:class:`AdapterStatus` keeps what was reported (written by the receiving thread, read by the
+scan thread; plain ints) and says when it is a fault: :meth:`AdapterStatus.fault_reason`.
+An adapter that has never answered ``F`` after :data:`UNANSWERED_POLLS` polls is not polled any
+more (one warning ``status_unanswered``): some firmwares do not implement it; until one ``F`` reply
+has come, a BEL is taken for the refusal of a poll, not of a frame.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import can
+from can.interfaces.slcan import slcanBus
+
+from .slcan_emulator import STATUS_BITS
+
+BUS_ERROR_FLAGS = 0x80 | 0x20
+"""Flags that make a sustained bus-error condition (bus error, error passive): LAWICEL has no bus-off bit."""
+UNANSWERED_POLLS = 5
+"""Polls without any ``F`` reply after which an adapter that never answered one is not polled any more."""
+
+
+def flag_names(flags: int) -> list[str]:
+    """The names (:data:`~hilsplc_can.slcan_emulator.STATUS_BITS`) of the bits set in ``flags``."""
+    return [name for bit, name in STATUS_BITS.items() if flags & bit]
+
+
+class AdapterStatus:
+    """What an slcan adapter reported; ``warn(kind, detail)`` is called for each flag and refusal."""
+
+    def __init__(self, port: str, warn: Callable[[str, str], None]):
+        self.port = port
+        self._warn = warn
+        self.flags = 0                  # the last F reply
+        self.replies = 0                # F replies so far
+        self.polls = 0                  # F requests so far
+        self.error_polls_in_row = 0     # consecutive F replies with a BUS_ERROR_FLAGS bit
+        self.refused = 0                # BELs so far
+        self.refused_in_row = 0         # BELs since the last acknowledgement
+        self.polls_refused = 0          # BELs taken for the refusal of an F poll (no F reply yet)
+        self.gave_up = False
+
+    def on_flags(self, flags: int) -> None:
+        self.flags = flags
+        self.replies += 1
+        self.error_polls_in_row = self.error_polls_in_row + 1 if flags & BUS_ERROR_FLAGS else 0
+        if flags:
+            detail = f"slcan adapter on {self.port}: status flags 0x{flags:02X}"
+            for name in flag_names(flags):
+                self._warn(name, detail)
+
+    def on_refused(self) -> None:
+        if self.replies == 0 and self.polls > self.polls_refused:
+            self.polls_refused += 1     # an adapter without F refusing a poll, not a frame
+            return
+        self.refused += 1
+        self.refused_in_row += 1
+        self._warn("frame_refused", f"slcan adapter on {self.port} refused a command (BEL)")
+
+    def on_accepted(self) -> None:
+        self.refused_in_row = 0
+
+    def should_poll(self) -> bool:
+        """False once an adapter that never answered ``F`` has had :data:`UNANSWERED_POLLS` polls."""
+        if not self.gave_up and self.replies == 0 and self.polls >= UNANSWERED_POLLS:
+            self.gave_up = True
+            self._warn("status_unanswered", f"slcan adapter on {self.port} never answered F: status not polled")
+        return not self.gave_up
+
+    def fault_reason(self, max_error_polls: int, max_refused: int) -> str | None:
+        """Why the bus is in FAULT now (sustained bus errors, frames refused), or None."""
+        if self.error_polls_in_row >= max_error_polls:
+            names = ", ".join(flag_names(self.flags))
+            return (f"the slcan adapter on {self.port} reports {names} (status 0x{self.flags:02X}) in "
+                    f"{self.error_polls_in_row} status polls in a row: bus off or no other node on the bus?")
+        if self.refused_in_row >= max_refused:
+            return (f"the slcan adapter on {self.port} refused {self.refused_in_row} commands in a row (BEL): "
+                    "its transmit path is failing")
+        return None
+
+
+class StatusSlcanBus(slcanBus):
+    """python-can's slcan bus that polls and reports the adapter's status; see the module docstring."""
+
+    def __init__(self, channel: str, *, status: AdapterStatus, status_poll: float | None, **kwargs: Any):
+        self.status = status
+        self.status_poll = status_poll
+        self._write_lock = threading.Lock()
+        self._next_poll = time.monotonic()
+        super().__init__(channel, **kwargs)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        with self._write_lock:
+            super().send(msg, timeout)
+
+    def _poll(self) -> None:
+        now = time.monotonic()
+        if self.status_poll is None or now < self._next_poll or not self.status.should_poll():
+            return
+        self._next_poll = now + self.status_poll
+        with self._write_lock:
+            self._write("F")
+        self.status.polls += 1
+
+    def _read(self, timeout: float | None) -> str | None:
+        """python-can's line reader, with the status lines taken out (returned as "": no frame)."""
+        self._poll()
+        line = super()._read(timeout)
+        if not line:
+            return line
+        kind = line[0]
+        if kind == "F" and len(line) == 4:
+            try:
+                flags = int(line[1:3], 16)
+            except ValueError:
+                return line
+            self.status.on_flags(flags)
+            return ""
+        if kind == "\a":
+            self.status.on_refused()
+            return ""
+        if kind in "zZ\r":
+            self.status.on_accepted()
+        return line
+
+    def shutdown(self) -> None:
+        try:
+            super().shutdown()
+        finally:
+            if self.serialPortOrig.is_open:
+                self.serialPortOrig.close()
