@@ -101,6 +101,7 @@ class SlcanAdapter:
         self.dropping_tx = False
         self.unplugged = False
         self.frames_from_host = 0
+        self.frames_lost = 0                    # bus frames not forwarded to the host while bus-off
         self.status_requests = 0
         self._lock = threading.Lock()           # guards the master fd: closed (-1) only under it
         self._stop = threading.Event()
@@ -212,7 +213,10 @@ class SlcanAdapter:
                 msg = self.bus.recv(timeout=0.05)
             except (can.CanError, OSError):
                 return
-            if msg is None or msg.is_error_frame or not self.open or self.is_bus_off:
+            if msg is None or msg.is_error_frame or not self.open:
+                continue
+            if self.is_bus_off:
+                self.frames_lost += 1
                 continue
             self._write(slcan_frame(msg))
 
