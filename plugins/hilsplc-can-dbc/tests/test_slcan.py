@@ -92,7 +92,7 @@ def test_reads_across_processes_and_an_unplugged_adapter_is_a_fault_and_stale(re
         wait_until(lambda: dev.read(0.0) == Status.OK, 5.0, what="OK again")
         assert remote.command("unplug") == "ok unplug"
         wait_until(lambda: slcan_bus.end_of_scan(0.0) == Status.FAULT, 5.0, what="the bus to report the adapter")
-        assert "the CAN adapter failed" in slcan_bus.fault_reason
+        assert slcan_bus.fault_reason.startswith(f"the CAN adapter failed (slcan {remote.port!r}): ")
         wait_until(lambda: dev.read(0.0) == Status.STALE, 5.0, what="STALE after unplugging")
         assert dev.write(0.0) == Status.OK  # sending to a gone adapter never raises: the bus counts it
     finally:
@@ -106,5 +106,39 @@ def test_bad_dlc_across_processes_is_a_counted_warning(remote, slcan_bus):
         remote.command("bad_dlc ForceSensor")
         wait_until(lambda: dev.read(0.0) == Status.STALE and dev.warning_counts.get("bad_dlc"), 5.0,
                    what="bad_dlc warnings")
+    finally:
+        dev.close()
+
+
+@pytest.mark.parametrize(("inject", "dev_status", "bus_reason"), [
+    ("bus_off", Status.STALE, "reports error_passive, bus_error (status 0xA0) in 3 status polls in a row"),
+    ("flags 0xA0", Status.OK, "reports error_passive, bus_error (status 0xA0) in 3 status polls in a row"),
+])
+def test_bus_errors_and_bus_off_fault_the_bus_and_bus_off_makes_the_device_stale(remote, slcan_bus, inject, dev_status,
+                                                                                bus_reason):
+    """Bus-off: the adapter forwards nothing, the device's messages go missing (STALE); bus errors with frames still
+    flowing: only can.bus sees them. Either way can.bus faults naming the port and the flags."""
+    dev, image, slots = build(slcan_bus, inputs=SENSOR, outputs=COMMAND)
+    try:
+        dev.configure()
+        dev.activate()
+        wait_until(lambda: dev.read(0.0) == Status.OK, 5.0, what="a first OK read")
+        assert remote.command(inject) == f"ok {inject}"
+        seen: list[int] = []
+
+        def scan() -> bool:
+            seen.append(dev.read(0.0))
+            dev.write(0.0)
+            return slcan_bus.end_of_scan(0.0) == Status.FAULT and seen[-1] == dev_status
+        wait_until(scan, 5.0, interval=0.01, what=lambda: f"bus FAULT, device {dev_status}: {slcan_bus.fault_reason!r}")
+        assert slcan_bus.fault_reason.startswith(f"the slcan adapter on {remote.port} ")
+        assert bus_reason in slcan_bus.fault_reason
+        if dev_status == Status.OK:
+            assert set(seen) == {Status.OK}
+        else:
+            assert "CAN message 0x181 ForceSensor" in dev.stale_reason
+        assert remote.command("recover") == "ok recover" and remote.command("flags 0") == "ok flags 0"
+        wait_until(lambda: slcan_bus.end_of_scan(0.0) == Status.OK and dev.read(0.0) == Status.OK, 5.0,
+                   what="bus and device OK again")
     finally:
         dev.close()

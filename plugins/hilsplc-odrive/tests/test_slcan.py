@@ -102,7 +102,7 @@ def test_an_unplugged_adapter_faults_the_bus_and_the_axis(emulator, slcan_axis):
     scan_until(axis, image, slots, Status.FAULT)
     assert "no heartbeat" in axis.fault_reason
     wait_until(lambda: bus.end_of_scan(0.0) == Status.FAULT, 3.0, what="can.bus to see the adapter gone")
-    assert "the CAN adapter failed" in bus.fault_reason
+    assert bus.fault_reason.startswith(f"the CAN adapter failed (slcan {path!r}): ")
     with pytest.raises(DeviceError, match="not known to be stopped"):
         axis.safe()
 
@@ -113,3 +113,34 @@ def test_refusing_closed_loop_across_processes(emulator, slcan_axis):
     axis.configure()
     with pytest.raises(DeviceError, match="refused closed loop"):
         axis.activate()
+
+
+@pytest.mark.parametrize(("inject", "axis_status", "bus_reason"), [
+    ("bus_off", Status.FAULT, "reports error_passive, bus_error (status 0xA0) in 3 status polls in a row"),
+    ("flags 0x80", Status.OK, "reports bus_error (status 0x80) in 3 status polls in a row"),
+    ("drop_tx on", Status.OK, "refused 5 commands in a row (BEL)"),
+])
+def test_adapter_faults_reach_the_bus_and_the_axis_sees_what_is_missing(emulator, slcan_axis, inject, axis_status,
+                                                                        bus_reason):
+    """Bus-off: no frames either way (the axis loses its heartbeat); bus errors, refused frames: only can.bus sees
+    them (the axis's frames still come), and it faults naming the port and the flags."""
+    proc, path = emulator()
+    axis, bus, image, slots = slcan_axis(path)
+    axis.configure()
+    axis.activate()
+    scan_until(axis, image, slots, Status.OK)
+    command(proc, inject)
+    seen = []
+
+    def scan():
+        image[slots["cmd"]] = 1.0
+        seen.append(axis.read(0.0))
+        axis.write(0.0)
+        return bus.end_of_scan(0.0) == Status.FAULT and seen[-1] == axis_status
+    wait_until(scan, 5.0, interval=0.01, what=lambda: f"bus FAULT and axis {axis_status}: {bus.fault_reason!r}, "
+                                                      f"{axis.fault_reason!r}, {bus.__dict__.get('warning_counts')}")
+    assert bus.fault_reason.startswith(f"the slcan adapter on {path} ") and bus_reason in bus.fault_reason
+    if axis_status == Status.OK:
+        assert set(seen) == {Status.OK}
+    else:
+        assert "no heartbeat from node 1" in axis.fault_reason

@@ -50,9 +50,11 @@ def test_runs_two_seconds_with_the_wheel_following_its_command(tmp_path):
 @pytest.mark.parametrize(("inject", "reasons"), [
     ("heartbeat off", ("no heartbeat from node 1 on bus 'can0' (slcan",)),
     ("unplug", ("the CAN adapter failed", "no heartbeat from node 1 on bus 'can0' (slcan")),
+    ("flags 0xA0", ("devices.can0: the slcan adapter on /dev/", "reports error_passive, bus_error (status 0xA0)")),
 ])
 def test_a_failure_mid_run_ends_it_with_a_fault_naming_it_and_no_traceback(tmp_path, inject, reasons):
-    """The emulator stops its heartbeat, or its adapter is unplugged, while ``hilsplc run`` runs."""
+    """The emulator stops its heartbeat, its adapter is unplugged or reports bus errors, while ``hilsplc run`` runs
+    (bus errors with the frames still flowing: only can.bus's end-of-scan FAULT ends the run)."""
     from hilsplc.testing import wait_until
     emu = subprocess.Popen([sys.executable, "-m", "hilsplc_odrive.emulator", "--node", "1"],
                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
