@@ -34,7 +34,7 @@ in a row had bus error or error passive set (bus-off: LAWICEL has no flag of its
 when ``max_send_errors`` commands in a row were refused. These checks are the bus's first
 end-of-scan action (registered by ``configure``); they only read what the notifier's thread
 recorded. A sustained condition is thus a FAULT at most ``max_bus_error_polls`` x
-``status_poll`` + 0.1 s after it began, plus one scan.
+(``status_poll`` + 0.1 s) after it began, plus one scan.
 """
 from __future__ import annotations
 
