@@ -188,6 +188,7 @@ def test_no_polling_when_status_poll_is_null(adapter: SlcanAdapter, peer: can.Bu
     bus = make_bus(status_poll=None)
     got: list[can.Message] = []
     bus.add_listener(got.append)
+    wait_until(lambda: adapter.open, 5.0, what="the adapter opened")    # configure() does not wait for the O's reply
     peer.send(can.Message(arbitration_id=0x181, data=[1], is_extended_id=False))
     wait_until(lambda: got, 5.0, what="a frame through the adapter")
     assert adapter.status_requests == 0 and bus.info()["status_polls"] == 0
