@@ -126,7 +126,8 @@ class CanBus(Device):
         p = self.params
         return {"interface": p["interface"], "channel": p["channel"], "bitrate": p["bitrate"],
                 "frames_sent": self.frames_sent, "error_frames": self.error_frames,
-                "end_of_scan_actions": len(self._end_actions), **self._status_info()}
+                "end_of_scan_actions": len([a for a in self._end_actions if a != self._check_adapter]),  # users'
+                **self._status_info()}
 
     def _status_info(self) -> dict[str, Any]:
         st = self.adapter_status
