@@ -32,6 +32,7 @@ Contract
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import select
 import threading
@@ -227,13 +228,10 @@ class SlcanAdapter:
         for th in self._threads:
             th.join(1.0)
         with self._lock:
-            for fd in (self._master, self._slave):
-                if fd >= 0:
-                    try:
-                        os.close(fd)
-                    except OSError:
-                        pass
-            self._master = self._slave = -1
+            fds, self._master, self._slave = (self._master, self._slave), -1, -1
+        for fd in (fd for fd in fds if fd >= 0):
+            with contextlib.suppress(OSError):
+                os.close(fd)
         self.bus.shutdown()
 
     def __enter__(self) -> SlcanAdapter:
