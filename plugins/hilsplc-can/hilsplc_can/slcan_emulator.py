@@ -15,7 +15,9 @@ Contract
   flags, two hex digits), ``V`` ``V1013\\r``, ``N`` ``NEMU1\\r``; ``S``, ``s``, ``Z``, ``M``, ``m``
   and the empty line answer CR; anything else, or a malformed frame, BEL (0x07).
   Bus frames go to the host as ``tiiiL..``/``TiiiiiiiiL..``/``riiiL``/``RiiiiiiiiL``; error frames
-  are not forwarded (LAWICEL has no error frames: errors are the ``F`` flags).
+  are not forwarded (LAWICEL has no error frames: errors are the ``F`` flags). The adapter never
+  blocks on a host that does not read: a line that does not fit in the pty is dropped
+  (``lines_dropped``) and the next ``F`` reply has the data-overrun flag (0x08), as a full FIFO.
 * Fault modes, each callable from any thread at any time:
 
   - :meth:`set_status_flags` ``(flags)``: what ``F`` answers from now on (a persisting condition,
@@ -36,6 +38,7 @@ import contextlib
 import os
 import select
 import threading
+import time
 import tty
 from typing import Any
 
@@ -92,6 +95,7 @@ class SlcanAdapter:
     def __init__(self, channel: Any, *, version: str = "1013", serial_number: str = "EMU1"):
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
+        os.set_blocking(self._master, False)
         self.port = os.ttyname(self._slave)
         self.channel = channel
         self.version, self.serial_number = version, serial_number
@@ -103,6 +107,8 @@ class SlcanAdapter:
         self.unplugged = False
         self.frames_from_host = 0
         self.frames_lost = 0                    # bus frames not forwarded to the host while bus-off
+        self.lines_dropped = 0                  # lines to the host dropped because it did not read them
+        self._overrun = False
         self.status_requests = 0
         self._lock = threading.Lock()           # guards the master fd: closed (-1) only under it
         self._stop = threading.Event()
@@ -144,12 +150,30 @@ class SlcanAdapter:
 
     # ---------------------------------------------------------------- the bridge
     def _write(self, data: bytes) -> None:
+        """Write to the host without ever blocking on a host that does not read: a line that does not fit is
+        dropped and reported as a data overrun by the next ``F``, as a real adapter's full FIFO would be."""
         with self._lock:
-            if self._master >= 0:
+            fd = self._master
+            if fd < 0:
+                return
+            try:
+                n = os.write(fd, data)
+            except BlockingIOError:
+                self.lines_dropped += 1
+                self._overrun = True
+                return
+            except OSError:
+                return
+            deadline = time.monotonic() + 0.1
+            while n < len(data) and time.monotonic() < deadline:   # rare: the rest of a line, briefly
+                data = data[n:]
+                select.select([], [fd], [], 0.01)
                 try:
-                    os.write(self._master, data)
+                    n = os.write(fd, data)
+                except BlockingIOError:
+                    n = 0
                 except OSError:
-                    pass
+                    return
 
     def _from_host(self) -> None:
         buf = b""
@@ -198,7 +222,9 @@ class SlcanAdapter:
             self._write(b"\r")
         elif kind == "F":
             self.status_requests += 1
-            self._write(f"F{self.status_flags():02X}\r".encode("ascii"))
+            flags = self.status_flags() | (0x08 if self._overrun else 0)
+            self._overrun = False
+            self._write(f"F{flags:02X}\r".encode("ascii"))
         elif kind == "V":
             self._write(f"V{self.version}\r".encode("ascii"))
         elif kind == "N":

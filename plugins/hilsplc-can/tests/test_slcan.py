@@ -133,6 +133,24 @@ def test_the_fault_modes_change_what_the_host_sees(adapter: SlcanAdapter, host: 
         assert exc.errno == errno.EIO, exc
 
 
+def test_a_host_that_does_not_read_never_blocks_the_adapter_and_sees_a_data_overrun(adapter: SlcanAdapter,
+                                                                                    host: Host, peer: can.BusABC) -> None:
+    host.ask("O")
+    frame = can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=False)
+
+    def flood() -> bool:
+        for _ in range(200):
+            peer.send(frame)
+        return adapter.lines_dropped > 0
+    wait_until(flood, 10.0, interval=0.0, what="a line dropped by the adapter")
+    while select.select([host.fd], [], [], 0.2)[0]:                       # drain what did fit
+        os.read(host.fd, 65536)
+    host.buf = b""
+    os.write(host.fd, b"F\r")
+    assert next(line for line in iter(host.line, None) if line[:1] == b"F") == b"F08\r"   # once: reading clears it
+    assert host.ask("F") == b"F00\r"
+
+
 def test_the_text_commands_apply_the_fault_modes(adapter: SlcanAdapter) -> None:
     assert adapter_command(adapter, ["flags", "0x80"]) and adapter.status_flags() == 0x80
     assert adapter_command(adapter, ["bus_off"]) and adapter.status_flags() == 0xA0
