@@ -41,13 +41,14 @@ from __future__ import annotations
 import logging
 import threading
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 
 from hilsplc import Context, Device, DeviceError, Param, Status
 
-from .slcan import AdapterStatus, StatusSlcanBus
+if TYPE_CHECKING:
+    from .slcan import AdapterStatus
 
 log = logging.getLogger("hilsplc.can_bus")
 
@@ -95,6 +96,7 @@ class CanBus(Device):
             kwargs["bitrate"] = p["bitrate"]
         try:
             if p["interface"] == "slcan":
+                from .slcan import AdapterStatus, StatusSlcanBus  # pyserial and python-can's slcan: only when used
                 self.adapter_status = AdapterStatus(p["channel"], self.warn)
                 self.bus = StatusSlcanBus(p["channel"], status=self.adapter_status, status_poll=p["status_poll"],
                                           **kwargs)

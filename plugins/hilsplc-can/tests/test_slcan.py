@@ -133,8 +133,8 @@ def test_the_fault_modes_change_what_the_host_sees(adapter: SlcanAdapter, host: 
         assert exc.errno == errno.EIO, exc
 
 
-def test_a_host_that_does_not_read_never_blocks_the_adapter_and_sees_a_data_overrun(adapter: SlcanAdapter,
-                                                                                    host: Host, peer: can.BusABC) -> None:
+def test_a_host_that_does_not_read_never_blocks_the_adapter_and_sees_an_overrun(adapter: SlcanAdapter, host: Host,
+                                                                                 peer: can.BusABC) -> None:
     host.ask("O")
     frame = can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=False)
 
