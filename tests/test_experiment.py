@@ -121,6 +121,8 @@ def test_bad_overrides_and_directories_fail_before_anything_runs(tmp_path, capsy
     with pytest.raises(UsageError, match="exp1 actual: .*blocks.dynamics"):
         run_experiments("exp1", tmp_path / "x", overrides=("blocks.dynamics.d=0.99",))
     assert not (tmp_path / "x").exists()
+    with pytest.raises(UsageError, match="exp3: the tables and figures read scan.csv"):
+        run_experiments("exp3", tmp_path / "x", overrides=("record.format=mcap",))
     (tmp_path / "full").mkdir()
     (tmp_path / "full/keep").write_text("x")
     assert main(["experiment", "exp1", "--out", str(tmp_path / "full")]) == 2

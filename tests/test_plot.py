@@ -53,6 +53,10 @@ def test_a_directory_that_is_not_a_run_says_so(runs, tmp_path, capsys):
     assert f"RUN_DIR: {runs[0].parent} is not a run directory (no scan.csv)" in capsys.readouterr().err
     assert main(["plot", str(tmp_path / "nowhere")]) == 2
     assert "does not exist" in capsys.readouterr().err
+    (tmp_path / "m").mkdir()
+    (tmp_path / "m/scan.mcap").write_bytes(b"\x89MCAP0\r\n")
+    assert main(["plot", str(tmp_path / "m")]) == 2
+    assert "has only scan.mcap: plot reads scan.csv" in capsys.readouterr().err
     empty = tmp_path / "empty"
     empty.mkdir()
     (empty / "scan.csv").write_text("t[s],v[m/s]\n0.0,1.0\n")

@@ -82,31 +82,48 @@ def _exp1(t: Table) -> list[str]:
 
 
 def _exp2(t: Table) -> list[str]:
-    pulled = [r for r in t.rows if isinstance(r["v_ss_actual"], float) and r["v_ss_actual"] > 0]
-    stuck = [r for r in t.rows if r not in pulled]
-    worst = max(abs(r["v_ss_difference"]) for r in pulled if r["v_ss_difference"] is not None)
-    sd_small = max(r["sd_hils"] for r in pulled)
-    sd_big = min(r["sd_hils"] for r in stuck) if stuck else None
-    sink = [r["sinkage_hils"] - r["sinkage_actual"] for r in t.rows]
-    out = [
-        f"Agrees: for the loads the simulated wheel can pull ({', '.join(r['load'] for r in pulled)} N) the HILS "
-        f"steady velocity is within {pct(worst, 3)} of the self-propelled run's, as the paper reports."]
-    if stuck:
+    done = [r for r in t.rows if r["hils_ended"] == "duration"]
+    pulled = [r for r in done if isinstance(r["v_ss_actual"], float) and r["v_ss_actual"] > 0]
+    others = [r for r in t.rows if r not in pulled]
+    out = []
+    if pulled:
+        worst = max(abs(r["v_ss_difference"]) for r in pulled if r["v_ss_difference"] is not None)
         out.append(
-            f"Differs: for {', '.join(r['load'] for r in stuck)} N the simulated wheel (W = 60 N) cannot pull the "
-            "load (its drawbar pull at full slip is 24.9 N). The self-propelled carriage then stands still or is "
-            "pulled back (steady velocity "
-            f"{', '.join(sci(r['v_ss_actual']) for r in stuck)} m/s), while Eq. 1's constant F_D, subtracted "
-            "whatever the direction of motion, drives the HILS backwards "
-            f"({', '.join(sci(r['v_ss_hils']) for r in stuck)} m/s): a limit of the paper's model. The HILS velocity "
-            f"vibrates there (standard deviation over the last 10 s at least {sci(sd_big)} m/s, against at most "
-            f"{sci(sd_small)} m/s for the loads it pulls), as the paper observes for 28.4 N and 46.1 N; so does the "
-            "self-propelled carriage where the spring pulls it back (up to "
-            f"{sci(max(r['sd_actual'] or 0.0 for r in stuck))} m/s), which sticks and slips on its guide friction.")
-    out.append(
-        "Differs: the paper finds the HILS sinkage smaller than the actual one; here the final sinkages differ by "
-        f"{min(sink):+.2f} to {max(sink):+.2f} mm (HILS minus actual). The paper explains its difference by the "
-        "spring's moment on the moving frame raising F_D, which the simulated testbed does not model.")
+            f"Agrees: for the loads the simulated wheel pulls ({', '.join(r['load'] for r in pulled)} N) the HILS "
+            f"steady velocity is within {pct(worst, 3)} of the self-propelled run's, as the paper reports.")
+        for r in pulled:
+            if r["diverged_hils"]:
+                out.append(
+                    f"At {r['load']} N the steady velocity is small ({sci(r['v_ss_hils'])} m/s) and the HILS start "
+                    f"overshoots it by {pct(r['overshoot_hils'], 0)}, which the table's `diverged` flag "
+                    "(max |v| > 3 |v_ss|) counts as diverged; the run settles nonetheless (the standard deviation of "
+                    f"its velocity over the last 10 s is {sci(r['sd_hils'])} m/s).")
+    stalled = [r for r in others if r["v_ss_actual"] == 0.0]
+    faulted = [r for r in others if r["hils_ended"].startswith("fault")]
+    if stalled:
+        out.append(
+            f"Differs: with {', '.join(r['load'] for r in stalled)} N the simulated wheel (W = 60 N, 24.9 N of drawbar "
+            "pull at full slip) cannot pull the load, and the self-propelled carriage stalls at its start "
+            "(steady velocity 0 m/s).")
+    if faulted:
+        oscillates = all("oscillates" in (r["hils_reason"] or "") for r in faulted)
+        times = [float(r["hils_ended"].split(" at ")[1].rstrip(" s")) for r in faulted]
+        out.append(
+            f"The HILS cannot stall: Eq. 1 subtracts a constant F_D whatever the direction of motion, so at "
+            f"{', '.join(r['load'] for r in faulted)} N its computed velocity turns backwards, "
+            + ("chatters around the spring's attach point, and the divergence guard ends the run for the "
+               "oscillation" if oscillates else "and the run ends by a fault")
+            + f" after {min(times):.1f} to {max(times):.1f} s (exit 3, safe outputs; the guard's reason is in "
+            "`loads.json`). That is the simulation's form of the paper's vibration under 28.4 N and 46.1 N, and a "
+            "limit of the paper's model (no static friction in Eq. 1), not of the rig.")
+    both = [r for r in t.rows if r["sinkage_hils"] is not None and r["sinkage_actual"] is not None]
+    if both:
+        sink = [r["sinkage_hils"] - r["sinkage_actual"] for r in both]
+        out.append(
+            "Differs: the paper finds the HILS sinkage smaller than the actual one; here, where both runs finished, "
+            f"the final sinkages agree within {max(abs(x) for x in sink):.3f} mm. The paper "
+            "explains its difference by the spring's moment on the moving frame raising F_D, which the simulated "
+            "testbed does not model.")
     return out
 
 
@@ -151,9 +168,15 @@ def _exp4(t: Table) -> list[str]:
             f"{first['settling_time']:.1f} s "
             f"at d = {first['d']:.3f} to {last['settling_time']:.1f} s at {last['d']:.3f}) with less overshoot "
             f"({pct(first['overshoot'])} to {pct(last['overshoot'])}).")
+    w5 = [r for r in t.rows if r["omega"] == 5.0 and r["role"] == "hils"]
+    falls = all(b["overshoot"] <= a["overshoot"] for a, b in zip(w5, w5[1:]))
     out += [
-        "Agrees: at 5 deg/s the HILS equals the actual run at steady state and the overshoot falls as d rises, as "
-        "the paper reports.",
+        "Agrees: at 5 deg/s the HILS equals the actual run at steady state"
+        + (", and the overshoot falls as d rises, as the paper reports; but it is at most "
+           f"{pct(max(r['overshoot'] for r in w5))}"
+           if falls else "; the overshoot does not fall with d everywhere") + "."
+        + (f" [{PHYSICS.name}]({PHYSICS.name}) shows where these come from with the shipped testbed and that a lag "
+           "of about half a second in the loop gives an overshoot of the paper's kind." if PHYSICS.exists() else ""),
         "Differs: the paper's steady velocity at 15 deg/s varies with d; here it does not. In the effective-mass "
         "form the computed velocity stops changing only where F_hat = F_D, whatever d, so d sets how fast the loop "
         "settles, not where. The paper puts its variation down to d being far above critical damping; in the "
@@ -204,9 +227,10 @@ def generate(work: Path) -> str:
             target = FIGURES / f"{name}-{p.name}"
             shutil.copyfile(p, target)
             rel.setdefault(name, []).append(target.relative_to(DOC.parent).as_posix())
-    not_run = [f"{e} {k}" for e, rows in outcome.rows.items() for k, r in rows.items() if r.get("ended") != "duration"]
-    if not_run or any(len(rows) != len(EXPERIMENTS[e].runs) for e, rows in outcome.rows.items()):
-        raise SystemExit(f"not every run ended by its duration: {not_run}; the doc is not written")
+    broken = [f"{e} {k}: {r.get('reason')}" for e, rows in outcome.rows.items() for k, r in rows.items()
+              if r.get("ended") in ("error", "not run")]
+    if broken or any(len(rows) != len(EXPERIMENTS[e].runs) for e, rows in outcome.rows.items()):
+        raise SystemExit(f"not every run has a record: {broken}; the doc is not written")
     return render(outcome, rel, digest())
 
 

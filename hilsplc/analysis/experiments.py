@@ -157,6 +157,9 @@ def _jobs(experiments: Sequence[Experiment], dirs: Mapping[str, Path], overrides
                 station = load_station(path, reg, list(args))
             except HilsError as exc:
                 raise UsageError(f"{exp.name} {r.label}: {exc}", option="--set") from None
+            if station.record.format == "mcap":
+                raise UsageError(f"{exp.name}: the tables and figures read scan.csv: record.format must be csv or "
+                                 "both", option="--set")
             if not station.simulated or station.scan.duration is None:
                 raise UsageError(f"{exp.name}: {path} must be simulated and have a scan.duration", option="--set")
             jobs.append((str(path), args, str(dirs[exp.name] / r.key)))
@@ -278,11 +281,17 @@ def finished_run(directory: Path, row: Mapping[str, Any] | None) -> Any:
 def experiment_table(exp: Experiment, out: Path, rows: Mapping[str, Mapping[str, Any]]) -> Table:
     """The experiment's table from its run directories under ``out`` (module docstring)."""
     runs = {r.key: finished_run(out / r.key, rows.get(r.key)) for r in exp.runs}
-    ended = {r.key: (rows.get(r.key) or {}).get("ended", "not run") for r in exp.runs}
-    return {"table2": _table2, "loads": _loads, "bar": _bar, "grid": _grid}[exp.table](exp, runs, ended)
+    ended = {r.key: _ended((rows.get(r.key) or {}).get("ended", "not run"), runs[r.key]) for r in exp.runs}
+    return {"table2": _table2, "loads": _loads, "bar": _bar, "grid": _grid}[exp.table](exp, runs, ended, rows)
 
 
-def _table2(exp: Experiment, runs: Mapping[str, Any], ended: Mapping[str, str]) -> Table:
+def _ended(ended: str, run: Any) -> str:
+    """How a run ended, with the time for one that ended early (``fault at 5.0 s``)."""
+    return f"{ended} at {run.t[-1]:.1f} s" if run is not None and ended not in ("duration", "stopped") else ended
+
+
+def _table2(exp: Experiment, runs: Mapping[str, Any], ended: Mapping[str, str],
+            rows_in: Mapping[str, Mapping[str, Any]]) -> Table:
     from .compare import compare
     paper = PAPER[exp.name]
     columns: list[Column] = [("quantity", "", "{}"), ("actual", "actual", "{:.4g}"), ("hils", "HILS", "{:.4g}"),
@@ -318,7 +327,8 @@ def _mm(value: Any) -> float | None:
     return value * 1e3 if isinstance(value, float) else None
 
 
-def _loads(exp: Experiment, runs: Mapping[str, Any], ended: Mapping[str, str]) -> Table:
+def _loads(exp: Experiment, runs: Mapping[str, Any], ended: Mapping[str, str],
+           rows_in: Mapping[str, Mapping[str, Any]]) -> Table:
     from .compare import compare
     from .metrics import transient_metrics
     columns: list[Column] = [
@@ -335,7 +345,9 @@ def _loads(exp: Experiment, runs: Mapping[str, Any], ended: Mapping[str, str]) -
         ta = transient_metrics(actual) if actual is not None else {}
         error = compare(hils, actual).relative_error if hils is not None and actual is not None else None
         sink = {k: _mm(m.get("final_sinkage")) for k, m in (("h", th), ("a", ta))}
-        rows.append({"load": load, "hils_ended": ended[f"hils-{load}"], "v_ss_hils": th.get("steady_velocity"),
+        rows.append({"load": load, "hils_ended": ended[f"hils-{load}"],
+                     "hils_reason": (rows_in.get(f"hils-{load}") or {}).get("reason"),
+                     "v_ss_hils": th.get("steady_velocity"),
                      "v_ss_actual": ta.get("steady_velocity"),
                      "v_ss_difference": _relative(th.get("steady_velocity"), ta.get("steady_velocity")),
                      "relative_error": error, "overshoot_hils": th.get("overshoot"), "sd_hils": vibration(hils),
@@ -344,7 +356,8 @@ def _loads(exp: Experiment, runs: Mapping[str, Any], ended: Mapping[str, str]) -
     return Table("loads", exp.title, columns, rows, PAPER[exp.name])
 
 
-def _bar(exp: Experiment, runs: Mapping[str, Any], ended: Mapping[str, str]) -> Table:
+def _bar(exp: Experiment, runs: Mapping[str, Any], ended: Mapping[str, str],
+         rows_in: Mapping[str, Mapping[str, Any]]) -> Table:
     from .metrics import bar_metrics
     columns: list[Column] = [
         ("condition", "condition", "{}"), ("role", "run", "{}"), ("v_before", "v_before [m/s]", "{:.4e}"),
@@ -360,7 +373,8 @@ def _bar(exp: Experiment, runs: Mapping[str, Any], ended: Mapping[str, str]) -> 
     return Table("bar", exp.title, columns, rows, PAPER[exp.name])
 
 
-def _grid(exp: Experiment, runs: Mapping[str, Any], ended: Mapping[str, str]) -> Table:
+def _grid(exp: Experiment, runs: Mapping[str, Any], ended: Mapping[str, str],
+          rows_in: Mapping[str, Mapping[str, Any]]) -> Table:
     from .metrics import transient_metrics
     columns: list[Column] = [
         ("omega", "omega [deg/s]", "{:g}"), ("d", "d", "{:.3f}"), ("ended", "ended", "{}"),

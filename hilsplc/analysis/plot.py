@@ -28,7 +28,9 @@ def read_runs(paths: Sequence[str | Path]) -> list[Run]:
     for path in paths:
         p = Path(path)
         if not (p / "scan.csv").is_file():
-            what = "does not exist" if not p.exists() else "is not a run directory (no scan.csv)"
+            what = ("does not exist" if not p.exists() else
+                    "has only scan.mcap: plot reads scan.csv (record.format csv or both; open scan.mcap in Foxglove "
+                    "or PlotJuggler)" if (p / "scan.mcap").exists() else "is not a run directory (no scan.csv)")
             raise UsageError(f"{p} {what}", option="RUN_DIR")
         try:
             runs.append(load_run(p))
