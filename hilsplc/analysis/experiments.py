@@ -245,6 +245,31 @@ class Table:
         return "\n".join(lines)
 
 
+TABLE2_COLUMNS: list[Column] = [
+    ("quantity", "", "{}"), ("actual", "actual", "{:.4g}"), ("hils", "HILS", "{:.4g}"),
+    ("paper_actual", "paper actual", "{:.4g}"), ("paper_hils", "paper HILS", "{:.4g}")]
+
+LOADS_COLUMNS: list[Column] = [
+    ("load", "load [N]", "{}"), ("hils_ended", "HILS ended", "{}"), ("v_ss_hils", "HILS v_ss [m/s]", "{:.4e}"),
+    ("v_ss_actual", "act. v_ss [m/s]", "{:.4e}"), ("v_ss_difference", "v_ss diff.", "{:+.2%}"),
+    ("relative_error", "rel. error", "{:.2%}"), ("overshoot_hils", "HILS overshoot", "{:.2%}"),
+    ("sd_hils", "HILS v_sd [m/s]", "{:.2e}"), ("sd_actual", "act. v_sd [m/s]", "{:.2e}"),
+    ("sinkage_hils", "HILS sink. [mm]", "{:.2f}"), ("sinkage_actual", "act. sink. [mm]", "{:.2f}"),
+    ("diverged_hils", "HILS diverged", "{}")]
+
+BAR_COLUMNS: list[Column] = [
+    ("condition", "condition", "{}"), ("role", "run", "{}"), ("v_before", "v_before [m/s]", "{:.4e}"),
+    ("dip", "dip [m/s]", "{:.3e}"), ("dip_relative", "dip rel.", "{:.1%}"), ("dip_time", "t_dip [s]", "{:.1f}"),
+    ("surge", "surge [m/s]", "{:.3e}"), ("surge_relative", "surge rel.", "{:.1%}"),
+    ("surge_time", "t_surge [s]", "{:.1f}")]
+
+GRID_COLUMNS: list[Column] = [
+    ("omega", "omega [deg/s]", "{:g}"), ("d", "d", "{:.3f}"), ("ended", "ended", "{}"),
+    ("steady_velocity", "v_ss [m/s]", "{:.4e}"), ("v_ss_difference", "v_ss - act.", "{:+.3%}"),
+    ("overshoot", "overshoot", "{:.2%}"), ("settling_time", "t_settle [s]", "{:.1f}"),
+    ("diverged", "diverged", "{}")]
+
+
 def cell(value: Any, fmt: str) -> str:
     """A table cell: ``-`` for None or a non-finite number, yes/no for a flag."""
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
@@ -294,8 +319,7 @@ def _table2(exp: Experiment, runs: Mapping[str, Any], ended: Mapping[str, str],
             rows_in: Mapping[str, Mapping[str, Any]]) -> Table:
     from .compare import compare
     paper = PAPER[exp.name]
-    columns: list[Column] = [("quantity", "", "{}"), ("actual", "actual", "{:.4g}"), ("hils", "HILS", "{:.4g}"),
-                             ("paper_actual", "paper actual", "{:.4g}"), ("paper_hils", "paper HILS", "{:.4g}")]
+    columns = TABLE2_COLUMNS
     hils, actual = runs["hils"], runs["actual"]
     if hils is None or actual is None:
         text = f"not run: HILS {ended['hils']}, actual {ended['actual']}"
@@ -331,13 +355,7 @@ def _loads(exp: Experiment, runs: Mapping[str, Any], ended: Mapping[str, str],
            rows_in: Mapping[str, Mapping[str, Any]]) -> Table:
     from .compare import compare
     from .metrics import transient_metrics
-    columns: list[Column] = [
-        ("load", "load [N]", "{}"), ("hils_ended", "HILS ended", "{}"), ("v_ss_hils", "HILS v_ss [m/s]", "{:.4e}"),
-        ("v_ss_actual", "act. v_ss [m/s]", "{:.4e}"), ("v_ss_difference", "v_ss diff.", "{:+.2%}"),
-        ("relative_error", "rel. error", "{:.2%}"), ("overshoot_hils", "HILS overshoot", "{:.2%}"),
-        ("sd_hils", "HILS v_sd [m/s]", "{:.2e}"), ("sd_actual", "act. v_sd [m/s]", "{:.2e}"),
-        ("sinkage_hils", "HILS sink. [mm]", "{:.2f}"), ("sinkage_actual", "act. sink. [mm]", "{:.2f}"),
-        ("diverged_hils", "HILS diverged", "{}")]
+    columns = LOADS_COLUMNS
     rows = []
     for load in LOADS:
         hils, actual = runs[f"hils-{load}"], runs[f"actual-{load}"]
@@ -359,11 +377,7 @@ def _loads(exp: Experiment, runs: Mapping[str, Any], ended: Mapping[str, str],
 def _bar(exp: Experiment, runs: Mapping[str, Any], ended: Mapping[str, str],
          rows_in: Mapping[str, Mapping[str, Any]]) -> Table:
     from .metrics import bar_metrics
-    columns: list[Column] = [
-        ("condition", "condition", "{}"), ("role", "run", "{}"), ("v_before", "v_before [m/s]", "{:.4e}"),
-        ("dip", "dip [m/s]", "{:.3e}"), ("dip_relative", "dip rel.", "{:.1%}"), ("dip_time", "t_dip [s]", "{:.1f}"),
-        ("surge", "surge [m/s]", "{:.3e}"), ("surge_relative", "surge rel.", "{:.1%}"),
-        ("surge_time", "t_surge [s]", "{:.1f}")]
+    columns = BAR_COLUMNS
     rows = []
     for r in exp.runs:
         run = runs[r.key]
@@ -376,11 +390,7 @@ def _bar(exp: Experiment, runs: Mapping[str, Any], ended: Mapping[str, str],
 def _grid(exp: Experiment, runs: Mapping[str, Any], ended: Mapping[str, str],
           rows_in: Mapping[str, Mapping[str, Any]]) -> Table:
     from .metrics import transient_metrics
-    columns: list[Column] = [
-        ("omega", "omega [deg/s]", "{:g}"), ("d", "d", "{:.3f}"), ("ended", "ended", "{}"),
-        ("steady_velocity", "v_ss [m/s]", "{:.4e}"), ("v_ss_difference", "v_ss - act.", "{:+.3%}"),
-        ("overshoot", "overshoot", "{:.2%}"), ("settling_time", "t_settle [s]", "{:.1f}"),
-        ("diverged", "diverged", "{}")]
+    columns = GRID_COLUMNS
     metrics = {k: transient_metrics(run) if run is not None else {} for k, run in runs.items()}
     rows = []
     for r in exp.runs:
