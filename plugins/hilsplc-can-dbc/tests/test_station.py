@@ -60,7 +60,7 @@ def test_runs_against_the_emulator_over_slcan(tmp_path):
     with (out / "scan.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 20
-    assert all(float(row["F_hat[N]"]) == pytest.approx(4.33) for row in rows)
+    assert all(float(row["F_hat[N]"]) == pytest.approx(4.33) for row in rows), [row["F_hat[N]"] for row in rows]
     assert all(float(row["Fz[N]"]) == pytest.approx(60.0) for row in rows)
 
 
