@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 
 from .clock import Clock
 from .component import Block, Context, Device
@@ -88,7 +89,8 @@ def build(station: Station, clock: Clock, *, seed: int | None = None) -> Assembl
     built: list[Device | Block] = []
     for spec in station.devices + station.blocks:
         ctx = Context(name=spec.name, period=station.scan.period, clock=clock, seed=run_seed,
-                      station_dir=station_dir, lookup=lookup_for(spec), source=str(spec.location))
+                      station_dir=station_dir, lookup=lookup_for(spec), source=str(spec.location),
+                      devices=lambda: MappingProxyType(devices))
         comp = _construct(spec, ctx)
         if spec.kind == "device":
             devices[spec.name] = comp  # type: ignore[assignment]  # the registry checked a device type is a Device

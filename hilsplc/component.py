@@ -75,8 +75,9 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Any, ClassVar, Literal
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, TypeVar
 
+from .errors import HilsError, StationError
 from .logs import component_logger
 from .params import Param, Schema
 
@@ -114,7 +115,8 @@ class Context:
     scan and is ``k * period`` for slot ``k``); ``seed`` the run's random seed (derive
     per-component generators from it); ``station_dir`` the folder of the station file (for
     relative paths); ``lookup`` returns another device of the station by instance name (valid
-    from ``configure`` on).
+    from ``link`` on; :meth:`Component.resource` is the checked way to use it); ``devices``
+    returns every device of the station by name (for error messages).
     """
 
     name: str
@@ -124,6 +126,11 @@ class Context:
     station_dir: Path
     lookup: Callable[[str], Device]
     source: str = ""
+    devices: Callable[[], Mapping[str, Device]] = lambda: {}
+
+
+R = TypeVar("R", bound="Device")
+"""A device class a component uses as a resource (:meth:`Component.resource`)."""
 
 
 class Component:
@@ -189,7 +196,31 @@ class Component:
         """Resolve references to other devices (``self.ctx.lookup``) once all are built.
 
         Called by ``hilsplc check`` too: raise StationError for a reference that does not
-        resolve, so a station is refused before any device is opened."""
+        resolve, so a station is refused before any device is opened (:meth:`resource` does)."""
+
+    def resource(self, param: str, cls: type[R]) -> R:
+        """The device of the station named by parameter ``param``, which must be a ``cls`` (for ``link()``).
+
+        A name that is no device, or a device of another class, is a :class:`StationError` keyed
+        ``devices.<this>.<param>`` (the station adds the file:line:col) that names the name given and
+        what it is instead, or the station's devices of that class: "'can1' is not a can.bus device
+        of this station (can.bus devices: can0)", "'wheel' is not a can.bus device: it is a cia402.drive".
+        """
+        name = self.params[param]
+        kind = cls.TYPE or cls.__name__
+        key = f"{'devices' if isinstance(self, Device) else 'blocks'}.{self.name}.{param}"
+        try:
+            found: object = self.ctx.lookup(name)
+        except (HilsError, LookupError):
+            found = None
+        if isinstance(found, cls):
+            return found
+        if found is not None:
+            what = getattr(found, "TYPE", "") or type(found).__name__
+            raise StationError(f"{name!r} is not a {kind} device: it is a {what}", key=key)
+        same = [n for n, d in self.ctx.devices().items() if isinstance(d, cls) and d is not self]
+        raise StationError(f"{name!r} is not a {kind} device of this station ({kind} devices: "
+                           f"{', '.join(same) or f'none; declare one before {self.name!r}'})", key=key)
 
 
 DeviceState = Literal["built", "configured", "active", "closed"]

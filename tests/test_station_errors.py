@@ -131,3 +131,36 @@ def test_reference_to_a_missing_testbed_is_a_station_error(station_from, tmp_pat
     err = error_of(station_from, "station: {name: x}\nscan: {period: 0.1}\ndevices:\n"
                                  "  f: {type: sim.force_sensor, testbed: nope}\n")
     assert str(err).startswith(f"{tmp_path / 'station.yaml'}:4:6: devices.f.testbed: 'nope' is not a sim.testbed")
+
+
+def test_a_resource_not_found_names_the_devices_of_its_class(station_from, tmp_path):
+    """Component.resource: the parameter, the name given, and the station's devices of the class asked for."""
+    err = error_of(station_from, "station: {name: x}\nscan: {period: 0.1}\ndevices:\n"
+                                 "  bed: {type: sim.testbed}\n  other: {type: sim.testbed}\n"
+                                 "  g: {type: sim.force_sensor, testbed: bed, signals: {F_hat: F2}}\n"
+                                 "  f: {type: sim.force_sensor, testbed: nope}\n")
+    assert str(err) == (f"{tmp_path / 'station.yaml'}:7:6: devices.f.testbed: 'nope' is not a sim.testbed device "
+                        f"of this station (sim.testbed devices: bed, other)")
+    err = error_of(station_from, "station: {name: x}\nscan: {period: 0.1}\ndevices:\n"
+                                 "  f: {type: sim.force_sensor, testbed: testbed}\n")
+    assert err.message == ("'testbed' is not a sim.testbed device of this station "
+                           "(sim.testbed devices: none; declare one before 'f')")
+
+
+def test_a_resource_of_another_class_says_what_it_is(station_from):
+    err = error_of(station_from, "station: {name: x}\nscan: {period: 0.1}\ndevices:\n"
+                                 "  bed: {type: sim.testbed}\n  g: {type: sim.force_sensor, testbed: bed}\n"
+                                 "  f: {type: sim.force_sensor, testbed: g, signals: {F_hat: F2}}\n")
+    assert err.key == "devices.f.testbed" and err.message == "'g' is not a sim.testbed device: it is a sim.force_sensor"
+
+
+def test_the_resource_helper_returns_the_device_of_the_class():
+    from hilsplc.sim.devices import ForceSensor
+    from hilsplc.sim.testbed import Testbed
+    from hilsplc.testing import standalone
+    bed, _, _ = standalone(Testbed, name="bed")
+    sensor, _, _ = standalone(ForceSensor, name="f", testbed="bed", lookup={"bed": bed}.__getitem__)
+    assert sensor.resource("testbed", Testbed) is bed
+    with pytest.raises(StationError, match=r"^devices\.f\.testbed: 'bed' is not a sim\.force_sensor device: it is a "
+                                           r"sim\.testbed$"):
+        sensor.resource("testbed", ForceSensor)

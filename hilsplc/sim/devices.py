@@ -21,7 +21,6 @@ from collections.abc import Mapping
 from typing import ClassVar
 
 from ..component import Device, Ports, Status
-from ..errors import StationError
 from ..params import Param
 from .testbed import Testbed
 
@@ -33,15 +32,7 @@ class _SimDevice(Device):
     bed: Testbed
 
     def link(self) -> None:
-        name = self.params["testbed"]
-        try:
-            bed = self.ctx.lookup(name)
-        except Exception:
-            bed = None
-        if not isinstance(bed, Testbed):
-            raise StationError(f"{name!r} is not a sim.testbed device of this station",
-                               key=f"devices.{self.name}.testbed")
-        self.bed = bed
+        self.bed = self.resource("testbed", Testbed)
 
     def _rng(self) -> random.Random:
         return random.Random((self.ctx.seed << 32) ^ zlib.crc32(self.name.encode()))
