@@ -1,7 +1,7 @@
 """``can.bus``: one CAN bus, opened once, shared by every CAN device of the station.
 
 The station declares the bus once, before its users, and each CAN device names it in a
-parameter (``bus: can0``); the device finds it with ``self.ctx.lookup(name)`` in ``link()``.
+parameter (``bus: can0``); the device finds it with ``self.resource("bus", CanBus)`` in ``link()``.
 The bus is a shared resource (``SHARED_RESOURCE = True``): it has no signals of its own, it
 is configured before its users and closed after them (the station order and the reverse
 shutdown order guarantee it).
@@ -12,12 +12,25 @@ What users get (from ``configure()`` on):
   in-process, ``slcan`` over a pseudo-terminal, ...), and :attr:`CanBus.notifier`, the one
   python-can ``Notifier`` of the bus: add listeners with :meth:`CanBus.add_listener` (a
   canopen ``Network`` adds its ``listeners``);
-* :meth:`CanBus.send`, which never raises on the scan path: a failed send is a counted
-  warning (``bus_error``) of the bus, and after ``max_send_errors`` in a row the bus reports
-  FAULT from its ``end_of_scan``;
+* the per-scan transmit queue, the output image of a PLC: a device gets its :class:`Sender`
+  once (:meth:`CanBus.sender`, at configure), and its ``write()`` packs its preallocated
+  message(s) in place and ``sender.queue(msg)`` (no allocation, no I/O: about a microsecond).
+  The bus's ``end_of_scan`` sends every frame queued in the scan, in queue order, then runs the
+  end-of-scan actions (so a CANopen SYNC follows every drive's RPDO of the same scan). A
+  message object is sent as it is at the end of the scan: queue it once per scan and do not
+  change it before then. Frames queued in a scan that never reaches its end of scan (the run
+  faulted in the output phase) are discarded by the bus's ``safe()``, never sent after a stop;
+* :meth:`CanBus.send`, sending at once, for everything off the scan path (``safe()``,
+  ``safe_open()``, configure and activate traffic, the end-of-scan actions themselves);
+* failures: neither path raises. A failed send is a counted warning (``bus_error``) of the bus,
+  and after ``max_send_errors`` failed sends in a row (either path) the bus reports FAULT from its
+  ``end_of_scan``. ``send`` returns False; a failed queued frame adds one to its sender's
+  :attr:`Sender.failed` and sets :attr:`Sender.last_failure` (the frame's id and the error),
+  which the device reads in its next ``write()`` (the CAN devices count it as their own
+  ``send_failed`` warning: the device whose output was lost is named too);
 * :meth:`CanBus.at_end_of_scan`: register a callable run in the bus's ``end_of_scan``, once per
-  scan after every output device has written, in registration order (a CANopen SYNC after
-  the drives' target writes).
+  scan after every queued frame is sent, in registration order (a CANopen SYNC after the
+  drives' target writes).
 
 Errors: a bus that cannot be opened is a ``DeviceError`` naming the interface and channel;
 error frames received are counted warnings (``error_frame``); the notifier thread's own
@@ -59,6 +72,10 @@ class CanBus(Device):
         self.bus: can.BusABC | None = None
         self.notifier: can.Notifier | None = None
         self._end_actions: list[Callable[[float], int]] = []
+        self._tx_msgs: list[can.Message] = []   # the transmit queue: slots reused scan after scan
+        self._tx_from: list[Sender] = []
+        self._tx_n = 0
+        self.frames_discarded = 0
         self._send_errors = 0
         self._notifier_error: BaseException | None = None
         self._lock = threading.Lock()
@@ -114,19 +131,66 @@ class CanBus(Device):
                 pass
 
     def send(self, msg: can.Message, timeout: float = 0.005) -> bool:
-        """Send ``msg`` with a short timeout; True when sent. Never raises: a failure is a warning."""
+        """Send ``msg`` now with a short timeout; True when sent. Never raises: a failure is a warning."""
+        return not self._transmit(msg, timeout)
+
+    def _transmit(self, msg: can.Message, timeout: float) -> str:
+        """Send ``msg``; "" when sent, else what failed (counted as a ``bus_error`` warning)."""
         bus = self.bus
         if bus is None:
-            return False
+            return f"0x{msg.arbitration_id:X} not sent: the bus {self.name!r} is not open"
         try:
             bus.send(msg, timeout=timeout)
         except (can.CanError, OSError) as exc:
             self._send_errors += 1
-            self.warn("bus_error", f"send of 0x{msg.arbitration_id:X} failed: {exc}")
-            return False
+            why = f"send of 0x{msg.arbitration_id:X} failed: {exc}"
+            self.warn("bus_error", why)
+            return why
         self._send_errors = 0
         self.frames_sent += 1
-        return True
+        return ""
+
+    def sender(self, owner: str) -> Sender:
+        """The transmit-queue handle of device ``owner`` (get it once, at configure)."""
+        return Sender(self, owner)
+
+    def queue(self, msg: can.Message, sender: Sender) -> None:
+        """Queue ``msg`` for this scan's ``end_of_scan`` (devices call ``sender.queue(msg)``)."""
+        n = self._tx_n
+        if n < len(self._tx_msgs):
+            self._tx_msgs[n] = msg
+            self._tx_from[n] = sender
+        else:
+            self._tx_msgs.append(msg)
+            self._tx_from.append(sender)
+        self._tx_n = n + 1
+
+    @property
+    def queued(self) -> list[can.Message]:
+        """The frames queued so far in this scan, in order."""
+        return self._tx_msgs[:self._tx_n]
+
+    def flush(self, timeout: float = 0.005) -> int:
+        """Send every queued frame in order (each with ``timeout``); the number that failed."""
+        n, self._tx_n = self._tx_n, 0
+        msgs, senders = self._tx_msgs, self._tx_from
+        failed = 0
+        for k in range(n):
+            why = self._transmit(msgs[k], timeout)
+            if why:
+                failed += 1
+                sender = senders[k]
+                sender.failed += 1
+                sender.last_failure = why
+        return failed
+
+    def safe(self) -> None:
+        """Discard the frames of a scan that never reached its end (they must not follow a stop)."""
+        if self._tx_n:
+            log.info("can.bus %r: %d frame(s) queued in the last scan discarded (it did not reach its end)",
+                     self.name, self._tx_n)
+            self.frames_discarded += self._tx_n
+            self._tx_n = 0
 
     def at_end_of_scan(self, action: Callable[[float], int]) -> None:
         """Run ``action(t)`` in this bus's ``end_of_scan``, after every output has written."""
@@ -134,6 +198,9 @@ class CanBus(Device):
 
     # ---- per scan --------------------------------------------------------------------------
     def end_of_scan(self, t: float) -> int:
+        """Send the queued frames, run the end-of-scan actions, report a failed adapter or too many failed sends."""
+        if self._tx_n:
+            self.flush()
         for action in self._end_actions:
             st = action(t)
             if st:
@@ -150,6 +217,27 @@ class CanBus(Device):
         if msg.is_error_frame:
             self.error_frames += 1
             self.warn("error_frame", str(msg))
+
+
+class Sender:
+    """One device's handle on its bus's per-scan transmit queue (:meth:`CanBus.sender`).
+
+    ``queue(msg)`` queues a frame for the bus's ``end_of_scan``; ``failed`` counts this device's
+    queued frames whose send failed, ``last_failure`` says which and why (the bus counted each as
+    its ``bus_error`` warning too).
+    """
+
+    __slots__ = ("bus", "owner", "failed", "last_failure")
+
+    def __init__(self, bus: CanBus, owner: str):
+        self.bus = bus
+        self.owner = owner
+        self.failed = 0
+        self.last_failure = ""
+
+    def queue(self, msg: can.Message) -> None:
+        """Send ``msg`` at the end of this scan (as it is then), after the frames queued before it."""
+        self.bus.queue(msg, self)
 
 
 class _ErrorCatcher(can.Listener):

@@ -67,3 +67,73 @@ def test_an_interface_that_cannot_open_is_a_device_error_naming_it():
     with pytest.raises(DeviceError, match="cannot open CAN interface 'slcan' channel '/dev/does-not-exist'"):
         dev.configure()
     dev.close()
+
+
+def _receive_all(other: can.BusABC, n: int) -> list[int]:
+    ids = []
+    for _ in range(n):
+        msg = other.recv(1.0)
+        assert msg is not None, f"only {ids} received, {n} expected"
+        ids.append(msg.arbitration_id)
+    return ids
+
+
+def test_queued_frames_go_out_at_end_of_scan_in_order_before_the_end_actions(bus):
+    other = can.Bus(interface="virtual", channel=bus.params["channel"])
+    try:
+        a, b = bus.sender("a"), bus.sender("b")
+        sync = can.Message(arbitration_id=0x080, data=b"", is_extended_id=False)
+        bus.at_end_of_scan(lambda t: Status.OK if bus.send(sync) else Status.FAULT)
+        frame_a = can.Message(arbitration_id=0x202, data=bytearray(2), is_extended_id=False)
+        frame_b = can.Message(arbitration_id=0x203, data=bytearray(2), is_extended_id=False)
+        for scan in range(3):
+            frame_a.data[0] = scan                      # packed in place: the frame goes out as it is at the end
+            a.queue(frame_a)
+            b.queue(frame_b)
+            assert other.recv(0.0) is None and [m.arbitration_id for m in bus.queued] == [0x202, 0x203]
+            assert bus.end_of_scan(scan * 0.1) == Status.OK and bus.queued == []
+            assert _receive_all(other, 3) == [0x202, 0x203, 0x080]
+        assert bus.frames_sent == 9 and len(bus._tx_msgs) == 2      # the queue's slots are reused
+    finally:
+        other.shutdown()
+
+
+def test_a_failed_queued_frame_is_a_bus_warning_and_its_sender_learns_it(bus, monkeypatch):
+    a, b = bus.sender("drive2"), bus.sender("drive3")
+    real = bus.bus.send
+
+    def refuse_0x202(msg, timeout=None):
+        if msg.arbitration_id == 0x202:
+            raise can.CanOperationError("Transmit buffer full")
+        real(msg, timeout)
+    monkeypatch.setattr(bus.bus, "send", refuse_0x202)
+    a.queue(can.Message(arbitration_id=0x202, is_extended_id=False))
+    b.queue(can.Message(arbitration_id=0x203, is_extended_id=False))
+    assert bus.end_of_scan(0.0) == Status.OK
+    assert (a.failed, b.failed) == (1, 0) and a.last_failure == "send of 0x202 failed: Transmit buffer full"
+    assert bus.warning_counts == {"bus_error": 1} and bus.frames_sent == 1
+
+
+def test_consecutive_failed_queued_frames_fault_the_bus(bus, monkeypatch):
+    def broken(msg, timeout=None):
+        raise can.CanOperationError("bus off")
+    monkeypatch.setattr(bus.bus, "send", broken)
+    a = bus.sender("wheel")
+    frame = can.Message(arbitration_id=0x201, is_extended_id=False)
+    statuses = []
+    for _ in range(5):
+        a.queue(frame)
+        statuses.append(bus.end_of_scan(0.0))
+    assert statuses == [Status.OK] * 4 + [Status.FAULT] and a.failed == 5
+    assert "5 consecutive sends failed" in bus.fault_reason
+
+
+def test_frames_of_a_scan_that_never_ended_are_discarded_by_safe(bus):
+    other = can.Bus(interface="virtual", channel=bus.params["channel"])
+    try:
+        bus.sender("wheel").queue(can.Message(arbitration_id=0x201, data=b"\x0f\x00", is_extended_id=False))
+        bus.safe()                                  # the run faulted in the output phase: no end of scan came
+        assert bus.frames_discarded == 1 and bus.queued == []
+        assert bus.end_of_scan(0.0) == Status.OK and other.recv(0.0) is None
+    finally:
+        other.shutdown()
