@@ -20,11 +20,14 @@ Contract:
   (``bad_dlc``), values outside the DBC range (``out_of_range``, still used) and undecodable
   frames (``corrupt_frame``) are counted warnings, reported from ``read``.
 * ``write(t)`` encodes each transmitted message from its output ports (converted to the DBC
-  unit) and its other signals' defaults, and sends it (``can.bus``'s send never raises; a failed
-  send is the bus's warning), every scan or, with ``send: cycle_time``, every
-  round(cycle time / period) scans, counting scans. An output outside its DBC range is
-  **clamped** to the range and counted (``clamped``); a non-finite one is replaced by its safe
-  value and counted (``non_finite``).
+  unit) and its other signals' defaults into its one preallocated frame, in place and only when
+  the data changed (a plain little-endian message: the raw bits computed directly,
+  :func:`hilsplc_can_dbc.packer.layout`; any other: cantools), and queues it on the bus
+  (``Sender.queue``: the bus's end of scan sends it; never raises), every scan or, with
+  ``send: cycle_time``, every round(cycle time / period) scans, counting scans. An output outside
+  its DBC range is **clamped** to the range and counted (``clamped``); a non-finite one is
+  replaced by its safe value and counted (``non_finite``). A frame whose send failed (the bus's
+  ``bus_error`` warning) is a ``send_failed`` warning of the device at its next ``write``.
 * ``safe()`` sends each transmitted message once with its outputs at their safe values
   (bounded: one send of 5 ms timeout per message). The bus itself reports error frames, failed
   sends and an adapter that fails (its ``end_of_scan``).
@@ -39,11 +42,15 @@ from typing import Any
 import can
 
 from hilsplc import Context, Device, DeviceError, Param, Ports, StationError, Status
-from hilsplc_can import CanBus
+from hilsplc_can import CanBus, Sender
 
 from . import dbc
 from .decoder import RxDecoder
-from .packer import packer
+from .packer import layout, packer
+
+OutSignal = tuple[str, int, float, float, float, float, float, float, int, int]
+"""An output signal on the per-scan path: (signal name, slot, factor port -> DBC unit, lo, hi, safe
+value, then the :func:`~hilsplc_can_dbc.packer.layout` field: scale, offset, start bit, mask)."""
 
 
 class DbcDevice(Device):
@@ -80,16 +87,17 @@ class DbcDevice(Device):
         self._in_ports = tuple(self.plan.inputs)
         self.decoder = RxDecoder(self.plan.rx, self._in_ports)
         self.can: CanBus | None = None
+        self._tx: Sender | None = None
         self._listening = False
         self._scan = 0
         self._seen = (0, 0, 0)
         # per input port: (slot, max_age, message text for the stale reason); filled in on_bind
         self._in: tuple[tuple[int, float, str], ...] = ()
-        # per transmitted message: (TxMessage, can.Message, values dict, encoder,
-        #                           [(signal, slot, factor, lo, hi, safe)])
-        self._out: list[tuple[dbc.TxMessage, can.Message, dict[str, float], Callable[[Mapping[str, float]], bytes],
-                              tuple[tuple[str, int, float, float, float, float], ...]]] = []
-        self._last: list[tuple[float, ...] | None] = []
+        # per transmitted message: (every, its frame, base bits (None: encode with cantools), output
+        # signals, values dict for cantools, encoder (safe(), cantools path), TxMessage)
+        self._out: list[tuple[int, can.Message, int | None, tuple[OutSignal, ...], dict[str, float],
+                              Callable[[Mapping[str, float]], bytes], dbc.TxMessage]] = []
+        self._last: list[object] = []   # per transmitted message: its last encoding (raw int or values)
 
     def ports(self) -> Ports:
         """Inputs are signals this device writes into the image; outputs, signals it reads from it."""
@@ -111,18 +119,18 @@ class DbcDevice(Device):
             m = tx.message
             frame = can.Message(arbitration_id=m.frame_id, is_extended_id=m.is_extended_frame,
                                 data=bytes(m.length))
-            sigs = tuple((p.signal.name, self.slot[p.port], 1.0 / p.to_port, p.lo, p.hi, tx.safe[p.signal.name])
-                         for p in tx.outputs)
-            self._out.append((tx, frame, dict(tx.defaults), packer(m), sigs))
+            names = [p.signal.name for p in tx.outputs]
+            fast = layout(m, names, tx.defaults)
+            fields = fast[1] if fast is not None else ((1.0, 0.0, 0, 0),) * len(names)
+            sigs = tuple((p.signal.name, self.slot[p.port], 1.0 / p.to_port, p.lo, p.hi, tx.safe[p.signal.name], *f)
+                         for p, f in zip(tx.outputs, fields))
+            self._out.append((tx.every, frame, None if fast is None else fast[0], sigs, dict(tx.defaults),
+                              packer(m), tx))
         self._last = [None] * len(self._out)
 
     def link(self) -> None:
-        name = self.params["bus"]
-        dev = self.ctx.lookup(name)
-        if not isinstance(dev, CanBus):
-            raise StationError(f"bus: device {name!r} is a {getattr(dev, 'TYPE', type(dev).__name__)}, "
-                               f"not a can.bus", key=f"devices.{self.name}.bus")
-        self.can = dev
+        self.can = self.resource("bus", CanBus)
+        self._tx = self.can.sender(self.name)
 
     # ---- lifecycle -------------------------------------------------------------------------
     def _listen(self) -> CanBus:
@@ -162,8 +170,8 @@ class DbcDevice(Device):
         bus = self.can
         if bus is None:
             return
-        for tx, frame, values, encode, _sigs in self._out:
-            frame.data = bytearray(encode({**values, **tx.safe}))
+        for _every, frame, _base, _sigs, _values, encode, tx in self._out:
+            frame.data[:] = encode({**tx.defaults, **tx.safe})
             if not bus.send(frame):
                 self.log.warning("safe: message 0x%X %s not sent", tx.message.frame_id, tx.message.name)
         self._last = [None] * len(self._out)
@@ -213,31 +221,46 @@ class DbcDevice(Device):
         self._seen = counts
 
     def write(self, t: float) -> int:
-        bus = self.can
-        if bus is None:
+        tx = self._tx
+        if tx is None:
             self.fault_reason = "not configured: no can.bus"
             return Status.FAULT
+        if tx.failed != tx.reported:
+            tx.report(self)
         scan = self._scan
         self._scan = scan + 1
         image = self.image
-        for j, (tx, frame, values, encode, sigs) in enumerate(self._out):
-            if scan % tx.every:
+        last = self._last
+        for j, (every, frame, base, sigs, values, encode, _) in enumerate(self._out):
+            if scan % every:
                 continue
-            for name, slot, factor, lo, hi, safe in sigs:
-                v = image[slot] * factor
-                if v < lo:
-                    v = lo
-                    self.warn("clamped", name)
-                elif v > hi:
-                    v = hi
-                    self.warn("clamped", name)
-                elif v != v:
-                    v = safe
-                    self.warn("non_finite", name)
-                values[name] = v
-            key = tuple(values.values())
-            if key != self._last[j]:
-                frame.data = bytearray(encode(values))
-                self._last[j] = key
-            bus.send(frame)
+            if base is not None:            # plain little-endian: the raw bits, no dict, no cantools
+                raw = base
+                for name, slot, factor, lo, hi, safe, scale, offset, start, mask in sigs:
+                    v = image[slot] * factor
+                    if v - v or not lo <= v <= hi:     # non-finite (v - v is NaN) or out of range
+                        v = self._fix(name, v, lo, hi, safe)
+                    raw |= (round((v - offset) / scale) & mask) << start
+                if raw != last[j]:
+                    last[j] = raw
+                    frame.data[:] = raw.to_bytes(len(frame.data), "little")
+            else:
+                for name, slot, factor, lo, hi, safe, _s, _o, _b, _m in sigs:
+                    v = image[slot] * factor
+                    if v - v or not lo <= v <= hi:
+                        v = self._fix(name, v, lo, hi, safe)
+                    values[name] = v
+                key = tuple(values.values())
+                if key != last[j]:
+                    last[j] = key
+                    frame.data[:] = encode(values)
+            tx.queue(frame)                 # sent by the bus's end of scan
         return Status.OK
+
+    def _fix(self, name: str, v: float, lo: float, hi: float, safe: float) -> float:
+        """An output that is non-finite (-> its safe value) or outside its DBC range (-> clamped), counted."""
+        if v - v != 0.0:
+            self.warn("non_finite", name)
+            return safe
+        self.warn("clamped", name)
+        return lo if v < lo else hi

@@ -109,5 +109,5 @@ def test_a_port_both_input_and_output_is_refused():
 def test_the_bus_must_be_a_can_bus():
     dev, _, _ = standalone(DbcDevice, period=0.01, name="dbc", dbc=str(EXAMPLE_DBC), inputs=SENSOR, bus="testbed",
                            lookup=lambda n: object())
-    with pytest.raises(StationError, match="bus: device 'testbed' is a object, not a can.bus"):
+    with pytest.raises(StationError, match="'testbed' is not a can.bus device: it is a object"):
         dev.link()

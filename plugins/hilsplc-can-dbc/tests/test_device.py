@@ -98,7 +98,8 @@ def test_write_encodes_outputs_with_defaults_in_the_dbc_unit(make, bus, emu):
     dev.configure()
     dev.activate()
     image[slots["omega"]] = 0.1745329  # 10 deg/s
-    assert dev.write(0.0) == Status.OK
+    assert dev.write(0.0) == Status.OK and bus.frames_sent == 0      # queued, sent by the bus's end of scan
+    assert bus.end_of_scan(0.0) == Status.OK and bus.frames_sent == 1
     wait_until(lambda: _command_seen(emu, 10.0), 2.0, what="the command at the emulator")
     assert emu.received["WheelCommand"]["Enable"] == 1 and dev.warning_count == 0
 
@@ -109,12 +110,19 @@ def test_an_output_outside_its_dbc_range_is_clamped_and_warned(make, bus, emu):
     dev.activate()
     image[slots["omega"]] = 45.0  # DBC range -30..30 deg/s
     dev.write(0.0)
+    bus.end_of_scan(0.0)
     wait_until(lambda: _command_seen(emu, 30.0), 2.0, what="the clamped command")
     assert dev.warning_counts == {"clamped": 1}
-    image[slots["omega"]] = float("nan")
-    dev.write(0.01)
-    wait_until(lambda: _command_seen(emu, 0.0), 2.0, what="the safe value instead of NaN")
-    assert dev.warning_counts == {"clamped": 1, "non_finite": 1}
+    for k, bad in enumerate((float("nan"), float("-inf"))):
+        image[slots["omega"]] = 5.0
+        dev.write(0.01)
+        bus.end_of_scan(0.01)
+        wait_until(lambda: _command_seen(emu, 5.0), 2.0)
+        image[slots["omega"]] = bad
+        dev.write(0.02)
+        bus.end_of_scan(0.02)
+        wait_until(lambda: _command_seen(emu, 0.0), 2.0, what=f"the safe value instead of {bad}")
+        assert dev.warning_counts == {"clamped": 1, "non_finite": k + 1}
 
 
 def _sent(bus: can.BusABC) -> int:
@@ -134,10 +142,12 @@ def test_send_every_scan_or_at_the_cycle_time_counted_in_scans(make, bus, channe
             dev.activate()
         for k in range(10):
             every.write(k * 0.01)
+            bus.end_of_scan(k * 0.01)
         wait_until(lambda: bus.frames_sent == 10, 2.0)
         assert _sent(spy) == 10
         for k in range(12):
             cyclic.write(k * 0.005)  # 20 ms cycle at 5 ms: every 4th scan, from the first
+            bus.end_of_scan(k * 0.005)
         wait_until(lambda: bus.frames_sent == 13, 2.0)
         assert _sent(spy) == 3
     finally:
@@ -150,6 +160,7 @@ def test_safe_sends_the_safe_values_once(make, bus, emu):
     dev.activate()
     image[slots["omega"]] = 20.0
     dev.write(0.0)
+    bus.end_of_scan(0.0)
     wait_until(lambda: _command_seen(emu, 20.0), 2.0)
     before = emu.received_count["WheelCommand"]
     dev.safe()
@@ -173,9 +184,35 @@ def test_sends_failing_on_a_bus_off_never_raise_and_the_bus_faults(make, bus, em
     def bus_off(msg, timeout=None):
         raise can.CanOperationError("bus off")
     monkeypatch.setattr(bus.bus, "send", bus_off)
+    statuses = []
     for k in range(5):
         image[slots["omega"]] = float(k)
         assert dev.write(k * 0.01) == Status.OK
-    assert bus.warning_counts == {"bus_error": 5}
-    assert bus.end_of_scan(0.05) == Status.FAULT and "5 consecutive sends failed" in bus.fault_reason
+        statuses.append(bus.end_of_scan(k * 0.01))
+    assert bus.warning_counts == {"bus_error": 5} and statuses == [Status.OK] * 4 + [Status.FAULT]
+    assert "5 consecutive sends failed" in bus.fault_reason
+    assert dev.write(0.05) == Status.OK and dev.warning_counts == {"send_failed": 5}
+    assert dev.last_warning["send_failed"] == "send of 0x201 failed: bus off"
     dev.safe()  # bounded, never raises: the failed send is logged
+
+
+def test_the_frame_is_encoded_in_place_only_when_an_output_changed(make, bus, emu):
+    dev, image, slots = make(outputs=COMMAND, defaults={"WheelCommand.Enable": 1})
+    dev.configure()
+    dev.activate()
+    m = dev.plan.tx[0].message
+    frame = dev._out[0][1]
+    data = frame.data
+    for cmd in (10.0, -3.25, 29.99, -30.0):
+        image[slots["omega"]] = cmd
+        dev.write(0.0)
+        assert bus.queued == [frame] and frame.data is data      # the one preallocated frame and buffer
+        assert bytes(frame.data) == m.encode({"omega_cmd": cmd, "Enable": 1, "Counter": 0})
+        bus.end_of_scan(0.0)
+    data[0] ^= 0xFF                                 # not re-encoded while the outputs stay the same ...
+    dev.write(0.0)
+    assert bytes(frame.data) != m.encode({"omega_cmd": -30.0, "Enable": 1, "Counter": 0})
+    image[slots["omega"]] = 1.0                     # ... and encoded again when one changes
+    dev.write(0.0)
+    assert bytes(frame.data) == m.encode({"omega_cmd": 1.0, "Enable": 1, "Counter": 0})
+    bus.end_of_scan(0.0)

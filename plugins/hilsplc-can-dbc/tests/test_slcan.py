@@ -81,7 +81,7 @@ def test_reads_across_processes_and_an_unplugged_adapter_is_a_fault_and_stale(re
         wait_until(lambda: dev.read(0.0) == Status.OK, 5.0, what="a first OK read")
         assert image[slots["F_hat"]] == pytest.approx(4.33) and image[slots["Fz"]] == pytest.approx(60.0)
         image[slots["omega"]] = 10.0
-        assert dev.write(0.0) == Status.OK and slcan_bus.frames_sent == 1
+        assert dev.write(0.0) == Status.OK and slcan_bus.end_of_scan(0.0) == Status.OK and slcan_bus.frames_sent == 1
         assert remote.command("set ForceSensor.Fx -2.5") == "ok set ForceSensor.Fx -2.5"
         wait_until(lambda: dev.read(0.0) == Status.OK and image[slots["F_hat"]] == pytest.approx(-2.5), 5.0,
                    what="the new Fx across the pty")

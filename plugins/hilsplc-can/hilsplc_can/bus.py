@@ -224,20 +224,29 @@ class Sender:
 
     ``queue(msg)`` queues a frame for the bus's ``end_of_scan``; ``failed`` counts this device's
     queued frames whose send failed, ``last_failure`` says which and why (the bus counted each as
-    its ``bus_error`` warning too).
+    its ``bus_error`` warning too). In its ``write()`` the device checks
+    ``if tx.failed != tx.reported: tx.report(self)``: each failure since the last report becomes
+    one ``send_failed`` warning of the device.
     """
 
-    __slots__ = ("bus", "owner", "failed", "last_failure")
+    __slots__ = ("bus", "owner", "failed", "reported", "last_failure")
 
     def __init__(self, bus: CanBus, owner: str):
         self.bus = bus
         self.owner = owner
         self.failed = 0
+        self.reported = 0
         self.last_failure = ""
 
     def queue(self, msg: can.Message) -> None:
         """Send ``msg`` at the end of this scan (as it is then), after the frames queued before it."""
         self.bus.queue(msg, self)
+
+    def report(self, device: Device) -> None:
+        """Count each failure since the last report as one ``send_failed`` warning of ``device``."""
+        for _ in range(self.failed - self.reported):
+            device.warn("send_failed", self.last_failure)
+        self.reported = self.failed
 
 
 class _ErrorCatcher(can.Listener):

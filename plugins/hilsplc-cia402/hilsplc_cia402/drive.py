@@ -7,7 +7,8 @@ Contract
   ``cmd / lead`` (linear) or ``cmd * gear_ratio / 2 pi`` (angular); one unit of 0x60FF/0x606C is
   ``velocity_unit`` motor rev/s (null: one encoder count/s); 0x6064 is in encoder counts
   (``counts_per_rev`` per motor rev).
-* ``link()`` resolves ``bus`` to a ``can.bus`` device (a ``DeviceError`` otherwise).
+* ``link()`` resolves ``bus`` to a ``can.bus`` device (``Component.resource``: a ``StationError``
+  naming the key otherwise) and takes the drive's place in its per-scan transmit queue.
 * ``configure()`` (no motion): the bus's shared canopen Network (:mod:`hilsplc_cia402.share`),
   ``add_node(node_id, eds)`` as a ``BaseNode402``, NMT PRE-OPERATIONAL, the PDO mapping by SDO
   (RPDO 1 = controlword + target velocity, asynchronous; TPDO 1 = statusword + velocity actual,
@@ -26,7 +27,10 @@ Contract
   OPERATIONAL; STALE when the newest TPDO 1 is more than ``max_missed_syncs`` SYNCs old; OK
   otherwise, with vel, pos, statusword written. Malformed frames are ``malformed_frame`` warnings.
 * ``write(t)``: RPDO 1 with controlword = enable operation and the target in drive units (clipped
-  to int32). The SYNC follows in the bus's end-of-scan (one per scan for all drives of the bus).
+  to int32), packed into its one preallocated frame and queued on the bus (``Sender.queue``: no
+  allocation, no I/O); the bus's end-of-scan sends the queued RPDOs, then the SYNC (one per scan
+  for all drives of the bus). An RPDO whose send failed (the bus's ``bus_error`` warning) is also
+  a ``send_failed`` warning of the drive, counted in its next ``write``.
 * ``safe()``: RPDO quick stop (0x02) with target 0, then by SDO quick stop, target 0, disable
   voltage (0x00); each SDO bounded (``SDO_TIMEOUT``). ``safe_open()`` only attaches the node to
   the network (no mapping, no identity): a drive in fault still gets its stop.
@@ -45,7 +49,7 @@ import canopen
 from canopen.profiles.p402 import BaseNode402
 
 from hilsplc import Device, DeviceError, Param, Ports, StationError, Status
-from hilsplc_can import CanBus
+from hilsplc_can import CanBus, Sender
 
 from . import cia402 as c
 from .share import BusShare, share_of
@@ -106,6 +110,7 @@ class Cia402Drive(Device):
         self._vel_scale = rev_per_unit * out_per_rev                 # output unit per drive velocity unit
         self._pos_scale = out_per_rev / p["counts_per_rev"]          # output unit per count
         self.can: CanBus | None = None
+        self._tx: Sender | None = None
         self.share: BusShare | None = None
         self.node: BaseNode402 | None = None
         self.decoder = c.FrameDecoder(self.node_id)
@@ -129,16 +134,8 @@ class Cia402Drive(Device):
         self._slots = (s["cmd"], s["vel"], s["pos"], s["statusword"])
 
     def link(self) -> None:
-        name = self.params["bus"]
-        try:
-            dev = self.ctx.lookup(name)
-        except Exception:
-            dev = None
-        if not isinstance(dev, CanBus):
-            raise StationError(f"{name!r} is not a can.bus device of this station (declare the bus before its "
-                               f"drives: {{type: can.bus, interface: ..., channel: ...}})",
-                               key=f"devices.{self.name}.bus")
-        self.can = dev
+        self.can = self.resource("bus", CanBus)
+        self._tx = self.can.sender(self.name)
 
     # ---------------------------------------------------------------- configure
 
@@ -386,16 +383,23 @@ class Cia402Drive(Device):
         return Status.OK
 
     def write(self, t: float) -> int:
+        tx = self._tx
+        if tx is None:
+            self.fault_reason = f"node {self.node_id}: not linked to a can.bus"
+            return Status.FAULT
+        if tx.failed != tx.reported:
+            tx.report(self)
         cmd = self.image[self._slots[0]]
         if not math.isfinite(cmd):
             self.fault_reason = f"node {self.node_id}: non-finite velocity command {cmd!r}"
             return Status.FAULT
         target = min(max(round(cmd / self._vel_scale), INT32[0]), INT32[1])
-        self._send_rpdo(c.CW_ENABLE_OPERATION, target)
+        c.RPDO1.pack_into(self._rpdo.data, 0, c.CW_ENABLE_OPERATION, target)
+        tx.queue(self._rpdo)       # sent by the bus's end of scan, before the SYNC
         return Status.OK
 
     def _send_rpdo(self, controlword: int, target: int) -> bool:
-        """RPDO 1 (one preallocated message, its data packed in place: no allocation per scan)."""
+        """RPDO 1 now, off the scan path (activate, safe): the preallocated message, packed in place."""
         assert self.can is not None
         c.RPDO1.pack_into(self._rpdo.data, 0, controlword & 0xFFFF, target)
         return self.can.send(self._rpdo)

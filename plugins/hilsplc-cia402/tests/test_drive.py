@@ -176,6 +176,44 @@ def test_malformed_frames_are_warnings(rig_factory):
     assert rig.scan() == [Status.OK] and rig.drive.warning_counts == {"malformed_frame": 1}
 
 
+def test_write_queues_the_rpdo_and_the_end_of_scan_sends_it_before_the_sync(rig_factory):
+    import can
+    rig = rig_factory(nodes=(2, 3))
+    rig.start()
+    spy = can.Bus(interface="virtual", channel=rig.channel)
+    try:
+        for d in rig.drives:
+            d.write(0.0)
+        assert [m.arbitration_id for m in rig.bus.queued] == [0x202, 0x203] and spy.recv(0.0) is None
+        rig.bus.end_of_scan(0.0)
+        ids = [m.arbitration_id for m in iter(lambda: spy.recv(0.0), None)]
+        assert ids[:3] == [0x202, 0x203, 0x080]     # (the heartbeat 0x701 may follow)
+    finally:
+        spy.shutdown()
+
+
+def test_an_rpdo_whose_send_failed_is_a_warning_of_the_drive_at_its_next_write(rig_factory, monkeypatch):
+    import can
+    rig = rig_factory()
+    rig.start()
+    real = rig.bus.bus.send
+
+    def refuse_rpdo(msg, timeout=None):
+        if msg.arbitration_id == 0x202:
+            raise can.CanOperationError("Transmit buffer full")
+        real(msg, timeout)
+    monkeypatch.setattr(rig.bus.bus, "send", refuse_rpdo)
+    rig.scan()
+    assert rig.bus.warning_counts == {"bus_error": 1} and "send_failed" not in rig.drive.__dict__.get(
+        "warning_counts", {})
+    monkeypatch.setattr(rig.bus.bus, "send", real)
+    rig.scan()
+    assert rig.drive.warning_counts == {"send_failed": 1}
+    assert rig.drive.last_warning["send_failed"] == "send of 0x202 failed: Transmit buffer full"
+    rig.scan()
+    assert rig.drive.warning_counts == {"send_failed": 1}
+
+
 def test_a_bus_that_is_not_a_can_bus_is_a_station_error():
     drv, _, _ = standalone(Cia402Drive, name="wheel", node_id=2, lookup=lambda name: object())
     with pytest.raises(StationError, match="'can0' is not a can.bus device") as e:

@@ -6,8 +6,8 @@ Contract
   ``quantity: angular`` ``cmd``/``vel`` are the wheel's rad/s and ``pos`` rad (motor rev /
   ``gear_ratio``); with ``linear`` m/s and m (motor rev * ``lead`` [m/rev]). ``axis_state`` is
   the heartbeat's state number, ``axis_error`` its error bits (as a float; exact below 2**24).
-* ``link()`` resolves ``bus`` to a ``hilsplc_can.CanBus`` of the station (else a StationError
-  naming the key).
+* ``link()`` resolves ``bus`` to a ``hilsplc_can.CanBus`` of the station (``Component.resource``:
+  else a StationError naming the key) and takes the axis's place in its per-scan transmit queue.
 * ``configure()`` adds a bus listener that decodes this node's frames
   (:func:`hilsplc_odrive.protocol.decode`) into the newest heartbeat and encoder estimates, each
   published with its arrival time (``time.monotonic``) as one tuple (an atomic store: no lock);
@@ -25,9 +25,10 @@ Contract
   STALE when the newest encoder estimate is older than ``encoder_timeout``; else OK with the ports
   written.
 * ``write(t)`` converts ``cmd`` to motor rev/s, limits its rate to ``ramp`` [rev/s^2 of the motor]
-  when given (host-side, one step per scan period) and sends set input vel (through
-  ``CanBus.send``: never raises; failures are the bus's warnings and fault). A non-finite ``cmd``
-  sends 0 and is a FAULT.
+  when given (host-side, one step per scan period), packs set input vel into its preallocated
+  frame and queues it on the bus (``Sender.queue``: sent by the bus's end of scan; never raises;
+  a failed send is the bus's warning, counts toward its fault, and is a ``send_failed`` warning of
+  the axis at its next ``write``). A non-finite ``cmd`` sends 0 at once and is a FAULT.
 * ``safe()`` sends set input vel 0, then set axis state idle (``safe_state: idle``) or estop
   (``estop``), and waits at most ``SAFE_WAIT`` for a heartbeat saying idle; none is a DeviceError
   (the axis is not known to be stopped). ``safe_open()`` only attaches the listener (no heartbeat
@@ -48,7 +49,7 @@ from typing import Any
 import can
 
 from hilsplc import Context, Device, DeviceError, Param, Ports, StationError, Status
-from hilsplc_can import CanBus
+from hilsplc_can import CanBus, Sender
 
 from . import protocol as p
 
@@ -100,6 +101,7 @@ class ODriveAxis(Device):
         self._ramp_step = None if q["ramp"] is None else float(q["ramp"]) * ctx.period
         self._timeout = float(q["timeout"])
         self.can: CanBus | None = None
+        self._tx: Sender | None = None
         self._hb: tuple[p.Heartbeat, float] | None = None
         self._enc: tuple[p.EncoderEstimates, float] | None = None
         self._hb_event = threading.Event()
@@ -110,7 +112,7 @@ class ODriveAxis(Device):
         self._sent_vel = 0.0
         self._ids = {c: p.frame_id(self.node_id, c) for c in
                      (p.ESTOP, p.SET_AXIS_STATE, p.SET_CONTROLLER_MODE, p.SET_INPUT_VEL, p.CLEAR_ERRORS)}
-        # the per-scan frame, reused: python-can interfaces serialise (or copy) a frame inside send()
+        # the per-scan frame, reused: queued once per scan, python-can serialises (or copies) it when sent
         self._vel_msg = can.Message(arbitration_id=self._ids[p.SET_INPUT_VEL], data=bytearray(8), is_extended_id=False)
         self._s_cmd = self._s_vel = self._s_pos = self._s_state = self._s_err = -1
 
@@ -126,15 +128,8 @@ class ODriveAxis(Device):
         self._s_state, self._s_err = s["axis_state"], s["axis_error"]
 
     def link(self) -> None:
-        name = self.params["bus"]
-        try:
-            bus = self.ctx.lookup(name)
-        except Exception:
-            bus = None
-        if not isinstance(bus, CanBus):
-            raise StationError(f"{name!r} is not a can.bus device of this station (declare it before {self.name!r})",
-                               key=f"devices.{self.name}.bus")
-        self.can = bus
+        self.can = self.resource("bus", CanBus)
+        self._tx = self.can.sender(self.name)
 
     # ---------------------------------------------------------------- frames (notifier thread)
     def _on_frame(self, msg: can.Message) -> None:
@@ -279,6 +274,12 @@ class ODriveAxis(Device):
         return Status.OK
 
     def write(self, t: float) -> int:
+        tx = self._tx
+        if tx is None:
+            self.fault_reason = "not linked to a can.bus"
+            return Status.FAULT
+        if tx.failed != tx.reported:
+            tx.report(self)
         cmd = self.image[self._s_cmd]
         if not math.isfinite(cmd):
             self._sent_vel = 0.0
@@ -292,5 +293,5 @@ class ODriveAxis(Device):
         self._sent_vel = vel
         msg = self._vel_msg
         p.pack_input_vel(msg.data, vel)
-        self.can.send(msg)  # type: ignore[union-attr]  # write() runs only after configure()
+        tx.queue(msg)  # sent by the bus's end of scan
         return Status.OK

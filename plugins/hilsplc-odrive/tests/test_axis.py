@@ -23,6 +23,7 @@ def scan_until(axis, image, slots, status, *, cmd=0.0):
         image[slots["cmd"]] = cmd
         st = axis.read(0.0)
         axis.write(0.0)
+        axis.can.end_of_scan(0.0)
         scans.append(st)
         return st == status
     wait_until(scan, MAX_SCANS * 0.01, interval=0.01,
@@ -46,6 +47,8 @@ def test_write_sends_the_notes_test_vector_id_and_velocity(make_axis, channel, e
     axis, image, slots = run(make_axis)
     image[slots["cmd"]] = -2.5 * 2 * math.pi
     axis.write(0.0)
+    assert [m.arbitration_id for m in axis.can.queued] == [0x02D]      # queued: sent by the bus's end of scan
+    axis.can.end_of_scan(0.0)
     want = p.set_input_vel(-2.5, 0.0)
     wait_until(lambda: want in emu.commands(p.SET_INPUT_VEL), 2.0, what="set input vel -2.5 rev/s at the emulator")
     assert p.frame_id(1, p.SET_INPUT_VEL) == 0x02D
@@ -66,6 +69,7 @@ def test_the_wheel_follows_the_command_in_rad_per_s(make_axis, emu):
     def following():
         image[slots["cmd"]] = 1.0
         axis.write(0.0)
+        axis.can.end_of_scan(0.0)
         return axis.read(0.0) == Status.OK and abs(image[slots["vel"]] - 1.0) < 1e-3
     wait_until(following, 3.0, what=lambda: f"vel {image[slots['vel']]} (want 1.0 rad/s)")
     assert emu.input_vel == pytest.approx(10.0 / (2 * math.pi), rel=1e-6)
@@ -77,6 +81,7 @@ def test_linear_quantity_uses_the_lead(make_axis, emu):
     axis, image, slots = run(make_axis, quantity="linear", lead=0.005)
     image[slots["cmd"]] = 0.01
     axis.write(0.0)
+    axis.can.end_of_scan(0.0)
     wait_until(lambda: emu.input_vel == pytest.approx(2.0), 2.0, what="2 rev/s for 10 mm/s at 5 mm/rev")
 
 
@@ -232,6 +237,10 @@ def test_failed_sends_never_raise_from_write_and_the_bus_faults(make_axis, bus, 
         raise can.CanOperationError("bus off")
     monkeypatch.setattr(bus.bus, "send", broken)
     image[slots["cmd"]] = 1.0
+    statuses = []
     for _ in range(5):
         assert axis.write(0.0) == Status.OK
-    assert bus.end_of_scan(0.0) == Status.FAULT and "5 consecutive sends failed" in bus.fault_reason
+        statuses.append(bus.end_of_scan(0.0))
+    assert statuses == [Status.OK] * 4 + [Status.FAULT] and "5 consecutive sends failed" in bus.fault_reason
+    assert axis.write(0.0) == Status.OK and axis.warning_counts == {"send_failed": 5}
+    assert axis.last_warning["send_failed"] == "send of 0x2D failed: bus off"

@@ -73,6 +73,7 @@ def scan_until(axis, image, slots, status, cmd=0.0):
         image[slots["cmd"]] = cmd
         st = axis.read(0.0)
         axis.write(0.0)
+        axis.can.end_of_scan(0.0)  # the bus sends the queued set input vel
         return st == status
     wait_until(scan, 3.0, interval=0.01, what=lambda: f"{status}; fault {axis.fault_reason!r}")
 
