@@ -93,10 +93,74 @@ def seconds_option(doc: str, default: float = 5.0) -> float:
     return seconds
 
 
-def print_scan_costs(seconds: float, costs: dict, target_us: float = 50.0) -> None:
-    """One line per entry of ``costs`` (name -> array of per-call seconds): p50/p99/max at 1 kHz."""
+def pace(deadline: float, spin: float = 0.0003) -> None:
+    """Sleep to ``spin`` [s] before ``deadline`` (perf_counter time), then spin, as the executive does:
+    a loop that only spins holds the GIL and starves the notifier and emulator threads."""
+    rest = deadline - time.perf_counter() - spin
+    if rest > 0:
+        time.sleep(rest)
+    while time.perf_counter() < deadline:
+        pass
+
+
+def time_scans(seconds: float, read, write, bus, before=None, noop_send: bool = False) -> dict:
+    """Scan a CAN device every 1 ms for ``seconds`` as the executive does: ``read(t)``, ``write(t)``,
+    then the can.bus's ``end_of_scan(t)`` (it sends the frames queued by ``write``, then its end-of-scan
+    actions, e.g. the CANopen SYNC), then :func:`pace`. ``before(k)``, when given, runs first in scan
+    ``k`` (untimed: the command of the scan). ``noop_send``: python-can's own ``send`` replaced by a
+    no-op, to see can.bus's part of the flush without the interface's.
+
+    Returns per-scan arrays: ``read``, ``write``, ``end_of_scan`` [s], ``frames`` (sent by that
+    end_of_scan) and ``status`` (of read)."""
     import numpy as np
-    for name, times in costs.items():
+    n = int(seconds * 1000)
+    out = {k: np.empty(n) for k in ("read", "write", "end_of_scan")}
+    frames = np.empty(n, dtype=int)
+    status = np.empty(n, dtype=int)
+    end = bus.end_of_scan
+    real = bus.bus.send
+    if noop_send:
+        bus.bus.send = lambda msg, timeout=None: None
+    try:
+        perf = time.perf_counter
+        deadline = perf()
+        for k in range(n):
+            deadline += 0.001
+            t = k * 0.001
+            if before is not None:
+                before(k)
+            sent = bus.frames_sent
+            t0 = perf()
+            status[k] = read(t)
+            t1 = perf()
+            write(t)
+            t2 = perf()
+            end(t)
+            t3 = perf()
+            out["read"][k], out["write"][k], out["end_of_scan"][k] = t1 - t0, t2 - t1, t3 - t2
+            frames[k] = bus.frames_sent - sent
+            pace(deadline)
+    finally:
+        bus.bus.send = real
+    out["frames"], out["status"] = frames, status
+    return out
+
+
+def print_scan_costs(seconds: float, scans: dict, own: dict | None = None, target_us: float = 50.0) -> None:
+    """The per-scan costs of :func:`time_scans` side by side: p50/p99/max [us] of read, write, the
+    bus's end_of_scan (per scan, and per frame it sent), and their sum; ``own`` (a ``noop_send`` run):
+    the end_of_scan without python-can's send."""
+    import numpy as np
+    frames = scans["frames"]
+    rows = {"read": scans["read"], "write": scans["write"], "end_of_scan (per scan)": scans["end_of_scan"],
+            "end_of_scan (per frame)": scans["end_of_scan"][frames > 0] / frames[frames > 0],
+            "read + write + end_of_scan": scans["read"] + scans["write"] + scans["end_of_scan"]}
+    if own is not None:
+        rows["end_of_scan without python-can's send"] = own["end_of_scan"]
+    print(f"per-scan costs at 1 kHz for {seconds:g} s [us]   p50      p99      max   (target <= {target_us:g} us "
+          f"for read and write)")
+    for name, times in rows.items():
         us = np.asarray(times) * 1e6
-        print(f"{name} at 1 kHz for {seconds:g} s: p50/p99/max {np.percentile(us, 50):.1f}/"
-              f"{np.percentile(us, 99):.1f}/{us.max():.1f} us (target <= {target_us:g} us)")
+        print(f"  {name:<40} {np.percentile(us, 50):7.1f}  {np.percentile(us, 99):7.1f}  {us.max():7.1f}")
+    counts = np.bincount(frames)
+    print("  frames sent per end_of_scan: " + ", ".join(f"{c} scans with {k}" for k, c in enumerate(counts) if c))
