@@ -16,7 +16,12 @@ What users get (from ``configure()`` on):
   once (:meth:`CanBus.sender`, at configure), and its ``write()`` packs its preallocated
   message(s) in place and ``sender.queue(msg)`` (no allocation, no I/O: about a microsecond).
   The bus's ``end_of_scan`` sends every frame queued in the scan, in queue order, then runs the
-  end-of-scan actions (so a CANopen SYNC follows every drive's RPDO of the same scan). A
+  end-of-scan actions (so a CANopen SYNC follows every drive's RPDO of the same scan). Each
+  queued frame's send has a timeout of one scan period (at least 5 ms, at most 50 ms;
+  :attr:`CanBus.flush_timeout`): a frame that cannot go out within a scan has failed, a shorter
+  stall has not (on a loaded host the process can be preempted for milliseconds, and python-can's
+  slcan then reports a frame it wrote as a write timeout: pyserial checks the timeout after the
+  write). A
   message object is sent as it is at the end of the scan: queue it once per scan and do not
   change it before then. Frames queued in a scan that never reaches its end of scan (the run
   faulted in the output phase) are discarded by the bus's ``safe()``, never sent after a stop;
@@ -75,6 +80,8 @@ class CanBus(Device):
         self._tx_msgs: list[can.Message] = []   # the transmit queue: slots reused scan after scan
         self._tx_from: list[Sender] = []
         self._tx_n = 0
+        self.flush_timeout = min(max(ctx.period, 0.005), 0.05)
+        """Timeout [s] of each queued frame's send: one scan period, at least 5 ms, at most 50 ms."""
         self.frames_discarded = 0
         self._send_errors = 0
         self._notifier_error: BaseException | None = None
@@ -170,8 +177,9 @@ class CanBus(Device):
         """The frames queued so far in this scan, in order."""
         return self._tx_msgs[:self._tx_n]
 
-    def flush(self, timeout: float = 0.005) -> int:
-        """Send every queued frame in order (each with ``timeout``); the number that failed."""
+    def flush(self) -> int:
+        """Send every queued frame in order, each with the flush timeout; the number that failed."""
+        timeout = self.flush_timeout
         n, self._tx_n = self._tx_n, 0
         msgs, senders = self._tx_msgs, self._tx_from
         failed = 0
