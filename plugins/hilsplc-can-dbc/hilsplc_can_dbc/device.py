@@ -29,8 +29,8 @@ Contract:
   replaced by its safe value and counted (``non_finite``). A frame whose send failed (the bus's
   ``bus_error`` warning) is a ``send_failed`` warning of the device at its next ``write``.
 * ``safe()`` sends each transmitted message once with its outputs at their safe values
-  (bounded: one send of 5 ms timeout per message). The bus itself reports error frames, failed
-  sends and an adapter that fails (its ``end_of_scan``).
+  (bounded: one send per message, with the bus's ``send_timeout``). The bus itself reports
+  error frames, failed sends and an adapter that fails (its ``end_of_scan``).
 """
 from __future__ import annotations
 
@@ -56,6 +56,8 @@ value, then the :func:`~hilsplc_can_dbc.packer.layout` field: scale, offset, sta
 class DbcDevice(Device):
     """Inputs and outputs are signals of the CAN messages of a DBC file."""
 
+    _tx: Sender
+    """This device's place in the bus's per-scan transmit queue (set by ``link()``)."""
     TYPE = "dbc.device"
     SAFE_TIMEOUT = 1.0
     PARAMS = (
@@ -87,7 +89,6 @@ class DbcDevice(Device):
         self._in_ports = tuple(self.plan.inputs)
         self.decoder = RxDecoder(self.plan.rx, self._in_ports)
         self.can: CanBus | None = None
-        self._tx: Sender | None = None
         self._listening = False
         self._scan = 0
         self._seen = (0, 0, 0)
@@ -221,10 +222,7 @@ class DbcDevice(Device):
         self._seen = counts
 
     def write(self, t: float) -> int:
-        tx = self._tx
-        if tx is None:
-            self.fault_reason = "not configured: no can.bus"
-            return Status.FAULT
+        tx = self._tx  # set by link(), which configure() needs
         if tx.failed != tx.reported:
             tx.report(self)
         scan = self._scan

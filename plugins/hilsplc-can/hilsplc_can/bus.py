@@ -13,20 +13,20 @@ What users get (from ``configure()`` on):
   python-can ``Notifier`` of the bus: add listeners with :meth:`CanBus.add_listener` (a
   canopen ``Network`` adds its ``listeners``);
 * the per-scan transmit queue, the output image of a PLC: a device gets its :class:`Sender`
-  once (:meth:`CanBus.sender`, at configure), and its ``write()`` packs its preallocated
+  once (:meth:`CanBus.sender`, in ``link()``), and its ``write()`` packs its preallocated
   message(s) in place and ``sender.queue(msg)`` (no allocation, no I/O: about a microsecond).
   The bus's ``end_of_scan`` sends every frame queued in the scan, in queue order, then runs the
-  end-of-scan actions (so a CANopen SYNC follows every drive's RPDO of the same scan). Each
-  queued frame's send has a timeout of one scan period (at least 5 ms, at most 50 ms;
-  :attr:`CanBus.flush_timeout`): a frame that cannot go out within a scan has failed, a shorter
-  stall has not (on a loaded host the process can be preempted for milliseconds, and python-can's
-  slcan then reports a frame it wrote as a write timeout: pyserial checks the timeout after the
-  write). A
+  end-of-scan actions (so a CANopen SYNC follows every drive's RPDO of the same scan). A
   message object is sent as it is at the end of the scan: queue it once per scan and do not
   change it before then. Frames queued in a scan that never reaches its end of scan (the run
   faulted in the output phase) are discarded by the bus's ``safe()``, never sent after a stop;
 * :meth:`CanBus.send`, sending at once, for everything off the scan path (``safe()``,
   ``safe_open()``, configure and activate traffic, the end-of-scan actions themselves);
+* every send, queued or not, has the timeout :attr:`CanBus.send_timeout`: two scan periods, at
+  least 20 ms, at most 50 ms. A frame that cannot go out within that has failed; a shorter stall
+  has not: on a loaded host the process can be preempted for milliseconds, and python-can's slcan
+  then reports a frame it did write as a failed send (pyserial checks its write timeout after the
+  write). A scan that waits that long is an overrun anyway, counted by the executive;
 * failures: neither path raises. A failed send is a counted warning (``bus_error``) of the bus,
   and after ``max_send_errors`` failed sends in a row (either path) the bus reports FAULT from its
   ``end_of_scan``. ``send`` returns False; a failed queued frame adds one to its sender's
@@ -80,8 +80,8 @@ class CanBus(Device):
         self._tx_msgs: list[can.Message] = []   # the transmit queue: slots reused scan after scan
         self._tx_from: list[Sender] = []
         self._tx_n = 0
-        self.flush_timeout = min(max(ctx.period, 0.005), 0.05)
-        """Timeout [s] of each queued frame's send: one scan period, at least 5 ms, at most 50 ms."""
+        self.send_timeout = min(max(2.0 * ctx.period, 0.02), 0.05)
+        """Timeout [s] of each send: two scan periods, at least 20 ms, at most 50 ms (module docstring)."""
         self.frames_discarded = 0
         self._send_errors = 0
         self._notifier_error: BaseException | None = None
@@ -137,9 +137,10 @@ class CanBus(Device):
             except ValueError:
                 pass
 
-    def send(self, msg: can.Message, timeout: float = 0.005) -> bool:
-        """Send ``msg`` now with a short timeout; True when sent. Never raises: a failure is a warning."""
-        return not self._transmit(msg, timeout)
+    def send(self, msg: can.Message, timeout: float | None = None) -> bool:
+        """Send ``msg`` now (``timeout`` [s], default :attr:`send_timeout`); True when sent. Never raises:
+        a failure is a warning."""
+        return not self._transmit(msg, self.send_timeout if timeout is None else timeout)
 
     def _transmit(self, msg: can.Message, timeout: float) -> str:
         """Send ``msg``; "" when sent, else what failed (counted as a ``bus_error`` warning)."""
@@ -158,7 +159,7 @@ class CanBus(Device):
         return ""
 
     def sender(self, owner: str) -> Sender:
-        """The transmit-queue handle of device ``owner`` (get it once, at configure)."""
+        """The transmit-queue handle of device ``owner`` (get it once, in ``link()``)."""
         return Sender(self, owner)
 
     def queue(self, msg: can.Message, sender: Sender) -> None:
@@ -178,8 +179,8 @@ class CanBus(Device):
         return self._tx_msgs[:self._tx_n]
 
     def flush(self) -> int:
-        """Send every queued frame in order, each with the flush timeout; the number that failed."""
-        timeout = self.flush_timeout
+        """Send every queued frame in order, each with :attr:`send_timeout`; the number that failed."""
+        timeout = self.send_timeout
         n, self._tx_n = self._tx_n, 0
         msgs, senders = self._tx_msgs, self._tx_from
         failed = 0

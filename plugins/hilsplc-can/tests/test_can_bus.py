@@ -139,9 +139,8 @@ def test_frames_of_a_scan_that_never_ended_are_discarded_by_safe(bus):
         other.shutdown()
 
 
-@pytest.mark.parametrize(("period", "timeout"), [(0.001, 0.005), (0.01, 0.01), (0.1, 0.05)])
-def test_a_queued_frame_is_sent_with_a_timeout_of_one_period_within_5_to_50_ms(request, monkeypatch, period,
-                                                                                 timeout):
+@pytest.mark.parametrize(("period", "timeout"), [(0.001, 0.02), (0.015, 0.03), (0.1, 0.05)])
+def test_sends_time_out_after_two_periods_within_20_to_50_ms(request, monkeypatch, period, timeout):
     from hilsplc_can import CanBus
     dev, _, _ = standalone(CanBus, period=period, interface="virtual", channel=f"t-{request.node.name}")
     dev.configure()
@@ -150,7 +149,8 @@ def test_a_queued_frame_is_sent_with_a_timeout_of_one_period_within_5_to_50_ms(r
         monkeypatch.setattr(dev.bus, "send", lambda msg, timeout=None: timeouts.append(timeout))
         dev.sender("wheel").queue(can.Message(arbitration_id=0x201, is_extended_id=False))
         dev.end_of_scan(0.0)
-        dev.send(can.Message(arbitration_id=0x201, is_extended_id=False))   # off the scan path: 5 ms
-        assert timeouts == [timeout, 0.005]
+        dev.send(can.Message(arbitration_id=0x201, is_extended_id=False))   # off the scan path: the same
+        dev.send(can.Message(arbitration_id=0x201, is_extended_id=False), timeout=0.001)
+        assert timeouts == [timeout, timeout, 0.001]
     finally:
         dev.close()

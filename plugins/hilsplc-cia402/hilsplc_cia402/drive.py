@@ -67,6 +67,8 @@ class SdoFailure(Exception):
 class Cia402Drive(Device):
     """A CiA 402 drive in velocity mode; see the module docstring."""
 
+    _tx: Sender
+    """This device's place in the bus's per-scan transmit queue (set by ``link()``)."""
     TYPE = "cia402.drive"
     SAFE_TIMEOUT = 4.0
     PARAMS = (
@@ -110,7 +112,6 @@ class Cia402Drive(Device):
         self._vel_scale = rev_per_unit * out_per_rev                 # output unit per drive velocity unit
         self._pos_scale = out_per_rev / p["counts_per_rev"]          # output unit per count
         self.can: CanBus | None = None
-        self._tx: Sender | None = None
         self.share: BusShare | None = None
         self.node: BaseNode402 | None = None
         self.decoder = c.FrameDecoder(self.node_id)
@@ -383,10 +384,7 @@ class Cia402Drive(Device):
         return Status.OK
 
     def write(self, t: float) -> int:
-        tx = self._tx
-        if tx is None:
-            self.fault_reason = f"node {self.node_id}: not linked to a can.bus"
-            return Status.FAULT
+        tx = self._tx  # set by link(), which configure() needs
         if tx.failed != tx.reported:
             tx.report(self)
         cmd = self.image[self._slots[0]]

@@ -60,6 +60,8 @@ SAFE_WAIT = 0.5
 class ODriveAxis(Device):
     """One ODrive axis over CAN simple; see the module docstring."""
 
+    _tx: Sender
+    """This device's place in the bus's per-scan transmit queue (set by ``link()``)."""
     TYPE = "odrive.axis"
     SAFE_TIMEOUT = 2.0
     PARAMS = (
@@ -101,7 +103,6 @@ class ODriveAxis(Device):
         self._ramp_step = None if q["ramp"] is None else float(q["ramp"]) * ctx.period
         self._timeout = float(q["timeout"])
         self.can: CanBus | None = None
-        self._tx: Sender | None = None
         self._hb: tuple[p.Heartbeat, float] | None = None
         self._enc: tuple[p.EncoderEstimates, float] | None = None
         self._hb_event = threading.Event()
@@ -274,10 +275,7 @@ class ODriveAxis(Device):
         return Status.OK
 
     def write(self, t: float) -> int:
-        tx = self._tx
-        if tx is None:
-            self.fault_reason = "not linked to a can.bus"
-            return Status.FAULT
+        tx = self._tx  # set by link(), which configure() needs
         if tx.failed != tx.reported:
             tx.report(self)
         cmd = self.image[self._s_cmd]
