@@ -16,6 +16,7 @@
 """
 from __future__ import annotations
 
+import statistics
 import time
 from pathlib import Path
 
@@ -80,6 +81,39 @@ def scan_cost(seconds: float, noop_send: bool = False) -> dict:
             bus.close()
 
 
+def warm_write_cost(calls: int = 20_000) -> float:
+    """Best of 5 medians [s] of ``write`` called back to back (warm caches, no pacing), a new command
+    every call, python-can's send a no-op: the encode and queue alone, for comparison with the paced
+    scans' write (whose p50 is mostly cache misses after the sleep)."""
+    from hilsplc.testing import standalone
+    from hilsplc_can import CanBus
+    bus, _, _ = standalone(CanBus, name="can0", interface="virtual", channel="bench-can-dbc-warm")
+    bus.configure()
+    bus.bus.send = lambda msg, timeout=None: None  # type: ignore[method-assign, union-attr]
+    dev = _device(0.001, bus)
+    image = [0.0, 0.0, 0.0]
+    dev.bind(image, {"omega_cmd": 0, "F_hat": 1, "Fz": 2})
+    dev.link()
+    dev.safe_open()     # listens only: no emulator here, nothing to wait for
+    dev.activate()
+    perf = time.perf_counter
+    best = float("inf")
+    try:
+        for _ in range(5):
+            times = []
+            for k in range(calls):
+                image[0] = 0.1 + 1e-4 * (k % 100)
+                t0 = perf()
+                dev.write(0.0)
+                times.append(perf() - t0)
+                bus.end_of_scan(0.0)
+            best = min(best, statistics.median(times))
+    finally:
+        dev.close()
+        bus.close()
+    return best
+
+
 def main() -> None:
     seconds = seconds_option(__doc__)
     print(f"decoder: {decoder_rate():,.0f} frames/s (the sensor sends 200 frames/s)")
@@ -87,6 +121,7 @@ def main() -> None:
     print_scan_costs(seconds, scans, scan_cost(min(seconds, 1.0), noop_send=True))
     status = scans["status"]
     print(f"reads: {(status == 0).sum()} OK, {(status == 1).sum()} STALE of {len(status)} scans")
+    print(f"write back to back (warm, no pacing, python-can's send a no-op): median {warm_write_cost() * 1e6:.2f} us")
 
 
 if __name__ == "__main__":
