@@ -24,9 +24,10 @@ What users get (from ``configure()`` on):
   ``safe_open()``, configure and activate traffic, the end-of-scan actions themselves);
 * every send, queued or not, has the timeout :attr:`CanBus.send_timeout`: two scan periods, at
   least 20 ms, at most 50 ms. A frame that cannot go out within that has failed; a shorter stall
-  has not: on a loaded host the process can be preempted for milliseconds, and python-can's slcan
-  then reports a frame it did write as a failed send (pyserial checks its write timeout after the
-  write). A scan that waits that long is an overrun anyway, counted by the executive;
+  has not: on a loaded host the process can be preempted for milliseconds (on slcan the write
+  is hilsplc's own, :meth:`hilsplc_can.slcan.StatusSlcanBus._write`: a line the adapter cannot
+  take at all fails at once, and no written line is ever reported as failed). A scan that waits
+  that long is an overrun anyway, counted by the executive;
 * failures: neither path raises. A failed send is a counted warning (``bus_error``) of the bus,
   and after ``max_send_errors`` failed sends in a row (either path) the bus reports FAULT from its
   ``end_of_scan``. ``send`` returns False; a failed queued frame adds one to its sender's

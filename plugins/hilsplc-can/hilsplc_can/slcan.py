@@ -12,7 +12,11 @@ receives (the bus's one ``Notifier``), never in the scan thread:
   ``Fxx`` line, a BEL and the ``z``/``Z``/CR acknowledgements go to :class:`AdapterStatus`.
 
 Writes are serialized by a lock (the scan thread's :meth:`StatusSlcanBus.send` and the poll's
-two bytes). :meth:`StatusSlcanBus.shutdown` closes the serial port even when the adapter is gone
+two bytes), and never block past their timeout (:meth:`StatusSlcanBus._write`): python-can's
+own write goes through pyserial, which reports a line it did write as a write timeout when the
+thread was descheduled for longer than the timeout (it checks the clock after ``os.write``), and
+then drains the output with ``tcdrain`` (no timeout at all).
+:meth:`StatusSlcanBus.shutdown` closes the serial port even when the adapter is gone
 (python-can's own leaves it open when its ``C`` fails).
 
 :class:`AdapterStatus` keeps what was reported (written by the receiving thread, read by the
@@ -23,6 +27,8 @@ has come, a BEL is taken for the refusal of a poll, not of a frame.
 """
 from __future__ import annotations
 
+import os
+import select
 import threading
 import time
 from collections.abc import Callable
@@ -111,6 +117,41 @@ class StatusSlcanBus(slcanBus):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         with self._write_lock:
             super().send(msg, timeout)
+
+    def _write(self, string: str) -> None:
+        """Write one line to the adapter: the whole line or a ``CanOperationError``, within the timeout.
+
+        The serial port is non-blocking (pyserial opens it so): one ``os.write`` takes the whole
+        line when the adapter's input has room, which is the normal case; a partial write waits
+        for room for the rest at most the port's write timeout (what ``send`` was given; None:
+        1 s), and a port without room at all fails at once. Nothing is drained: the line is in
+        the kernel's queue to the adapter, which is all a send promises."""
+        port = self.serialPortOrig
+        fd = getattr(port, "fd", None)
+        if fd is None:  # not a POSIX port: python-can's own write
+            super()._write(string)
+            return
+        data = string.encode() + self.LINE_TERMINATOR
+        limit = port.write_timeout if port.write_timeout is not None else 1.0
+        deadline = time.monotonic() + limit
+        view = memoryview(data)
+        try:
+            while view:
+                try:
+                    n = os.write(fd, view)
+                except BlockingIOError:
+                    n = 0
+                    if len(view) == len(data):
+                        raise can.CanOperationError(f"the slcan adapter on {port.port} is not taking data "
+                                                    "(its input is full)") from None
+                view = view[n:]
+                if view:
+                    left = deadline - time.monotonic()
+                    if left <= 0 or not select.select([], [fd], [], left)[1]:
+                        raise can.CanOperationError(f"the slcan adapter on {port.port} took {len(data) - len(view)} "
+                                                    f"of {len(data)} bytes within {limit:g} s")
+        except OSError as exc:  # EIO: the adapter is gone
+            raise can.CanOperationError(f"could not write to the slcan adapter on {port.port}: {exc}") from exc
 
     def _poll(self) -> None:
         now = time.monotonic()

@@ -304,3 +304,44 @@ def test_an_adapter_without_status_is_polled_a_few_times_then_left_alone(channel
             assert "frame_refused" not in warnings(bus)                 # the BELs answered the polls, not frames
         finally:
             bus.close()
+
+
+# ---------------------------------------------------------------- the slcan write path
+
+def test_a_line_written_is_never_reported_as_a_failed_send_however_long_the_write_took(
+        adapter: SlcanAdapter, peer: can.BusABC, make_bus: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    """pyserial checks its write timeout after os.write: a thread descheduled past it got a 'Write timeout'
+    for a frame the adapter received. hilsplc's write takes the whole line or fails; the clock is not asked."""
+    import time as real_time
+
+    import hilsplc_can.slcan as slcan_module
+    bus = make_bus(status_poll=None)
+    clock = iter(range(0, 10**6, 10))  # every reading of the clock is 10 s after the last
+    monkeypatch.setattr(slcan_module.time, "monotonic", lambda: float(next(clock)))
+    monkeypatch.setattr(bus.bus.serialPortOrig, "flush", lambda: pytest.fail("tcdrain has no timeout"))
+    msg = can.Message(arbitration_id=0x123, data=b"\x01\x02", is_extended_id=False)
+    assert bus.send(msg, timeout=0.005)
+    monkeypatch.setattr(slcan_module.time, "monotonic", real_time.monotonic)
+    got = peer.recv(2.0)
+    assert got is not None and got.arbitration_id == 0x123 and bytes(got.data) == b"\x01\x02"
+    assert "bus_error" not in warnings(bus)
+
+
+def test_an_adapter_that_takes_no_data_fails_the_send_at_once_naming_the_port(
+        adapter: SlcanAdapter, make_bus: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    bus = make_bus(status_poll=None)
+
+    def full(fd: int, data: object) -> int:
+        raise BlockingIOError(errno.EAGAIN, "Resource temporarily unavailable")
+    monkeypatch.setattr("hilsplc_can.slcan.os.write", full)
+    assert not bus.send(can.Message(arbitration_id=0x1, data=b"", is_extended_id=False), timeout=10.0)
+    assert warnings(bus).get("bus_error") == 1
+
+
+def test_a_partial_write_waits_for_room_at_most_the_timeout(adapter: SlcanAdapter, make_bus: Any,
+                                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    bus = make_bus(status_poll=None)
+    monkeypatch.setattr("hilsplc_can.slcan.os.write", lambda fd, data: 3)        # 3 bytes a call
+    monkeypatch.setattr("hilsplc_can.slcan.select.select", lambda r, w, x, t: ([], [], []))  # no room
+    assert not bus.send(can.Message(arbitration_id=0x1, data=b"\x00" * 8, is_extended_id=False), timeout=0.01)
+    assert warnings(bus).get("bus_error") == 1
