@@ -19,9 +19,9 @@ from __future__ import annotations
 import random
 import zlib
 from collections.abc import Mapping
-from typing import ClassVar
+from typing import Any, ClassVar
 
-from ..component import Device, Ports, Status
+from ..component import Context, Device, Ports, Status
 from ..errors import StationError
 from ..params import Param
 from .testbed import Testbed
@@ -34,15 +34,7 @@ class _SimDevice(Device):
     bed: Testbed
 
     def link(self) -> None:
-        name = self.params["testbed"]
-        try:
-            bed = self.ctx.lookup(name)
-        except Exception:
-            bed = None
-        if not isinstance(bed, Testbed):
-            raise StationError(f"{name!r} is not a sim.testbed device of this station",
-                               key=f"devices.{self.name}.testbed")
-        self.bed = bed
+        self.bed = self.resource("testbed", Testbed)
 
     def _rng(self) -> random.Random:
         return random.Random((self.ctx.seed << 32) ^ zlib.crc32(self.name.encode()))
@@ -190,14 +182,17 @@ class LoadActuator(_SimDevice):
                     doc="largest load applied (clamped)"))
     READS = {"W_cmd": "N"}
 
+    def __init__(self, name: str, params: Mapping[str, Any], ctx: Context):
+        super().__init__(name, params, ctx)
+        if params["W_min"] > params["W_max"]:
+            raise StationError(f"W_min ({params['W_min']:g} N) exceeds W_max ({params['W_max']:g} N)",
+                               key=f"devices.{name}.W_min")
+
     def on_bind(self) -> None:
         self._i = self.slot["W_cmd"]
         self._lo, self._hi = self.params["W_min"], self.params["W_max"]
 
     def configure(self) -> None:
-        if self._lo > self._hi:
-            raise StationError(f"W_min ({self._lo:g} N) exceeds W_max ({self._hi:g} N)",
-                               key=f"devices.{self.name}.W_min")
         self.bed.attach_load_actuator(tuple(self.params["W_grid"]))
 
     def write(self, t: float) -> int:

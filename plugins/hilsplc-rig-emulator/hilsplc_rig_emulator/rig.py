@@ -43,7 +43,8 @@ from typing import Any, Protocol
 import can
 
 from hilsplc.errors import UsageError
-from hilsplc_cia402.emulator import DriveEmulator, SlcanAdapter
+from hilsplc_can.slcan_emulator import SlcanAdapter
+from hilsplc_cia402.emulator import DriveEmulator
 from hilsplc_leptrino.emulator import LeptrinoEmulator
 from hilsplc_serial_scale.emulator import ScaleEmulator
 
