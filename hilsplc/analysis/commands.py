@@ -253,8 +253,9 @@ def add_parsers(sub: Any, station_args: Callable[[argparse.ArgumentParser], None
     sw.add_argument("--jobs", type=int, help="parallel runs (default: the number of CPUs)")
     sw.set_defaults(fn=cmd_sweep)
 
-    ex = sub.add_parser("experiment", help="run one of the paper's experiments (HILS and actual): tables, figures")
-    ex.add_argument("experiment", choices=("exp1", "exp2", "exp3", "exp4", "all"))
+    ex = sub.add_parser("experiment", help="run one of the paper's experiments (HILS and actual) or the rover's: "
+                                           "tables, figures")
+    ex.add_argument("experiment", choices=("exp1", "exp2", "exp3", "exp4", "rover", "all"))
     ex.add_argument("--out", metavar="DIR", help="report directory (default runs/EXPERIMENT-TIMESTAMP)")
     ex.add_argument("--set", action="append", metavar="KEY=VALUE",
                     help="override a value in every station of the experiment (repeatable), e.g. scan.duration=20")

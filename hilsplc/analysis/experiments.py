@@ -2,7 +2,8 @@
 
 Contract:
 
-* :data:`EXPERIMENTS` maps ``exp1`` ... ``exp4`` to an :class:`Experiment`: its runs (each a
+* :data:`EXPERIMENTS` maps ``exp1`` ... ``exp4`` to an :class:`Experiment` (and :func:`lookup` also
+  finds ``rover``, :mod:`.rover_experiment`, which is not one of the paper's and not in ``all``): its runs (each a
   :class:`RunSpec`: a station file of ``stations/``, extra ``--set`` overrides, the role
   ``hils`` or ``actual``, the group it is compared within, e.g. a load, and a legend label),
   the kind of its table and the kinds of its figures (:mod:`hilsplc.analysis.figures`).
@@ -121,13 +122,23 @@ PAPER: dict[str, dict[str, Any]] = {
 }
 
 
+def lookup(name: str) -> Experiment:
+    """The experiment called ``name``: one of :data:`EXPERIMENTS` or ``rover`` (KeyError otherwise)."""
+    if name == "rover":
+        from .rover_experiment import ROVER
+        return ROVER
+    return EXPERIMENTS[name]
+
+
 def select(name: str) -> list[Experiment]:
-    """The experiments of ``exp1`` ... ``exp4`` or ``all``."""
+    """The experiments of ``exp1`` ... ``exp4``, ``rover`` or ``all`` (the paper's four)."""
     if name == "all":
         return list(EXPERIMENTS.values())
-    if name not in EXPERIMENTS:
-        raise UsageError(f"no experiment {name!r} (experiments: {', '.join(EXPERIMENTS)}, all)", option="EXPERIMENT")
-    return [EXPERIMENTS[name]]
+    try:
+        return [lookup(name)]
+    except KeyError:
+        raise UsageError(f"no experiment {name!r} (experiments: {', '.join(EXPERIMENTS)}, rover, all)",
+                         option="EXPERIMENT") from None
 
 
 Job = tuple[str, tuple[str, ...], str]
@@ -307,6 +318,9 @@ def experiment_table(exp: Experiment, out: Path, rows: Mapping[str, Mapping[str,
     """The experiment's table from its run directories under ``out`` (module docstring)."""
     runs = {r.key: finished_run(out / r.key, rows.get(r.key)) for r in exp.runs}
     ended = {r.key: _ended((rows.get(r.key) or {}).get("ended", "not run"), runs[r.key]) for r in exp.runs}
+    if exp.table == "rover":
+        from .rover_experiment import rover_table
+        return rover_table(exp, runs, ended, rows)
     return {"table2": _table2, "loads": _loads, "bar": _bar, "grid": _grid}[exp.table](exp, runs, ended, rows)
 
 

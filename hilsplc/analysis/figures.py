@@ -15,7 +15,8 @@ Kinds: ``velocity`` (v over t, a panel per group), ``force`` (F_hat over t, a pa
 group), ``slip_sinkage`` (slip and sinkage over t: the slip is the record's ``slip`` signal,
 or ``1 - v / (r omega)`` with the wheel radius r of the run's station), ``bar`` (Exp. 3: v
 over the carriage position x, the bar and the reach of the wheel shaded, a panel per
-condition) and ``grid`` (Exp. 4: a panel per wheel speed and d, HILS against actual).
+condition) and ``grid`` (Exp. 4: a panel per wheel speed and d, HILS against actual); the rover's
+``rover_wheels``, ``rover_loads`` and ``rover_force`` are :mod:`.rover_figures`'.
 """
 from __future__ import annotations
 
@@ -28,6 +29,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from . import rover_figures
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -228,8 +231,12 @@ def grid(series: Sequence[Series], title: str = "velocity by d and wheel speed")
     return fig
 
 
-KINDS = {"velocity": velocity, "force": force, "slip_sinkage": slip_sinkage, "bar": bar, "grid": grid}
+KINDS = {"velocity": velocity, "force": force, "slip_sinkage": slip_sinkage, "bar": bar, "grid": grid,
+         "rover_wheels": rover_figures.wheels, "rover_loads": rover_figures.loads,
+         "rover_force": rover_figures.hardware_force}
 TITLES = {"velocity": "velocity", "force": "traction force", "slip_sinkage": "slip and sinkage",
+          "rover_wheels": "each wheel's slip, sinkage and drawbar pull", "rover_loads": "normal loads against x",
+          "rover_force": "the rig's wheel against the model",
           "bar": "velocity over the bar", "grid": "velocity by d and wheel speed"}
 
 
@@ -260,9 +267,9 @@ FigureJob = tuple[str, str, str, dict[str, dict[str, Any]]]
 
 def draw_job(job: FigureJob) -> dict[str, Any]:
     """One figure in a worker process: ``(experiment, kind, report directory, run rows)``."""
-    from .experiments import EXPERIMENTS
+    from .experiments import lookup
     name, kind, out, rows = job
-    paths = draw_experiment(EXPERIMENTS[name], Path(out), rows, [kind])
+    paths = draw_experiment(lookup(name), Path(out), rows, [kind])
     return {"ended": "drawn" if paths else "no run", "paths": [str(p) for p in paths]}
 
 

@@ -1,45 +1,43 @@
 """Figures and numbers of a rover-level HILS run (``rover.body`` + ``rover.virtual_wheels``, docs/rover.md).
 
-Contract: each ``plot_*`` function reads recorded runs (:class:`~.compare.Run`, from
-:func:`~.compare.load_run`) and writes one small PNG (matplotlib's Agg backend, imported
-lazily; the ``plot`` extra) to the path given, returning it. A run that lacks a signal a figure
-needs raises :class:`~hilsplc.errors.CompareError` naming the run directory and the signal.
-The hardware wheel's slip and sinkage are those the model predicts for it (``s_model``) and
-the rig's vertical scale (``sinkage``). :func:`load_mismatch` and :func:`wheel_count` are the
-numbers the figures and ``examples/rover.py`` print.
+Contract: the figure kinds of ``hilsplc experiment rover`` (:mod:`.figures`' ``KINDS``), each
+taking the runs to draw (:class:`~.figures.Series`) and a title and returning a
+:class:`~matplotlib.figure.Figure` on the Agg canvas (matplotlib imported when drawing, no
+pyplot): :func:`wheels` (each wheel's slip, sinkage and drawbar pull over time, a column per
+run), :func:`loads` (each wheel's normal load against its position) and :func:`hardware_force`
+(the rig's measured force against the model's prediction for its wheel); runs without the
+signals a kind needs are left out of it. The ``plot_*`` functions draw the same from recorded
+runs (:class:`~.compare.Run`) into a PNG path, for ``examples/rover.py``. The hardware wheel's
+slip and sinkage are those the model predicts for it (``s_model``) and the rig's vertical scale
+(``sinkage``). :func:`load_mismatch`, :func:`wheel_count` and :func:`hardware_wheel` read a run.
+A run that lacks a signal a ``plot_*`` figure needs raises :class:`~hilsplc.errors.CompareError`
+naming the run directory and the signal.
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..errors import CompareError
 from .compare import Run
 
-__all__ = ["hardware_wheel", "load_mismatch", "plot_hardware_force", "plot_loads", "plot_velocity", "plot_wheels",
-           "wheel_count"]
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
-_SIZE = (6.4, 3.6)
-_DPI = 80
+    from .figures import Series
 
-
-def _pyplot() -> Any:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
+__all__ = ["hardware_force", "hardware_wheel", "load_mismatch", "loads", "plot_hardware_force", "plot_loads",
+           "plot_velocity", "plot_wheels", "wheel_count", "wheels"]
 
 
 def wheel_count(run: Run) -> int:
-    """The rover's number of wheels: how many ``W_i`` signals the run recorded (CompareError if none)."""
+    """The rover's number of wheels: how many ``W_i`` signals the run recorded (0 for another run)."""
     n = 0
     while f"W_{n + 1}" in run.columns:
         n += 1
-    if n == 0:
-        raise CompareError(f"{run.path}: scan.csv has no W_1: not a run of rover.body")
     return n
 
 
@@ -58,72 +56,109 @@ def load_mismatch(run: Run) -> tuple[float, float] | None:
     return float(np.mean(err)), float(np.max(np.abs(err)))
 
 
+def _rovers(series: Sequence[Series], *needs: str) -> list[Series]:
+    return [s for s in series if wheel_count(s.run) and all(n in s.run.columns for n in needs)]
+
+
+def wheels(series: Sequence[Series], title: str = "each wheel") -> Figure:
+    """Each wheel's slip, sinkage and drawbar pull over time, a column per rover run with a hardware wheel
+    and its model (the rig's wheel solid, the virtual ones dashed)."""
+    from .figures import new_figure
+    runs = _rovers(series, "DP_model")
+    fig, axes = new_figure(3, max(1, len(runs)))
+    for col, s in enumerate(runs):
+        run, hw = s.run, hardware_wheel(s.run)
+        for i in range(1, wheel_count(run) + 1):
+            rig = i == hw
+            values = (run.signal("s_model" if rig else f"s_{i}"), run.signal("sinkage" if rig else f"h_{i}") * 1e3,
+                      run.signal("F_hat" if rig else f"DP_{i}"))
+            for row, y in enumerate(values):
+                axes[row][col].plot(run.t, y, "-" if rig else "--", linewidth=1.0,
+                                    label=f"wheel {i}" + (" (rig)" if rig else ""))
+        axes[0][col].set_title(s.label, fontsize=9)
+        for row, name in enumerate(("slip [-]", "sinkage [mm]", "drawbar pull [N]")):
+            axes[row][col].set_ylabel(name)
+            axes[row][col].grid(alpha=0.3)
+        axes[2][col].set_xlabel("t [s]")
+        axes[0][col].legend(fontsize=6, ncol=3)
+    fig.suptitle(title)
+    return fig
+
+
+def loads(series: Sequence[Series], title: str = "normal loads") -> Figure:
+    """Each wheel's normal load ``W_i`` against its position ``x_i``, a panel per rover run."""
+    from .figures import new_figure
+    runs = _rovers(series)
+    fig, axes = new_figure(1, max(1, len(runs)))
+    for col, s in enumerate(runs):
+        ax = axes[0][col]
+        for i in range(1, wheel_count(s.run) + 1):
+            ax.plot(s.run.signal(f"x_{i}"), s.run.signal(f"W_{i}"), linewidth=1.0, label=f"wheel {i}")
+        ax.set_title(s.label, fontsize=9)
+        ax.set_xlabel("wheel position x_i [m]")
+        ax.set_ylabel("normal load W_i [N]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6, ncol=3)
+    fig.suptitle(title)
+    return fig
+
+
+def hardware_force(series: Sequence[Series], title: str = "the rig's wheel against the model") -> Figure:
+    """The hardware wheel's measured force ``F_hat`` against the model's ``DP_model``, a panel per run."""
+    from .figures import new_figure
+    runs = _rovers(series, "DP_model", "F_hat")
+    fig, axes = new_figure(1, max(1, len(runs)))
+    for col, s in enumerate(runs):
+        ax = axes[0][col]
+        ax.plot(s.run.t, s.run.signal("F_hat"), linewidth=1.0, label="measured F_hat (rig)")
+        ax.plot(s.run.t, s.run.signal("DP_model"), "--", linewidth=1.0, label="model at the wheel's W, v, omega")
+        ax.set_title(s.label, fontsize=9)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("force [N]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(title)
+    return fig
+
+
+def _series(run: Run, label: str = "") -> list[Series]:
+    from .figures import Series
+    if not wheel_count(run):
+        raise CompareError(f"{run.path}: scan.csv has no W_1: not a run of rover.body")
+    return [Series(label or run.station, "hils", "", run)]
+
+
 def _save(fig: Any, path: Path) -> Path:
+    from .figures import save
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path, dpi=_DPI)
-    _pyplot().close(fig)
-    return path
+    return save(fig, path)
 
 
 def plot_velocity(runs: Mapping[str, Run], path: Path) -> Path:
-    """The rover's velocity ``v`` over time, one line per labelled run."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=_SIZE)
+    """The rover's velocity ``v`` over time, one line per labelled run, into ``path``."""
+    from .figures import new_figure
+    fig, axes = new_figure(1, 1, 6.4, 3.6)
     for label, run in runs.items():
-        ax.plot(run.t, run.signal("v") * 1e3, label=label)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("v [mm/s]")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+        axes[0][0].plot(run.t, run.signal("v") * 1e3, linewidth=1.0, label=label)
+    axes[0][0].set_xlabel("t [s]")
+    axes[0][0].set_ylabel("v [mm/s]")
+    axes[0][0].grid(alpha=0.3)
+    axes[0][0].legend(fontsize=8)
     return _save(fig, path)
 
 
 def plot_wheels(run: Run, path: Path) -> Path:
-    """Each wheel's slip, sinkage and drawbar pull over time (the hardware wheel: ``s_model``, the rig's
-    ``sinkage`` and ``F_hat``)."""
-    plt = _pyplot()
-    n, hw = wheel_count(run), hardware_wheel(run)
-    fig, axes = plt.subplots(3, 1, figsize=(_SIZE[0], 2.0 * _SIZE[1]), sharex=True)
-    for i in range(1, n + 1):
-        rig = i == hw
-        s = run.signal("s_model" if rig else f"s_{i}")
-        h = run.signal("sinkage" if rig else f"h_{i}")
-        dp = run.signal("F_hat" if rig else f"DP_{i}")
-        label = f"wheel {i}" + (" (rig)" if rig else "")
-        style = "-" if rig else "--"
-        axes[0].plot(run.t, s, style, label=label)
-        axes[1].plot(run.t, h * 1e3, style, label=label)
-        axes[2].plot(run.t, dp, style, label=label)
-    for ax, name in zip(axes, ("slip [-]", "sinkage [mm]", "drawbar pull [N]")):
-        ax.set_ylabel(name)
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7, ncol=3)
-    axes[2].set_xlabel("t [s]")
-    return _save(fig, path)
+    """:func:`wheels` of one run into ``path``."""
+    run.signal("DP_model")
+    return _save(wheels(_series(run), run.station), path)
 
 
 def plot_loads(run: Run, path: Path) -> Path:
-    """Each wheel's normal load ``W_i`` against its position ``x_i``."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=_SIZE)
-    for i in range(1, wheel_count(run) + 1):
-        ax.plot(run.signal(f"x_{i}"), run.signal(f"W_{i}"), label=f"wheel {i}")
-    ax.set_xlabel("wheel position x_i [m]")
-    ax.set_ylabel("normal load W_i [N]")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=3)
-    return _save(fig, path)
+    """:func:`loads` of one run into ``path``."""
+    return _save(loads(_series(run), run.station), path)
 
 
 def plot_hardware_force(run: Run, path: Path) -> Path:
-    """The hardware wheel's measured force ``F_hat`` against the model's prediction for it (``DP_model``)."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=_SIZE)
-    ax.plot(run.t, run.signal("F_hat"), label="measured F_hat (rig)")
-    ax.plot(run.t, run.signal("DP_model"), "--", label="model DP at the wheel's W, v, omega")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("force [N]")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    return _save(fig, path)
+    """:func:`hardware_force` of one run into ``path``."""
+    run.signal("DP_model")
+    return _save(hardware_force(_series(run), run.station), path)

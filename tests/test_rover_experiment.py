@@ -1,0 +1,30 @@
+"""``hilsplc experiment rover``: the rover stations run as an experiment, with its table and figures."""
+from __future__ import annotations
+
+import pytest
+
+from hilsplc.analysis.experiments import EXPERIMENTS, run_experiments, select
+from hilsplc.errors import UsageError
+
+
+def test_the_rover_experiment_runs_its_stations_into_a_table_and_figures(tmp_path):
+    out = tmp_path / "rover"
+    outcome = run_experiments("rover", out, overrides=("scan.duration=20",), workers=1)
+    rows = {r["label"]: r for r in outcome.tables["rover"].rows}
+    flat = rows["4 wheels, flat, wheel 1 on the testbed"]
+    assert flat["ended"] == "duration" and abs(flat["v_ss_difference"]) < 0.01
+    assert flat["W_mismatch_max"] == pytest.approx(0.0, abs=1e-3)  # h_cg = 0: every wheel carries 60 N
+    assert rows["4 wheels, 0-20 deg ramp"]["model_error_max"] < 0.5  # the load actuator: the rig at W_1
+    assert rows["6 wheels, 30 mm bar"]["W_mismatch_max"] > 1.0  # a fixed rig load
+    names = [p.name for p in outcome.figures["rover"]]
+    assert names == ["velocity.png", "rover_wheels.png", "rover_loads.png", "rover_force.png"]
+    assert all(p.stat().st_size > 10_000 for p in outcome.figures["rover"])
+    assert not outcome.figure_errors
+    assert (out / "rover.csv").exists()
+
+
+def test_rover_is_not_one_of_the_papers_experiments():
+    assert "rover" not in EXPERIMENTS and all(e.name != "rover" for e in select("all"))
+    assert [e.name for e in select("rover")] == ["rover"]
+    with pytest.raises(UsageError, match="experiments: exp1, exp2, exp3, exp4, rover, all"):
+        select("rover2")
