@@ -3,8 +3,10 @@ from __future__ import annotations
 
 import pytest
 
+from hilsplc.analysis import rover_figures as rf
+from hilsplc.analysis.compare import load_run
 from hilsplc.analysis.experiments import EXPERIMENTS, run_experiments, select
-from hilsplc.errors import UsageError
+from hilsplc.errors import CompareError, UsageError
 
 
 def test_the_rover_experiment_runs_its_stations_into_a_table_and_figures(tmp_path):
@@ -21,6 +23,14 @@ def test_the_rover_experiment_runs_its_stations_into_a_table_and_figures(tmp_pat
     assert all(p.stat().st_size > 10_000 for p in outcome.figures["rover"])
     assert not outcome.figure_errors
     assert (out / "rover.csv").exists()
+    # the same figures from recorded runs into paths (examples/rover.py)
+    bar, flat = load_run(out / "hils-bar"), load_run(out / "virtual-flat")
+    drawn = [rf.plot_wheels(bar, tmp_path / "w.png"), rf.plot_loads(bar, tmp_path / "l.png"),
+             rf.plot_hardware_force(bar, tmp_path / "f.png"), rf.plot_velocity({"bar": bar}, tmp_path / "v.png")]
+    assert all(p.stat().st_size > 10_000 for p in drawn)
+    assert rf.hardware_wheel(bar) == 1 and rf.hardware_wheel(flat) is None and rf.load_mismatch(flat) is None
+    with pytest.raises(CompareError, match="DP_model"):
+        rf.plot_hardware_force(flat, tmp_path / "none.png")  # every wheel virtual: no model of a rig wheel
 
 
 def test_rover_is_not_one_of_the_papers_experiments():
