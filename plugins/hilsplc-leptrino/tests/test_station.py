@@ -45,6 +45,6 @@ def test_runs_ten_seconds_on_the_real_time_clock_with_f_hat_from_the_sensor(tmp_
         rows = list(csv.DictReader(f))
     assert len(rows) + summary["skipped_scans"] == 100
     resolution = 200.0 / 10000
-    assert all(abs(float(row["F_hat[N]"]) - 4.33) <= resolution for row in rows)
+    assert all(abs(float(row["F_hat[N]"]) - 4.33) <= resolution for row in rows), [r["F_hat[N]"] for r in rows]
     assert all(float(row["F_hat[N]"]) == pytest.approx(fx) for row in rows)
     assert all(float(row["Fz[N]"]) == pytest.approx(fz) for row in rows)
