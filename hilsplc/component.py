@@ -456,3 +456,8 @@ class Block(Component, abc.ABC):
     @abc.abstractmethod
     def update(self, t: float) -> None:
         """Compute the outputs for scan time ``t`` [s] from the image (abstract)."""
+
+    def info(self) -> Mapping[str, Any]:
+        """Facts the run summary keeps under ``blocks`` at the end of a run (e.g. a mismatch over
+        the run); called once, after the last scan. Empty (the default): nothing is kept."""
+        return {}

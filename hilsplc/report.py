@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 from . import __version__
 from .assembly import Assembly
+from .component import Block, Device
 from .timing import RunTiming
 
 
@@ -97,12 +98,7 @@ def run_summary(assembly: Assembly, state: RunState, timing: RunTiming, base: Ma
     if running:
         out.update({"ended": None, "scans": 0})
         return out
-    device_info: dict[str, Any] = {}
-    for d in assembly.devices:
-        try:
-            device_info[d.name] = dict(d.info())
-        except Exception as exc:  # a plugin's info() must not lose the summary
-            device_info[d.name] = {"error": f"{type(exc).__name__}: {exc}"}
+    device_info, block_info = _facts(assembly.devices), _facts(assembly.blocks)
     out.update({
         "ended": state.ended,
         "reason": state.reason,
@@ -116,8 +112,20 @@ def run_summary(assembly: Assembly, state: RunState, timing: RunTiming, base: Ma
         "warnings": list(state.warnings),
         "device_counts": state.device_counts,
         "devices": device_info,
+        "blocks": {name: facts for name, facts in block_info.items() if facts},
     })
     out.update(extra or {})
+    return out
+
+
+def _facts(components: Sequence[Device] | Sequence[Block]) -> dict[str, Any]:
+    """Each component's ``info()`` (an ``error`` entry for one that raises: it must not lose the summary)."""
+    out: dict[str, Any] = {}
+    for c in components:
+        try:
+            out[c.name] = dict(c.info())
+        except Exception as exc:
+            out[c.name] = {"error": f"{type(exc).__name__}: {exc}"}
     return out
 
 

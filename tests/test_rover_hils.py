@@ -1,6 +1,8 @@
 """The hardware wheel of a rover: the rig's load actuated (W_cmd, sim.load_actuator) or fixed (W_err, the mismatch)."""
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from conftest import ROOT
@@ -44,6 +46,9 @@ def test_a_fixed_rig_load_is_reported_as_the_mismatch(registry, run_station):
     assert mean == pytest.approx(float(np.mean(w_err)), abs=1e-9)
     assert largest == pytest.approx(float(np.max(np.abs(w_err[1:]))), abs=1e-9) and largest > 1.0
     assert body.info()["W_mismatch_max"] == largest
+    summary = json.loads((flat.path / "summary.json").read_text())  # the run's summary reports it
+    assert summary["blocks"]["body"]["W_mismatch_max"] == pytest.approx(largest)
+    assert summary["blocks"]["body"]["W_mismatch_mean"] == pytest.approx(mean)
 
 
 def test_the_load_actuator_is_clamped_and_made_safe_at_the_nominal_load():
