@@ -6,7 +6,7 @@ Runs (virtual clock) ``sim-rover-4wd-flat`` with ``h_cg = 0`` against ``sim-rove
 (one wheel on the simulated testbed against every wheel virtual), ``sim-rover-4wd-flat`` as shipped
 (the fixed rig load's mismatch), ``sim-rover-4wd-slope`` (the 0-20 deg ramp with the load actuator)
 and ``sim-rover-6wd-bar``; finds the all-virtual rover's gradeability by bisection over runs on
-constant slopes and compares it with :func:`hilsplc.blocks.rover_soil.gradeability`. Prints every
+constant slopes and compares it with :func:`hilsplc.sim.loaded_soil.gradeability`. Prints every
 number docs/rover.md quotes and writes the figures (small PNGs) into ``--figures``.
 """
 from __future__ import annotations
@@ -20,8 +20,8 @@ from _experiments import ROOT, run_recorded
 
 from hilsplc.analysis import rover_figures as rf
 from hilsplc.analysis.compare import Run
-from hilsplc.blocks.rover_soil import gradeability
 from hilsplc.plugins import load_registry
+from hilsplc.sim.loaded_soil import gradeability
 from hilsplc.sim.soil import SoilParams, WheelGeometry
 from hilsplc.station import load_station
 

@@ -10,8 +10,8 @@ from conftest import ROOT, assert_names_key, param_error
 
 from hilsplc.analysis.compare import load_run
 from hilsplc.blocks.rover_body import G, RoverBody
-from hilsplc.blocks.rover_soil import LoadedSoil, gradeability, soil_params
 from hilsplc.blocks.rover_wheels import VirtualWheels
+from hilsplc.sim.loaded_soil import LoadedSoil, gradeability, soil_params
 from hilsplc.sim.soil import SoilParams, WheelGeometry, make_soil_at, slip_curve
 from hilsplc.station import load_station
 from hilsplc.testing import standalone

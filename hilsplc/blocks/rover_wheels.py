@@ -12,7 +12,7 @@ all). Each scan, as the simulated testbed does for its wheel:
   nothing has moved yet;
 * the soil under the wheel is the patch at ``x_i`` (``patch_soil[k]`` from ``patch_x[k-1]`` on;
   the soils are mappings of ``sim.testbed``'s soil keys in ``soils``); its model is
-  :class:`~.rover_soil.LoadedSoil`: the simulated testbed's Wong-Reece curves on the grid
+  :class:`~hilsplc.sim.loaded_soil.LoadedSoil`: the simulated testbed's Wong-Reece curves on the grid
   ``W_grid``, interpolated at ``W_i``: slip ``s_i``, drawbar pull and steady sinkage at
   ``(v, r omega_i)``, both signs (zero force where both are at rest, the sinkage held);
 * the sinkage ``h_i`` relaxes to the steady one with ``tau_sinkage``;
@@ -38,8 +38,8 @@ from ..component import Block, Context, Ports
 from ..errors import StationError
 from ..params import Param
 from ..sim.bar import BarProfile
+from ..sim.loaded_soil import LoadedSoil, soil_params
 from ..sim.soil import WheelGeometry
-from .rover_soil import LoadedSoil, soil_params
 
 _REST = 1e-7  # [m/s] both the rim speed and the travel below this: at rest (as sim.testbed)
 

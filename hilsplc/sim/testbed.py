@@ -26,7 +26,7 @@ The model, in continuous time, with the commands last written by the devices hel
 * ``dx/dt = v``;
 * optionally a vertical load actuator (a ``sim.load_actuator`` device, the input ``W_cmd``): the
   soil then carries the commanded load, held between scans, instead of ``W``: the model at the
-  actuator's grid of loads interpolated in W (:class:`~hilsplc.blocks.rover_soil.LoadedSoil`, the
+  actuator's grid of loads interpolated in W (:class:`~hilsplc.sim.loaded_soil.LoadedSoil`, the
   rover's virtual wheels' model); without one, the load is ``W``;
 * optionally a physical rigid bar (``obstacle_x`` not none): the edge force ``F_obs(x, h)`` of
   :class:`~hilsplc.sim.bar.BarProfile` (the model of ``hils.obstacle``, with this
@@ -71,16 +71,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 from ..component import Context, Device
 from ..errors import DeviceError, StationError
 from ..params import Param
 from .bar import BarProfile
+from .loaded_soil import LoadedSoil
 from .soil import SlipCurve, SoilAt, SoilParams, WheelGeometry, make_soil_at, slip_curve
-
-if TYPE_CHECKING:
-    from ..blocks.rover_soil import LoadedSoil
 
 _REST = 1e-7  # [m/s] below this both rim speed and carriage speed count as at rest
 
@@ -201,7 +199,6 @@ class Testbed(Device):
     def attach_load_actuator(self, loads: tuple[float, ...]) -> None:
         """Called by a ``sim.load_actuator`` in its configure: from now on the soil carries the load
         :meth:`set_load` commands, its model solved at ``loads`` [N] and interpolated in W."""
-        from ..blocks.rover_soil import LoadedSoil  # the rover's soil over loads (no import at load time)
         if self.loaded is not None:
             raise DeviceError(self.name, "two load actuators attached")
         try:
