@@ -5,6 +5,11 @@ Contract:
 * :func:`run_station` runs one station (with ``--set``-style overrides) on the virtual clock
   into a run directory, in the calling process, and returns a row: ``run`` (the directory),
   ``ended``, ``reason``, ``scans``. Station errors raise :class:`~hilsplc.errors.HilsError`.
+  :func:`run_recorded` does the same and also returns the run's rows as a
+  :class:`~hilsplc.analysis.compare.Run`, kept in memory as they were written (the same floats
+  as ``scan.csv`` holds: it writes them exactly), so a summary need not read the record back.
+  The plugin registry is loaded once per process (:func:`registry`), and a worker process
+  loads it, and the modules a run needs, when it starts (before the first job).
 * :func:`run_all` calls ``work(job)`` for every job in worker processes (at most ``workers``,
   default the number of CPUs; never more than the jobs) and returns the results in job order.
   A job that raises gives the row ``{"ended": "error", "reason": "<Type>: <message>"}`` (plus
@@ -25,38 +30,91 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
-from typing import Any, TextIO, TypeVar
+from typing import TYPE_CHECKING, Any, TextIO, TypeVar
 
 from ..errors import UsageError
+from ..record import Recorder
+
+if TYPE_CHECKING:
+    from ..plugins import Registry
+    from .compare import Run
 
 J = TypeVar("J")
 Row = dict[str, Any]
 
 
-def run_station(station_path: str, overrides: Sequence[str], duration: float | None, out: str | Path) -> Row:
-    """Run one station on the virtual clock into ``out`` (a new run directory); its end as a row.
+_REGISTRIES: dict[tuple[str, str], Registry] = {}
 
-    ``duration`` None: the station's ``scan.duration`` (a station without one is a UsageError)."""
+
+def registry() -> Registry:
+    """The plugin registry of this process, loaded once (per value of ``HILSPLC_PLUGINS``/``_DISABLE_PLUGINS``)."""
+    from ..plugins import load_registry
+
+    key = (os.environ.get("HILSPLC_PLUGINS", ""), os.environ.get("HILSPLC_DISABLE_PLUGINS", ""))
+    reg = _REGISTRIES.get(key)
+    if reg is None:
+        reg = _REGISTRIES[key] = load_registry()
+    return reg
+
+
+def warm_up() -> None:
+    """Load the registry and the modules a run and its summary need (a worker's initializer)."""
+    registry()
+    from . import compare, metrics  # noqa: F401  (imported now, not in the first job)
+
+
+class _KeepingRecorder(Recorder):
+    """A :class:`~hilsplc.record.Recorder` that also keeps every row it writes, as a tuple of floats."""
+
+    def __init__(self, *args: Any, **kw: Any):
+        super().__init__(*args, **kw)
+        self.kept: list[tuple[float, ...]] = []
+
+    def bind_row(self) -> Callable[[float], None]:
+        write, keep, values = super().bind_row(), self.kept.append, self.image.values
+
+        def row(t: float) -> None:
+            write(t)
+            keep((t, *values))
+
+        return row
+
+
+def run_recorded(station_path: str, overrides: Sequence[str], duration: float | None,
+                 out: str | Path) -> tuple[Row, Run]:
+    """:func:`run_station`, and the run's rows as a :class:`~hilsplc.analysis.compare.Run` (the module docstring)."""
+    import numpy as np
+
     from ..assembly import build
     from ..clock import VirtualClock
     from ..executive import Executive
-    from ..plugins import load_registry
-    from ..record import Recorder
     from ..station import load_station
+    from .compare import Run
 
-    st = load_station(station_path, load_registry(), list(overrides))
+    st = load_station(station_path, registry(), list(overrides))
     assembly = build(st, VirtualClock())
-    rec = Recorder(Path(out), assembly.image, station_text=st.text, fsync_interval=0)
+    rec = _KeepingRecorder(Path(out), assembly.image, station_text=st.text, fsync_interval=0)
     if duration is None:
         duration = st.scan.duration
     if duration is None:
         raise UsageError(f"{station_path}: a batch run needs a duration (scan.duration or --duration)",
                          option="--duration")
     result = Executive(assembly, recorder=rec, duration=duration).run()
-    return {"run": str(out), "ended": result.ended, "reason": result.reason, "scans": result.scans}
+    names = ("t",) + tuple(assembly.image.names)
+    data = np.array(rec.kept, dtype=float).reshape(len(rec.kept), len(names))
+    run = Run(Path(out), data[:, 0], {n: data[:, i] for i, n in enumerate(names)}, st.scan.period, st.name)
+    return {"run": str(out), "ended": result.ended, "reason": result.reason, "scans": result.scans}, run
 
 
-def _failed(job: object, exc: BaseException) -> Row:
+def run_station(station_path: str, overrides: Sequence[str], duration: float | None, out: str | Path) -> Row:
+    """Run one station on the virtual clock into ``out`` (a new run directory); its end as a row.
+
+    ``duration`` None: the station's ``scan.duration`` (a station without one is a UsageError)."""
+    return run_recorded(station_path, overrides, duration, out)[0]
+
+
+def failed_row(job: object, exc: BaseException) -> Row:
+    """The row of a job that raised ``exc`` (see the module docstring)."""
     row: Row = {"ended": "error", "reason": f"{type(exc).__name__}: {exc}"}
     out = job.get("out") if isinstance(job, dict) else getattr(job, "out", None)
     if out is not None:
@@ -77,11 +135,12 @@ def run_all(work: Callable[[J], Row], jobs: Sequence[J], *, workers: int | None 
             try:
                 rows[i] = work(job)
             except Exception as exc:  # a run that broke: say so in its row, keep the others
-                rows[i] = _failed(job, exc)
+                rows[i] = failed_row(job, exc)
             if on_done is not None:
                 on_done(i, rows[i])
         return rows
-    pool = ProcessPoolExecutor(max_workers=n)
+    warm_up()  # in this process first: forked workers start with it loaded
+    pool = ProcessPoolExecutor(max_workers=n, initializer=warm_up)
     try:
         futures: dict[Future[Row], int] = {pool.submit(work, job): i for i, job in enumerate(jobs)}
         pending = set(futures)
@@ -97,7 +156,7 @@ def run_all(work: Callable[[J], Row], jobs: Sequence[J], *, workers: int | None 
                 try:
                     rows[i] = future.result()
                 except Exception as exc:
-                    rows[i] = _failed(jobs[i], exc)
+                    rows[i] = failed_row(jobs[i], exc)
                 if on_done is not None:
                     on_done(i, rows[i])
     finally:  # also on Ctrl-C: the caller writes what finished

@@ -118,14 +118,16 @@ def cmd_stability(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import parse_vary, sweep
+    from .batch import Progress
+    from .sweep import combinations, parse_vary, run_dir_name, sweep
+    from .sweep_plot import plot_sweep
 
     reg = command_registry()
     axes = [parse_vary(v) for v in args.vary]
+    combos = combinations(axes)
     # validate every combination before anything runs: a bad value fails the whole sweep (exit 2)
-    from .sweep import combinations
     station = None
-    for combo in combinations(axes):
+    for combo in combos:
         station = load_station(args.station, reg, list(args.set or ()) + list(combo))
         build(station, VirtualClock())
     assert station is not None
@@ -135,16 +137,24 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     duration = args.duration if args.duration is not None else station.scan.duration
     if duration is None:
         raise UsageError("a sweep needs a duration (scan.duration or --duration)", option="--duration")
-    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
-    out = Path(args.out) if args.out else Path(station.record.dir) / f"sweep-{station.name}-{stamp}"
-    if out.exists() and any(out.iterdir()):
-        raise UsageError(f"sweep directory {out} exists and is not empty", option="--out")
-    n = 1
-    for a in axes:
-        n *= len(a.values)
-    print(f"sweep {station.name!r}: {n} runs of {duration:g} s -> {out}", file=sys.stderr)
+    if args.resume:
+        if args.out and Path(args.out) != Path(args.resume):
+            raise UsageError(f"--resume {args.resume} and --out {args.out} name two directories", option="--resume")
+        out = Path(args.resume)
+        if not (out / "sweep.json").is_file():
+            raise UsageError(f"{out} is no sweep directory (it has no sweep.json)", option="--resume")
+    else:
+        stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+        out = Path(args.out) if args.out else Path(station.record.dir) / f"sweep-{station.name}-{stamp}"
+        if out.exists() and any(out.iterdir()):
+            raise UsageError(f"sweep directory {out} exists and is not empty (--resume {out} goes on with "
+                             "the sweep it holds)", option="--out")
+    where = f" on the Dask cluster at {args.scheduler}" if args.scheduler else ""
+    print(f"sweep {station.name!r}: {len(combos)} runs of {duration:g} s{where} -> {out}", file=sys.stderr)
+    progress = Progress(len(combos), [run_dir_name(i, c) for i, c in enumerate(combos)])
     rows = sweep(args.station, axes, overrides=args.set or (), duration=duration, out=out,
-                 against=args.against, signal=args.signal, jobs=args.jobs, should_stop=lambda: args.stop.requested)
+                 against=args.against, signal=args.signal, jobs=args.jobs, should_stop=lambda: args.stop.requested,
+                 on_done=progress, resume=bool(args.resume), scheduler=args.scheduler)
     keys = [a.key for a in axes]
     head = keys + ["ended", "steady_mean", "v_ss(last 10 s)", "diverged"] + (["relative_error"] if args.against else [])
     print("  ".join(f"{h:>16s}" for h in head))
@@ -160,8 +170,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             cells.append(f"{err * 100:.2f} %" if isinstance(err, float) else "-")
         print("  ".join(f"{c:>16s}" for c in cells))
     print(f"table: {out / 'sweep.csv'}")
+    plots = plot_sweep(out, axes, rows, against=bool(args.against))
+    if isinstance(plots, str):
+        print(f"hilsplc: warning: {plots}", file=sys.stderr)
+    else:
+        print(f"plots: {', '.join(str(p) for p in plots)}")
     return EXIT_OK
-
 
 
 def add_parsers(sub: Any, station_args: Callable[[argparse.ArgumentParser], None]) -> None:
@@ -202,11 +216,15 @@ def add_parsers(sub: Any, station_args: Callable[[argparse.ArgumentParser], None
 
     sw = sub.add_parser("sweep", help="run a simulated station for every combination of varied values")
     station_args(sw)
-    sw.add_argument("--vary", action="append", required=True, metavar="KEY=V1,V2,...",
-                    help="a dotted key and its values (repeatable: the runs are the cartesian product)")
+    sw.add_argument("--vary", action="append", required=True, metavar="KEY=V1,V2,...|KEY=START:STOP:STEP",
+                    help="a dotted key and its values, a list or a grid with an optional unit ('5:15:5 deg/s'); "
+                    "repeatable: the runs are the cartesian product")
     sw.add_argument("--duration", type=float, metavar="SECONDS")
     sw.add_argument("--out", metavar="DIR", help="sweep directory (default RECORD_DIR/sweep-NAME-TIMESTAMP)")
     sw.add_argument("--against", metavar="ACTUAL_RUN", help="compare every run with this run (Table 2 rows)")
     sw.add_argument("--signal", default="v", help="velocity signal (default v)")
     sw.add_argument("--jobs", type=int, help="parallel runs (default: the number of CPUs)")
+    sw.add_argument("--scheduler", metavar="ADDRESS",
+                    help="run on the Dask cluster of this scheduler (tcp://host:8786; docs/sweeps.md)")
+    sw.add_argument("--resume", metavar="DIR", help="go on with the sweep in DIR: finished points are not rerun")
     sw.set_defaults(fn=cmd_sweep)

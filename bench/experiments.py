@@ -1,0 +1,114 @@
+"""Wall time of the paper's experiments run as sweeps (targets: Exp. 4 < 1 s, 1,000 points < 20 s on 2 cores).
+
+Two measurements, each the median of ``--repeat`` (3) runs, each in a fresh Python process
+(``python -c``: the time counted starts after the imports, as in a script that sweeps):
+
+* **Experiment 4, whole**: for each wheel speed (5 and 15 deg/s) the actual run
+  (``stations/sim-exp4-actual-w<w>.yaml``, :func:`hilsplc.analysis.batch.run_station`) and a
+  sweep of ``stations/sim-exp4-hils-w<w>.yaml`` over d = 0.990, 0.992, ..., 0.998 against it
+  (:func:`hilsplc.analysis.sweep.sweep` with ``against``), 120 s each: 2 actual + 10 HILS runs
+  (the actual run does not depend on d, so it runs once per speed), ``--jobs`` workers;
+* **1,000 points**: ``sim-exp4-hils-w15`` over d = 0.950 ... 0.999 (50 values) x omega = 5 ... 24 deg/s
+  (20 values), 120 s each, ``--jobs`` workers (default 2: the cores of this machine); also through
+  the command line (``hilsplc sweep``: interpreter start, the validation of every combination, the runs).
+
+    python bench/experiments.py [--repeat 3] [--jobs 2] [--points 1000]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+from _common import ROOT, machine, median
+
+EXP4_TARGET = 1.0
+SWEEP_TARGET = 20.0
+
+EXP4 = """
+import json, sys, tempfile, time
+from pathlib import Path
+from hilsplc.analysis.batch import run_station
+from hilsplc.analysis.sweep import Axis, sweep
+root, jobs = Path(sys.argv[1]), int(sys.argv[2])
+d_values = ("0.990", "0.992", "0.994", "0.996", "0.998")
+with tempfile.TemporaryDirectory() as tmp:
+    t0 = time.perf_counter()
+    rows = []
+    for w in (5, 15):
+        actual = Path(tmp) / f"actual-w{w}"
+        run_station(str(root / f"stations/sim-exp4-actual-w{w}.yaml"), (), 120.0, actual)
+        rows += sweep(str(root / f"stations/sim-exp4-hils-w{w}.yaml"), [Axis("blocks.dynamics.d", d_values)],
+                      duration=120.0, out=Path(tmp) / f"hils-w{w}", against=str(actual), jobs=jobs)
+    wall = time.perf_counter() - t0
+    print(json.dumps({"wall": wall, "runs": len(rows) + 2, "ended": sorted({r["ended"] for r in rows})}))
+"""
+
+GRID = """
+import json, sys, tempfile, time
+from pathlib import Path
+from hilsplc.analysis.sweep import Axis, sweep
+root, jobs, points = Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
+n_d = min(50, points)
+d = tuple(f"{0.950 + k * 0.001:.3f}" for k in range(n_d))
+omega = tuple(f"{5 + k} deg/s" for k in range(max(1, points // n_d)))
+with tempfile.TemporaryDirectory() as tmp:
+    t0 = time.perf_counter()
+    rows = sweep(str(root / "stations/sim-exp4-hils-w15.yaml"),
+                 [Axis("blocks.dynamics.d", d), Axis("blocks.command.omega", omega)],
+                 duration=120.0, out=Path(tmp) / "grid", jobs=jobs)
+    wall = time.perf_counter() - t0
+    print(json.dumps({"wall": wall, "runs": len(rows), "ended": sorted({r["ended"] for r in rows})}))
+"""
+
+
+def in_fresh_process(code: str, *args: str) -> dict:
+    r = subprocess.run([sys.executable, "-c", code, str(ROOT), *args], capture_output=True, text=True, check=True)
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def cli_grid(jobs: int, points: int) -> float:
+    n_d = min(50, points)
+    n_w = max(1, points // n_d)
+    d = ",".join(f"{0.950 + k * 0.001:.3f}" for k in range(n_d))
+    omega = ",".join(f"{5 + k} deg/s" for k in range(n_w))
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "hilsplc", "sweep", str(ROOT / "stations/sim-exp4-hils-w15.yaml"),
+               "--vary", f"blocks.dynamics.d={d}", "--vary", f"blocks.command.omega={omega}",
+               "--duration", "120", "--out", os.path.join(tmp, "grid"), "--jobs", str(jobs)]
+        t0 = time.perf_counter()
+        subprocess.run(cmd, capture_output=True, check=True)
+        return time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--points", type=int, default=1000, help="points of the grid sweep (a multiple of 50)")
+    ap.add_argument("--no-cli", action="store_true", help="skip the command-line timing of the grid")
+    args = ap.parse_args()
+    print(f"# experiments as sweeps, 120 s runs, {args.jobs} workers ({machine()})")
+    exp4 = [in_fresh_process(EXP4, str(args.jobs)) for _ in range(args.repeat)]
+    w = [r["wall"] for r in exp4]
+    print(f"Exp. 4 whole ({exp4[0]['runs']} runs: 2 actual + 2 sweeps of 5 d, ended {exp4[0]['ended']}): "
+          f"median {median(w):.2f} s (min {min(w):.2f}, max {max(w):.2f}); target < {EXP4_TARGET:g} s")
+    grid = [in_fresh_process(GRID, str(args.jobs), str(args.points)) for _ in range(args.repeat)]
+    g = [r["wall"] for r in grid]
+    print(f"{grid[0]['runs']}-point sweep (d x omega, ended {grid[0]['ended']}): median {median(g):.2f} s "
+          f"(min {min(g):.2f}, max {max(g):.2f}) = {median(g) / grid[0]['runs'] * 1e3:.1f} ms a point; "
+          f"target < {SWEEP_TARGET:g} s")
+    if not args.no_cli:
+        c = [cli_grid(args.jobs, args.points) for _ in range(args.repeat)]
+        print(f"the same through `hilsplc sweep` (start-up, validation, runs, table): median {median(c):.2f} s "
+              f"(min {min(c):.2f}, max {max(c):.2f})")
+    ok = median(w) < EXP4_TARGET and median(g) < SWEEP_TARGET
+    print("result:", "PASS" if ok else "BELOW TARGET")
+
+
+if __name__ == "__main__":
+    main()
