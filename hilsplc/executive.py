@@ -154,7 +154,8 @@ class Executive:
                     for w in self.warnings:
                         log.warning("%s", w)
                     log.info("real time: %s", describe_realtime(self.assembly.station.scan.realtime))
-                gc.collect()
+                if not self.assembly.clock.virtual:  # a collection now, not mid-run; a virtual run has no deadlines
+                    gc.collect()
                 gc.freeze()
                 gc_was_frozen = True
                 if self.notifier is not None:

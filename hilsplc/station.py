@@ -19,6 +19,7 @@ the duration); ``hilsplc check`` and ``hilsplc run`` both call it.
 """
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import math
@@ -331,10 +332,26 @@ def _plain(value: Any) -> Any:
     return value
 
 
+_TREES: dict[tuple[str, str], Any] = {}
+"""The last texts parsed, ``(source, text) -> tree``: a sweep loads one station many times."""
+
+
+def _parsed(text: str, source: str) -> Any:
+    """``loads(text, source)``, parsed once per text: a fresh copy of the tree every call."""
+    key = (source, text)
+    tree = _TREES.get(key)
+    if tree is None:
+        tree = loads(text, source)
+        if len(_TREES) >= 8:
+            _TREES.clear()
+        _TREES[key] = tree
+    return copy.deepcopy(tree)
+
+
 def parse_station(text: str, registry: Registry, *, source: str = "<station>", path: Path | None = None,
                   overrides: Sequence[str] = ()) -> Station:
     """Validate station ``text`` (YAML) against ``registry``; see :func:`load_station`."""
-    tree = loads(text, source)
+    tree = _parsed(text, source)
     if not isinstance(tree, LocMap):
         raise StationError("a station file must be a mapping of sections", location=Location(source, 1, 1))
     for assignment in overrides:

@@ -51,3 +51,31 @@ def test_run_station_without_any_duration_is_a_usage_error(tmp_path: Path) -> No
 
     with pytest.raises(UsageError, match="needs a duration"):
         run_station(str(ROOT / "stations" / "sim-exp1-hils.yaml"), ["scan.duration=null"], None, tmp_path / "r")
+
+
+def test_the_rows_kept_in_memory_are_the_record_exactly(tmp_path: Path) -> None:
+    import numpy as np
+
+    from hilsplc.analysis.batch import run_recorded
+    from hilsplc.analysis.compare import load_run
+
+    row, run = run_recorded(str(ROOT / "stations" / "sim-exp1-hils.yaml"), ["blocks.dynamics.d=0.992"], 3.0,
+                            tmp_path / "r")
+    read = load_run(tmp_path / "r")
+    assert row["scans"] == len(run.t) == len(read.t) == 30
+    assert list(run.columns) == list(read.columns) and (run.period, run.station) == (read.period, read.station)
+    for name in read.columns:
+        assert np.array_equal(run.columns[name], read.columns[name]), name  # bit for bit
+
+
+def test_the_registry_is_loaded_once_per_process_and_plugin_setting(monkeypatch) -> None:
+    from hilsplc.analysis.batch import registry
+
+    monkeypatch.delenv("HILSPLC_DISABLE_PLUGINS", raising=False)
+    first = registry()
+    assert registry() is first
+    monkeypatch.setenv("HILSPLC_DISABLE_PLUGINS", "serial_scale")
+    other = registry()
+    assert other is not first and "serial.scale" in first.devices and "serial.scale" not in other.devices
+    monkeypatch.delenv("HILSPLC_DISABLE_PLUGINS")
+    assert registry() is first
