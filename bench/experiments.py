@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -66,9 +67,18 @@ with tempfile.TemporaryDirectory() as tmp:
 """
 
 
+def _cpu() -> float:
+    """CPU seconds (user + system) of the finished child processes (and theirs, once reaped)."""
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
 def in_fresh_process(code: str, *args: str) -> dict:
+    cpu = _cpu()
     r = subprocess.run([sys.executable, "-c", code, str(ROOT), *args], capture_output=True, text=True, check=True)
-    return json.loads(r.stdout.strip().splitlines()[-1])
+    result = json.loads(r.stdout.strip().splitlines()[-1])
+    result["cpu"] = _cpu() - cpu  # the whole process tree, imports included
+    return result
 
 
 def cli_grid(jobs: int, points: int) -> float:
@@ -96,12 +106,14 @@ def main() -> None:
     exp4 = [in_fresh_process(EXP4, str(args.jobs)) for _ in range(args.repeat)]
     w = [r["wall"] for r in exp4]
     print(f"Exp. 4 whole ({exp4[0]['runs']} runs: 2 actual + 2 sweeps of 5 d, ended {exp4[0]['ended']}): "
-          f"median {median(w):.2f} s (min {min(w):.2f}, max {max(w):.2f}); target < {EXP4_TARGET:g} s")
+          f"median {median(w):.2f} s (min {min(w):.2f}, max {max(w):.2f}); target < {EXP4_TARGET:g} s; "
+          f"CPU of the process tree (imports included) median {median([r['cpu'] for r in exp4]):.2f} s")
     grid = [in_fresh_process(GRID, str(args.jobs), str(args.points)) for _ in range(args.repeat)]
     g = [r["wall"] for r in grid]
     print(f"{grid[0]['runs']}-point sweep (d x omega, ended {grid[0]['ended']}): median {median(g):.2f} s "
           f"(min {min(g):.2f}, max {max(g):.2f}) = {median(g) / grid[0]['runs'] * 1e3:.1f} ms a point; "
-          f"target < {SWEEP_TARGET:g} s")
+          f"target < {SWEEP_TARGET:g} s; CPU median {median([r['cpu'] for r in grid]):.1f} s = "
+          f"{median([r['cpu'] for r in grid]) / grid[0]['runs'] * 1e3:.1f} ms a point")
     if not args.no_cli:
         c = [cli_grid(args.jobs, args.points) for _ in range(args.repeat)]
         print(f"the same through `hilsplc sweep` (start-up, validation, runs, table): median {median(c):.2f} s "

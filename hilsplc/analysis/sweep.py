@@ -224,7 +224,8 @@ def definition(station_path: str, axes: Sequence[Axis], overrides: Sequence[str]
     except OSError as exc:
         raise UsageError(f"cannot read the station file {station_path}: {exc.strerror or exc}") from None
     return {"station": str(station_path), "station_sha256": digest, "axes": [[a.key, list(a.values)] for a in axes],
-            "overrides": list(overrides), "duration": duration, "against": against, "signal": signal}
+            "overrides": list(overrides), "duration": duration,
+            "against": str(Path(against).resolve()) if against else None, "signal": signal}
 
 
 def _check_definition(out: Path, wanted: dict[str, Any], resume: bool) -> None:
