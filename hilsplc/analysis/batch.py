@@ -25,10 +25,11 @@ Contract:
 from __future__ import annotations
 
 import os
+import queue
 import sys
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO, TypeVar
 
@@ -143,22 +144,29 @@ def run_all(work: Callable[[J], Row], jobs: Sequence[J], *, workers: int | None 
     pool = ProcessPoolExecutor(max_workers=n, initializer=warm_up)
     try:
         futures: dict[Future[Row], int] = {pool.submit(work, job): i for i, job in enumerate(jobs)}
-        pending = set(futures)
-        while pending:
+        ended: queue.SimpleQueue[Future[Row]] = queue.SimpleQueue()
+        for future in futures:  # each future reports itself once done (O(1) a job, however many wait)
+            future.add_done_callback(ended.put)
+        left = len(futures)
+        while left:
             if should_stop is not None and should_stop():
-                for future in pending:
-                    future.cancel()
-                pending = {f for f in pending if not f.cancelled()}
+                for future in futures:
+                    future.cancel()  # only those not started: a running one finishes
                 should_stop = None  # cancel once; wait for the runs already going
-            done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-            for future in done:
-                i = futures[future]
-                try:
-                    rows[i] = future.result()
-                except Exception as exc:
-                    rows[i] = failed_row(jobs[i], exc)
-                if on_done is not None:
-                    on_done(i, rows[i])
+            try:
+                future = ended.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            left -= 1
+            if future.cancelled():
+                continue
+            i = futures[future]
+            try:
+                rows[i] = future.result()
+            except Exception as exc:
+                rows[i] = failed_row(jobs[i], exc)
+            if on_done is not None:
+                on_done(i, rows[i])
     finally:  # also on Ctrl-C: the caller writes what finished
         pool.shutdown(wait=False, cancel_futures=True)
     return rows
