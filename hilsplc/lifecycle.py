@@ -13,7 +13,8 @@ The order across devices (the state of each device is its own, see :mod:`hilsplc
 is ``hilsplc safe`` (for systemd's ``ExecStopPost=``). Both give every device its turn
 whatever the others do, and return the failures as one message each.
 
-**Deadlines.** Each step of each device runs in a worker thread and is waited for at most
+**Deadlines.** Each step of each device runs in a worker thread (one :class:`StepThread` for
+a whole shutdown, replaced after a step that hangs) and is waited for at most
 its deadline: the device's ``SAFE_TIMEOUT`` (class attribute, 2 s by default; a station can
 override it per device). A step that does not return by then is reported as *timed out*, the
 device gets no later step (its thread may still hold it), and the next device goes on: one
@@ -24,6 +25,7 @@ device and step, what happened (``done``, ``failed: ...``, ``timed out after X s
 
 from __future__ import annotations
 
+import queue
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -83,6 +85,60 @@ def run_with_deadline(fn: Callable[[], object], timeout: float, name: str) -> st
     return f"timed out after {timeout:g} s"
 
 
+_Step = tuple[Callable[[], object], list[str], threading.Event]
+
+
+class StepThread:
+    """Steps run one at a time in one daemon thread, each waited for at most its deadline.
+
+    :meth:`call` keeps the contract of :func:`run_with_deadline`; the thread is reused from one
+    step to the next (a shutdown starts one thread, not one per step) and replaced after a step
+    that timed out (the hung step keeps the old one). :meth:`close` lets the thread end."""
+
+    def __init__(self) -> None:
+        self._steps: queue.SimpleQueue[_Step | None] | None = None
+
+    def _start(self, name: str) -> queue.SimpleQueue[_Step | None]:
+        steps: queue.SimpleQueue[_Step | None] = queue.SimpleQueue()
+
+        def loop() -> None:
+            while (step := steps.get()) is not None:
+                fn, outcome, done = step
+                try:
+                    fn()
+                    outcome.append("done")
+                except BaseException as exc:  # every failure is reported, whatever it is
+                    outcome.append(f"failed: {type(exc).__name__}: {exc}")
+                done.set()
+
+        threading.Thread(target=loop, name=f"hilsplc-{name}", daemon=True).start()
+        self._steps = steps
+        return steps
+
+    def call(self, fn: Callable[[], object], timeout: float, name: str) -> str:
+        """``"done"``, ``"failed: TYPE: msg"`` or ``"timed out after X s"`` (see :func:`run_with_deadline`)."""
+        steps = self._steps if self._steps is not None else self._start(name)
+        outcome: list[str] = []
+        done = threading.Event()
+        t0 = time.monotonic()
+        steps.put((fn, outcome, done))
+        while not done.is_set():  # wait in slices: a signal handler in the main thread still runs meanwhile
+            left = timeout - (time.monotonic() - t0)
+            if left <= 0:
+                break
+            done.wait(min(left, 0.05))
+        if outcome:
+            return outcome[0]
+        steps.put(None)  # the hung thread ends after its step, if ever; the next step gets a new one
+        self._steps = None
+        return f"timed out after {timeout:g} s"
+
+    def close(self) -> None:
+        if self._steps is not None:
+            self._steps.put(None)
+            self._steps = None
+
+
 def timeout_of(dev: Device) -> float:
     """The deadline of each lifecycle step of ``dev`` [s]."""
     own = getattr(dev, "__dict__", {}).get("safe_timeout")  # a station's per-device override
@@ -101,6 +157,16 @@ def shutdown(configured: Sequence[Device], devices: Sequence[Device]) -> Shutdow
     report = ShutdownReport()
     hung: set[str] = set()
     was_active = {d.name for d in configured if d.state == "active"}
+    runner = StepThread()
+    try:
+        _steps(configured, devices, report, hung, was_active, runner)
+    finally:
+        runner.close()
+    return report
+
+
+def _steps(configured: Sequence[Device], devices: Sequence[Device], report: ShutdownReport, hung: set[str],
+           was_active: set[str], runner: StepThread) -> None:
     for step in STEPS:
         for dev in reversed(devices):
             if step != "close" and dev not in configured:
@@ -112,11 +178,10 @@ def shutdown(configured: Sequence[Device], devices: Sequence[Device]) -> Shutdow
             if dev.name in hung:
                 report.record(dev, step, "skipped: an earlier step timed out")
                 continue
-            outcome = run_with_deadline(getattr(dev, step), timeout_of(dev), f"{dev.name}-{step}")
+            outcome = runner.call(getattr(dev, step), timeout_of(dev), f"{dev.name}-{step}")
             if outcome.startswith("timed out"):
                 hung.add(dev.name)
             report.record(dev, step, outcome)
-    return report
 
 
 def apply_safe_outputs(assembly: Assembly) -> ShutdownReport:
