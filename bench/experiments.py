@@ -13,6 +13,11 @@ Two measurements, each the median of ``--repeat`` (3) runs, each in a fresh Pyth
   the command line (``hilsplc sweep``: interpreter start, the validation of every combination, the runs).
 
     python bench/experiments.py [--repeat 3] [--jobs 2] [--points 1000]
+    python bench/experiments.py --phases   # where the time of one point goes, in this process
+
+``--phases`` runs 20 points of the grid one after the other in this process (after 3 to warm up)
+and prints the median of each phase of a point, and what the runs no longer do per point: a full
+``gc.collect()``, loading the plugin registry, parsing the station's YAML, reading ``scan.csv`` back.
 """
 from __future__ import annotations
 
@@ -95,13 +100,82 @@ def cli_grid(jobs: int, points: int) -> float:
         return time.perf_counter() - t0
 
 
+def phases() -> None:
+    """The median time of each phase of one 120 s point (see the module docstring)."""
+    import gc
+    from pathlib import Path
+
+    from hilsplc import station
+    from hilsplc.analysis import batch, sweep
+    from hilsplc.analysis.compare import load_run
+    from hilsplc.executive import Executive
+    from hilsplc.plugins import load_registry
+    from hilsplc.record import Recorder
+    from hilsplc.yamlsrc import loads
+
+    spent: dict[str, list[float]] = {}
+
+    def timed(owner: object, name: str, label: str) -> None:
+        fn = getattr(owner, name)
+
+        def wrapper(*a: object, **k: object) -> object:
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent.setdefault(label, []).append(time.perf_counter() - t0)
+
+        setattr(owner, name, wrapper)
+
+    batch.warm_up()
+    timed(station, "load_station", "station (parsed once, copied)")
+    timed(Recorder, "open", "record: open (first summary, header)")
+    timed(Executive, "_scan_loop", "scan loop (1,200 scans)")
+    timed(Executive, "_shut_down", "shutdown (safe, deactivate, close)")
+    timed(Executive, "_finish", "final summary and record close")
+    timed(sweep, "summarise", "sweep row (metrics, in memory)")
+    path = str(ROOT / "stations/sim-exp4-hils-w15.yaml")
+    total = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for k in range(23):
+            t0 = time.perf_counter()
+            sweep._one((path, (f"blocks.dynamics.d=0.99{k % 10}",), 120.0, f"{tmp}/r{k}", None, "v"))
+            total.append(time.perf_counter() - t0)
+        reads = []
+        for k in range(3, 13):
+            t0 = time.perf_counter()
+            load_run(f"{tmp}/r{k}")
+            reads.append(time.perf_counter() - t0)
+        read_back = median(reads)
+    print(f"# one 120 s point of sim-exp4-hils-w15, median of 20 in one process ({machine()})")
+    for label, xs in spent.items():
+        print(f"  {label:40s} {median(xs[3:]) * 1e3:7.2f} ms")
+    print(f"  {'whole point':40s} {median(total[3:]) * 1e3:7.2f} ms")
+    t0 = time.perf_counter()
+    gc.collect()
+    collect = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    load_registry()
+    reg = time.perf_counter() - t0
+    text = Path(path).read_text()
+    t0 = time.perf_counter()
+    loads(text, path)
+    parse = time.perf_counter() - t0
+    print(f"no longer per point: gc.collect() {collect * 1e3:.1f} ms, plugin registry {reg * 1e3:.1f} ms, "
+          f"station YAML {parse * 1e3:.1f} ms, scan.csv read back {read_back * 1e3:.1f} ms")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--points", type=int, default=1000, help="points of the grid sweep (a multiple of 50)")
     ap.add_argument("--no-cli", action="store_true", help="skip the command-line timing of the grid")
+    ap.add_argument("--phases", action="store_true", help="only: where the time of one point goes")
     args = ap.parse_args()
+    if args.phases:
+        phases()
+        return
     print(f"# experiments as sweeps, 120 s runs, {args.jobs} workers ({machine()})")
     exp4 = [in_fresh_process(EXP4, str(args.jobs)) for _ in range(args.repeat)]
     w = [r["wall"] for r in exp4]
