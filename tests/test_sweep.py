@@ -108,7 +108,8 @@ def test_too_many_combinations_are_refused_before_anything_runs():
 
 
 # ---- resume ----------------------------------------------------------------------------------
-def _table(path):
+def table_of(path):
+    """The rows of a sweep.csv, with each run directory by its name (two sweeps' tables compare equal)."""
     rows = list(csv.DictReader(open(path)))
     for r in rows:
         r["run"] = r["run"].rsplit("/", 1)[-1]
@@ -134,7 +135,7 @@ def test_a_sweep_stopped_halfway_resumes_without_rerunning_what_finished(tmp_pat
     resumed = sweep(station, axes, duration=15.0, out=tmp_path / "part", jobs=1, resume=True,
                     on_done=lambda i, row: ran.append(i))
     assert sorted(ran) == [0, 1, 2, 3, 4] and [r["ended"] for r in resumed] == ["duration"] * 5
-    assert _table(tmp_path / "part" / "sweep.csv") == _table(tmp_path / "whole" / "sweep.csv")  # values exactly
+    assert table_of(tmp_path / "part" / "sweep.csv") == table_of(tmp_path / "whole" / "sweep.csv")  # values exactly
     assert {p: [(f.name, f.stat().st_mtime_ns) for f in sorted(p.iterdir())] for p in finished} == stamps
     assert (tmp_path / "part" / "002-d=0.994.partial" / "summary.json").read_text() == '{"ended": null}'
 

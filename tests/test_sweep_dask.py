@@ -1,21 +1,14 @@
 """Sweeps on a Dask cluster: the same rows as a local sweep, and clear messages without one."""
 from __future__ import annotations
 
-import csv
 import sys
 
 import pytest
 from conftest import ROOT
+from test_sweep import table_of
 
 from hilsplc.analysis.sweep import parse_vary, sweep
 from hilsplc.errors import UsageError
-
-
-def _table(path):
-    rows = list(csv.DictReader(open(path)))
-    for r in rows:
-        r["run"] = r["run"].rsplit("/", 1)[-1]
-    return rows
 
 
 def test_a_sweep_on_a_cluster_gives_the_table_of_a_local_sweep(tmp_path):
@@ -31,7 +24,7 @@ def test_a_sweep_on_a_cluster_gives_the_table_of_a_local_sweep(tmp_path):
         remote = sweep(station, axes, duration=12.0, out=tmp_path / "remote", against=str(actual),
                        scheduler=c.scheduler_address, on_done=lambda i, row: seen.append(i))
     assert sorted(seen) == list(range(6)) and all(r["ended"] == "duration" for r in remote)
-    a, b = _table(tmp_path / "local" / "sweep.csv"), _table(tmp_path / "remote" / "sweep.csv")
+    a, b = table_of(tmp_path / "local" / "sweep.csv"), table_of(tmp_path / "remote" / "sweep.csv")
     assert len(a) == 6 and a[0]["relative_error"]
     for ra, rb in zip(a, b):
         assert ra == rb  # every value exactly, as text
