@@ -201,11 +201,9 @@ class DbcDevice(Device):
         image = self.image
         stale = -1
         for k, (slot, max_age, _) in enumerate(self._in):
-            if now - stamps[k] > max_age:
-                if stale < 0:
-                    stale = k
-            else:
-                image[slot] = values[k]
+            if now - stamps[k] > max_age and stale < 0:
+                stale = k
+            image[slot] = values[k]  # the newest value, also when STALE: held, never the image's initial 0
         if stale < 0:
             return Status.OK
         age = now - stamps[stale]

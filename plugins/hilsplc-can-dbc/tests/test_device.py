@@ -41,11 +41,13 @@ def test_a_message_missing_at_configure_is_a_device_error_naming_it(make, bus, c
 
 
 def test_a_message_that_stops_is_stale_naming_the_message_and_id(make, bus, emu):
-    dev, _, _ = make(inputs={"F_hat": "ForceSensor.Fx"})
+    dev, image, slots = make(inputs={"F_hat": "ForceSensor.Fx"})
     dev.configure()
     wait_until(lambda: dev.read(0.0) == Status.OK, 2.0, what="a first OK read")
     emu.missing.add("ForceSensor")
+    image[slots["F_hat"]] = 0.0  # what a station's image holds before the first scan
     wait_until(lambda: dev.read(0.0) == Status.STALE, 2.0, what="STALE after the message stopped")
+    assert image[slots["F_hat"]] == pytest.approx(4.33)  # a STALE read holds the newest value, not the image's 0
     assert dev.stale_reason.startswith("CAN message 0x181 ForceSensor (multiplexed signal Fx) missing for ")
     assert dev.stale_reason.endswith(" ms")
     emu.missing.clear()
