@@ -87,7 +87,7 @@ class Recorder:
     """
 
     def __init__(self, out_dir: Path, image: ProcessImage, *, station_text: str, fsync_interval: float = 1.0,
-                 format: str = "csv"):
+                 format: str = "csv", durable: bool = True):
         if format not in RECORD_FORMATS:
             raise ValueError(f"record format must be one of {', '.join(RECORD_FORMATS)}, got {format!r}")
         self.dir = Path(out_dir)
@@ -97,6 +97,9 @@ class Recorder:
         self.image = image
         self.station_text = station_text
         self.fsync_interval = fsync_interval
+        self.durable = durable
+        """False: no fsync at all, not even of the summary and at close (batch runs of a simulation,
+        which a sweep reruns or resumes: a host crash may lose them, a killed process does not)."""
         self.problems: list[str] = []
         """What went wrong with the record (filled by :meth:`close`); empty when nothing did."""
         self._dirfd = -1
@@ -312,7 +315,8 @@ class Recorder:
             fd = os.open(SUMMARY_TMP, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, 0o644, dir_fd=dirfd)
             try:
                 _write_all(fd, data, 0)
-                os.fsync(fd)
+                if self.durable:
+                    os.fsync(fd)
             finally:
                 os.close(fd)
             os.replace(SUMMARY_TMP, SUMMARY, src_dir_fd=dirfd, dst_dir_fd=dirfd)
@@ -322,7 +326,8 @@ class Recorder:
             except OSError:
                 pass
             raise
-        os.fsync(dirfd)
+        if self.durable:
+            os.fsync(dirfd)
 
     def _overwrite_summary(self, summary: dict[str, Any]) -> bool:
         """On a full disk: write the summary over the space the first one reserved (not atomic, but
@@ -377,7 +382,8 @@ class Recorder:
         try:
             if os.fstat(fd).st_size != self._end:
                 os.ftruncate(fd, self._end)
-            os.fsync(fd)
+            if self.durable:
+                os.fsync(fd)
         except OSError as exc:
             problems.append(f"{self.csv_path}: {_why(exc)}")
         finally:

@@ -79,3 +79,17 @@ def test_the_registry_is_loaded_once_per_process_and_plugin_setting(monkeypatch)
     assert other is not first and "serial.scale" in first.devices and "serial.scale" not in other.devices
     monkeypatch.delenv("HILSPLC_DISABLE_PLUGINS")
     assert registry() is first
+
+
+def test_batch_runs_are_not_fsynced_and_their_records_are_whole(tmp_path: Path, monkeypatch) -> None:
+    import json
+
+    import hilsplc.record
+
+    def no_fsync(fd: int) -> None:
+        raise AssertionError("a batch run fsynced")
+    monkeypatch.setattr(hilsplc.record.os, "fsync", no_fsync)
+    row = run_station(str(ROOT / "stations" / "sim-exp1-hils.yaml"), ["scan.duration=1 s"], None, tmp_path / "r")
+    assert row["ended"] == "duration"
+    assert json.loads((tmp_path / "r" / "summary.json").read_text())["ended"] == "duration"
+    assert len((tmp_path / "r" / "scan.csv").read_text().splitlines()) == row["scans"] + 1

@@ -208,3 +208,34 @@ def test_the_command_line_grid_shows_progress_draws_and_resumes(tmp_path, capsys
     assert capsys.readouterr().out.splitlines()[1:3] == first.out.splitlines()[1:3]
     assert main(cmd + ["--resume", str(tmp_path)], stop=StopRequest()) == 2
     assert "is no sweep directory (it has no sweep.json)" in capsys.readouterr().err
+
+
+def test_axis_values_give_every_value_once_with_the_others_at_their_first():
+    from hilsplc.analysis.sweep import Axis, axis_values
+    axes = [Axis("a", ("1", "2", "3")), Axis("b", ("x", "y"))]
+    assert axis_values(axes) == [("a=1", "b=x"), ("a=2", "b=x"), ("a=3", "b=x"), ("a=1", "b=y")]
+
+
+def test_a_bad_value_of_a_later_axis_fails_the_sweep_before_anything_runs(tmp_path):
+    from hilsplc.cli import main
+    from hilsplc.stop import StopRequest
+    out = tmp_path / "bad"
+    assert main(["sweep", str(ROOT / "stations/sim-exp4-hils-w5.yaml"), "--vary", "blocks.dynamics.d=0.990,0.994",
+                 "--vary", "blocks.dynamics.F_D=4 N,-1 kg", "--duration", "1", "--out", str(out)],
+                stop=StopRequest()) == 2
+    assert not out.exists()
+
+
+def test_values_that_conflict_only_together_end_as_that_combinations_error_row(tmp_path):
+    from hilsplc.cli import main
+    from hilsplc.stop import StopRequest
+    out = tmp_path / "sw"
+    assert main(["sweep", str(ROOT / "stations/sim-exp4-hils-w5.yaml"), "--set", "blocks.dynamics.form=adaptive",
+                 "--vary", "blocks.dynamics.d_min=0.9,0.99", "--vary", "blocks.dynamics.d_max=0.999,0.95",
+                 "--duration", "1", "--out", str(out), "--jobs", "1"], stop=StopRequest()) == 0
+    with open(out / "sweep.csv") as f:
+        rows = list(csv.DictReader(f))
+    ended = {(r["blocks.dynamics.d_min"], r["blocks.dynamics.d_max"]): r["ended"] for r in rows}
+    assert ended[("0.99", "0.95")] == "error" and ended[("0.9", "0.999")] == "duration"
+    bad = next(r for r in rows if r["ended"] == "error")
+    assert "d_min (0.99) must not exceed d_max (0.95)" in bad["reason"]

@@ -94,7 +94,7 @@ def run_recorded(station_path: str, overrides: Sequence[str], duration: float | 
 
     st = load_station(station_path, registry(), list(overrides))
     assembly = build(st, VirtualClock())
-    rec = _KeepingRecorder(Path(out), assembly.image, station_text=st.text, fsync_interval=0)
+    rec = _KeepingRecorder(Path(out), assembly.image, station_text=st.text, fsync_interval=0, durable=False)
     if duration is None:
         duration = st.scan.duration
     if duration is None:

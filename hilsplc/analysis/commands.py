@@ -120,16 +120,18 @@ def cmd_stability(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .batch import Progress
-    from .sweep import combinations, parse_vary, run_dir_name, sweep
+    from .sweep import axis_values, combinations, parse_vary, run_dir_name, sweep
     from .sweep_plot import plot_sweep
 
     reg = command_registry()
     axes = [parse_vary(v) for v in args.vary]
     combos = combinations(axes)
-    # validate every combination before anything runs: a bad value fails the whole sweep (exit 2)
+    # validate every value of every axis before anything runs (the other axes at their first value):
+    # a bad value fails the whole sweep (exit 2); values that only conflict in combination (a check
+    # across two keys) end as that combination's error row
     station = None
-    for combo in combos:
-        station = load_station(args.station, reg, list(args.set or ()) + list(combo))
+    for overrides in axis_values(axes):
+        station = load_station(args.station, reg, list(args.set or ()) + list(overrides))
         build(station, VirtualClock())
     assert station is not None
     if not station.simulated:

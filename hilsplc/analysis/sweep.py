@@ -124,6 +124,17 @@ def combinations(axes: Sequence[Axis]) -> list[tuple[str, ...]]:
             for combo in itertools.product(*(a.values for a in axes))]
 
 
+def axis_values(axes: Sequence[Axis]) -> list[tuple[str, ...]]:
+    """Assignment lists that give every value of every axis once, the other axes at their first value
+    (what a sweep validates before it runs: the sum of the axes' lengths, not their product)."""
+    first = [f"{a.key}={a.values[0]}" for a in axes]
+    out = [tuple(first)]
+    for k, a in enumerate(axes):
+        for v in a.values[1:]:
+            out.append(tuple(first[:k] + [f"{a.key}={v}"] + first[k + 1:]))
+    return out
+
+
 def run_dir_name(index: int, assignment: Sequence[str]) -> str:
     short = ",".join(f"{k.split('.')[-1]}={v}" for k, _, v in (a.partition("=") for a in assignment))
     safe = "".join(c if c.isalnum() or c in "=,.-_" else "_" for c in short)
