@@ -293,9 +293,16 @@ class Cia402Drive(Device):
             self._sdo_write(c.OBJ_CONTROLWORD, None, c.CW_SWITCH_ON, "switch on")
             self._wait_state("SWITCHED ON", "switch on (0x07)")
             self._sdo_write(c.OBJ_CONTROLWORD, None, c.CW_ENABLE_OPERATION, "enable operation")
-            self._wait_state("OPERATION ENABLED", "enable operation (0x0F)")
+            sw = self._wait_state("OPERATION ENABLED", "enable operation (0x0F)")
+            # the actual values now, by SDO: the first scan's read is STALE until the first TPDO answers
+            # the first SYNC, and holds these (never the image's initial 0 for the position)
+            vel = self._sdo_read(c.OBJ_VELOCITY, None, "the velocity actual")
+            pos = self._sdo_read(c.OBJ_POSITION, None, "the position actual")
         except SdoFailure as exc:
             raise DeviceError(self.name, str(exc)) from None
+        _, s_vel, s_pos, s_sw = self._slots
+        img = self.image
+        img[s_vel], img[s_pos], img[s_sw] = vel * self._vel_scale, pos * self._pos_scale, float(sw)
         self._send_rpdo(c.CW_ENABLE_OPERATION, 0)
         self._wait_operational_heartbeat()
         self._emcy_seen = self.decoder.emcy_count

@@ -224,3 +224,15 @@ def test_a_bus_that_is_not_a_can_bus_is_a_station_error():
 def test_linear_needs_a_lead():
     with pytest.raises(StationError, match="quantity: linear needs lead"):
         standalone(Cia402Drive, name="carriage", node_id=3, quantity="linear")
+
+
+def test_activate_seeds_the_actual_values_so_a_first_stale_scan_holds_them(rig_factory):
+    rig = rig_factory(gear_ratio=10.0, counts_per_rev=4096)
+    rig.configure()
+    rig.emu.position = -40960.0                                  # counts: -10 motor turns = -1 wheel rev
+    rig.image[rig.slots["pos"]] = 0.0
+    rig.drive.activate()
+    assert rig.image[rig.slots["pos"]] == pytest.approx(-2 * math.pi, rel=1e-3)
+    assert rig.image[rig.slots["vel"]] == 0.0 and rig.image[rig.slots["statusword"]] == float(rig.emu.state)
+    # before the first SYNC has been answered the read is STALE and leaves these values in place
+    assert rig.drive.read(0.0) == Status.STALE and rig.image[rig.slots["pos"]] == pytest.approx(-2 * math.pi, rel=1e-3)
