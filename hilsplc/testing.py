@@ -9,13 +9,20 @@ call ``update(t)`` (or ``read``/``write``), read outputs the same way.
 ``wait_until(condition, timeout)`` polls a condition until a deadline, for tests that wait for
 something another thread or process does (an emulator's reply, a run's first rows): never a
 fixed sleep, and a clear failure when the deadline passes.
+
+``EmulatorThread`` is the base of the plugins' emulators (one background thread, ``start``/``stop``,
+a context manager); ``open_raw_pty()`` and ``close_fds()`` give an emulated serial device its port.
 """
 from __future__ import annotations
 
+import contextlib
+import os
+import threading
 import time
+import tty
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 from .clock import VirtualClock
 from .component import Block, Component, Context, Device
@@ -60,3 +67,72 @@ def wait_until(condition: Callable[[], Any], timeout: float = 5.0, *, interval: 
             text = what() if callable(what) else what
             raise AssertionError(f"not reached within {timeout:g} s: {text or condition!r}")
         time.sleep(interval)
+
+
+def open_raw_pty() -> tuple[int, int, str]:
+    """A pseudo-terminal for an emulated serial device: ``(master, slave, port)``.
+
+    The slave is raw (no echo, no CR/LF translation) and the master non-blocking; an emulator keeps
+    the slave open, so that its master never sees EIO when the client closes the port; ``port`` is
+    the path a client opens."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    os.set_blocking(master, False)
+    return master, slave, os.ttyname(slave)
+
+
+def close_fds(*fds: int) -> None:
+    """Close each descriptor >= 0, ignoring one already closed."""
+    for fd in fds:
+        if fd >= 0:
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+
+class EmulatorThread:
+    """The one background thread of an emulator, and its context manager.
+
+    ``start()`` (once: idempotent while running) calls ``_open()``, then runs ``_run()`` in a daemon
+    thread until ``stop()``; ``_run`` loops until ``self._stop`` is set. ``stop()`` (idempotent) sets
+    it, joins the thread for at most :attr:`JOIN` seconds, then calls ``_close()``. ``with emu:``
+    starts and stops it. Subclasses call ``super().__init__()`` and define ``_run``, and
+    ``_open``/``_close``/``_thread_name`` as they need."""
+
+    JOIN = 2.0
+
+    def __init__(self) -> None:
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def _open(self) -> None:
+        """Acquire what the thread serves (a pty, a bus); called by ``start()`` before the thread."""
+
+    def _close(self) -> None:
+        """Release what ``_open`` acquired; called by ``stop()`` after the thread ended."""
+
+    def _thread_name(self) -> str:
+        return type(self).__name__
+
+    def _run(self) -> None:
+        raise NotImplementedError
+
+    def start(self) -> Self:
+        if self._thread is None:
+            self._open()
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._run, name=self._thread_name(), daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        thread, self._thread = self._thread, None
+        if thread is not None:
+            thread.join(self.JOIN)
+        self._close()
+
+    def __enter__(self) -> Self:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

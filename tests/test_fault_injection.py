@@ -143,6 +143,18 @@ def record(campaign: str, outcome: Outcome) -> Outcome:
     return outcome
 
 
+def ending_problems(returncode: int, stderr: str, documented: int, *, tail: bool = False) -> list[str]:
+    """What is wrong with how a hilsplc process ended: a traceback on stderr, an undocumented exit status
+    (with the end of stderr when ``tail``)."""
+    problems = []
+    if "Traceback" in stderr:
+        problems.append("traceback on stderr")
+    if returncode != documented:
+        end = f": {stderr.strip()[-300:]}" if tail else ""
+        problems.append(f"exit status {returncode}, documented {documented}{end}")
+    return problems
+
+
 def run_case(tmp: Path, args: list[str], *, signal_at: float | None = None, sig: int = signal.SIGTERM,
              timeout: float = 60) -> tuple[subprocess.Popen[str], str, str]:
     p = hilsplc(*args)
@@ -257,11 +269,7 @@ def test_one_failure_in_a_run(tmp_path, case):
     path, log = station(tmp_path, duration=1.0, **overrides)
     run = tmp_path / "run"
     p, _, err = run_case(tmp_path, ["run", str(path), "--out", str(run), "-q"])
-    problems = []
-    if "Traceback" in err:
-        problems.append("traceback on stderr")
-    if p.returncode != status:
-        problems.append(f"exit status {p.returncode}, documented {status}")
+    problems = ending_problems(p.returncode, err, status)
     summary = json.loads((run / "summary.json").read_text())
     if (summary.get("fault") or {}).get("component") != component:
         problems.append(f"fault component {(summary.get('fault') or {}).get('component')!r}, expected {component!r}")
@@ -291,11 +299,7 @@ def test_a_full_disk(tmp_path):
                        text=True, timeout=120)
     if p.returncode == 97 or "unshare failed" in p.stderr or "Operation not permitted" in p.stderr[:200]:
         pytest.skip(f"no private mount namespace here: {p.stderr.strip()[:200]}")
-    problems = []
-    if "Traceback" in p.stderr:
-        problems.append("traceback on stderr")
-    if p.returncode != 3:
-        problems.append(f"exit status {p.returncode}, documented 3")
+    problems = ending_problems(p.returncode, p.stderr, 3)
     summary = json.loads((copy / "summary.json").read_text())
     if (summary.get("fault") or {}).get("component") != "record" or summary.get("ended") != "fault":
         problems.append(f"summary: ended {summary.get('ended')}, fault {summary.get('fault')}")
@@ -327,11 +331,7 @@ def test_a_deleted_run_directory(tmp_path):
     t0 = time.monotonic()
     _, err = p.communicate(timeout=60)
     took = time.monotonic() - t0
-    problems = []
-    if "Traceback" in err:
-        problems.append("traceback on stderr")
-    if p.returncode != 3:
-        problems.append(f"exit status {p.returncode}, documented 3")
+    problems = ending_problems(p.returncode, err, 3)
     if f"run directory {run} was deleted" not in err:
         problems.append("stderr does not say the run directory was deleted")
     if took > 10:
@@ -372,11 +372,7 @@ def test_corrupt_frames_from_a_serial_scale(tmp_path, corrupt):
         feeder.join()
         emu.stop()
     expected = 0 if corrupt == "every 10th line" else 3
-    problems = []
-    if "Traceback" in err:
-        problems.append("traceback on stderr")
-    if p.returncode != expected:
-        problems.append(f"exit status {p.returncode}, documented {expected}: {err.strip()[-300:]}")
+    problems = ending_problems(p.returncode, err, expected, tail=True)
     summary = json.loads((run / "summary.json").read_text())
     not_safe = {n: st for n, st in summary["safe_state"].items() if st.get("safe") not in ("done", None)
                 and not st.get("safe", "").startswith("skipped")}
@@ -395,11 +391,7 @@ def test_corrupt_frames_from_a_serial_scale(tmp_path, corrupt):
 # ---- malformed station files -----------------------------------------------------------------
 
 def _check_refused(rc: int, stdout: str, stderr: str) -> list[str]:
-    problems = []
-    if rc != 2:
-        problems.append(f"exit status {rc}, documented 2")
-    if "Traceback" in stderr:
-        problems.append("traceback on stderr")
+    problems = ending_problems(rc, stderr, 2)
     lines = [line for line in stderr.splitlines() if line.strip()]
     if len(lines) != 1 or not lines[0].startswith("hilsplc: error: "):
         problems.append(f"not one error line: {stderr.strip()[:300]!r}")

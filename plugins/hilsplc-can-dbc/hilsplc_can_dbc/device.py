@@ -41,8 +41,8 @@ from typing import Any
 
 import can
 
-from hilsplc import Context, Device, DeviceError, Param, Ports, StationError, Status
-from hilsplc_can import CanBus, Sender
+from hilsplc import Context, DeviceError, Param, Ports, StationError, Status
+from hilsplc_can import BUS_PARAM, CanBus, CanDevice
 
 from . import dbc
 from .decoder import RxDecoder
@@ -53,15 +53,13 @@ OutSignal = tuple[str, int, float, float, float, float, float, float, int, int]
 value, then the :func:`~hilsplc_can_dbc.packer.layout` field: scale, offset, start bit, mask)."""
 
 
-class DbcDevice(Device):
+class DbcDevice(CanDevice):
     """Inputs and outputs are signals of the CAN messages of a DBC file."""
 
-    _tx: Sender
-    """This device's place in the bus's per-scan transmit queue (set by ``link()``)."""
     TYPE = "dbc.device"
     SAFE_TIMEOUT = 1.0
     PARAMS = (
-        Param("bus", "str", default="can0", doc="the station's can.bus device (declared before this one)"),
+        BUS_PARAM,
         Param("dbc", "str", doc="the DBC file, relative to the station file"),
         Param("inputs", "mapping", default={}, doc="input port -> MESSAGE.SIGNAL of a received message"),
         Param("outputs", "mapping", default={}, doc="output port -> MESSAGE.SIGNAL of a transmitted message"),
@@ -88,7 +86,6 @@ class DbcDevice(Device):
         self.plan = dbc.plan(params, ctx.station_dir, ctx.period, f"devices.{name}")
         self._in_ports = tuple(self.plan.inputs)
         self.decoder = RxDecoder(self.plan.rx, self._in_ports)
-        self.can: CanBus | None = None
         self._listening = False
         self._scan = 0
         self._seen = (0, 0, 0)
@@ -128,10 +125,6 @@ class DbcDevice(Device):
             self._out.append((tx.every, frame, None if fast is None else fast[0], sigs, dict(tx.defaults),
                               packer(m), tx))
         self._last = [None] * len(self._out)
-
-    def link(self) -> None:
-        self.can = self.resource("bus", CanBus)
-        self._tx = self.can.sender(self.name)
 
     # ---- lifecycle -------------------------------------------------------------------------
     def _listen(self) -> CanBus:
@@ -220,7 +213,7 @@ class DbcDevice(Device):
         self._seen = counts
 
     def write(self, t: float) -> int:
-        tx = self._tx  # set by link(), which configure() needs
+        tx = self.tx  # set by link(), which configure() needs
         if tx.failed != tx.reported:
             tx.report(self)
         scan = self._scan

@@ -2,5 +2,6 @@
 from __future__ import annotations
 
 from .bus import CanBus, Sender
+from .device import BUS_PARAM, CanDevice
 
-__all__ = ["CanBus", "Sender"]
+__all__ = ["BUS_PARAM", "CanBus", "CanDevice", "Sender"]

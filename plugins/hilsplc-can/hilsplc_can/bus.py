@@ -1,7 +1,8 @@
 """``can.bus``: one CAN bus, opened once, shared by every CAN device of the station.
 
 The station declares the bus once, before its users, and each CAN device names it in a
-parameter (``bus: can0``); the device finds it with ``self.resource("bus", CanBus)`` in ``link()``.
+parameter (``bus: can0``); the device finds it with ``self.resource("bus", CanBus)`` in ``link()``
+(:class:`hilsplc_can.CanDevice` does both: the parameter and the lookup).
 The bus is a shared resource (``SHARED_RESOURCE = True``): it has no signals of its own, it
 is configured before its users and closed after them (the station order and the reverse
 shutdown order guarantee it).

@@ -48,8 +48,8 @@ import can
 import canopen
 from canopen.profiles.p402 import BaseNode402
 
-from hilsplc import Device, DeviceError, Param, Ports, StationError, Status
-from hilsplc_can import CanBus, Sender
+from hilsplc import DeviceError, Param, Ports, StationError, Status
+from hilsplc_can import BUS_PARAM, CanDevice
 
 from . import cia402 as c
 from .share import BusShare, share_of
@@ -64,15 +64,13 @@ class SdoFailure(Exception):
     """An SDO transfer failed; the message names the object."""
 
 
-class Cia402Drive(Device):
+class Cia402Drive(CanDevice):
     """A CiA 402 drive in velocity mode; see the module docstring."""
 
-    _tx: Sender
-    """This device's place in the bus's per-scan transmit queue (set by ``link()``)."""
     TYPE = "cia402.drive"
     SAFE_TIMEOUT = 4.0
     PARAMS = (
-        Param("bus", "str", "can0", doc="the station's can.bus device this drive is on"),
+        BUS_PARAM,
         Param("node_id", "int", minimum=1, maximum=127, doc="the drive's CANopen node id"),
         Param("eds", "str", None, nullable=True,
               doc="EDS/DCF file of the drive, relative to the station file (null: the plugin's generic CiA 402 EDS)"),
@@ -111,7 +109,6 @@ class Cia402Drive(Device):
         out_per_rev = p["lead"] if p["quantity"] == "linear" else 2.0 * math.pi / p["gear_ratio"]
         self._vel_scale = rev_per_unit * out_per_rev                 # output unit per drive velocity unit
         self._pos_scale = out_per_rev / p["counts_per_rev"]          # output unit per count
-        self.can: CanBus | None = None
         self.share: BusShare | None = None
         self.node: BaseNode402 | None = None
         self.decoder = c.FrameDecoder(self.node_id)
@@ -133,10 +130,6 @@ class Cia402Drive(Device):
     def on_bind(self) -> None:
         s = self.slot
         self._slots = (s["cmd"], s["vel"], s["pos"], s["statusword"])
-
-    def link(self) -> None:
-        self.can = self.resource("bus", CanBus)
-        self._tx = self.can.sender(self.name)
 
     # ---------------------------------------------------------------- configure
 
@@ -391,7 +384,7 @@ class Cia402Drive(Device):
         return Status.OK
 
     def write(self, t: float) -> int:
-        tx = self._tx  # set by link(), which configure() needs
+        tx = self.tx  # set by link(), which configure() needs
         if tx.failed != tx.reported:
             tx.report(self)
         cmd = self.image[self._slots[0]]

@@ -29,15 +29,14 @@ emulator never stalls.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
-import pty
 import select
 import signal
 import sys
 import threading
 import time
-import tty
+
+from hilsplc.testing import EmulatorThread, close_fds, open_raw_pty
 
 from . import messages as msg
 from .protocol import NAK, Decoder, encode
@@ -48,7 +47,7 @@ GARBAGE = b"~\x00\x7fnot a leptrino\xff\x15"
 DEFAULT_RATED = (200.0, 200.0, 400.0, 8.0, 8.0, 8.0)
 
 
-class LeptrinoEmulator:
+class LeptrinoEmulator(EmulatorThread):
     """A Leptrino sensor on a pty; see the module docstring."""
 
     def __init__(self, forces: tuple[float, ...] = (0.0,) * 6, *, rate: float = 1200.0,
@@ -56,6 +55,7 @@ class LeptrinoEmulator:
                  firmware: str = "1.20", v113: bool = False, corrupt_every: int = 0, garbage: bool = False,
                  silent_after: float | None = None, overload_after: float | None = None,
                  not_leptrino: bool = False):
+        super().__init__()
         if len(rated) != 6 or len(forces) != 6:
             raise ValueError("forces and rated need six values: Fx Fy Fz Mx My Mz")
         self._lock = threading.Lock()
@@ -83,8 +83,6 @@ class LeptrinoEmulator:
         self.port = ""
         self._fds: tuple[int, ...] = ()        # pty master, slave
         self._t0 = 0.0
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
 
     # ------------------------------------------------------------- state
 
@@ -124,36 +122,19 @@ class LeptrinoEmulator:
 
     # ------------------------------------------------------------- lifecycle
 
-    def start(self) -> LeptrinoEmulator:
-        """Open the pty and start the thread (once); ``port`` is then the path to open."""
-        if self._thread is None:
-            master, slave = pty.openpty()
-            tty.setraw(slave)                    # no echo, no CR/LF translation
-            os.set_blocking(master, False)
-            self._fds = (master, slave)          # the slave stays open: no EIO when the client closes
-            self.port = os.ttyname(slave)
-            self._t0 = time.monotonic()
-            self._stop.clear()
-            self._thread = threading.Thread(target=self._run, name=f"leptrino-emulator {self.port}", daemon=True)
-            self._thread.start()
-        return self
+    def _open(self) -> None:
+        """The pty (``port`` is then the path to open; the slave stays open: no EIO when the client closes)."""
+        master, slave, self.port = open_raw_pty()
+        self._fds = (master, slave)
+        self._t0 = time.monotonic()
 
-    def stop(self) -> None:
-        """Stop the thread and close the pty (the client then sees an I/O error). Idempotent."""
-        self._stop.set()
-        thread, self._thread = self._thread, None
-        if thread is not None:
-            thread.join(2.0)
+    def _close(self) -> None:
+        """Close the pty (the client then sees an I/O error)."""
         fds, self._fds = self._fds, ()
-        for fd in fds:
-            with contextlib.suppress(OSError):
-                os.close(fd)
+        close_fds(*fds)
 
-    def __enter__(self) -> LeptrinoEmulator:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
+    def _thread_name(self) -> str:
+        return f"leptrino-emulator {self.port}"
 
     # ------------------------------------------------------------- thread
 

@@ -48,8 +48,8 @@ from typing import Any
 
 import can
 
-from hilsplc import Context, Device, DeviceError, Param, Ports, StationError, Status
-from hilsplc_can import CanBus, Sender
+from hilsplc import Context, DeviceError, Param, Ports, StationError, Status
+from hilsplc_can import BUS_PARAM, CanDevice
 
 from . import protocol as p
 
@@ -57,15 +57,13 @@ SAFE_WAIT = 0.5
 """safe() waits at most this long [s] for the heartbeat that confirms idle."""
 
 
-class ODriveAxis(Device):
+class ODriveAxis(CanDevice):
     """One ODrive axis over CAN simple; see the module docstring."""
 
-    _tx: Sender
-    """This device's place in the bus's per-scan transmit queue (set by ``link()``)."""
     TYPE = "odrive.axis"
     SAFE_TIMEOUT = 2.0
     PARAMS = (
-        Param("bus", "str", default="can0", doc="the can.bus device of the station"),
+        BUS_PARAM,
         Param("node_id", "int", minimum=0, maximum=p.MAX_NODE, doc="the axis's CAN node id (axis.config.can.node_id)"),
         Param("quantity", "choice", default="angular", choices=("angular", "linear"),
               doc="angular: cmd/vel in rad/s, pos in rad of the wheel; linear: m/s and m"),
@@ -102,7 +100,6 @@ class ODriveAxis(Device):
         self._enc_timeout = float(q["encoder_timeout"])
         self._ramp_step = None if q["ramp"] is None else float(q["ramp"]) * ctx.period
         self._timeout = float(q["timeout"])
-        self.can: CanBus | None = None
         self._hb: tuple[p.Heartbeat, float] | None = None
         self._enc: tuple[p.EncoderEstimates, float] | None = None
         self._hb_event = threading.Event()
@@ -127,10 +124,6 @@ class ODriveAxis(Device):
         s = self.slot
         self._s_cmd, self._s_vel, self._s_pos = s["cmd"], s["vel"], s["pos"]
         self._s_state, self._s_err = s["axis_state"], s["axis_error"]
-
-    def link(self) -> None:
-        self.can = self.resource("bus", CanBus)
-        self._tx = self.can.sender(self.name)
 
     # ---------------------------------------------------------------- frames (notifier thread)
     def _on_frame(self, msg: can.Message) -> None:
@@ -275,7 +268,7 @@ class ODriveAxis(Device):
         return Status.OK
 
     def write(self, t: float) -> int:
-        tx = self._tx  # set by link(), which configure() needs
+        tx = self.tx  # set by link(), which configure() needs
         if tx.failed != tx.reported:
             tx.report(self)
         cmd = self.image[self._s_cmd]

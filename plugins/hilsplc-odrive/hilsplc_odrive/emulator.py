@@ -36,16 +36,18 @@ import uuid
 
 import can
 
+from hilsplc.testing import EmulatorThread
 from hilsplc_can.slcan_emulator import SlcanAdapter, adapter_command
 
 from . import protocol as p
 
 
-class ODriveEmulator:
+class ODriveEmulator(EmulatorThread):
     """One emulated ODrive axis on a python-can bus; see the module docstring."""
 
     def __init__(self, bus: can.BusABC, node_id: int = 0, *, heartbeat_period: float = 0.1,
                  encoder_period: float = 0.01, tau: float = 0.02, ramp_rate: float = 10.0):
+        super().__init__()
         self.bus = bus
         self.node_id = node_id
         self.heartbeat_period = heartbeat_period
@@ -67,28 +69,13 @@ class ODriveEmulator:
         self.watchdog: float | None = None
         self.received: collections.deque[tuple[int, bytes]] = collections.deque(maxlen=10_000)
         self._last_input = time.monotonic()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         self._lock = threading.Lock()
 
     # ---------------------------------------------------------------- control
-    def start(self) -> ODriveEmulator:
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name=f"odrive-emulator-{self.node_id}", daemon=True)
-        self._thread.start()
-        return self
+    JOIN = 1.0
 
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=1.0)
-            self._thread = None
-
-    def __enter__(self) -> ODriveEmulator:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
+    def _thread_name(self) -> str:
+        return f"odrive-emulator-{self.node_id}"
 
     def inject_error(self, bits: int) -> None:
         """Set axis error ``bits`` and drop to idle, as the firmware does on a fault."""

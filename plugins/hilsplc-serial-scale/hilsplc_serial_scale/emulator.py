@@ -33,7 +33,8 @@ import signal
 import sys
 import threading
 import time
-import tty
+
+from hilsplc.testing import EmulatorThread, close_fds, open_raw_pty
 
 GARBAGE = b"~\x15%garbage%\xff"
 """A corrupt line: no digits, not starting with the error prefix."""
@@ -42,13 +43,14 @@ NON_FINITE = (b"+1e999", b"nan", b"inf")
 """The lines of ``non_finite_next``, in turn: numbers that parse to an infinity or NaN."""
 
 
-class ScaleEmulator:
+class ScaleEmulator(EmulatorThread):
     """A scale answering on a pty; see the module docstring."""
 
     def __init__(self, position: float = 0.0, *, velocity: float = 0.0, request: str = "?\r",
                  terminator: str = "\r", fmt: str = "{:+010.3f}", free_running: bool = False,
                  rate: float = 20.0, latency: float = 0.0, error_prefix: str = "#",
                  error_code: str = "E01"):
+        super().__init__()
         self._lock = threading.Lock()
         self._wlock = threading.Lock()
         self._p0 = float(position)
@@ -73,8 +75,6 @@ class ScaleEmulator:
         self.port = ""
         self._master = -1
         self._slave = -1
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
 
     # ------------------------------------------------------------- state
 
@@ -120,39 +120,17 @@ class ScaleEmulator:
 
     # ------------------------------------------------------------- lifecycle
 
-    def start(self) -> ScaleEmulator:
-        if self._thread is not None:
-            return self
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)   # no echo, no CR/LF translation
-        os.set_blocking(self._master, False)
-        # The slave fd stays open so the master never sees EIO when the client closes.
-        self.port = os.ttyname(self._slave)
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name=f"scale-emulator {self.port}",
-                                        daemon=True)
-        self._thread.start()
-        return self
+    def _open(self) -> None:
+        """The pty (its slave stays open so the master never sees EIO when the client closes)."""
+        self._master, self._slave, self.port = open_raw_pty()
 
-    def stop(self) -> None:
-        """Stop the thread and close the pty. Idempotent."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        for fd in (self._master, self._slave):
-            if fd >= 0:
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
+    def _close(self) -> None:
+        """Close the pty."""
+        close_fds(self._master, self._slave)
         self._master = self._slave = -1
 
-    def __enter__(self) -> ScaleEmulator:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
+    def _thread_name(self) -> str:
+        return f"scale-emulator {self.port}"
 
     # ------------------------------------------------------------- thread
 
