@@ -12,12 +12,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from hilsplc.assembly import build
-from hilsplc.clock import VirtualClock
-from hilsplc.executive import Executive
-from hilsplc.plugins import load_registry
-from hilsplc.record import Recorder
-from hilsplc.station import load_station, parse_station
+from hilsplc import Session
+from hilsplc.station.registry import load_registry
+from hilsplc.station.spec import load_station, parse_station
 
 
 def reference_ms() -> float:
@@ -48,16 +45,15 @@ def station(path_or_text: str, overrides=(), registry=None):
     return load_station(ROOT / path_or_text, reg, overrides)
 
 
-def run(st, duration: float, *, clock=None, record: bool = True):
-    """Run once; return (result, wall seconds)."""
-    clock = clock or VirtualClock()
-    assembly = build(st, clock)
+def run(st, duration: float, *, clock: str = "virtual", record: bool = True):
+    """Run once through the public API (hilsplc.Session); return (result, wall seconds)."""
+    session = Session(st, clock=clock)
     tmp = Path(tempfile.mkdtemp(prefix="hilsplc-bench-"))
     try:
-        rec = (Recorder(tmp / "run", assembly.image, station_text=st.text, fsync_interval=0, format=st.record.format)
-               if record else None)
+        exe = session.executive(duration=duration, record=False,
+                                recorder=session.recorder(tmp / "run", fsync_interval=0) if record else None)
         t0 = time.perf_counter()
-        result = Executive(assembly, recorder=rec, duration=duration).run()
+        result = exe.run()
         return result, time.perf_counter() - t0
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -23,10 +23,10 @@ import time
 
 from _common import machine
 
-from hilsplc.assembly import build
-from hilsplc.clock import VirtualClock
-from hilsplc.plugins import load_registry
-from hilsplc.station import parse_station
+from hilsplc.contract.clock import VirtualClock
+from hilsplc.station.assembly import build
+from hilsplc.station.registry import load_registry
+from hilsplc.station.spec import parse_station
 from hilsplc.testing import standalone
 
 # Parameters for types whose defaults are not enough (required parameters), or that

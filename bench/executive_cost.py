@@ -17,7 +17,7 @@ import timeit
 from _common import bare_scan, machine, median, run, station
 
 from hilsplc import Block, Device, Status, hookimpl
-from hilsplc.plugins import load_registry
+from hilsplc.station.registry import load_registry
 
 
 class NoopIn(Device):
@@ -84,8 +84,8 @@ def main() -> None:
     args = ap.parse_args()
     reg = load_registry({"bench": _Plugin()})
     st = station(STATION, registry=reg)
-    from hilsplc.assembly import build
-    from hilsplc.clock import VirtualClock
+    from hilsplc.contract.clock import VirtualClock
+    from hilsplc.station.assembly import build
     per_scan, bare, exec_p50 = [], [], []
     for _ in range(args.repeat):
         res, wall = run(st, args.scans * st.scan.period, record=False)

@@ -26,8 +26,8 @@ FIGURES_ONLY = """
 import sys, time
 from pathlib import Path
 t0 = time.perf_counter()
-from hilsplc.analysis.experiments import EXPERIMENTS
-from hilsplc.analysis.figures import draw_experiments
+from hilsplc.analysis.experiments.catalog import EXPERIMENTS
+from hilsplc.analysis.experiments.figures import draw_experiments
 out = Path(sys.argv[1])
 rows = {name: {r.key: {"ended": "duration"} for r in exp.runs} for name, exp in EXPERIMENTS.items()}
 paths, errors = draw_experiments(list(EXPERIMENTS.values()), {name: out / name for name in EXPERIMENTS}, rows)

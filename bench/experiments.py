@@ -105,13 +105,13 @@ def phases() -> None:
     import gc
     from pathlib import Path
 
-    from hilsplc import station
     from hilsplc.analysis import batch, sweep
-    from hilsplc.analysis.compare import load_run
-    from hilsplc.executive import Executive
-    from hilsplc.plugins import load_registry
-    from hilsplc.record import Recorder
-    from hilsplc.yamlsrc import loads
+    from hilsplc.analysis.runs import load_run
+    from hilsplc.record.recorder import Recorder
+    from hilsplc.scan.executive import Executive
+    from hilsplc.station import spec as station
+    from hilsplc.station.registry import load_registry
+    from hilsplc.station.yamlsrc import loads
 
     spent: dict[str, list[float]] = {}
 

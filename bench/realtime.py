@@ -32,9 +32,8 @@ import time
 import numpy as np
 from _common import bare_scan, machine, run, station
 
-from hilsplc.assembly import build
-from hilsplc.clock import RealtimeClock
-from hilsplc.timing import Stat
+from hilsplc.scan.timing import Stat
+from hilsplc.station.assembly import build
 
 
 def _default_timer_slack() -> None:
@@ -47,7 +46,7 @@ def _default_timer_slack() -> None:
 
 
 def naive_loop(st, seconds: float) -> dict:
-    from hilsplc.clock import VirtualClock  # the work itself: same assembly, its clock only for its devices
+    from hilsplc.contract.clock import VirtualClock  # the work itself: same assembly, its clock only for its devices
     period = st.scan.period
     clock = VirtualClock()
     assembly = build(st, clock)
@@ -84,7 +83,7 @@ def naive_loop(st, seconds: float) -> dict:
 
 
 def executive_loop(st, seconds: float) -> dict:
-    result, _ = run(st, seconds, clock=RealtimeClock(spin=st.scan.realtime.spin))
+    result, _ = run(st, seconds, clock="realtime")
     tm = result.summary["timing"]
     return {"lateness": tm["lateness"], "overruns": tm["overruns"], "skipped": tm["skipped_scans"],
             "execution": tm["execution"], "cycles": result.scans, "warnings": result.summary["warnings"],

@@ -13,12 +13,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # run from a checkout: hence the noqa: E402 below
 
-from hilsplc.analysis.compare import Run, load_run  # noqa: E402
-from hilsplc.assembly import build  # noqa: E402
-from hilsplc.clock import VirtualClock  # noqa: E402
-from hilsplc.executive import Executive, RunResult  # noqa: E402
-from hilsplc.record import Recorder  # noqa: E402
-from hilsplc.station import Station  # noqa: E402
+from hilsplc.analysis.compare import load_run  # noqa: E402
+from hilsplc.analysis.runs import Run  # noqa: E402
+from hilsplc.contract.clock import VirtualClock  # noqa: E402
+from hilsplc.record.recorder import Recorder  # noqa: E402
+from hilsplc.scan.executive import Executive, RunResult  # noqa: E402
+from hilsplc.station.assembly import build  # noqa: E402
+from hilsplc.station.spec import Station  # noqa: E402
 
 
 def arguments(doc: str) -> argparse.Namespace:

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 from _experiments import ROOT, arguments, run_recorded
 
-from hilsplc.plugins import load_registry
-from hilsplc.station import load_station
+from hilsplc.station.registry import load_registry
+from hilsplc.station.spec import load_station
 
 LOADS = ("3.9", "9.8", "19.6", "28.4", "38.3", "46.1")
 SLACK_KEY = {"hils": "blocks.load.slack", "actual": "devices.testbed.F_load_slack"}

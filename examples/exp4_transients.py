@@ -32,8 +32,8 @@ from hilsplc.analysis.lags import lag_matrix, overshoot_from_rest
 from hilsplc.analysis.linear import loop_gain
 from hilsplc.analysis.loop import station_lags, station_loop
 from hilsplc.analysis.operating_point import model_operating_point
-from hilsplc.plugins import load_registry
-from hilsplc.station import Station, load_station
+from hilsplc.station.registry import load_registry
+from hilsplc.station.spec import Station, load_station
 
 DS = ("0.990", "0.992", "0.994", "0.996", "0.998")
 QUIET = ["devices.force.noise=0"]

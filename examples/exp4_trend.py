@@ -20,8 +20,8 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from hilsplc.analysis.compare import load_run
 from hilsplc.analysis.metrics import transient_metrics
+from hilsplc.analysis.runs import load_run
 from hilsplc.analysis.sweep import Axis, sweep
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -25,8 +25,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a ch
 from hilsplc.analysis.linear import critical, loop_gain, poles, stable_range  # noqa: E402
 from hilsplc.analysis.loop import station_loop  # noqa: E402
 from hilsplc.analysis.operating_point import model_operating_point  # noqa: E402
-from hilsplc.plugins import load_registry  # noqa: E402
-from hilsplc.station import load_station  # noqa: E402
+from hilsplc.station.registry import load_registry  # noqa: E402
+from hilsplc.station.spec import load_station  # noqa: E402
 
 
 def main() -> None:

@@ -19,11 +19,11 @@ import numpy as np
 from _experiments import ROOT, run_recorded
 
 from hilsplc.analysis import rover_figures as rf
-from hilsplc.analysis.compare import Run
-from hilsplc.plugins import load_registry
+from hilsplc.analysis.runs import Run
 from hilsplc.sim.loaded_soil import gradeability
 from hilsplc.sim.soil import SoilParams, WheelGeometry
-from hilsplc.station import load_station
+from hilsplc.station.registry import load_registry
+from hilsplc.station.spec import load_station
 
 M4 = 24.4732  # the 4-wheel stations' mass [kg]
 

@@ -13,27 +13,29 @@ from typing import TYPE_CHECKING, Any
 __version__ = "0.1.0"
 
 _WHERE = {
-    "Clock": "clock", "RealtimeClock": "clock", "VirtualClock": "clock",
-    "Block": "component", "Component": "component", "Context": "component", "Device": "component",
-    "Ports": "component", "Status": "component",
+    "Clock": "contract.clock", "RealtimeClock": "contract.clock", "VirtualClock": "contract.clock",
+    "Block": "contract.component", "Component": "contract.component", "Context": "contract.component",
+    "Device": "contract.component", "Ports": "contract.component", "Status": "contract.component",
     "CompareError": "errors", "DeviceError": "errors", "FaultError": "errors", "HilsError": "errors",
     "Location": "errors", "PluginError": "errors", "RecordError": "errors", "StabilityError": "errors",
     "StationError": "errors", "UnitError": "errors", "UsageError": "errors", "WiringError": "errors",
-    "hookimpl": "hookspecs",
-    "REQUIRED": "params", "Param": "params",
+    "hookimpl": "contract.hookspecs",
+    "REQUIRED": "contract.params", "Param": "contract.params",
+    "Session": "session", "run": "session", "station_path": "session", "RunResult": "scan.executive",
+    "load_registry": "station.registry", "Registry": "station.registry",
 }
 
 __all__ = [
-    "Block", "Clock", "CompareError", "Component", "Context", "Device", "DeviceError", "FaultError",
-    "HilsError", "Location", "Param", "PluginError", "Ports", "REQUIRED", "RealtimeClock", "RecordError",
-    "StabilityError", "StationError", "Status", "UnitError", "UsageError", "VirtualClock", "WiringError",
-    "__version__", "hookimpl",
+    "Block", "Clock", "CompareError", "Component", "Context", "Device", "DeviceError", "FaultError", "HilsError",
+    "Location", "Param", "PluginError", "Ports", "REQUIRED", "RealtimeClock", "RecordError", "Registry",
+    "RunResult", "Session", "StabilityError", "StationError", "Status", "UnitError", "UsageError", "VirtualClock",
+    "WiringError", "hookimpl", "load_registry", "run", "station_path", "units", "__version__",
 ]
 
 if TYPE_CHECKING:
-    from .clock import Clock, RealtimeClock, VirtualClock
-    from .component import Block, Component, Context, Device, Ports, Status
-    from .errors import (
+    from hilsplc.__init__.clock import Clock, RealtimeClock, VirtualClock
+    from hilsplc.__init__.component import Block, Component, Context, Device, Ports, Status
+    from hilsplc.__init__.errors import (
         CompareError,
         DeviceError,
         FaultError,
@@ -47,11 +49,19 @@ if TYPE_CHECKING:
         UsageError,
         WiringError,
     )
-    from .hookspecs import hookimpl
-    from .params import REQUIRED, Param
+    from hilsplc.__init__.hookspecs import hookimpl
+    from hilsplc.__init__.params import REQUIRED, Param
+
+
+_MODULES = {"units": "contract.units"}
+"""Public modules reachable as attributes (``from hilsplc import units``)."""
 
 
 def __getattr__(name: str) -> Any:
+    if name in _MODULES:
+        value = importlib.import_module(f".{_MODULES[name]}", __name__)
+        globals()[name] = value
+        return value
     module = _WHERE.get(name)
     if module is None:
         raise AttributeError(f"module 'hilsplc' has no attribute {name!r}")

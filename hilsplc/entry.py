@@ -1,6 +1,6 @@
 """The ``hilsplc`` command's entry point: stop signals are handled from the first instruction.
 
-The handlers of :mod:`hilsplc.stop` are installed before the command's modules (numpy, the
+The handlers of :mod:`hilsplc.scan.stop` are installed before the command's modules (numpy, the
 plugins) are imported, so a SIGTERM at any moment of the process's life ends it in a
 documented way (see ``hilsplc.cli``); only one that arrives while the interpreter itself is
 still starting, before this module runs (a few milliseconds), ends it by the signal.
@@ -10,7 +10,7 @@ from __future__ import annotations
 import signal
 import sys
 
-from .stop import SIGNALS, StopRequest, install
+from hilsplc.scan.stop import SIGNALS, StopRequest, install
 
 
 def main() -> int:
@@ -24,7 +24,7 @@ def main() -> int:
     stop = StopRequest()
     install(stop)
     try:
-        from .cli import main as cli_main
+        from hilsplc.cli import main as cli_main
 
         return cli_main(sys.argv[1:], stop=stop)
     finally:

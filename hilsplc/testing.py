@@ -24,8 +24,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Self
 
-from .clock import VirtualClock
-from .component import Block, Component, Context, Device
+from hilsplc.contract.clock import VirtualClock
+from hilsplc.contract.component import Block, Component, Context, Device
 
 
 def standalone(cls: type[Component], period: float = 0.1, *, name: str = "b", seed: int = 0,

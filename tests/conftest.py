@@ -11,13 +11,13 @@ sys.path.insert(0, str(Path(__file__).parent))  # for `import fakes`: hence the 
 
 import fakes  # noqa: E402
 
-from hilsplc.assembly import build  # noqa: E402
-from hilsplc.clock import VirtualClock  # noqa: E402
+from hilsplc.contract.clock import VirtualClock  # noqa: E402
 from hilsplc.errors import StationError  # noqa: E402
-from hilsplc.executive import Executive  # noqa: E402
-from hilsplc.plugins import load_registry  # noqa: E402
-from hilsplc.record import Recorder  # noqa: E402
-from hilsplc.station import parse_station  # noqa: E402
+from hilsplc.record.recorder import Recorder  # noqa: E402
+from hilsplc.scan.executive import Executive  # noqa: E402
+from hilsplc.station.assembly import build  # noqa: E402
+from hilsplc.station.registry import load_registry  # noqa: E402
+from hilsplc.station.spec import parse_station  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 

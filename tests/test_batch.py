@@ -57,7 +57,7 @@ def test_the_rows_kept_in_memory_are_the_record_exactly(tmp_path: Path) -> None:
     import numpy as np
 
     from hilsplc.analysis.batch import run_recorded
-    from hilsplc.analysis.compare import load_run
+    from hilsplc.analysis.runs import load_run
 
     row, run = run_recorded(str(ROOT / "stations" / "sim-exp1-hils.yaml"), ["blocks.dynamics.d=0.992"], 3.0,
                             tmp_path / "r")
@@ -84,11 +84,11 @@ def test_the_registry_is_loaded_once_per_process_and_plugin_setting(monkeypatch)
 def test_batch_runs_are_not_fsynced_and_their_records_are_whole(tmp_path: Path, monkeypatch) -> None:
     import json
 
-    import hilsplc.record
+    import hilsplc.record.recorder
 
     def no_fsync(fd: int) -> None:
         raise AssertionError("a batch run fsynced")
-    monkeypatch.setattr(hilsplc.record.os, "fsync", no_fsync)
+    monkeypatch.setattr(hilsplc.record.recorder.os, "fsync", no_fsync)
     row = run_station(str(ROOT / "stations" / "sim-exp1-hils.yaml"), ["scan.duration=1 s"], None, tmp_path / "r")
     assert row["ended"] == "duration"
     assert json.loads((tmp_path / "r" / "summary.json").read_text())["ended"] == "duration"

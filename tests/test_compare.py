@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hilsplc.analysis.compare import compare, load_run
+from hilsplc.analysis.compare import compare
+from hilsplc.analysis.runs import load_run
 from hilsplc.cli import main
 
 DT = 0.1
@@ -103,7 +104,7 @@ def test_the_paper_form_run_is_never_steady(registry, run_station, capsys):
     # quoting an error from the last scan
     from conftest import ROOT
 
-    from hilsplc.station import load_station
+    from hilsplc.station.spec import load_station
 
     hils = ROOT / "stations/sim-exp1-hils.yaml"
     _, _, h = run_station(load_station(hils, registry, ["blocks.dynamics.form=paper"]), duration=30.0)

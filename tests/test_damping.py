@@ -10,13 +10,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hilsplc import FaultError
-from hilsplc.analysis.compare import load_run
 from hilsplc.analysis.lags import lag_radius
 from hilsplc.analysis.linear import critical, loop_gain, spectral_radius
 from hilsplc.analysis.loop import station_lags, station_loop
 from hilsplc.analysis.operating_point import model_operating_point
+from hilsplc.analysis.runs import load_run
 from hilsplc.blocks.dynamics import FORMS, Dynamics
-from hilsplc.station import load_station
+from hilsplc.station.spec import load_station
 from hilsplc.testing import standalone
 
 HILS = ROOT / "stations/sim-exp1-hils.yaml"
@@ -307,7 +307,7 @@ def _run(registry, run_station, overrides, duration):
 
 @pytest.fixture(scope="module")
 def model():
-    from hilsplc.plugins import load_registry
+    from hilsplc.station.registry import load_registry
     loop = station_loop(load_station(HILS, load_registry()))
     return loop, model_operating_point(loop)
 

@@ -8,7 +8,7 @@ from conftest import ROOT
 from test_dynamics import make
 
 from hilsplc.blocks.derived import DrawbarPull, Sinkage, Slip
-from hilsplc.station import load_station
+from hilsplc.station.spec import load_station
 
 W10 = math.radians(10.0)  # 10 deg/s in rad/s; r omega = 0.017453292519943295 m/s with r = 0.1 m
 

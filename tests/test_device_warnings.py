@@ -7,10 +7,10 @@ import logging
 import pytest
 from conftest import FAKE_STATION
 
-from hilsplc.assembly import build
-from hilsplc.clock import RealtimeClock, VirtualClock
+from hilsplc.contract.clock import RealtimeClock, VirtualClock
 from hilsplc.errors import DeviceError, StationError
-from hilsplc.executive import EXIT_FAULT, EXIT_OK, Executive
+from hilsplc.scan.executive import EXIT_FAULT, EXIT_OK, Executive
+from hilsplc.station.assembly import build
 
 
 def corrupting(assembly, every: int):

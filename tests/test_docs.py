@@ -6,9 +6,9 @@ from pathlib import Path
 
 from conftest import ROOT
 
-from hilsplc import hookspecs
-from hilsplc.plugins import load_registry
-from hilsplc.station import OVERRUN_SCHEMA, REALTIME_SCHEMA, RECORD_SCHEMA, SCAN_SCHEMA, SECTIONS, STATION_SCHEMA
+from hilsplc.contract import hookspecs
+from hilsplc.station.registry import load_registry
+from hilsplc.station.spec import OVERRUN_SCHEMA, REALTIME_SCHEMA, RECORD_SCHEMA, SCAN_SCHEMA, SECTIONS, STATION_SCHEMA
 
 
 def test_every_station_key_is_documented():
@@ -45,8 +45,9 @@ def test_every_builtin_type_is_documented():
 
 def test_readme_table_is_what_the_first_command_prints(registry, run_station):
     """The README quotes the Table 2 rows of `hilsplc experiment exp1`: they must be today's numbers."""
-    from hilsplc.analysis.compare import compare, load_run
-    from hilsplc.station import load_station
+    from hilsplc.analysis.compare import compare
+    from hilsplc.analysis.runs import load_run
+    from hilsplc.station.spec import load_station
     runs = []
     for name in ("sim-exp1-hils", "sim-exp1-actual"):
         st = load_station(ROOT / "stations" / f"{name}.yaml", registry)

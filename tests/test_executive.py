@@ -7,9 +7,9 @@ import fakes
 import pytest
 from conftest import FAKE_STATION
 
-from hilsplc.assembly import build
-from hilsplc.clock import VirtualClock
-from hilsplc.executive import EXIT_FAULT, EXIT_OK, Executive, StopRequest
+from hilsplc.contract.clock import VirtualClock
+from hilsplc.scan.executive import EXIT_FAULT, EXIT_OK, Executive, StopRequest
+from hilsplc.station.assembly import build
 
 
 def sensor_actuator(assembly):
@@ -182,7 +182,7 @@ def test_virtual_clock_is_deterministic(station_from, run_station):
     a, b = (out1 / "scan.csv").read_bytes(), (out2 / "scan.csv").read_bytes()
     assert a == b and len(a.splitlines()) == 51
     # another seed gives another noise sequence
-    from hilsplc.record import Recorder
+    from hilsplc.record.recorder import Recorder
     assembly = build(st, VirtualClock(), seed=8)
     rec = Recorder(out1.parent / "other", assembly.image, station_text=st.text, fsync_interval=0)
     Executive(assembly, recorder=rec, duration=5.0).run()
@@ -233,7 +233,7 @@ def test_signals_during_shutdown_do_not_skip_safe_outputs(station_from):
 
 
 def test_a_refused_run_directory_is_left_untouched(station_from, tmp_path):
-    from hilsplc.record import Recorder
+    from hilsplc.record.recorder import Recorder
     out = tmp_path / "old"
     out.mkdir()
     (out / "summary.json").write_text("the old run")
@@ -252,7 +252,7 @@ def test_a_fault_keeps_the_image_of_the_faulting_scan(station_from, run_station)
 
 
 def test_apply_safe_outputs_without_a_run(station_from):
-    from hilsplc.lifecycle import apply_safe_outputs
+    from hilsplc.scan.lifecycle import apply_safe_outputs
     st = station_from(FAKE_STATION, ["devices.sensor.configure_fails=true"])
     assembly = build(st, VirtualClock())
     problems = apply_safe_outputs(assembly).problems

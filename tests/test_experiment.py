@@ -11,9 +11,12 @@ import pytest
 from conftest import ROOT
 
 from hilsplc.analysis import figures
-from hilsplc.analysis.compare import compare, load_run
-from hilsplc.analysis.experiments import EXPERIMENTS, experiment_table, run_experiments
+from hilsplc.analysis.compare import compare
+from hilsplc.analysis.experiments.catalog import EXPERIMENTS
+from hilsplc.analysis.experiments.runner import run_experiments
+from hilsplc.analysis.experiments.tables import experiment_table
 from hilsplc.analysis.metrics import bar_metrics, transient_metrics
+from hilsplc.analysis.runs import load_run
 from hilsplc.cli import main
 from hilsplc.errors import UsageError
 

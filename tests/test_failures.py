@@ -12,11 +12,11 @@ import fakes
 import pytest
 from conftest import FAKE_STATION, ROOT
 
-from hilsplc.assembly import build
-from hilsplc.clock import VirtualClock
-from hilsplc.executive import EXIT_FAULT, EXIT_OK, Executive
-from hilsplc.lifecycle import apply_safe_outputs
-from hilsplc.stop import StopRequest
+from hilsplc.contract.clock import VirtualClock
+from hilsplc.scan.executive import EXIT_FAULT, EXIT_OK, Executive
+from hilsplc.scan.lifecycle import apply_safe_outputs
+from hilsplc.scan.stop import StopRequest
+from hilsplc.station.assembly import build
 from hilsplc.testing import wait_until
 
 TWO_OUTPUTS = FAKE_STATION.replace("blocks:", "  drive2: {type: fake.actuator, safe_value: -2.0}\nblocks:")
@@ -167,7 +167,7 @@ def test_observers_see_the_start_every_second_and_the_end(station_from):
 
 
 def test_observers_get_a_snapshot_about_every_second_in_real_time(station_from):
-    from hilsplc.clock import RealtimeClock
+    from hilsplc.contract.clock import RealtimeClock
     st = station_from(FAKE_STATION, ["scan.period=0.05"])
     seen = []
     result = Executive(build(st, RealtimeClock()), duration=2.5, observers=[seen.append]).run()

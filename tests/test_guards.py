@@ -9,12 +9,12 @@ import pytest
 from conftest import FAKE_STATION, ROOT
 from test_dynamics import make
 
-from hilsplc.assembly import build
 from hilsplc.blocks.guards import DivergenceGuard, Limit
-from hilsplc.clock import VirtualClock
+from hilsplc.contract.clock import VirtualClock
 from hilsplc.errors import FaultError, StationError
-from hilsplc.executive import EXIT_FAULT, EXIT_OK
-from hilsplc.station import load_station
+from hilsplc.scan.executive import EXIT_FAULT, EXIT_OK
+from hilsplc.station.assembly import build
+from hilsplc.station.spec import load_station
 
 HILS = ROOT / "stations/sim-exp1-hils.yaml"
 

@@ -23,13 +23,13 @@ from hostile import HOSTILE_VALUES, MUTATIONS, STATIONS, WHOLE_FILES, malformed_
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hilsplc import station as station_mod
-from hilsplc.assembly import build
-from hilsplc.clock import VirtualClock
+from hilsplc.contract.clock import VirtualClock
+from hilsplc.contract.params import Param
 from hilsplc.errors import StationError, UsageError
-from hilsplc.params import Param
-from hilsplc.station import check_runnable, load_station
-from hilsplc.yamlsrc import MAX_BYTES, MAX_DEPTH, MAX_NODES, loads
+from hilsplc.station import spec as station_mod
+from hilsplc.station.assembly import build
+from hilsplc.station.spec import check_runnable, load_station
+from hilsplc.station.yamlsrc import MAX_BYTES, MAX_DEPTH, MAX_NODES, loads
 
 HILS = ROOT / "stations/sim-exp1-hils.yaml"
 HARDWARE = ROOT / "stations/sim-exp1-hils-serial-scale.yaml"

@@ -2,8 +2,12 @@
 
 * the runtime never imports the offline tools of ``hilsplc.analysis``: not when it is
   imported (a fresh interpreter imports every runtime module and the plugins), and not in
-  its source (no module outside ``hilsplc/analysis/`` imports it, except ``hilsplc/cli.py``
-  inside ``make_parser``, which adds the light ``hilsplc.analysis.commands``);
+  its source (no module outside ``hilsplc/analysis/`` imports it, except ``hilsplc/cli/main.py``
+  inside ``make_parser``, which adds the light ``hilsplc.cli.analysis_commands``, and that module
+  inside its command functions);
+* no import cycle among the package's modules, counting the imports inside functions and the
+  ``TYPE_CHECKING`` ones (the facade ``hilsplc/__init__.py`` aside);
+* the layers depend downwards only: ``contract`` < ``station`` < ``record`` < ``scan`` (see LAYERS);
 * no module of the package is over 500 lines;
 * no module imports a private name (``_x``) of another package.
 """
@@ -21,8 +25,9 @@ from conftest import ROOT
 
 PACKAGE = ROOT / "hilsplc"
 ANALYSIS = "hilsplc.analysis"
-LAZY_ANALYSIS = {"hilsplc.cli": {"make_parser"}}
-"""Modules that may import hilsplc.analysis, and the functions they may do it in."""
+LAZY_ANALYSIS: dict[str, set[str] | None] = {"hilsplc.cli.main": {"make_parser"}, "hilsplc.cli.analysis_commands": None}
+"""Modules that may import hilsplc.analysis, and the functions they may do it in (None: inside any
+function, never at module level)."""
 MAX_LINES = 500
 
 
@@ -89,7 +94,7 @@ def test_importing_the_runtime_loads_no_analysis_module():
         "import importlib, json, sys\n"
         f"for name in {names!r}:\n"
         "    importlib.import_module(name)\n"
-        "from hilsplc.plugins import load_registry\n"
+        "from hilsplc.station.registry import load_registry\n"
         "load_registry()\n"
         f"print(json.dumps(sorted(m for m in sys.modules if m == {ANALYSIS!r} or m.startswith({ANALYSIS!r} + '.'))))\n"
     )
@@ -103,16 +108,104 @@ def test_no_module_outside_analysis_imports_it_at_module_level():
         name = module_name(path)
         allowed = LAZY_ANALYSIS.get(name, set())
         for mod, func, _, node in imports(path):
-            if _is_analysis(mod) and func not in allowed:
+            if _is_analysis(mod) and (func is None or (allowed is not None and func not in allowed)):
                 found.append(f"{path.relative_to(ROOT)}:{node.lineno}: {mod}"
                              f"{'' if func is None else ' in ' + func + '()'}")
     assert not found, "hilsplc.analysis imported by the runtime:\n" + "\n".join(sorted(set(found)))
 
 
 def test_cli_imports_analysis_only_inside_its_commands():
-    cli = PACKAGE / "cli.py"
-    where = {func for mod, func, _, _ in imports(cli) if _is_analysis(mod)}
-    assert where == LAZY_ANALYSIS["hilsplc.cli"]  # and so never at module level (func None)
+    cli = PACKAGE / "cli" / "main.py"
+    where = {func for mod, func, _, _ in imports(cli) if _is_analysis(mod) or mod.startswith("hilsplc.cli.analysis")}
+    assert where == LAZY_ANALYSIS["hilsplc.cli.main"]  # and so never at module level (func None)
+
+
+# --- no import cycles; layers depend downwards ------------------------------------------------
+
+def import_graph() -> dict[str, set[str]]:
+    """hilsplc module -> the hilsplc modules it imports (anywhere in its source), the root facade aside."""
+    known = {module_name(p) for p in modules()}
+    graph: dict[str, set[str]] = {}
+    for path in modules():
+        name = module_name(path)
+        if name == "hilsplc":
+            continue
+        edges = graph.setdefault(name, set())
+        for mod, _, _, _ in imports(path):
+            if mod in known and mod != name and mod != "hilsplc" and not name.startswith(mod + "."):
+                edges.add(mod)
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    found: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                found.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_cycles_finds_a_cycle():
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_no_import_cycle_among_the_modules():
+    found = cycles(import_graph())
+    assert not found, "import cycles:\n" + "\n".join(" <-> ".join(c) for c in found)
+
+
+LAYERS = ["hilsplc.contract", "hilsplc.station", "hilsplc.record", "hilsplc.scan"]
+"""The runtime's layers, lowest first: a module of one imports none of a later one (the executive
+writes the record it is given; the record knows the process image and the station's record section)."""
+
+
+def _layer(module: str) -> int | None:
+    for i, layer in enumerate(LAYERS):
+        if module == layer or module.startswith(layer + "."):
+            return i
+    return None
+
+
+def test_layers_depend_downwards_only():
+    found = []
+    for path in modules():
+        name = module_name(path)
+        mine = _layer(name)
+        if mine is None:
+            continue
+        for mod, _, _, node in imports(path):
+            theirs = _layer(mod)
+            if theirs is not None and theirs > mine:
+                found.append(f"{path.relative_to(ROOT)}:{node.lineno}: {name} ({LAYERS[mine]}) imports {mod}")
+    assert not found, "imports against the layers:\n" + "\n".join(sorted(set(found)))
 
 
 # --- small modules --------------------------------------------------------------------------

@@ -1,6 +1,6 @@
 """The device lifecycle: the base class's template method, the order across devices, and failures.
 
-See :mod:`hilsplc.component` (the contract of one device) and :mod:`hilsplc.lifecycle` (the
+See :mod:`hilsplc.contract.component` (the contract of one device) and :mod:`hilsplc.scan.lifecycle` (the
 order across the station's devices).
 """
 from __future__ import annotations
@@ -16,10 +16,10 @@ import pytest
 from conftest import FAKE_STATION, open_fakes
 
 from hilsplc import Device, Status
-from hilsplc.assembly import build
-from hilsplc.clock import VirtualClock
-from hilsplc.executive import EXIT_FAULT, EXIT_OK
-from hilsplc.lifecycle import apply_safe_outputs, shutdown
+from hilsplc.contract.clock import VirtualClock
+from hilsplc.scan.executive import EXIT_FAULT, EXIT_OK
+from hilsplc.scan.lifecycle import apply_safe_outputs, shutdown
+from hilsplc.station.assembly import build
 from hilsplc.testing import standalone
 
 ORDER = ["sensor", "actuator", "drive2"]

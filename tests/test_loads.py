@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 from conftest import ROOT, assert_names_key, param_error
 
-from hilsplc.analysis.compare import load_run
-from hilsplc.assembly import build
+from hilsplc.analysis.runs import load_run
 from hilsplc.blocks.loads import Load, SpringLoad
-from hilsplc.clock import VirtualClock
+from hilsplc.contract.clock import VirtualClock
 from hilsplc.errors import StationError
 from hilsplc.sim.soil import SlipCurve, SoilParams, WheelGeometry
-from hilsplc.station import load_station
+from hilsplc.station.assembly import build
+from hilsplc.station.spec import load_station
 from hilsplc.testing import standalone
 
 EXP2_LOADS = (3.9, 9.8, 19.6, 28.4, 38.3, 46.1)  # N, the constant-force springs of the paper's Exp. 2

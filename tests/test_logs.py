@@ -11,9 +11,9 @@ import tempfile
 import pytest
 from conftest import ROOT
 
+from hilsplc.contract.logs import LogSpec, RateLimitedLog, component_logger, configure_logging
 from hilsplc.errors import StationError
-from hilsplc.logs import LogSpec, RateLimitedLog, component_logger, configure_logging
-from hilsplc.station import LOG_SCHEMA
+from hilsplc.station.spec import LOG_SCHEMA
 
 
 @pytest.fixture(autouse=True)

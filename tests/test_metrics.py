@@ -7,7 +7,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hilsplc.analysis.compare import Run
 from hilsplc.analysis.metrics import (
     STEADY_WINDOW,
     bar_metrics,
@@ -17,6 +16,7 @@ from hilsplc.analysis.metrics import (
     steady_state,
     transient_metrics,
 )
+from hilsplc.analysis.runs import Run
 from hilsplc.cli import main
 from hilsplc.errors import CompareError
 
@@ -168,8 +168,8 @@ def test_exp4_steady_velocity_does_not_fall_with_d_only_the_detected_window_mean
     # steady window (which then starts later and takes in more of the rise) is what falls
     from conftest import ROOT
 
-    from hilsplc.analysis.compare import load_run
-    from hilsplc.station import load_station
+    from hilsplc.analysis.runs import load_run
+    from hilsplc.station.spec import load_station
 
     m, detected = {}, {}
     for d in ("0.990", "0.998"):
@@ -189,8 +189,8 @@ def test_exp3_dip_and_surge_from_the_stations(registry, run_station):
     # (sim.testbed obstacle_x); the HILS shows the smaller spikes, as in the paper
     from conftest import ROOT
 
-    from hilsplc.analysis.compare import load_run
-    from hilsplc.station import load_station
+    from hilsplc.analysis.runs import load_run
+    from hilsplc.station.spec import load_station
 
     m = {}
     for name in ("sim-exp3-hils-surface", "sim-exp3-actual-surface"):

@@ -9,7 +9,7 @@ import threading
 
 from conftest import ROOT
 
-from hilsplc.notify import Notifier
+from hilsplc.systemd.notify import Notifier
 
 # real-time tests on a shared CI machine: count overruns, never fault on them
 TOLERANT = ("--set", "scan.overrun.max_scan_periods=1e6", "--set", "scan.overrun.max_consecutive=1000000000")

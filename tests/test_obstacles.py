@@ -9,11 +9,11 @@ import pytest
 from conftest import ROOT, assert_names_key, param_error
 from test_loads import make
 
-from hilsplc.analysis.compare import load_run
+from hilsplc.analysis.runs import load_run
 from hilsplc.blocks.obstacles import Obstacle
 from hilsplc.errors import StationError
 from hilsplc.sim.bar import BarProfile
-from hilsplc.station import load_station
+from hilsplc.station.spec import load_station
 
 # r = 0.1 m, bar 30 mm on the surface, sinkage 20 mm: H = 50 mm, r - H = 50 mm,
 # contact from d_c = sqrt(0.1^2 - 0.05^2) = 0.0866 m before the edge (x0 = 0.5 m).
@@ -220,7 +220,7 @@ def test_hils_with_virtual_bar_passes_like_the_actual(registry, run_station):
 
 def test_bad_testbed_obstacle(registry):
     with pytest.raises(StationError) as info:
-        from hilsplc.assembly import build
-        from hilsplc.clock import VirtualClock
+        from hilsplc.contract.clock import VirtualClock
+        from hilsplc.station.assembly import build
         build(load_station(ACTUAL, registry, BAR + ["devices.testbed.obstacle_buried=0.05"]), VirtualClock())
     assert info.value.key == "devices.testbed.obstacle_buried"

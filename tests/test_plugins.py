@@ -10,7 +10,7 @@ import types
 import pytest
 
 from hilsplc import Block, hookimpl
-from hilsplc.plugins import load_registry
+from hilsplc.station.registry import load_registry
 
 
 def test_builtins_come_through_the_entry_point_group():
@@ -164,7 +164,7 @@ def test_a_class_that_breaks_its_contract_is_refused_naming_plugin_and_class(tmp
         def hilsplc_device_types():
             return [Rig, Mute]
     """, "mute")
-    code = ("import json; from hilsplc.plugins import load_registry; r = load_registry(); "
+    code = ("import json; from hilsplc.station.registry import load_registry; r = load_registry(); "
             "print(json.dumps({'broken': [str(e) for e in r.broken], 'types': sorted(r.devices) + sorted(r.blocks)}))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          env={"PYTHONPATH": str(tmp_path), "PATH": "/usr/bin:/bin"})

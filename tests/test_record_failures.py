@@ -1,6 +1,6 @@
 """The run record under failure: a full disk, a deleted or moved run directory, an unwritable --out.
 
-The contract is :class:`hilsplc.record.Recorder`'s docstring: a failed row raises RecordError and
+The contract is :class:`hilsplc.record.recorder.Recorder`'s docstring: a failed row raises RecordError and
 leaves no partial row, ``health()`` names what happened to the directory, ``close()`` returns the
 problems (never raises for an OSError) and writes the final summary wherever that is still
 possible, and a failed ``open()`` leaves nothing behind that it created.
@@ -20,11 +20,11 @@ import fakes
 import pytest
 from conftest import FAKE_STATION, ROOT
 
-from hilsplc.assembly import build
-from hilsplc.clock import VirtualClock
+from hilsplc.contract.clock import VirtualClock
 from hilsplc.errors import RecordError
-from hilsplc.executive import EXIT_FAULT, Executive
-from hilsplc.record import Recorder
+from hilsplc.record.recorder import Recorder
+from hilsplc.scan.executive import EXIT_FAULT, Executive
+from hilsplc.station.assembly import build
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux file-system semantics")
 
@@ -387,7 +387,7 @@ def test_an_unwritable_out_faults_the_run_without_a_traceback(tmp_path):
 
 def test_a_run_directory_deleted_mid_run_faults_the_run_within_a_second(fake, tmp_path):
     """On the real-time clock the executive asks the record's health about once a second."""
-    from hilsplc.clock import RealtimeClock
+    from hilsplc.contract.clock import RealtimeClock
     _, st = fake
     assembly = build(st, RealtimeClock())
     out = tmp_path / "run"

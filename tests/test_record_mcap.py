@@ -9,12 +9,12 @@ import pytest
 from conftest import ROOT
 from mcap.reader import make_reader
 
-from hilsplc.assembly import build
 from hilsplc.cli import main
-from hilsplc.clock import VirtualClock
+from hilsplc.contract.clock import VirtualClock
 from hilsplc.errors import StationError
-from hilsplc.record import Recorder
-from hilsplc.stop import StopRequest
+from hilsplc.record.recorder import Recorder
+from hilsplc.scan.stop import StopRequest
+from hilsplc.station.assembly import build
 from hilsplc.testing import wait_until
 
 EXP1 = str(ROOT / "stations" / "sim-exp1-hils.yaml")
@@ -70,7 +70,7 @@ def test_format_mcap_writes_no_csv(tmp_path):
 
 
 def recorder(registry, tmp_path, fmt="mcap", fsync_interval=0.02):
-    from hilsplc.station import load_station
+    from hilsplc.station.spec import load_station
     assembly = build(load_station(EXP1, registry), VirtualClock())
     rec = Recorder(tmp_path / "run", assembly.image, station_text="x: 1\n", fsync_interval=fsync_interval, format=fmt)
     rec.open({"station": "t", "ended": None})
@@ -140,8 +140,8 @@ def test_asking_for_mcap_without_the_package_fails_at_load(station_from, monkeyp
 
 
 def test_a_failed_open_removes_the_mcap_file_too(registry, tmp_path, monkeypatch):
-    from hilsplc import record_mcap
     from hilsplc.errors import RecordError
+    from hilsplc.record import mcap_file as record_mcap
 
     def no_process(*a, **k):
         raise OSError(11, "Resource temporarily unavailable")

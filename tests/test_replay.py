@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from conftest import ROOT
 
+from hilsplc.analysis.replay import NotReplayable, replay
 from hilsplc.cli import main
-from hilsplc.plugins import load_registry
-from hilsplc.replay import NotReplayable, replay
-from hilsplc.stop import StopRequest
+from hilsplc.scan.stop import StopRequest
+from hilsplc.station.registry import load_registry
 
 EXP1 = str(ROOT / "stations" / "sim-exp1-hils.yaml")
 # a stateful station: the adaptive damping (its estimator and d schedule carry state from scan to
@@ -199,10 +199,10 @@ def test_skipped_scans_stay_skipped(tmp_path):
 def test_a_rig_record_replays_without_its_hardware_or_its_device_plugins(tmp_path, monkeypatch):
     # a record as a rig run leaves it (Leptrino sensor, CiA 402 drives on CAN, serial scale), made here from
     # the station's own wiring: the replay must build none of those devices, nor need their plugins
-    from hilsplc.assembly import build
-    from hilsplc.clock import VirtualClock
-    from hilsplc.plugins import Registry
-    from hilsplc.station import load_station
+    from hilsplc.contract.clock import VirtualClock
+    from hilsplc.station.assembly import build
+    from hilsplc.station.registry import Registry
+    from hilsplc.station.spec import load_station
 
     path = ROOT / "stations" / "rig-single-wheel.yaml"
     reg = load_registry()

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from conftest import ROOT, assert_names_key, param_error
 
-from hilsplc.analysis.compare import load_run
+from hilsplc.analysis.runs import load_run
 from hilsplc.blocks.rover_body import G, RoverBody
 from hilsplc.blocks.rover_wheels import VirtualWheels
 from hilsplc.sim.loaded_soil import LoadedSoil, gradeability, soil_params
 from hilsplc.sim.soil import SoilParams, WheelGeometry, make_soil_at, slip_curve
-from hilsplc.station import load_station
+from hilsplc.station.spec import load_station
 from hilsplc.testing import standalone
 
 GEOM = WheelGeometry(0.10, 0.10)
@@ -85,7 +85,7 @@ blocks:
          loads: [F_vir], hardware_wheel: 1, W_fixed: 60 N}
 """
     path = ROOT / "stations/sim-exp1-hils.yaml"
-    from hilsplc.station import parse_station
+    from hilsplc.station.spec import parse_station
     rover = parse_station(text, registry, source=str(path), path=path)
     _, _, out = run_station(rover, duration=20.0)
     v_ref, v = load_run(ref).signal("v"), load_run(out).signal("v")

@@ -4,8 +4,9 @@ from __future__ import annotations
 import pytest
 
 from hilsplc.analysis import rover_figures as rf
-from hilsplc.analysis.compare import load_run
-from hilsplc.analysis.experiments import EXPERIMENTS, run_experiments, select
+from hilsplc.analysis.experiments.catalog import EXPERIMENTS, select
+from hilsplc.analysis.experiments.runner import run_experiments
+from hilsplc.analysis.runs import load_run
 from hilsplc.errors import CompareError, UsageError
 
 

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from conftest import ROOT
 
-from hilsplc.analysis.compare import load_run
+from hilsplc.analysis.runs import load_run
 from hilsplc.sim import testbed
 from hilsplc.sim.devices import LoadActuator
-from hilsplc.station import load_station
+from hilsplc.station.spec import load_station
 from hilsplc.testing import standalone
 
 

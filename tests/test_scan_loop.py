@@ -8,12 +8,12 @@ import sys
 import pytest
 from conftest import FAKE_STATION, ROOT
 
-from hilsplc.assembly import build
-from hilsplc.clock import VirtualClock
-from hilsplc.component import Status
-from hilsplc.executive import EXIT_FAULT, EXIT_OK, Executive
-from hilsplc.station import DEFAULT_SPIN, default_spin
-from hilsplc.timing import CHUNK
+from hilsplc.contract.clock import VirtualClock
+from hilsplc.contract.component import Status
+from hilsplc.scan.executive import EXIT_FAULT, EXIT_OK, Executive
+from hilsplc.scan.timing import CHUNK
+from hilsplc.station.assembly import build
+from hilsplc.station.spec import DEFAULT_SPIN, default_spin
 
 
 def test_grace_overruns_do_not_count_towards_the_limit_but_stay_in_the_longest_run(station_from, run_station):

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from conftest import ROOT
 
-from hilsplc.analysis.compare import load_run
+from hilsplc.analysis.runs import load_run
 from hilsplc.sim.soil import SlipCurve, SoilParams, WheelGeometry
-from hilsplc.station import load_station
+from hilsplc.station.spec import load_station
 
 STATIONS = ROOT / "stations"
 

@@ -12,16 +12,16 @@ from conftest import ROOT
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hilsplc.analysis.compare import load_run
 from hilsplc.analysis.estimate import estimate_from_record
 from hilsplc.analysis.lags import lag_poles
 from hilsplc.analysis.linear import FORMS, critical, poles, spectral_radius, stable_range
 from hilsplc.analysis.loop import station_loop
 from hilsplc.analysis.operating_point import model_operating_point
+from hilsplc.analysis.runs import load_run
 from hilsplc.analysis.stability import report
 from hilsplc.cli import main
 from hilsplc.errors import StabilityError
-from hilsplc.station import load_station
+from hilsplc.station.spec import load_station
 
 HILS = ROOT / "stations/sim-exp1-hils.yaml"
 NO_LAGS = ["devices.testbed.tau_servo=0", "devices.testbed.force_lag=0"]
@@ -125,7 +125,7 @@ def test_sub_stepped_lags_approach_the_continuous_ones():
 
 @pytest.fixture(scope="module")
 def rep():
-    from hilsplc.plugins import load_registry
+    from hilsplc.station.registry import load_registry
     return report(load_station(HILS, load_registry()))
 
 

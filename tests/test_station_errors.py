@@ -6,9 +6,9 @@ import re
 import pytest
 from conftest import FAKE_STATION
 
-from hilsplc.assembly import build
-from hilsplc.clock import VirtualClock
+from hilsplc.contract.clock import VirtualClock
 from hilsplc.errors import StationError, WiringError
+from hilsplc.station.assembly import build
 
 
 def error_of(station_from, text, overrides=()):

@@ -5,9 +5,10 @@ import numpy as np
 import pytest
 from conftest import ROOT
 
-from hilsplc.analysis.compare import compare, load_run
+from hilsplc.analysis.compare import compare
+from hilsplc.analysis.runs import load_run
 from hilsplc.cli import main
-from hilsplc.station import load_station
+from hilsplc.station.spec import load_station
 
 STATIONS = sorted((ROOT / "stations").glob("*.yaml"))
 

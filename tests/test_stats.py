@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hilsplc.timing import CHUNK, NBUCKETS, RunTiming, ScanStamps, Stat, bucket_middle, bucket_of
+from hilsplc.scan.timing import CHUNK, NBUCKETS, RunTiming, ScanStamps, Stat, bucket_middle, bucket_of
 
 
 def exact(xs, q):

@@ -12,7 +12,7 @@ import sys
 import pytest
 from conftest import ROOT
 
-from hilsplc.status import StatusFile, TerminalLine, read_run
+from hilsplc.scan.status import StatusFile, TerminalLine, read_run
 from hilsplc.testing import wait_until
 
 

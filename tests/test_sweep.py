@@ -194,7 +194,7 @@ def test_without_matplotlib_the_plot_is_skipped_and_says_how_to_get_it(tmp_path,
 
 def test_the_command_line_grid_shows_progress_draws_and_resumes(tmp_path, capsys):
     from hilsplc.cli import main
-    from hilsplc.stop import StopRequest
+    from hilsplc.scan.stop import StopRequest
     out = tmp_path / "sw"
     cmd = ["sweep", str(ROOT / "stations/sim-exp4-hils-w5.yaml"), "--vary", "blocks.command.omega=5:10:5 deg/s",
            "--duration", "12", "--jobs", "1"]
@@ -218,7 +218,7 @@ def test_axis_values_give_every_value_once_with_the_others_at_their_first():
 
 def test_a_bad_value_of_a_later_axis_fails_the_sweep_before_anything_runs(tmp_path):
     from hilsplc.cli import main
-    from hilsplc.stop import StopRequest
+    from hilsplc.scan.stop import StopRequest
     out = tmp_path / "bad"
     assert main(["sweep", str(ROOT / "stations/sim-exp4-hils-w5.yaml"), "--vary", "blocks.dynamics.d=0.990,0.994",
                  "--vary", "blocks.dynamics.F_D=4 N,-1 kg", "--duration", "1", "--out", str(out)],
@@ -228,7 +228,7 @@ def test_a_bad_value_of_a_later_axis_fails_the_sweep_before_anything_runs(tmp_pa
 
 def test_values_that_conflict_only_together_end_as_that_combinations_error_row(tmp_path):
     from hilsplc.cli import main
-    from hilsplc.stop import StopRequest
+    from hilsplc.scan.stop import StopRequest
     out = tmp_path / "sw"
     assert main(["sweep", str(ROOT / "stations/sim-exp4-hils-w5.yaml"), "--set", "blocks.dynamics.form=adaptive",
                  "--vary", "blocks.dynamics.d_min=0.9,0.99", "--vary", "blocks.dynamics.d_max=0.999,0.95",

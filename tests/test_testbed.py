@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from conftest import ROOT
 
-from hilsplc.analysis.compare import load_run
-from hilsplc.assembly import build
-from hilsplc.clock import VirtualClock
+from hilsplc.analysis.runs import load_run
+from hilsplc.contract.clock import VirtualClock
 from hilsplc.sim import testbed as tb
-from hilsplc.station import load_station
+from hilsplc.station.assembly import build
+from hilsplc.station.spec import load_station
 
 STATIONS = ROOT / "stations"
 HILS = STATIONS / "sim-exp1-hils.yaml"

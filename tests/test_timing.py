@@ -5,9 +5,9 @@ import os
 
 import pytest
 
-from hilsplc.clock import RealtimeClock, VirtualClock
-from hilsplc.scheduler import apply_realtime
-from hilsplc.station import RealtimeOptions
+from hilsplc.contract.clock import RealtimeClock, VirtualClock
+from hilsplc.scan.scheduler import apply_realtime
+from hilsplc.station.spec import RealtimeOptions
 
 
 def test_virtual_clock_jumps_and_advances():

@@ -11,7 +11,7 @@ import textwrap
 import pytest
 from conftest import ROOT
 
-from hilsplc.unit import SAFE_DEADLINE, quote
+from hilsplc.systemd.unit import SAFE_DEADLINE, quote
 
 RIG = """\
 station: {name: rig}

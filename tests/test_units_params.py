@@ -4,9 +4,9 @@ import math
 
 import pytest
 
-from hilsplc import units
+from hilsplc.contract import units
+from hilsplc.contract.params import Param, Schema
 from hilsplc.errors import StationError
-from hilsplc.params import Param, Schema
 
 
 def test_quantities_convert():

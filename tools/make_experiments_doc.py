@@ -22,7 +22,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from hilsplc.analysis.experiments import EXPERIMENTS, PAPER, STATIONS, Outcome, Table, cell, run_experiments  # noqa: E402
+from hilsplc.analysis.experiments import run_experiments  # noqa: E402
+from hilsplc.analysis.experiments.catalog import EXPERIMENTS, PAPER, STATIONS  # noqa: E402
+from hilsplc.analysis.experiments.runner import Outcome  # noqa: E402
+from hilsplc.analysis.experiments.tables import Table, cell  # noqa: E402
 
 DOC = ROOT / "docs" / "experiments.md"
 FIGURES = ROOT / "docs" / "experiments"

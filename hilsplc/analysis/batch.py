@@ -33,12 +33,12 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO, TypeVar
 
-from ..errors import UsageError
-from ..record import Recorder
+from hilsplc.errors import UsageError
+from hilsplc.record.recorder import Recorder
 
 if TYPE_CHECKING:
-    from ..plugins import Registry
-    from .compare import Run
+    from hilsplc.analysis.runs import Run
+    from hilsplc.station.registry import Registry
 
 J = TypeVar("J")
 Row = dict[str, Any]
@@ -49,7 +49,7 @@ _REGISTRIES: dict[tuple[str, str], Registry] = {}
 
 def registry() -> Registry:
     """The plugin registry of this process, loaded once (per value of ``HILSPLC_PLUGINS``/``_DISABLE_PLUGINS``)."""
-    from ..plugins import load_registry
+    from hilsplc.station.registry import load_registry
 
     key = (os.environ.get("HILSPLC_PLUGINS", ""), os.environ.get("HILSPLC_DISABLE_PLUGINS", ""))
     reg = _REGISTRIES.get(key)
@@ -61,11 +61,11 @@ def registry() -> Registry:
 def warm_up() -> None:
     """Load the registry and the modules a run and its summary need (a worker's initializer)."""
     registry()
-    from . import compare, metrics  # noqa: F401  (imported now, not in the first job)
+    from hilsplc.analysis import compare, metrics  # noqa: F401  (imported now, not in the first job)
 
 
 class _KeepingRecorder(Recorder):
-    """A :class:`~hilsplc.record.Recorder` that also keeps every row it writes, as a tuple of floats."""
+    """A :class:`~hilsplc.record.recorder.Recorder` that also keeps every row it writes, as a tuple of floats."""
 
     def __init__(self, *args: Any, **kw: Any):
         super().__init__(*args, **kw)
@@ -86,21 +86,18 @@ def run_recorded(station_path: str, overrides: Sequence[str], duration: float | 
     """:func:`run_station`, and the run's rows as a :class:`~hilsplc.analysis.compare.Run` (the module docstring)."""
     import numpy as np
 
-    from ..assembly import build
-    from ..clock import VirtualClock
-    from ..executive import Executive
-    from ..station import load_station
-    from .compare import Run
+    from hilsplc.analysis.runs import Run
+    from hilsplc.session import Session
 
-    st = load_station(station_path, registry(), list(overrides))
-    assembly = build(st, VirtualClock())
-    rec = _KeepingRecorder(Path(out), assembly.image, station_text=st.text, fsync_interval=0, durable=False)
+    session = Session(station_path, overrides=overrides, clock="virtual", registry=registry())
+    st, assembly = session.station, session.assembly
     if duration is None:
         duration = st.scan.duration
     if duration is None:
         raise UsageError(f"{station_path}: a batch run needs a duration (scan.duration or --duration)",
                          option="--duration")
-    result = Executive(assembly, recorder=rec, duration=duration).run()
+    rec = _KeepingRecorder(Path(out), assembly.image, station_text=st.text, fsync_interval=0, durable=False)
+    result = session.executive(duration=duration, recorder=rec).run()
     names = ("t",) + tuple(assembly.image.names)
     data = np.array(rec.kept, dtype=float).reshape(len(rec.kept), len(names))
     run = Run(Path(out), data[:, 0], {n: data[:, i] for i, n in enumerate(names)}, st.scan.period, st.name)

@@ -32,58 +32,19 @@ few scans, raises CompareError.
 """
 from __future__ import annotations
 
-import csv
-import json
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from ..errors import CompareError
-from .metrics import MIN_SAMPLES, SteadyWindow, steady_state
+from hilsplc.analysis.metrics import MIN_SAMPLES, SteadyWindow, steady_state
+from hilsplc.analysis.runs import Run, load_run
+from hilsplc.errors import CompareError
 
 __all__ = ["Comparison", "Run", "SteadyWindow", "compare", "load_run", "steady_state"]
 
 
-@dataclass(frozen=True)
-class Run:
-    path: Path
-    t: np.ndarray
-    columns: dict[str, np.ndarray]
-    period: float
-    station: str
-
-    def signal(self, name: str) -> np.ndarray:
-        try:
-            return self.columns[name]
-        except KeyError:
-            raise CompareError(f"{self.path}: scan.csv has no signal {name!r} "
-                               f"(signals: {', '.join(self.columns)})") from None
 
 
-def load_run(path: str | Path) -> Run:
-    """Read ``scan.csv`` and ``summary.json`` of a run directory."""
-    p = Path(path)
-    csv_path = p / "scan.csv"
-    try:
-        with open(csv_path, newline="") as f:
-            header = next(csv.reader(f))
-        data = np.loadtxt(csv_path, delimiter=",", skiprows=1, ndmin=2)
-    except (OSError, StopIteration) as exc:
-        raise CompareError(f"{csv_path}: cannot read the scan record ({exc})") from None
-    except ValueError as exc:
-        raise CompareError(f"{csv_path}: malformed scan record ({exc})") from None
-    if data.shape[0] < 2:
-        raise CompareError(f"{csv_path}: fewer than two scans recorded")
-    names = [h.split("[", 1)[0] for h in header]
-    columns = {n: data[:, i] for i, n in enumerate(names)}
-    period, station = float(np.median(np.diff(data[:, 0]))), p.name
-    try:
-        summary = json.loads((p / "summary.json").read_text())
-        period, station = float(summary.get("period", period)), summary.get("station", station)
-    except (OSError, ValueError):
-        pass
-    return Run(p, data[:, 0], columns, period, station)
 
 
 def _window_steady(run: Run, v: np.ndarray, window: tuple[float, float], reference: float,

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import CompareError, StabilityError
-from .compare import load_run
+from hilsplc.analysis.runs import load_run
+from hilsplc.errors import CompareError, StabilityError
 
 
 class CannotEstimate(StabilityError):

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .linear import EMPTY, TUNED, Interval, adaptive_d
+from hilsplc.analysis.linear import EMPTY, TUNED, Interval, adaptive_d
 
 
 @dataclass(frozen=True)

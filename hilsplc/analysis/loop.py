@@ -1,6 +1,6 @@
 """The loop of a station as the stability analysis sees it.
 
-Contract: :func:`station_loop` reads a loaded :class:`~hilsplc.station.Station` (never
+Contract: :func:`station_loop` reads a loaded :class:`~hilsplc.station.spec.Station` (never
 builds or runs it) and returns a :class:`Loop`: the ``hils.dynamics`` settings, the steady
 virtual loads it subtracts, the wheel command and the ``sim.testbed`` parameters (if any);
 :func:`station_lags` the testbed's lags. Raises StabilityError when there is no loop.
@@ -10,8 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from ..errors import StabilityError
-from .lags import Lags
+from hilsplc.analysis.lags import Lags
+from hilsplc.errors import StabilityError
 
 
 @dataclass(frozen=True)

@@ -55,10 +55,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..errors import CompareError
+from hilsplc.errors import CompareError
 
 if TYPE_CHECKING:
-    from .compare import Run
+    from hilsplc.analysis.runs import Run
 
 STEADY_WINDOW = 10.0
 """Seconds at the end of a run over which the steady velocity and the final sinkage are averaged."""

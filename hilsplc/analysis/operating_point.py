@@ -11,9 +11,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..errors import StabilityError
-from ..sim.soil import SlipCurve, SoilParams, WheelGeometry, slip_curve
-from .loop import Loop
+from hilsplc.analysis.loop import Loop
+from hilsplc.errors import StabilityError
+from hilsplc.sim.soil import SlipCurve, SoilParams, WheelGeometry, slip_curve
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 """``hilsplc plot``: any signals of any run directories on the time axis, runs overlaid.
 
 Contract: :func:`plot` reads each run directory (``scan.csv``, in the format of
-:mod:`hilsplc.record`: any run, recorded, swept or replayed), draws one panel per signal
+:mod:`hilsplc.record.recorder`: any run, recorded, swept or replayed), draws one panel per signal
 (stacked, sharing the time axis ``t``), every run a line labelled by its directory in one
 legend per panel, each axis labelled with the signal's unit from the records' headers, and
 writes a PNG (Agg, :mod:`hilsplc.analysis.figures`). A path that is not a run directory (no
@@ -15,8 +15,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..errors import CompareError, UsageError
-from .compare import Run, load_run
+from hilsplc.analysis.runs import Run, load_run
+from hilsplc.errors import CompareError, UsageError
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -56,7 +56,7 @@ def labels(runs: Sequence[Run]) -> list[str]:
 
 def plot(paths: Sequence[str | Path], signals: Sequence[str], out: Path) -> Path:
     """Draw ``signals`` of the runs at ``paths`` over time into the PNG ``out`` (module docstring)."""
-    from .figures import save
+    from hilsplc.analysis.figure_kit import save
     if not signals:
         raise UsageError("give at least one signal, e.g. --signal v,F_hat", option="--signal")
     runs = read_runs(paths)
@@ -66,7 +66,7 @@ def plot(paths: Sequence[str | Path], signals: Sequence[str], out: Path) -> Path
 
 def figure(runs: Sequence[Run], signals: Sequence[str]) -> Figure:
     """The figure of :func:`plot` for runs already read and checked."""
-    from .figures import axis_label, new_figure
+    from hilsplc.analysis.figure_kit import axis_label, new_figure
     fig, axes = new_figure(len(signals), 1, width=8.0, height=2.6)
     for i, name in enumerate(signals):
         ax = axes[i][0]

@@ -15,12 +15,12 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..errors import StabilityError
-from .estimate import CannotEstimate, estimate_from_run
-from .lags import Lags, lag_poles, lag_scan
-from .linear import FORMS, TUNED, adaptive_d, critical, damper_gain, loop_gain, poles, stable_range
-from .loop import Loop, station_lags, station_loop
-from .operating_point import model_operating_point
+from hilsplc.analysis.estimate import CannotEstimate, estimate_from_run
+from hilsplc.analysis.lags import Lags, lag_poles, lag_scan
+from hilsplc.analysis.linear import FORMS, TUNED, adaptive_d, critical, damper_gain, loop_gain, poles, stable_range
+from hilsplc.analysis.loop import Loop, station_lags, station_loop
+from hilsplc.analysis.operating_point import model_operating_point
+from hilsplc.errors import StabilityError
 
 # ---------------------------------------------------------------------------------------------
 # the table: every form at the station's period and at fractions of it

@@ -48,11 +48,11 @@ from functools import lru_cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ..errors import CompareError, StationError, UsageError
-from .batch import Row, run_all, run_recorded
+from hilsplc.analysis.batch import Row, run_all, run_recorded
+from hilsplc.errors import CompareError, StationError, UsageError
 
 if TYPE_CHECKING:
-    from .compare import Run
+    from hilsplc.analysis.runs import Run
 
 MAX_AXIS_POINTS = 10_000
 """Most values a ``START:STOP:STEP`` grid may give."""
@@ -144,14 +144,14 @@ def run_dir_name(index: int, assignment: Sequence[str]) -> str:
 @lru_cache(maxsize=4)
 def _actual(path: str) -> Run:
     """The ``against`` run, read once per process."""
-    from .compare import load_run
+    from hilsplc.analysis.runs import load_run
     return load_run(path)
 
 
 def summarise(row: Row, run: Run, against: str | None, signal: str) -> Row:
     """Add the sweep's columns of ``run`` (its record) to ``row`` (how it ended); returns ``row``."""
-    from .compare import compare, steady_state
-    from .metrics import transient_metrics
+    from hilsplc.analysis.compare import compare, steady_state
+    from hilsplc.analysis.metrics import transient_metrics
 
     try:
         if len(run.t) < 2:  # as load_run says of such a record
@@ -201,7 +201,7 @@ def complete_record(out: Path, overrides: Sequence[str]) -> dict[str, Any] | Non
 
 def _resumed(job: Job) -> Row | None:
     """The row of a point whose run directory is complete, from its record; None if it must run."""
-    from .compare import load_run
+    from hilsplc.analysis.runs import load_run
 
     station_path, overrides, duration, out, against, signal = job
     summary = complete_record(Path(out), overrides)
@@ -297,7 +297,7 @@ def sweep(station_path: str, axes: Sequence[Axis], *, overrides: Sequence[str] =
             finished(todo[k], row)
 
         if scheduler is not None:
-            from .sweep_dask import run_on_cluster
+            from hilsplc.analysis.sweep_dask import run_on_cluster
             run_on_cluster(_one, pending, scheduler, should_stop=should_stop, on_done=done)
         elif pending:
             run_all(_one, pending, workers=jobs, should_stop=should_stop, on_done=done)

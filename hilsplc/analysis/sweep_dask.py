@@ -19,8 +19,8 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
-from ..errors import UsageError
-from .batch import Row, failed_row
+from hilsplc.analysis.batch import Row, failed_row
+from hilsplc.errors import UsageError
 
 J = TypeVar("J")
 

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from .sweep import Axis
+    from hilsplc.analysis.sweep import Axis
 
 METRICS = (("steady_velocity", "steady velocity, mean of the last 10 s [m/s]"),
            ("relative_error", "average relative error against the actual run"),

@@ -22,9 +22,9 @@ from __future__ import annotations
 import math
 from typing import Any, ClassVar
 
-from ..component import Block, Ports
-from ..errors import StationError
-from ..params import Param
+from hilsplc.contract.component import Block, Ports
+from hilsplc.contract.params import Param
+from hilsplc.errors import StationError
 
 DEFINITIONS = ("driving", "braking", "unified")
 

@@ -36,10 +36,10 @@ import zlib
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
-from ..component import Block, Context, Ports
-from ..errors import StationError
-from ..params import Param
-from .loads import check_abscissa, chosen, to_unit
+from hilsplc.blocks.loads import check_abscissa, chosen, to_unit
+from hilsplc.contract.component import Block, Context, Ports
+from hilsplc.contract.params import Param
+from hilsplc.errors import StationError
 
 SHAPES = ("impulse", "step", "sine", "noise")
 _NEEDS = {"impulse": ("area",), "step": ("F",), "sine": ("amplitude", "frequency"), "noise": ("std", "cutoff")}

@@ -54,9 +54,9 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar
 
-from ..component import Block, Context, Ports
-from ..errors import FaultError
-from ..params import Param
+from hilsplc.contract.component import Block, Context, Ports
+from hilsplc.contract.params import Param
+from hilsplc.errors import FaultError
 
 FORMS = ("paper", "effective_mass", "viscous", "adaptive")
 

@@ -25,11 +25,11 @@ from __future__ import annotations
 import math
 from typing import Any, ClassVar
 
-from .. import units
-from ..component import Block, Ports
-from ..errors import FaultError, StationError
-from ..params import Param
-from .derived import check_signal_name
+from hilsplc.blocks.derived import check_signal_name
+from hilsplc.contract import units
+from hilsplc.contract.component import Block, Ports
+from hilsplc.contract.params import Param
+from hilsplc.errors import FaultError, StationError
 
 ACTIONS = ("clamp", "fault")
 

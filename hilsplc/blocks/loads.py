@@ -31,10 +31,10 @@ from bisect import bisect_right
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
-from .. import units
-from ..component import Block, Context, Ports
-from ..errors import StationError
-from ..params import Param
+from hilsplc.contract import units
+from hilsplc.contract.component import Block, Context, Ports
+from hilsplc.contract.params import Param
+from hilsplc.errors import StationError
 
 _INF = math.inf
 

@@ -11,10 +11,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
-from ..component import Block, Context, Ports
-from ..errors import StationError
-from ..params import Param
-from ..sim.bar import BarProfile
+from hilsplc.contract.component import Block, Context, Ports
+from hilsplc.contract.params import Param
+from hilsplc.errors import StationError
+from hilsplc.sim.bar import BarProfile
 
 
 class Obstacle(Block):

@@ -4,9 +4,20 @@ Each module of the block library lists its block classes in ``BLOCKS``.
 """
 from __future__ import annotations
 
-from ..component import Block
-from ..hookspecs import hookimpl
-from . import derived, disturbances, dynamics, guards, loads, obstacles, profiles, rover_body, rover_wheels, sources
+from hilsplc.blocks import (
+    derived,
+    disturbances,
+    dynamics,
+    guards,
+    loads,
+    obstacles,
+    profiles,
+    rover_body,
+    rover_wheels,
+    sources,
+)
+from hilsplc.contract.component import Block
+from hilsplc.contract.hookspecs import hookimpl
 
 MODULES = (sources, profiles, loads, obstacles, disturbances, derived, dynamics, guards, rover_wheels, rover_body)
 

@@ -20,9 +20,9 @@ from __future__ import annotations
 import math
 from typing import Any, ClassVar
 
-from ..component import Block
-from ..errors import StationError
-from ..params import Param
+from hilsplc.contract.component import Block
+from hilsplc.contract.params import Param
+from hilsplc.errors import StationError
 
 
 def _timing_params(rate_unit: str | None, rate_doc: str) -> tuple[Param, ...]:

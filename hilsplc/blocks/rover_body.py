@@ -44,11 +44,11 @@ import math
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
-from ..component import Block, Context, Ports
-from ..errors import FaultError, StationError
-from ..params import Param
-from .dynamics import damped_velocity, form_index, net_force
-from .rover_terrain import Terrain
+from hilsplc.blocks.dynamics import damped_velocity, form_index, net_force
+from hilsplc.blocks.rover_terrain import Terrain
+from hilsplc.contract.component import Block, Context, Ports
+from hilsplc.contract.params import Param
+from hilsplc.errors import FaultError, StationError
 
 G = 9.80665
 """Standard gravity [m/s^2]."""

@@ -34,12 +34,12 @@ from bisect import bisect_right
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
-from ..component import Block, Context, Ports
-from ..errors import StationError
-from ..params import Param
-from ..sim.bar import BarProfile
-from ..sim.loaded_soil import LoadedSoil, soil_params
-from ..sim.soil import WheelGeometry
+from hilsplc.contract.component import Block, Context, Ports
+from hilsplc.contract.params import Param
+from hilsplc.errors import StationError
+from hilsplc.sim.bar import BarProfile
+from hilsplc.sim.loaded_soil import LoadedSoil, soil_params
+from hilsplc.sim.soil import WheelGeometry
 
 _REST = 1e-7  # [m/s] both the rim speed and the travel below this: at rest (as sim.testbed)
 

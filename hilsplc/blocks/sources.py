@@ -4,8 +4,8 @@ from __future__ import annotations
 import math
 from typing import ClassVar
 
-from ..component import Block
-from ..params import Param
+from hilsplc.contract.component import Block
+from hilsplc.contract.params import Param
 
 
 class ConstantLoad(Block):

@@ -21,10 +21,10 @@ import zlib
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
-from ..component import Context, Device, Ports, Status
-from ..errors import StationError
-from ..params import Param
-from .testbed import Testbed
+from hilsplc.contract.component import Context, Device, Ports, Status
+from hilsplc.contract.params import Param
+from hilsplc.errors import StationError
+from hilsplc.sim.testbed import Testbed
 
 _TESTBED = Param("testbed", "str", default="testbed", doc="name of the sim.testbed device")
 

@@ -19,7 +19,7 @@ from bisect import bisect_right
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from .soil import SoilAt, SoilParams, WheelGeometry, make_soil_at, slip_curve
+from hilsplc.sim.soil import SoilAt, SoilParams, WheelGeometry, make_soil_at, slip_curve
 
 SOIL_KEYS = ("c", "phi", "n", "k_c", "k_phi", "rho", "K", "a0", "a1", "kappa")
 """Keys of a soil mapping (units as ``sim.testbed``'s parameters: Pa, deg, 1, 1, 1, kg/m^3, m, 1, 1)."""

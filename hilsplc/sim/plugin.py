@@ -1,10 +1,10 @@
 """Registers the simulated station's devices (an entry point of hilsplc's own distribution)."""
 from __future__ import annotations
 
-from ..component import Device
-from ..hookspecs import hookimpl
-from .devices import Carriage, ForceSensor, LoadActuator, Scale, WheelMotor
-from .testbed import Testbed
+from hilsplc.contract.component import Device
+from hilsplc.contract.hookspecs import hookimpl
+from hilsplc.sim.devices import Carriage, ForceSensor, LoadActuator, Scale, WheelMotor
+from hilsplc.sim.testbed import Testbed
 
 
 @hookimpl

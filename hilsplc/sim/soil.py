@@ -38,7 +38,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .terramechanics import DEFAULT_NODES, SoilParams, WheelGeometry, slip_ratio, steady_state
+from hilsplc.sim.terramechanics import DEFAULT_NODES, SoilParams, WheelGeometry, slip_ratio, steady_state
 
 __all__ = ["SlipCurve", "SoilAt", "SoilParams", "WheelGeometry", "default_slips", "make_soil_at", "slip_curve",
            "slip_ratio", "soil_force"]

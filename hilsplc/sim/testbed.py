@@ -73,12 +73,12 @@ import math
 from collections.abc import Mapping
 from typing import Any, ClassVar, NamedTuple
 
-from ..component import Context, Device
-from ..errors import DeviceError, StationError
-from ..params import Param
-from .bar import BarProfile
-from .loaded_soil import LoadedSoil
-from .soil import SlipCurve, SoilAt, SoilParams, WheelGeometry, make_soil_at, slip_curve
+from hilsplc.contract.component import Context, Device
+from hilsplc.contract.params import Param
+from hilsplc.errors import DeviceError, StationError
+from hilsplc.sim.bar import BarProfile
+from hilsplc.sim.loaded_soil import LoadedSoil
+from hilsplc.sim.soil import SlipCurve, SoilAt, SoilParams, WheelGeometry, make_soil_at, slip_curve
 
 _REST = 1e-7  # [m/s] below this both rim speed and carriage speed count as at rest
 

@@ -6,7 +6,7 @@ message and the signal:
 
 * every ``inputs``/``outputs`` entry is ``MESSAGE.SIGNAL`` of a message in the file;
 * a port's unit is the DBC signal's unit (an empty DBC unit is ``"1"``), which must be a unit
-  hilsplc knows (:mod:`hilsplc.units`); ``units: {port: unit}`` gives the port another unit of
+  hilsplc knows (:mod:`hilsplc.contract.units`); ``units: {port: unit}`` gives the port another unit of
   the same dimension (a DBC ``deg/s`` signal as a ``rad/s`` port), converted by a constant factor;
 * a received message needs a ``max_age``: the parameter, else 3 x the DBC cycle time;
 * outputs are signals of plain (not multiplexed) messages; the other signals of a transmitted
@@ -134,7 +134,7 @@ def _port(path: Path, db: Database, port: str, ref: str, wanted: str | None, key
     unit = dbc_unit(signal)
     if not units.is_known(unit):
         raise StationError(f"{port}: DBC file {path}: message {msg_name} signal {sig_name} has unit {unit!r}, "
-                           f"which hilsplc cannot convert (known units: see hilsplc.units)", key=key)
+                           f"which hilsplc cannot convert (known units: see hilsplc.contract.units)", key=key)
     to_port = 1.0
     if wanted is not None and wanted != unit:
         try:

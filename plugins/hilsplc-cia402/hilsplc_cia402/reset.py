@@ -13,10 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from hilsplc import HilsError, RealtimeClock
-from hilsplc.assembly import build
-from hilsplc.plugins import load_registry
-from hilsplc.station import load_station
+from hilsplc import HilsError, Session
 
 from . import cia402 as c
 from .drive import Cia402Drive
@@ -24,8 +21,7 @@ from .drive import Cia402Drive
 
 def reset(station_path: str, device: str, overrides: list[str]) -> str:
     """Reset ``device`` of the station; return what was done. Raises HilsError for every failure."""
-    station = load_station(station_path, load_registry(), overrides=overrides)
-    assembly = build(station, RealtimeClock())
+    assembly = Session(station_path, overrides=overrides, clock="realtime").assembly
     drives = {d.name: d for d in assembly.devices}
     drive = drives.get(device)
     if not isinstance(drive, Cia402Drive):

@@ -15,7 +15,8 @@ from typing import Any
 
 import pytest
 
-from hilsplc.analysis.compare import compare, load_run
+from hilsplc.analysis.compare import compare
+from hilsplc.analysis.runs import load_run
 from hilsplc.testing import wait_until
 
 ROOT = Path(__file__).resolve().parents[3]

@@ -84,9 +84,9 @@ def test_entry_point_is_installed():
 
 
 def test_registry_lists_the_type():
-    plugins = pytest.importorskip("hilsplc.plugins")
+    plugins = pytest.importorskip("hilsplc.station.registry")
     if not hasattr(plugins, "load_registry"):
-        pytest.skip("hilsplc.plugins.load_registry not available")
+        pytest.skip("hilsplc.station.registry.load_registry not available")
     reg = plugins.load_registry()
     info = reg.devices["serial.scale"]
     assert info.cls is SerialScale

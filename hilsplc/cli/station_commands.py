@@ -1,0 +1,149 @@
+"""The station commands of ``hilsplc``: ``run``, ``check``, ``safe``, ``unit``."""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from hilsplc.cli.common import command_registry, error, load_command_station, station_args
+from hilsplc.contract.clock import RealtimeClock, VirtualClock
+from hilsplc.contract.text import bad_char, shown
+from hilsplc.errors import UsageError
+from hilsplc.scan.executive import EXIT_FAULT, EXIT_OK
+from hilsplc.scan.lifecycle import apply_safe_outputs
+from hilsplc.scan.status import StatusFile, TerminalLine
+from hilsplc.scan.stop import StopRequest
+from hilsplc.scan.summary import describe_end
+from hilsplc.session import Session, default_run_dir
+from hilsplc.station.assembly import build
+from hilsplc.station.spec import check_runnable
+from hilsplc.systemd.notify import Notifier
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    reg = command_registry()
+    station = load_command_station(args, reg)
+    check_runnable(station, station.default_clock, station.scan.duration, need_duration=False)
+    clock = VirtualClock()
+    assembly = build(station, clock)
+    print(f"{station.source}: station {station.name!r} is valid")
+    duration = "until stopped" if station.scan.duration is None else f"{station.scan.duration:g} s"
+    print(f"  scan: period {station.scan.period:g} s, default clock {station.default_clock}, duration {duration}")
+    print(f"  devices: {', '.join(f'{d.name} ({d.type.name})' for d in station.devices) or 'none'}")
+    print(f"  blocks:  {', '.join(f'{b.name} ({b.type.name})' for b in station.blocks) or 'none'}")
+    print("  signals: " + ", ".join(assembly.image.header()))
+    return EXIT_OK
+
+
+def cmd_safe(args: argparse.Namespace) -> int:
+    reg = command_registry()
+    station = load_command_station(args, reg)
+    assembly = build(station, RealtimeClock())
+    report = apply_safe_outputs(assembly)
+    for line in report.problems:
+        error(line)
+    unsafe = report.unsafe
+    print(f"{station.name}: safe outputs applied to {len(assembly.devices) - len(unsafe)} of "
+          f"{len(assembly.devices)} devices" if report.problems
+          else f"{station.name}: safe outputs applied to every device")
+    return EXIT_FAULT if report.problems else EXIT_OK
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    reg = command_registry()
+    station = load_command_station(args, reg)
+    if args.out and bad_char(args.out, key=True):
+        raise UsageError(f"{bad_char(args.out, key=True)} in the path {shown(args.out)}", option="--out")
+    session = Session(station, clock=args.clock, seed=args.seed, registry=reg)
+    clock_name = session.clock_name
+    duration = args.duration if args.duration is not None else station.scan.duration
+    out = Path(args.out) if args.out else default_run_dir(station)
+    stop: StopRequest = args.stop
+    exe = session.executive(out, duration=duration, stop=stop, notifier=Notifier.from_env(),
+                            summary_base={"command": sys.argv},
+                            observers=[StatusFile(out), TerminalLine(sys.stderr)])
+    if stop.requested:  # a stop signal while the station was being loaded: nothing was opened
+        print(f"{station.name}: stopped by {stop.why} before the run started (nothing was opened)", file=sys.stderr)
+        return EXIT_OK
+    if not args.quiet:
+        print(f"run {station.name!r} ({clock_name} clock, period {station.scan.period:g} s, "
+              f"{'duration ' + format(duration, 'g') + ' s' if duration else 'until stopped'}) -> {out}",
+              file=sys.stderr)
+    result = exe.run()
+    s = result.summary
+    late = s["timing"]["lateness"]
+    exe_t = s["timing"]["execution"]
+    print(f"{station.name}: {describe_end(result.ended, result.reason)}; {result.scans} scans, "
+          f"{s['duration']:g} s station time in {s['wall_time']:.2f} s wall; "
+          f"overruns {s['timing']['overruns']}, skipped {s['skipped_scans']}")
+    if exe_t.get("count"):
+        print(f"  scan execution p50/p99/max {exe_t['p50']:.1f}/{exe_t['p99']:.1f}/{exe_t['max']:.1f} us; "
+              f"wake lateness p50/p99/max {late['p50']:.1f}/{late['p99']:.1f}/{late['max']:.1f} us")
+    for name, kinds in (s.get("device_warnings") or {}).items():
+        print(f"  warnings of {name}: " + ", ".join(f"{k} {n}" for k, n in sorted(kinds.items())))
+    print(f"  record: {out if result.started else 'none (the run directory could not be made)'}")
+    if result.exit_code == EXIT_FAULT:
+        unsafe = [n for n, st in s.get("safe_state", {}).items() if st.get("safe", "").startswith(("failed", "timed"))]
+        if not result.started:
+            safety = "nothing had been started"
+        elif unsafe:
+            safety = f"safe outputs NOT confirmed on {', '.join(unsafe)}: check the hardware"
+        else:
+            safety = "safe outputs written"
+        error(f"run ended by a fault: {result.reason} ({safety})")
+    return result.exit_code
+
+
+def cmd_unit(args: argparse.Namespace) -> int:
+    import getpass
+
+    from hilsplc.systemd.unit import hilsplc_command, unit_text
+
+    reg = command_registry()
+    station = load_command_station(args, reg)
+    build(station, VirtualClock())  # the wiring too: a unit must not start a station that cannot run
+    clock = args.clock or station.default_clock
+    duration = args.duration if args.duration is not None else station.scan.duration
+    if clock == "virtual" and (duration is None or not station.simulated):
+        raise UsageError("a virtual-clock run needs a duration and simulated devices only", option="--clock")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise UsageError(f"must be a positive number of seconds, got {args.duration}", option="--duration")
+    if args.watchdog_sec is not None and args.watchdog_sec < 2 * station.scan.period:
+        raise UsageError(f"must be at least twice the scan period ({2 * station.scan.period:g} s)",
+                         option="--watchdog-sec")
+    print(unit_text(station, station_path=Path(args.station), exe=hilsplc_command(), user=args.user,
+                    run_as=None if args.user else (args.run_as or getpass.getuser()), workdir=Path.cwd(),
+                    clock=clock, overrides=args.set or (), duration=args.duration, clock_option=args.clock,
+                    watchdog=args.watchdog_sec), end="")
+    return EXIT_OK
+
+
+def add_parsers(sub: Any) -> None:
+    """Add ``run``, ``check``, ``safe`` and ``unit`` to the subparsers ``sub`` of ``hilsplc``."""
+    r = sub.add_parser("run", help="run a station")
+    station_args(r)
+    r.add_argument("--duration", type=float, metavar="SECONDS", help="stop after this much station time")
+    r.add_argument("--clock", choices=("realtime", "virtual"), help="override the station's default clock")
+    r.add_argument("--out", metavar="DIR", help="run directory (default: RECORD_DIR/NAME-TIMESTAMP)")
+    r.add_argument("--seed", type=int, help="random seed (default: station.seed)")
+    r.add_argument("-q", "--quiet", action="store_true")
+    r.set_defaults(fn=cmd_run)
+
+    c = sub.add_parser("check", help="validate a station without touching hardware")
+    station_args(c)
+    c.set_defaults(fn=cmd_check)
+
+    sf = sub.add_parser("safe", help="open every device, apply its safe outputs, close it (no scan)")
+    station_args(sf)
+    sf.set_defaults(fn=cmd_safe)
+
+    un = sub.add_parser("unit", help="print a systemd unit that runs the station headless (to stdout)")
+    station_args(un)
+    un.add_argument("--user", action="store_true", help="a user unit (systemctl --user) instead of a system unit")
+    un.add_argument("--run-as", metavar="USER", help="User= of a system unit (default: the current user)")
+    un.add_argument("--duration", type=float, metavar="SECONDS", help="passed to 'hilsplc run'")
+    un.add_argument("--clock", choices=("realtime", "virtual"), help="passed to 'hilsplc run'")
+    un.add_argument("--watchdog-sec", type=int, metavar="S", help="WatchdogSec= (default max(2, 4 periods))")
+    un.set_defaults(fn=cmd_unit)

@@ -1,0 +1,412 @@
+"""The scan-cycle executive: read inputs, run blocks, write outputs, every period.
+
+One scan at slot ``k`` (scan time ``t = k * period``, deadline ``t0 + t``):
+
+1. wait for the deadline (the clock: real time or virtual);
+2. **read**: every device with a ``read`` puts its inputs into the process image;
+3. **blocks**: every block's ``update(t)``, in station order;
+4. **check**: no signal of the image is NaN or infinite (one ``sum`` of the image; the
+   rare branch names the signal and the component that wrote it), so no non-finite value
+   ever reaches an output;
+5. **write**: every device with a ``write`` sends its outputs, then every device with an
+   ``end_of_scan`` acts (in station order: a CANopen SYNC after the drives' targets);
+6. **record**: one CSV row of the image.
+
+Policy lives here, not in devices:
+
+* a device returning ``Status.FAULT`` (or raising) faults the run; ``Status.STALE``
+  more than the device's ``stale_limit`` scans in a row faults it too;
+* an exception inside a block faults the run; so does ``SystemExit`` or ``KeyboardInterrupt``
+  raised by plugin code (it is a fault of that component, never a stop);
+* **overruns**: a scan that ends after the next deadline is an overrun. The next scan
+  runs at the next phase-aligned slot still ahead (missed slots are skipped and
+  counted, outputs are never caught up). The run faults after
+  ``overrun.max_consecutive`` overruns in a row, or when one scan takes longer than
+  ``overrun.max_scan_periods`` periods (both ignored for the first ``grace_scans``).
+* every exit path (duration reached, stop requested by a signal, fault, exception)
+  ends with :func:`hilsplc.scan.lifecycle.shutdown`: ``safe()`` on every configured device,
+  then ``deactivate()`` on those that activated, then ``close()`` on all, each step in
+  reverse station order and with the device's deadline; a device whose ``safe()``
+  failed or timed out makes the run a fault (exit status 3). Then the final summary is
+  written, with the safe state of every device and the signals that arrived meanwhile.
+
+About once a second (and at the start and the end) the executive gives a status snapshot
+(:func:`hilsplc.scan.summary.snapshot`) to its **observers**, beats the systemd watchdog and asks
+the record whether it is still healthy; all of that is off the per-scan path. The per-scan
+path calls only pre-resolved bound methods; it does no logging, no pluggy call and no
+formatting beyond the CSV row.
+"""
+from __future__ import annotations
+
+import gc
+import logging
+import math
+import sys
+import time
+import traceback
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from hilsplc.contract.component import Device
+from hilsplc.errors import DeviceError, FaultError, HilsError, RecordError
+from hilsplc.record.recorder import Recorder
+from hilsplc.scan.health import WarningWatch
+from hilsplc.scan.lifecycle import ShutdownReport, shutdown
+from hilsplc.scan.overrun import OverrunMonitor
+from hilsplc.scan.plan import ScanPlan
+from hilsplc.scan.scheduler import SchedulerState, apply_realtime, describe_realtime
+from hilsplc.scan.stop import StopNow, StopRequest
+from hilsplc.scan.summary import RunState, describe_end, run_summary, snapshot
+from hilsplc.scan.timing import CHUNK, RunTiming
+from hilsplc.station.assembly import Assembly
+from hilsplc.systemd.notify import Notifier
+
+__all__ = ["EXIT_FAULT", "EXIT_INVALID", "EXIT_OK", "Executive", "Observer", "RunResult", "StopNow", "StopRequest"]
+
+log = logging.getLogger("hilsplc")
+
+EXIT_OK = 0
+EXIT_INVALID = 2
+EXIT_FAULT = 3
+
+BEAT_INTERVAL = 1.0
+"""Seconds between two status snapshots (and record health checks) of a run."""
+
+Observer = Callable[[Mapping[str, Any]], None]
+"""Called with a status snapshot; must return quickly and not raise (one that raises is dropped)."""
+
+
+@dataclass
+class RunResult:
+    """How a run ended."""
+
+    ended: str                 # "duration" | "stopped" | "fault"
+    reason: str
+    scans: int
+    exit_code: int
+    fault: dict[str, Any] | None
+    summary: dict[str, Any] = field(default_factory=dict)
+    started: bool = True
+    """False when nothing was opened (the record could not be created)."""
+    record: Path | None = None
+    """The run directory, when the run was recorded."""
+
+
+class Executive:
+    """Runs a built :class:`~hilsplc.station.assembly.Assembly` until the duration, a stop request or a fault.
+
+    ``observers`` receive a status snapshot (:func:`hilsplc.scan.summary.snapshot`: state, station
+    time, scans, overruns, lateness and execution p99, per-device OK/STALE/FAULT counts,
+    warnings, the fault) at the start, about once a second of wall time, and at the end.
+    """
+
+    def __init__(self, assembly: Assembly, *, recorder: Recorder | None = None, duration: float | None = None,
+                 stop: StopRequest | None = None, summary_base: dict[str, Any] | None = None,
+                 notifier: Notifier | None = None, observers: Sequence[Observer] = ()):
+        if duration is not None and not (math.isfinite(duration) and duration > 0):
+            raise ValueError(f"duration must be a positive finite number of seconds, got {duration}")
+        self.assembly = assembly
+        self.recorder = recorder
+        self.duration = duration
+        self.stop = stop or StopRequest()
+        self.summary_base = dict(summary_base or {})
+        self.timing = RunTiming([d.name for d in assembly.devices], [d.name for d in assembly.devices if d.has_read],
+                                [b.name for b in assembly.blocks], [d.name for d in assembly.devices if d.has_write],
+                                detailed=assembly.station.scan.timing == "detailed",
+                                ends=[d.name for d in assembly.devices if d.has_end_of_scan])
+        self.notifier = notifier
+        """systemd notification (READY, WATCHDOG from the scan loop, STATUS, STOPPING), or None."""
+        self.observers = list(observers)
+        self.state = RunState(started="", wall0=0.0, duration=duration)
+        self.warnings = self.state.warnings
+        self._configured: list[Device] = []
+        self._scan_plan: ScanPlan | None = None
+        self._monitor: OverrunMonitor | None = None
+        self.device_warnings = WarningWatch(assembly.devices, {
+            s.name: s.max_warnings for s in assembly.station.devices if s.max_warnings is not None})
+        self._next_beat_wall = 0.0
+
+    # ---- lifecycle -------------------------------------------------------------------------
+    def run(self) -> RunResult:
+        """Configure, activate, scan, and always stop safely. Never raises for a fault."""
+        state = self.state
+        state.started = datetime.now(UTC).isoformat(timespec="milliseconds")
+        state.wall0 = time.monotonic()
+        opened = False
+        gc_was_frozen = False
+        sched: SchedulerState | None = None
+        try:
+            try:
+                if self.recorder is not None:
+                    self.recorder.open(self._summary(running=True))
+                opened = True
+                self._publish()
+                for dev in self.assembly.devices:
+                    self._configured.append(dev)
+                    self._guard(dev.configure, f"devices.{dev.name}", "configure")
+                for dev in self.assembly.devices:
+                    self._guard(dev.activate, f"devices.{dev.name}", "activate")
+                for blk in self.assembly.blocks:
+                    self._guard(blk.reset, f"blocks.{blk.name}", "reset")
+                if not self.assembly.clock.virtual:
+                    sched = SchedulerState()
+                    self.warnings += apply_realtime(self.assembly.station.scan.realtime)
+                    for w in self.warnings:
+                        log.warning("%s", w)
+                    log.info("real time: %s", describe_realtime(self.assembly.station.scan.realtime))
+                if not self.assembly.clock.virtual:  # a collection now, not mid-run; a virtual run has no deadlines
+                    gc.collect()
+                gc.freeze()
+                gc_was_frozen = True
+                if self.notifier is not None:
+                    self.notifier.ready(f"scanning {self.assembly.station.name} every "
+                                        f"{self.assembly.station.scan.period:g} s")
+                state.ended, state.reason = self._scan_loop()
+            except FaultError as exc:
+                self._fault(exc.reason, exc.component, str(exc))
+            except RecordError as exc:
+                self._fault(str(exc), "record", str(exc))
+            except HilsError as exc:
+                self._fault(str(exc), getattr(exc, "device", None), str(exc))
+            except StopNow:  # a second stop signal: stop now, still safely
+                state.ended, state.reason = "stopped", self.stop.why or "interrupted"
+            except Exception as exc:  # a bug or an unexpected error: still stop safely
+                self._fault(f"unexpected {type(exc).__name__}: {exc}", None, None)
+                assert state.fault is not None
+                state.fault["traceback"] = traceback.format_exc()
+        except StopNow:  # a second signal that landed while the first outcome was being recorded
+            if state.ended is None:
+                state.ended, state.reason = "stopped", self.stop.why or "interrupted"
+        finally:
+            self.stop.shutting_down = True  # a signal from now on cannot cut the shutdown short
+            if state.ended is None:  # only a BaseException we do not know can leave it unset
+                self._fault("interrupted by an unexpected exception", None, None)
+            report = self._shut_down(state.ended or "fault", state.reason)
+            if gc_was_frozen:
+                gc.unfreeze()
+            if sched is not None:
+                sched.restore()
+        return self._finish(report, opened)
+
+    def _fault(self, reason: str, component: str | None, text: str | None) -> None:
+        state = self.state
+        state.ended, state.reason = "fault", text or reason
+        state.fault = {"reason": reason, "component": component}
+
+    def _guard(self, fn: Callable[[], None], who: str, step: str) -> None:
+        t0 = time.perf_counter()
+        try:
+            fn()
+            log.info("%s: %s done in %.1f ms", who, step, (time.perf_counter() - t0) * 1e3)
+        except (FaultError, StopNow):
+            raise
+        except DeviceError as exc:  # the component names the device: do not name it twice
+            raise FaultError(f"{step} failed: {exc.message}", component=who) from exc
+        except HilsError as exc:
+            raise FaultError(f"{step} failed: {exc}", component=who) from exc
+        except (Exception, KeyboardInterrupt, SystemExit) as exc:  # plugin code: a fault of the component
+            raise FaultError(f"{step} failed: {type(exc).__name__}: {exc}", component=who) from exc
+
+    def _shut_down(self, ended: str, reason: str) -> ShutdownReport:
+        """Tell systemd, then safe outputs, deactivate, close (see :mod:`hilsplc.scan.lifecycle`)."""
+        if self.notifier is not None:
+            self.notifier.stopping(f"{ended}: {reason}" if reason else ended)
+            self.notifier.close()
+        report = shutdown(self._configured, self.assembly.devices)
+        for msg in report.problems:
+            self.warnings.append(msg)
+            log.error("%s", msg)
+        return report
+
+    def _finish(self, report: ShutdownReport, opened: bool) -> RunResult:
+        """Settle the outcome with the shutdown's, write the summary, tell the observers."""
+        state, assembly = self.state, self.assembly
+        if report.unsafe:
+            why = f"safe outputs not confirmed on {', '.join(report.unsafe)}"
+            if state.ended != "fault":
+                self._fault(why, f"devices.{report.unsafe[0]}", why)
+            else:
+                state.reason = f"{state.reason}; {why}"
+        if state.fault is not None and state.fault.get("component") is not None and "image" not in state.fault:
+            # the process image as the faulting scan left it (its row was not recorded)
+            state.fault["image"] = dict(zip(assembly.image.names, assembly.image.values))
+        state.exit_code = EXIT_FAULT if state.ended == "fault" else EXIT_OK
+        self._count_devices()
+        if self._monitor is not None:
+            self._monitor.log.flush()  # the overrun warnings the rate limit held back
+        try:
+            self.device_warnings.check(state.t_last, state.scans)  # log what is new (no fault now: it ended)
+        except FaultError:
+            pass
+        self.device_warnings.log.flush()
+        summary = self._summary(running=False, extra={
+            "safe_state": report.steps, "signals_during_shutdown": list(self.stop.during_shutdown),
+            "device_warnings": self.device_warnings.summary()})
+        if self.recorder is not None and opened:
+            problems = self.recorder.close(summary)  # logs each problem itself; never raises for OSError
+            if problems and state.ended != "fault":  # the record failed at its end: the run is no success
+                self._fault(problems[0], "record", problems[0])
+                state.exit_code = EXIT_FAULT
+                summary.update({"ended": "fault", "reason": state.reason, "fault": state.fault,
+                                "exit_code": EXIT_FAULT})
+        self._publish()
+        log.info("%s; %d scans; execution p99 %s us, lateness p99 %s us", describe_end(state.ended, state.reason),
+                 state.scans,
+                 summary["timing"]["execution"].get("p99"), summary["timing"]["lateness"].get("p99"))
+        assert state.ended is not None
+        return RunResult(state.ended, state.reason, state.scans, state.exit_code, state.fault, summary,
+                         started=opened, record=self.recorder.dir if self.recorder is not None and opened else None)
+
+    # ---- the scan loop ---------------------------------------------------------------------
+    def _scan_loop(self) -> tuple[str, str]:
+        """Scan until the duration, a stop request or a fault; return (ended, reason).
+
+        The body below runs every scan; everything it calls was resolved in the
+        :class:`~hilsplc.scan.plan.ScanPlan`, and the rare branches (a status other than OK, a
+        non-finite signal, an overrun, a full timing buffer, a beat) are calls made only
+        when they happen.
+        """
+        plan = self._scan_plan = self._plan()
+        stop, tm, image = self.stop, self.timing, self.assembly.image.values
+        clock, period = self.assembly.clock, self.assembly.station.scan.period
+        now, sleep_until, perf, total = clock.now, clock.sleep_until, time.perf_counter_ns, sum
+        in_fns, blk_fns, out_fns, end_fns, row = plan.in_fns, plan.blk_fns, plan.out_fns, plan.end_fns, plan.row
+        stamps, late, wakes = plan.stamps.stamps, plan.stamps.late, plan.stamps.wake
+        n_slots = sys.maxsize if self.duration is None else max(1, math.ceil(self.duration / period - 1e-9))
+        rate = round(1 / period)  # scan time t = slot / rate is exact in decimal when 1/period is whole
+        rate = rate if abs(rate * period - 1) < 1e-12 else 0
+        eps = 1e-9 * period
+        beat_every = self._beat_every(period)
+        t0 = now()
+        monitor = self._monitor = OverrunMonitor(self.assembly.station.scan.overrun, period, t0, tm)
+        slot = scans = i = j = jb = 0
+        beat_next, deadline, t = beat_every, t0, 0.0
+        try:
+            while not stop.requested and slot < n_slots:
+                sleep_until(deadline)
+                wake = now()
+                late[i] = wake - deadline
+                wakes[i] = wake
+                t = slot / rate if rate else round(slot * period, 9)
+                jb = j
+                stamps[j] = perf()
+                j += 1
+                for k, fn in enumerate(in_fns):
+                    st = fn(t)
+                    stamps[j] = perf()
+                    j += 1
+                    if st:
+                        plan.input_status(k, st, scans)
+                for update in blk_fns:
+                    update(t)
+                    stamps[j] = perf()
+                    j += 1
+                if (s := total(image)) - s:  # NaN or an infinity somewhere (or a finite overflow)
+                    plan.check_finite(image)
+                for write in out_fns:
+                    if st := write(t):
+                        plan.output_status(j - jb - 1, st)  # raises: a write that is not OK faults the run
+                    stamps[j] = perf()
+                    j += 1
+                for act in end_fns:  # after every output: e.g. a CANopen SYNC
+                    if st := act(t):
+                        plan.output_status(j - jb - 1, st)
+                    stamps[j] = perf()
+                    j += 1
+                if row is not None:
+                    row(t)
+                stamps[j] = perf()
+                j += 1
+                scans += 1
+                i += 1
+                slot += 1
+                if i == CHUNK or slot >= beat_next:
+                    self.state.scans, self.state.t_last = scans, t
+                    beat_next = self._tick(i, slot, beat_next, beat_every)
+                    i = j = 0
+                next_deadline = t0 + slot * period
+                end = now()
+                if end > next_deadline + eps:
+                    slot = monitor.overrun(end, deadline, slot, scans - 1, t)
+                    next_deadline = t0 + slot * period
+                deadline = next_deadline
+            return ("stopped", stop.why) if stop.requested else ("duration", "")
+        except (FaultError, StopNow):
+            raise
+        except (Exception, KeyboardInterrupt, SystemExit) as exc:  # plugin code: a fault of the component
+            phase, who = plan.who(j - jb - 1)
+            raise FaultError(f"{type(exc).__name__} in {phase}: {exc}", component=who) from exc
+        finally:
+            tm.fold(plan.stamps, i)  # the complete scans; a scan cut short by a fault is not timed
+            self.state.scans, self.state.t_last = scans, t
+
+    def _plan(self) -> ScanPlan:
+        return ScanPlan(self.assembly, self.recorder.bind_row() if self.recorder is not None else None)
+
+    def _beat_every(self, period: float) -> int:
+        """Slots between two beats on the real-time clock (virtual runs beat on wall time)."""
+        notifier = self.notifier
+        interval = BEAT_INTERVAL
+        if notifier is not None and notifier.watchdog_interval:
+            interval = min(interval, notifier.watchdog_interval)
+            if period > notifier.watchdog_interval:
+                msg = (f"the scan period {period:g} s is longer than half of WatchdogSec "
+                       f"({notifier.watchdog_interval:g} s): systemd may kill a healthy run")
+                self.warnings.append(msg)
+                log.warning("%s", msg)
+        if self.assembly.clock.virtual:
+            return sys.maxsize
+        return max(1, int(interval / period))
+
+    def _tick(self, rows: int, slot: int, beat_next: int, beat_every: int) -> int:
+        """Fold the timing buffer; beat when it is time. Returns the slot of the next beat."""
+        assert self._scan_plan is not None
+        self.timing.fold(self._scan_plan.stamps, rows)
+        wall = time.monotonic()
+        if slot < beat_next and wall < self._next_beat_wall:
+            return beat_next
+        self._next_beat_wall = wall + BEAT_INTERVAL
+        self._beat()
+        return slot + beat_every if beat_every != sys.maxsize else sys.maxsize
+
+    def _beat(self) -> None:
+        """WATCHDOG=1 and STATUS for systemd, the record's health, a snapshot to the observers."""
+        state, tm, notifier = self.state, self.timing, self.notifier
+        if notifier is not None:
+            status = (f"STATUS=t={state.t_last:.1f} s, {state.scans} scans, {tm.overruns} overruns, "
+                      f"exec max {tm.execution.max / 1e3:.0f} us")
+            notifier.send(f"WATCHDOG=1\n{status}" if notifier.watchdog_interval else status)
+        health = getattr(self.recorder, "health", None)
+        if health is not None and (problem := health()) is not None:
+            raise FaultError(problem, component="record")
+        self.device_warnings.check(state.t_last, state.scans)
+        self._count_devices()
+        self._publish()
+
+    def _count_devices(self) -> None:
+        plan, scans = self._scan_plan, self.state.scans
+        counts = self.state.device_counts
+        fault = self.state.fault.get("component") if self.state.fault else None
+        for dev in self.assembly.devices:
+            stale = plan.stale_total(dev.name) if plan is not None else 0
+            faulted = 1 if fault == f"devices.{dev.name}" else 0
+            counts[dev.name] = {"ok": max(scans - stale, 0), "stale": stale, "fault": faulted,
+                                "warnings": int(getattr(dev, "warning_count", 0))}
+
+    def _publish(self) -> None:
+        if not self.observers:
+            return
+        snap = snapshot(self.assembly, self.state, self.timing)
+        for obs in list(self.observers):
+            try:
+                obs(snap)
+            except Exception as exc:  # an observer must never stop the run
+                log.error("status observer %r failed and is dropped: %s: %s", obs, type(exc).__name__, exc)
+                self.observers.remove(obs)
+
+    # ---- summary -----------------------------------------------------------------------------
+    def _summary(self, *, running: bool, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        return run_summary(self.assembly, self.state, self.timing, self.summary_base, running=running, extra=extra)

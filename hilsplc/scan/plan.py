@@ -1,0 +1,105 @@
+"""The scan plan: everything the scan loop needs, resolved once before the first scan.
+
+:class:`ScanPlan` holds the bound ``read``/``update``/``write`` methods in station order,
+the names that errors report, the stale-input limits, the raw timing buffer and the
+record's row writer. Building it is the only place where the assembly's lists are walked;
+the loop itself indexes nothing by name.
+
+It also carries the two rare branches of the read and write phases, called only when a
+device returns a status other than ``Status.OK``: :meth:`ScanPlan.input_status` (a STALE
+input counts towards its ``stale_limit``; a FAULT faults the run) and
+:meth:`ScanPlan.output_status`. Consecutive stale scans are counted without any per-scan
+reset: a STALE scan continues the count when the previous scan was STALE too.
+"""
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+
+from hilsplc.contract.component import Device, Status
+from hilsplc.errors import FaultError
+from hilsplc.scan.timing import ScanStamps
+from hilsplc.station.assembly import Assembly
+
+
+class ScanPlan:
+    """The resolved per-scan calls of an assembly (see the module docstring)."""
+
+    def __init__(self, assembly: Assembly, row: Callable[[float], None] | None):
+        inputs = [d for d in assembly.devices if d.has_read]
+        outputs = [d for d in assembly.devices if d.has_write]
+        self.inputs: list[Device] = inputs
+        self.outputs: list[Device] = outputs
+        self.in_fns: list[Callable[[float], int]] = [d.read for d in inputs]
+        self.blk_fns: list[Callable[[float], None]] = [b.update for b in assembly.blocks]
+        self.out_fns: list[Callable[[float], int]] = [d.write for d in outputs]
+        ends = [d for d in assembly.devices if d.has_end_of_scan]
+        self.ends: list[Device] = ends
+        self.end_fns: list[Callable[[float], int]] = [d.end_of_scan for d in ends]
+        self.row = row
+        self.components: list[str] = ([f"devices.{d.name}" for d in inputs]
+                                      + [f"blocks.{b.name}" for b in assembly.blocks]
+                                      + [f"devices.{d.name}" for d in outputs + ends] + ["record"])
+        """Who runs at each position of a scan (the position of the stamp taken after it)."""
+        self.phases = (["read"] * len(inputs) + ["blocks"] * len(assembly.blocks) + ["write"] * len(outputs)
+                       + ["end of scan"] * len(ends) + ["record"])
+        specs = {s.name: s for s in assembly.station.devices}
+        limits = [specs[d.name].stale_limit for d in inputs]
+        self.stale_limit: list[int] = [sys.maxsize if n is None else n for n in limits]
+        self._stale = [0] * len(inputs)
+        self._stale_scan = [-2] * len(inputs)
+        self._stale_total = [0] * len(inputs)
+        self._image = assembly.image
+        order = {c: n for n, c in enumerate(self.components)}
+        self._writer_rank = [order.get(s.writer, len(order)) for s in assembly.image.signals]
+        self.stamps = ScanStamps(len(inputs), len(assembly.blocks), len(outputs), len(ends))
+
+    def input_status(self, k: int, status: int, scan: int) -> None:
+        """Input device ``k`` returned ``status`` (not OK) in scan number ``scan``: count or fault."""
+        dev = self.inputs[k]
+        if status == Status.STALE:
+            self._stale[k] = self._stale[k] + 1 if self._stale_scan[k] == scan - 1 else 1
+            self._stale_scan[k] = scan
+            self._stale_total[k] += 1
+            if self._stale[k] > self.stale_limit[k]:
+                why = f": {dev.stale_reason}" if dev.stale_reason else ""
+                raise FaultError(f"no fresh data for {self._stale[k]} consecutive scans "
+                                 f"(stale_limit {self.stale_limit[k]}){why}", component=f"devices.{dev.name}")
+            return
+        raise FaultError(dev.fault_reason or f"read returned status {status!r}", component=f"devices.{dev.name}")
+
+    def stale_total(self, device: str) -> int:
+        """How many scans input ``device`` returned STALE so far (0 for a device that is no input)."""
+        for k, dev in enumerate(self.inputs):
+            if dev.name == device:
+                return self._stale_total[k]
+        return 0
+
+    def check_finite(self, values: list[float]) -> None:
+        """The image's sum is not finite: fault naming the first non-finite signal in scan order.
+
+        The signal reported is the one whose writer ran first this scan (a device's read before
+        any block), so the fault names where the value came from, not where it spread to. A
+        sum that overflowed with every value finite is no fault, and returns.
+        """
+        bad = [n for n, v in enumerate(values) if v - v != 0.0]
+        if not bad:
+            return
+        first = min(bad, key=lambda n: self._writer_rank[n])
+        sig = self._image.signals[first]
+        others = [self._image.signals[n].name for n in bad if n != first]
+        also = f" (also non-finite: {', '.join(others)})" if others else ""
+        raise FaultError(f"signal {sig.name} is {values[first]!r}: a non-finite value never reaches an output{also}",
+                         component=sig.writer)
+
+    def output_status(self, position: int, status: int) -> None:
+        """The output device (or end-of-scan action) at scan ``position`` (see :meth:`who`) returned
+        ``status`` (not OK): fault."""
+        dev = (self.outputs + self.ends)[position - len(self.in_fns) - len(self.blk_fns)]
+        raise FaultError(dev.fault_reason or f"write returned status {status!r}", component=f"devices.{dev.name}")
+
+    def who(self, position: int) -> tuple[str, str]:
+        """(phase, component) running at stamp ``position`` of a scan (-1: before the read phase)."""
+        if 0 <= position < len(self.components):
+            return self.phases[position], self.components[position]
+        return "scan", "scan"

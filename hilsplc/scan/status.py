@@ -1,0 +1,317 @@
+"""A run's live status: ``status.json`` in the run directory, a live terminal line, and reading them back.
+
+The executive calls its observers with a status *snapshot* (a mapping: ``state`` ``"running"`` or
+``"ended"``, ``station``, ``clock``, ``period``, ``t``, ``duration``, ``scans``, ``overruns``,
+``skipped``, ``lateness_p99_us``, ``execution_p99_us``, ``devices`` (name -> ``ok``/``stale``/
+``fault``/``warnings`` counts), ``warnings``, ``fault``, ``ended``, ``exit_code``, ``wall``,
+``pid``) at the start, about once a second, and once at the end, from outside the per-scan path.
+An observer returns quickly and never raises.
+
+* :class:`StatusFile` writes each snapshot to ``RUN_DIR/status.json`` atomically (a temporary
+  file, then ``os.replace``; the temporary file is removed when a write fails), adding
+  ``updated`` (Unix time) and ``host``, from a writer thread (the final snapshot at once). It
+  never creates the run directory (the recorder does); a failed write is logged (rate-limited)
+  and the next snapshot tries again.
+* :class:`TerminalLine` keeps one live line on a terminal (``\\r`` + clear-to-end): progress
+  ``t / duration`` and % for a virtual run, scans, overruns and lateness p99 for a real-time
+  one; a newline after the ``ended`` snapshot. It writes nothing when the stream is not a TTY.
+* :func:`read_run` gives what ``hilsplc status`` shows: ``status.json`` merged with
+  ``summary.json`` when the run has ended (or status.json is missing), plus whether the process
+  is still alive; :func:`format_status` renders it.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import socket
+import threading
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, TextIO
+
+from hilsplc.contract.logs import CLEAR_LINE, RateLimitedLog
+from hilsplc.errors import UsageError
+from hilsplc.scan.summary import describe_end
+
+log = logging.getLogger("hilsplc")
+
+STATUS_FILE = "status.json"
+SUMMARY_FILE = "summary.json"
+_TMP = ".status.json.tmp"
+
+
+class StatusFile:
+    """Observer: writes every snapshot to ``run_dir/status.json``, atomically (see the module docstring).
+
+    With ``background`` (the default) a call only hands the snapshot to a writer thread (a few
+    microseconds: the write itself, 0.1-3 ms on a VM's disk, happens off the scan thread, and
+    a snapshot not yet written is replaced by a newer one); the ``ended`` snapshot is written
+    before the call returns, and nothing after it. :meth:`flush` waits for the pending write.
+    """
+
+    def __init__(self, run_dir: str | Path, *, background: bool = True):
+        self.dir = Path(run_dir)
+        self.path = self.dir / STATUS_FILE
+        self._tmp = self.dir / _TMP
+        self._host = socket.gethostname()
+        self._errors = RateLimitedLog(log, 60.0)
+        self._background = background
+        self._lock = threading.Lock()  # held while writing: the final write waits for a running one
+        self._wake = threading.Condition()
+        self._pending: dict[str, Any] | None = None
+        self._thread: threading.Thread | None = None
+        self._ended = False
+
+    def __call__(self, snapshot: Mapping[str, Any]) -> None:
+        data = dict(snapshot, updated=round(time.time(), 3), host=self._host)
+        if not self._background or data.get("state") == "ended":
+            with self._wake:
+                self._pending = None
+                self._ended = data.get("state") == "ended"
+                self._wake.notify_all()
+            with self._lock:
+                self._write(data)
+            return
+        with self._wake:
+            if self._ended:
+                return
+            self._pending = data
+            self._wake.notify_all()
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._writer, name="hilsplc-status", daemon=True)
+            self._thread.start()
+
+    def flush(self, timeout: float = 10.0) -> bool:
+        """Wait until no snapshot is pending (True), or ``timeout`` seconds (False)."""
+        with self._wake:
+            return self._wake.wait_for(lambda: self._pending is None, timeout)
+
+    def _writer(self) -> None:
+        while True:
+            with self._wake:
+                self._wake.wait_for(lambda: self._pending is not None or self._ended)
+                if self._ended:
+                    return
+                data = self._pending
+            with self._lock:
+                if data is not None:
+                    self._write(data)
+            with self._wake:
+                if self._pending is data:
+                    self._pending = None
+                self._wake.notify_all()
+
+    def _write(self, data: Mapping[str, Any]) -> None:
+        try:
+            text = json.dumps(data, default=str, allow_nan=False)
+        except ValueError:  # a NaN or an infinity somewhere: keep the file valid JSON
+            text = json.dumps(json.loads(json.dumps(data, default=str), parse_constant=lambda _c: None))
+        try:
+            with open(self._tmp, "w", encoding="utf-8") as f:
+                f.write(text + "\n")
+            os.replace(self._tmp, self.path)
+        except FileNotFoundError:
+            if self.dir.is_dir():  # the directory exists: something else is wrong
+                self._failed("the temporary file vanished")
+            # else: no run directory (yet): the recorder reports that
+        except OSError as exc:
+            self._failed(exc.strerror or str(exc))
+
+    def _failed(self, why: str) -> None:
+        try:
+            self._tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+        self._errors.warning("status", "cannot write %s: %s", self.path, why)
+
+
+def _us(value: Any) -> str:
+    return "-" if value is None else f"{value:.0f} us"
+
+
+def progress(snapshot: Mapping[str, Any]) -> str:
+    """``t 12.3 / 60 s (20 %)`` (with a duration) or ``t 12.3 s``: the station time the scans have
+    covered (the last scan's ``t`` plus a period), as ``summary.json``'s ``duration`` counts it."""
+    scans, period = snapshot.get("scans") or 0, snapshot.get("period") or 0.0
+    t = float(snapshot.get("t") or 0.0) + period if scans else 0.0
+    duration = snapshot.get("duration")
+    if duration:
+        return f"t {t:.1f} / {duration:g} s ({100 * t / duration:.0f} %)"
+    return f"t {t:.1f} s"
+
+
+def one_line(snapshot: Mapping[str, Any]) -> str:
+    """The live line: progress, scans, overruns (and lateness p99 on the real-time clock), problems."""
+    parts = [str(snapshot.get("station", "")), progress(snapshot), f"{snapshot.get('scans', 0)} scans"]
+    if snapshot.get("clock") == "realtime":
+        parts.append(f"{snapshot.get('overruns', 0)} overruns")
+        parts.append(f"late p99 {_us(snapshot.get('lateness_p99_us'))}")
+    elif snapshot.get("overruns"):
+        parts.append(f"{snapshot.get('overruns')} overruns")
+    devices: Mapping[str, Mapping[str, int]] = snapshot.get("devices") or {}
+    stale = sum(int(d.get("stale", 0)) for d in devices.values())
+    if stale:
+        parts.append(f"{stale} stale")
+    if snapshot.get("warnings"):
+        parts.append(f"{len(snapshot['warnings'])} warnings")
+    fault = snapshot.get("fault")
+    if fault:
+        who = fault.get("component")
+        parts.append(f"FAULT {who + ': ' if who else ''}{fault.get('reason', '')}")
+    elif snapshot.get("state") == "ended":
+        parts.append(describe_end(snapshot.get("ended"), snapshot.get("reason") or ""))
+    return "  ".join(p for p in parts if p)
+
+
+class TerminalLine:
+    """Observer: one live status line on a terminal ``stream``; nothing at all when it is not a TTY."""
+
+    def __init__(self, stream: TextIO):
+        self.stream = stream
+        try:
+            self.tty = bool(stream.isatty())
+        except (AttributeError, ValueError, OSError):
+            self.tty = False
+        self._width = shutil.get_terminal_size((100, 24)).columns if self.tty else 0
+
+    def __call__(self, snapshot: Mapping[str, Any]) -> None:
+        if not self.tty:
+            return
+        line = one_line(snapshot)
+        if len(line) >= self._width:  # a wrapped line cannot be rewritten with \r
+            line = line[:max(self._width - 2, 1)] + "…"
+        end = "\n" if snapshot.get("state") == "ended" else ""
+        try:
+            self.stream.write(f"{CLEAR_LINE}{line}{end}")
+            self.stream.flush()
+        except (OSError, ValueError):
+            self.tty = False  # the terminal went away: stop writing to it
+
+
+# ---- reading a run back (hilsplc status) ---------------------------------------------------------
+
+
+def pid_alive(pid: Any) -> bool | None:
+    """Whether process ``pid`` runs here and is a hilsplc (by its command line, when /proc tells); None if unknown."""
+    if not isinstance(pid, int) or pid <= 0:
+        return None
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass  # exists, owned by another user
+    except OSError:
+        return None
+    try:
+        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return True
+    return b"hilsplc" in cmdline
+
+
+def from_summary(summary: Mapping[str, Any]) -> dict[str, Any]:
+    """The snapshot fields that a run's final ``summary.json`` gives."""
+    timing = summary.get("timing") or {}
+    ended = summary.get("ended")
+    out: dict[str, Any] = {
+        "state": "ended" if ended else "running",
+        "station": summary.get("station"),
+        "clock": summary.get("clock"),
+        "period": summary.get("period"),
+        "duration": summary.get("requested_duration"),
+        "scans": summary.get("scans", 0),
+        "ended": ended,
+    }
+    if ended:
+        out.update({
+            "t": round(float(summary.get("duration") or 0.0) - float(summary.get("period") or 0.0), 9)
+            if summary.get("scans") else 0.0,
+            "overruns": timing.get("overruns", 0),
+            "skipped": summary.get("skipped_scans", 0),
+            "lateness_p99_us": (timing.get("lateness") or {}).get("p99"),
+            "execution_p99_us": (timing.get("execution") or {}).get("p99"),
+            "warnings": list(summary.get("warnings") or []),
+            "fault": summary.get("fault"),
+            "reason": summary.get("reason"),
+            "exit_code": summary.get("exit_code"),
+            "wall": summary.get("wall_time"),
+            "devices": summary.get("device_counts"),
+        })
+    return out
+
+
+def _read_json(path: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"{path}: cannot read: {getattr(exc, 'strerror', None) or exc}") from None
+    return data if isinstance(data, dict) else None
+
+
+def find_run(path: str | Path) -> Path:
+    """``path`` itself when it is a run directory, else its newest run subdirectory (e.g. ``runs/``)."""
+    p = Path(path)
+    if not p.is_dir():
+        raise UsageError(f"{p}: no such directory")
+    if (p / STATUS_FILE).exists() or (p / SUMMARY_FILE).exists():
+        return p
+    runs = [d for d in p.iterdir() if d.is_dir() and ((d / STATUS_FILE).exists() or (d / SUMMARY_FILE).exists())]
+    if not runs:
+        raise UsageError(f"{p}: not a run directory (no {STATUS_FILE} or {SUMMARY_FILE}) and holds none")
+    return max(runs, key=lambda d: d.stat().st_mtime)
+
+
+def read_run(run_dir: str | Path) -> dict[str, Any]:
+    """What ``hilsplc status`` shows about ``run_dir`` (see the module docstring); adds ``run_dir``, ``alive``."""
+    d = find_run(run_dir)
+    status = _read_json(d / STATUS_FILE)
+    summary = _read_json(d / SUMMARY_FILE)
+    if status is None and summary is None:
+        raise UsageError(f"{d}: neither {STATUS_FILE} nor {SUMMARY_FILE} is readable")
+    out: dict[str, Any] = dict(status or {})
+    if summary is not None and (summary.get("ended") or status is None or status.get("state") == "ended"):
+        out.update({k: v for k, v in from_summary(summary).items() if v is not None or k not in out})
+    out["run_dir"] = str(d)
+    here = out.get("host") in (None, socket.gethostname())
+    out["alive"] = (pid_alive(out.get("pid")) if here else None) if out.get("state") == "running" else False
+    return out
+
+
+def format_status(run: Mapping[str, Any]) -> str:
+    """The text ``hilsplc status`` prints for ``run`` (from :func:`read_run`)."""
+    lines = [f"{run.get('run_dir')}: station {run.get('station')!r}, {run.get('clock')} clock, "
+             f"period {run.get('period')} s"]
+    state = run.get("state")
+    if state == "ended":
+        code = f", exit status {run['exit_code']}" if run.get("exit_code") is not None else ""
+        lines.append(f"  {describe_end(run.get('ended'), run.get('reason') or '')}{code}")
+    elif run.get("alive") is False:
+        lines.append(f"  NOT RUNNING: process {run.get('pid')} is gone but the run never ended (killed?); "
+                     f"safe outputs may not have been written: run 'hilsplc safe' on the station")
+    else:
+        pid = f"process {run.get('pid')} " if run.get("pid") else ""
+        updated = run.get("updated")
+        age = f", updated {time.time() - updated:.0f} s ago" if isinstance(updated, (int, float)) else ""
+        lines.append(f"  running ({pid}{'alive' if run.get('alive') else 'state unknown'}{age})")
+    lines.append(f"  {progress(run)}, {run.get('scans', 0)} scans, {run.get('overruns', 0)} overruns, "
+                 f"{run.get('skipped', 0)} skipped; lateness p99 {_us(run.get('lateness_p99_us'))}, "
+                 f"execution p99 {_us(run.get('execution_p99_us'))}")
+    for name, counts in (run.get("devices") or {}).items():
+        lines.append(f"  device {name}: OK {counts.get('ok', 0)}, STALE {counts.get('stale', 0)}, "
+                     f"FAULT {counts.get('fault', 0)}, warnings {counts.get('warnings', 0)}")
+    fault = run.get("fault")
+    if fault:
+        who = fault.get("component")
+        lines.append(f"  FAULT{' in ' + who if who else ''}: {fault.get('reason')}")
+    warnings = run.get("warnings") or []
+    for w in warnings[:10]:
+        lines.append(f"  warning: {w}")
+    if len(warnings) > 10:
+        lines.append(f"  ... {len(warnings) - 10} more warnings")
+    return "\n".join(lines)

@@ -1,0 +1,156 @@
+"""What a run tells the world: the run summary (``summary.json``) and the live status snapshot.
+
+:func:`run_summary` builds the summary the record keeps, at the start (``running=True``:
+the station, versions and signals, ``"ended": null``) and at the end (how the run ended,
+the fault, timing, the safe state of every device, signals that arrived during the
+shutdown). :func:`snapshot` builds the small status dict that observers receive about once
+a second (see :class:`hilsplc.scan.executive.Executive`). Neither is on the per-scan path.
+"""
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from hilsplc import __version__
+from hilsplc.contract.component import Block, Device
+from hilsplc.scan.timing import RunTiming
+from hilsplc.station.assembly import Assembly
+
+
+@dataclass
+class RunState:
+    """What the executive knows of its run so far (filled as the run goes)."""
+
+    started: str
+    wall0: float
+    duration: float | None
+    scans: int = 0
+    t_last: float = 0.0
+    ended: str | None = None
+    reason: str = ""
+    fault: dict[str, Any] | None = None
+    exit_code: int | None = None
+    warnings: list[str] = field(default_factory=list)
+    device_counts: dict[str, dict[str, int]] = field(default_factory=dict)
+    """Per device: scans that were ``ok``, ``stale`` or ``fault``, and ``warnings``."""
+
+
+def describe_end(ended: str | None, reason: str = "") -> str:
+    """How a run ended, in words: "ran its full duration", "stopped by SIGTERM",
+    "ended by a fault: devices.force: overload"."""
+    if ended == "duration":
+        return "ran its full duration"
+    if ended == "stopped":
+        return f"stopped by {reason}" if reason else "stopped"
+    if ended == "fault":
+        return f"ended by a fault: {reason}" if reason else "ended by a fault"
+    return f"ended ({ended})"
+
+
+def versions(assembly: Assembly) -> dict[str, str]:
+    """hilsplc's version and that of every plugin distribution the station uses."""
+    out = {"hilsplc": __version__}
+    for spec in assembly.station.devices + assembly.station.blocks:
+        out[spec.type.plugin.distribution] = spec.type.plugin.version
+    return out
+
+
+def replay_facts(assembly: Assembly) -> dict[str, Any]:
+    """What ``hilsplc replay`` needs beyond ``signals`` (whose ``writer`` says which device wrote each
+    input): ``replayable`` (bool), ``replay.inputs`` (the signals devices write, loaded from each row),
+    ``replay.seed`` (the seed the blocks drew their generators from) and ``replay.not_replayable``
+    (why not, or None)."""
+    st = assembly.station
+    why = None
+    if not assembly.blocks:
+        why = "the station has no blocks"
+    elif st.record.format == "mcap":
+        why = "record.format is mcap: a replay reads scan.csv (record.format csv or both)"
+    comps: list[Any] = [*assembly.blocks, *assembly.devices]
+    seed = comps[0].ctx.seed if comps else st.seed
+    inputs = [s.name for s in assembly.image.signals if s.writer.startswith("devices.")]
+    return {"replayable": why is None, "replay": {"inputs": inputs, "seed": seed, "not_replayable": why}}
+
+
+def run_summary(assembly: Assembly, state: RunState, timing: RunTiming, base: Mapping[str, Any], *,
+                running: bool, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The run summary; ``running`` for the one written at the start."""
+    st = assembly.station
+    out: dict[str, Any] = dict(base)
+    out.update({
+        "station": st.name,
+        "station_file": st.source,
+        "station_hash": st.digest,
+        "overrides": list(st.overrides),
+        "resolved_station": st.resolved,
+        "started": state.started,
+        "clock": "virtual" if assembly.clock.virtual else "realtime",
+        "period": st.scan.period,
+        "requested_duration": state.duration,
+        "versions": versions(assembly),
+        "signals": [{"name": s.name, "unit": s.unit, "writer": s.writer, "readers": list(s.readers)}
+                    for s in assembly.image.signals],
+        **replay_facts(assembly),
+    })
+    if running:
+        out.update({"ended": None, "scans": 0})
+        return out
+    device_info, block_info = _facts(assembly.devices), _facts(assembly.blocks)
+    out.update({
+        "ended": state.ended,
+        "reason": state.reason,
+        "fault": state.fault,
+        "exit_code": state.exit_code,
+        "scans": state.scans,
+        "skipped_scans": timing.skipped,
+        "duration": round(state.t_last + st.scan.period, 9) if state.scans else 0.0,
+        "wall_time": round(time.monotonic() - state.wall0, 6),
+        "timing": timing.summary(),
+        "warnings": list(state.warnings),
+        "device_counts": state.device_counts,
+        "devices": device_info,
+        "blocks": {name: facts for name, facts in block_info.items() if facts},
+    })
+    out.update(extra or {})
+    return out
+
+
+def _facts(components: Sequence[Device] | Sequence[Block]) -> dict[str, Any]:
+    """Each component's ``info()`` (an ``error`` entry for one that raises: it must not lose the summary)."""
+    out: dict[str, Any] = {}
+    for c in components:
+        try:
+            out[c.name] = dict(c.info())
+        except Exception as exc:
+            out[c.name] = {"error": f"{type(exc).__name__}: {exc}"}
+    return out
+
+
+def snapshot(assembly: Assembly, state: RunState, timing: RunTiming) -> dict[str, Any]:
+    """The live status of a run (the observers' argument; see ``Executive``)."""
+    late, exe = timing.lateness, timing.execution
+    return {
+        "state": "ended" if state.ended is not None else "running",
+        "station": assembly.station.name,
+        "clock": "virtual" if assembly.clock.virtual else "realtime",
+        "period": assembly.station.scan.period,
+        "t": state.t_last,
+        "duration": state.duration,
+        "scans": state.scans,
+        "overruns": timing.overruns,
+        "skipped": timing.skipped,
+        "lateness_p99_us": round(late.percentile(0.99) / 1e3, 3) if late.count else None,
+        "execution_p99_us": round(exe.percentile(0.99) / 1e3, 3) if exe.count else None,
+        "devices": {name: dict(c) for name, c in state.device_counts.items()},
+        "warnings": list(state.warnings),
+        "fault": None if state.fault is None else {"reason": state.fault.get("reason"),
+                                                   "component": state.fault.get("component")},
+        "ended": state.ended,
+        "reason": state.reason,
+        "exit_code": state.exit_code,
+        "wall": round(time.monotonic() - state.wall0, 3),
+        "pid": os.getpid(),
+    }

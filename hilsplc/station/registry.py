@@ -1,0 +1,252 @@
+"""Plugin discovery: which device and block types exist, and who provides them.
+
+Plugins are found through the entry-point group ``hilsplc`` (the built-in blocks and
+the simulated station register there too, from hilsplc's own distribution). Each
+entry point is loaded on its own: one that fails to import, or whose hook raises,
+is recorded as broken (a :class:`PluginError` naming it and its distribution) and
+breaks only itself. ``HILSPLC_PLUGINS`` (comma-separated module names, importable from
+``sys.path``/``PYTHONPATH``) registers more plugins without packaging them, e.g. a lab's
+in-house rig module or a test's fake plugin; each is named after its module, from the
+distribution ``<HILSPLC_PLUGINS>``. ``HILSPLC_DISABLE_PLUGINS`` (comma-separated entry-point names)
+skips plugins without loading them.
+
+Hooks are called through pluggy's hook callers, one plugin at a time
+(``subset_hook_caller`` leaves out every other plugin): a function not marked with
+``@hilsplc.hookimpl`` is never called, a hook that raises breaks only its plugin, and every
+type names the plugin that provides it. Every class is checked against its contract
+(:meth:`hilsplc.Device.contract_problems`, the abstract methods of :class:`hilsplc.Block`)
+when the registry loads.
+
+The plugin manager is used at configure time only: ``load_registry()`` calls the
+hooks once and returns plain dictionaries of classes.
+"""
+from __future__ import annotations
+
+import importlib
+import inspect
+import os
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from importlib import metadata
+from typing import Any
+
+import pluggy
+
+from hilsplc.contract import hookspecs
+from hilsplc.contract.component import Block, Component, Device
+from hilsplc.contract.params import Schema
+from hilsplc.errors import PluginError
+
+
+@dataclass(frozen=True)
+class PluginInfo:
+    """One registered plugin: its entry-point name, distribution and version."""
+
+    name: str
+    distribution: str
+    version: str
+
+
+@dataclass(frozen=True)
+class TypeInfo:
+    """A device or block type, and the plugin that provides it."""
+
+    kind: str  # "device" or "block"
+    name: str
+    cls: type[Device] | type[Block]
+    plugin: PluginInfo
+
+    @property
+    def summary(self) -> str:
+        doc = (self.cls.__doc__ or "").strip().splitlines()
+        return doc[0] if doc else ""
+
+    def describe(self) -> dict[str, Any]:
+        """Everything a station author needs of the type (``hilsplc plugins --params --json``)."""
+        cls = self.cls
+        out: dict[str, Any] = {
+            "kind": self.kind, "type": self.name, "distribution": self.plugin.distribution,
+            "version": self.plugin.version, "plugin": self.plugin.name, "summary": self.summary,
+            "doc": inspect.cleandoc(cls.__doc__ or ""),
+            "params": [{"name": p.name, "kind": p.kind, "unit": p.unit or None, "required": p.required,
+                        "default": None if p.required else p.default, "choices": list(p.choices) or None,
+                        "minimum": p.minimum, "maximum": p.maximum, "doc": p.doc} for p in cls.PARAMS],
+            **_default_ports(cls),
+            "common_keys": dict(COMMON_KEYS[self.kind]),
+        }
+        if self.kind == "device":
+            out.update({"simulated": bool(getattr(cls, "SIMULATED", False)),
+                        "shared_resource": bool(getattr(cls, "SHARED_RESOURCE", False)),
+                        "safe_timeout": float(getattr(cls, "SAFE_TIMEOUT", 2.0))})
+        return out
+
+
+def _default_ports(cls: type[Device] | type[Block]) -> dict[str, Any]:
+    """The type's ports (``reads``, ``writes``: name -> unit) with its default parameters.
+
+    ``ports_depend_on_params`` says when ``ports()`` is the type's own (other parameters may
+    give other ports); the ports are then those of the defaults, or the class's ``READS`` and
+    ``WRITES`` when the defaults do not make an instance (a required parameter)."""
+    own = cls.ports is not Component.ports
+    reads, writes = dict(cls.READS), dict(cls.WRITES)
+    if own and not any(p.required for p in cls.PARAMS):
+        probe = cls.__new__(cls)  # no __init__: nothing is opened; ports() reads only the parameters
+        probe.params = {p.name: p.default for p in cls.PARAMS}
+        try:
+            ports = cls.ports(probe)
+            reads, writes = dict(ports.reads), dict(ports.writes)
+        except Exception:  # a ports() that needs more than the parameters: show the class's
+            pass
+    return {"reads": reads, "writes": writes, "ports_depend_on_params": own}
+
+
+COMMON_KEYS: dict[str, dict[str, str]] = {
+    "device": {
+        "type": "the device type",
+        "signals": "{port: signal}: wire a port to a signal of another name",
+        "stale_limit": "consecutive STALE scans allowed (scans, a time such as 50 ms, or null); "
+                       "default 3 scans or 100 ms, whichever is longer",
+        "safe_timeout": "deadline of each stopping step (default: the type's safe_timeout)",
+        "max_warnings": "{per_scan: FRACTION, window: TIME}: fault on too many warnings (default: none)",
+    },
+    "block": {
+        "type": "the block type",
+        "signals": "{port: signal}: wire a port to a signal of another name",
+    },
+}
+"""The keys every instance of a kind takes besides its type's parameters (docs/stations.md)."""
+
+
+@dataclass
+class Registry:
+    """The device and block types available, and plugins that failed to load."""
+
+    devices: dict[str, TypeInfo] = field(default_factory=dict)
+    blocks: dict[str, TypeInfo] = field(default_factory=dict)
+    plugins: list[PluginInfo] = field(default_factory=list)
+    broken: list[PluginError] = field(default_factory=list)
+
+
+def _make_manager() -> pluggy.PluginManager:
+    pm = pluggy.PluginManager(hookspecs.PROJECT)
+    pm.add_hookspecs(hookspecs)
+    return pm
+
+
+def _check_class(kind: str, cls: Any, plugin: PluginInfo) -> str:
+    base = Device if kind == "device" else Block
+    if not (isinstance(cls, type) and issubclass(cls, base)):
+        raise PluginError(f"hilsplc_{kind}_types returned {cls!r}, which is not a subclass of hilsplc.{base.__name__}",
+                          plugin=plugin.name, distribution=plugin.distribution, version=plugin.version)
+    problems = cls.contract_problems()
+    if problems:
+        raise PluginError(f"{kind} class {cls.__module__}.{cls.__qualname__} breaks the {base.__name__} contract: "
+                          + "; ".join(problems), plugin=plugin.name, distribution=plugin.distribution,
+                          version=plugin.version)
+    name = getattr(cls, "TYPE", "")
+    if not isinstance(name, str) or not name:
+        raise PluginError(f"{cls.__qualname__} has no TYPE name", plugin=plugin.name,
+                          distribution=plugin.distribution, version=plugin.version)
+    try:
+        Schema(tuple(cls.PARAMS))
+    except (TypeError, ValueError) as exc:
+        raise PluginError(f"{cls.__qualname__}: invalid PARAMS: {exc}", plugin=plugin.name,
+                          distribution=plugin.distribution, version=plugin.version) from None
+    return name
+
+
+def _types_of(pm: pluggy.PluginManager, obj: Any, info: PluginInfo, reg: Registry) -> dict[str, dict[str, TypeInfo]]:
+    """Call the hooks of the registered plugin ``obj`` alone; its checked types, by kind and name."""
+    found: dict[str, dict[str, TypeInfo]] = {"device": {}, "block": {}}
+    others = [p for p in pm.get_plugins() if p is not obj]
+    for kind in ("device", "block"):
+        # through pluggy, but this plugin's implementation alone (pm.hook would call every plugin):
+        # a hook that raises must break only the plugin that provides it, each type must name its plugin
+        hook = pm.subset_hook_caller(f"hilsplc_{kind}_types", remove_plugins=others)
+        try:
+            classes = [cls for result in hook() for cls in result]
+        except Exception as exc:
+            raise PluginError(f"hilsplc_{kind}_types() raised {type(exc).__name__}: {exc}", plugin=info.name,
+                              distribution=info.distribution, version=info.version) from exc
+        table = reg.devices if kind == "device" else reg.blocks
+        for cls in classes:
+            name = _check_class(kind, cls, info)
+            if name in table or name in found[kind]:
+                other = table[name].plugin if name in table else info
+                raise PluginError(f"{kind} type {name!r} is already provided by plugin {other.name!r} "
+                                  f"({other.distribution} {other.version})", plugin=info.name,
+                                  distribution=info.distribution, version=info.version)
+            found[kind][name] = TypeInfo(kind, name, cls, info)
+    return found
+
+
+def _collect(pm: pluggy.PluginManager, obj: Any, info: PluginInfo, reg: Registry) -> None:
+    """Register ``obj``, call its hooks alone, and add its types to ``reg`` (all or nothing)."""
+    try:
+        pm.register(obj, name=info.name)
+        pm.check_pending()
+    except Exception as exc:  # a bad hookimpl breaks only this plugin
+        if pm.is_registered(obj):
+            pm.unregister(obj)
+        raise PluginError(f"invalid hook implementation: {exc}", plugin=info.name,
+                          distribution=info.distribution, version=info.version) from exc
+    try:
+        found = _types_of(pm, obj, info, reg)
+    except PluginError:
+        pm.unregister(obj)
+        raise
+    reg.devices.update(found["device"])
+    reg.blocks.update(found["block"])
+    reg.plugins.append(info)
+
+
+def load_registry(extra: Iterable[Any] | Mapping[str, Any] = (), *, entry_points: bool = True) -> Registry:
+    """Discover plugins and return the :class:`Registry` of device and block types.
+
+    ``extra`` registers more plugin objects (modules, classes or instances with hook
+    implementations; a mapping gives them names): used by tests and embedding programs.
+    ``entry_points=False`` skips installed plugins (the built-ins included).
+    """
+    pm = _make_manager()
+    reg = Registry()
+    disabled = {s.strip() for s in os.environ.get("HILSPLC_DISABLE_PLUGINS", "").split(",") if s.strip()}
+    if entry_points:
+        eps = sorted(metadata.entry_points(group=hookspecs.PROJECT), key=lambda e: e.name)
+        for ep in eps:
+            dist = ep.dist.name if ep.dist is not None else "?"
+            version = ep.dist.version if ep.dist is not None else "?"
+            info = PluginInfo(ep.name, dist, version)
+            if ep.name in disabled:
+                continue
+            try:
+                obj = ep.load()
+            except Exception as exc:
+                reg.broken.append(PluginError(f"failed to import {ep.value!r}: {type(exc).__name__}: {exc}",
+                                              plugin=ep.name, distribution=dist, version=version))
+                continue
+            try:
+                _collect(pm, obj, info, reg)
+            except PluginError as err:
+                reg.broken.append(err)
+    for module in (s.strip() for s in os.environ.get("HILSPLC_PLUGINS", "").split(",")):
+        if not module or module in disabled:
+            continue
+        info = PluginInfo(module, "<HILSPLC_PLUGINS>", "0")
+        try:
+            obj = importlib.import_module(module)
+        except Exception as exc:  # a module that does not import breaks only itself
+            reg.broken.append(PluginError(f"failed to import {module!r} (HILSPLC_PLUGINS): {type(exc).__name__}: "
+                                          f"{exc}", plugin=module, distribution=info.distribution))
+            continue
+        try:
+            _collect(pm, obj, info, reg)
+        except PluginError as err:
+            reg.broken.append(err)
+    items = extra.items() if isinstance(extra, Mapping) else ((None, o) for o in extra)
+    for i, (name, obj) in enumerate(items):
+        label = name or getattr(obj, "__name__", None) or f"extra-{i}"
+        try:
+            _collect(pm, obj, PluginInfo(str(label), "<local>", "0"), reg)
+        except PluginError as err:
+            reg.broken.append(err)
+    return reg
