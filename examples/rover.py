@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 from _experiments import ROOT, run_recorded
 
-from hilsplc.analysis import rover_figures as rf
+from hilsplc.analysis.experiments import rover_figures as rf
 from hilsplc.analysis.runs import Run
 from hilsplc.sim.loaded_soil import gradeability
 from hilsplc.sim.soil import SoilParams, WheelGeometry

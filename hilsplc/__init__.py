@@ -33,9 +33,12 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:
-    from hilsplc.__init__.clock import Clock, RealtimeClock, VirtualClock
-    from hilsplc.__init__.component import Block, Component, Context, Device, Ports, Status
-    from hilsplc.__init__.errors import (
+    from .contract import units
+    from .contract.clock import Clock, RealtimeClock, VirtualClock
+    from .contract.component import Block, Component, Context, Device, Ports, Status
+    from .contract.hookspecs import hookimpl
+    from .contract.params import REQUIRED, Param
+    from .errors import (
         CompareError,
         DeviceError,
         FaultError,
@@ -49,8 +52,9 @@ if TYPE_CHECKING:
         UsageError,
         WiringError,
     )
-    from hilsplc.__init__.hookspecs import hookimpl
-    from hilsplc.__init__.params import REQUIRED, Param
+    from .scan.executive import RunResult
+    from .session import Session, run, station_path
+    from .station.registry import Registry, load_registry
 
 
 _MODULES = {"units": "contract.units"}

@@ -10,8 +10,8 @@ import sys
 import pytest
 from conftest import ROOT
 
-from hilsplc.analysis import figures
 from hilsplc.analysis.compare import compare
+from hilsplc.analysis.experiments import figures
 from hilsplc.analysis.experiments.catalog import EXPERIMENTS
 from hilsplc.analysis.experiments.runner import run_experiments
 from hilsplc.analysis.experiments.tables import experiment_table

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from hilsplc.analysis import rover_figures as rf
+from hilsplc.analysis.experiments import rover_figures as rf
 from hilsplc.analysis.experiments.catalog import EXPERIMENTS, select
 from hilsplc.analysis.experiments.runner import run_experiments
 from hilsplc.analysis.runs import load_run

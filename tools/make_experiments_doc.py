@@ -36,7 +36,8 @@ def sources() -> list[Path]:
     """The files the doc's numbers depend on, in a fixed order."""
     stations = sorted({STATIONS / r.station for e in EXPERIMENTS.values() for r in e.runs})
     code = sorted((ROOT / "hilsplc" / "sim").glob("*.py")) + sorted((ROOT / "hilsplc" / "blocks").glob("*.py"))
-    code += [ROOT / "hilsplc" / "analysis" / f"{m}.py" for m in ("experiments", "compare", "metrics")]
+    code += sorted((ROOT / "hilsplc" / "analysis" / "experiments").glob("*.py"))
+    code += [ROOT / "hilsplc" / "analysis" / f"{m}.py" for m in ("runs", "compare", "metrics")]
     return stations + code + [Path(__file__).resolve()]
 
 

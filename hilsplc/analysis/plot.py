@@ -4,7 +4,7 @@ Contract: :func:`plot` reads each run directory (``scan.csv``, in the format of
 :mod:`hilsplc.record.recorder`: any run, recorded, swept or replayed), draws one panel per signal
 (stacked, sharing the time axis ``t``), every run a line labelled by its directory in one
 legend per panel, each axis labelled with the signal's unit from the records' headers, and
-writes a PNG (Agg, :mod:`hilsplc.analysis.figures`). A path that is not a run directory (no
+writes a PNG (Agg, :mod:`hilsplc.analysis.figure_kit`). A path that is not a run directory (no
 ``scan.csv``, or one that cannot be read) and a signal that some run does not have raise
 :class:`~hilsplc.errors.UsageError` naming the run (and the signals it has); nothing is
 written then.

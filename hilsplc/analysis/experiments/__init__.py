@@ -3,10 +3,10 @@
 Contract:
 
 * :data:`EXPERIMENTS` maps ``exp1`` ... ``exp4`` to an :class:`Experiment` (and :func:`lookup` also
-  finds ``rover``, :mod:`.rover_experiment`, which is not one of the paper's and not in ``all``): its runs (each a
+  finds ``rover`` (:data:`.catalog.ROVER`), which is not one of the paper's and not in ``all``): its runs (each a
   :class:`RunSpec`: a station file of ``stations/``, extra ``--set`` overrides, the role
   ``hils`` or ``actual``, the group it is compared within, e.g. a load, and a legend label),
-  the kind of its table and the kinds of its figures (:mod:`hilsplc.analysis.figures`).
+  the kind of its table and the kinds of its figures (:mod:`hilsplc.analysis.experiments.figures`).
 * :func:`run_experiments` runs every run of the chosen experiments on the virtual clock in
   worker processes (:func:`hilsplc.analysis.batch.run_all`), each into ``OUT/<key>/`` (with
   ``all``, ``OUT/<exp>/<key>/``), the user's ``--set`` overrides applied to every run before
