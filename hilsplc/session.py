@@ -131,12 +131,12 @@ class Session:
     def executive(self, out: str | Path | None = None, *, duration: float | None = None, record: bool = True,
                   recorder: Recorder | None = None, stop: StopRequest | None = None,
                   notifier: Notifier | None = None, observers: Sequence[Observer] = (),
-                  summary_base: dict[str, Any] | None = None) -> Executive:
+                  summary_base: dict[str, Any] | None = None, schedule: Sequence[int] | None = None) -> Executive:
         """The executive of this session's run, not started (for tools that observe or stop it).
 
         ``duration`` [s] defaults to ``scan.duration``; ``out`` to :func:`default_run_dir`; an existing
         non-empty ``out`` is a UsageError. ``recorder`` replaces the default one (``record`` is then
-        ignored)."""
+        ignored). ``schedule``: the slots to scan (see :class:`~hilsplc.scan.executive.Executive`)."""
         if self._ran:
             raise UsageError("this session has run already: use session.rebuild() for another run")
         st = self.station
@@ -151,7 +151,7 @@ class Session:
         base.update(summary_base or {})
         self._ran = True
         return Executive(self.assembly, recorder=recorder, duration=duration, stop=stop, notifier=notifier,
-                         observers=observers, summary_base=base)
+                         observers=observers, summary_base=base, schedule=schedule)
 
     def run(self, out: str | Path | None = None, *, duration: float | None = None, record: bool = True,
             stop: StopRequest | None = None, observers: Sequence[Observer] = ()) -> RunResult:

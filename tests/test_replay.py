@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from conftest import ROOT
 
-from hilsplc.analysis.replay import NotReplayable, replay
+from hilsplc.analysis.replay import NotReplayable, differences, replay
 from hilsplc.cli import main
 from hilsplc.scan.stop import StopRequest
 from hilsplc.station.registry import load_registry
@@ -48,7 +48,7 @@ def test_replay_without_changes_reproduces_every_column_bit_for_bit(tmp_path, ex
     assert (tmp_path / "re" / "scan.csv").read_bytes() == (run / "scan.csv").read_bytes()
     s = summary(tmp_path / "re")
     assert s["replay_of"] == str(run) and s["ended"] == "duration" and s["scans"] == summary(run)["scans"]
-    assert all(d["rows"] == 0 for d in s["replay"]["differences"].values())
+    assert all(d["rows"] == 0 for d in differences(s).values())
     assert "differ from the recording: none" in capsys.readouterr().out
     if extra:  # the noise is really there, and really from the recorded seed
         assert np.std(columns(run)["F_dist"]) > 0.1
@@ -83,7 +83,7 @@ def test_replay_with_another_d_gives_what_the_blocks_would_have_commanded(tmp_pa
     assert not np.allclose(new["v"], rec["v"])
     s = summary(re)
     assert s["overrides"][-1] == "blocks.dynamics.d=0.99" and s["resolved_station"]["blocks"]["dynamics"]["d"] == 0.99
-    assert s["replay"]["differences"]["v"]["rows"] == len(v)
+    assert differences(s)["v"]["rows"] == len(v)
     # compare reads a replay as any run
     assert hilsplc("compare", re, run, "--json") == 0
     assert hilsplc("replay", re, "--out", tmp_path / "re2") == 0  # and a replay replays

@@ -5,20 +5,22 @@
 with the component that wrote each, ``replay.seed`` and ``period``) and ``scan.csv``. It then:
 
 1. parses the station text with the run's overrides, then the replay's ``--set``, then its
-   ``devices`` section emptied: **only the blocks are built**. No device is constructed, so a
-   replay never touches hardware (not even for a rig's run) and needs no device plugin. In
-   place of each device, a stand-in (:class:`RecordedInputs`) writes the signals that device
-   wrote in the run, with their recorded units, so the wiring is checked as in a run: a block
-   that reads a signal no device wrote and no block computes is refused;
-2. each scan, for each row of ``scan.csv`` in order: loads the device-written columns into the
-   process image, runs every block's ``update(t)`` in station order with the row's scan time
-   ``t`` (skipped scans stay skipped), checks that no signal is NaN or infinite (as the
-   executive does), and records the row with the same :class:`~hilsplc.record.recorder.Recorder`;
-3. writes the new run directory (default ``RUN_DIR/replay-<UTC time>``, or ``--out``) in the
-   record format of the station (``scan.csv``, ``summary.json`` with ``replay_of``,
-   ``replay.sets`` and, per block output, how many rows differ from the recording and by how
-   much at most, ``station.yaml``): ``compare`` and ``plot`` read it as any run, and it can be
-   replayed in turn.
+   ``devices`` section replaced: **none of the run's devices is built**, so a replay never touches
+   hardware (not even for a rig's run) and needs no device plugin. In place of each device, a
+   :class:`RecordedDevice` of the same name writes the signals that device wrote in the run, with
+   their recorded units, from the recorded rows (so the wiring is checked as in a run: a block that
+   reads a signal no device wrote and no block computes is refused), and one
+   :class:`RecordingCheck` reads every block output and counts the rows that differ from the
+   recording;
+2. runs that station through the executive (:class:`hilsplc.Session`, the virtual clock), one scan
+   per recorded row at the row's slot (skipped scans stay skipped: the executive's ``schedule``),
+   with the run's seed: the executive's every rule holds (the non-finite check, faults, the
+   record, the summary);
+3. the new run directory (default ``RUN_DIR/replay-<UTC time>``, or ``--out``) is a run like any
+   other (``scan.csv``, ``station.yaml``, ``summary.json`` with ``replay_of``, ``replay.sets``,
+   ``replay.rows_recorded`` and, in the check device's facts, ``devices.<check>.differences``: per
+   block output, how many rows differ from the recording and by how much at most): ``compare`` and
+   ``plot`` read it as any run, and it can be replayed in turn.
 
 **Exactness.** Without ``--set``, every column equals the recorded one bit for bit: blocks are
 functions of the image, the scan time, the period and the seed (their generators are drawn from
@@ -39,39 +41,24 @@ from __future__ import annotations
 
 import json
 import math
-import sys
-import time
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from array import array
+from collections.abc import Iterator, Mapping, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, NoReturn
 
-from hilsplc import __version__
-from hilsplc.contract.clock import VirtualClock
-from hilsplc.contract.component import Block, Component, Context, Device, Ports
-from hilsplc.errors import FaultError, HilsError, Location, StationError
-from hilsplc.record.recorder import SCAN_CSV, STATION_COPY, SUMMARY, Recorder
-from hilsplc.station.assembly import _construct
-from hilsplc.station.image import ProcessImage, Wired, wire
-from hilsplc.station.registry import Registry
-from hilsplc.station.spec import Station, parse_station
-
-EXIT_OK, EXIT_FAULT = 0, 3
+from hilsplc.contract.component import Device, Ports, Status
+from hilsplc.contract.hookspecs import hookimpl
+from hilsplc.contract.params import Param
+from hilsplc.errors import HilsError, StationError
+from hilsplc.record.recorder import SCAN_CSV, STATION_COPY, SUMMARY
+from hilsplc.session import Session
+from hilsplc.station.registry import Registry, load_registry
+from hilsplc.station.spec import parse_station
 
 
 class NotReplayable(HilsError):
     """A run directory cannot be replayed (or a replay's option is invalid): exit status 2."""
-
-
-class RecordedInputs(Component):
-    """Stands in for one device of the run: writes the signals it wrote (loaded from each row)."""
-
-    def __init__(self, label: str, writes: Mapping[str, str], ctx: Context):
-        super().__init__(label, {}, ctx)
-        self._writes = dict(writes)
-
-    def ports(self) -> Ports:
-        return Ports({}, self._writes)
 
 
 class Recording:
@@ -170,92 +157,146 @@ class Recording:
         return count
 
 
-def replay_station(rec: Recording, sets: Sequence[str], registry: Registry) -> Station:
-    """The station of the replay: the recorded text, the run's overrides, ``sets``, no devices."""
+CHECK = "replay_check"
+"""The name of the :class:`RecordingCheck` device of a replay (``_`` appended while a device of the run has it)."""
+
+
+class RecordedDevice(Device):
+    """Stands in for one device of the recorded run: each scan, writes the signals that device wrote.
+
+    Parameters: ``run`` (the run directory), ``writes`` (signal -> unit: the signals the device wrote).
+    The columns are read from ``scan.csv`` in ``configure`` (the rows were checked before); ``read``
+    puts the next row's values into the image (one row per scan: the executive scans the recorded
+    slots only)."""
+
+    TYPE = "replay.recorded"
+    SIMULATED = True
+    PARAMS = (Param("run", "str", doc="the recorded run directory"),
+              Param("writes", "mapping", doc="signal -> unit: what the device wrote in the run"))
+
+    def ports(self) -> Ports:
+        return Ports({}, {str(k): str(v) for k, v in self.params["writes"].items()})
+
+    def configure(self) -> None:
+        rec = Recording(Path(self.params["run"]))
+        index = {n: k for k, n in enumerate(rec.header)}
+        cols = [index[str(name)] for name in self.params["writes"]]
+        self._columns = [array("d") for _ in cols]
+        for row in rec.rows():
+            for col, store in zip(cols, self._columns):
+                store.append(row[col])
+        self._slots = [self.slot[str(name)] for name in self.params["writes"]]
+        self._row = 0
+
+    def read(self, t: float) -> int:
+        i = self._row
+        if self._columns and i >= len(self._columns[0]):
+            self.fault_reason = f"no recorded row for t = {t} s"
+            return Status.FAULT
+        image = self.image
+        for slot, store in zip(self._slots, self._columns):
+            image[slot] = store[i]
+        self._row = i + 1
+        return Status.OK
+
+
+class RecordingCheck(Device):
+    """Reads every block output of a replay and counts, per signal, the rows that differ from the recording.
+
+    Parameters: ``run``, ``reads`` (signal -> unit). Its facts (``info()``, kept in the summary under
+    ``devices.<name>``): ``differences`` (signal -> ``rows``, ``max_abs``) and ``rows_recorded``."""
+
+    TYPE = "replay.check"
+    SIMULATED = True
+    PARAMS = (Param("run", "str", doc="the recorded run directory"),
+              Param("reads", "mapping", doc="signal -> unit: the block outputs to compare"))
+
+    def ports(self) -> Ports:
+        return Ports({str(k): str(v) for k, v in self.params["reads"].items()}, {})
+
+    def configure(self) -> None:
+        rec = Recording(Path(self.params["run"]))
+        index = {n: k for k, n in enumerate(rec.header)}
+        self._names = [str(n) for n in self.params["reads"] if str(n) in index]
+        cols = [index[n] for n in self._names]
+        self._columns = [array("d") for _ in cols]
+        self._rows_recorded = 0
+        for row in rec.rows():
+            self._rows_recorded += 1
+            for col, store in zip(cols, self._columns):
+                store.append(row[col])
+        self._slots = [self.slot[n] for n in self._names]
+        self._rows = [0] * len(self._names)
+        self._max = [0.0] * len(self._names)
+        self._row = 0
+
+    def write(self, t: float) -> int:
+        i, image = self._row, self.image
+        for k, (slot, store) in enumerate(zip(self._slots, self._columns)):
+            d = image[slot] - store[i]
+            if d:
+                self._rows[k] += 1
+                if abs(d) > self._max[k]:
+                    self._max[k] = abs(d)
+        self._row = i + 1
+        return Status.OK
+
+    def info(self) -> Mapping[str, Any]:
+        rows, top = getattr(self, "_rows", []), getattr(self, "_max", [])
+        names = getattr(self, "_names", [])
+        return {"rows_recorded": getattr(self, "_rows_recorded", 0),
+                "differences": {n: {"rows": r, "max_abs": m} for n, r, m in zip(names, rows, top)}}
+
+
+class _ReplayTypes:
+    """The replay's device types, registered as any plugin's are (through the registry's hooks)."""
+
+    @staticmethod
+    @hookimpl
+    def hilsplc_device_types() -> list[type[Device]]:
+        return [RecordedDevice, RecordingCheck]
+
+
+def replay_registry(registry: Registry) -> Registry:
+    """``registry``'s blocks with the replay's device types in place of every device type."""
+    own = load_registry({"replay": _ReplayTypes}, entry_points=False)
+    if own.broken:
+        raise own.broken[0]
+    return Registry(devices=dict(own.devices), blocks=dict(registry.blocks), plugins=[*registry.plugins, *own.plugins],
+                    broken=list(registry.broken))
+
+
+def replay_session(rec: Recording, sets: Sequence[str], registry: Registry) -> Session:
+    """The replay's :class:`~hilsplc.session.Session`: the recorded station, the run's overrides, ``sets``,
+    its devices replaced by recorded ones and the check (module docstring), on the virtual clock."""
     for s in sets:
         key = s.partition("=")[0].strip()
         if key == "devices" or key.startswith("devices.") or key == "scan.period":
             raise NotReplayable(f"--set {s}: a replay re-runs the blocks on the recorded device inputs, at the "
                                 f"recorded period: {key} cannot change")
+    writers: dict[str, dict[str, str]] = {}
+    for s in rec.inputs:
+        writers.setdefault(str(s["writer"]).removeprefix("devices."), {})[str(s["name"])] = str(s["unit"])
+    check = CHECK
+    while check in writers:
+        check += "_"
+    outputs = {str(s["name"]): str(s["unit"]) for s in rec.signals if str(s["writer"]).startswith("blocks.")}
+    devices = [f"devices.{name}=" + json.dumps({"type": RecordedDevice.TYPE, "run": str(rec.dir), "writes": writes})
+               for name, writes in writers.items()]
+    if outputs:
+        devices.append(f"devices.{check}=" + json.dumps({"type": RecordingCheck.TYPE, "run": str(rec.dir),
+                                                          "reads": outputs}))
+    overrides = [*rec.overrides, *sets, "devices={}", *devices]
+    seed = None if any(s.partition("=")[0].strip() == "station.seed" for s in sets) else rec.seed
+    reg = replay_registry(registry)
+    source = str(rec.dir / STATION_COPY)
     try:
-        return parse_station(rec.station_text, registry, source=str(rec.dir / STATION_COPY),
-                             overrides=[*rec.overrides, *sets, "devices={}"])
+        station = parse_station(rec.station_text, reg, source=source, overrides=overrides)
+        if station.record.format == "mcap":  # a replay reads scan.csv: it records one too
+            station = parse_station(rec.station_text, reg, source=source, overrides=[*overrides, "record.format=both"])
+        return Session(station, clock="virtual", seed=seed, registry=reg)
     except StationError as exc:
-        raise NotReplayable(f"not replayable: {exc}") from None
-
-
-class Replay:
-    """The blocks of ``station`` bound to an image whose device-written signals come from ``rec``."""
-
-    def __init__(self, rec: Recording, station: Station, seed: int):
-        self.rec, self.station = rec, station
-        station_file = str(rec.summary.get("station_file") or "")
-        station_dir = Path(station_file).parent if station_file and station_file != "<station>" else rec.dir
-
-        def lookup(name: str) -> Device:
-            raise StationError(f"looks up device {name!r}: a replay builds no device")
-
-        def ctx(name: str, source: str) -> Context:
-            return Context(name=name, period=rec.period, clock=VirtualClock(), seed=seed, station_dir=station_dir,
-                           lookup=lookup, source=source)
-
-        wired: list[Wired] = []
-        for label in dict.fromkeys(str(s["writer"]) for s in rec.inputs):
-            writes = {str(s["name"]): str(s["unit"]) for s in rec.inputs if s["writer"] == label}
-            wired.append(Wired(label, RecordedInputs(label, writes, ctx(label, SUMMARY)), {}, Location(SUMMARY)))
-        self.blocks: list[Block] = []
-        try:
-            for spec in station.blocks:
-                blk = _construct(spec, ctx(spec.name, str(spec.location)))
-                assert isinstance(blk, Block)
-                self.blocks.append(blk)
-                wired.append(Wired(f"blocks.{spec.name}", blk, spec.signals, spec.location))
-            self.image: ProcessImage
-            self.image, slots = wire(wired)
-            for w, slot in zip(wired, slots):
-                w.component.bind(self.image.values, slot)
-                w.component.link()
-        except StationError as exc:
-            raise NotReplayable(f"{rec.dir}: not replayable: {exc}") from None
-        index = {n: k for k, n in enumerate(rec.header)}
-        self.loads = [(index[str(s["name"])], self.image.index[str(s["name"])]) for s in rec.inputs]
-        self.outputs = [(s.name, self.image.index[s.name], index.get(s.name)) for s in self.image.signals
-                        if s.writer.startswith("blocks.")]
-        self.t_prev = 0.0
-        """The scan time of the last row replayed."""
-
-    def run(self, rows: Iterable[list[float]], recorder: Recorder) -> tuple[int, dict[str, Any] | None, dict[str, Any]]:
-        """Replay ``rows`` into ``recorder``; (rows replayed, the fault or None, per output: rows that differ)."""
-        values, blocks = self.image.values, self.blocks
-        diff: dict[str, dict[str, Any]] = {name: {"rows": 0, "max_abs": 0.0} for name, _, _ in self.outputs}
-        for blk in blocks:
-            blk.reset()
-        row_fn = recorder.bind_row()
-        done = 0
-        self.t_prev = 0.0
-        for row in rows:
-            t = row[0]
-            for col, slot in self.loads:
-                values[slot] = row[col]
-            for blk in blocks:
-                try:
-                    blk.update(t)
-                except Exception as exc:
-                    why = exc.reason if isinstance(exc, FaultError) else f"{type(exc).__name__}: {exc}"
-                    return done, {"reason": why, "component": f"blocks.{blk.name}", "t": t}, diff
-            if (s := sum(values)) - s:
-                bad = next(sig for sig, v in zip(self.image.signals, values) if not math.isfinite(v))
-                return done, {"reason": f"signal {bad.name} is {values[self.image.index[bad.name]]!r}",
-                              "component": bad.writer, "t": t}, diff
-            row_fn(t)
-            done += 1
-            self.t_prev = t
-            for name, slot, was in self.outputs:
-                if was is not None and values[slot] != row[was]:
-                    d = diff[name]
-                    d["rows"] += 1
-                    d["max_abs"] = max(d["max_abs"], abs(values[slot] - row[was]))
-        return done, None, diff
+        raise NotReplayable(f"{rec.dir}: not replayable: {exc}") from None
 
 
 def replay(run_dir: Path, sets: Sequence[str], out: Path | None,
@@ -264,33 +305,23 @@ def replay(run_dir: Path, sets: Sequence[str], out: Path | None,
 
     Returns (exit status, the replay's directory, its summary). Raises NotReplayable."""
     rec = Recording(run_dir)
-    station = replay_station(rec, sets, registry)
-    seed = station.seed if any(s.partition("=")[0].strip() == "station.seed" for s in sets) else rec.seed
-    rp = Replay(rec, station, seed)
+    session = replay_session(rec, sets, registry)
     n_rows = rec.check_rows()
+    slots = [round(row[0] / rec.period) for row in rec.rows()]
     out = out or _default_out(run_dir)
-    recorder = Recorder(out, rp.image, station_text=rec.station_text, fsync_interval=station.record.fsync_interval,
-                        format="both" if station.record.format == "mcap" else station.record.format)
-    base = _summary(rec, station, rp, sets, seed)
-    wall0 = time.monotonic()
-    recorder.open({**base, "ended": None, "scans": 0})
-    try:
-        done, fault, diff = rp.run(rec.rows(), recorder)
-    except BaseException:
-        recorder.close({**base, "ended": "fault", "reason": "interrupted", "scans": 0})
-        raise
-    t_last = rp.t_prev  # the last row replayed
-    ended = "fault" if fault else "duration"
-    reason = (f"{fault['component']}: {fault['reason']} at t = {fault['t']!r} s" if fault
-              else f"replayed every row of {rec.dir / SCAN_CSV}")
-    summary = {**base, "ended": ended, "reason": reason, "fault": fault, "exit_code": EXIT_FAULT if fault else EXIT_OK,
-               "scans": done, "skipped_scans": round(t_last / rec.period) + 1 - done if done else 0,
-               "duration": round(t_last + rec.period, 9) if done else 0.0,
-               "wall_time": round(time.monotonic() - wall0, 6)}
-    summary["replay"] = {**summary["replay"], "rows_recorded": n_rows, "differences": diff}
-    problems = recorder.close(summary)
-    code = EXIT_FAULT if fault or problems else EXIT_OK
-    return code, out, summary
+    base = {"replay_of": str(rec.dir), "overrides": [*rec.overrides, *sets],
+            "replay": {"of": str(rec.dir), "sets": list(sets), "rows_recorded": n_rows}}
+    result = session.executive(out, duration=(slots[-1] + 1) * rec.period, summary_base=base,
+                               schedule=slots).run()
+    return result.exit_code, out, result.summary
+
+
+def differences(summary: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """Per block output of a replay's summary: the rows that differ from the recording, and the largest difference."""
+    for facts in (summary.get("devices") or {}).values():
+        if isinstance(facts, Mapping) and "differences" in facts:
+            return dict(facts["differences"])
+    return {}
 
 
 def _default_out(run_dir: Path) -> Path:
@@ -301,24 +332,5 @@ def _default_out(run_dir: Path) -> Path:
     return out
 
 
-def _summary(rec: Recording, station: Station, rp: Replay, sets: Sequence[str], seed: int) -> dict[str, Any]:
-    s = rec.summary
-    resolved = dict(s.get("resolved_station") or {})
-    resolved["blocks"] = station.resolved["blocks"]
-    resolved["record"] = station.resolved["record"]
-    versions = {"hilsplc": __version__, **{b.type.plugin.distribution: b.type.plugin.version for b in station.blocks}}
-    return {
-        "command": list(sys.argv), "replay_of": str(rec.dir), "station": station.name,
-        "station_file": s.get("station_file"), "station_hash": station.digest,
-        "overrides": [*rec.overrides, *sets], "resolved_station": resolved, "seed": seed,
-        "started": datetime.now(UTC).isoformat(timespec="milliseconds"), "clock": "replay", "period": rec.period,
-        "versions": versions,
-        "signals": [{"name": g.name, "unit": g.unit, "writer": g.writer, "readers": list(g.readers)}
-                    for g in rp.image.signals],
-        "replayable": True,
-        "replay": {"inputs": [str(g["name"]) for g in rec.inputs], "seed": seed, "not_replayable": None,
-                   "of": str(rec.dir), "sets": list(sets)},
-    }
-
-
-__all__ = ["NotReplayable", "RecordedInputs", "Recording", "Replay", "replay"]
+__all__ = ["NotReplayable", "RecordedDevice", "Recording", "RecordingCheck", "differences", "replay",
+           "replay_registry", "replay_session"]

@@ -299,14 +299,14 @@ def add_parsers(sub: Any) -> None:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from hilsplc.analysis.replay import NotReplayable, replay
+    from hilsplc.analysis.replay import NotReplayable, differences, replay
 
     if args.out is not None and Path(args.out).exists() and any(Path(args.out).iterdir()):
         raise NotReplayable(f"--out: run directory {args.out} exists and is not empty")
     code, out, s = replay(Path(args.run_dir), args.set or (), Path(args.out) if args.out else None,
                           command_registry())
     changed = ", ".join(f"{k} {d['rows']} rows (max |diff| {d['max_abs']:.3g})"
-                        for k, d in s["replay"]["differences"].items() if d["rows"]) or "none"
+                        for k, d in differences(s).items() if d["rows"]) or "none"
     print(f"{s['station']}: replay of {args.run_dir}: {s['scans']} of {s['replay']['rows_recorded']} rows; "
           f"{s['reason'] if s['fault'] else 'ran every row'}")
     print(f"  block outputs that differ from the recording: {changed}")

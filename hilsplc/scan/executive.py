@@ -101,13 +101,23 @@ class Executive:
     ``observers`` receive a status snapshot (:func:`hilsplc.scan.summary.snapshot`: state, station
     time, scans, overruns, lateness and execution p99, per-device OK/STALE/FAULT counts,
     warnings, the fault) at the start, about once a second of wall time, and at the end.
+    ``schedule`` (increasing slot numbers from 0) scans only those slots, the gaps counted as skipped
+    scans, and ends after the last one: a replay of a run that skipped scans (:mod:`hilsplc.analysis.replay`).
     """
 
     def __init__(self, assembly: Assembly, *, recorder: Recorder | None = None, duration: float | None = None,
                  stop: StopRequest | None = None, summary_base: dict[str, Any] | None = None,
-                 notifier: Notifier | None = None, observers: Sequence[Observer] = ()):
+                 notifier: Notifier | None = None, observers: Sequence[Observer] = (),
+                 schedule: Sequence[int] | None = None):
         if duration is not None and not (math.isfinite(duration) and duration > 0):
             raise ValueError(f"duration must be a positive finite number of seconds, got {duration}")
+        if schedule is not None and (not schedule or schedule[0] != 0
+                                     or any(b <= a for a, b in zip(schedule, schedule[1:]))):
+            raise ValueError("schedule must be increasing slot numbers starting at 0")
+        self._skips: dict[int, int] = {} if schedule is None else {
+            a + 1: b for a, b in zip(schedule, schedule[1:]) if b != a + 1}
+        """After slot k-1, the next slot to scan when it is not k (``schedule``'s gaps; empty without one)."""
+        self._last_slot = None if schedule is None else schedule[-1]
         self.assembly = assembly
         self.recorder = recorder
         self.duration = duration
@@ -276,6 +286,9 @@ class Executive:
         in_fns, blk_fns, out_fns, end_fns, row = plan.in_fns, plan.blk_fns, plan.out_fns, plan.end_fns, plan.row
         stamps, late, wakes = plan.stamps.stamps, plan.stamps.late, plan.stamps.wake
         n_slots = sys.maxsize if self.duration is None else max(1, math.ceil(self.duration / period - 1e-9))
+        if self._last_slot is not None:
+            n_slots = min(n_slots, self._last_slot + 1)
+        skips = self._skips
         rate = round(1 / period)  # scan time t = slot / rate is exact in decimal when 1/period is whole
         rate = rate if abs(rate * period - 1) < 1e-12 else 0
         eps = 1e-9 * period
@@ -323,6 +336,9 @@ class Executive:
                 scans += 1
                 i += 1
                 slot += 1
+                if skips and slot in skips:  # a schedule's gap (a replay of a run that skipped scans)
+                    tm.skipped += skips[slot] - slot
+                    slot = skips[slot]
                 if i == CHUNK or slot >= beat_next:
                     self.state.scans, self.state.t_last = scans, t
                     beat_next = self._tick(i, slot, beat_next, beat_every)

@@ -77,14 +77,17 @@ def replay_facts(assembly: Assembly) -> dict[str, Any]:
 
 def run_summary(assembly: Assembly, state: RunState, timing: RunTiming, base: Mapping[str, Any], *,
                 running: bool, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """The run summary; ``running`` for the one written at the start."""
+    """The run summary; ``running`` for the one written at the start. ``base`` holds the caller's keys
+    (the command, the seed); its ``overrides``, when given, are the ones reported (a replay reports the
+    run's and the user's, not the device replacement it adds), and its ``replay`` keys stay beside
+    the replay facts of this run."""
     st = assembly.station
     out: dict[str, Any] = dict(base)
     out.update({
         "station": st.name,
         "station_file": st.source,
         "station_hash": st.digest,
-        "overrides": list(st.overrides),
+        "overrides": list(base.get("overrides", st.overrides)),  # a replay names the user's, not its own
         "resolved_station": st.resolved,
         "started": state.started,
         "clock": "virtual" if assembly.clock.virtual else "realtime",
@@ -93,8 +96,10 @@ def run_summary(assembly: Assembly, state: RunState, timing: RunTiming, base: Ma
         "versions": versions(assembly),
         "signals": [{"name": s.name, "unit": s.unit, "writer": s.writer, "readers": list(s.readers)}
                     for s in assembly.image.signals],
-        **replay_facts(assembly),
     })
+    facts = replay_facts(assembly)  # a replay's own facts (replay_of, the sets) stay beside these
+    out["replayable"] = facts["replayable"]
+    out["replay"] = {**(base.get("replay") or {}), **facts["replay"]}
     if running:
         out.update({"ended": None, "scans": 0})
         return out
