@@ -260,3 +260,35 @@ def private_imports(path: Path) -> list[str]:
 def test_no_module_imports_a_private_name_of_another_package():
     found = [f for p in modules() for f in private_imports(p)]
     assert not found, "private names used across packages:\n" + "\n".join(found)
+
+
+# --- the plugins use only the public API -------------------------------------------------------
+
+PUBLIC = {"hilsplc", "hilsplc.testing", "hilsplc.sim.soil", "hilsplc.sim.testbed"}
+"""What a plugin may import of hilsplc: the package's public names (``from hilsplc import ...``), the
+testing helpers, and the simulated testbed's physics (which the rig emulator serves)."""
+PUBLIC_IN_TESTS = PUBLIC | {"hilsplc.analysis.runs", "hilsplc.analysis.compare"}
+"""A plugin's tests may also read records back with the analysis tools."""
+
+
+def plugin_imports() -> list[tuple[Path, str, int]]:
+    found = []
+    for path in sorted((ROOT / "plugins").rglob("*.py")):
+        if "__pycache__" in path.parts or ".venv" in path.parts:
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                sub = [f"{node.module}.{a.name}" for a in node.names]  # from hilsplc.sim import testbed
+                mods = [s for s in sub if s in PUBLIC_IN_TESTS] or [node.module]
+            elif isinstance(node, ast.Import):
+                mods = [a.name for a in node.names]
+            else:
+                continue
+            found += [(path, m, node.lineno) for m in mods if m == "hilsplc" or m.startswith("hilsplc.")]
+    return found
+
+
+def test_the_plugins_use_only_the_public_api():
+    bad = [f"{p.relative_to(ROOT)}:{line}: {m}" for p, m, line in plugin_imports()
+           if m not in (PUBLIC_IN_TESTS if "tests" in p.parts else PUBLIC)]
+    assert plugin_imports() and not bad, "plugins importing hilsplc's internals:\n" + "\n".join(bad)

@@ -28,7 +28,7 @@ def dbc_with(tmp_path: Path, old: str, new: str) -> str:
 
 
 def test_the_plugin_is_installed():
-    from hilsplc.station.registry import load_registry
+    from hilsplc import load_registry
     reg = load_registry()
     assert reg.devices["dbc.device"].plugin.distribution == "hilsplc-can-dbc"
 

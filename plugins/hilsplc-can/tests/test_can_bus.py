@@ -18,7 +18,7 @@ def bus(request):
 
 
 def test_the_plugin_is_installed():
-    from hilsplc.station.registry import load_registry
+    from hilsplc import load_registry
     reg = load_registry()
     assert reg.devices["can.bus"].plugin.distribution == "hilsplc-can"
 

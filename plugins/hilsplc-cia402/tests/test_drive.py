@@ -13,7 +13,7 @@ from hilsplc_cia402.emulator import ENABLED, FAULT, QUICK_STOP, SOD
 
 
 def test_the_plugin_is_installed():
-    from hilsplc.station.registry import load_registry
+    from hilsplc import load_registry
     reg = load_registry()
     assert reg.devices["cia402.drive"].plugin.distribution == "hilsplc-cia402"
 

@@ -74,7 +74,7 @@ def resolution(axis: int, emulator: LeptrinoEmulator) -> float:
 def test_entry_point_and_registry():
     eps = {ep.name: ep for ep in md.entry_points(group="hilsplc")}
     assert eps["leptrino"].value == "hilsplc_leptrino.plugin"
-    from hilsplc.station.registry import load_registry
+    from hilsplc import load_registry
     reg = load_registry()
     assert reg.devices["leptrino.ft_sensor"].plugin.distribution == "hilsplc-leptrino"
 

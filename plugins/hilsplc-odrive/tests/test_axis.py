@@ -39,7 +39,7 @@ def run(make_axis, **params):
 
 
 def test_the_plugin_is_installed():
-    from hilsplc.station.registry import load_registry
+    from hilsplc import load_registry
     assert load_registry().devices["odrive.axis"].plugin.distribution == "hilsplc-odrive"
 
 

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from hilsplc.errors import HilsError
+from hilsplc import HilsError
 
 from .physics import PHYSICS_PARAMS, RigParams, testbed_defaults, testbed_docs
 from .rig import PORT_NAMES, DriveScaling, EmulatedRig

@@ -42,7 +42,7 @@ from typing import Any, Protocol
 
 import can
 
-from hilsplc.errors import UsageError
+from hilsplc import UsageError
 from hilsplc_can.slcan_emulator import SlcanAdapter
 from hilsplc_cia402.emulator import DriveEmulator
 from hilsplc_leptrino.emulator import LeptrinoEmulator

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from hilsplc.errors import UsageError
+from hilsplc import UsageError
 from hilsplc.testing import wait_until
 from hilsplc_rig_emulator import EmulatedRig, RigParams
 from hilsplc_rig_emulator.rig import PORT_NAMES
