@@ -13,12 +13,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # run from a checkout: hence the noqa: E402 below
 
+from hilsplc import Session  # noqa: E402
 from hilsplc.analysis.compare import load_run  # noqa: E402
 from hilsplc.analysis.runs import Run  # noqa: E402
-from hilsplc.contract.clock import VirtualClock  # noqa: E402
-from hilsplc.record.recorder import Recorder  # noqa: E402
-from hilsplc.scan.executive import Executive, RunResult  # noqa: E402
-from hilsplc.station.assembly import build  # noqa: E402
+from hilsplc.scan.executive import RunResult  # noqa: E402
 from hilsplc.station.spec import Station  # noqa: E402
 
 
@@ -32,7 +30,6 @@ def arguments(doc: str) -> argparse.Namespace:
 
 def run_recorded(station: Station, duration: float, out: Path) -> tuple[RunResult, Run]:
     """Run ``station`` for ``duration`` s on the virtual clock, recorded into ``out``."""
-    assembly = build(station, VirtualClock())
-    recorder = Recorder(out, assembly.image, station_text=station.text, fsync_interval=0)
-    result = Executive(assembly, recorder=recorder, duration=duration).run()
+    session = Session(station, clock="virtual")
+    result = session.executive(duration=duration, recorder=session.recorder(out, fsync_interval=0)).run()
     return result, load_run(out)

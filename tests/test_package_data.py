@@ -1,6 +1,7 @@
 """The station files ship with the package: `hilsplc experiment` works from a wheel installed without -e."""
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -24,7 +25,13 @@ def test_the_experiments_read_the_packaged_stations():
 
 @pytest.mark.slow
 def test_the_wheel_holds_every_station_an_experiment_runs(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(tmp_path), str(ROOT)],
+    src = tmp_path / "src"  # a copy: a build writes build/ and *.egg-info beside the sources
+    ignore = shutil.ignore_patterns("__pycache__", "*.egg-info", "build")
+    shutil.copytree(ROOT / "hilsplc", src / "hilsplc", symlinks=True, ignore=ignore)
+    shutil.copytree(ROOT / "stations", src / "stations")
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, src / name)
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(tmp_path), str(src)],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr
     (wheel,) = tmp_path.glob("hilsplc-*.whl")
