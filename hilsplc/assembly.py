@@ -94,8 +94,6 @@ def build(station: Station, clock: Clock, *, seed: int | None = None) -> Assembl
         comp = _construct(spec, ctx)
         if spec.kind == "device":
             devices[spec.name] = comp  # type: ignore[assignment]  # the registry checked a device type is a Device
-            if spec.safe_timeout is not None:
-                comp.safe_timeout = spec.safe_timeout  # type: ignore[union-attr]  # read by hilsplc.lifecycle
         built.append(comp)
         wired.append(Wired(f"{spec.kind}s.{spec.name}", comp, spec.signals, spec.location))
     image, slots = wire(wired)

@@ -18,51 +18,46 @@ and its state, ``self.state``, is one of :data:`DEVICE_STATES`:
 ``"closed"``    ``close()`` was called; final
 ==============  ===========================================================================
 
-A step moves the state when it *starts*, so a step that raises half-way still counts: a
-``configure()`` that failed may have opened a port, so the device gets ``safe()`` and
-``close()``; an ``activate()`` that failed may have enabled a drive, so it gets ``deactivate()``.
+**Public steps, protected hooks** (python-can's ``BusABC.shutdown``/``_apply_filters`` pattern).
+The six lifecycle methods (:data:`LIFECYCLE_STEPS`: ``configure``, ``safe_open``, ``activate``,
+``safe``, ``deactivate``, ``close``) belong to :class:`Device` (``@typing.final``): each holds
+the state logic and calls the hook a plugin implements, ``on_configure``, ``on_safe_open``,
+``on_activate``, ``on_safe``, ``on_deactivate``, ``on_close`` (default: nothing; the default
+``on_safe_open`` calls ``on_configure``). A class that overrides a public step is refused
+(:meth:`Device.contract_problems`, and a :class:`TypeError` when it is instantiated). The base:
 
-**Template method.** Subclasses override the plain names (``configure``, ``activate``,
-``safe``, ``deactivate``, ``close``), exactly as they always have: third-party plugins keep
-writing ordinary methods and never call ``super()`` for the lifecycle. When a subclass is
-created (or when one is assigned to the class later, e.g. by a test's monkeypatch),
-:class:`Device` wraps each of those methods in the part of the lifecycle the base owns:
+* allows ``configure()``/``safe_open()`` in state ``built`` only, ``activate()`` in
+  ``configured`` only (anything else is a :class:`RuntimeError` naming the device);
+* moves the state when a step *starts*, so a step that raises half-way still counts: a failed
+  ``configure()`` may have opened a port, so the device gets ``safe()`` and ``close()``; a
+  failed ``activate()`` may have enabled a drive, so it gets ``deactivate()``;
+* skips ``on_safe()`` on a device never configured, or closed (it may run more than once
+  otherwise), and ``on_deactivate()`` unless the device is ``active``;
+* runs ``on_close()`` once: a second ``close()`` does nothing, even when the first raised. A
+  device configured and garbage-collected without ``close()`` says so (a ``ResourceWarning``).
 
-* ``configure()`` is allowed in state ``built`` only, ``activate()`` in ``configured`` only
-  (anything else is a :class:`RuntimeError` naming the device: a framework bug);
-* ``safe()`` does nothing on a device that was never configured or is closed (so it never
-  raises *because of that*); on a configured or active device the subclass's ``safe()`` runs,
-  and may run more than once;
-* ``deactivate()`` does nothing unless the device is ``active``;
-* ``close()`` runs the subclass's ``close()`` once: a second call does nothing, even when the
-  first one raised. A device that was configured and is garbage-collected without ``close()``
-  says so with a :class:`ResourceWarning`.
+A hook may call other public steps (``on_close()`` may call ``self.safe()``) and its parent's
+hook with ``super()``. ``read``/``write``/``end_of_scan`` are plain methods, overridden directly
+(the per-scan path stays a direct call); they return a :class:`Status`.
 
-A ``super().close()`` (or any same-step ``super()`` call) inside an override reaches the base
-class's implementation directly, and one step may call another (``close()`` may call
-``self.safe()``). A method assigned to an *instance* is not wrapped (patch the class instead).
-``read``/``write`` are never wrapped: the per-scan path stays a plain bound method.
-
-``close()`` is called on every exit path, even when an earlier step failed. ``safe()`` drives
-the hardware to its safe state (motors stopped, outputs at their defaults); the executive calls
-it on every stop, normal or not, before ``deactivate()``. A device reports status; it never
-decides policy. The order across devices (configure and activate in station order; safe,
-deactivate and close in reverse) is :mod:`hilsplc.lifecycle`'s.
+``close()`` is called on every exit path; ``safe()`` (motors stopped, outputs at their defaults)
+on every stop, normal or not, before ``deactivate()``. A device reports status; it never decides
+policy. The order across devices is :mod:`hilsplc.lifecycle`'s.
 
 A device implements ``read`` (hardware -> image) and/or ``write`` (image -> hardware). One that
-does neither is refused, unless it is a **shared resource** (``SHARED_RESOURCE = True``): a
-device that other devices use, through ``ctx.lookup``, instead of exchanging signals itself
-(the simulated testbed behind the simulated sensors and actuators).
+does neither is abstract (Python refuses to instantiate it, naming ``read`` and ``write``),
+unless it is a **shared resource** (``SHARED_RESOURCE = True``): a device that other devices
+use, through ``ctx.lookup``, instead of exchanging signals itself (the simulated testbed).
 
 A **block** is one computation step of the scan: it declares the signals it reads
 and writes and ``update()`` (abstract) runs once per scan, in station order.
 
 Both declare their ports (signals, with units) and get bound, before ``configure``
-(so a device may already put an initial value into the image in ``configure`` or
-``activate``), to slots of the process image: ``self.image`` is the image's list of floats and
-``self.slot[port]`` the index of the signal wired to ``port``. Per-scan methods must
+(so a device may already put an initial value into the image in ``on_configure`` or
+``on_activate``), to slots of the process image: ``self.image`` is the image's list of floats
+and ``self.slot[port]`` the index of the signal wired to ``port``. Per-scan methods must
 not allocate heavily, log, call pluggy, or block without a timeout: resolve
-everything they need in ``configure``/``activate``/``on_bind``.
+everything they need in ``on_configure``/``on_activate``/``on_bind``.
 """
 from __future__ import annotations
 
@@ -75,7 +70,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Any, ClassVar, Literal, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, Self, TypeVar, final
 
 from .errors import HilsError, StationError
 from .logs import component_logger
@@ -86,13 +81,15 @@ if TYPE_CHECKING:
 
 
 class Status(enum.IntEnum):
-    """What a device's ``read``/``write`` returns. The executive decides what follows."""
+    """What a device's ``read``/``write``/``end_of_scan`` returns (nothing else: ``None`` or a
+    ``bool`` faults the run at the first scan). The executive decides what follows."""
 
     OK = 0
     """Fresh data read / outputs written."""
     STALE = 1
-    """No new data this scan; the image keeps the last value. Counted by the executive,
-    which faults the run after the device's ``stale_limit`` consecutive stale scans."""
+    """No new data this scan (the image keeps the last value), or from ``write``: the outputs
+    could not be sent this scan. Counted by the executive, which faults the run after the
+    device's ``stale_limit`` consecutive stale scans, quoting ``stale_reason``."""
     FAULT = 2
     """The device is in fault; ``fault_reason`` says why. The executive faults the run."""
 
@@ -228,62 +225,16 @@ DEVICE_STATES: tuple[DeviceState, ...] = ("built", "configured", "active", "clos
 """The lifecycle states of a device, in order (see the module docstring)."""
 
 LIFECYCLE_STEPS = ("configure", "safe_open", "activate", "safe", "deactivate", "close")
-"""The device methods the base class wraps (the template method; see the module docstring)."""
+"""The public lifecycle steps :class:`Device` owns; a plugin implements the hook ``on_<step>`` of each."""
 
 
-def _lifecycle_step(step: str, fn: Callable[[Any], None]) -> Callable[[Any], None]:
-    """Wrap a subclass's ``step`` method ``fn`` in the state logic the base class owns."""
-
-    @functools.wraps(fn)
-    def step_method(self: Device) -> None:
-        d = self.__dict__
-        outer = d.get("_lifecycle_step")
-        if outer == step:  # a super() call inside the same step: the base's part is done
-            fn(self)
-            return
-        state = d.get("state", "built")
-        if step == "configure" or step == "safe_open" or step == "activate":
-            needed = "configured" if step == "activate" else "built"
-            if state != needed:
-                raise RuntimeError(f"device {self.name!r}: {step}() in state {state!r} (needs {needed!r})")
-            self.state = "active" if step == "activate" else "configured"
-        elif step == "safe":
-            if state == "built" or state == "closed":
-                return
-        elif step == "deactivate":
-            if state != "active":
-                return
-            self.state = "configured"
-        elif step == "close":
-            if state == "closed":
-                return
-        d["_lifecycle_step"] = step
-        try:
-            fn(self)
-        finally:
-            d["_lifecycle_step"] = outer
-            if step == "close":
-                self.state = "closed"
-
-    step_method.__hilsplc_lifecycle__ = step  # type: ignore[attr-defined]  # a marker set on the function object
-    return step_method
-
-
-class _DeviceMeta(abc.ABCMeta):
-    """Wraps every lifecycle step a device class defines, at creation and on later assignment
-    (``monkeypatch.setattr(MyDevice, "close", ...)`` in a test keeps the base's part)."""
-
-    def __setattr__(cls, name: str, value: Any) -> None:
-        if name in LIFECYCLE_STEPS and callable(value) and not hasattr(value, "__hilsplc_lifecycle__"):
-            value = _lifecycle_step(name, value)
-        super().__setattr__(name, value)
-
-
-class Device(Component, metaclass=_DeviceMeta):
+class Device(Component):
     """Base class of devices (see the module docstring for the contract and the lifecycle).
 
     Subclasses implement ``read`` (hardware -> image, at the start of a scan) and/or
-    ``write`` (image -> hardware, at the end), and ``safe`` when they drive outputs.
+    ``write`` (image -> hardware, at the end), both returning a :class:`Status`, and the
+    lifecycle hooks they need (``on_configure``, ``on_safe_open``, ``on_activate``, ``on_safe``
+    when they drive outputs, ``on_deactivate``, ``on_close``); never the public steps.
     ``SIMULATED = True`` marks a device that touches no hardware (the station's
     default clock is virtual when every device is simulated). ``SHARED_RESOURCE = True``
     marks a device with neither ``read`` nor ``write`` that other devices use.
@@ -296,39 +247,64 @@ class Device(Component, metaclass=_DeviceMeta):
     implement neither ``read`` nor ``write``."""
     SAFE_TIMEOUT: ClassVar[float] = 2.0
     """Deadline [s] of each of ``safe()``, ``deactivate()`` and ``close()`` at shutdown (and of
-    ``configure()`` in ``hilsplc safe``): a step still running then is reported as timed out,
-    the device gets no later step, and the others go on (:mod:`hilsplc.lifecycle`). Set it
-    to what the hardware needs (a drive's quick stop can take longer)."""
+    ``safe_open()`` in ``hilsplc safe``) when the station gives the device no ``safe_timeout``
+    (:attr:`hilsplc.instances.InstanceSpec.stop_deadline`): a step still running then is reported
+    as timed out, the device gets no later step, and the others go on (:mod:`hilsplc.lifecycle`).
+    Set it to what the hardware needs (a drive's quick stop can take longer). The only default."""
     fault_reason: str = ""
     """Why the device returned ``Status.FAULT`` (quoted by the fault: "overload bit set, status 0x04")."""
     stale_reason: str = ""
-    """Why the last ``read`` returned ``Status.STALE`` ("no frame for 12 ms", "CAN message 0x181
-    missing"); the stale fault quotes the last one. Set it before returning STALE."""
+    """Why the last ``read`` (or ``write``) returned ``Status.STALE`` ("no frame for 12 ms", "CAN
+    message 0x181 missing"); the stale fault quotes the last one. Set it before returning STALE."""
     state: DeviceState = "built"
     """Where the device is in its lifecycle (:data:`DEVICE_STATES`); set by the base class."""
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
+        """Compute the class's abstract methods (as ``abc.update_abstractmethods`` does), plus
+        ``read`` and ``write`` when it implements neither and is no ``SHARED_RESOURCE``: Python
+        then refuses to instantiate it."""
         super().__init_subclass__(**kwargs)
-        for step in LIFECYCLE_STEPS:
-            if step in cls.__dict__:
-                setattr(cls, step, cls.__dict__[step])  # _DeviceMeta.__setattr__ wraps it
+        def is_abstract(value: object) -> bool:
+            return bool(getattr(value, "__isabstractmethod__", False))
+        abstract = {name for name, value in vars(cls).items() if is_abstract(value)}
+        for base in cls.__mro__[1:]:
+            abstract.update(n for n in base.__dict__.get("__abstractmethods__", ()) if is_abstract(getattr(cls, n, None)))
+        if not (cls.implements("read") or cls.implements("write") or cls.SHARED_RESOURCE):
+            abstract.update(("read", "write"))
+        cls.__abstractmethods__ = frozenset(abstract)
+
+    def __new__(cls, *args: Any, **kwargs: Any) -> Self:
+        """Refuse a class that overrides a public lifecycle step (a :class:`TypeError` saying which
+        hook to implement instead); ``object.__new__`` refuses an abstract one."""
+        overrides = cls.overridden_steps()
+        if overrides:
+            raise TypeError(f"{cls.__qualname__} " + "; ".join(_override_problem(s) for s in overrides))
+        return super().__new__(cls)
+
+    @classmethod
+    def overridden_steps(cls) -> list[str]:
+        """The public lifecycle steps (:data:`LIFECYCLE_STEPS`) the class overrides: none, for a valid class."""
+        return [step for step in LIFECYCLE_STEPS if cls.implements(step)]
 
     @classmethod
     def contract_problems(cls) -> list[str]:
         """What keeps this class from being a usable device type (empty when nothing does).
 
-        Abstract methods left unimplemented, and neither ``read`` nor ``write`` implemented by
-        a class that is not a ``SHARED_RESOURCE``. The registry refuses a class with problems.
+        Abstract methods left unimplemented, neither ``read`` nor ``write`` implemented by a
+        class that is not a ``SHARED_RESOURCE``, and a public lifecycle step overridden ("overrides
+        configure(): implement on_configure() instead (the base class owns configure())"). The
+        registry refuses a class with problems.
         """
-        problems = super().contract_problems()
+        problems = [f"abstract method {m}() is not implemented"  # read and write: the message below
+                    for m in sorted(getattr(cls, "__abstractmethods__", set()) - {"read", "write"})]
         if not (cls.implements("read") or cls.implements("write") or cls.SHARED_RESOURCE):
             problems.append("implements neither read() nor write() (a device that only serves other "
                             "devices declares SHARED_RESOURCE = True)")
-        return problems
+        return problems + [_override_problem(step) for step in cls.overridden_steps()]
 
     @classmethod
     def implements(cls, method: str) -> bool:
-        """Whether the class overrides ``method`` (``"read"``, ``"write"``) of :class:`Device`."""
+        """Whether the class overrides ``method`` (``"read"``, ``"write"``, ``"on_safe"``...) of :class:`Device`."""
         return getattr(cls, method) is not getattr(Device, method)
 
     def warn(self, kind: str, detail: str = "") -> None:
@@ -355,56 +331,111 @@ class Device(Component, metaclass=_DeviceMeta):
         """Every warning so far, of every kind."""
         return sum(self.__dict__.get("warning_counts", {}).values())
 
+    # ---- the public lifecycle steps: owned by the base class, never overridden ---------------
+    def _start(self, step: str, needed: DeviceState, to: DeviceState) -> None:
+        state = self.state
+        if state != needed:
+            raise RuntimeError(f"device {self.name!r}: {step}() in state {state!r} (needs {needed!r})")
+        self.state = to
+
+    @final
     def configure(self) -> None:
+        """State ``built`` -> ``configured`` (else a :class:`RuntimeError`), then :meth:`on_configure`."""
+        self._start("configure", "built", "configured")
+        self.on_configure()
+
+    @final
+    def safe_open(self) -> None:
+        """For ``hilsplc safe``: state ``built`` -> ``configured`` (else a RuntimeError), then :meth:`on_safe_open`."""
+        self._start("safe_open", "built", "configured")
+        self.on_safe_open()
+
+    @final
+    def activate(self) -> None:
+        """State ``configured`` -> ``active`` (else a :class:`RuntimeError`), then :meth:`on_activate`."""
+        self._start("activate", "configured", "active")
+        self.on_activate()
+
+    @final
+    def safe(self) -> None:
+        """Apply the safe outputs (:meth:`on_safe`) on a configured or active device; nothing on
+        a device never configured, or closed. May run more than once; the state does not change."""
+        state = self.state
+        if state == "configured" or state == "active":
+            self.on_safe()
+
+    @final
+    def deactivate(self) -> None:
+        """State ``active`` -> ``configured``, then :meth:`on_deactivate`; nothing in any other state."""
+        if self.state == "active":
+            self.state = "configured"
+            self.on_deactivate()
+
+    @final
+    def close(self) -> None:
+        """Release everything (:meth:`on_close`) once: the state is ``closed`` afterwards, even when
+        ``on_close`` raised, and a second call does nothing."""
+        if self.state == "closed":
+            return
+        try:
+            self.on_close()
+        finally:
+            self.state = "closed"
+
+    # ---- the hooks a plugin implements ------------------------------------------------------
+    def on_configure(self) -> None:
         """Open the connection and check the device (identity, rated values). No motion.
 
         Time-outs of configure-time I/O (waiting for a first reading, a state change) are
         wall time (``time.monotonic``), not station time: a virtual clock does not advance
         while the station is being configured."""
 
-    def safe_open(self) -> None:
+    def on_safe_open(self) -> None:
         """Open just enough to apply the safe outputs, for ``hilsplc safe`` after a crash.
 
-        ``hilsplc safe`` (systemd's ``ExecStopPost=``) calls this instead of ``configure()``,
-        then ``safe()`` and ``close()``, each with the device's deadline. Override it when the
-        full configure does more than stopping needs: identity checks, reading rated values,
-        PDO mapping, a tare. A drive in fault must still get its stop. The default runs
-        ``configure()``. The state moves to ``configured`` as with ``configure()``."""
-        configure = type(self).configure
-        getattr(configure, "__wrapped__", configure)(self)  # the subclass's own, without the state check
+        ``hilsplc safe`` (systemd's ``ExecStopPost=``) calls ``safe_open()`` instead of
+        ``configure()``, then ``safe()`` and ``close()``, each with the device's deadline.
+        Implement it when the full configure does more than stopping needs: identity checks,
+        reading rated values, PDO mapping, a tare. A drive in fault must still get its stop.
+        The default calls :meth:`on_configure`."""
+        self.on_configure()
 
-    def activate(self) -> None:
+    def on_activate(self) -> None:
         """Enable the hardware for the run (e.g. enable a drive with a zero command)."""
 
-    def read(self, t: float) -> int:
-        """Put fresh inputs for scan time ``t`` [s] into the image. Return a :class:`Status`.
+    def on_safe(self) -> None:
+        """Apply the safe outputs (stop motion, outputs to defaults). May be called more than
+        once; never on a device never configured, or closed."""
+
+    def on_deactivate(self) -> None:
+        """Disable the hardware after ``safe``. Called only on a device that was activated."""
+
+    def on_close(self) -> None:
+        """Release every resource. Called once, on every exit path (even after a failed
+        ``on_configure``: release only what was opened)."""
+
+    # ---- the per-scan calls: plain methods, overridden directly -----------------------------
+    def read(self, t: float) -> Status:
+        """Put fresh inputs for scan time ``t`` [s] into the image. Return a :class:`Status`
+        (nothing else: ``None`` or a ``bool`` is a contract error, a fault at the first scan).
 
         The base class's version is "no inputs" (:attr:`has_read` is False, the executive never
         calls it)."""
         return Status.OK
 
-    def write(self, t: float) -> int:
-        """Send the image's outputs for scan time ``t`` to the hardware. Return a :class:`Status`.
+    def write(self, t: float) -> Status:
+        """Send the image's outputs for scan time ``t`` to the hardware. Return a :class:`Status`
+        (``STALE``: the outputs could not be sent this scan, counted like a stale read).
 
         The base class's version is "no outputs" (:attr:`has_write` is False)."""
         return Status.OK
 
-    def end_of_scan(self, t: float) -> int:
+    def end_of_scan(self, t: float) -> Status:
         """Act once per scan after every output device has written (a CANopen SYNC after the
-        drives' target writes). Return a :class:`Status`; called in station order, only on
-        devices (or shared resources) that implement it. The per-scan rules apply: cheap,
+        drives' target writes). Return a :class:`Status` (as ``write``); called in station order,
+        only on devices (or shared resources) that implement it. The per-scan rules apply: cheap,
         no blocking without a timeout."""
         return Status.OK
-
-    def safe(self) -> None:
-        """Apply the safe outputs (stop motion, outputs to defaults). May be called more than
-        once; the base class skips it on a device never configured, or closed."""
-
-    def deactivate(self) -> None:
-        """Disable the hardware after ``safe``. Called only on a device that was activated."""
-
-    def close(self) -> None:
-        """Release every resource. Called on every exit path; the base class makes it idempotent."""
 
     def info(self) -> Mapping[str, Any]:
         """Facts about the connected hardware (model, serial, rated values) for the run summary."""
@@ -434,9 +465,11 @@ class Device(Component, metaclass=_DeviceMeta):
                           f"{state}: close() was never called", ResourceWarning, stacklevel=1, source=self)
 
 
-for _step in LIFECYCLE_STEPS:  # the base's own (empty) steps too: a subclass may not override them
-    setattr(Device, _step, Device.__dict__[_step])
-del _step
+Device.__abstractmethods__ = frozenset(("read", "write"))  # the base itself implements neither
+
+
+def _override_problem(step: str) -> str:
+    return f"overrides {step}(): implement on_{step}() instead (the base class owns {step}())"
 
 
 class Block(Component, abc.ABC):

@@ -14,8 +14,10 @@ One scan at slot ``k`` (scan time ``t = k * period``, deadline ``t0 + t``):
 
 Policy lives here, not in devices:
 
-* a device returning ``Status.FAULT`` (or raising) faults the run; ``Status.STALE``
-  more than the device's ``stale_limit`` scans in a row faults it too;
+* a device returning ``Status.FAULT`` (or raising) faults the run; ``Status.STALE`` (from
+  ``read``, ``write`` or ``end_of_scan``) more than the device's ``stale_limit`` scans in a row
+  faults it too; returning anything but a ``Status`` (``None``, a ``bool``) faults it at the first
+  scan (:mod:`hilsplc.plan`);
 * an exception inside a block faults the run; so does ``SystemExit`` or ``KeyboardInterrupt``
   raised by plugin code (it is a fault of that component, never a stop);
 * **overruns**: a scan that ends after the next deadline is an overrun. The next scan
@@ -53,7 +55,7 @@ from .assembly import Assembly
 from .component import Device
 from .errors import DeviceError, FaultError, HilsError, RecordError
 from .health import WarningWatch
-from .lifecycle import ShutdownReport, shutdown
+from .lifecycle import ShutdownReport, deadlines, shutdown
 from .notify import Notifier
 from .overrun import OverrunMonitor
 from .plan import ScanPlan
@@ -212,7 +214,7 @@ class Executive:
         if self.notifier is not None:
             self.notifier.stopping(f"{ended}: {reason}" if reason else ended)
             self.notifier.close()
-        report = shutdown(self._configured, self.assembly.devices)
+        report = shutdown(self._configured, self.assembly.devices, deadlines(self.assembly))
         for msg in report.problems:
             self.warnings.append(msg)
             log.error("%s", msg)
@@ -305,12 +307,12 @@ class Executive:
                     plan.check_finite(image)
                 for write in out_fns:
                     if st := write(t):
-                        plan.output_status(j - jb - 1, st)  # raises: a write that is not OK faults the run
+                        plan.output_status(j - jb - 1, st, scans)  # STALE: counted; FAULT: raises
                     stamps[j] = perf()
                     j += 1
                 for act in end_fns:  # after every output: e.g. a CANopen SYNC
                     if st := act(t):
-                        plan.output_status(j - jb - 1, st)
+                        plan.output_status(j - jb - 1, st, scans)
                     stamps[j] = perf()
                     j += 1
                 if row is not None:

@@ -16,6 +16,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from .component import Device
 from .errors import Location, StationError, UnitError
 from .params import did_you_mean
 from .plugins import Registry, TypeInfo
@@ -79,7 +80,8 @@ class InstanceSpec:
         """The deadline [s] of each of this device's stopping steps (``safe_timeout`` or the type's)."""
         if self.safe_timeout is not None:
             return self.safe_timeout
-        return float(getattr(self.type.cls, "SAFE_TIMEOUT", 2.0))
+        cls = self.type.cls
+        return float(cls.SAFE_TIMEOUT if issubclass(cls, Device) else Device.SAFE_TIMEOUT)
 
 
 def stale_scans(value: Any, period: float) -> int | None:

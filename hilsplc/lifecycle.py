@@ -15,8 +15,8 @@ whatever the others do, and return the failures as one message each.
 
 **Deadlines.** Each step of each device runs in a worker thread (one :class:`StepThread` for
 a whole shutdown, replaced after a step that hangs) and is waited for at most
-its deadline: the device's ``SAFE_TIMEOUT`` (class attribute, 2 s by default; a station can
-override it per device). A step that does not return by then is reported as *timed out*, the
+its deadline: the ``safe_timeout`` of the device's instance spec, or else its type's
+``SAFE_TIMEOUT`` (:attr:`hilsplc.instances.InstanceSpec.stop_deadline`; :func:`deadlines`). A step that does not return by then is reported as *timed out*, the
 device gets no later step (its thread may still hold it), and the next device goes on: one
 hung ``safe()`` never keeps the others from going safe. :class:`ShutdownReport` says, per
 device and step, what happened (``done``, ``failed: ...``, ``timed out after X s``, or
@@ -28,7 +28,7 @@ from __future__ import annotations
 import queue
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from .assembly import Assembly
@@ -139,34 +139,36 @@ class StepThread:
             self._steps = None
 
 
-def timeout_of(dev: Device) -> float:
-    """The deadline of each lifecycle step of ``dev`` [s]."""
-    own = getattr(dev, "__dict__", {}).get("safe_timeout")  # a station's per-device override
-    return float(own if own is not None else getattr(type(dev), "SAFE_TIMEOUT", 2.0))
+def deadlines(assembly: Assembly) -> dict[str, float]:
+    """Each device's deadline per lifecycle step [s], by name, from its instance spec
+    (:attr:`~hilsplc.instances.InstanceSpec.stop_deadline`: the station's ``safe_timeout``, else the
+    type's ``SAFE_TIMEOUT``)."""
+    return {spec.name: spec.stop_deadline for spec in assembly.station.devices}
 
 
-def shutdown(configured: Sequence[Device], devices: Sequence[Device]) -> ShutdownReport:
+def shutdown(configured: Sequence[Device], devices: Sequence[Device], limits: Mapping[str, float]) -> ShutdownReport:
     """Stop ``devices`` (all of the station's, in station order) safely; report what happened.
 
     ``configured`` are the devices whose ``configure()`` was called (a prefix of ``devices``,
     in station order; a failed configure included). In reverse station order: ``safe()`` on
     every configured device, then ``deactivate()`` on those among them that were activated
     (``state == "active"``), then ``close()`` on every device; each step with the device's
-    deadline. Never raises; a device whose step timed out gets no later step.
+    deadline, ``limits[name]`` (:func:`deadlines`; a device missing from it gets
+    ``Device.SAFE_TIMEOUT``). Never raises; a device whose step timed out gets no later step.
     """
     report = ShutdownReport()
     hung: set[str] = set()
     was_active = {d.name for d in configured if d.state == "active"}
     runner = StepThread()
     try:
-        _steps(configured, devices, report, hung, was_active, runner)
+        _steps(configured, devices, report, hung, was_active, runner, limits)
     finally:
         runner.close()
     return report
 
 
 def _steps(configured: Sequence[Device], devices: Sequence[Device], report: ShutdownReport, hung: set[str],
-           was_active: set[str], runner: StepThread) -> None:
+           was_active: set[str], runner: StepThread, limits: Mapping[str, float]) -> None:
     for step in STEPS:
         for dev in reversed(devices):
             if step != "close" and dev not in configured:
@@ -178,7 +180,7 @@ def _steps(configured: Sequence[Device], devices: Sequence[Device], report: Shut
             if dev.name in hung:
                 report.record(dev, step, "skipped: an earlier step timed out")
                 continue
-            outcome = runner.call(getattr(dev, step), timeout_of(dev), f"{dev.name}-{step}")
+            outcome = runner.call(getattr(dev, step), limits.get(dev.name, Device.SAFE_TIMEOUT), f"{dev.name}-{step}")
             if outcome.startswith("timed out"):
                 hung.add(dev.name)
             report.record(dev, step, outcome)
@@ -196,11 +198,12 @@ def apply_safe_outputs(assembly: Assembly) -> ShutdownReport:
     """
     configured: list[Device] = []
     failed: list[str] = []
+    limits = deadlines(assembly)
     for dev in assembly.devices:
         configured.append(dev)
-        outcome = run_with_deadline(dev.safe_open, timeout_of(dev), f"{dev.name}-safe_open")
+        outcome = run_with_deadline(dev.safe_open, limits[dev.name], f"{dev.name}-safe_open")
         if outcome != "done":
             failed.append(f"device {dev.name!r}: safe_open() {outcome}")
-    report = shutdown(configured, assembly.devices)
+    report = shutdown(configured, assembly.devices, limits)
     report.problems[:0] = failed
     return report

@@ -6,10 +6,18 @@ record's row writer. Building it is the only place where the assembly's lists ar
 the loop itself indexes nothing by name.
 
 It also carries the two rare branches of the read and write phases, called only when a
-device returns a status other than ``Status.OK``: :meth:`ScanPlan.input_status` (a STALE
-input counts towards its ``stale_limit``; a FAULT faults the run) and
-:meth:`ScanPlan.output_status`. Consecutive stale scans are counted without any per-scan
-reset: a STALE scan continues the count when the previous scan was STALE too.
+device returns a status other than ``Status.OK``: :meth:`ScanPlan.input_status` and
+:meth:`ScanPlan.output_status`. A STALE status, from ``read``, ``write`` or ``end_of_scan``,
+counts towards the device's ``stale_limit`` (consecutive scans in which it returned STALE, once
+per scan however many of its calls did; no per-scan reset: a STALE scan continues the count
+when the previous scan was STALE too); a FAULT faults the run.
+
+**The status contract, checked at the first scan.** ``in_fns``, ``out_fns`` and ``end_fns``
+start as checking wrappers: each calls its device's method once, puts the bare bound method in
+its place (so every later scan is a direct call, with no check), and faults the run when the
+method returned anything but a :class:`~hilsplc.Status` ("devices.x: read() returned None, not
+a hilsplc.Status (return Status.OK)"). After the first scan, a non-Status that is true (a
+``True``, a ``1``) is still caught, in the rare branch.
 """
 from __future__ import annotations
 
@@ -22,6 +30,24 @@ from .errors import FaultError
 from .timing import ScanStamps
 
 
+def _first_call(fns: list[Callable[[float], Status]], k: int, method: str, who: str) -> None:
+    """Put a wrapper at ``fns[k]`` that checks the first status, then puts ``fns[k]`` back."""
+    fn = fns[k]
+
+    def first(t: float) -> Status:
+        st = fn(t)
+        fns[k] = fn  # from now on the bare bound method: the loop calls it directly
+        if type(st) is not Status:
+            raise FaultError(_not_a_status(method, st), component=who)
+        return st
+
+    fns[k] = first
+
+
+def _not_a_status(method: str, value: object) -> str:
+    return f"{method}() returned {value!r}, not a hilsplc.Status (return Status.OK)"
+
+
 class ScanPlan:
     """The resolved per-scan calls of an assembly (see the module docstring)."""
 
@@ -30,12 +56,16 @@ class ScanPlan:
         outputs = [d for d in assembly.devices if d.has_write]
         self.inputs: list[Device] = inputs
         self.outputs: list[Device] = outputs
-        self.in_fns: list[Callable[[float], int]] = [d.read for d in inputs]
+        self.in_fns: list[Callable[[float], Status]] = [d.read for d in inputs]
         self.blk_fns: list[Callable[[float], None]] = [b.update for b in assembly.blocks]
-        self.out_fns: list[Callable[[float], int]] = [d.write for d in outputs]
+        self.out_fns: list[Callable[[float], Status]] = [d.write for d in outputs]
         ends = [d for d in assembly.devices if d.has_end_of_scan]
         self.ends: list[Device] = ends
-        self.end_fns: list[Callable[[float], int]] = [d.end_of_scan for d in ends]
+        self.end_fns: list[Callable[[float], Status]] = [d.end_of_scan for d in ends]
+        for fns, devs, method in ((self.in_fns, inputs, "read"), (self.out_fns, outputs, "write"),
+                                  (self.end_fns, ends, "end_of_scan")):
+            for k, dev in enumerate(devs):
+                _first_call(fns, k, method, f"devices.{dev.name}")
         self.row = row
         self.components: list[str] = ([f"devices.{d.name}" for d in inputs]
                                       + [f"blocks.{b.name}" for b in assembly.blocks]
@@ -43,12 +73,18 @@ class ScanPlan:
         """Who runs at each position of a scan (the position of the stamp taken after it)."""
         self.phases = (["read"] * len(inputs) + ["blocks"] * len(assembly.blocks) + ["write"] * len(outputs)
                        + ["end of scan"] * len(ends) + ["record"])
+        self.devices: list[Device] = list(assembly.devices)
+        index = {id(d): n for n, d in enumerate(self.devices)}
+        self._in_dev = [index[id(d)] for d in inputs]
+        self._out_dev = [index[id(d)] for d in outputs + ends]
+        self._out_method = ["write"] * len(outputs) + ["end_of_scan"] * len(ends)
         specs = {s.name: s for s in assembly.station.devices}
-        limits = [specs[d.name].stale_limit for d in inputs]
+        limits = [specs[d.name].stale_limit for d in self.devices]
         self.stale_limit: list[int] = [sys.maxsize if n is None else n for n in limits]
-        self._stale = [0] * len(inputs)
-        self._stale_scan = [-2] * len(inputs)
-        self._stale_total = [0] * len(inputs)
+        """Per device of the station, in station order: the consecutive STALE scans allowed."""
+        self._stale = [0] * len(self.devices)
+        self._stale_scan = [-2] * len(self.devices)
+        self._stale_total = [0] * len(self.devices)
         self._image = assembly.image
         order = {c: n for n, c in enumerate(self.components)}
         self._writer_rank = [order.get(s.writer, len(order)) for s in assembly.image.signals]
@@ -56,25 +92,40 @@ class ScanPlan:
 
     def input_status(self, k: int, status: int, scan: int) -> None:
         """Input device ``k`` returned ``status`` (not OK) in scan number ``scan``: count or fault."""
-        dev = self.inputs[k]
-        if status == Status.STALE:
-            self._stale[k] = self._stale[k] + 1 if self._stale_scan[k] == scan - 1 else 1
-            self._stale_scan[k] = scan
-            self._stale_total[k] += 1
-            if self._stale[k] > self.stale_limit[k]:
+        self._status(self._in_dev[k], "read", status, scan)
+
+    def output_status(self, position: int, status: int, scan: int) -> None:
+        """The output device (or end-of-scan action) at scan ``position`` (see :meth:`who`) returned
+        ``status`` (not OK) in scan number ``scan``: count a STALE, fault for anything else."""
+        n = position - len(self.in_fns) - len(self.blk_fns)
+        self._status(self._out_dev[n], self._out_method[n], status, scan)
+
+    def _status(self, d: int, method: str, status: int, scan: int) -> None:
+        dev = self.devices[d]
+        who = f"devices.{dev.name}"
+        if type(status) is not Status:  # a True, a 1: the first scan's check let it through
+            raise FaultError(_not_a_status(method, status), component=who)
+        if status is Status.STALE:
+            if self._stale_scan[d] == scan:  # the device's read was STALE in this scan already
+                return
+            self._stale[d] = self._stale[d] + 1 if self._stale_scan[d] == scan - 1 else 1
+            self._stale_scan[d] = scan
+            self._stale_total[d] += 1
+            if self._stale[d] > self.stale_limit[d]:
+                what = {"read": "no fresh data", "write": "outputs not sent"}.get(method, "end of scan not done")
                 why = f": {dev.stale_reason}" if dev.stale_reason else ""
-                raise FaultError(f"no fresh data for {self._stale[k]} consecutive scans "
-                                 f"(stale_limit {self.stale_limit[k]}){why}", component=f"devices.{dev.name}")
+                raise FaultError(f"{what} for {self._stale[d]} consecutive scans "
+                                 f"(stale_limit {self.stale_limit[d]}){why}", component=who)
             return
-        raise FaultError(dev.fault_reason or f"read returned status {status!r}", component=f"devices.{dev.name}")
+        raise FaultError(dev.fault_reason or f"{method}() returned Status.{status.name} (no fault_reason set)",
+                         component=who)
 
     def stale_total(self, device: str) -> int:
-        """How many scans input ``device`` returned STALE so far (0 for a device that is no input)."""
-        for k, dev in enumerate(self.inputs):
+        """How many scans ``device`` returned STALE so far, from any of its calls (0 for none)."""
+        for k, dev in enumerate(self.devices):
             if dev.name == device:
                 return self._stale_total[k]
         return 0
-
     def check_finite(self, values: list[float]) -> None:
         """The image's sum is not finite: fault naming the first non-finite signal in scan order.
 
@@ -91,12 +142,6 @@ class ScanPlan:
         also = f" (also non-finite: {', '.join(others)})" if others else ""
         raise FaultError(f"signal {sig.name} is {values[first]!r}: a non-finite value never reaches an output{also}",
                          component=sig.writer)
-
-    def output_status(self, position: int, status: int) -> None:
-        """The output device (or end-of-scan action) at scan ``position`` (see :meth:`who`) returned
-        ``status`` (not OK): fault."""
-        dev = (self.outputs + self.ends)[position - len(self.in_fns) - len(self.blk_fns)]
-        raise FaultError(dev.fault_reason or f"write returned status {status!r}", component=f"devices.{dev.name}")
 
     def who(self, position: int) -> tuple[str, str]:
         """(phase, component) running at stamp ``position`` of a scan (-1: before the read phase)."""

@@ -77,7 +77,7 @@ class TypeInfo:
         if self.kind == "device":
             out.update({"simulated": bool(getattr(cls, "SIMULATED", False)),
                         "shared_resource": bool(getattr(cls, "SHARED_RESOURCE", False)),
-                        "safe_timeout": float(getattr(cls, "SAFE_TIMEOUT", 2.0))})
+                        "safe_timeout": float(cls.SAFE_TIMEOUT if issubclass(cls, Device) else Device.SAFE_TIMEOUT)})
         return out
 
 

@@ -54,15 +54,15 @@ class FakeSensor(_FakeDevice):
     def on_bind(self) -> None:
         self._i = self.slot["y"]
 
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         EVENTS.append((self.name, "configure"))
         if self.params["configure_fails"]:
             raise RuntimeError("sensor not found")
 
-    def activate(self) -> None:
+    def on_activate(self) -> None:
         EVENTS.append((self.name, "activate"))
 
-    def read(self, t: float) -> int:
+    def read(self, t: float) -> Status:
         p = self.params
         k = self.scan
         self.scan += 1
@@ -81,13 +81,13 @@ class FakeSensor(_FakeDevice):
         self.image[self._i] = p["slope"] * t
         return Status.OK
 
-    def safe(self) -> None:
+    def on_safe(self) -> None:
         EVENTS.append((self.name, "safe"))
 
-    def deactivate(self) -> None:
+    def on_deactivate(self) -> None:
         EVENTS.append((self.name, "deactivate"))
 
-    def close(self) -> None:
+    def on_close(self) -> None:
         self.closed += 1
         EVENTS.append((self.name, "close"))
 
@@ -123,13 +123,13 @@ class FakeActuator(_FakeDevice):
                 self.params["fails_with"], RuntimeError)
             raise exc(f"{step} went wrong")
 
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         self._step("configure")
 
-    def activate(self) -> None:
+    def on_activate(self) -> None:
         self._step("activate")
 
-    def write(self, t: float) -> int:
+    def write(self, t: float) -> Status:
         if len(self.commands) == self.params["write_fault_at"]:
             self.fault_reason = "drive tripped"
             return Status.FAULT
@@ -137,14 +137,14 @@ class FakeActuator(_FakeDevice):
         self.commands.append(self.output)
         return Status.OK
 
-    def safe(self) -> None:
+    def on_safe(self) -> None:
         self.output = self.params["safe_value"]
         self._step("safe")
 
-    def deactivate(self) -> None:
+    def on_deactivate(self) -> None:
         self._step("deactivate")
 
-    def close(self) -> None:
+    def on_close(self) -> None:
         self._step("close")
 
 

@@ -72,15 +72,15 @@ def test_a_device_error_names_the_device_once(station_from):
     assembly = build(station_from(FAKE_STATION), VirtualClock())
     sensor = assembly.devices[0]
 
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         raise DeviceError(self.name, "port /dev/ttyUSB0 not found")
 
-    original = type(sensor).configure
-    type(sensor).configure = configure  # the class: the lifecycle wrapping applies
+    original = type(sensor).on_configure
+    type(sensor).on_configure = on_configure  # the hook: the base's configure() keeps the state logic
     try:
         result = Executive(assembly, duration=1.0).run()
     finally:
-        type(sensor).configure = original
+        type(sensor).on_configure = original
     assert result.exit_code == EXIT_FAULT
     assert result.reason == "devices.sensor: configure failed: port /dev/ttyUSB0 not found"
 

@@ -206,7 +206,7 @@ def test_second_stop_request_interrupts_a_hung_configure(station_from, monkeypat
         stop.request("SIGINT")  # the second one raises, as it would from the signal handler
         raise AssertionError("not reached")
 
-    monkeypatch.setattr(fakes.FakeSensor, "configure", hung_configure)  # the class: keeps the lifecycle
+    monkeypatch.setattr(fakes.FakeSensor, "on_configure", hung_configure)  # the hook: configure() keeps the state logic
     result = Executive(assembly, stop=stop, duration=1.0).run()
     assert result.exit_code == EXIT_OK and result.ended == "stopped"
     assert "interrupted" in result.reason

@@ -231,10 +231,10 @@ def test_hilsplc_safe_opens_a_device_with_its_own_safe_open_not_its_full_configu
     class QuickStop(fk.FakeActuator):
         TYPE = "fake.quick_stop"
 
-        def configure(self) -> None:
+        def on_configure(self) -> None:
             raise RuntimeError("identity check failed: the port is busy")
 
-        def safe_open(self) -> None:
+        def on_safe_open(self) -> None:
             fk.EVENTS.append((self.name, "safe_open"))
 
     st = station_from(FAKE_STATION)

@@ -1,4 +1,4 @@
-"""The device lifecycle: the base class's template method, the order across devices, and failures.
+"""The device lifecycle: the base class's public steps and the plugin's hooks, the order across devices, and failures.
 
 See :mod:`hilsplc.component` (the contract of one device) and :mod:`hilsplc.lifecycle` (the
 order across the station's devices).
@@ -61,24 +61,24 @@ class Drive(Device):
         self.conn = None
         self.log = []
 
-    def configure(self):
+    def on_configure(self):
         self.conn = Conn()
         self.log.append("configure")
 
-    def activate(self):
+    def on_activate(self):
         self.log.append("activate")
 
     def write(self, t):
         return Status.OK
 
-    def safe(self):
+    def on_safe(self):
         assert self.conn.open, "safe() without a connection"  # fails unless configured and not closed
         self.log.append("safe")
 
-    def deactivate(self):
+    def on_deactivate(self):
         self.log.append("deactivate")
 
-    def close(self):
+    def on_close(self):
         self.conn.close()  # AttributeError when never configured, OSError the second time
         self.log.append("close")
 
@@ -135,7 +135,7 @@ def test_steps_out_of_order_are_refused():
 
 def test_a_failed_step_still_counts():
     class Flaky(Drive):
-        def activate(self):
+        def on_activate(self):
             raise OSError("drive did not enable")
 
     dev = drive(Flaky)
@@ -148,23 +148,133 @@ def test_a_failed_step_still_counts():
     assert dev.log == ["configure", "deactivate", "close"]
 
 
-def test_super_calls_and_patched_classes_keep_the_template(monkeypatch):
+def test_a_failed_configure_still_gets_safe_and_close():
+    class NoPort(Drive):
+        def on_configure(self):
+            self.log.append("configure")
+            raise OSError("no such port")
+
+        def on_safe(self):
+            self.log.append("safe")
+
+        def on_close(self):
+            self.log.append("close")
+
+    dev = drive(NoPort)
+    with pytest.raises(OSError, match="no such port"):
+        dev.configure()
+    assert dev.state == "configured"  # it may have opened something half-way
+    dev.safe()
+    dev.close()
+    dev.close()
+    assert dev.log == ["configure", "safe", "close"] and dev.state == "closed"
+
+
+def test_super_calls_and_patched_hooks_keep_the_state_logic(monkeypatch):
     class Geared(Drive):
-        def close(self):
+        def on_close(self):
             self.log.append("gearbox released")
-            super().close()  # reaches Drive.close, once
+            super().on_close()  # reaches Drive.on_close, once
 
     dev = drive(Geared)
     dev.configure()
     dev.close()
     dev.close()
     assert dev.log == ["configure", "gearbox released", "close"]
-    monkeypatch.setattr(Geared, "close", lambda self: self.log.append("patched"))
+    monkeypatch.setattr(Geared, "on_close", lambda self: self.log.append("patched"))
     dev = drive(Geared)
     dev.configure()
     dev.close()
     dev.close()
     assert dev.log == ["configure", "patched"] and dev.state == "closed"
+
+
+def test_a_hook_may_call_other_steps():
+    class Brake(Drive):
+        def on_close(self):
+            self.safe()  # still configured while closing: the safe outputs apply
+            self.deactivate()  # not active: nothing
+            super().on_close()
+
+        def on_deactivate(self):
+            self.log.append("deactivate")
+            self.safe()  # configured again: the safe outputs apply
+
+    dev = drive(Brake)
+    dev.configure()
+    dev.activate()
+    dev.deactivate()
+    assert dev.state == "configured"
+    dev.close()
+    assert dev.log == ["configure", "activate", "deactivate", "safe", "safe", "close"]
+    dev.safe()  # closed: nothing
+    assert dev.log[-1] == "close" and dev.state == "closed"
+
+
+def test_the_default_safe_open_is_the_configure_hook():
+    dev = drive()
+    dev.safe_open()
+    assert dev.state == "configured" and dev.log == ["configure"]
+    with pytest.raises(RuntimeError, match="device 'drive': safe_open\\(\\) in state 'configured'"):
+        dev.safe_open()
+    dev.close()
+
+
+@pytest.mark.parametrize("step", ["configure", "safe_open", "activate", "safe", "deactivate", "close"])
+def test_an_old_style_override_is_refused(step):
+    old = type("Old", (Drive,), {step: lambda self: None})
+    message = f"overrides {step}(): implement on_{step}() instead (the base class owns {step}())"
+    assert old.contract_problems() == [message]
+    with pytest.raises(TypeError) as info:
+        drive(old)
+    assert str(info.value) == f"Old {message}"
+    assert Drive.contract_problems() == []
+
+
+def test_an_old_style_override_is_refused_by_the_registry(tmp_path):
+    from test_plugins import write_dist
+    write_dist(tmp_path, "hilsplc-oldstyle", "hilsplc_oldstyle", """
+        from hilsplc import Device, Status, hookimpl
+
+        class Sensor(Device):
+            '''Written against the old lifecycle.'''
+            TYPE = "oldstyle.sensor"
+            WRITES = {"y": "1"}
+
+            def read(self, t):
+                return Status.OK
+
+            def close(self):
+                pass
+
+        @hookimpl
+        def hilsplc_device_types():
+            return [Sensor]
+    """, "oldstyle")
+    code = "from hilsplc.plugins import load_registry; print(*load_registry().broken, sep='\\n')"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                       env={"PYTHONPATH": str(tmp_path), "PATH": "/usr/bin:/bin"})
+    assert ("plugin 'oldstyle' from hilsplc-oldstyle 0.3: device class hilsplc_oldstyle.Sensor breaks the Device "
+            "contract: overrides close(): implement on_close() instead (the base class owns close())"
+            in r.stdout.splitlines()), r.stdout
+
+
+def test_a_device_with_neither_read_nor_write_cannot_be_instantiated():
+    class Mute(Device):
+        TYPE = "test.mute"
+
+    class Resource(Device):
+        TYPE = "test.resource"
+        SHARED_RESOURCE = True
+
+    with pytest.raises(TypeError, match="Can't instantiate abstract class Mute .*read, write"):
+        standalone(Mute)
+    with pytest.raises(TypeError, match="abstract class Device"):
+        standalone(Device)
+    assert Mute.contract_problems() == ["implements neither read() nor write() (a device that only serves other "
+                                        "devices declares SHARED_RESOURCE = True)"]
+    assert Resource.contract_problems() == [] and standalone(Resource)[0].state == "built"
+    assert Drive.__abstractmethods__ == frozenset()  # write() is enough
 
 
 def test_a_device_left_open_says_so_when_collected():
@@ -266,7 +376,7 @@ def test_shutdown_sequence_on_its_own():
             return lambda: log.append((self.name, step))
 
     a, b, c = Stub("a", "active"), Stub("b", "configured"), Stub("c", "built")
-    assert shutdown([a, b], [a, b, c]).problems == []
+    assert shutdown([a, b], [a, b, c], {}).problems == []
     assert log == [("b", "safe"), ("a", "safe"), ("a", "deactivate"), ("c", "close"), ("b", "close"), ("a", "close")]
 
 
@@ -293,7 +403,7 @@ def test_safe_command_exits_3_when_a_safe_output_fails(tmp_path):
             def read(self, t):
                 return Status.OK
 
-            def safe(self):
+            def on_safe(self):
                 raise OSError("brake did not engage")
 
         @hookimpl

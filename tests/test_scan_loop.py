@@ -175,7 +175,7 @@ def test_end_of_scan_actions_run_after_every_write_in_station_order(station_from
         SIMULATED = True
         SHARED_RESOURCE = True
 
-        def end_of_scan(self, t: float) -> int:
+        def end_of_scan(self, t: float) -> Status:
             order.append(f"{self.name}.sync@{t:g}")
             return Status.OK
 
@@ -207,7 +207,7 @@ def test_an_end_of_scan_action_that_fails_faults_the_run_naming_its_device(stati
         SIMULATED = True
         SHARED_RESOURCE = True
 
-        def end_of_scan(self, t: float) -> int:
+        def end_of_scan(self, t: float) -> Status:
             self.fault_reason = "bus off"
             return Status.FAULT if t > 0.15 else Status.OK
 

@@ -36,17 +36,17 @@ class WitnessOutput(Device):
             f.flush()
             os.fsync(f.fileno())
 
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         self._log("configure")
 
-    def activate(self) -> None:
+    def on_activate(self) -> None:
         self._log("activate")
 
-    def write(self, t: float) -> int:
+    def write(self, t: float) -> Status:
         self.last = self.image[self.slot["u"]]
         return Status.OK
 
-    def safe(self) -> None:
+    def on_safe(self) -> None:
         self.last = 0.0
         if self.params["hang_in_safe"]:
             import threading
@@ -55,10 +55,10 @@ class WitnessOutput(Device):
         if self.params["raise_in_safe"]:
             raise OSError("drive did not acknowledge the stop")
 
-    def deactivate(self) -> None:
+    def on_deactivate(self) -> None:
         self._log("deactivate")
 
-    def close(self) -> None:
+    def on_close(self) -> None:
         self._log("close")
 
 
@@ -75,7 +75,7 @@ class WitnessSource(Device):
         super().__init__(name, params, ctx)
         self.scan = 0
 
-    def read(self, t: float) -> int:
+    def read(self, t: float) -> Status:
         k, p = self.scan, self.params
         self.scan += 1
         if 0 <= p["bad_at"] <= k:

@@ -42,7 +42,7 @@ class _SimDevice(Device):
     _SAFE_COMMAND: ClassVar[str] = ""
     """The testbed command this device drives, set to 0 by ``safe()`` ("" for an input only)."""
 
-    def safe(self) -> None:
+    def on_safe(self) -> None:
         bed = getattr(self, "bed", None)
         if bed is not None and self._SAFE_COMMAND:
             setattr(bed, self._SAFE_COMMAND, 0.0)
@@ -61,12 +61,12 @@ class ForceSensor(_SimDevice):
     def on_bind(self) -> None:
         self._i = self.slot["F_hat"]
 
-    def activate(self) -> None:
+    def on_activate(self) -> None:
         self._gauss = self._rng().gauss
         self._noise = self.params["noise"]
         self._offset = self.params["offset"]
 
-    def read(self, t: float) -> int:
+    def read(self, t: float) -> Status:
         bed = self.bed
         bed.advance_to(t)
         f = bed.f_meas + self._offset
@@ -102,15 +102,15 @@ class Carriage(_SimDevice):
         self._i_cmd = self.slot.get("v_cmd", -1)
         self._vmax = self.params["v_max"]
 
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         self.bed.attach_carriage(self.params["mode"])
 
-    def read(self, t: float) -> int:
+    def read(self, t: float) -> Status:
         self.bed.advance_to(t)
         self.image[self._i_v] = self.bed.v
         return Status.OK
 
-    def write(self, t: float) -> int:
+    def write(self, t: float) -> Status:
         if self._i_cmd >= 0:
             v = self.image[self._i_cmd]
             vmax = self._vmax
@@ -131,12 +131,12 @@ class WheelMotor(_SimDevice):
         self._i_cmd = self.slot["omega_cmd"]
         self._i_w = self.slot["omega"]
 
-    def read(self, t: float) -> int:
+    def read(self, t: float) -> Status:
         self.bed.advance_to(t)
         self.image[self._i_w] = self.bed.omega
         return Status.OK
 
-    def write(self, t: float) -> int:
+    def write(self, t: float) -> Status:
         self.bed.omega_cmd = self.image[self._i_cmd]
         return Status.OK
 
@@ -155,7 +155,7 @@ class Scale(_SimDevice):
         self._vertical = self.params["axis"] == "vertical"
         self._res = self.params["resolution"]
 
-    def read(self, t: float) -> int:
+    def read(self, t: float) -> Status:
         bed = self.bed
         bed.advance_to(t)
         value = bed.h if self._vertical else bed.x
@@ -192,15 +192,15 @@ class LoadActuator(_SimDevice):
         self._i = self.slot["W_cmd"]
         self._lo, self._hi = self.params["W_min"], self.params["W_max"]
 
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         self.bed.attach_load_actuator(tuple(self.params["W_grid"]))
 
-    def write(self, t: float) -> int:
+    def write(self, t: float) -> Status:
         w = self.image[self._i]
         self.bed.set_load(self._lo if w < self._lo else (self._hi if w > self._hi else w))
         return Status.OK
 
-    def safe(self) -> None:
+    def on_safe(self) -> None:
         bed = getattr(self, "bed", None)
         if bed is not None and bed.loaded is not None:
             bed.set_load(float(bed.params["W"]))

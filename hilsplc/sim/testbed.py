@@ -215,7 +215,7 @@ class Testbed(Device):
             if self.bar is not None:
                 self.bar.W = W
 
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         if self.curve is None:
             try:
                 self.curve = _curve(self.geom, self.soil, float(self.params["W"]))
@@ -228,7 +228,7 @@ class Testbed(Device):
         self._substep = float(self.params["substep"])
         self._dt = -1.0
 
-    def activate(self) -> None:
+    def on_activate(self) -> None:
         self.reset_state()
         self.t = 0.0  # the testbed lives in scan time, which starts at 0 with the first scan
         self.h = self._h_at(0.0)
