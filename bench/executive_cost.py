@@ -26,7 +26,7 @@ class NoopIn(Device):
     SIMULATED = True
     WRITES = {"s0": "1"}
 
-    def read(self, t: float) -> int:
+    def read(self, t: float) -> Status:
         return Status.OK
 
 
@@ -36,7 +36,7 @@ class NoopOut(Device):
     SIMULATED = True
     READS = {"s10": "1"}
 
-    def write(self, t: float) -> int:
+    def write(self, t: float) -> Status:
         return Status.OK
 
 

@@ -268,10 +268,11 @@ class Device(Component):
             return bool(getattr(value, "__isabstractmethod__", False))
         abstract = {name for name, value in vars(cls).items() if is_abstract(value)}
         for base in cls.__mro__[1:]:
-            abstract.update(n for n in base.__dict__.get("__abstractmethods__", ()) if is_abstract(getattr(cls, n, None)))
+            inherited = base.__dict__.get("__abstractmethods__", ())
+            abstract.update(n for n in inherited if is_abstract(getattr(cls, n, None)))
         if not (cls.implements("read") or cls.implements("write") or cls.SHARED_RESOURCE):
             abstract.update(("read", "write"))
-        cls.__abstractmethods__ = frozenset(abstract)
+        cls.__abstractmethods__ = frozenset(abstract)  # type: ignore[attr-defined]  # type's own slot
 
     def __new__(cls, *args: Any, **kwargs: Any) -> Self:
         """Refuse a class that overrides a public lifecycle step (a :class:`TypeError` saying which
@@ -465,7 +466,7 @@ class Device(Component):
                           f"{state}: close() was never called", ResourceWarning, stacklevel=1, source=self)
 
 
-Device.__abstractmethods__ = frozenset(("read", "write"))  # the base itself implements neither
+Device.__abstractmethods__ = frozenset(("read", "write"))  # type: ignore[attr-defined]  # the base implements neither
 
 
 def _override_problem(step: str) -> str:

@@ -90,7 +90,7 @@ def _default_ports(cls: type[Device] | type[Block]) -> dict[str, Any]:
     own = cls.ports is not Component.ports
     reads, writes = dict(cls.READS), dict(cls.WRITES)
     if own and not any(p.required for p in cls.PARAMS):
-        probe = cls.__new__(cls)  # no __init__: nothing is opened; ports() reads only the parameters
+        probe = object.__new__(cls)  # no __init__: nothing is opened; ports() reads only the parameters
         probe.params = {p.name: p.default for p in cls.PARAMS}
         try:
             ports = cls.ports(probe)

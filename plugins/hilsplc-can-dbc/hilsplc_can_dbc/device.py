@@ -136,7 +136,7 @@ class DbcDevice(CanDevice):
             self._listening = True
         return bus
 
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         """Listen, and wait until every input port has a value (each multiplexer value of a message too)."""
         self._listen()
         stamps = self.decoder.stamps
@@ -151,15 +151,15 @@ class DbcDevice(CanDevice):
             raise DeviceError(self.name, f"no CAN message {names} received within {self.params['first_timeout']:g} s "
                                          f"on bus {self.params['bus']!r} ({self.plan.path.name})")
 
-    def safe_open(self) -> None:
+    def on_safe_open(self) -> None:
         """Only listen: ``safe()`` needs no received message."""
         self._listen()
 
-    def activate(self) -> None:
+    def on_activate(self) -> None:
         self._scan = 0
         self._last = [None] * len(self._out)
 
-    def safe(self) -> None:
+    def on_safe(self) -> None:
         """Send every transmitted message once with its outputs at their safe values."""
         bus = self.can
         if bus is None:
@@ -170,7 +170,7 @@ class DbcDevice(CanDevice):
                 self.log.warning("safe: message 0x%X %s not sent", tx.message.frame_id, tx.message.name)
         self._last = [None] * len(self._out)
 
-    def close(self) -> None:
+    def on_close(self) -> None:
         if self.can is not None and self._listening:
             self.can.remove_listener(self.decoder)
             self._listening = False
@@ -183,7 +183,7 @@ class DbcDevice(CanDevice):
                 "frames": d.frames, "bad_dlc": d.bad_dlc, "out_of_range": d.out_of_range, "corrupt": d.corrupt}
 
     # ---- per scan --------------------------------------------------------------------------
-    def read(self, t: float) -> int:
+    def read(self, t: float) -> Status:
         d = self.decoder
         counts = (d.bad_dlc, d.out_of_range, d.corrupt)
         if counts != self._seen:
@@ -212,7 +212,7 @@ class DbcDevice(CanDevice):
                 self.warn(kind, detail)
         self._seen = counts
 
-    def write(self, t: float) -> int:
+    def write(self, t: float) -> Status:
         tx = self.tx  # set by link(), which configure() needs
         if tx.failed != tx.reported:
             tx.report(self)

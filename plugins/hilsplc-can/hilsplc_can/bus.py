@@ -100,7 +100,7 @@ class CanBus(Device):
         super().__init__(name, params, ctx)
         self.bus: can.BusABC | None = None
         self.notifier: can.Notifier | None = None
-        self._end_actions: list[Callable[[float], int]] = []
+        self._end_actions: list[Callable[[float], Status]] = []
         self._tx_msgs: list[can.Message] = []   # the transmit queue: slots reused scan after scan
         self._tx_from: list[Sender] = []
         self._tx_n = 0
@@ -115,7 +115,7 @@ class CanBus(Device):
         self.adapter_status: AdapterStatus | None = None
 
     # ---- lifecycle -------------------------------------------------------------------------
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         p = self.params
         kwargs: dict[str, Any] = dict(p["options"])
         if p["bitrate"] is not None:
@@ -136,7 +136,7 @@ class CanBus(Device):
         self.notifier = can.Notifier(self.bus, [self._watch], timeout=0.1)
         self.notifier.add_listener(_ErrorCatcher(self))
 
-    def close(self) -> None:
+    def on_close(self) -> None:
         if self.notifier is not None:
             try:
                 self.notifier.stop(timeout=1.0)
@@ -164,7 +164,7 @@ class CanBus(Device):
         return {"status_polls": st.polls, "status_replies": st.replies, "status_flags": st.flags,
                 "frames_refused": st.refused}
 
-    def _check_adapter(self, t: float) -> int:
+    def _check_adapter(self, t: float) -> Status:
         """The bus's first end-of-scan action: FAULT for a failed adapter or, on slcan, its reported state."""
         exc = self._notifier_error
         if exc is not None:
@@ -250,7 +250,7 @@ class CanBus(Device):
                 sender.last_failure = why
         return failed
 
-    def safe(self) -> None:
+    def on_safe(self) -> None:
         """Discard the frames of a scan that never reached its end (they must not follow a stop)."""
         if self._tx_n:
             log.info("can.bus %r: %d frame(s) queued in the last scan discarded (it did not reach its end)",
@@ -258,12 +258,12 @@ class CanBus(Device):
             self.frames_discarded += self._tx_n
             self._tx_n = 0
 
-    def at_end_of_scan(self, action: Callable[[float], int]) -> None:
+    def at_end_of_scan(self, action: Callable[[float], Status]) -> None:
         """Run ``action(t)`` in this bus's ``end_of_scan``, after every output has written."""
         self._end_actions.append(action)
 
     # ---- per scan --------------------------------------------------------------------------
-    def end_of_scan(self, t: float) -> int:
+    def end_of_scan(self, t: float) -> Status:
         """Send the queued frames, run the end-of-scan actions, report a failed adapter or too many failed sends."""
         if self._tx_n:
             self.flush()

@@ -190,7 +190,7 @@ class Cia402Drive(CanDevice):
             where = f"0x{index:04X}" + ("" if sub is None else f":{sub}")
             raise SdoFailure(f"node {self.node_id}: reading {what} ({where}) failed: {exc}") from None
 
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         """Node, PRE-OPERATIONAL, PDO mapping, producer heartbeat, identity; no motion."""
         node = self._attach()
         try:
@@ -224,7 +224,7 @@ class Cia402Drive(CanDevice):
             self._sdo_write(mapping, 0, len(objects), what)
             self._sdo_write(com, 1, cob, what)
 
-    def safe_open(self) -> None:
+    def on_safe_open(self) -> None:
         """Attach the node to the network only (``hilsplc safe``): no mapping, no identity."""
         self._attach()
 
@@ -251,7 +251,7 @@ class Cia402Drive(CanDevice):
             return ""
         return f"; error code 0x{code:04X} ({c.emcy_text(code)})"
 
-    def activate(self) -> None:
+    def on_activate(self) -> None:
         """Fault check/reset, OPERATIONAL, mode read back, watchdogs armed, enable sequence."""
         assert self.node is not None and self.share is not None
         p = self.params
@@ -337,7 +337,7 @@ class Cia402Drive(CanDevice):
 
     # ---------------------------------------------------------------- per scan
 
-    def read(self, t: float) -> int:
+    def read(self, t: float) -> Status:
         d = self.decoder
         assert self.share is not None
         if d.malformed != self._malformed_seen:
@@ -383,7 +383,7 @@ class Cia402Drive(CanDevice):
         img[s_sw] = float(sw)
         return Status.OK
 
-    def write(self, t: float) -> int:
+    def write(self, t: float) -> Status:
         tx = self.tx  # set by link(), which configure() needs
         if tx.failed != tx.reported:
             tx.report(self)
@@ -404,7 +404,7 @@ class Cia402Drive(CanDevice):
 
     # ---------------------------------------------------------------- stopping
 
-    def safe(self) -> None:
+    def on_safe(self) -> None:
         """Quick stop by RPDO, then by SDO quick stop, target 0, disable voltage; bounded."""
         if self.can is None or self.node is None:
             return
@@ -422,7 +422,7 @@ class Cia402Drive(CanDevice):
         if len(errors) == 3:
             raise DeviceError(self.name, f"the stop was sent by RPDO but not confirmed: {errors[0]}")
 
-    def deactivate(self) -> None:
+    def on_deactivate(self) -> None:
         """Disarm the consumer heartbeat (0x1016)."""
         if self._armed:
             self._armed = False
@@ -431,7 +431,7 @@ class Cia402Drive(CanDevice):
             except SdoFailure as exc:
                 raise DeviceError(self.name, str(exc)) from None
 
-    def close(self) -> None:
+    def on_close(self) -> None:
         if self.can is not None and self._listener_on:
             self.can.remove_listener(self._on_frame)
             self._listener_on = False

@@ -86,7 +86,7 @@ class BusShare:
             except (can.CanError, OSError):
                 pass
 
-    def end_of_scan(self, t: float) -> int:
+    def end_of_scan(self, t: float) -> Status:
         """One SYNC, then the heartbeat when due; never raises (sends are the bus's counted warnings)."""
         if self._bridge is not None:
             self.stop_bridge()

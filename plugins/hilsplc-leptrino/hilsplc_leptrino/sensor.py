@@ -152,7 +152,7 @@ class LeptrinoFTSensor(Device):
 
     # ---------------------------------------------------------------- configure
 
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         """Open the port; STOP, drain, product info, rated values. No START."""
         self._open()
         try:
@@ -214,7 +214,7 @@ class LeptrinoFTSensor(Device):
 
     # ---------------------------------------------------------------- activate
 
-    def activate(self) -> None:
+    def on_activate(self) -> None:
         """START; the reader thread; the first sample (and the tare), each within ``timeout``."""
         ser = self._ser
         if ser is None:
@@ -287,7 +287,7 @@ class LeptrinoFTSensor(Device):
 
     # ---------------------------------------------------------------- per scan
 
-    def read(self, t: float) -> int:
+    def read(self, t: float) -> Status:
         dec = self._decoder
         if dec.events != self._reported:
             self._report_warnings()
@@ -337,7 +337,7 @@ class LeptrinoFTSensor(Device):
 
     # ---------------------------------------------------------------- shutdown
 
-    def safe(self) -> None:
+    def on_safe(self) -> None:
         """STOP the stream, best effort (one bounded write)."""
         ser = self._ser
         if ser is not None:
@@ -346,13 +346,13 @@ class LeptrinoFTSensor(Device):
             except Exception as exc:  # noqa: BLE001 - best effort: the port may be gone
                 self.log.warning("port %s: STOP not sent: %s", self._port, exc)
 
-    def deactivate(self) -> None:
+    def on_deactivate(self) -> None:
         """Stop the reader thread (the stream was stopped by safe()); activate() may start again."""
         self._stop_reader()
         self._latest = None
         self._first.clear()
 
-    def close(self) -> None:
+    def on_close(self) -> None:
         """Stop the reader (bounded join) and close the port."""
         self._stop_reader()
         ser, self._ser = self._ser, None

@@ -173,7 +173,7 @@ class ODriveAxis(CanDevice):
             self._hb_event.wait(min(rest, 0.05))
 
     # ---------------------------------------------------------------- lifecycle
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         self._listen()
         hb = self._wait_heartbeat(lambda h: True, self._timeout)
         if hb is None:
@@ -191,10 +191,10 @@ class ODriveAxis(CanDevice):
         mode = p.INPUT_VEL_RAMP if self.params["input_mode"] == "vel_ramp" else p.INPUT_PASSTHROUGH
         self._send(p.SET_CONTROLLER_MODE, p.controller_mode(p.CONTROL_VELOCITY, mode))
 
-    def safe_open(self) -> None:
+    def on_safe_open(self) -> None:
         self._listen()
 
-    def activate(self) -> None:
+    def on_activate(self) -> None:
         self._sent_vel = 0.0
         self._send(p.SET_INPUT_VEL, p.set_input_vel(0.0))
         self._send(p.SET_AXIS_STATE, p.set_axis_state(p.STATE_CLOSED_LOOP))
@@ -206,7 +206,7 @@ class ODriveAxis(CanDevice):
                 f"({p.axis_error_text(last.axis_error)})")
             raise DeviceError(self.name, f"{self._where()} refused closed loop within {self._timeout:g} s: {seen}")
 
-    def safe(self) -> None:
+    def on_safe(self) -> None:
         if self.can is None or self.can.bus is None:
             raise DeviceError(self.name, f"cannot stop {self._where()}: the bus is not open")
         self._sent_vel = 0.0
@@ -219,10 +219,10 @@ class ODriveAxis(CanDevice):
             raise DeviceError(self.name, f"{self._where()}: no heartbeat saying idle within {SAFE_WAIT:g} s "
                                          f"after the stop (the axis is not known to be stopped)")
 
-    def deactivate(self) -> None:
+    def on_deactivate(self) -> None:
         self._send(p.SET_AXIS_STATE, p.set_axis_state(p.STATE_IDLE))
 
-    def close(self) -> None:
+    def on_close(self) -> None:
         if self._listening and self.can is not None:
             self.can.remove_listener(self._on_frame)
         self._listening = False
@@ -236,7 +236,7 @@ class ODriveAxis(CanDevice):
                 "corrupt_frames": self._bad_frames}
 
     # ---------------------------------------------------------------- per scan
-    def read(self, t: float) -> int:
+    def read(self, t: float) -> Status:
         if self._bad_frames != self._bad_reported:
             self._bad_reported = self._bad_frames
             self.warn("corrupt_frame", self._last_bad)
@@ -267,7 +267,7 @@ class ODriveAxis(CanDevice):
         img[self._s_pos] = est.pos * self._scale
         return Status.OK
 
-    def write(self, t: float) -> int:
+    def write(self, t: float) -> Status:
         tx = self.tx  # set by link(), which configure() needs
         if tx.failed != tx.reported:
             tx.report(self)

@@ -129,21 +129,21 @@ class SerialScale(Device):
     def on_bind(self) -> None:
         self._slot = self.slot["x"]
 
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         """Open the port, flush it, request and wait for the first valid reading."""
         self._open()
         try:
             self._ser.reset_input_buffer()
             self._await_first_reading()
         except (serial.SerialException, OSError) as exc:
-            self.close()
+            self.on_close()
             raise DeviceError(self.name, f"port {self._port}: I/O error: {exc}") from None
         except BaseException:
-            self.close()
+            self.on_close()
             raise
         self._last_fresh = self.ctx.clock.now()
 
-    def activate(self) -> None:
+    def on_activate(self) -> None:
         """Start the run: drop what streamed in since configure, restart timers, request."""
         ser = self._require_open()
         try:
@@ -159,10 +159,10 @@ class SerialScale(Device):
             self.image[self._slot] = self._x
         self._send_request(now)
 
-    def safe(self) -> None:
+    def on_safe(self) -> None:
         """A sensor has no outputs: nothing to do."""
 
-    def close(self) -> None:
+    def on_close(self) -> None:
         ser, self._ser = self._ser, None
         if ser is not None:
             try:
@@ -185,7 +185,7 @@ class SerialScale(Device):
 
     # ---------------------------------------------------------------- per scan
 
-    def read(self, t: float) -> int:
+    def read(self, t: float) -> Status:
         ser = self._ser
         if ser is None:
             self.fault_reason = f"port {self._port} is not open"
