@@ -19,8 +19,9 @@ its deadline: the ``safe_timeout`` of the device's instance spec, or else its ty
 ``SAFE_TIMEOUT`` (:attr:`hilsplc.instances.InstanceSpec.stop_deadline`; :func:`deadlines`). A
 step that does not return by then is reported as *timed out*, the device gets no later step
 (its thread may still hold it), and the next device goes on: one hung ``safe()`` never keeps
-the others from going safe. :class:`ShutdownReport` says, per device and step, what happened (``done``, ``failed: ...``, ``timed out after X s``, or
-``skipped: ...``); a device whose ``safe()`` did not finish is a fault of the run.
+the others from going safe. :class:`ShutdownReport` says, per device and step, what happened
+(``done``, ``failed: ...``, ``timed out after X s``, or ``skipped: ...``); a device whose
+``safe()`` did not finish is a fault of the run.
 """
 
 from __future__ import annotations
