@@ -79,7 +79,7 @@ class ScanPlan:
         self._out_dev = [index[id(d)] for d in outputs + ends]
         self._out_method = ["write"] * len(outputs) + ["end_of_scan"] * len(ends)
         specs = {s.name: s for s in assembly.station.devices}
-        limits = [specs[d.name].stale_limit for d in self.devices]
+        limits = [specs[d.name].stale_limit if d.name in specs else None for d in self.devices]  # no spec: no limit
         self.stale_limit: list[int] = [sys.maxsize if n is None else n for n in limits]
         """Per device of the station, in station order: the consecutive STALE scans allowed."""
         self._stale = [0] * len(self.devices)

@@ -67,6 +67,23 @@ def test_a_hung_step_does_not_keep_the_other_devices_from_going_safe(station_fro
         actuator.close()  # what the shutdown had to leave undone (its thread held the device)
 
 
+def test_the_shutdown_takes_each_deadline_from_the_instance_spec(station_from, monkeypatch):
+    """The spec's safe_timeout, else the type's SAFE_TIMEOUT; nothing is pushed onto (or read from) the device."""
+    from hilsplc.lifecycle import deadlines
+    monkeypatch.setattr(fakes.FakeSensor, "SAFE_TIMEOUT", 3.5)
+    st = station_from(TWO_OUTPUTS, ["devices.actuator.hangs_in=safe", "devices.actuator.safe_timeout=200 ms"])
+    assembly = build(st, VirtualClock())
+    assert deadlines(assembly) == {"sensor": 3.5, "actuator": 0.2, "drive2": 2.0}
+    actuator = assembly.devices[1]
+    assert "safe_timeout" not in vars(actuator)
+    actuator.safe_timeout = 60.0  # an attribute of the plugin's object is no deadline
+    result = Executive(assembly, duration=0.3).run()
+    assert result.summary["safe_state"]["actuator"]["safe"] == "timed out after 0.2 s"
+    assert result.exit_code == EXIT_FAULT and result.fault["component"] == "devices.actuator"
+    fakes.RELEASE.set()
+    actuator.close()  # what the shutdown had to leave undone (its thread held the device)
+
+
 def test_hilsplc_safe_gives_a_hung_configure_its_deadline(station_from):
     st = station_from(TWO_OUTPUTS, ["devices.actuator.hangs_in=configure", "devices.actuator.safe_timeout=0.2"])
     report = apply_safe_outputs(build(st, VirtualClock()))

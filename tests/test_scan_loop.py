@@ -226,3 +226,118 @@ def test_a_shared_resource_declared_after_its_user_is_refused(station_from):
         build(station_from(text), VirtualClock())
     assert info.value.key == "devices.force" and "declared after it" in str(info.value)
     assert str(info.value.location).endswith(":4:10")
+
+
+@pytest.mark.parametrize("method, value, shown", [
+    ("read", None, "None"), ("read", True, "True"), ("read", 0, "0"),
+    ("write", None, "None"), ("write", False, "False"),
+])
+def test_a_status_that_is_no_status_faults_the_first_scan(station_from, method, value, shown):
+    assembly = build(station_from(FAKE_STATION), VirtualClock())
+    dev = assembly.devices[0 if method == "read" else 1]
+    setattr(dev, method, lambda t: value)  # the instance: what the plan binds
+    result = Executive(assembly, duration=1.0).run()
+    assert result.exit_code == EXIT_FAULT and result.scans == 0
+    assert result.fault["component"] == f"devices.{dev.name}"
+    assert result.reason == (f"devices.{dev.name}: {method}() returned {shown}, not a hilsplc.Status "
+                             "(return Status.OK)")
+    assert [d.state for d in assembly.devices] == ["closed", "closed"]
+
+
+def test_an_end_of_scan_that_returns_no_status_faults_the_first_scan(station_from):
+    from hilsplc import Device
+
+    class Bus(Device):
+        TYPE = "test.bus3"
+        SIMULATED = True
+        SHARED_RESOURCE = True
+
+        def end_of_scan(self, t):
+            return None
+
+    assembly = build(station_from(FAKE_STATION), VirtualClock())
+    assembly.devices.append(Bus("bus", {}, assembly.devices[0].ctx))
+    result = Executive(assembly, duration=1.0).run()
+    assert result.exit_code == EXIT_FAULT and result.fault["component"] == "devices.bus"
+    assert result.fault["reason"] == "end_of_scan() returned None, not a hilsplc.Status (return Status.OK)"
+
+
+def test_the_status_check_leaves_the_bare_methods_after_the_first_scan(station_from):
+    assembly = build(station_from(FAKE_STATION), VirtualClock())
+    sensor, actuator = assembly.devices
+    ex = Executive(assembly, duration=0.3)
+    result = ex.run()
+    assert result.exit_code == EXIT_OK and result.scans == 3
+    plan = ex._scan_plan
+    assert plan.in_fns == [sensor.read] and plan.out_fns == [actuator.write]  # the wrappers are gone
+
+
+def test_a_true_status_after_the_first_scan_is_still_no_stale(station_from):
+    """A non-Status that is true reaches the rare branch, whatever the scan: it is named, not counted as STALE."""
+    assembly = build(station_from(FAKE_STATION), VirtualClock())
+    sensor = assembly.devices[0]
+    fresh = sensor.read
+    sensor.read = lambda t: True if t > 0.25 else fresh(t)
+    result = Executive(assembly, duration=1.0).run()
+    assert result.exit_code == EXIT_FAULT and result.scans == 3
+    assert result.fault["reason"] == "read() returned True, not a hilsplc.Status (return Status.OK)"
+
+
+def test_a_fault_without_a_reason_names_the_status_not_its_repr(station_from):
+    assembly = build(station_from(FAKE_STATION), VirtualClock())
+    assembly.devices[1].write = lambda t: Status.FAULT
+    result = Executive(assembly, duration=1.0).run()
+    assert result.fault["reason"] == "write() returned Status.FAULT (no fault_reason set)"
+    assert "<Status" not in result.reason
+
+
+def test_a_stale_write_counts_against_the_stale_limit(station_from):
+    st = station_from(FAKE_STATION, ["devices.actuator.stale_limit=2"])
+    assembly = build(st, VirtualClock())
+    actuator = assembly.devices[1]
+    sent = actuator.write
+    pattern = "OSSOSSO" * 3 + "SSS" + "O" * 10  # 2 in a row are allowed, the third faults
+
+    def write(t: float) -> Status:
+        if pattern[round(t / 0.1)] == "S":
+            actuator.stale_reason = "transmit queue full"
+            return Status.STALE
+        return sent(t)
+
+    actuator.write = write
+    ex = Executive(assembly, duration=3.0)
+    result = ex.run()
+    assert result.exit_code == EXIT_FAULT and result.fault["component"] == "devices.actuator"
+    assert result.scans == 23  # scan 23 (0-based) is the third STALE write in a row
+    assert result.fault["reason"] == ("outputs not sent for 3 consecutive scans (stale_limit 2): "
+                                      "transmit queue full")
+    assert "<Status" not in result.reason
+    assert ex._scan_plan.stale_total("actuator") == 4 * 3 + 3
+    assert result.summary["device_counts"]["actuator"] == {"ok": 23 - 15, "stale": 15, "fault": 1, "warnings": 0}
+
+
+def test_a_device_stale_in_read_and_write_counts_each_scan_once(station_from):
+    """A device that both reads and writes: one STALE scan is one, however many of its calls were STALE."""
+    from hilsplc import Device
+
+    class Both(Device):
+        TYPE = "test.both"
+        SIMULATED = True
+
+        def read(self, t: float) -> Status:
+            return Status.STALE
+
+        def write(self, t: float) -> Status:
+            return Status.STALE
+
+    st = station_from(FAKE_STATION, ["devices.sensor.stale_limit=4"])
+    assembly = build(st, VirtualClock())
+    sensor = assembly.devices[0]
+    both = Both("sensor", {}, sensor.ctx)  # stands in for the sensor, with its spec (stale_limit 4)
+    both.bind(sensor.image, sensor.slot)
+    assembly.devices[0] = both
+    ex = Executive(assembly, duration=2.0)
+    result = ex.run()
+    assert result.exit_code == EXIT_FAULT and result.scans == 4
+    assert "no fresh data for 5 consecutive scans (stale_limit 4)" in result.reason
+    assert ex._scan_plan.stale_total("sensor") == 5
