@@ -29,6 +29,14 @@ def test_every_hook_is_documented_for_plugin_authors():
         assert inspect.getdoc(getattr(hookspecs, name)), name
 
 
+def test_every_lifecycle_step_and_hook_is_documented_for_plugin_authors():
+    from hilsplc.component import LIFECYCLE_STEPS, Device
+    text = (ROOT / "docs/plugins.md").read_text()
+    for step in LIFECYCLE_STEPS:
+        assert f"`{step}()`" in text and f"`on_{step}()`" in text, step
+        assert callable(getattr(Device, f"on_{step}")), step
+
+
 def builtin_types(reg):
     """The types of hilsplc's own distribution: the core's docs cover these, not third parties'."""
     return [t for t in list(reg.devices.values()) + list(reg.blocks.values()) if t.plugin.distribution == "hilsplc"]
