@@ -18,7 +18,7 @@ and its state, ``self.state``, is one of :data:`DEVICE_STATES`:
 ``"closed"``    ``close()`` was called; final
 ==============  ===========================================================================
 
-**Public steps, protected hooks** (python-can's ``BusABC.shutdown``/``_apply_filters`` pattern).
+**Public steps, protected hooks** (python-can's ``BusABC.recv``/``_recv_internal`` pattern).
 The six lifecycle methods (:data:`LIFECYCLE_STEPS`: ``configure``, ``safe_open``, ``activate``,
 ``safe``, ``deactivate``, ``close``) belong to :class:`Device` (``@typing.final``): each holds
 the state logic and calls the hook a plugin implements, ``on_configure``, ``on_safe_open``,
