@@ -165,7 +165,7 @@ class RecordedDevice(Device):
     """Stands in for one device of the recorded run: each scan, writes the signals that device wrote.
 
     Parameters: ``run`` (the run directory), ``writes`` (signal -> unit: the signals the device wrote).
-    The columns are read from ``scan.csv`` in ``configure`` (the rows were checked before); ``read``
+    The columns are read from ``scan.csv`` in ``on_configure`` (the rows were checked before); ``read``
     puts the next row's values into the image (one row per scan: the executive scans the recorded
     slots only)."""
 
@@ -177,7 +177,7 @@ class RecordedDevice(Device):
     def ports(self) -> Ports:
         return Ports({}, {str(k): str(v) for k, v in self.params["writes"].items()})
 
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         rec = Recording(Path(self.params["run"]))
         index = {n: k for k, n in enumerate(rec.header)}
         cols = [index[str(name)] for name in self.params["writes"]]
@@ -188,7 +188,7 @@ class RecordedDevice(Device):
         self._slots = [self.slot[str(name)] for name in self.params["writes"]]
         self._row = 0
 
-    def read(self, t: float) -> int:
+    def read(self, t: float) -> Status:
         i = self._row
         if self._columns and i >= len(self._columns[0]):
             self.fault_reason = f"no recorded row for t = {t} s"
@@ -214,7 +214,7 @@ class RecordingCheck(Device):
     def ports(self) -> Ports:
         return Ports({str(k): str(v) for k, v in self.params["reads"].items()}, {})
 
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         rec = Recording(Path(self.params["run"]))
         index = {n: k for k, n in enumerate(rec.header)}
         self._names = [str(n) for n in self.params["reads"] if str(n) in index]
@@ -230,7 +230,7 @@ class RecordingCheck(Device):
         self._max = [0.0] * len(self._names)
         self._row = 0
 
-    def write(self, t: float) -> int:
+    def write(self, t: float) -> Status:
         i, image = self._row, self.image
         for k, (slot, store) in enumerate(zip(self._slots, self._columns)):
             d = image[slot] - store[i]

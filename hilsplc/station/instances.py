@@ -16,6 +16,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from hilsplc.contract.component import Device
 from hilsplc.contract.params import did_you_mean
 from hilsplc.contract.text import bad_char
 from hilsplc.contract.units import value_in
@@ -80,7 +81,8 @@ class InstanceSpec:
         """The deadline [s] of each of this device's stopping steps (``safe_timeout`` or the type's)."""
         if self.safe_timeout is not None:
             return self.safe_timeout
-        return float(getattr(self.type.cls, "SAFE_TIMEOUT", 2.0))
+        cls = self.type.cls
+        return float(cls.SAFE_TIMEOUT if issubclass(cls, Device) else Device.SAFE_TIMEOUT)
 
 
 def stale_scans(value: Any, period: float) -> int | None:

@@ -77,7 +77,7 @@ class TypeInfo:
         if self.kind == "device":
             out.update({"simulated": bool(getattr(cls, "SIMULATED", False)),
                         "shared_resource": bool(getattr(cls, "SHARED_RESOURCE", False)),
-                        "safe_timeout": float(getattr(cls, "SAFE_TIMEOUT", 2.0))})
+                        "safe_timeout": float(cls.SAFE_TIMEOUT if issubclass(cls, Device) else Device.SAFE_TIMEOUT)})
         return out
 
 
@@ -90,7 +90,7 @@ def _default_ports(cls: type[Device] | type[Block]) -> dict[str, Any]:
     own = cls.ports is not Component.ports
     reads, writes = dict(cls.READS), dict(cls.WRITES)
     if own and not any(p.required for p in cls.PARAMS):
-        probe = cls.__new__(cls)  # no __init__: nothing is opened; ports() reads only the parameters
+        probe = object.__new__(cls)  # no __init__: nothing is opened; ports() reads only the parameters
         probe.params = {p.name: p.default for p in cls.PARAMS}
         try:
             ports = cls.ports(probe)
