@@ -185,7 +185,6 @@ class Outcome:
     rows: dict[str, dict[str, dict[str, Any]]]
     tables: dict[str, Table]
     figures: dict[str, list[Path]]
-    figure_seconds: float = 0.0
     figure_errors: list[str] = field(default_factory=list)
 
 
@@ -193,8 +192,6 @@ def run_experiments(name: str, out: Path, *, overrides: Sequence[str] = (), work
                     should_stop: Callable[[], bool] | None = None, figures: bool = True,
                     stations: Path = STATIONS, progress: TextIO | None = None) -> Outcome:
     """Run the experiment(s) into ``out``, then write their tables and figures (module docstring)."""
-    import time
-
     from .batch import Progress, run_all
     experiments = select(name)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
@@ -221,9 +218,7 @@ def run_experiments(name: str, out: Path, *, overrides: Sequence[str] = (), work
             outcome.tables[exp.name] = table
     if figures:
         from .figures import draw_experiments
-        t0 = time.perf_counter()
         outcome.figures, outcome.figure_errors = draw_experiments(experiments, dirs, rows, workers)
-        outcome.figure_seconds = time.perf_counter() - t0
     return outcome
 
 

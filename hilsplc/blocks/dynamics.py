@@ -317,10 +317,5 @@ class Dynamics(Block):
         """The d in use (adaptive: of the last scan)."""
         return self._dd
 
-    @property
-    def stiffness_estimate(self) -> float | None:
-        """The adaptive form's current c_s estimate [N s/m] (None for the other forms)."""
-        return self._c if self._form == _ADAPTIVE else None
-
 
 BLOCKS = [Dynamics]

@@ -92,7 +92,6 @@ class Limit(Block):
             self._out = None
         self._lo = -math.inf if lo is None else lo
         self._hi = math.inf if hi is None else hi
-        self._has_lo, self._has_hi = lo is not None, hi is not None
         self._rate = math.inf if p["rate"] is None else p["rate"]
         self._initial = math.nan if init is None else init
         self._sig, self._unit = p["signal"], unit

@@ -221,7 +221,6 @@ class Testbed(Device):
                 self.curve = _curve(self.geom, self.soil, float(self.params["W"]))
             except ValueError as exc:
                 raise DeviceError(self.name, f"soil model: {exc}") from None
-        self._dp_at = self.curve.drawbar_pull
         self._h_at = self.curve.sinkage
         self._soil_at = self._make_soil_at()
         self._r = float(self.params["r"])

@@ -112,11 +112,6 @@ def consumer_heartbeat_entry(producer_id: int, time_ms: int) -> int:
     return (producer_id & 0x7F) << 16 | (time_ms & 0xFFFF)
 
 
-def rpdo1_payload(controlword: int, target: int) -> bytes:
-    """RPDO 1 data: controlword (U16) and target velocity (I32)."""
-    return _TPDO1.pack(controlword & 0xFFFF, target)
-
-
 class FrameDecoder:
     """The newest TPDO, EMCY and heartbeat values of one node; see the module docstring."""
 

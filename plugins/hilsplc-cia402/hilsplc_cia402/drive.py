@@ -117,7 +117,6 @@ class Cia402Drive(CanDevice):
         self._sync_at_tpdo = 0
         self._tpdo_seen = -1
         self._malformed_seen = 0
-        self._emcy_seen = 0
         self._armed = False
         self._slots = (0, 0, 0, 0)
         self._rpdo = can.Message(arbitration_id=0x200 + self.node_id, data=bytes(6), is_extended_id=False)
@@ -298,7 +297,6 @@ class Cia402Drive(CanDevice):
         img[s_vel], img[s_pos], img[s_sw] = vel * self._vel_scale, pos * self._pos_scale, float(sw)
         self._send_rpdo(c.CW_ENABLE_OPERATION, 0)
         self._wait_operational_heartbeat()
-        self._emcy_seen = self.decoder.emcy_count
         self.decoder.emcy = None
         self._sync_at_tpdo = self.share.syncs
         self._tpdo_seen = self.decoder.tpdo1_count

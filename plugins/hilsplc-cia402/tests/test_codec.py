@@ -19,7 +19,7 @@ def test_emcy_texts_and_the_consumer_entry():
     assert c.emcy_text(0x2310) == "continuous over-current" and c.emcy_text(0x2399) == "current"
     assert c.emcy_text(0x8130) == "heartbeat or life guard error" and c.emcy_text(0x0123) == "unknown error"
     assert c.consumer_heartbeat_entry(0x7F, 300) == 0x007F012C
-    assert c.rpdo1_payload(0x0F, -2) == bytes.fromhex("0f00feffffff")
+    assert c.RPDO1.pack(0x0F, -2) == bytes.fromhex("0f00feffffff")
 
 
 def test_known_frames_are_decoded():
