@@ -19,11 +19,12 @@ _WHERE = {
     "CompareError": "errors", "DeviceError": "errors", "FaultError": "errors", "HilsError": "errors",
     "Location": "errors", "PluginError": "errors", "RecordError": "errors", "StabilityError": "errors",
     "StationError": "errors", "UnitError": "errors", "UsageError": "errors", "WiringError": "errors",
-    "hookimpl": "hookspecs",
+    "CONTRACT_VERSION": "hookspecs", "hookimpl": "hookspecs",
     "REQUIRED": "params", "Param": "params",
 }
 
 __all__ = [
+    "CONTRACT_VERSION",
     "Block", "Clock", "CompareError", "Component", "Context", "Device", "DeviceError", "FaultError",
     "HilsError", "Location", "Param", "PluginError", "Ports", "REQUIRED", "RealtimeClock", "RecordError",
     "StabilityError", "StationError", "Status", "UnitError", "UsageError", "VirtualClock", "WiringError",
@@ -47,7 +48,7 @@ if TYPE_CHECKING:
         UsageError,
         WiringError,
     )
-    from .hookspecs import hookimpl
+    from .hookspecs import CONTRACT_VERSION, hookimpl
     from .params import REQUIRED, Param
 
 

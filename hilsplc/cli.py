@@ -45,12 +45,15 @@ def _err(msg: str) -> None:
 
 
 def command_registry() -> Registry:
-    """The plugin registry for a command, with -v logging of what loaded and a warning per broken plugin."""
+    """The plugin registry for a command: a warning per broken plugin and per type conflict (stderr); -v logs
+    what loaded and the plugins' warnings (no declared contract range), which ``hilsplc plugins`` lists."""
     reg = load_registry()
     log.info("plugins: %s", ", ".join(f"{p.name} ({p.distribution} {p.version})" for p in reg.plugins) or "none")
     log.info("types: %d device, %d block", len(reg.devices), len(reg.blocks))
-    for broken in reg.broken:
-        print(f"hilsplc: warning: {broken}", file=sys.stderr)
+    for problem in reg.problems:
+        print(f"hilsplc: warning: {problem}", file=sys.stderr)
+    for warning in reg.warnings:
+        log.info("plugin warning: %s", warning)
     return reg
 
 
@@ -96,6 +99,9 @@ def cmd_plugins(args: argparse.Namespace) -> int:
     reg = load_registry()
     types = {**reg.devices, **reg.blocks}
     if args.type is not None:
+        conflict = reg.conflict("device", args.type) or reg.conflict("block", args.type)
+        if conflict is not None:
+            raise UsageError(str(conflict), option="TYPE")
         if args.type not in types:
             raise UsageError(f"no device or block type {args.type!r}{did_you_mean(args.type, types)}", option="TYPE")
         types = {args.type: types[args.type]}
@@ -115,6 +121,10 @@ def cmd_plugins(args: argparse.Namespace) -> int:
                     _print_type(i, types[i["type"]])
     for broken in reg.broken:
         print(f"broken: {broken}", file=sys.stderr)
+    for conflict in reg.conflicts:
+        print(f"conflict: {conflict}", file=sys.stderr)
+    for warning in reg.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
     return EXIT_OK
 
 

@@ -10,6 +10,8 @@
     +-- UnitError (also ValueError) a unit is unknown, or a quantity cannot be converted
     +-- PluginError                a plugin failed to load or registers something invalid
     |     carries: plugin name, distribution, version
+    |   +-- TypeConflictError      two or more plugins provide one type name (the type is unusable)
+    |         carries: the kind, the type name, every provider (plugin, distribution, version)
     +-- DeviceError                a device could not do what was asked (open, configure, I/O)
     |     carries: device instance name
     +-- FaultError                 the executive stopped the run for a fault (exit 3)
@@ -98,6 +100,24 @@ class PluginError(HilsError):
             dist = f" from {distribution} {version or ''}".rstrip() if distribution else ""
             where = f"plugin {plugin!r}{dist}: "
         super().__init__(where + message)
+
+
+class TypeConflictError(PluginError):
+    """Two or more plugins provide one type name: the type is unusable until all but one are gone.
+
+    ``providers`` are ``(plugin, distribution, version)`` triples, in load order. The error names
+    no single plugin (``plugin`` is None): every provider is in the message.
+    """
+
+    def __init__(self, kind: str, type_name: str, providers: tuple[tuple[str, str, str], ...]):
+        self.kind = kind
+        self.type_name = type_name
+        self.providers = providers
+        who = " and ".join(f"plugin {p!r} ({d} {v})" for p, d, v in providers)
+        names = ", ".join(p for p, _, _ in providers)
+        super().__init__(f"{kind} type {type_name!r} is provided by {who}: the type is unusable until all but "
+                         f"one of them are uninstalled or disabled (HILSPLC_DISABLE_PLUGINS, entry-point "
+                         f"names: {names})")
 
 
 class DeviceError(HilsError):

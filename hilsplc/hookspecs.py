@@ -11,6 +11,8 @@ A plugin is a module (or object) registered under the entry-point group
     from hilsplc import hookimpl
     from .drive import MyDrive
 
+    HILSPLC_CONTRACT = ">=1.0,<2"  # the contract versions (CONTRACT_VERSION) this plugin supports
+
     @hookimpl
     def hilsplc_device_types():
         return [MyDrive]
@@ -29,6 +31,12 @@ import pluggy
 from .component import Block, Device
 
 PROJECT = "hilsplc"
+
+CONTRACT_VERSION = "1.0"
+"""The version of the plugin contract (these hooks, :class:`~hilsplc.Device`, :class:`~hilsplc.Block`),
+``"MAJOR.MINOR"``: the major changes when a plugin written for the previous one may break, the minor
+when something is added that older plugins can ignore. A plugin declares the versions it supports in
+its entry-point module, ``HILSPLC_CONTRACT = ">=1.0,<2"`` (:mod:`hilsplc.plugins` checks it)."""
 hookspec = pluggy.HookspecMarker(PROJECT)
 hookimpl = pluggy.HookimplMarker(PROJECT)
 
@@ -38,10 +46,11 @@ def hilsplc_device_types() -> Sequence[type[Device]]:  # type: ignore[empty-body
     """Return the device classes this plugin provides.
 
     Each class must subclass :class:`hilsplc.Device` and implement ``read`` and/or ``write``
-    (or declare ``SHARED_RESOURCE = True``), set ``TYPE`` to a unique
-    dotted name (``"<plugin>.<device>"``, e.g. ``"serial.scale"``), and declare its
-    parameters in ``PARAMS`` and its ports in ``READS``/``WRITES`` (or ``ports()``).
-    Two plugins providing the same ``TYPE`` is an error naming both.
+    (or declare ``SHARED_RESOURCE = True``), set ``TYPE`` to a unique type name
+    (:data:`hilsplc.plugins.TYPE_NAME`: lowercase identifiers joined by dots, at least two,
+    ``"<plugin>.<device>"``, e.g. ``"serial.scale"``), and declare its parameters in ``PARAMS``
+    and its ports in ``READS``/``WRITES`` (or ``ports()``). Two plugins providing the same
+    ``TYPE`` is an error naming both, and the type is unusable until one of them is removed.
     """
 
 
@@ -50,5 +59,6 @@ def hilsplc_block_types() -> Sequence[type[Block]]:  # type: ignore[empty-body] 
     """Return the block classes this plugin provides.
 
     Each class must subclass :class:`hilsplc.Block` and implement ``update``, set a unique ``TYPE``
-    (e.g. ``"hils.dynamics"``), and declare ``PARAMS``, ``READS`` and ``WRITES``.
+    (the same rule as devices, e.g. ``"hils.dynamics"``), and declare ``PARAMS``, ``READS`` and
+    ``WRITES``.
     """

@@ -121,6 +121,9 @@ def instances(sec: LocMap, section: str, registry: Registry, period: float) -> t
         if "type" not in raw:
             raise StationError("missing 'type'", location=raw.loc, key=key)
         type_name = raw["type"]
+        conflict = registry.conflict(kind, type_name) if isinstance(type_name, str) else None
+        if conflict is not None:
+            raise StationError(str(conflict), location=raw.where("type"), key=f"{key}.type")
         if not isinstance(type_name, str) or type_name not in table:
             extra = ""
             if registry.broken:

@@ -10,12 +10,23 @@ in-house rig module or a test's fake plugin; each is named after its module, fro
 distribution ``<HILSPLC_PLUGINS>``. ``HILSPLC_DISABLE_PLUGINS`` (comma-separated entry-point names)
 skips plugins without loading them.
 
+Before its hooks are called, a plugin's declared contract range (``HILSPLC_CONTRACT``, an
+attribute of the entry-point module or object, e.g. ``">=1.0,<2"``; :func:`parse_contract`) is
+checked against :data:`hilsplc.CONTRACT_VERSION`: a plugin that does not support this version is
+refused (broken, its hooks never called); one that declares nothing is loaded and gets a warning
+(``Registry.warnings``, listed by ``hilsplc plugins``).
+
 Hooks are called through pluggy's hook callers, one plugin at a time
 (``subset_hook_caller`` leaves out every other plugin): a function not marked with
 ``@hilsplc.hookimpl`` is never called, a hook that raises breaks only its plugin, and every
 type names the plugin that provides it. Every class is checked against its contract
-(:meth:`hilsplc.Device.contract_problems`, the abstract methods of :class:`hilsplc.Block`)
-when the registry loads.
+(:meth:`hilsplc.Device.contract_problems`, the abstract methods of :class:`hilsplc.Block`) and its
+``TYPE`` against :data:`TYPE_NAME` when the registry loads; a class that fails breaks its plugin.
+
+A type name provided by two or more plugins (of any source: entry points, ``HILSPLC_PLUGINS``,
+``extra``) is a :class:`~hilsplc.errors.TypeConflictError` naming every provider
+(``Registry.conflicts``), and *none* of them is used: which one a station got would otherwise
+depend on the sort order of the entry-point names. Their other types stay usable.
 
 The plugin manager is used at configure time only: ``load_registry()`` calls the
 hooks once and returns plain dictionaries of classes.
@@ -24,8 +35,10 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import operator
 import os
-from collections.abc import Iterable, Mapping
+import re
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from importlib import metadata
 from typing import Any
@@ -34,8 +47,51 @@ import pluggy
 
 from . import hookspecs
 from .component import Block, Component, Device
-from .errors import PluginError
+from .errors import PluginError, TypeConflictError
 from .params import Schema
+
+TYPE_NAME = re.compile(r"[a-z][a-z0-9_]*(?:\.[a-z][a-z0-9_]*)+")
+"""A valid ``TYPE``: lowercase identifiers (a letter, then letters, digits, ``_``) joined by dots,
+at least two of them: ``"<plugin>.<thing>"`` such as ``"sim.testbed"``, ``"cia402.drive"``."""
+
+CONTRACT_ATTRIBUTE = "HILSPLC_CONTRACT"
+"""The attribute of a plugin's entry-point module (or object) that declares the contract versions it
+supports, e.g. ``HILSPLC_CONTRACT = ">=1.0,<2"``."""
+
+_CLAUSE = re.compile(r"\s*(>=|<=|==|!=|>|<)\s*(\d+)(?:\.(\d+))?\s*")
+_COMPARE: dict[str, Callable[[tuple[int, int], tuple[int, int]], bool]] = {
+    ">=": operator.ge, "<=": operator.le, "==": operator.eq, "!=": operator.ne, ">": operator.gt, "<": operator.lt}
+
+
+def _version(text: str) -> tuple[int, int]:
+    """``"MAJOR.MINOR"`` (or ``"MAJOR"``) as a pair of integers."""
+    major, _, minor = text.partition(".")
+    return int(major), int(minor or 0)
+
+
+def parse_contract(spec: object) -> tuple[tuple[str, tuple[int, int]], ...]:
+    """The clauses of a contract range such as ``">=1.0,<2"``: ``(operator, (major, minor))`` pairs.
+
+    A range is one or more comma-separated clauses ``OP X`` or ``OP X.Y`` (``OP``: ``>=``, ``>``,
+    ``<=``, ``<``, ``==``, ``!=``; spaces around them allowed; a missing minor is 0), all of which must hold.
+    Anything else is a ``ValueError`` saying what is wrong (no version-parsing dependency: this
+    is the whole grammar)."""
+    if not isinstance(spec, str):
+        raise ValueError(f"expected a string such as '>=1.0,<2', got {type(spec).__name__} {spec!r}")
+    clauses = []
+    for part in spec.split(","):
+        m = _CLAUSE.fullmatch(part)
+        if m is None:
+            raise ValueError(f"{part.strip()!r} in {spec!r} is not a clause such as '>=1.0' or '<2' "
+                             "(>=, >, <=, <, ==, != and MAJOR or MAJOR.MINOR)")
+        clauses.append((m[1], (int(m[2]), int(m[3] or 0))))
+    return tuple(clauses)
+
+
+def contract_allows(spec: str, version: str = hookspecs.CONTRACT_VERSION) -> bool:
+    """Whether the contract range ``spec`` (:func:`parse_contract`) includes ``version``."""
+    v = _version(version)
+    return all(_COMPARE[op](v, bound) for op, bound in parse_contract(spec))
 
 
 @dataclass(frozen=True)
@@ -119,12 +175,29 @@ COMMON_KEYS: dict[str, dict[str, str]] = {
 
 @dataclass
 class Registry:
-    """The device and block types available, and plugins that failed to load."""
+    """The device and block types available, and what went wrong while loading them.
+
+    ``broken``: plugins refused as a whole (import failed, a hook raised, a class or the contract
+    range is invalid). ``conflicts``: type names that several plugins provide, in neither
+    ``devices`` nor ``blocks`` (the plugins themselves are loaded, with their other types).
+    ``warnings``: loaded, but something to fix (a plugin that declares no contract range).
+    """
 
     devices: dict[str, TypeInfo] = field(default_factory=dict)
     blocks: dict[str, TypeInfo] = field(default_factory=dict)
     plugins: list[PluginInfo] = field(default_factory=list)
     broken: list[PluginError] = field(default_factory=list)
+    conflicts: list[TypeConflictError] = field(default_factory=list)
+    warnings: list[PluginError] = field(default_factory=list)
+
+    def conflict(self, kind: str, name: str) -> TypeConflictError | None:
+        """The conflict that makes the ``kind`` (``"device"``, ``"block"``) type ``name`` unusable, if any."""
+        return next((c for c in self.conflicts if c.kind == kind and c.type_name == name), None)
+
+    @property
+    def problems(self) -> list[PluginError]:
+        """Every error of the registry: the broken plugins, then the type conflicts."""
+        return [*self.broken, *self.conflicts]
 
 
 def _make_manager() -> pluggy.PluginManager:
@@ -144,8 +217,13 @@ def _check_class(kind: str, cls: Any, plugin: PluginInfo) -> str:
                           + "; ".join(problems), plugin=plugin.name, distribution=plugin.distribution,
                           version=plugin.version)
     name = getattr(cls, "TYPE", "")
+    where = f"{kind} class {cls.__module__}.{cls.__qualname__}"
     if not isinstance(name, str) or not name:
-        raise PluginError(f"{cls.__qualname__} has no TYPE name", plugin=plugin.name,
+        raise PluginError(f"{where} has no TYPE name", plugin=plugin.name,
+                          distribution=plugin.distribution, version=plugin.version)
+    if not TYPE_NAME.fullmatch(name):
+        raise PluginError(f"{where}: TYPE {name!r} is not a type name: lowercase identifiers joined by dots, "
+                          "at least two, '<plugin>.<thing>' (e.g. 'myrig.drive')", plugin=plugin.name,
                           distribution=plugin.distribution, version=plugin.version)
     try:
         Schema(tuple(cls.PARAMS))
@@ -155,8 +233,11 @@ def _check_class(kind: str, cls: Any, plugin: PluginInfo) -> str:
     return name
 
 
-def _types_of(pm: pluggy.PluginManager, obj: Any, info: PluginInfo, reg: Registry) -> dict[str, dict[str, TypeInfo]]:
-    """Call the hooks of the registered plugin ``obj`` alone; its checked types, by kind and name."""
+def _types_of(pm: pluggy.PluginManager, obj: Any, info: PluginInfo) -> dict[str, dict[str, TypeInfo]]:
+    """Call the hooks of the registered plugin ``obj`` alone; its checked types, by kind and name.
+
+    A name the plugin itself provides twice breaks the plugin; names other plugins provide too are
+    :func:`load_registry`'s (conflicts)."""
     found: dict[str, dict[str, TypeInfo]] = {"device": {}, "block": {}}
     others = [p for p in pm.get_plugins() if p is not obj]
     for kind in ("device", "block"):
@@ -168,20 +249,43 @@ def _types_of(pm: pluggy.PluginManager, obj: Any, info: PluginInfo, reg: Registr
         except Exception as exc:
             raise PluginError(f"hilsplc_{kind}_types() raised {type(exc).__name__}: {exc}", plugin=info.name,
                               distribution=info.distribution, version=info.version) from exc
-        table = reg.devices if kind == "device" else reg.blocks
         for cls in classes:
             name = _check_class(kind, cls, info)
-            if name in table or name in found[kind]:
-                other = table[name].plugin if name in table else info
-                raise PluginError(f"{kind} type {name!r} is already provided by plugin {other.name!r} "
-                                  f"({other.distribution} {other.version})", plugin=info.name,
-                                  distribution=info.distribution, version=info.version)
+            if name in found[kind]:
+                first = found[kind][name].cls
+                raise PluginError(f"{kind} type {name!r} is provided twice by this plugin: by "
+                                  f"{first.__module__}.{first.__qualname__} and {cls.__module__}.{cls.__qualname__}",
+                                  plugin=info.name, distribution=info.distribution, version=info.version)
             found[kind][name] = TypeInfo(kind, name, cls, info)
     return found
 
 
-def _collect(pm: pluggy.PluginManager, obj: Any, info: PluginInfo, reg: Registry) -> None:
-    """Register ``obj``, call its hooks alone, and add its types to ``reg`` (all or nothing)."""
+def _check_contract(obj: Any, info: PluginInfo, reg: Registry) -> None:
+    """Refuse ``obj`` when its ``HILSPLC_CONTRACT`` excludes this hilsplc's; warn when it declares none."""
+    spec = getattr(obj, CONTRACT_ATTRIBUTE, None)
+    here = hookspecs.CONTRACT_VERSION
+    if spec is None:
+        major = here.partition(".")[0]
+        reg.warnings.append(PluginError(
+            f"declares no {CONTRACT_ATTRIBUTE} (the hilsplc contract versions it supports): loaded unchecked "
+            f"against contract {here}; add {CONTRACT_ATTRIBUTE} = \">={here},<{int(major) + 1}\" to its module "
+            "(docs/plugins.md)", plugin=info.name, distribution=info.distribution, version=info.version))
+        return
+    try:
+        allowed = contract_allows(spec, here)
+    except ValueError as exc:
+        raise PluginError(f"invalid {CONTRACT_ATTRIBUTE}: {exc}", plugin=info.name,
+                          distribution=info.distribution, version=info.version) from None
+    if not allowed:
+        raise PluginError(f"supports the hilsplc contract {spec}; this hilsplc provides {here}",
+                          plugin=info.name, distribution=info.distribution, version=info.version)
+
+
+def _collect(pm: pluggy.PluginManager, obj: Any, info: PluginInfo, reg: Registry,
+             providers: dict[tuple[str, str], list[TypeInfo]]) -> None:
+    """Check ``obj``'s contract range, register it, call its hooks alone, and add its types to
+    ``providers`` (all or nothing)."""
+    _check_contract(obj, info, reg)
     try:
         pm.register(obj, name=info.name)
         pm.check_pending()
@@ -191,12 +295,13 @@ def _collect(pm: pluggy.PluginManager, obj: Any, info: PluginInfo, reg: Registry
         raise PluginError(f"invalid hook implementation: {exc}", plugin=info.name,
                           distribution=info.distribution, version=info.version) from exc
     try:
-        found = _types_of(pm, obj, info, reg)
+        found = _types_of(pm, obj, info)
     except PluginError:
         pm.unregister(obj)
         raise
-    reg.devices.update(found["device"])
-    reg.blocks.update(found["block"])
+    for kind, types in found.items():
+        for name, t in types.items():
+            providers.setdefault((kind, name), []).append(t)
     reg.plugins.append(info)
 
 
@@ -205,10 +310,12 @@ def load_registry(extra: Iterable[Any] | Mapping[str, Any] = (), *, entry_points
 
     ``extra`` registers more plugin objects (modules, classes or instances with hook
     implementations; a mapping gives them names): used by tests and embedding programs.
-    ``entry_points=False`` skips installed plugins (the built-ins included).
+    ``entry_points=False`` skips installed plugins (the built-ins included). A type name that
+    several plugins provide is in ``conflicts`` and in neither ``devices`` nor ``blocks``.
     """
     pm = _make_manager()
     reg = Registry()
+    providers: dict[tuple[str, str], list[TypeInfo]] = {}
     disabled = {s.strip() for s in os.environ.get("HILSPLC_DISABLE_PLUGINS", "").split(",") if s.strip()}
     if entry_points:
         eps = sorted(metadata.entry_points(group=hookspecs.PROJECT), key=lambda e: e.name)
@@ -225,7 +332,7 @@ def load_registry(extra: Iterable[Any] | Mapping[str, Any] = (), *, entry_points
                                               plugin=ep.name, distribution=dist, version=version))
                 continue
             try:
-                _collect(pm, obj, info, reg)
+                _collect(pm, obj, info, reg, providers)
             except PluginError as err:
                 reg.broken.append(err)
     for module in (s.strip() for s in os.environ.get("HILSPLC_PLUGINS", "").split(",")):
@@ -239,14 +346,20 @@ def load_registry(extra: Iterable[Any] | Mapping[str, Any] = (), *, entry_points
                                           f"{exc}", plugin=module, distribution=info.distribution))
             continue
         try:
-            _collect(pm, obj, info, reg)
+            _collect(pm, obj, info, reg, providers)
         except PluginError as err:
             reg.broken.append(err)
     items = extra.items() if isinstance(extra, Mapping) else ((None, o) for o in extra)
     for i, (name, obj) in enumerate(items):
         label = name or getattr(obj, "__name__", None) or f"extra-{i}"
         try:
-            _collect(pm, obj, PluginInfo(str(label), "<local>", "0"), reg)
+            _collect(pm, obj, PluginInfo(str(label), "<local>", "0"), reg, providers)
         except PluginError as err:
             reg.broken.append(err)
+    for (kind, name), infos in providers.items():
+        if len(infos) == 1:
+            (reg.devices if kind == "device" else reg.blocks)[name] = infos[0]
+        else:  # neither: a station must not get whichever plugin happened to load first
+            reg.conflicts.append(TypeConflictError(kind, name, tuple(
+                (t.plugin.name, t.plugin.distribution, t.plugin.version) for t in infos)))
     return reg

@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parent.parent
 @pytest.fixture(scope="session")
 def registry():
     reg = load_registry({"fakes": fakes})
-    assert not reg.broken, reg.broken
+    assert not reg.problems and not reg.warnings, reg.problems + reg.warnings
     return reg
 
 

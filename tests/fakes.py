@@ -214,6 +214,10 @@ class RowCounter(Block):
         self.image[self.slot["rows_seen"]] = float(n)
 
 
+HILSPLC_CONTRACT = ">=1.0,<2"
+"""The hilsplc contract versions this (test) plugin supports."""
+
+
 @hookimpl
 def hilsplc_device_types() -> list[type[Device]]:
     return [FakeSensor, FakeActuator]

@@ -61,3 +61,34 @@ def test_a_closed_pipe_ends_quietly():
     p.stdout.close()  # like `| head`
     _, err = p.communicate(timeout=60)
     assert b"Traceback" not in err and b"Broken pipe" not in err
+
+
+def test_plugins_lists_conflicts_and_warnings_among_the_problems(tmp_path):
+    from test_plugins import plugin_body, write_dist
+    for dist, module, ep in (("hilsplc-vendor-a", "hilsplc_vendor_a", "vendor_a"),
+                             ("hilsplc-vendor-b", "hilsplc_vendor_b", "vendor_b")):
+        write_dist(tmp_path, dist, module, plugin_body(("Drive", "device", "vendor.drive")), ep)
+    write_dist(tmp_path, "hilsplc-old", "hilsplc_old", plugin_body(("Old", "block", "old.block"), contract=None),
+               "old", version="0.9")
+    env = {"PYTHONPATH": str(tmp_path), "PATH": "/usr/bin:/bin"}
+
+    def run(*args):
+        return subprocess.run([sys.executable, "-m", "hilsplc", *args], cwd=tmp_path, capture_output=True,
+                              text=True, env=env, timeout=60)
+    conflict = ("device type 'vendor.drive' is provided by plugin 'vendor_a' (hilsplc-vendor-a 0.3) and plugin "
+                "'vendor_b' (hilsplc-vendor-b 0.3): the type is unusable until all but one of them are uninstalled "
+                "or disabled (HILSPLC_DISABLE_PLUGINS, entry-point names: vendor_a, vendor_b)")
+    r = run("plugins")
+    assert r.returncode == 0, r.stderr
+    assert "vendor.drive" not in r.stdout and "old.block" in r.stdout
+    assert f"conflict: {conflict}" in r.stderr.splitlines()
+    assert "warning: plugin 'old' from hilsplc-old 0.9: declares no HILSPLC_CONTRACT" in r.stderr
+    r = run("plugins", "vendor.drive")
+    assert r.returncode == 2 and r.stderr.strip() == f"hilsplc: error: TYPE: {conflict}"
+    station = tmp_path / "s.yaml"
+    station.write_text("station: {name: s}\nscan: {period: 0.1}\ndevices:\n  d: {type: vendor.drive}\n")
+    r = run("check", str(station))
+    assert r.returncode == 2
+    assert f"hilsplc: error: {station}:4:13: devices.d.type: {conflict}" in r.stderr.splitlines()
+    assert f"hilsplc: warning: {conflict}" in r.stderr.splitlines()  # every command warns of it
+    assert "HILSPLC_CONTRACT" not in r.stderr  # the missing range is for 'hilsplc plugins' (and -v) to say

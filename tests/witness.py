@@ -117,6 +117,10 @@ class WitnessScale(Block):
         self.image[self.slot["y"]] = float(self.params["bad"]) if bad else self.params["k"] * self.image[self.slot["u"]]
 
 
+HILSPLC_CONTRACT = ">=1.0,<2"
+"""The hilsplc contract versions this (test) plugin supports."""
+
+
 @hookimpl
 def hilsplc_device_types() -> list[type[Device]]:
     return [WitnessOutput, WitnessSource]

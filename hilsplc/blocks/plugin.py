@@ -10,6 +10,9 @@ from . import derived, disturbances, dynamics, guards, loads, obstacles, profile
 
 MODULES = (sources, profiles, loads, obstacles, disturbances, derived, dynamics, guards, rover_wheels, rover_body)
 
+HILSPLC_CONTRACT = ">=1.0,<2"
+"""The hilsplc contract versions (``hilsplc.CONTRACT_VERSION``) this plugin supports."""
+
 
 @hookimpl
 def hilsplc_block_types() -> list[type[Block]]:

@@ -5,6 +5,9 @@ from hilsplc import Device, hookimpl
 
 from .axis import ODriveAxis
 
+HILSPLC_CONTRACT = ">=1.0,<2"
+"""The hilsplc contract versions (``hilsplc.CONTRACT_VERSION``) this plugin supports."""
+
 
 @hookimpl
 def hilsplc_device_types() -> list[type[Device]]:
