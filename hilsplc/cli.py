@@ -1,4 +1,5 @@
-"""The ``hilsplc`` command: run, check, safe, plugins, compare, stability, sweep, unit, status, replay.
+"""The ``hilsplc`` command: run, check, safe, plugins, unit, status, replay, compare, metrics, stability, sweep,
+experiment, plot (the last six's parsers and code are the analysis package's).
 
 Exit status: 0 the run ended normally (duration reached, or stopped by SIGINT/SIGTERM);
 2 the station file or the command line is invalid (nothing was started); 3 the run was

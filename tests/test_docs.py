@@ -73,3 +73,25 @@ def test_the_readme_layout_lists_every_module():
         if f"  {rel.name} " not in layout or (rel.parent != Path(".") and f"hilsplc/{rel.parent}/" not in layout):
             missing.append(str(rel))
     assert not missing, f"README 'Layout' does not list: {missing}"
+
+
+
+def test_the_cli_docstring_and_the_readme_name_every_subcommand():
+    import argparse
+    import re
+
+    from hilsplc import cli
+    parser = cli.make_parser()
+    (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    commands = list(sub.choices)
+    assert {"run", "check", "plugins", "metrics", "experiment", "plot"} <= set(commands)
+    readme = (ROOT / "README.md").read_text()
+    layout = readme[readme.index("  cli.py "):]
+    layout = layout[:layout.index("\n  errors.py ")]  # the cli.py entry of 'Layout', with its continuation
+    block = readme[readme.index("## Commands"):readme.index("## Station files")]
+    words = {"hilsplc/cli.py's docstring": (cli.__doc__ or "").split("\n\n")[0], "README 'Layout' (cli.py)": layout}
+    for command in commands:
+        for where, text in words.items():
+            assert command in re.findall(r"[a-z]+", text), f"{where} does not name {command!r}"
+        assert re.search(rf"^hilsplc (\[-v\] )?{command} ", block, re.M), f"README 'Commands' lacks 'hilsplc {command}'"
+        assert f"- `{command}` " in block, f"README 'Commands' does not describe {command!r}"
