@@ -19,24 +19,25 @@ _WHERE = {
     "CompareError": "errors", "DeviceError": "errors", "FaultError": "errors", "HilsError": "errors",
     "Location": "errors", "PluginError": "errors", "RecordError": "errors", "StabilityError": "errors",
     "StationError": "errors", "UnitError": "errors", "UsageError": "errors", "WiringError": "errors",
-    "hookimpl": "contract.hookspecs",
+    "CONTRACT_VERSION": "contract.hookspecs", "hookimpl": "contract.hookspecs",
     "REQUIRED": "contract.params", "Param": "contract.params",
     "Session": "session", "run": "session", "station_path": "session", "RunResult": "scan.executive",
     "load_registry": "station.registry", "Registry": "station.registry",
 }
 
 __all__ = [
-    "Block", "Clock", "CompareError", "Component", "Context", "Device", "DeviceError", "FaultError", "HilsError",
-    "Location", "Param", "PluginError", "Ports", "REQUIRED", "RealtimeClock", "RecordError", "Registry",
-    "RunResult", "Session", "StabilityError", "StationError", "Status", "UnitError", "UsageError", "VirtualClock",
-    "WiringError", "hookimpl", "load_registry", "run", "station_path", "units", "__version__",
+    "Block", "CONTRACT_VERSION", "Clock", "CompareError", "Component", "Context", "Device", "DeviceError",
+    "FaultError", "HilsError", "Location", "Param", "PluginError", "Ports", "REQUIRED", "RealtimeClock",
+    "RecordError", "Registry", "RunResult", "Session", "StabilityError", "StationError", "Status", "UnitError",
+    "UsageError", "VirtualClock", "WiringError", "hookimpl", "load_registry", "run", "station_path", "units",
+    "__version__",
 ]
 
 if TYPE_CHECKING:
     from .contract import units
     from .contract.clock import Clock, RealtimeClock, VirtualClock
     from .contract.component import Block, Component, Context, Device, Ports, Status
-    from .contract.hookspecs import hookimpl
+    from .contract.hookspecs import CONTRACT_VERSION, hookimpl
     from .contract.params import REQUIRED, Param
     from .errors import (
         CompareError,

@@ -2,7 +2,7 @@
 
 * the runtime never imports the offline tools of ``hilsplc.analysis``: not when it is
   imported (a fresh interpreter imports every runtime module and the plugins), and not in
-  its source (no module outside ``hilsplc/analysis/`` imports it, except ``hilsplc/cli/main.py``
+  its source (no module outside ``hilsplc/analysis/`` imports it, except ``hilsplc/cli/command.py``
   inside ``make_parser``, which adds the light ``hilsplc.cli.analysis_commands``, and that module
   inside its command functions);
 * no import cycle among the package's modules, counting the imports inside functions and the
@@ -25,7 +25,8 @@ from conftest import ROOT
 
 PACKAGE = ROOT / "hilsplc"
 ANALYSIS = "hilsplc.analysis"
-LAZY_ANALYSIS: dict[str, set[str] | None] = {"hilsplc.cli.main": {"make_parser"}, "hilsplc.cli.analysis_commands": None}
+LAZY_ANALYSIS: dict[str, set[str] | None] = {"hilsplc.cli.command": {"make_parser"},
+                                             "hilsplc.cli.analysis_commands": None}
 """Modules that may import hilsplc.analysis, and the functions they may do it in (None: inside any
 function, never at module level)."""
 MAX_LINES = 500
@@ -115,9 +116,9 @@ def test_no_module_outside_analysis_imports_it_at_module_level():
 
 
 def test_cli_imports_analysis_only_inside_its_commands():
-    cli = PACKAGE / "cli" / "main.py"
+    cli = PACKAGE / "cli" / "command.py"
     where = {func for mod, func, _, _ in imports(cli) if _is_analysis(mod) or mod.startswith("hilsplc.cli.analysis")}
-    assert where == LAZY_ANALYSIS["hilsplc.cli.main"]  # and so never at module level (func None)
+    assert where == LAZY_ANALYSIS["hilsplc.cli.command"]  # and so never at module level (func None)
 
 
 # --- no import cycles; layers depend downwards ------------------------------------------------

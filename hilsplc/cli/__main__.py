@@ -1,6 +1,6 @@
 """``python -m hilsplc.cli``: the ``hilsplc`` command."""
 import sys
 
-from hilsplc.cli.main import main
+from hilsplc.cli.command import main
 
 sys.exit(main())

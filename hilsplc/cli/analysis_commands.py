@@ -3,9 +3,9 @@
 
 Contract: importing this module is cheap and imports no other analysis module; each command
 function imports what it needs when it runs, so ``hilsplc run`` never loads the analysis.
-:func:`add_parsers` adds the commands to the ``hilsplc`` parser (:func:`hilsplc.cli.main.make_parser`
+:func:`add_parsers` adds the commands to the ``hilsplc`` parser (:func:`hilsplc.cli.command.make_parser`
 calls it); each command returns an exit status and raises :class:`~hilsplc.errors.HilsError`
-for what the user must fix (:func:`hilsplc.cli.main.main` prints it and exits 2).
+for what the user must fix (:func:`hilsplc.cli.command.main` prints it and exits 2).
 """
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 Contract: every command function takes the parsed ``argparse.Namespace`` and returns an exit
 status (:data:`~hilsplc.scan.executive.EXIT_OK`, ``EXIT_INVALID``, ``EXIT_FAULT``); it raises a
-:class:`~hilsplc.errors.HilsError` for what the user must fix (:func:`hilsplc.cli.main.main` prints it
+:class:`~hilsplc.errors.HilsError` for what the user must fix (:func:`hilsplc.cli.command.main` prints it
 as one line and exits 2).
 """
 from __future__ import annotations
@@ -31,12 +31,15 @@ def station_args(sp: argparse.ArgumentParser) -> None:
 
 
 def command_registry() -> Registry:
-    """The plugin registry for a command, with -v logging of what loaded and a warning per broken plugin."""
+    """The plugin registry for a command: a warning per broken plugin and per type conflict (stderr); -v logs
+    what loaded and the plugins' warnings (no declared contract range), which ``hilsplc plugins`` lists."""
     reg = load_registry()
     log.info("plugins: %s", ", ".join(f"{p.name} ({p.distribution} {p.version})" for p in reg.plugins) or "none")
     log.info("types: %d device, %d block", len(reg.devices), len(reg.blocks))
-    for broken in reg.broken:
-        print(f"hilsplc: warning: {broken}", file=sys.stderr)
+    for problem in reg.problems:
+        print(f"hilsplc: warning: {problem}", file=sys.stderr)
+    for warning in reg.warnings:
+        log.info("plugin warning: %s", warning)
     return reg
 
 

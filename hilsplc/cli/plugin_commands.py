@@ -16,6 +16,9 @@ def cmd_plugins(args: argparse.Namespace) -> int:
     reg = load_registry()
     types = {**reg.devices, **reg.blocks}
     if args.type is not None:
+        conflict = reg.conflict("device", args.type) or reg.conflict("block", args.type)
+        if conflict is not None:
+            raise UsageError(str(conflict), option="TYPE")
         if args.type not in types:
             raise UsageError(f"no device or block type {args.type!r}{did_you_mean(args.type, types)}", option="TYPE")
         types = {args.type: types[args.type]}
@@ -35,6 +38,10 @@ def cmd_plugins(args: argparse.Namespace) -> int:
                     _print_type(i, types[i["type"]])
     for broken in reg.broken:
         print(f"broken: {broken}", file=sys.stderr)
+    for conflict in reg.conflicts:
+        print(f"conflict: {conflict}", file=sys.stderr)
+    for warning in reg.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
     return EXIT_OK
 
 
