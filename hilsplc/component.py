@@ -91,8 +91,9 @@ class Status(enum.IntEnum):
     OK = 0
     """Fresh data read / outputs written."""
     STALE = 1
-    """No new data this scan; the image keeps the last value. Counted by the executive,
-    which faults the run after the device's ``stale_limit`` consecutive stale scans."""
+    """No new data this scan; the read still wrote the newest value it has (so the image holds
+    it). Counted by the executive, which faults the run after the device's ``stale_limit``
+    consecutive stale scans (and before scan 1 after as many stale priming reads)."""
     FAULT = 2
     """The device is in fault; ``fault_reason`` says why. The executive faults the run."""
 

@@ -1,5 +1,26 @@
 """The scan-cycle executive: read inputs, run blocks, write outputs, every period.
 
+Before the first scan (after ``activate`` and the blocks' ``reset``) the executive **primes
+the inputs** (:meth:`Executive._prime`): it reads every input device at ``t = 0`` until its read
+is OK, so that scan 1 computes with real inputs, never with the image's initial 0s.
+
+* every input is read once; one whose read is STALE is read again one scan period later (on
+  the station's clock), up to its ``stale_limit`` STALE reads (null: no limit); the next STALE
+  read faults the run naming the device and quoting its ``stale_reason`` (exit 3, safe outputs),
+  and a FAULT (or an exception) faults it as in a scan;
+* between two tries the end-of-scan actions run (a CANopen SYNC, so that drives answer with a
+  TPDO) but no output is written: the outputs hold what ``activate`` set until scan 1 writes;
+* when every read was OK at once (always so for the simulated devices), those reads **are**
+  scan 1's reads: scan 1 does not read again, its time (and so its lateness and overrun) counts
+  from before the priming, and a simulated run is exactly what it was without the priming;
+* after a wait, the scan schedule starts when the priming ends and scan 1 reads every input
+  again (its STALE reads then count towards ``stale_limit`` as in any scan);
+* a stop requested meanwhile ends the run before scan 1, safely ("stopped", 0 scans).
+
+So a device's ``read`` must tolerate being called again at the same ``t`` after a STALE read
+(and, after a wait, after an OK one): it reports the newest data it has, and a STALE read still
+writes the newest value it has into the image.
+
 One scan at slot ``k`` (scan time ``t = k * period``, deadline ``t0 + t``):
 
 1. wait for the deadline (the clock: real time or virtual);
@@ -50,7 +71,7 @@ from datetime import UTC, datetime
 from typing import Any
 
 from .assembly import Assembly
-from .component import Device
+from .component import Device, Status
 from .errors import DeviceError, FaultError, HilsError, RecordError
 from .health import WarningWatch
 from .lifecycle import ShutdownReport, shutdown
@@ -76,6 +97,11 @@ BEAT_INTERVAL = 1.0
 
 Observer = Callable[[Mapping[str, Any]], None]
 """Called with a status snapshot; must return quickly and not raise (one that raises is dropped)."""
+
+
+def _primed(t: float) -> int:
+    """Scan 1's read of an input whose priming read was OK (and is scan 1's read)."""
+    return Status.OK
 
 
 @dataclass
@@ -278,10 +304,18 @@ class Executive:
         eps = 1e-9 * period
         beat_every = self._beat_every(period)
         t0 = now()
-        monitor = self._monitor = OverrunMonitor(self.assembly.station.scan.overrun, period, t0, tm)
         slot = scans = i = j = jb = 0
         beat_next, deadline, t = beat_every, t0, 0.0
         try:
+            primed = self._prime(plan)
+            if primed is None:
+                return "stopped", stop.why
+            if primed:  # the priming's reads were scan 1's: it does not read again
+                reads: list[Callable[[float], int]] = [_primed] * len(in_fns)
+            else:       # it waited: the schedule starts now and scan 1 reads again
+                reads = in_fns
+                deadline = t0 = now()
+            monitor = self._monitor = OverrunMonitor(self.assembly.station.scan.overrun, period, t0, tm)
             while not stop.requested and slot < n_slots:
                 sleep_until(deadline)
                 wake = now()
@@ -291,12 +325,13 @@ class Executive:
                 jb = j
                 stamps[j] = perf()
                 j += 1
-                for k, fn in enumerate(in_fns):
+                for k, fn in enumerate(reads):
                     st = fn(t)
                     stamps[j] = perf()
                     j += 1
                     if st:
                         plan.input_status(k, st, scans)
+                reads = in_fns
                 for update in blk_fns:
                     update(t)
                     stamps[j] = perf()
@@ -339,6 +374,71 @@ class Executive:
         finally:
             tm.fold(plan.stamps, i)  # the complete scans; a scan cut short by a fault is not timed
             self.state.scans, self.state.t_last = scans, t
+
+    def _prime(self, plan: ScanPlan) -> bool | None:
+        """Read every input until it is OK, before scan 1 (see the module docstring).
+
+        Returns True when every first read was OK (they are scan 1's reads), False when it had to
+        wait (scan 1 reads again), None when a stop was requested meanwhile. Raises
+        :class:`FaultError` naming the device for a read that stays STALE past its
+        ``stale_limit``, returns FAULT or raises, and for an end-of-scan action that fails.
+        """
+        clock, period, stop = self.assembly.clock, self.assembly.station.scan.period, self.stop
+        reads = [0] * len(plan.inputs)
+        pending = list(range(len(plan.inputs)))
+        deadline = clock.now()
+        interval = BEAT_INTERVAL
+        if self.notifier is not None and self.notifier.watchdog_interval:
+            interval = min(interval, self.notifier.watchdog_interval)
+        beat_at = time.monotonic() + interval
+        while True:
+            stale = []
+            for k in pending:
+                dev = plan.inputs[k]
+                st = self._prime_call(plan.in_fns[k], dev, "read")
+                reads[k] += 1
+                if st == Status.STALE:
+                    if reads[k] > plan.stale_limit[k]:
+                        why = f": {dev.stale_reason}" if dev.stale_reason else ""
+                        raise FaultError(f"no fresh data before the first scan: {reads[k]} reads STALE, one scan "
+                                         f"period apart (stale_limit {plan.stale_limit[k]}){why}",
+                                         component=f"devices.{dev.name}")
+                    stale.append(k)
+                elif st:
+                    raise FaultError(dev.fault_reason or f"read returned status {st!r} before the first scan",
+                                     component=f"devices.{dev.name}")
+            pending = stale
+            if not pending:
+                break
+            if stop.requested:
+                return None
+            for end, act in zip(plan.ends, plan.end_fns):  # e.g. the SYNC a CANopen drive's TPDO answers
+                if st := self._prime_call(act, end, "end of scan"):
+                    raise FaultError(end.fault_reason or f"end of scan returned status {st!r} before the first scan",
+                                     component=f"devices.{end.name}")
+            deadline += period
+            clock.sleep_until(deadline)
+            if stop.requested:
+                return None
+            if time.monotonic() >= beat_at:  # a long priming (stale_limit null) still beats the watchdog
+                beat_at = time.monotonic() + interval
+                self._beat()
+        waited = {d.name: n for d, n in zip(plan.inputs, reads) if n > 1}
+        if waited:
+            log.info("inputs primed before the first scan: %s", ", ".join(
+                f"{name} OK at read {n}" for name, n in waited.items()))
+        return not waited
+
+    @staticmethod
+    def _prime_call(fn: Callable[[float], int], dev: Device, phase: str) -> int:
+        """``fn(0.0)`` for the priming: an exception is a fault of ``dev``, as in a scan."""
+        try:
+            return fn(0.0)
+        except (FaultError, StopNow):
+            raise
+        except (Exception, KeyboardInterrupt, SystemExit) as exc:  # plugin code: a fault of the component
+            raise FaultError(f"{type(exc).__name__} in {phase} before the first scan: {exc}",
+                             component=f"devices.{dev.name}") from exc
 
     def _plan(self) -> ScanPlan:
         return ScanPlan(self.assembly, self.recorder.bind_row() if self.recorder is not None else None)

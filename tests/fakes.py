@@ -29,7 +29,7 @@ class _FakeDevice(Device):
 
 
 class FakeSensor(_FakeDevice):
-    """Writes a ramp into y; may fail, go stale or eat virtual time at a given scan."""
+    """Writes a ramp into y; may fail, go stale or eat virtual time at a given scan (counted in reads)."""
 
     TYPE = "fake.sensor"
     SIMULATED = True
@@ -37,6 +37,8 @@ class FakeSensor(_FakeDevice):
         Param("slope", default=1.0),
         Param("fault_at", "int", default=-1, doc="return FAULT at this scan"),
         Param("stale_from", "int", default=-1, doc="return STALE from this scan on"),
+        Param("stale_first", "int", default=0, doc="the first this many reads are STALE (nothing written)"),
+        Param("bias", default=0.0, doc="y = bias + slope * t"),
         Param("raise_at", "int", default=-1, doc="raise RuntimeError at this scan"),
         Param("nonfinite_at", "int", default=-1, doc="read a NaN into y at this scan"),
         Param("slow_at", "int", default=-1, doc="advance virtual time at this scan"),
@@ -76,9 +78,10 @@ class FakeSensor(_FakeDevice):
             return Status.FAULT
         if k == p["slow_at"] or (p["slow_every"] and 0 <= p["slow_at"] <= k):
             self.ctx.clock.advance(p["slow_periods"] * self.ctx.period)
-        if 0 <= p["stale_from"] <= k:
+        if 0 <= p["stale_from"] <= k or k < p["stale_first"]:
+            self.stale_reason = "no sample yet"
             return Status.STALE
-        self.image[self._i] = p["slope"] * t
+        self.image[self._i] = p["bias"] + p["slope"] * t
         return Status.OK
 
     def safe(self) -> None:

@@ -9,6 +9,7 @@ from conftest import FAKE_STATION
 
 from hilsplc.assembly import build
 from hilsplc.clock import VirtualClock
+from hilsplc.component import Status
 from hilsplc.executive import EXIT_FAULT, EXIT_OK, Executive, StopRequest
 
 
@@ -259,3 +260,123 @@ def test_apply_safe_outputs_without_a_run(station_from):
     assert problems == ["device 'sensor': safe_open() failed: RuntimeError: sensor not found"]
     assert ("actuator", "safe") in fakes.EVENTS and ("actuator", "close") in fakes.EVENTS
     assert ("sensor", "close") in fakes.EVENTS and assembly.devices[1].output == -1.0
+
+
+# ---- priming: the inputs are read until OK before scan 1 --------------------------------------
+
+def test_an_input_stale_for_its_first_reads_shows_its_real_value_in_scan_1(station_from, run_station):
+    st = station_from(FAKE_STATION, ["devices.sensor.stale_first=2", "devices.sensor.bias=5",
+                                     "devices.sensor.stale_limit=3"])
+    result, assembly, out = run_station(st, duration=1.0)
+    assert result.exit_code == EXIT_OK and result.scans == 10
+    sensor, actuator = sensor_actuator(assembly)
+    rows = (out / "scan.csv").read_text().splitlines()[1:]
+    assert [float(v) for v in rows[0].split(",")[:2]] == [0.0, 5.0]  # t = 0 s, y = 5: not the image's initial 0
+    assert actuator.commands[0] == 15.0 and actuator.commands == pytest.approx([15 + 0.3 * k for k in range(10)])
+    # two STALE priming reads one period apart, the OK one, then scan 1 read again (it had waited)
+    assert sensor.scan == 3 + 10
+    assert assembly.clock.now() == pytest.approx(0.2 + 0.9)  # the schedule started after the priming
+    assert result.summary["device_counts"]["sensor"]["stale"] == 0  # the priming is no scan
+
+
+def test_priming_reads_count_as_scan_1_when_they_are_ok_at_once(station_from, run_station):
+    result, assembly, _ = run_station(station_from(FAKE_STATION), duration=1.0)
+    sensor, _ = sensor_actuator(assembly)
+    assert result.scans == 10 and sensor.scan == 10  # no extra read: a simulated run is unchanged
+    assert assembly.clock.now() == pytest.approx(0.9)
+
+
+def test_an_input_never_ok_faults_before_scan_1_naming_the_device(station_from, run_station):
+    st = station_from(FAKE_STATION, ["devices.sensor.stale_first=100", "devices.sensor.stale_limit=2"])
+    result, assembly, out = run_station(st, duration=1.0)
+    assert result.exit_code == EXIT_FAULT and result.ended == "fault" and result.scans == 0
+    assert result.fault["component"] == "devices.sensor"
+    assert result.reason == ("devices.sensor: no fresh data before the first scan: 3 reads STALE, one scan period "
+                             "apart (stale_limit 2): no sample yet")
+    sensor, actuator = sensor_actuator(assembly)
+    assert sensor.scan == 3 and actuator.commands == []  # nothing was written before scan 1
+    assert assembly.clock.now() == pytest.approx(0.2)    # one period between two tries
+    assert_safe_and_closed(assembly)
+    assert (out / "scan.csv").read_text().count("\n") == 1  # the header only
+    assert json.loads((out / "summary.json").read_text())["exit_code"] == EXIT_FAULT
+
+
+@pytest.mark.parametrize("override, reason", [
+    ("devices.sensor.fault_at=0", "devices.sensor: overload"),
+    ("devices.sensor.raise_at=0", "devices.sensor: RuntimeError in read before the first scan: wire came loose"),
+])
+def test_a_priming_read_that_faults_or_raises_faults_the_run(station_from, run_station, override, reason):
+    result, assembly, _ = run_station(station_from(FAKE_STATION, [override]), duration=1.0)
+    assert result.exit_code == EXIT_FAULT and result.scans == 0 and result.reason == reason
+    assert result.fault["component"] == "devices.sensor"
+    assert_safe_and_closed(assembly)
+
+
+@pytest.mark.parametrize("requests, reason, reads", [
+    (["SIGTERM"], "SIGTERM", 6),                                   # the read in progress ends, then the stop
+    (["SIGTERM", "SIGINT"], "SIGTERM, then SIGINT: interrupted", 5),  # StopNow leaves the read at once
+])
+def test_a_stop_during_the_priming_stops_safely_before_scan_1(station_from, requests, reason, reads):
+    st = station_from(FAKE_STATION, ["devices.sensor.stale_first=1000", "devices.sensor.stale_limit=null"])
+    assembly = build(st, VirtualClock())
+    stop = StopRequest()
+    sensor, actuator = sensor_actuator(assembly)
+    original = sensor.read
+
+    def read(t: float) -> int:
+        if sensor.scan == 5:
+            for why in requests:  # as the signal handler does; a second one raises StopNow
+                stop.request(why)
+        return original(t)
+
+    sensor.read = read
+    result = Executive(assembly, stop=stop, duration=1.0).run()
+    assert result.exit_code == EXIT_OK and result.ended == "stopped" and result.reason == reason
+    assert result.scans == 0 and actuator.commands == [] and sensor.scan == reads
+    assert_safe_and_closed(assembly)
+
+
+def test_end_of_scan_actions_run_between_priming_tries_and_no_output_is_written(station_from):
+    from hilsplc import Device
+    order: list[str] = []
+
+    class Bus(Device):
+        """A bus whose SYNC makes the sensor's data arrive."""
+        TYPE = "test.sync_bus"
+        SIMULATED = True
+        SHARED_RESOURCE = True
+
+        def end_of_scan(self, t: float) -> int:
+            order.append(f"sync@{t:g}")
+            return Status.OK
+
+    st = station_from(FAKE_STATION, ["devices.sensor.stale_first=2", "devices.sensor.bias=1"])
+    assembly = build(st, VirtualClock())
+    assembly.devices.insert(0, Bus("bus", {}, assembly.devices[0].ctx))
+    sensor, actuator = assembly.devices[1], assembly.devices[2]
+    read, write = sensor.read, actuator.write
+    sensor.read = lambda t: order.append(f"read@{t:g}") or read(t)
+    actuator.write = lambda t: order.append(f"write@{t:g}") or write(t)
+    result = Executive(assembly, duration=0.1).run()
+    assert result.exit_code == EXIT_OK and actuator.commands == [3.0]
+    assert order == ["read@0", "sync@0", "read@0", "sync@0", "read@0",  # the priming
+                     "read@0", "write@0", "sync@0"]                      # scan 1
+
+
+def test_an_end_of_scan_action_that_fails_during_the_priming_names_its_device(station_from):
+    from hilsplc import Device
+
+    class Bus(Device):
+        TYPE = "test.dead_bus"
+        SIMULATED = True
+        SHARED_RESOURCE = True
+
+        def end_of_scan(self, t: float) -> int:
+            self.fault_reason = "bus off"
+            return Status.FAULT
+
+    assembly = build(station_from(FAKE_STATION, ["devices.sensor.stale_first=1"]), VirtualClock())
+    assembly.devices.insert(0, Bus("bus", {}, assembly.devices[0].ctx))
+    result = Executive(assembly, duration=1.0).run()
+    assert result.exit_code == EXIT_FAULT and result.scans == 0
+    assert result.fault["component"] == "devices.bus" and result.fault["reason"] == "bus off"

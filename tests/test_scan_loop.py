@@ -32,7 +32,9 @@ def test_stale_count_restarts_after_a_fresh_scan(station_from, run_station):
     assembly = build(st, VirtualClock())
     sensor = assembly.devices[0]
     fresh = sensor.read
-    pattern = "SSOSSOSSO" * 3  # never more than 2 stale scans in a row
+    # scan 1 is OK (a sensor STALE at t = 0 is primed before scan 1: test_executive.py); then never
+    # more than 2 stale scans in a row
+    pattern = "O" + "SSO" * 9
 
     def read(t: float) -> int:
         k = round(t / 0.1)
@@ -42,13 +44,13 @@ def test_stale_count_restarts_after_a_fresh_scan(station_from, run_station):
     result = Executive(assembly, duration=2.7).run()
     assert result.exit_code == EXIT_OK and result.scans == 27
 
-    pattern = "SOSSS" + "O" * 30
+    pattern = "OSOSSS" + "O" * 30
     assembly = build(st, VirtualClock())
     sensor = assembly.devices[0]
     fresh = sensor.read
     sensor.read = read
     result = Executive(assembly, duration=2.7).run()
-    assert result.exit_code == EXIT_FAULT and result.scans == 4
+    assert result.exit_code == EXIT_FAULT and result.scans == 5
     assert "no fresh data for 3 consecutive scans (stale_limit 2)" in result.reason
 
 
@@ -156,7 +158,11 @@ def test_a_stale_fault_quotes_the_device_reason(station_from):
     assembly = build(st, VirtualClock())
     sensor = assembly.devices[0]
 
+    fresh = sensor.read
+
     def read(t: float) -> int:
+        if t == 0.0:
+            return fresh(t)
         sensor.stale_reason = "no frame for 12 ms"
         return Status.STALE
 

@@ -24,8 +24,11 @@ Contract
 * ``read(t)`` never blocks: FAULT on an EMCY (code and text), a statusword in FAULT / FAULT
   REACTION (with 0x603F's text when an EMCY gave it), a drive that left OPERATION ENABLED
   (names the state), a drive heartbeat older than ``watchdog`` or an NMT state that is not
-  OPERATIONAL; STALE when the newest TPDO 1 is more than ``max_missed_syncs`` SYNCs old; OK
-  otherwise, with vel, pos, statusword written. Malformed frames are ``malformed_frame`` warnings.
+  OPERATIONAL; then it writes vel, pos, statusword from the newest TPDOs (none yet since
+  ``activate()``: the image keeps the values activate read by SDO) and returns STALE when the
+  newest TPDO 1 is more than ``max_missed_syncs`` SYNCs old (or none came yet), OK otherwise. A
+  stale TPDO's statusword is still checked as above. Malformed frames are ``malformed_frame``
+  warnings.
 * ``write(t)``: RPDO 1 with controlword = enable operation and the target in drive units (clipped
   to int32), packed into its one preallocated frame and queued on the bus (``Sender.queue``: no
   allocation, no I/O); the bus's end-of-scan sends the queued RPDOs, then the SYNC (one per scan
@@ -300,6 +303,7 @@ class Cia402Drive(CanDevice):
         self._wait_operational_heartbeat()
         self._emcy_seen = self.decoder.emcy_count
         self.decoder.emcy = None
+        self.decoder.tpdo1 = self.decoder.tpdo2 = None  # a TPDO of an earlier activation is older than the SDO values
         self._sync_at_tpdo = self.share.syncs
         self._tpdo_seen = self.decoder.tpdo1_count
 
@@ -363,7 +367,7 @@ class Cia402Drive(CanDevice):
         if d.tpdo1_count != self._tpdo_seen:
             self._tpdo_seen = d.tpdo1_count
             self._sync_at_tpdo = self.share.syncs
-        if tp is None or self.share.syncs - self._sync_at_tpdo > self.params["max_missed_syncs"]:
+        if tp is None:  # none since activate: the image holds the actual values activate() read by SDO
             self.stale_reason = f"node {self.node_id}: no TPDO for {self.share.syncs - self._sync_at_tpdo} SYNCs"
             return Status.STALE
         sw, vel, _ = tp
@@ -381,6 +385,9 @@ class Cia402Drive(CanDevice):
         if tp2 is not None:
             img[s_pos] = tp2[0] * self._pos_scale
         img[s_sw] = float(sw)
+        if self.share.syncs - self._sync_at_tpdo > self.params["max_missed_syncs"]:  # held: the newest TPDO
+            self.stale_reason = f"node {self.node_id}: no TPDO for {self.share.syncs - self._sync_at_tpdo} SYNCs"
+            return Status.STALE
         return Status.OK
 
     def write(self, t: float) -> int:

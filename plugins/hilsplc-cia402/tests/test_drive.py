@@ -124,6 +124,22 @@ def test_missing_tpdos_are_stale_after_max_missed_syncs(rig_factory):
     assert rig.drive.stale_reason == "node 2: no TPDO for 5 SYNCs"
 
 
+def test_a_stale_read_writes_the_newest_tpdo(rig_factory):
+    rig = rig_factory(max_missed_syncs=1, gear_ratio=10.0, counts_per_rev=4096)
+    rig.start()
+    rig.emu.position = 40960.0                                   # +1 wheel rev
+    rig.scan()
+    wait_until(lambda: rig.scan() == [Status.OK] and rig.image[rig.slots["pos"]] > 6.0, 3.0,
+               what="a TPDO with the new position")
+    rig.emu.inject("no_tpdo")
+    held = rig.image[rig.slots["pos"]]
+    for _ in range(3):
+        rig.image[rig.slots["pos"]] = rig.image[rig.slots["statusword"]] = -1.0   # not what the drive said
+        status = rig.scan(tpdo=False)[0]
+    assert status == Status.STALE
+    assert rig.image[rig.slots["pos"]] == held and rig.image[rig.slots["statusword"]] == float(rig.emu.state)
+
+
 def test_the_drive_quick_stops_by_itself_when_the_scans_stop(rig_factory):
     rig = rig_factory(consumer_heartbeat=0.1)
     rig.start()

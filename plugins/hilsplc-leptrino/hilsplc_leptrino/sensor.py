@@ -18,9 +18,10 @@ Contract
   samples as the tare (none of them may carry a fault bit). ``tare`` may also be six numbers.
 * ``read(t)`` never blocks and never allocates beyond a few floats: it returns ``FAULT`` (with
   ``fault_reason``) when the reader hit an I/O error (port unplugged) or the newest sample has the
-  ROM-correction, sensor-error or overload bit set (``"overload (status 0x04)"``); ``STALE``
-  (with ``stale_reason``) when the newest sample is older than ``max_age`` (default: 3 output
-  periods from the product info, at least 20 ms); ``OK`` otherwise, having written the ports.
+  ROM-correction, sensor-error or overload bit set (``"overload (status 0x04)"``); otherwise it
+  writes the ports from the newest sample and returns ``STALE`` (with ``stale_reason``) when that
+  sample is older than ``max_age`` (default: 3 output periods from the product info, at least
+  20 ms), ``OK`` when it is not. So a STALE read holds the newest sample, never the image's 0.
   Decoder errors are warnings, counted through :meth:`Device.warn`: ``corrupt_frame`` (bad BCC,
   bad length byte, too long, bad escape) and ``garbage`` (bytes between frames); ``nak`` for a
   ``DLE NAK``. ``read`` reports them, so the warning counts are touched by the scan thread only.
@@ -302,16 +303,16 @@ class LeptrinoFTSensor(Device):
         if status & FAULT_BITS:
             self.fault_reason = f"port {self._port}: {msg.status_text(status)}"
             return Status.FAULT
+        tare = self._tare
+        image = self.image
+        a = self._axis
+        image[self._slot_f] = self._sign * (values[a] - tare[a])  # the newest sample, also when STALE
+        for slot, i in self._slots:
+            image[slot] = values[i] - tare[i]
         age = time.monotonic() - arrived
         if age > self._max_age:
             self.stale_reason = f"no sample for {age * 1e3:.0f} ms (max_age {self._max_age * 1e3:g} ms)"
             return Status.STALE
-        tare = self._tare
-        image = self.image
-        a = self._axis
-        image[self._slot_f] = self._sign * (values[a] - tare[a])
-        for slot, i in self._slots:
-            image[slot] = values[i] - tare[i]
         return Status.OK
 
     _reported = 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 import importlib.metadata as md
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -263,6 +264,16 @@ def test_silence_is_stale_with_a_reason(make, emu):
     assert dev.stale_reason.startswith("no sample for ") and "(max_age 30 ms)" in dev.stale_reason
     emu.set_silent(False)
     read_until(dev, lambda s: s == Status.OK)
+
+
+def test_a_stale_first_read_writes_the_newest_sample_not_the_image_zero(make, emu):
+    dev, image, slots = make(emu.port, max_age="30 ms", extra_ports=["Fz"])
+    emu.set_silent(True)                                  # activate() had the first sample; no read yet
+    wait_until(lambda: time.monotonic() - dev._latest[2] > 0.05, 2.0, what="the newest sample older than 30 ms")
+    assert image == [0.0, 0.0]
+    assert dev.read(0.0) == Status.STALE and "(max_age 30 ms)" in dev.stale_reason
+    assert image[slots["F_hat"]] == pytest.approx(emu.forces[0], abs=resolution(0, emu)) != 0.0
+    assert image[slots["Fz"]] == pytest.approx(emu.forces[2], abs=resolution(2, emu)) != 0.0
 
 
 def test_silent_after_and_overload_after(make):

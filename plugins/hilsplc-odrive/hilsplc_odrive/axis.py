@@ -22,8 +22,9 @@ Contract
   DeviceError naming both.
 * ``read(t)`` never blocks: FAULT when the last heartbeat is older than ``heartbeat_timeout``,
   carries an axis error (decoded to names), or a state other than closed loop while active;
-  STALE when the newest encoder estimate is older than ``encoder_timeout``; else OK with the ports
-  written.
+  else it writes the ports from the newest heartbeat and encoder estimate and returns STALE when
+  that estimate is older than ``encoder_timeout`` (or none came yet: ``vel``/``pos`` are then not
+  written), OK otherwise.
 * ``write(t)`` converts ``cmd`` to motor rev/s, limits its rate to ``ramp`` [rev/s^2 of the motor]
   when given (host-side, one step per scan period), packs set input vel into its preallocated
   frame and queues it on the bus (``Sender.queue``: sent by the bus's end of scan; never raises;
@@ -258,13 +259,15 @@ class ODriveAxis(CanDevice):
             self.fault_reason = f"the axis left closed loop: state {p.state_text(hb.axis_state)}"
             return Status.FAULT
         enc = self._enc
-        if enc is None or now - enc[1] > self._enc_timeout:
-            self.stale_reason = ("no encoder estimate yet" if enc is None else
-                                 f"no encoder estimate for {(now - enc[1]) * 1e3:.0f} ms")
+        if enc is None:
+            self.stale_reason = "no encoder estimate yet"
             return Status.STALE
         est = enc[0]
-        img[self._s_vel] = est.vel * self._scale
+        img[self._s_vel] = est.vel * self._scale  # the newest estimate, also when STALE
         img[self._s_pos] = est.pos * self._scale
+        if now - enc[1] > self._enc_timeout:
+            self.stale_reason = f"no encoder estimate for {(now - enc[1]) * 1e3:.0f} ms"
+            return Status.STALE
         return Status.OK
 
     def write(self, t: float) -> int:

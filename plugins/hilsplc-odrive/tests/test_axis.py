@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import can
 import pytest
@@ -136,6 +137,19 @@ def test_missing_encoder_estimates_are_stale_with_a_reason(make_axis, emu):
     emu.send_encoder = False
     scan_until(axis, image, slots, Status.STALE)
     assert axis.stale_reason.startswith("no encoder estimate for")
+
+
+def test_a_stale_first_read_writes_the_newest_estimate_not_the_image_zero(make_axis, emu):
+    emu.pos = 3.0                                       # motor rev
+    axis, image, slots = run(make_axis, encoder_timeout=0.05)
+    wait_until(lambda: axis._enc is not None, 2.0, what="an encoder estimate (no read yet)")
+    emu.send_encoder = False
+    last = axis._enc
+    wait_until(lambda: time.monotonic() - axis._enc[1] > 0.06, 2.0, what="the newest estimate older than 50 ms")
+    assert image[slots["pos"]] == 0.0                   # nothing was read yet
+    assert axis.read(0.0) == Status.STALE
+    assert image[slots["pos"]] == pytest.approx(axis._enc[0].pos * 2 * math.pi) != 0.0
+    assert axis._enc[0].pos == pytest.approx(3.0) and last is not None
 
 
 def test_leaving_closed_loop_is_a_fault(make_axis, emu):

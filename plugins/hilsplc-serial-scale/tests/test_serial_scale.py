@@ -174,6 +174,7 @@ def test_request_response_is_pipelined(make):
         sent = dev.info()["requests"]
         assert dev.read(0.0) == Status.STALE          # its reply is not there yet...
         assert dev.info()["requests"] == sent         # ...and one request is in flight only
+        assert image[0] == pytest.approx(0.0125)      # a STALE read holds the configure-time reading
         bytes_waiting(dev, 1)                         # the reply (the emulator writes a line at once)
         e.position = 15.0
         assert dev.read(0.0) == Status.OK             # the reply, read in a later scan
