@@ -9,7 +9,10 @@ An observer returns quickly and never raises.
 
 * :class:`StatusFile` writes each snapshot to ``RUN_DIR/status.json`` atomically (a temporary
   file, then ``os.replace``; the temporary file is removed when a write fails), adding
-  ``updated`` (Unix time) and ``host``, from a writer thread (the final snapshot at once). It
+  ``updated`` (Unix time), ``host`` and, for the snapshot's ``pid`` (the writing process),
+  ``pid_start`` (its start time: field 22 of ``/proc/PID/stat``, clock ticks since boot) and
+  ``boot_id`` (``/proc/sys/kernel/random/boot_id``), both None where /proc does not tell,
+  from a writer thread (the final snapshot at once). It
   never creates the run directory (the recorder does); a failed write is logged (rate-limited)
   and the next snapshot tries again.
 * :class:`TerminalLine` keeps one live line on a terminal (``\\r`` + clear-to-end): progress
@@ -17,7 +20,9 @@ An observer returns quickly and never raises.
   one; a newline after the ``ended`` snapshot. It writes nothing when the stream is not a TTY.
 * :func:`read_run` gives what ``hilsplc status`` shows: ``status.json`` merged with
   ``summary.json`` when the run has ended (or status.json is missing), plus whether the process
-  is still alive; :func:`format_status` renders it.
+  is still alive (:func:`run_alive`: the pid exists **and** has the recorded start time, on the
+  recorded boot; a record without ``pid_start``, from an older hilsplc, by the pid alone, and
+  the output says so); :func:`format_status` renders it.
 """
 from __future__ import annotations
 
@@ -64,9 +69,14 @@ class StatusFile:
         self._pending: dict[str, Any] | None = None
         self._thread: threading.Thread | None = None
         self._ended = False
+        self._pid = os.getpid()
+        self._identity = {"pid_start": process_start(self._pid), "boot_id": boot_id()}
 
     def __call__(self, snapshot: Mapping[str, Any]) -> None:
         data = dict(snapshot, updated=round(time.time(), 3), host=self._host)
+        if data.get("pid") == self._pid:  # the run's own process: how to tell it from a later one with its pid
+            for key, value in self._identity.items():
+                data.setdefault(key, value)
         if not self._background or data.get("state") == "ended":
             with self._wake:
                 self._pending = None
@@ -194,23 +204,65 @@ class TerminalLine:
 # ---- reading a run back (hilsplc status) ---------------------------------------------------------
 
 
-def pid_alive(pid: Any) -> bool | None:
-    """Whether process ``pid`` runs here and is a hilsplc (by its command line, when /proc tells); None if unknown."""
-    if not isinstance(pid, int) or pid <= 0:
+def process_start(pid: int) -> int | None:
+    """Process ``pid``'s start time: field 22 of ``/proc/PID/stat`` (clock ticks since boot); None if unknown."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text(encoding="ascii", errors="replace")
+        return int(stat[stat.rindex(")") + 2:].split()[19])  # after "pid (comm) ": field 3 (state) on
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def boot_id() -> str | None:
+    """This boot's id (``/proc/sys/kernel/random/boot_id``); None if unknown."""
+    try:
+        return Path("/proc/sys/kernel/random/boot_id").read_text(encoding="ascii").strip() or None
+    except OSError:
+        return None
+
+
+def pid_exists(pid: Any) -> bool | None:
+    """Whether a process ``pid`` exists here (``kill(pid, 0)``); None if unknown or not a pid."""
+    if not isinstance(pid, int) or isinstance(pid, bool) or pid <= 0:
         return None
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
-        pass  # exists, owned by another user
+        return True  # exists, owned by another user
     except OSError:
         return None
-    try:
-        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
-    except OSError:
-        return True
-    return b"hilsplc" in cmdline
+    return True
+
+
+def run_alive(record: Mapping[str, Any]) -> tuple[bool | None, str]:
+    """Whether the process that wrote ``record`` (a status.json) still runs, and how that was decided.
+
+    Alive when process ``pid`` exists, has the recorded ``pid_start`` and this is the recorded
+    ``boot_id``'s boot; a pid that exists with another start time (or after a reboot) is another
+    process that got the number. A record without ``pid_start`` (an older hilsplc) is judged by the
+    pid alone. Returns ``(alive, how)``: ``alive`` None when it cannot be told; ``how`` is ``""``
+    when pid and start time decided, else a phrase for the output.
+    """
+    pid = record.get("pid")
+    exists = pid_exists(pid)
+    if not exists or not isinstance(pid, int):
+        return exists, "" if exists is False else "its pid cannot be checked"
+    start = record.get("pid_start")
+    if not isinstance(start, int) or isinstance(start, bool):
+        return True, "judged by the pid alone: status.json has no start time (an older record)"
+    recorded_boot, this_boot = record.get("boot_id"), boot_id()
+    if recorded_boot and this_boot and recorded_boot != this_boot:
+        return False, f"the machine was rebooted since: pid {pid} is another process"
+    now = process_start(pid)
+    if now is None:
+        if pid_exists(pid) is False:  # it ended meanwhile
+            return False, ""
+        return True, "judged by the pid alone: its start time cannot be read here"
+    if now != start:
+        return False, f"pid {pid} is now another process (started at tick {now}, the run at {start})"
+    return True, ""
 
 
 def from_summary(summary: Mapping[str, Any]) -> dict[str, Any]:
@@ -279,7 +331,12 @@ def read_run(run_dir: str | Path) -> dict[str, Any]:
         out.update({k: v for k, v in from_summary(summary).items() if v is not None or k not in out})
     out["run_dir"] = str(d)
     here = out.get("host") in (None, socket.gethostname())
-    out["alive"] = (pid_alive(out.get("pid")) if here else None) if out.get("state") == "running" else False
+    if out.get("state") != "running":
+        out["alive"], out["alive_how"] = False, ""
+    elif here:
+        out["alive"], out["alive_how"] = run_alive(out)
+    else:
+        out["alive"], out["alive_how"] = None, f"it runs on {out.get('host')}, not here"
     return out
 
 
@@ -292,13 +349,15 @@ def format_status(run: Mapping[str, Any]) -> str:
         code = f", exit status {run['exit_code']}" if run.get("exit_code") is not None else ""
         lines.append(f"  {describe_end(run.get('ended'), run.get('reason') or '')}{code}")
     elif run.get("alive") is False:
-        lines.append(f"  NOT RUNNING: process {run.get('pid')} is gone but the run never ended (killed?); "
+        how = f" ({run['alive_how']})" if run.get("alive_how") else ""
+        lines.append(f"  NOT RUNNING: process {run.get('pid')} is gone{how} but the run never ended (killed?); "
                      f"safe outputs may not have been written: run 'hilsplc safe' on the station")
     else:
         pid = f"process {run.get('pid')} " if run.get("pid") else ""
         updated = run.get("updated")
         age = f", updated {time.time() - updated:.0f} s ago" if isinstance(updated, (int, float)) else ""
-        lines.append(f"  running ({pid}{'alive' if run.get('alive') else 'state unknown'}{age})")
+        how = f"; {run['alive_how']}" if run.get("alive_how") else ""
+        lines.append(f"  running ({pid}{'alive' if run.get('alive') else 'state unknown'}{how}{age})")
     lines.append(f"  {progress(run)}, {run.get('scans', 0)} scans, {run.get('overruns', 0)} overruns, "
                  f"{run.get('skipped', 0)} skipped; lateness p99 {_us(run.get('lateness_p99_us'))}, "
                  f"execution p99 {_us(run.get('execution_p99_us'))}")

@@ -12,13 +12,13 @@ import sys
 import pytest
 from conftest import ROOT
 
-from hilsplc.status import StatusFile, TerminalLine, read_run
+from hilsplc.status import StatusFile, TerminalLine, boot_id, process_start, read_run
 from hilsplc.testing import wait_until
 
 
 @pytest.fixture
 def run_pid():
-    """The pid of a live process whose command line names hilsplc, as a running run's does."""
+    """The pid of a live process whose command line names hilsplc (which alone no longer makes it the run)."""
     p = subprocess.Popen([sys.executable, "-c", "import sys; sys.stdin.read()", "hilsplc", "run"],
                          stdin=subprocess.PIPE)
     yield p.pid
@@ -123,10 +123,11 @@ def test_terminal_line_writes_nothing_when_not_a_tty():
 
 
 def test_status_of_a_running_run(tmp_path, run_pid):
-    StatusFile(tmp_path, background=False)(snap(warnings=["x: slow"], pid=run_pid))
+    StatusFile(tmp_path, background=False)(snap(warnings=["x: slow"], pid=run_pid, pid_start=process_start(run_pid),
+                                                 boot_id=boot_id()))
     r = hilsplc("status", tmp_path)
     assert r.returncode == 0, r.stderr
-    assert "running (process" in r.stdout and "alive" in r.stdout
+    assert f"running (process {run_pid} alive, updated" in r.stdout
     assert "t 3.0 / 12 s (25 %), 30 scans, 0 overruns" in r.stdout
     assert "device force: OK 29, STALE 1, FAULT 0, warnings 0" in r.stdout and "warning: x: slow" in r.stdout
     j = json.loads(hilsplc("status", tmp_path, "--json").stdout)
@@ -138,10 +139,49 @@ def test_status_of_a_killed_run(tmp_path):
     StatusFile(tmp_path, background=False)(snap(pid=int(dead.stdout)))
     run = read_run(tmp_path)
     assert run["alive"] is False
-    StatusFile(tmp_path, background=False)(snap(pid=os.getpid()))  # alive, but not a hilsplc: the pid was reused
-    assert read_run(tmp_path)["alive"] is False
+    assert run["alive_how"] == ""
+    start = process_start(os.getpid())
+    StatusFile(tmp_path, background=False)(snap(pid=os.getpid(), pid_start=start - 1))  # alive: the pid was reused
+    run = read_run(tmp_path)
+    assert run["alive"] is False and run["alive_how"].startswith(f"pid {os.getpid()} is now another process")
     r = hilsplc("status", tmp_path, "--watch")  # returns: the run will never end
     assert r.returncode == 0 and "NOT RUNNING" in r.stdout and "hilsplc safe" in r.stdout
+
+
+def test_status_json_records_the_start_time_and_boot_of_the_run_s_own_process(tmp_path):
+    StatusFile(tmp_path, background=False)(snap())
+    data = json.loads((tmp_path / "status.json").read_text())
+    assert data["pid"] == os.getpid() and data["pid_start"] == process_start(os.getpid()) > 0
+    assert data["boot_id"] == boot_id() and len(data["boot_id"]) == 36
+    run = read_run(tmp_path)
+    assert run["alive"] is True and run["alive_how"] == ""  # the run's own process: pid and start time match
+
+
+def test_a_live_process_named_hilsplc_with_another_start_time_is_not_the_run(tmp_path, run_pid):
+    wait_until(lambda: b"hilsplc" in open(f"/proc/{run_pid}/cmdline", "rb").read(), 10, what="the exec")
+    StatusFile(tmp_path, background=False)(snap(pid=run_pid, pid_start=process_start(run_pid) + 1,
+                                                 boot_id=boot_id()))
+    r = hilsplc("status", tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert f"NOT RUNNING: process {run_pid} is gone (pid {run_pid} is now another process" in r.stdout
+    assert json.loads(hilsplc("status", tmp_path, "--json").stdout)["alive"] is False
+
+
+def test_a_pid_of_an_earlier_boot_is_not_the_run(tmp_path):
+    StatusFile(tmp_path, background=False)(snap(boot_id="00000000-0000-0000-0000-000000000000"))
+    run = read_run(tmp_path)
+    assert run["alive"] is False and run["alive_how"].startswith("the machine was rebooted since")
+
+
+def test_an_older_status_json_without_a_start_time_is_judged_by_the_pid_alone(tmp_path, run_pid):
+    (tmp_path / "status.json").write_text(json.dumps(snap(pid=run_pid)))  # as an older hilsplc wrote it
+    r = hilsplc("status", tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert (f"running (process {run_pid} alive; judged by the pid alone: status.json has no start time "
+            f"(an older record)") in r.stdout
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    (tmp_path / "status.json").write_text(json.dumps(snap(pid=int(dead.stdout))))
+    assert read_run(tmp_path)["alive"] is False
 
 
 def test_status_of_a_finished_run_reads_the_summary(tmp_path):
