@@ -48,3 +48,44 @@ def test_runs_ten_seconds_on_the_real_time_clock_with_f_hat_from_the_sensor(tmp_
     assert all(abs(float(row["F_hat[N]"]) - 4.33) <= resolution for row in rows), [r["F_hat[N]"] for r in rows]
     assert all(float(row["F_hat[N]"]) == pytest.approx(fx) for row in rows)
     assert all(float(row["Fz[N]"]) == pytest.approx(fz) for row in rows)
+
+
+def test_a_first_scan_later_than_max_age_after_the_last_sample_holds_the_sensor_s_force(tmp_path, caplog):
+    import logging
+    import threading
+    import time
+
+    from hilsplc.assembly import build
+    from hilsplc.clock import RealtimeClock
+    from hilsplc.executive import EXIT_OK, Executive
+    from hilsplc.plugins import load_registry
+    from hilsplc.record import Recorder
+    from hilsplc.station import load_station
+    from hilsplc.testing import wait_until
+
+    with LeptrinoEmulator((4.33, 0.0, 60.0, 0.0, 0.0, 0.0), rate=1200.0) as emu:
+        station = load_station(STATION, load_registry(), [f"devices.force.port={emu.port}", "devices.force.max_age=30 ms",
+                                                          "devices.force.stale_limit=1 s",
+                                                          "scan.overrun.max_consecutive=1000"])
+        assembly = build(station, RealtimeClock())
+        force = next(d for d in assembly.devices if d.name == "force")
+        block = assembly.blocks[0]
+        reset = block.reset
+
+        def reset_while_the_sensor_pauses() -> None:  # after every activate, before the priming
+            reset()
+            emu.set_silent(True)
+            wait_until(lambda: time.monotonic() - force._latest[2] > 0.1, 5.0, what="the last sample 100 ms old")
+            threading.Timer(0.15, emu.set_silent, (False,)).start()
+
+        block.reset = reset_while_the_sensor_pauses
+        out = tmp_path / "run"
+        rec = Recorder(out, assembly.image, station_text=station.text, fsync_interval=0)
+        with caplog.at_level(logging.INFO, logger="hilsplc"):
+            result = Executive(assembly, recorder=rec, duration=0.5).run()
+        fx = emu.forces[0]
+    assert result.exit_code == EXIT_OK, result.reason
+    assert "inputs primed before the first scan: force OK at read " in caplog.text  # its first read was STALE
+    with (out / "scan.csv").open() as f:
+        first = next(csv.DictReader(f))
+    assert float(first["t[s]"]) == 0.0 and float(first["F_hat[N]"]) == pytest.approx(fx) != 0.0
