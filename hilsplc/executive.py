@@ -15,7 +15,9 @@ is OK, so that scan 1 computes with real inputs, never with the image's initial 
   from before the priming, and a simulated run is exactly what it was without the priming;
 * after a wait, the scan schedule starts when the priming ends and scan 1 reads every input
   again (its STALE reads then count towards ``stale_limit`` as in any scan);
-* a stop requested meanwhile ends the run before scan 1, safely ("stopped", 0 scans).
+* a stop requested meanwhile ends the run before scan 1, safely ("stopped", 0 scans);
+* :attr:`Executive.priming` (``summary.json``'s ``priming``) records the periods waited and each
+  input's reads.
 
 So a device's ``read`` must tolerate being called again at the same ``t`` after a STALE read
 (and, after a wait, after an OK one): it reports the newest data it has, and a STALE read still
@@ -151,6 +153,9 @@ class Executive:
         self.device_warnings = WarningWatch(assembly.devices, {
             s.name: s.max_warnings for s in assembly.station.devices if s.max_warnings is not None})
         self._next_beat_wall = 0.0
+        self.priming: dict[str, Any] | None = None
+        """How the inputs were primed before scan 1 (``summary.json``'s ``priming``): ``waits``, the scan
+        periods waited, and ``reads``, each input's reads; None when the run never got there."""
 
     # ---- lifecycle -------------------------------------------------------------------------
     def run(self) -> RunResult:
@@ -267,7 +272,7 @@ class Executive:
         self.device_warnings.log.flush()
         summary = self._summary(running=False, extra={
             "safe_state": report.steps, "signals_during_shutdown": list(self.stop.during_shutdown),
-            "device_warnings": self.device_warnings.summary()})
+            "device_warnings": self.device_warnings.summary(), "priming": self.priming})
         if self.recorder is not None and opened:
             problems = self.recorder.close(summary)  # logs each problem itself; never raises for OSError
             if problems and state.ended != "fault":  # the record failed at its end: the run is no success
@@ -386,6 +391,8 @@ class Executive:
         clock, period, stop = self.assembly.clock, self.assembly.station.scan.period, self.stop
         reads = [0] * len(plan.inputs)
         pending = list(range(len(plan.inputs)))
+        counts: dict[str, int] = dict.fromkeys((d.name for d in plan.inputs), 0)
+        self.priming = {"waits": 0, "reads": counts}
         deadline = clock.now()
         interval = BEAT_INTERVAL
         if self.notifier is not None and self.notifier.watchdog_interval:
@@ -395,8 +402,9 @@ class Executive:
             stale = []
             for k in pending:
                 dev = plan.inputs[k]
-                st = self._prime_call(plan.in_fns[k], dev, "read")
                 reads[k] += 1
+                counts[dev.name] = reads[k]
+                st = self._prime_call(plan.in_fns[k], dev, "read")
                 if st == Status.STALE:
                     if reads[k] > plan.stale_limit[k]:
                         why = f": {dev.stale_reason}" if dev.stale_reason else ""
@@ -417,6 +425,7 @@ class Executive:
                     raise FaultError(end.fault_reason or f"end of scan returned status {st!r} before the first scan",
                                      component=f"devices.{end.name}")
             deadline += period
+            self.priming["waits"] += 1
             clock.sleep_until(deadline)
             if stop.requested:
                 return None

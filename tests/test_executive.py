@@ -277,12 +277,14 @@ def test_an_input_stale_for_its_first_reads_shows_its_real_value_in_scan_1(stati
     assert sensor.scan == 3 + 10
     assert assembly.clock.now() == pytest.approx(0.2 + 0.9)  # the schedule started after the priming
     assert result.summary["device_counts"]["sensor"]["stale"] == 0  # the priming is no scan
+    assert result.summary["priming"] == {"waits": 2, "reads": {"sensor": 3}}
 
 
 def test_priming_reads_count_as_scan_1_when_they_are_ok_at_once(station_from, run_station):
     result, assembly, _ = run_station(station_from(FAKE_STATION), duration=1.0)
     sensor, _ = sensor_actuator(assembly)
     assert result.scans == 10 and sensor.scan == 10  # no extra read: a simulated run is unchanged
+    assert result.summary["priming"] == {"waits": 0, "reads": {"sensor": 1}}
     assert assembly.clock.now() == pytest.approx(0.9)
 
 
@@ -298,7 +300,8 @@ def test_an_input_never_ok_faults_before_scan_1_naming_the_device(station_from, 
     assert assembly.clock.now() == pytest.approx(0.2)    # one period between two tries
     assert_safe_and_closed(assembly)
     assert (out / "scan.csv").read_text().count("\n") == 1  # the header only
-    assert json.loads((out / "summary.json").read_text())["exit_code"] == EXIT_FAULT
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["exit_code"] == EXIT_FAULT and summary["priming"] == {"waits": 2, "reads": {"sensor": 3}}
 
 
 @pytest.mark.parametrize("override, reason", [

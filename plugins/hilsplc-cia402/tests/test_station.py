@@ -69,7 +69,11 @@ def test_a_run_over_slcan_drives_both_with_one_sync_per_scan(drives, tmp_path):
     assert summary["safe_state"]["wheel"] == {"safe": "done", "deactivate": "done", "close": "done"}
     with (out / "scan.csv").open() as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 100 and wheel.syncs == 100 and carriage.syncs == 100
+    # one SYNC per scan, and one per period the priming waited (the drives' first reads are STALE
+    # until a TPDO answers a SYNC: the priming's end-of-scan actions send it)
+    waits = summary["priming"]["waits"]
+    assert waits >= 1 and summary["priming"]["reads"] == {"wheel": waits + 1, "carriage": waits + 1}
+    assert len(rows) == 100 and wheel.syncs == 100 + waits and carriage.syncs == 100 + waits
     assert float(rows[-1]["omega[rad/s]"]) == pytest.approx(0.174533, rel=1e-3)
     assert float(rows[-1]["v[m/s]"]) == pytest.approx(0.005, rel=1e-3)
     assert wheel.target == 0 and wheel.consumer_ms == 0                # safe, then disarmed
