@@ -1,7 +1,7 @@
 """The scan-cycle executive: read inputs, run blocks, write outputs, every period.
 
 Before the first scan (after ``activate`` and the blocks' ``reset``) the executive **primes
-the inputs** (:meth:`Executive._prime`): it reads every input device at ``t = 0`` until its read
+the inputs** (:meth:`hilsplc.plan.ScanPlan.prime`): it reads every input device at ``t = 0`` until its read
 is OK, so that scan 1 computes with real inputs, never with the image's initial 0s.
 
 * every input is read once; one whose read is STALE is read again one scan period later (on
@@ -16,8 +16,8 @@ is OK, so that scan 1 computes with real inputs, never with the image's initial 
 * after a wait, the scan schedule starts when the priming ends and scan 1 reads every input
   again (its STALE reads then count towards ``stale_limit`` as in any scan);
 * a stop requested meanwhile ends the run before scan 1, safely ("stopped", 0 scans);
-* :attr:`Executive.priming` (``summary.json``'s ``priming``) records the periods waited and each
-  input's reads.
+* ``summary.json``'s ``priming`` records the periods waited and each input's reads (None when the
+  run never got there).
 
 So a device's ``read`` must tolerate being called again at the same ``t`` after a STALE read
 (and, after a wait, after an OK one): it reports the newest data it has, and a STALE read still
@@ -153,9 +153,6 @@ class Executive:
         self.device_warnings = WarningWatch(assembly.devices, {
             s.name: s.max_warnings for s in assembly.station.devices if s.max_warnings is not None})
         self._next_beat_wall = 0.0
-        self.priming: dict[str, Any] | None = None
-        """How the inputs were primed before scan 1 (``summary.json``'s ``priming``): ``waits``, the scan
-        periods waited, and ``reads``, each input's reads; None when the run never got there."""
 
     # ---- lifecycle -------------------------------------------------------------------------
     def run(self) -> RunResult:
@@ -272,7 +269,8 @@ class Executive:
         self.device_warnings.log.flush()
         summary = self._summary(running=False, extra={
             "safe_state": report.steps, "signals_during_shutdown": list(self.stop.during_shutdown),
-            "device_warnings": self.device_warnings.summary(), "priming": self.priming})
+            "device_warnings": self.device_warnings.summary(),
+            "priming": self._scan_plan.priming if self._scan_plan is not None else None})
         if self.recorder is not None and opened:
             problems = self.recorder.close(summary)  # logs each problem itself; never raises for OSError
             if problems and state.ended != "fault":  # the record failed at its end: the run is no success
@@ -312,7 +310,10 @@ class Executive:
         slot = scans = i = j = jb = 0
         beat_next, deadline, t = beat_every, t0, 0.0
         try:
-            primed = self._prime(plan)
+            interval = BEAT_INTERVAL
+            if self.notifier is not None and self.notifier.watchdog_interval:
+                interval = min(interval, self.notifier.watchdog_interval)
+            primed = plan.prime(self.assembly.clock, period, stop, self._beat, interval)
             if primed is None:
                 return "stopped", stop.why
             if primed:  # the priming's reads were scan 1's: it does not read again
@@ -379,75 +380,6 @@ class Executive:
         finally:
             tm.fold(plan.stamps, i)  # the complete scans; a scan cut short by a fault is not timed
             self.state.scans, self.state.t_last = scans, t
-
-    def _prime(self, plan: ScanPlan) -> bool | None:
-        """Read every input until it is OK, before scan 1 (see the module docstring).
-
-        Returns True when every first read was OK (they are scan 1's reads), False when it had to
-        wait (scan 1 reads again), None when a stop was requested meanwhile. Raises
-        :class:`FaultError` naming the device for a read that stays STALE past its
-        ``stale_limit``, returns FAULT or raises, and for an end-of-scan action that fails.
-        """
-        clock, period, stop = self.assembly.clock, self.assembly.station.scan.period, self.stop
-        reads = [0] * len(plan.inputs)
-        pending = list(range(len(plan.inputs)))
-        counts: dict[str, int] = dict.fromkeys((d.name for d in plan.inputs), 0)
-        self.priming = {"waits": 0, "reads": counts}
-        deadline = clock.now()
-        interval = BEAT_INTERVAL
-        if self.notifier is not None and self.notifier.watchdog_interval:
-            interval = min(interval, self.notifier.watchdog_interval)
-        beat_at = time.monotonic() + interval
-        while True:
-            stale = []
-            for k in pending:
-                dev = plan.inputs[k]
-                reads[k] += 1
-                counts[dev.name] = reads[k]
-                st = self._prime_call(plan.in_fns[k], dev, "read")
-                if st == Status.STALE:
-                    if reads[k] > plan.stale_limit[k]:
-                        why = f": {dev.stale_reason}" if dev.stale_reason else ""
-                        raise FaultError(f"no fresh data before the first scan: {reads[k]} reads STALE, one scan "
-                                         f"period apart (stale_limit {plan.stale_limit[k]}){why}",
-                                         component=f"devices.{dev.name}")
-                    stale.append(k)
-                elif st:
-                    raise FaultError(dev.fault_reason or f"read returned status {st!r} before the first scan",
-                                     component=f"devices.{dev.name}")
-            pending = stale
-            if not pending:
-                break
-            if stop.requested:
-                return None
-            for end, act in zip(plan.ends, plan.end_fns):  # e.g. the SYNC a CANopen drive's TPDO answers
-                if st := self._prime_call(act, end, "end of scan"):
-                    raise FaultError(end.fault_reason or f"end of scan returned status {st!r} before the first scan",
-                                     component=f"devices.{end.name}")
-            deadline += period
-            self.priming["waits"] += 1
-            clock.sleep_until(deadline)
-            if stop.requested:
-                return None
-            if time.monotonic() >= beat_at:  # a long priming (stale_limit null) still beats the watchdog
-                beat_at = time.monotonic() + interval
-                self._beat()
-        waited = {d.name: n for d, n in zip(plan.inputs, reads) if n > 1}
-        if waited:
-            log.info("inputs primed before the first scan: %s", ", ".join(
-                f"{name} OK at read {n}" for name, n in waited.items()))
-        return not waited
-
-    @staticmethod
-    def _prime_call(fn: Callable[[float], int], dev: Device, phase: str) -> int:
-        """``fn(0.0)`` for the priming: an exception is a fault of ``dev``, as in a scan."""
-        try:
-            return fn(0.0)
-        except (FaultError, StopNow):
-            raise
-        except (Exception, KeyboardInterrupt, SystemExit) as exc:  # plugin code: a fault of the component
-            raise FaultError(f"{type(exc).__name__} in {phase} before the first scan: {exc}",
-                             component=f"devices.{dev.name}") from exc
 
     def _plan(self) -> ScanPlan:
         return ScanPlan(self.assembly, self.recorder.bind_row() if self.recorder is not None else None)

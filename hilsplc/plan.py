@@ -10,16 +10,26 @@ device returns a status other than ``Status.OK``: :meth:`ScanPlan.input_status` 
 input counts towards its ``stale_limit``; a FAULT faults the run) and
 :meth:`ScanPlan.output_status`. Consecutive stale scans are counted without any per-scan
 reset: a STALE scan continues the count when the previous scan was STALE too.
+
+And the priming before scan 1 (:meth:`ScanPlan.prime`; the contract is in
+:mod:`hilsplc.executive`'s docstring): every input read until it is OK.
 """
 from __future__ import annotations
 
+import logging
 import sys
+import time
 from collections.abc import Callable
+from typing import Any
 
 from .assembly import Assembly
+from .clock import Clock
 from .component import Device, Status
 from .errors import FaultError
+from .stop import StopNow, StopRequest
 from .timing import ScanStamps
+
+log = logging.getLogger("hilsplc")
 
 
 class ScanPlan:
@@ -53,6 +63,67 @@ class ScanPlan:
         order = {c: n for n, c in enumerate(self.components)}
         self._writer_rank = [order.get(s.writer, len(order)) for s in assembly.image.signals]
         self.stamps = ScanStamps(len(inputs), len(assembly.blocks), len(outputs), len(ends))
+        self.priming: dict[str, Any] | None = None
+        """How :meth:`prime` went (``summary.json``'s ``priming``): ``waits``, the scan periods it
+        waited, and ``reads``, each input's reads; None before it ran."""
+
+    def prime(self, clock: Clock, period: float, stop: StopRequest, beat: Callable[[], None],
+              beat_interval: float) -> bool | None:
+        """Read every input at ``t = 0`` until it is OK, before scan 1 (see :mod:`hilsplc.executive`).
+
+        A STALE input is read again ``period`` later on ``clock``; between two tries the end-of-scan
+        actions run, no output writes; ``beat()`` is called about every ``beat_interval`` seconds of
+        wall time meanwhile. Returns True when every first read was OK (they are scan 1's reads),
+        False when it had to wait (scan 1 reads again), None when ``stop`` was requested meanwhile.
+        Raises :class:`FaultError` naming the device for a read that stays STALE past its
+        ``stale_limit``, returns FAULT or raises, and for an end-of-scan action that fails.
+        """
+        reads = [0] * len(self.inputs)
+        pending = list(range(len(self.inputs)))
+        counts: dict[str, int] = dict.fromkeys((d.name for d in self.inputs), 0)
+        waits = 0
+        self.priming = {"waits": waits, "reads": counts}
+        deadline = clock.now()
+        beat_at = time.monotonic() + beat_interval
+        while True:
+            stale = []
+            for k in pending:
+                dev = self.inputs[k]
+                reads[k] += 1
+                counts[dev.name] = reads[k]
+                st = _prime_call(self.in_fns[k], dev, "read")
+                if st == Status.STALE:
+                    if reads[k] > self.stale_limit[k]:
+                        why = f": {dev.stale_reason}" if dev.stale_reason else ""
+                        raise FaultError(f"no fresh data before the first scan: {reads[k]} reads STALE, one scan "
+                                         f"period apart (stale_limit {self.stale_limit[k]}){why}",
+                                         component=f"devices.{dev.name}")
+                    stale.append(k)
+                elif st:
+                    raise FaultError(dev.fault_reason or f"read returned status {st!r} before the first scan",
+                                     component=f"devices.{dev.name}")
+            pending = stale
+            if not pending:
+                break
+            if stop.requested:
+                return None
+            for end, act in zip(self.ends, self.end_fns):  # e.g. the SYNC a CANopen drive's TPDO answers
+                if st := _prime_call(act, end, "end of scan"):
+                    raise FaultError(end.fault_reason or f"end of scan returned status {st!r} before the first scan",
+                                     component=f"devices.{end.name}")
+            deadline += period
+            waits += 1
+            self.priming["waits"] = waits
+            clock.sleep_until(deadline)
+            if stop.requested:
+                return None
+            if time.monotonic() >= beat_at:  # a long priming (stale_limit null) still beats the watchdog
+                beat_at = time.monotonic() + beat_interval
+                beat()
+        if waits:
+            log.info("inputs primed before the first scan: %s", ", ".join(
+                f"{name} OK at read {n}" for name, n in counts.items() if n > 1))
+        return not waits
 
     def input_status(self, k: int, status: int, scan: int) -> None:
         """Input device ``k`` returned ``status`` (not OK) in scan number ``scan``: count or fault."""
@@ -103,3 +174,14 @@ class ScanPlan:
         if 0 <= position < len(self.components):
             return self.phases[position], self.components[position]
         return "scan", "scan"
+
+
+def _prime_call(fn: Callable[[float], int], dev: Device, phase: str) -> int:
+    """``fn(0.0)`` for the priming: an exception is a fault of ``dev``, as in a scan."""
+    try:
+        return fn(0.0)
+    except (FaultError, StopNow):
+        raise
+    except (Exception, KeyboardInterrupt, SystemExit) as exc:  # plugin code: a fault of the component
+        raise FaultError(f"{type(exc).__name__} in {phase} before the first scan: {exc}",
+                         component=f"devices.{dev.name}") from exc

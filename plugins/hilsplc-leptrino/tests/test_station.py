@@ -64,9 +64,9 @@ def test_a_first_scan_later_than_max_age_after_the_last_sample_holds_the_sensor_
     from hilsplc.testing import wait_until
 
     with LeptrinoEmulator((4.33, 0.0, 60.0, 0.0, 0.0, 0.0), rate=1200.0) as emu:
-        station = load_station(STATION, load_registry(), [f"devices.force.port={emu.port}", "devices.force.max_age=30 ms",
-                                                          "devices.force.stale_limit=1 s",
-                                                          "scan.overrun.max_consecutive=1000"])
+        station = load_station(STATION, load_registry(), [
+            f"devices.force.port={emu.port}", "devices.force.max_age=30 ms", "devices.force.stale_limit=1 s",
+            "scan.overrun.max_consecutive=1000"])
         assembly = build(station, RealtimeClock())
         force = next(d for d in assembly.devices if d.name == "force")
         block = assembly.blocks[0]
