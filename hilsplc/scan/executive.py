@@ -1,5 +1,28 @@
 """The scan-cycle executive: read inputs, run blocks, write outputs, every period.
 
+Before the first scan (after ``activate`` and the blocks' ``reset``) the executive **primes
+the inputs** (:meth:`hilsplc.scan.plan.ScanPlan.prime`): it reads every input device at ``t = 0`` until its read
+is OK, so that scan 1 computes with real inputs, never with the image's initial 0s.
+
+* every input is read once; one whose read is STALE is read again one scan period later (on
+  the station's clock), up to its ``stale_limit`` STALE reads (null: no limit); the next STALE
+  read faults the run naming the device and quoting its ``stale_reason`` (exit 3, safe outputs),
+  and a FAULT (or an exception) faults it as in a scan;
+* between two tries the end-of-scan actions run (a CANopen SYNC, so that drives answer with a
+  TPDO) but no output is written: the outputs hold what ``activate`` set until scan 1 writes;
+* when every read was OK at once (always so for the simulated devices), those reads **are**
+  scan 1's reads: scan 1 does not read again, its time (and so its lateness and overrun) counts
+  from before the priming, and a simulated run is exactly what it was without the priming;
+* after a wait, the scan schedule starts when the priming ends and scan 1 reads every input
+  again (its STALE reads then count towards ``stale_limit`` as in any scan);
+* a stop requested meanwhile ends the run before scan 1, safely ("stopped", 0 scans);
+* ``summary.json``'s ``priming`` records the periods waited and each input's reads (None when the
+  run never got there).
+
+So a device's ``read`` must tolerate being called again at the same ``t`` after a STALE read
+(and, after a wait, after an OK one): it reports the newest data it has, and a STALE read still
+writes the newest value it has into the image.
+
 One scan at slot ``k`` (scan time ``t = k * period``, deadline ``t0 + t``):
 
 1. wait for the deadline (the clock: real time or virtual);
@@ -52,7 +75,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from hilsplc.contract.component import Device
+from hilsplc.contract.component import Device, Status
 from hilsplc.errors import DeviceError, FaultError, HilsError, RecordError
 from hilsplc.record.recorder import Recorder
 from hilsplc.scan.health import WarningWatch
@@ -79,6 +102,11 @@ BEAT_INTERVAL = 1.0
 
 Observer = Callable[[Mapping[str, Any]], None]
 """Called with a status snapshot; must return quickly and not raise (one that raises is dropped)."""
+
+
+def _primed(t: float) -> Status:
+    """Scan 1's read of an input whose priming read was OK (and is scan 1's read)."""
+    return Status.OK
 
 
 @dataclass
@@ -256,7 +284,8 @@ class Executive:
         self.device_warnings.log.flush()
         summary = self._summary(running=False, extra={
             "safe_state": report.steps, "signals_during_shutdown": list(self.stop.during_shutdown),
-            "device_warnings": self.device_warnings.summary()})
+            "device_warnings": self.device_warnings.summary(),
+            "priming": self._scan_plan.priming if self._scan_plan is not None else None})
         if self.recorder is not None and opened:
             problems = self.recorder.close(summary)  # logs each problem itself; never raises for OSError
             if problems and state.ended != "fault":  # the record failed at its end: the run is no success
@@ -296,10 +325,21 @@ class Executive:
         eps = 1e-9 * period
         beat_every = self._beat_every(period)
         t0 = now()
-        monitor = self._monitor = OverrunMonitor(self.assembly.station.scan.overrun, period, t0, tm)
         slot = scans = i = j = jb = 0
         beat_next, deadline, t = beat_every, t0, 0.0
         try:
+            interval = BEAT_INTERVAL
+            if self.notifier is not None and self.notifier.watchdog_interval:
+                interval = min(interval, self.notifier.watchdog_interval)
+            primed = plan.prime(self.assembly.clock, period, stop, self._beat, interval)
+            if primed is None:
+                return "stopped", stop.why
+            if primed:  # the priming's reads were scan 1's: it does not read again
+                reads: list[Callable[[float], Status]] = [_primed] * len(in_fns)
+            else:       # it waited: the schedule starts now and scan 1 reads again
+                reads = in_fns
+                deadline = t0 = now()
+            monitor = self._monitor = OverrunMonitor(self.assembly.station.scan.overrun, period, t0, tm)
             while not stop.requested and slot < n_slots:
                 sleep_until(deadline)
                 wake = now()
@@ -309,12 +349,13 @@ class Executive:
                 jb = j
                 stamps[j] = perf()
                 j += 1
-                for k, fn in enumerate(in_fns):
+                for k, fn in enumerate(reads):
                     st = fn(t)
                     stamps[j] = perf()
                     j += 1
                     if st:
                         plan.input_status(k, st, scans)
+                reads = in_fns
                 for update in blk_fns:
                     update(t)
                     stamps[j] = perf()

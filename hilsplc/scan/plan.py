@@ -18,14 +18,22 @@ its place (so every later scan is a direct call, with no check), and faults the 
 method returned anything but a :class:`~hilsplc.Status` ("devices.x: read() returned None, not
 a hilsplc.Status (return Status.OK)"). After the first scan, a non-Status that is true (a
 ``True``, a ``1``) is still caught, in the rare branch.
+
+And the priming before scan 1 (:meth:`ScanPlan.prime`; the contract is in
+:mod:`hilsplc.scan.executive`'s docstring): every input read until it is OK.
 """
 from __future__ import annotations
 
+import logging
 import sys
+import time
 from collections.abc import Callable
+from typing import Any
 
+from hilsplc.contract.clock import Clock
 from hilsplc.contract.component import Device, Status
 from hilsplc.errors import FaultError
+from hilsplc.scan.stop import StopNow, StopRequest
 from hilsplc.scan.timing import ScanStamps
 from hilsplc.station.assembly import Assembly
 
@@ -46,6 +54,8 @@ def _first_call(fns: list[Callable[[float], Status]], k: int, method: str, who: 
 
 def _not_a_status(method: str, value: object) -> str:
     return f"{method}() returned {value!r}, not a hilsplc.Status (return Status.OK)"
+
+log = logging.getLogger("hilsplc")
 
 
 class ScanPlan:
@@ -89,6 +99,68 @@ class ScanPlan:
         order = {c: n for n, c in enumerate(self.components)}
         self._writer_rank = [order.get(s.writer, len(order)) for s in assembly.image.signals]
         self.stamps = ScanStamps(len(inputs), len(assembly.blocks), len(outputs), len(ends))
+        self.priming: dict[str, Any] | None = None
+        """How :meth:`prime` went (``summary.json``'s ``priming``): ``waits``, the scan periods it
+        waited, and ``reads``, each input's reads; None before it ran."""
+
+    def prime(self, clock: Clock, period: float, stop: StopRequest, beat: Callable[[], None],
+              beat_interval: float) -> bool | None:
+        """Read every input at ``t = 0`` until it is OK, before scan 1 (see :mod:`hilsplc.scan.executive`).
+
+        A STALE input is read again ``period`` later on ``clock``; between two tries the end-of-scan
+        actions run, no output writes; ``beat()`` is called about every ``beat_interval`` seconds of
+        wall time meanwhile. Returns True when every first read was OK (they are scan 1's reads),
+        False when it had to wait (scan 1 reads again), None when ``stop`` was requested meanwhile.
+        Raises :class:`FaultError` naming the device for a read that stays STALE past its
+        ``stale_limit``, returns FAULT or raises, and for an end-of-scan action that fails.
+        """
+        reads = [0] * len(self.inputs)
+        pending = list(range(len(self.inputs)))
+        counts: dict[str, int] = dict.fromkeys((d.name for d in self.inputs), 0)
+        waits = 0
+        self.priming = {"waits": waits, "reads": counts}
+        deadline = clock.now()
+        beat_at = time.monotonic() + beat_interval
+        while True:
+            stale = []
+            for k in pending:
+                dev = self.inputs[k]
+                reads[k] += 1
+                counts[dev.name] = reads[k]
+                st = _prime_call(self.in_fns[k], dev, "read")
+                if st == Status.STALE:
+                    limit = self.stale_limit[self._in_dev[k]]
+                    if reads[k] > limit:
+                        why = f": {dev.stale_reason}" if dev.stale_reason else ""
+                        raise FaultError(f"no fresh data before the first scan: {reads[k]} reads STALE, one scan "
+                                         f"period apart (stale_limit {limit}){why}",
+                                         component=f"devices.{dev.name}")
+                    stale.append(k)
+                elif st:
+                    raise FaultError(dev.fault_reason or f"read() returned Status.{Status(st).name} before the first "
+                                     "scan (no fault_reason set)", component=f"devices.{dev.name}")
+            pending = stale
+            if not pending:
+                break
+            if stop.requested:
+                return None
+            for end, act in zip(self.ends, self.end_fns):  # e.g. the SYNC a CANopen drive's TPDO answers
+                if st := _prime_call(act, end, "end of scan"):
+                    raise FaultError(end.fault_reason or f"end_of_scan() returned Status.{Status(st).name} before the "
+                                     "first scan (no fault_reason set)", component=f"devices.{end.name}")
+            deadline += period
+            waits += 1
+            self.priming["waits"] = waits
+            clock.sleep_until(deadline)
+            if stop.requested:
+                return None
+            if time.monotonic() >= beat_at:  # a long priming (stale_limit null) still beats the watchdog
+                beat_at = time.monotonic() + beat_interval
+                beat()
+        if waits:
+            log.info("inputs primed before the first scan: %s", ", ".join(
+                f"{name} OK at read {n}" for name, n in counts.items() if n > 1))
+        return not waits
 
     def input_status(self, k: int, status: int, scan: int) -> None:
         """Input device ``k`` returned ``status`` (not OK) in scan number ``scan``: count or fault."""
@@ -126,6 +198,7 @@ class ScanPlan:
             if dev.name == device:
                 return self._stale_total[k]
         return 0
+
     def check_finite(self, values: list[float]) -> None:
         """The image's sum is not finite: fault naming the first non-finite signal in scan order.
 
@@ -148,3 +221,14 @@ class ScanPlan:
         if 0 <= position < len(self.components):
             return self.phases[position], self.components[position]
         return "scan", "scan"
+
+
+def _prime_call(fn: Callable[[float], Status], dev: Device, phase: str) -> Status:
+    """``fn(0.0)`` for the priming: an exception is a fault of ``dev``, as in a scan."""
+    try:
+        return fn(0.0)
+    except (FaultError, StopNow):
+        raise
+    except (Exception, KeyboardInterrupt, SystemExit) as exc:  # plugin code: a fault of the component
+        raise FaultError(f"{type(exc).__name__} in {phase} before the first scan: {exc}",
+                         component=f"devices.{dev.name}") from exc
