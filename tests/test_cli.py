@@ -28,12 +28,14 @@ def hilsplc(*args, cwd=None, env=None, timeout=120):
                           cwd=cwd, env=env, timeout=timeout)
 
 
+@pytest.mark.slow
 def test_check_valid_station():
     r = hilsplc("check", STATIONS / "sim-exp1-hils.yaml")
     assert r.returncode == 0, r.stderr
     assert "is valid" in r.stdout and "v[m/s]" in r.stdout
 
 
+@pytest.mark.slow
 def test_check_invalid_station_exit_2_no_traceback(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("station: {name: x}\nscan:\n  period: 0.1\nblocks:\n  dyn:\n    type: hils.dynamics\n    d: 1.5\n")
@@ -43,6 +45,7 @@ def test_check_invalid_station_exit_2_no_traceback(tmp_path):
     assert "Traceback" not in r.stderr
 
 
+@pytest.mark.slow
 def test_run_invalid_command_line_exit_2():
     r = hilsplc("run", STATIONS / "sim-exp1-hils.yaml", "--clock", "sundial")
     assert r.returncode == 2 and "Traceback" not in r.stderr
@@ -50,6 +53,7 @@ def test_run_invalid_command_line_exit_2():
     assert r.returncode == 2 and "cannot read station file" in r.stderr
 
 
+@pytest.mark.slow
 def test_run_refuses_to_overwrite(tmp_path):
     (tmp_path / "keep.txt").write_text("data")
     r = hilsplc("run", STATIONS / "sim-exp1-hils.yaml", "--out", tmp_path, "--duration", "1")
@@ -57,6 +61,7 @@ def test_run_refuses_to_overwrite(tmp_path):
     assert (tmp_path / "keep.txt").read_text() == "data"
 
 
+@pytest.mark.slow
 def test_run_fault_exit_3(tmp_path):
     out = tmp_path / "run"
     # a sensor that sees nothing: the station faults when the soil model cannot carry the load
@@ -68,6 +73,7 @@ def test_run_fault_exit_3(tmp_path):
     assert summary["ended"] == "fault" and summary["exit_code"] == 3
 
 
+@pytest.mark.slow
 def test_plugins_lists_types_with_distribution():
     r = hilsplc("plugins", "--json")
     assert r.returncode == 0
@@ -79,6 +85,7 @@ def test_plugins_lists_types_with_distribution():
     assert "d: float [1] 0.0<=x<=1.0 default 0.994" in r.stdout
 
 
+@pytest.mark.slow
 def test_exp1_hils_and_actual_compare(tmp_path):
     h, a = tmp_path / "hils", tmp_path / "actual"
     r1 = hilsplc("run", STATIONS / "sim-exp1-hils.yaml", "--out", h)
@@ -105,6 +112,8 @@ def test_compare_bad_run_dir(tmp_path):
     assert r.returncode == 2 and "scan.csv" in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
 def test_signal_stops_a_realtime_run_safely(tmp_path, signum):
     out = tmp_path / "run"
@@ -127,6 +136,8 @@ def test_signal_stops_a_realtime_run_safely(tmp_path, signum):
     assert float(rows[-1].split(",")[col]) > 0.0
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 def test_sigkill_loses_no_completed_scan(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", str(STATIONS / "sim-exp1-hils.yaml"),
@@ -148,12 +159,15 @@ def test_sigkill_loses_no_completed_scan(tmp_path):
     assert summary["ended"] is None  # the process never got to write its final summary
 
 
+@pytest.mark.slow
 def test_safe_command():
     r = hilsplc("safe", STATIONS / "sim-exp1-hils.yaml")
     assert r.returncode == 0, r.stderr
     assert "safe outputs applied to every device" in r.stdout
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 def test_a_station_with_a_hardware_plugin_runs_against_its_emulator(tmp_path):
     # the serial scale is found through its entry point and read every scan on the real-time clock
     from hilsplc_serial_scale.emulator import ScaleEmulator

@@ -40,6 +40,7 @@ def test_warnings_are_counted_and_reported_in_the_summary(station_from, caplog):
     assert "device 'sensor': 10 new warnings, 10 in all (corrupt_frame 10); last: corrupt_frame: bad BCC" in caplog.text
 
 
+@pytest.mark.slow
 def test_max_warnings_faults_the_run_when_the_share_is_exceeded(station_from):
     over = ["scan.period=0.01", "devices.sensor.max_warnings={per_scan: 0.05, window: 2 s}"]
     st = station_from(FAKE_STATION, over)
@@ -52,6 +53,7 @@ def test_max_warnings_faults_the_run_when_the_share_is_exceeded(station_from):
     assert result.summary["duration"] < 4.0
 
 
+@pytest.mark.slow
 def test_a_share_under_max_warnings_is_no_fault(station_from):
     st = station_from(FAKE_STATION, ["scan.period=0.01", "devices.sensor.max_warnings={per_scan: 0.2}"])
     assembly = build(st, RealtimeClock())

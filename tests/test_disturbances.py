@@ -134,6 +134,7 @@ def test_noise_is_deterministic_for_a_seed_and_name():
     assert run_times(blk, img, ix, [0.0, 0.01, 0.02], out="F_dist") == first  # reset restarts the stream
 
 
+@pytest.mark.slow
 def test_first_order_noise_std_and_bandwidth():
     period, fc, a = 0.001, 5.0, math.exp(-2 * math.pi * 5.0 * 0.001)
     y = noise(period, 200_000, std=2.0, cutoff=fc)

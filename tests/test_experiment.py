@@ -32,6 +32,7 @@ def png_ok(path):
     return image.ndim == 3 and image.shape[0] > 100 and image.shape[1] > 100
 
 
+@pytest.mark.slow
 def test_exp1_table_is_compare_on_the_same_runs(exp1):
     out, outcome = exp1
     c = compare(load_run(out / "hils"), load_run(out / "actual"))
@@ -68,6 +69,7 @@ def test_exp1_figures_decode_with_units_and_every_run_in_the_legend(exp1):
                                                     / (0.10 * series[1].run.columns["omega"][-1]))
 
 
+@pytest.mark.slow
 def test_exp3_and_exp4_tables_are_the_metrics(tmp_path):
     out = tmp_path / "all"
     outcome = run_experiments("all", out, overrides=("scan.duration=20",), workers=2, figures=False)
@@ -89,6 +91,7 @@ def test_exp3_and_exp4_tables_are_the_metrics(tmp_path):
     assert not list(out.rglob("*.png"))
 
 
+@pytest.mark.slow
 def test_the_grid_and_bar_figures(tmp_path):
     out = tmp_path / "e3"
     outcome = run_experiments("exp3", out, overrides=("scan.duration=20",), workers=2)
@@ -141,6 +144,7 @@ def test_without_matplotlib_the_tables_are_still_written(tmp_path, monkeypatch, 
     assert (tmp_path / "r/table2.json").exists() and not list((tmp_path / "r").glob("*.png"))
 
 
+@pytest.mark.slow
 def test_the_command_line_prints_the_tables_and_where_the_figures_are(tmp_path):
     out = tmp_path / "cli"
     r = subprocess.run([sys.executable, "-m", "hilsplc", "experiment", "exp1", "--set", SHORT[0], "--out", str(out)],

@@ -166,6 +166,8 @@ def test_observers_see_the_start_every_second_and_the_end(station_from):
     assert last["pid"] == os.getpid() and last["station"] == "fake"
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 def test_observers_get_a_snapshot_about_every_second_in_real_time(station_from):
     from hilsplc.clock import RealtimeClock
     st = station_from(FAKE_STATION, ["scan.period=0.05"])
@@ -197,6 +199,8 @@ sys.exit(entry.main())
 """
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 def test_a_signal_right_after_start_up_stops_before_anything_opens(tmp_path):
     out = tmp_path / "run"
     p = subprocess.run([sys.executable, "-c", EARLY_SIGNAL, "run", "stations/sim-exp1-hils.yaml", "--clock",
@@ -215,6 +219,7 @@ def test_a_signal_during_another_command_ends_it_with_128_plus_the_signal():
     assert p.returncode in (0, 129), p.stderr
 
 
+@pytest.mark.slow
 def test_an_unwritable_out_says_nothing_was_started(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("x")

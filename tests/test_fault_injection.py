@@ -13,8 +13,10 @@ hold whatever happens:
 * **no traceback** on stderr.
 
 The campaigns run a few processes in parallel (the machine has 2 cores). They are marked
-``faults`` (selected by default; ``-m "not faults"`` skips them). After a full run the results are
-written to ``docs/reliability.md``.
+``faults`` and ``slow`` (selected by default; ``-m "not faults"`` or the fast tier ``-m "not slow"``
+skips them), those on the real-time clock ``realtime`` too. The module is one ``xdist_group``: its
+tests run in order on one pytest-xdist worker, so that the last one, after a full run, writes what all
+of them saw to ``docs/reliability.md``.
 """
 from __future__ import annotations
 
@@ -33,7 +35,7 @@ from pathlib import Path
 import pytest
 from conftest import ROOT
 
-pytestmark = pytest.mark.faults
+pytestmark = [pytest.mark.faults, pytest.mark.slow, pytest.mark.xdist_group("fault_injection")]
 
 TESTS = Path(__file__).resolve().parent
 ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")]),
@@ -209,6 +211,7 @@ def _sigterm_case(base: Path, k: int, at: float) -> Outcome:
     return Outcome("SIGTERM", f"at {at * 1e3:.0f} ms: {phase}", not problems, problems, kind=phase)
 
 
+@pytest.mark.realtime
 def test_sigterm_at_50_random_moments_of_the_process_life(tmp_path):
     path, log = station(tmp_path)
     t0 = time.monotonic()
@@ -242,6 +245,7 @@ def _sigkill_case(base: Path, k: int, at: float) -> Outcome:
                    kind=f"killed {phase}, then made safe by hilsplc safe")
 
 
+@pytest.mark.realtime
 def test_sigkill_at_20_random_moments_then_hilsplc_safe(tmp_path):
     campaign("SIGKILL at a random moment, then `hilsplc safe`", _sigkill_case, tmp_path, random.Random(11), 20,
              0.05, 1.6)
@@ -263,6 +267,7 @@ CASES = {
 }
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("case", list(CASES))
 def test_one_failure_in_a_run(tmp_path, case):
     overrides, status, component = CASES[case]
@@ -319,6 +324,7 @@ def _pid_of(log: Path) -> int:
     return rows[0][0] if rows else -1
 
 
+@pytest.mark.realtime
 def test_a_deleted_run_directory(tmp_path):
     import shutil
     path, log = station(tmp_path, duration=20.0)
@@ -345,6 +351,7 @@ def test_a_deleted_run_directory(tmp_path):
 
 # ---- corrupt frames from a real serial device (the serial-scale emulator on a pty) -----------
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("corrupt", ["every 10th line", "every line"])
 def test_corrupt_frames_from_a_serial_scale(tmp_path, corrupt):
     pytest.importorskip("hilsplc_serial_scale")
@@ -398,43 +405,31 @@ def _check_refused(rc: int, stdout: str, stderr: str) -> list[str]:
     return problems
 
 
-def test_every_malformed_station_file_is_refused(tmp_path):
-    """Every file of tests/hostile.py through `hilsplc check` in this process, and a sample of them
-    through `hilsplc run` in real processes: exit 2, one error line, no traceback."""
-    import contextlib
-    import io
-
+def test_a_sample_of_malformed_station_files_is_refused_by_real_runs(tmp_path):
+    """A sample of the files of tests/hostile.py through `hilsplc run` in real processes: exit 2, one error
+    line, no traceback, no run directory. (Every file of the corpus is checked in process, once, by
+    tests/test_hostile_stations.py.)"""
     from hostile import malformed_stations
 
-    from hilsplc import cli
-
     items = list(malformed_stations())
-    outcomes = []
-    for k, (name, data) in enumerate(items):
-        path = tmp_path / f"m{k}.yaml"
-        path.write_bytes(data)
-        out, err = io.StringIO(), io.StringIO()
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-            rc = cli.main(["check", str(path)])
-        problems = _check_refused(rc, out.getvalue(), err.getvalue())
-        outcomes.append(Outcome(name, "hilsplc check", not problems, problems, kind="refused by check (in process)"))
-    sample = random.Random(5).sample(range(len(items)), 40)
+    sample = random.Random(5).sample(range(len(items)), 8)
 
     def through_run(k: int) -> Outcome:
-        run = tmp_path / f"run{k}"
-        p, out, err = run_case(tmp_path, ["run", str(tmp_path / f"m{k}.yaml"), "--out", str(run)])
+        path, run = tmp_path / f"m{k}.yaml", tmp_path / f"run{k}"
+        path.write_bytes(items[k][1])
+        p, out, err = run_case(tmp_path, ["run", str(path), "--out", str(run)])
         problems = _check_refused(p.returncode, out, err)
         if run.exists():
             problems.append("a run directory was made")
         return Outcome(items[k][0], "hilsplc run", not problems, problems, kind="refused by run (a process)")
 
     with ThreadPoolExecutor(max_workers=3) as pool:
-        outcomes += list(pool.map(through_run, sample))
+        outcomes = list(pool.map(through_run, sample))
     for o in outcomes:
-        record("a malformed station file", o)
+        record(f"a malformed station file (a sample of the {len(items)} that tests/test_hostile_stations.py "
+               "refuses in process)", o)
     bad = [f"{o.case} ({o.detail}): {o.problems}" for o in outcomes if not o.held]
-    assert not bad, bad[:10]
-    assert len(items) >= 400
+    assert not bad, bad
 
 
 # ---- the report ----------------------------------------------------------------------------

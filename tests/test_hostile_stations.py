@@ -4,7 +4,11 @@ Whatever a station file or a ``--set`` value holds, loading it either succeeds o
 StationError whose message starts with its source (``FILE:LINE:COL: `` or ``FILE: ``);
 through the CLI: exit 2, one line ``hilsplc: error: ...`` on stderr, no traceback, within
 200 MB of address space (the subprocesses run under RLIMIT_AS) and a generous hang guard.
-The malformed files come from ``tests/hostile.py`` (mutations of the real stations).
+The malformed files come from ``tests/hostile.py`` (mutations of the real stations); this module is the
+one place the whole corpus is checked (in process; the fast tier, ``-m "not slow"``, checks the mutations of
+two stations and the whole files). The CLI cases run ``hilsplc.cli.main`` in process too, except a sample
+of them (:data:`CLI_SAMPLE`, the ones that would exhaust memory or time if a limit failed) that run the
+real ``hilsplc`` command in subprocesses under the address-space limit.
 """
 from __future__ import annotations
 
@@ -54,12 +58,15 @@ def refused(path: Path, registry, overrides=()) -> StationError | None:
     return None
 
 
-# ---- every malformed file of the generator, in process ----
+# ---- every malformed file of the generator, in process: the one check of the whole corpus ----
 
-IN_PROCESS = [(n, d) for n, d in malformed_stations([HILS, HARDWARE])]
+FAST_BASES = (HILS.stem, HARDWARE.stem)
+"""The stations whose mutations the fast tier checks (with the whole files); the others' are ``slow``."""
+CORPUS = [pytest.param(n, d, id=n, marks=() if "/" not in n or n.split("/")[0] in FAST_BASES else pytest.mark.slow)
+          for n, d in malformed_stations()]
 
 
-@pytest.mark.parametrize("name, data", IN_PROCESS, ids=[n for n, _ in IN_PROCESS])
+@pytest.mark.parametrize("name, data", CORPUS)
 def test_every_malformed_file_is_refused(registry, tmp_path, name, data):
     path = tmp_path / "station.yaml"
     path.write_bytes(data)
@@ -140,6 +147,7 @@ def _malformed(draw) -> bytes:
     return data
 
 
+@pytest.mark.slow
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                    HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(data=_malformed())
@@ -150,6 +158,7 @@ def test_property_a_mutated_station_loads_or_is_refused_with_its_location(regist
         refused(path, registry)
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(key=st.one_of(st.sampled_from(["station.name", "scan.period", "blocks.dynamics.d", "devices.carriage.signals",
                                       "blocks.dynamics.d.x", "devices.testbed.type", "record.dir", "scan.realtime.cpus",
@@ -318,14 +327,21 @@ CLI_RUNS: dict[str, list[str]] = {
 }
 
 
+CLI_SAMPLE = ("billion-laughs", "merge-bomb", "many-nodes", "period-deep-flow-seq", "over-1-mib", "name-esc-raw",
+              "set-alias-bomb", "set-huge-value", "run-duration-nan", "run-hostile-file")
+"""The CLI cases that run the real ``hilsplc`` command in a subprocess (address space limited): those whose
+failure would be a blow-up (memory, nesting, size), one control character, one of each command line."""
+CLI_CASES = list(CLI_FILES) + list(CLI_SETS) + list(CLI_RUNS)
+
+
 def _cli(args: list[str], cwd: Path) -> subprocess.CompletedProcess[bytes]:
     return subprocess.run([HILSPLC, *args], cwd=cwd, capture_output=True, timeout=HANG_GUARD,
                           preexec_fn=_limit_memory)
 
 
 @pytest.fixture(scope="module")
-def cli_results(tmp_path_factory) -> dict[str, tuple[subprocess.CompletedProcess[bytes], str]]:
-    """Every CLI case, run in parallel subprocesses (2 at a time per CPU): name -> (result, file)."""
+def cli_jobs(tmp_path_factory) -> tuple[Path, dict[str, list[str]]]:
+    """The command line of every CLI case (its files written to a directory of the module): (dir, name -> args)."""
     tmp = tmp_path_factory.mktemp("hostile-cli")
     jobs: dict[str, list[str]] = {}
     for name, data in CLI_FILES.items():
@@ -336,22 +352,40 @@ def cli_results(tmp_path_factory) -> dict[str, tuple[subprocess.CompletedProcess
         jobs[name] = ["check", str(HARDWARE if "hardware" in name else HILS), *args]
     for name, args in CLI_RUNS.items():
         jobs[name] = [a.replace("FILE", str(tmp / "period-recursive-alias.yaml")) for a in args]
+    return tmp, jobs
+
+
+@pytest.fixture(scope="module")
+def sample_results(cli_jobs) -> dict[str, subprocess.CompletedProcess[bytes]]:
+    """The :data:`CLI_SAMPLE` cases through the real command, in parallel subprocesses: name -> result."""
+    tmp, jobs = cli_jobs
     with ThreadPoolExecutor(max_workers=4) as pool:
-        futures = {name: pool.submit(_cli, args, tmp) for name, args in jobs.items()}
-        return {name: (f.result(), jobs[name][1]) for name, f in futures.items()}
+        futures = {name: pool.submit(_cli, jobs[name], tmp) for name in CLI_SAMPLE}
+        return {name: f.result() for name, f in futures.items()}
 
 
-@pytest.mark.parametrize("name", list(CLI_FILES) + list(CLI_SETS) + list(CLI_RUNS))
-def test_cli_refuses_with_one_line_and_exit_2(cli_results, name):
-    result, target = cli_results[name]
-    err = result.stderr.decode("utf-8", "replace")
+def test_the_cli_sample_names_real_cases():
+    assert set(CLI_SAMPLE) <= set(CLI_CASES) and len(set(CLI_SAMPLE)) == len(CLI_SAMPLE)
+    assert {n for n in CLI_SAMPLE if n in CLI_SETS} and {n for n in CLI_SAMPLE if n in CLI_RUNS}
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in CLI_SAMPLE else n for n in CLI_CASES])
+def test_cli_refuses_with_one_line_and_exit_2(request, cli_jobs, capsys, name):
+    tmp, jobs = cli_jobs
+    if name in CLI_SAMPLE:
+        result = request.getfixturevalue("sample_results")[name]
+        returncode, err = result.returncode, result.stderr.decode("utf-8", "replace")
+    else:
+        from hilsplc import cli
+        returncode = cli.main(jobs[name])
+        err = capsys.readouterr().err
     assert "Traceback" not in err, err
-    assert result.returncode == 2, (result.returncode, err)
+    assert returncode == 2, (returncode, err)
     lines = err.splitlines()
     assert len(lines) == 1 and lines[0].startswith("hilsplc: error: "), err
     assert not any(ord(c) < 32 for c in lines[0]), lines[0]
     if name in CLI_FILES:
-        assert lines[0].startswith(f"hilsplc: error: {target}"), lines[0]
+        assert lines[0].startswith(f"hilsplc: error: {jobs[name][1]}"), lines[0]
     elif name in CLI_SETS:
         assert lines[0].startswith("hilsplc: error: --set ") or "scan.clock: " in lines[0], lines[0]
 

@@ -164,6 +164,7 @@ def private_imports(path: Path) -> list[str]:
     return found
 
 
+@pytest.mark.slow
 def test_no_module_imports_a_private_name_of_another_package():
     found = [f for p in modules() for f in private_imports(p)]
     assert not found, "private names used across packages:\n" + "\n".join(found)

@@ -144,6 +144,7 @@ def test_every_log_key_is_documented():
         assert f"| `{name}` |" in text, name
 
 
+@pytest.mark.slow
 def test_station_log_levels_reach_a_run(tmp_path):
     station = tmp_path / "s.yaml"
     station.write_text((ROOT / "stations/sim-exp1-hils.yaml").read_text() + "\nlog: {level: info}\n")

@@ -7,6 +7,7 @@ import subprocess
 import sys
 import threading
 
+import pytest
 from conftest import ROOT
 
 from hilsplc.notify import Notifier
@@ -25,6 +26,8 @@ def test_notifier_from_env_and_abstract_address():
     assert other_pid.watchdog_interval is None
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 def test_run_notifies_systemd(tmp_path):
     path = str(tmp_path / "notify.sock")
     server = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)

@@ -21,6 +21,7 @@ def runs(tmp_path_factory):
     return [base / "sim-exp1-hils", base / "sim-exp1-actual", other]
 
 
+@pytest.mark.slow
 def test_signals_of_runs_overlaid_with_units_and_a_legend(runs, tmp_path):
     out = plot(runs[:2], ["v", "F_hat"], tmp_path / "p.png")
     import matplotlib.image

@@ -34,6 +34,7 @@ def write_dist(root, dist, module, body, ep_name):
     (info / "entry_points.txt").write_text(f"[hilsplc]\n{ep_name} = {module}\n")
 
 
+@pytest.mark.slow
 def test_a_plugin_that_fails_to_import_breaks_only_itself(tmp_path):
     write_dist(tmp_path, "hilsplc-broken", "hilsplc_broken", "import a_vendor_sdk_that_is_missing\n", "broken")
     write_dist(tmp_path, "hilsplc-raises", "hilsplc_raises", """
@@ -57,6 +58,7 @@ def test_a_plugin_that_fails_to_import_breaks_only_itself(tmp_path):
     assert r.returncode == 0, r.stderr
 
 
+@pytest.mark.slow
 def test_unknown_type_mentions_broken_plugins(tmp_path):
     write_dist(tmp_path, "hilsplc-broken", "hilsplc_broken", "raise ImportError('no libusb')\n", "broken")
     station = tmp_path / "s.yaml"
@@ -105,6 +107,7 @@ def test_duplicate_type_and_bad_classes_are_plugin_errors():
     assert reg.blocks["hils.dynamics"].plugin.name == "blocks"  # the built-in is intact
 
 
+@pytest.mark.slow
 def test_disable_plugins_by_name():
     import os
     env = dict(os.environ, HILSPLC_DISABLE_PLUGINS="serial_scale")
@@ -136,6 +139,7 @@ def test_a_hook_not_marked_hookimpl_is_never_called():
     assert not [t for t in infos if t.plugin.name.startswith("unmarked")]
 
 
+@pytest.mark.slow
 def test_a_class_that_breaks_its_contract_is_refused_naming_plugin_and_class(tmp_path):
     write_dist(tmp_path, "hilsplc-halfdone", "hilsplc_halfdone", """
         from hilsplc import Block, Device, hookimpl

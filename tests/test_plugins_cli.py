@@ -5,6 +5,7 @@ import json
 import subprocess
 import sys
 
+import pytest
 from conftest import ROOT
 
 
@@ -13,6 +14,7 @@ def hilsplc(*args: str) -> subprocess.CompletedProcess[str]:
                           timeout=60)
 
 
+@pytest.mark.slow
 def test_one_type_with_its_ports_and_common_keys():
     r = hilsplc("plugins", "sim.carriage")
     assert r.returncode == 0, r.stderr
@@ -23,6 +25,7 @@ def test_one_type_with_its_ports_and_common_keys():
     assert "block types" not in r.stdout
 
 
+@pytest.mark.slow
 def test_params_json_has_everything():
     r = hilsplc("plugins", "--params", "--json")
     assert r.returncode == 0, r.stderr
@@ -40,12 +43,14 @@ def test_params_json_has_everything():
     assert "stale_limit" in bed["common_keys"]
 
 
+@pytest.mark.slow
 def test_without_params_json_keeps_the_short_listing():
     r = hilsplc("plugins", "--json")
     first = json.loads(r.stdout)[0]
     assert set(first) == {"kind", "type", "distribution", "version", "summary"}
 
 
+@pytest.mark.slow
 def test_an_unknown_type_is_a_usage_error_with_a_hint():
     r = hilsplc("plugins", "sim.carriag")
     assert r.returncode == 2
@@ -53,6 +58,7 @@ def test_an_unknown_type_is_a_usage_error_with_a_hint():
                                 "(did you mean 'sim.carriage'?)")
 
 
+@pytest.mark.slow
 def test_a_closed_pipe_ends_quietly():
     p = subprocess.Popen([sys.executable, "-m", "hilsplc", "plugins", "--params", "--json"], cwd=ROOT,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)

@@ -385,6 +385,8 @@ def test_an_unwritable_out_faults_the_run_without_a_traceback(tmp_path):
     assert not Path(out).exists()
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 def test_a_run_directory_deleted_mid_run_faults_the_run_within_a_second(fake, tmp_path):
     """On the real-time clock the executive asks the record's health about once a second."""
     from hilsplc.clock import RealtimeClock

@@ -169,6 +169,8 @@ def test_health_says_what_happened_to_scan_mcap(registry, tmp_path, how):
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["fault"]["component"] == "record"
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 def test_a_sigkilled_run_leaves_a_finished_mcap_with_its_rows(tmp_path):
     import subprocess
 

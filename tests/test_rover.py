@@ -96,6 +96,7 @@ blocks:
 # --- physics ------------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_gradeability_matches_the_soil_model(run_text):
     direct = gradeability(GEOM, SoilParams(), M4, 4)
 

@@ -9,6 +9,7 @@ from hilsplc.analysis.experiments import EXPERIMENTS, run_experiments, select
 from hilsplc.errors import CompareError, UsageError
 
 
+@pytest.mark.slow
 def test_the_rover_experiment_runs_its_stations_into_a_table_and_figures(tmp_path):
     out = tmp_path / "rover"
     outcome = run_experiments("rover", out, overrides=("scan.duration=20",), workers=1)

@@ -113,6 +113,7 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
                           timeout=60, env=env, cwd=ROOT)
 
 
+@pytest.mark.slow
 def test_verbose_logs_the_configure_time_details(tmp_path):
     out = tmp_path / "run"
     quiet = _cli("run", "stations/sim-exp1-hils.yaml", "--duration", "0.5", "--out", str(tmp_path / "q"))

@@ -212,6 +212,7 @@ def test_estimate_from_a_record_is_robust():
         estimate_from_record(t, F, np.zeros(n))
 
 
+@pytest.mark.slow
 def test_cli_with_a_recorded_run(registry, run_station, capsys):
     st = load_station(HILS, registry)
     result, _, out = run_station(st, duration=20.0)

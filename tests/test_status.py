@@ -203,6 +203,7 @@ STATION = ROOT / "stations/sim-exp1-hils.yaml"
 TOLERANT = ("--set", "scan.overrun.max_scan_periods=1e6", "--set", "scan.overrun.max_consecutive=1000000000")
 
 
+@pytest.mark.slow
 def test_a_virtual_run_leaves_its_final_status(tmp_path):
     out = tmp_path / "run"
     r = hilsplc("run", STATION, "--duration", "2", "--out", out)
@@ -230,6 +231,8 @@ def running_status(out):
     return s if s["state"] == "running" and s["scans"] > 0 else None
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 def test_a_real_time_run_publishes_its_status_while_it_runs(tmp_path):
     out = tmp_path / "run"
     p = start_realtime(out)
@@ -250,6 +253,8 @@ def test_a_real_time_run_publishes_its_status_while_it_runs(tmp_path):
     assert "stopped by SIGTERM, exit status 0" in s.stdout, s.stdout
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 def test_status_of_a_run_killed_with_sigkill(tmp_path):
     out = tmp_path / "run"
     p = start_realtime(out)

@@ -42,6 +42,7 @@ def test_sweep_runs_every_combination(tmp_path):
     assert float(table[1]["steady_velocity"]) == pytest.approx(1.556e-2, rel=0.01)
 
 
+@pytest.mark.slow
 def test_sweep_command_line(tmp_path):
     import subprocess
     import sys
@@ -192,6 +193,7 @@ def test_without_matplotlib_the_plot_is_skipped_and_says_how_to_get_it(tmp_path,
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_the_command_line_grid_shows_progress_draws_and_resumes(tmp_path, capsys):
     from hilsplc.cli import main
     from hilsplc.stop import StopRequest

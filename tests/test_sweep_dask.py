@@ -11,6 +11,7 @@ from hilsplc.analysis.sweep import parse_vary, sweep
 from hilsplc.errors import UsageError
 
 
+@pytest.mark.slow
 def test_a_sweep_on_a_cluster_gives_the_table_of_a_local_sweep(tmp_path):
     distributed = pytest.importorskip("distributed")
     station, actual = str(ROOT / "stations/sim-exp4-hils-w5.yaml"), tmp_path / "actual"

@@ -109,6 +109,7 @@ def test_readme_shows_what_the_command_prints(rig, tmp_path):
     assert "hilsplc unit" in section and "systemctl daemon-reload" in section
 
 
+@pytest.mark.slow
 def test_invalid_station_prints_no_unit(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("station: {name: x}\nscan: {period: 0.1}\nblocks:\n  dyn: {type: hils.dynamics, d: 1.5}\n")
@@ -128,6 +129,7 @@ def test_quote_round_trips_through_systemd_syntax():
 SYSTEMD_ANALYZE = shutil.which("systemd-analyze")
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(SYSTEMD_ANALYZE is None, reason="systemd-analyze is not installed (apt-get install systemd)")
 @pytest.mark.parametrize("user", [False, True])
 def test_systemd_analyze_verify_accepts_the_unit(tmp_path, user):

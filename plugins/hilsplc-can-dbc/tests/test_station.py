@@ -42,6 +42,8 @@ def test_check_refuses_a_dbc_unit_hilsplc_cannot_convert_naming_file_line_and_si
     assert "odd.dbc: message ForceSensor signal Fx has unit 'lbf', which hilsplc cannot convert" in r.stderr
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="needs a pty")
 def test_runs_against_the_emulator_over_slcan(tmp_path):
     remote = Remote("--set", "ForceSensor.Fx=4.33", "--set", "ForceSensor.Fz=60")
@@ -64,6 +66,8 @@ def test_runs_against_the_emulator_over_slcan(tmp_path):
     assert all(float(row["Fz[N]"]) == pytest.approx(60.0) for row in rows)
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="needs a pty")
 def test_a_sensor_that_stops_mid_run_faults_the_run_quoting_the_message(tmp_path):
     from hilsplc.testing import wait_until
@@ -94,6 +98,7 @@ def test_a_sensor_that_stops_mid_run_faults_the_run_quoting_the_message(tmp_path
     assert summary["devices"]["force"]["bad_dlc"] == 0
 
 
+@pytest.mark.slow
 def test_check_refuses_a_dbc_unit_the_station_does_not_expect(tmp_path):
     text = STATION.read_text()
     text = text.replace("../plugins/hilsplc-can-dbc/hilsplc_can_dbc/example.dbc", str(EXAMPLE_DBC))

@@ -59,6 +59,8 @@ def rig(request: pytest.FixtureRequest) -> Iterator[SlcanRig]:
     r.close()
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 @pytest.mark.parametrize(("fault", "drive_status", "bus_reason"), [
     ("bus_off", Status.FAULT, "reports error_passive, bus_error (status 0xA0) in 3 status polls in a row"),
     ("bus_errors", Status.OK, "reports bus_error (status 0x80) in 3 status polls in a row"),

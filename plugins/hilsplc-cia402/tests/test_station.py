@@ -58,6 +58,8 @@ def test_check_validates_the_example_without_hardware():
     assert "wheel (cia402.drive), carriage (cia402.drive)" in r.stdout
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 def test_a_run_over_slcan_drives_both_with_one_sync_per_scan(drives, tmp_path):
     adapter, wheel, carriage = drives
     out = tmp_path / "run"
@@ -75,6 +77,8 @@ def test_a_run_over_slcan_drives_both_with_one_sync_per_scan(drives, tmp_path):
     assert wheel.target == 0 and wheel.consumer_ms == 0                # safe, then disarmed
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 def test_after_sigkill_the_drives_stop_within_their_consumer_heartbeat(drives, tmp_path):
     adapter, wheel, carriage = drives
     proc = start_turning(adapter, wheel, carriage, tmp_path)
@@ -91,6 +95,8 @@ def test_after_sigkill_the_drives_stop_within_their_consumer_heartbeat(drives, t
             proc.wait(10)
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 def test_the_reset_command_clears_a_fault_without_a_run(request):
     channel = f"cia402-station-{request.node.name}"
     with SlcanAdapter(channel) as adapter, DriveEmulator(channel, 2, faults=["fault"]) as wheel:
@@ -119,6 +125,8 @@ def test_hilsplc_safe_stops_a_drive_in_fault_through_safe_open(request):
         assert wheel.tpdo_maps_written == 0                              # safe_open mapped nothing
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 def test_an_adapter_unplugged_mid_run_is_a_fault_and_no_hang(drives, tmp_path):
     adapter, wheel, carriage = drives
     proc = start_turning(adapter, wheel, carriage, tmp_path)

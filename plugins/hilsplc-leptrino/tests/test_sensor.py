@@ -265,6 +265,8 @@ def test_silence_is_stale_with_a_reason(make, emu):
     read_until(dev, lambda s: s == Status.OK)
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 def test_silent_after_and_overload_after(make):
     with LeptrinoEmulator(FORCES, silent_after=0.8) as e:
         dev, _, _ = make(e.port)

@@ -22,12 +22,15 @@ def hilsplc(*args: object) -> subprocess.CompletedProcess[str]:
                           timeout=120, cwd=ROOT)
 
 
+@pytest.mark.slow
 def test_check_does_not_open_the_port():
     r = hilsplc("check", STATION, "--set", "devices.force.port=/dev/does-not-exist-leptrino")
     assert r.returncode == 0, r.stderr
     assert "force (leptrino.ft_sensor)" in r.stdout
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 def test_runs_ten_seconds_on_the_real_time_clock_with_f_hat_from_the_sensor(tmp_path):
     out = tmp_path / "run"
     with LeptrinoEmulator((4.33, 0.0, 60.0, 0.0, 0.0, 0.0), rate=1200.0) as emu:

@@ -93,6 +93,8 @@ def test_drive_the_axis_across_processes_then_lose_the_heartbeat(emulator, slcan
     assert "no heartbeat from node 1 on bus 'can0' (slcan " in axis.fault_reason
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 def test_an_unplugged_adapter_faults_the_bus_and_the_axis(emulator, slcan_axis):
     proc, path = emulator()
     axis, bus, image, slots = slcan_axis(path)
@@ -116,6 +118,8 @@ def test_refusing_closed_loop_across_processes(emulator, slcan_axis):
         axis.activate()
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 @pytest.mark.parametrize(("inject", "axis_status", "bus_reason"), [
     ("bus_off", Status.FAULT, "reports error_passive, bus_error (status 0xA0) in 3 status polls in a row"),
     ("flags 0x80", Status.OK, "reports bus_error (status 0x80) in 3 status polls in a row"),

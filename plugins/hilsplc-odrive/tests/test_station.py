@@ -18,12 +18,15 @@ def hilsplc(*args: object) -> subprocess.CompletedProcess[str]:
                           timeout=120, cwd=ROOT)
 
 
+@pytest.mark.slow
 def test_check_accepts_the_example_station():
     r = hilsplc("check", STATION)
     assert r.returncode == 0, r.stderr
     assert "wheel (odrive.axis)" in r.stdout
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 def test_runs_two_seconds_with_the_wheel_following_its_command(tmp_path):
     emu = subprocess.Popen([sys.executable, "-m", "hilsplc_odrive.emulator", "--node", "1"],
                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
@@ -47,6 +50,8 @@ def test_runs_two_seconds_with_the_wheel_following_its_command(tmp_path):
     assert all(float(row["wheel_axis_state[1]"]) == 8.0 for row in late)
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 @pytest.mark.parametrize(("inject", "reasons"), [
     ("heartbeat off", ("no heartbeat from node 1 on bus 'can0' (slcan",)),
     ("unplug", ("the CAN adapter failed", "no heartbeat from node 1 on bus 'can0' (slcan")),

@@ -23,7 +23,9 @@ STATION = ROOT / "stations" / "emulated-rig.yaml"
 SIMULATION = ROOT / "stations" / "sim-exp1-hils.yaml"
 DURATION = 10.0
 
-pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="needs a pty")
+pytestmark = [pytest.mark.skipif(not sys.platform.startswith("linux"), reason="needs a pty"),
+              pytest.mark.realtime, pytest.mark.slow,
+              pytest.mark.xdist_group("rig-emulator-end-to-end")]  # one emulator (the module's fixture) for both rates
 
 
 class Emulator:
@@ -75,13 +77,25 @@ def hilsplc(*args: Any) -> subprocess.CompletedProcess[str]:
                           timeout=120, cwd=ROOT)
 
 
+LOAD_MARGIN = 1.0
+"""Seconds of stall a loaded test machine may impose on hilsplc or the emulator's process without failing
+the test (the test is about the steady velocity through the real plugins, not about the margins)."""
+
+
 def rate_args(period: float) -> list[str]:
-    """The station at ``period``; at 100 Hz with the overrun limits of the station's comment (in periods:
-    0.3 s of stall, the drives' consumer heartbeat, and 0.5 s of start-up grace)."""
-    args = ["--set", f"scan.period={period} s"]
-    if period < 0.1:
-        args += ["--set", f"scan.overrun.max_scan_periods={round(0.3 / period)}",
-                 "--set", f"scan.overrun.grace_scans={round(0.5 / period)}"]
+    """The station at ``period``, with the margins of a loaded machine (the station's own limits are for a
+    quiet rig computer): one overrun, a run of overruns, a stale device, a drive heartbeat (``watchdog``) or
+    hilsplc's heartbeat at the drives (``consumer_heartbeat``, 1.5 times) may each last :data:`LOAD_MARGIN`
+    before the run faults; overruns in the first 0.5 s of start-up are counted but never fault."""
+    args = ["--set", f"scan.period={period} s",
+            "--set", f"scan.overrun.max_scan_periods={round(LOAD_MARGIN / period)}",
+            "--set", f"scan.overrun.max_consecutive={round(LOAD_MARGIN / period)}",
+            "--set", f"scan.overrun.grace_scans={round(0.5 / period)}"]
+    for device in ("can0", "force", "wheel", "carriage", "x_scale", "z_scale"):
+        args += ["--set", f"devices.{device}.stale_limit={LOAD_MARGIN} s"]
+    for drive in ("wheel", "carriage"):
+        args += ["--set", f"devices.{drive}.watchdog={LOAD_MARGIN} s",
+                 "--set", f"devices.{drive}.consumer_heartbeat={1.5 * LOAD_MARGIN} s"]
     return args
 
 

@@ -76,6 +76,7 @@ def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
                           timeout=60)
 
 
+@pytest.mark.slow
 def test_the_command_refuses_bad_options_without_a_traceback(tmp_path):
     r = run_cli("--links", str(tmp_path / "links"), "--step", "0.5")
     assert r.returncode == 2 and r.stderr == "hilsplc-rig-emulator: error: --step must be in (0, 0.01] s, got 0.5\n"
