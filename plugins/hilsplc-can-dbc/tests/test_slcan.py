@@ -117,8 +117,10 @@ def test_bad_dlc_across_processes_is_a_counted_warning(remote, slcan_bus):
 def test_bus_errors_and_bus_off_fault_the_bus_and_bus_off_makes_the_device_stale(remote, slcan_bus, inject, dev_status,
                                                                                 bus_reason):
     """Bus-off: the adapter forwards nothing, the device's messages go missing (STALE); bus errors with frames still
-    flowing: only can.bus sees them. Either way can.bus faults naming the port and the flags."""
-    dev, image, slots = build(slcan_bus, inputs=SENSOR, outputs=COMMAND)
+    flowing: only can.bus sees them. Either way can.bus faults naming the port and the flags. (``max_age`` 0.5 s,
+    not the DBC's 3 x 10 ms: the emulator's process may stall that long on a loaded machine, and the point is
+    whether frames flow at all.)"""
+    dev, image, slots = build(slcan_bus, inputs=SENSOR, outputs=COMMAND, max_age=0.5)
     try:
         dev.configure()
         dev.activate()

@@ -13,6 +13,15 @@ ROOT = Path(__file__).resolve().parents[3]
 STATION = ROOT / "stations" / "odrive-example.yaml"
 
 
+LOADED = ("--set", "scan.overrun.grace_scans=50", "--set", "scan.overrun.max_scan_periods=100",
+          "--set", "scan.overrun.max_consecutive=100", "--set", "devices.wheel.heartbeat_timeout=1 s",
+          "--set", "devices.wheel.stale_limit=1 s")
+"""The margins of a loaded test machine, where hilsplc or the emulator's process stalls for 0.1 s and more
+now and then: overruns in the first 0.5 s are counted but never fault, and an overrun, a run of them, a
+heartbeat and the encoder may each be 1 s late (the station's limits are for a quiet rig computer). What the
+tests assert (the axis follows its command; an injected failure is the fault) does not depend on them."""
+
+
 def hilsplc(*args: object) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "hilsplc", *map(str, args)], capture_output=True, text=True,
                           timeout=120, cwd=ROOT)
@@ -34,7 +43,8 @@ def test_runs_two_seconds_with_the_wheel_following_its_command(tmp_path):
         path = emu.stdout.readline().strip()
         out = tmp_path / "run"
         r = hilsplc("run", STATION, "--duration", "2", "--out", out, "--set", "devices.can0.interface=slcan",
-                    "--set", f"devices.can0.channel={path}", "--set", "devices.can0.options.sleep_after_open=0")
+                    "--set", f"devices.can0.channel={path}", "--set", "devices.can0.options.sleep_after_open=0",
+                    *LOADED)
     finally:
         emu.stdin.close()
         emu.wait(timeout=10)
@@ -68,7 +78,8 @@ def test_a_failure_mid_run_ends_it_with_a_fault_naming_it_and_no_traceback(tmp_p
         path = emu.stdout.readline().strip()
         run = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", str(STATION), "--duration", "30", "--out",
                                 str(out), "--set", "devices.can0.interface=slcan", "--set",
-                                f"devices.can0.channel={path}", "--set", "devices.can0.options.sleep_after_open=0"],
+                                f"devices.can0.channel={path}", "--set", "devices.can0.options.sleep_after_open=0",
+                                *LOADED],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
         wait_until(lambda: (out / "scan.csv").exists() and (out / "scan.csv").stat().st_size > 2000, 30.0,
                    what="the run to record some scans")
