@@ -92,6 +92,22 @@ class Tty(io.StringIO):
         return True
 
 
+@pytest.fixture(autouse=True)
+def _wide_terminal(monkeypatch):
+    """The terminal line is cut to the terminal's width (``COLUMNS`` first): these tests read whole lines, on
+    a terminal of 120 columns whatever runs them (pytest-xdist sets COLUMNS=80 in its workers)."""
+    monkeypatch.setenv("COLUMNS", "120")
+
+
+def test_terminal_line_is_cut_to_the_terminal_width(monkeypatch):
+    monkeypatch.setenv("COLUMNS", "40")
+    out = Tty()
+    TerminalLine(out)(snap(clock="realtime", duration=None, overruns=4, lateness_p99_us=123.4,
+                           fault={"reason": "stale", "component": "devices.force"}))
+    line = out.getvalue().removeprefix("\r\033[K")
+    assert len(line) == 39 and line.endswith("…") and "\n" not in line
+
+
 def test_terminal_line_on_a_tty():
     out = Tty()
     line = TerminalLine(out)
