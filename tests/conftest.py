@@ -22,6 +22,21 @@ from hilsplc.station import parse_station  # noqa: E402
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """The ``timing`` tests (wall-clock cost checks) run only when ``-m`` names them: ``pytest -m timing``
+    runs them; a plain ``pytest`` and the fast tier ``pytest -m "not slow"`` leave them out (a loaded machine
+    must not fail the suite on a cost it cannot keep; ``bench/`` measures the costs). A hook of the whole
+    session: it sees the plugins' tests too."""
+    if "timing" in (config.option.markexpr or ""):
+        return
+    kept, timing = [], []
+    for item in items:
+        (timing if item.get_closest_marker("timing") else kept).append(item)
+    if timing:
+        config.hook.pytest_deselected(items=timing)
+        items[:] = kept
+
+
 @pytest.fixture(scope="session")
 def registry():
     reg = load_registry({"fakes": fakes})
