@@ -221,6 +221,7 @@ class LeptrinoFTSensor(Device):
             raise DeviceError(self.name, f"port {self._port} is not open (configure() first)")
         if self.params["tare"] == "activate":
             self._tare_got = []
+            self._tare_done.clear()
             self._tare_want = self.params["tare_samples"]
         self._stop.clear()
         self._thread = threading.Thread(target=self._reader, name=f"leptrino {self.name} {self._port}", daemon=True)
@@ -234,11 +235,11 @@ class LeptrinoFTSensor(Device):
             raise DeviceError(self.name, self._io_error)
         if self._latest is None:
             raise DeviceError(self.name, f"port {self._port}: no measurement within {self._timeout:g} s of START")
-        if self._tare_want:
+        if self.params["tare"] == "activate":  # not _tare_want: the reader zeroes it once it has the samples
             self._take_tare()
 
     def _take_tare(self) -> None:
-        n = self._tare_want
+        n = self.params["tare_samples"]
         rate = self.product.rate if self.product and self.product.rate else 100.0
         wait = self._timeout + n / rate
         if not self._tare_done.wait(wait):

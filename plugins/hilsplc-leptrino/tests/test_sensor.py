@@ -236,6 +236,25 @@ def test_tare_refuses_an_overloaded_sensor(make, emu):
         make(emu.port, tare="activate", tare_samples=5)
 
 
+def reader_first(dev):
+    """activate() as on a loaded machine: the reader thread has every tare sample before activate() looks."""
+    first_wait = dev._first.wait
+    dev._first.wait = lambda timeout=None: first_wait(timeout) and dev._tare_done.wait(timeout)
+
+
+@pytest.mark.parametrize("overload", [False, True])
+def test_the_tare_is_taken_when_the_reader_has_its_samples_first(make, emu, overload):
+    dev, image, slots = make(emu.port, activate=False, tare="activate", tare_samples=5)
+    reader_first(dev)
+    emu.overload = overload
+    if overload:
+        with pytest.raises(DeviceError, match=r"tare: a sample reports overload \(status 0x04\)"):
+            dev.activate()
+    else:
+        dev.activate()
+        assert dev.info()["tare"]["Fx"] == pytest.approx(emu.forces[0])
+
+
 # --------------------------------------------------------------------------- faults per scan
 
 def test_corrupt_frames_are_counted_warnings(make, emu):
