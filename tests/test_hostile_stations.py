@@ -61,8 +61,11 @@ def refused(path: Path, registry, overrides=()) -> StationError | None:
 # ---- every malformed file of the generator, in process: the one check of the whole corpus ----
 
 FAST_BASES = (HILS.stem, HARDWARE.stem)
-"""The stations whose mutations the fast tier checks (with the whole files); the others' are ``slow``."""
-CORPUS = [pytest.param(n, d, id=n, marks=() if "/" not in n or n.split("/")[0] in FAST_BASES else pytest.mark.slow)
+"""The stations whose mutations the fast tier checks (with the whole files); the others' are ``slow``, and
+``no_cover`` (pytest-cov: not traced, which makes them 3 times slower): the same code refuses them as the
+fast ones, whose coverage counts."""
+OTHER_BASES = (pytest.mark.slow, pytest.mark.no_cover)
+CORPUS = [pytest.param(n, d, id=n, marks=() if "/" not in n or n.split("/")[0] in FAST_BASES else OTHER_BASES)
           for n, d in malformed_stations()]
 
 
