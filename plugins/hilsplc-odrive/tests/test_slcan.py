@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import re
 import subprocess
 import sys
 
@@ -123,7 +124,7 @@ def test_refusing_closed_loop_across_processes(emulator, slcan_axis):
 @pytest.mark.parametrize(("inject", "axis_status", "bus_reason"), [
     ("bus_off", Status.FAULT, "reports error_passive, bus_error (status 0xA0) in 3 status polls in a row"),
     ("flags 0x80", Status.OK, "reports bus_error (status 0x80) in 3 status polls in a row"),
-    ("drop_tx on", Status.OK, "refused 5 commands in a row (BEL)"),
+    ("drop_tx on", Status.OK, "refused {n} commands in a row (BEL)"),
 ])
 def test_adapter_faults_reach_the_bus_and_the_axis_sees_what_is_missing(emulator, slcan_axis, inject, axis_status,
                                                                         bus_reason):
@@ -144,7 +145,12 @@ def test_adapter_faults_reach_the_bus_and_the_axis_sees_what_is_missing(emulator
         return bus.end_of_scan(0.0) == Status.FAULT and seen[-1] == axis_status
     wait_until(scan, 5.0, interval=0.01, what=lambda: f"bus FAULT and axis {axis_status}: {bus.fault_reason!r}, "
                                                       f"{axis.fault_reason!r}, {bus.__dict__.get('warning_counts')}")
-    assert bus.fault_reason.startswith(f"the slcan adapter on {path} ") and bus_reason in bus.fault_reason
+    assert bus.fault_reason.startswith(f"the slcan adapter on {path} ")
+    if "{n}" in bus_reason:  # at least the limit (5): a scan's several frames may be refused after the last check
+        n = re.search(r"refused (\d+) commands", bus.fault_reason)
+        assert n and int(n.group(1)) >= 5 and bus_reason.format(n=n.group(1)) in bus.fault_reason, bus.fault_reason
+    else:
+        assert bus_reason in bus.fault_reason, bus.fault_reason
     if axis_status == Status.OK:
         assert set(seen) == {Status.OK}
     else:
