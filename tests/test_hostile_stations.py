@@ -150,6 +150,7 @@ def _malformed(draw) -> bytes:
     return data
 
 
+@pytest.mark.no_cover
 @pytest.mark.slow
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                    HealthCheck.too_slow, HealthCheck.data_too_large])

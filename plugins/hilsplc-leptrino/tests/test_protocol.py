@@ -183,6 +183,7 @@ def _mutate(rng: random.Random, frame: bytes) -> bytes:
     return bytes(b)
 
 
+@pytest.mark.no_cover
 @pytest.mark.slow
 def test_fuzz_random_and_mutated_frames():
     """110,000 items: valid frames, mutated frames, random bytes, fed in random chunks.

@@ -42,6 +42,8 @@ def test_axis_error_text_names_common_bits_and_shows_the_rest():
     assert p.axis_error_text(0x80000000) == "0x80000000"
 
 
+@pytest.mark.slow
+@pytest.mark.no_cover
 def test_fuzz_the_decoder_with_100000_random_frames():
     rng = random.Random(1234)
     kinds = {"hb": 0, "enc": 0, "none": 0, "bad": 0}
