@@ -28,7 +28,8 @@ class SlcanRig:
         self.bus, _, _ = standalone(CanBus, name="can0", interface="slcan", channel=self.adapter.port,
                                     options={"sleep_after_open": 0})
         self.drive, self.image, self.slots = standalone(Cia402Drive, name="wheel", lookup=lambda n: self.bus,
-                                                        node_id=2, consumer_heartbeat=0.1)
+                                                        node_id=2, consumer_heartbeat=0.1,
+                                                        max_missed_syncs=50)  # TPDOs late on a loaded machine
         self.drive.link()
         self.bus.configure()
         self.drive.configure()

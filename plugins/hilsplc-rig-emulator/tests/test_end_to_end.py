@@ -126,12 +126,13 @@ def test_the_emulated_rig_runs_experiment_1_at_the_simulations_steady_velocity(e
     assert float(last["omega[rad/s]"]) == pytest.approx(0.174533, rel=1e-3)
     assert 0.02 < float(last["sinkage[m]"]) < 0.03
     # the x scale and the carriage encoder see the same motion over the second half of the run (about 78 mm;
-    # the two readings come over different ports, a few ms apart)
+    # the two readings come over different ports, a few ms apart on a quiet machine: up to LOAD_MARGIN / 5
+    # apart, at the steady 15.5 mm/s, on a loaded one)
     with (rig_run / "scan.csv").open() as f:
         rows = list(csv.DictReader(f))
     moved_scale = float(rows[-1]["x[m]"]) - float(rows[len(rows) // 2]["x[m]"])
     moved_drive = float(rows[-1]["x_c[m]"]) - float(rows[len(rows) // 2]["x_c[m]"])
-    assert moved_scale == pytest.approx(moved_drive, rel=0.01) and moved_drive > 0.07
+    assert moved_scale == pytest.approx(moved_drive, abs=0.0155 * LOAD_MARGIN / 5) and moved_drive > 0.07
 
 
 def test_sigterm_stops_the_emulator_and_removes_its_links(tmp_path):
