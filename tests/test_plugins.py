@@ -70,6 +70,7 @@ def plugin_body(*classes, contract='">=1.0,<2"'):
     return "\n".join(lines) + "\n"
 
 
+@pytest.mark.slow
 def test_a_plugin_that_fails_to_import_breaks_only_itself(tmp_path):
     write_dist(tmp_path, "hilsplc-broken", "hilsplc_broken", "import a_vendor_sdk_that_is_missing\n", "broken")
     write_dist(tmp_path, "hilsplc-raises", "hilsplc_raises", """
@@ -93,6 +94,7 @@ def test_a_plugin_that_fails_to_import_breaks_only_itself(tmp_path):
     assert r.returncode == 0, r.stderr
 
 
+@pytest.mark.slow
 def test_unknown_type_mentions_broken_plugins(tmp_path):
     write_dist(tmp_path, "hilsplc-broken", "hilsplc_broken", "raise ImportError('no libusb')\n", "broken")
     station = tmp_path / "s.yaml"
@@ -146,6 +148,7 @@ def test_a_builtin_type_provided_again_and_bad_classes_are_plugin_errors():
     assert {"dup", "blocks"} <= {p.name for p in reg.plugins}
 
 
+@pytest.mark.slow
 def test_disable_plugins_by_name():
     import os
     env = dict(os.environ, HILSPLC_DISABLE_PLUGINS="serial_scale")
@@ -177,6 +180,7 @@ def test_a_hook_not_marked_hookimpl_is_never_called():
     assert not [t for t in infos if t.plugin.name.startswith("unmarked")]
 
 
+@pytest.mark.slow
 def test_a_class_that_breaks_its_contract_is_refused_naming_plugin_and_class(tmp_path):
     write_dist(tmp_path, "hilsplc-halfdone", "hilsplc_halfdone", """
         from hilsplc import Block, Device, hookimpl

@@ -92,12 +92,21 @@ class Tty(io.StringIO):
         return True
 
 
-
 @pytest.fixture(autouse=True)
 def _wide_terminal(monkeypatch):
-    """The terminal line's width comes from COLUMNS or the process's terminal: a fixed one here (an
-    xdist worker, or a narrow CI terminal, would cut the line the tests read)."""
-    monkeypatch.setenv("COLUMNS", "200")
+    """The terminal line is cut to the terminal's width (``COLUMNS`` first): these tests read whole lines, on
+    a terminal of 120 columns whatever runs them (pytest-xdist sets COLUMNS=80 in its workers)."""
+    monkeypatch.setenv("COLUMNS", "120")
+
+
+def test_terminal_line_is_cut_to_the_terminal_width(monkeypatch):
+    monkeypatch.setenv("COLUMNS", "40")
+    out = Tty()
+    TerminalLine(out)(snap(clock="realtime", duration=None, overruns=4, lateness_p99_us=123.4,
+                           fault={"reason": "stale", "component": "devices.force"}))
+    line = out.getvalue().removeprefix("\r\033[K")
+    assert len(line) == 39 and line.endswith("…") and "\n" not in line
+
 
 def test_terminal_line_on_a_tty():
     out = Tty()
@@ -250,6 +259,7 @@ STATION = ROOT / "stations/sim-exp1-hils.yaml"
 TOLERANT = ("--set", "scan.overrun.max_scan_periods=1e6", "--set", "scan.overrun.max_consecutive=1000000000")
 
 
+@pytest.mark.slow
 def test_a_virtual_run_leaves_its_final_status(tmp_path):
     out = tmp_path / "run"
     r = hilsplc("run", STATION, "--duration", "2", "--out", out)
@@ -277,6 +287,8 @@ def running_status(out):
     return s if s["state"] == "running" and s["scans"] > 0 else None
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 def test_a_real_time_run_publishes_its_status_while_it_runs(tmp_path):
     out = tmp_path / "run"
     p = start_realtime(out)
@@ -297,6 +309,8 @@ def test_a_real_time_run_publishes_its_status_while_it_runs(tmp_path):
     assert "stopped by SIGTERM, exit status 0" in s.stdout, s.stdout
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 def test_status_of_a_run_killed_with_sigkill(tmp_path):
     out = tmp_path / "run"
     p = start_realtime(out)

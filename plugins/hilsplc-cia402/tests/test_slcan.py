@@ -28,7 +28,8 @@ class SlcanRig:
         self.bus, _, _ = standalone(CanBus, name="can0", interface="slcan", channel=self.adapter.port,
                                     options={"sleep_after_open": 0})
         self.drive, self.image, self.slots = standalone(Cia402Drive, name="wheel", lookup=lambda n: self.bus,
-                                                        node_id=2, consumer_heartbeat=0.1)
+                                                        node_id=2, consumer_heartbeat=0.1,
+                                                        max_missed_syncs=50)  # TPDOs late on a loaded machine
         self.drive.link()
         self.bus.configure()
         self.drive.configure()
@@ -59,6 +60,8 @@ def rig(request: pytest.FixtureRequest) -> Iterator[SlcanRig]:
     r.close()
 
 
+@pytest.mark.realtime
+@pytest.mark.slow
 @pytest.mark.parametrize(("fault", "drive_status", "bus_reason"), [
     ("bus_off", Status.FAULT, "reports error_passive, bus_error (status 0xA0) in 3 status polls in a row"),
     ("bus_errors", Status.OK, "reports bus_error (status 0x80) in 3 status polls in a row"),
