@@ -12,7 +12,7 @@ from conftest import ROOT
 
 from hilsplc.analysis.compare import compare
 from hilsplc.analysis.experiments import figures
-from hilsplc.analysis.experiments.catalog import EXPERIMENTS
+from hilsplc.analysis.experiments.catalog import EXPERIMENTS, STATIONS
 from hilsplc.analysis.experiments.runner import run_experiments
 from hilsplc.analysis.experiments.tables import experiment_table
 from hilsplc.analysis.metrics import bar_metrics, transient_metrics
@@ -170,7 +170,7 @@ def test_docs_experiments_was_generated_from_the_current_sources():
     tool, text = doc_tool(), (ROOT / "docs/experiments.md").read_text()
     assert f"<!-- sources digest: {tool.digest()} -->" in text, \
         "docs/experiments.md was generated from other stations or code: run python tools/make_experiments_doc.py"
-    assert ROOT / "stations/sim-exp4-hils-w15.yaml" in tool.sources()
+    assert STATIONS / "sim-exp4-hils-w15.yaml" in tool.sources()
     figures = [line.split("](")[1].rstrip(")") for line in text.splitlines() if line.startswith("![")]
     assert len(figures) == sum(len(e.figures) for e in EXPERIMENTS.values())
     assert all(png_ok(ROOT / "docs" / f) for f in figures)

@@ -55,10 +55,9 @@ def test_runs_ten_seconds_on_the_real_time_clock_with_f_hat_from_the_sensor(tmp_
 
 def test_a_first_scan_later_than_max_age_after_the_last_sample_holds_the_sensor_s_force(tmp_path, caplog):
     import logging
-    import threading
     import time
 
-    from hilsplc import Session
+    from hilsplc import Session, Status
     from hilsplc.testing import wait_until
 
     with LeptrinoEmulator((4.33, 0.0, 60.0, 0.0, 0.0, 0.0), rate=1200.0) as emu:
@@ -74,15 +73,25 @@ def test_a_first_scan_later_than_max_age_after_the_last_sample_holds_the_sensor_
             reset()
             emu.set_silent(True)
             wait_until(lambda: time.monotonic() - force._latest[2] > 0.1, 5.0, what="the last sample 100 ms old")
-            threading.Timer(0.15, emu.set_silent, (False,)).start()
+
+        read, first_reads = force.read, []
+
+        def read_and_resume(t: float) -> Status:  # the sensor speaks again once its first read was made
+            st = read(t)
+            if not first_reads:
+                first_reads.append(st)
+                emu.set_silent(False)
+            return st
 
         block.reset = reset_while_the_sensor_pauses
+        force.read = read_and_resume  # type: ignore[method-assign]  # the plan binds it before the priming
         out = tmp_path / "run"
         with caplog.at_level(logging.INFO, logger="hilsplc"):
             result = session.run(out, duration=0.5)
         fx = emu.forces[0]
     assert result.exit_code == 0, result.reason
-    assert "inputs primed before the first scan: force OK at read " in caplog.text  # its first read was STALE
+    assert first_reads == [Status.STALE]  # the first read came more than max_age after the last sample
+    assert "inputs primed before the first scan: force OK at read " in caplog.text
     with (out / "scan.csv").open() as f:
         first = next(csv.DictReader(f))
     assert float(first["t[s]"]) == 0.0 and float(first["F_hat[N]"]) == pytest.approx(fx) != 0.0
