@@ -98,7 +98,7 @@ def _lags_arg(text: str) -> tuple[float, float]:
 def cmd_stability(args: argparse.Namespace) -> int:
     from hilsplc.analysis import stability
 
-    reg = command_registry()
+    reg = command_registry(args.stop)
     station = load_command_station(args, reg)
     if args.no_lags:
         lags: stability.Lags | None | Literal["auto"] = None
@@ -123,7 +123,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from hilsplc.analysis.sweep import axis_values, combinations, parse_vary, run_dir_name, sweep
     from hilsplc.analysis.sweep_plot import plot_sweep
 
-    reg = command_registry()
+    reg = command_registry(args.stop)
     axes = [parse_vary(v) for v in args.vary]
     combos = combinations(axes)
     # validate every value of every axis before anything runs (the other axes at their first value):
@@ -304,7 +304,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if args.out is not None and Path(args.out).exists() and any(Path(args.out).iterdir()):
         raise NotReplayable(f"--out: run directory {args.out} exists and is not empty")
     code, out, s = replay(Path(args.run_dir), args.set or (), Path(args.out) if args.out else None,
-                          command_registry())
+                          command_registry(args.stop, lazy=False))  # the replay takes the blocks of every plugin
     changed = ", ".join(f"{k} {d['rows']} rows (max |diff| {d['max_abs']:.3g})"
                         for k, d in differences(s).items() if d["rows"]) or "none"
     print(f"{s['station']}: replay of {args.run_dir}: {s['scans']} of {s['replay']['rows_recorded']} rows; "

@@ -6,6 +6,7 @@ import json
 import sys
 from typing import Any
 
+from hilsplc.cli.common import stop_check
 from hilsplc.contract.params import did_you_mean
 from hilsplc.errors import UsageError
 from hilsplc.scan.executive import EXIT_OK
@@ -13,7 +14,7 @@ from hilsplc.station.registry import TypeInfo, load_registry
 
 
 def cmd_plugins(args: argparse.Namespace) -> int:
-    reg = load_registry()
+    reg = load_registry(interrupt=stop_check(args.stop))  # every plugin, each import bounded
     types = {**reg.devices, **reg.blocks}
     if args.type is not None:
         conflict = reg.conflict("device", args.type) or reg.conflict("block", args.type)

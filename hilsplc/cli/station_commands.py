@@ -14,7 +14,7 @@ from hilsplc.errors import UsageError
 from hilsplc.scan.executive import EXIT_FAULT, EXIT_OK
 from hilsplc.scan.lifecycle import apply_safe_outputs
 from hilsplc.scan.status import StatusFile, TerminalLine
-from hilsplc.scan.stop import StopRequest
+from hilsplc.scan.stop import StopNow, StopRequest
 from hilsplc.scan.summary import describe_end
 from hilsplc.session import Session, default_run_dir
 from hilsplc.station.assembly import build
@@ -23,7 +23,7 @@ from hilsplc.systemd.notify import Notifier
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    reg = command_registry()
+    reg = command_registry(args.stop)
     station = load_command_station(args, reg)
     check_runnable(station, station.default_clock, station.scan.duration, need_duration=False)
     clock = VirtualClock()
@@ -38,7 +38,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_safe(args: argparse.Namespace) -> int:
-    reg = command_registry()
+    reg = command_registry(args.stop)
     station = load_command_station(args, reg)
     assembly = build(station, RealtimeClock())
     report = apply_safe_outputs(assembly)
@@ -52,15 +52,19 @@ def cmd_safe(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    reg = command_registry()
-    station = load_command_station(args, reg)
+    stop: StopRequest = args.stop
+    try:
+        reg = command_registry(stop)
+        station = load_command_station(args, reg)
+    except StopNow:  # a stop signal while a plugin's import was awaited: nothing was opened
+        print(f"hilsplc run: stopped by {stop.why} before the run started (nothing was opened)", file=sys.stderr)
+        return EXIT_OK
     if args.out and bad_char(args.out, key=True):
         raise UsageError(f"{bad_char(args.out, key=True)} in the path {shown(args.out)}", option="--out")
     session = Session(station, clock=args.clock, seed=args.seed, registry=reg)
     clock_name = session.clock_name
     duration = args.duration if args.duration is not None else station.scan.duration
     out = Path(args.out) if args.out else default_run_dir(station)
-    stop: StopRequest = args.stop
     exe = session.executive(out, duration=duration, stop=stop, notifier=Notifier.from_env(),
                             summary_base={"command": sys.argv},
                             observers=[StatusFile(out), TerminalLine(sys.stderr)])
@@ -101,7 +105,7 @@ def cmd_unit(args: argparse.Namespace) -> int:
 
     from hilsplc.systemd.unit import hilsplc_command, unit_text
 
-    reg = command_registry()
+    reg = command_registry(args.stop)
     station = load_command_station(args, reg)
     build(station, VirtualClock())  # the wiring too: a unit must not start a station that cannot run
     clock = args.clock or station.default_clock

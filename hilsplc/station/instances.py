@@ -107,9 +107,16 @@ def stale_scans(value: Any, period: float) -> int | None:
 _ABSENT = object()
 
 
+def station_types(sec: Mapping[str, Any], kind: str) -> list[tuple[str, str]]:
+    """The ``(kind, type name)`` of every instance of a section, as written (for :meth:`Registry.require`)."""
+    return [(kind, raw["type"]) for raw in sec.values()
+            if isinstance(raw, Mapping) and isinstance(raw.get("type"), str)]
+
+
 def instances(sec: LocMap, section: str, registry: Registry, period: float) -> tuple[InstanceSpec, ...]:
     """The instances of section ``sec`` (``section``: ``"devices"`` or ``"blocks"``), validated."""
     kind = "device" if section == "devices" else "block"
+    registry.require(station_types(sec, kind))  # a lazy registry loads the plugins they need first
     table = registry.devices if kind == "device" else registry.blocks
     reserved = INSTANCE_KEYS_DEVICE if kind == "device" else INSTANCE_KEYS_BLOCK
     out = []

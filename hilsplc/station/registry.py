@@ -28,6 +28,28 @@ A type name provided by two or more plugins (of any source: entry points, ``HILS
 (``Registry.conflicts``), and *none* of them is used: which one a station got would otherwise
 depend on the sort order of the entry-point names. Their other types stay usable.
 
+**Isolation.** A plugin's import runs in a daemon thread and is bounded: one that raises anything,
+``SystemExit`` and ``KeyboardInterrupt`` included, or that does not finish within
+:data:`~hilsplc.station.isolation.IMPORT_TIMEOUT` seconds (``HILSPLC_PLUGIN_TIMEOUT``), is a broken plugin naming its
+distribution and version, never the end of the process; while an import is awaited, ``interrupt``
+(a callable given to :func:`load_registry`) is called every 50 ms: the commands' raises
+:class:`~hilsplc.scan.stop.StopNow` once SIGINT or SIGTERM came, so a hung import never holds a command. A hook
+that raises ``SystemExit`` or ``KeyboardInterrupt`` breaks its plugin too. The core's own entry points
+(distribution ``hilsplc``: ``blocks``, ``sim``) are imported in the calling thread.
+
+**Loading what a station needs** (``load_registry(lazy=True)``, what ``hilsplc run``, ``check``,
+``safe`` and ``unit`` use): the core's plugins and ``extra`` are loaded at once; every other plugin
+waits until :meth:`Registry.require` asks for a type. A type ``<prefix>.<thing>`` first loads the
+plugins named after its prefix: an entry-point (or ``HILSPLC_PLUGINS`` module) name that is the
+prefix or has it as one of its ``_``- or ``.``-separated words (``can`` -> ``can_bus`` and ``can_dbc``,
+``dbc`` -> ``can_dbc``, ``serial`` -> ``serial_scale``); a type they do not provide loads every
+remaining plugin. So a station that uses none of a plugin's types never imports it unless the
+station names a type no plugin provides. The two-providers rule holds among the plugins
+loaded: a station's types are required together before any is resolved, so every provider
+loaded then is seen; a provider that was never loaded (its name does not match the prefix and
+every type was found without it) is not, and ``hilsplc plugins``, which loads every plugin, lists
+every conflict.
+
 The plugin manager is used at configure time only: ``load_registry()`` calls the
 hooks once and returns plain dictionaries of classes.
 """
@@ -49,6 +71,7 @@ from hilsplc.contract import hookspecs
 from hilsplc.contract.component import Block, Component, Device
 from hilsplc.contract.params import Schema
 from hilsplc.errors import PluginError, TypeConflictError
+from hilsplc.station.isolation import ImportHung, bounded_import, import_timeout
 
 TYPE_NAME = re.compile(r"[a-z][a-z0-9_]*(?:\.[a-z][a-z0-9_]*)+")
 """A valid ``TYPE``: lowercase identifiers (a letter, then letters, digits, ``_``) joined by dots,
@@ -57,6 +80,9 @@ at least two of them: ``"<plugin>.<thing>"`` such as ``"sim.testbed"``, ``"cia40
 CONTRACT_ATTRIBUTE = "HILSPLC_CONTRACT"
 """The attribute of a plugin's entry-point module (or object) that declares the contract versions it
 supports, e.g. ``HILSPLC_CONTRACT = ">=1.0,<2"``."""
+
+CORE_DISTRIBUTION = "hilsplc"
+"""The distribution whose entry points (the built-in blocks, the simulated station) are always loaded."""
 
 _CLAUSE = re.compile(r"\s*(>=|<=|==|!=|>|<)\s*(\d+)(?:\.(\d+))?\s*")
 _COMPARE: dict[str, Callable[[tuple[int, int], tuple[int, int]], bool]] = {
@@ -190,6 +216,20 @@ class Registry:
     conflicts: list[TypeConflictError] = field(default_factory=list)
     warnings: list[PluginError] = field(default_factory=list)
 
+    _loader: _Loader | None = field(default=None, repr=False, compare=False)
+
+    def require(self, types: Iterable[tuple[str, str]]) -> None:
+        """Load the plugins that may provide the ``(kind, name)`` types not loaded yet (a lazy registry,
+        see the module docstring): those named after each type's prefix, then, if a type is still
+        missing, every remaining plugin. Nothing to do for a registry that loaded everything."""
+        if self._loader is not None:
+            self._loader.require(list(types))
+
+    def load_all(self) -> None:
+        """Load every plugin a lazy registry has not loaded yet."""
+        if self._loader is not None:
+            self._loader.load(list(self._loader.pending))
+
     def conflict(self, kind: str, name: str) -> TypeConflictError | None:
         """The conflict that makes the ``kind`` (``"device"``, ``"block"``) type ``name`` unusable, if any."""
         return next((c for c in self.conflicts if c.kind == kind and c.type_name == name), None)
@@ -246,7 +286,7 @@ def _types_of(pm: pluggy.PluginManager, obj: Any, info: PluginInfo) -> dict[str,
         hook = pm.subset_hook_caller(f"hilsplc_{kind}_types", remove_plugins=others)
         try:
             classes = [cls for result in hook() for cls in result]
-        except Exception as exc:
+        except (Exception, SystemExit, KeyboardInterrupt) as exc:  # not StopNow: a stop request ends the command
             raise PluginError(f"hilsplc_{kind}_types() raised {type(exc).__name__}: {exc}", plugin=info.name,
                               distribution=info.distribution, version=info.version) from exc
         for cls in classes:
@@ -305,61 +345,131 @@ def _collect(pm: pluggy.PluginManager, obj: Any, info: PluginInfo, reg: Registry
     reg.plugins.append(info)
 
 
-def load_registry(extra: Iterable[Any] | Mapping[str, Any] = (), *, entry_points: bool = True) -> Registry:
+@dataclass
+class _Source:
+    """A plugin not imported yet: an entry point or a ``HILSPLC_PLUGINS`` module."""
+
+    order: int
+    info: PluginInfo
+    what: str  # what is imported, for messages: "'module'" or "'module' (HILSPLC_PLUGINS)"
+    load: Callable[[], Any]
+    core: bool = False
+
+    @property
+    def words(self) -> set[str]:
+        return {self.info.name, *re.split(r"[._]", self.info.name)}
+
+
+class _Loader:
+    """The plugins of a registry, loaded when asked for (:meth:`Registry.require`)."""
+
+    def __init__(self, reg: Registry, interrupt: Callable[[], None] | None):
+        self.reg = reg
+        self.interrupt = interrupt
+        self.pm = _make_manager()
+        self.pending: list[_Source] = []
+        self.providers: dict[tuple[str, str], list[TypeInfo]] = {}
+        self.rank: dict[str, int] = {}  # plugin name -> its source's order (a conflict lists providers in it)
+        self.timeout = import_timeout()
+
+    def load(self, sources: list[_Source]) -> None:
+        for src in sorted(sources, key=lambda x: x.order):
+            self.pending.remove(src)
+            self._load_one(src)
+        self._publish()
+
+    def _load_one(self, src: _Source) -> None:
+        info = src.info
+        try:
+            obj = src.load() if src.core else bounded_import(src.load, info.name, self.timeout, self.interrupt)
+        except ImportHung as hung:
+            self.reg.broken.append(PluginError(
+                f"failed to import {src.what}: not finished after {hung} (the import hangs; "
+                "HILSPLC_PLUGIN_TIMEOUT sets the limit)", plugin=info.name, distribution=info.distribution,
+                version=info.version))
+            return
+        except (Exception, SystemExit, KeyboardInterrupt) as exc:  # a broken plugin, not an exit
+            self.reg.broken.append(PluginError(f"failed to import {src.what}: {type(exc).__name__}: {exc}",
+                                               plugin=info.name, distribution=info.distribution,
+                                               version=info.version))
+            return
+        self.rank[info.name] = src.order
+        try:
+            _collect(self.pm, obj, info, self.reg, self.providers)
+        except PluginError as err:
+            self.reg.broken.append(err)
+
+    def _publish(self) -> None:
+        """Rebuild the registry's tables from every provider loaded so far (in place)."""
+        reg = self.reg
+        reg.devices.clear()
+        reg.blocks.clear()
+        reg.conflicts.clear()
+        reg.plugins.sort(key=lambda p: self.rank.get(p.name, 0))
+        for (kind, name), infos in self.providers.items():
+            if len(infos) == 1:
+                (reg.devices if kind == "device" else reg.blocks)[name] = infos[0]
+            else:  # neither: a station must not get whichever plugin happened to load first
+                infos = sorted(infos, key=lambda t: self.rank.get(t.plugin.name, 0))
+                reg.conflicts.append(TypeConflictError(kind, name, tuple(
+                    (t.plugin.name, t.plugin.distribution, t.plugin.version) for t in infos)))
+
+    def _known(self, kind: str, name: str) -> bool:
+        return name in (self.reg.devices if kind == "device" else self.reg.blocks) or \
+            self.reg.conflict(kind, name) is not None
+
+    def require(self, types: list[tuple[str, str]]) -> None:
+        missing = [(k, n) for k, n in types if not self._known(k, n)]
+        if not missing or not self.pending:
+            return
+        prefixes = {n.partition(".")[0] for _, n in missing}
+        self.load([s for s in self.pending if s.words & prefixes])
+        if self.pending and any(not self._known(k, n) for k, n in missing):
+            self.load(list(self.pending))
+
+
+def load_registry(extra: Iterable[Any] | Mapping[str, Any] = (), *, entry_points: bool = True, lazy: bool = False,
+                  interrupt: Callable[[], None] | None = None) -> Registry:
     """Discover plugins and return the :class:`Registry` of device and block types.
 
     ``extra`` registers more plugin objects (modules, classes or instances with hook
     implementations; a mapping gives them names): used by tests and embedding programs.
     ``entry_points=False`` skips installed plugins (the built-ins included). A type name that
     several plugins provide is in ``conflicts`` and in neither ``devices`` nor ``blocks``.
+    ``lazy=True`` loads the core's plugins and ``extra`` only; the others when
+    :meth:`Registry.require` asks for their types (see the module docstring). ``interrupt``: called
+    every 50 ms while a plugin's import is awaited; what it raises ends the wait (and the loading).
     """
-    pm = _make_manager()
     reg = Registry()
-    providers: dict[tuple[str, str], list[TypeInfo]] = {}
+    loader = reg._loader = _Loader(reg, interrupt)
     disabled = {s.strip() for s in os.environ.get("HILSPLC_DISABLE_PLUGINS", "").split(",") if s.strip()}
+    order = 0
     if entry_points:
-        eps = sorted(metadata.entry_points(group=hookspecs.PROJECT), key=lambda e: e.name)
-        for ep in eps:
-            dist = ep.dist.name if ep.dist is not None else "?"
-            version = ep.dist.version if ep.dist is not None else "?"
-            info = PluginInfo(ep.name, dist, version)
+        for ep in sorted(metadata.entry_points(group=hookspecs.PROJECT), key=lambda e: e.name):
             if ep.name in disabled:
                 continue
-            try:
-                obj = ep.load()
-            except Exception as exc:
-                reg.broken.append(PluginError(f"failed to import {ep.value!r}: {type(exc).__name__}: {exc}",
-                                              plugin=ep.name, distribution=dist, version=version))
-                continue
-            try:
-                _collect(pm, obj, info, reg, providers)
-            except PluginError as err:
-                reg.broken.append(err)
+            dist = ep.dist.name if ep.dist is not None else "?"
+            version = ep.dist.version if ep.dist is not None else "?"
+            loader.pending.append(_Source(order, PluginInfo(ep.name, dist, version), repr(ep.value), ep.load,
+                                          core=dist == CORE_DISTRIBUTION))
+            order += 1
     for module in (s.strip() for s in os.environ.get("HILSPLC_PLUGINS", "").split(",")):
         if not module or module in disabled:
             continue
-        info = PluginInfo(module, "<HILSPLC_PLUGINS>", "0")
-        try:
-            obj = importlib.import_module(module)
-        except Exception as exc:  # a module that does not import breaks only itself
-            reg.broken.append(PluginError(f"failed to import {module!r} (HILSPLC_PLUGINS): {type(exc).__name__}: "
-                                          f"{exc}", plugin=module, distribution=info.distribution))
-            continue
-        try:
-            _collect(pm, obj, info, reg, providers)
-        except PluginError as err:
-            reg.broken.append(err)
+        loader.pending.append(_Source(order, PluginInfo(module, "<HILSPLC_PLUGINS>", "0"),
+                                      f"{module!r} (HILSPLC_PLUGINS)",
+                                      lambda module=module: importlib.import_module(module)))  # type: ignore[misc]
+        order += 1
+    loader.load([s for s in loader.pending if s.core or not lazy])
     items = extra.items() if isinstance(extra, Mapping) else ((None, o) for o in extra)
     for i, (name, obj) in enumerate(items):
-        label = name or getattr(obj, "__name__", None) or f"extra-{i}"
+        label = str(name or getattr(obj, "__name__", None) or f"extra-{i}")
+        loader.rank[label] = order + i
         try:
-            _collect(pm, obj, PluginInfo(str(label), "<local>", "0"), reg, providers)
+            _collect(loader.pm, obj, PluginInfo(label, "<local>", "0"), reg, loader.providers)
         except PluginError as err:
             reg.broken.append(err)
-    for (kind, name), infos in providers.items():
-        if len(infos) == 1:
-            (reg.devices if kind == "device" else reg.blocks)[name] = infos[0]
-        else:  # neither: a station must not get whichever plugin happened to load first
-            reg.conflicts.append(TypeConflictError(kind, name, tuple(
-                (t.plugin.name, t.plugin.distribution, t.plugin.version) for t in infos)))
+    loader._publish()
+    if not lazy:
+        reg._loader = None
     return reg

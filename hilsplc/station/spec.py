@@ -34,7 +34,7 @@ from hilsplc.contract.logs import LEVELS, LogSpec, log_spec
 from hilsplc.contract.params import Param, Schema, did_you_mean
 from hilsplc.contract.text import bad_char, shown
 from hilsplc.errors import Location, StationError, UsageError
-from hilsplc.station.instances import InstanceSpec, instances
+from hilsplc.station.instances import InstanceSpec, instances, station_types
 from hilsplc.station.registry import Registry
 from hilsplc.station.yamlsrc import MAX_BYTES, LocMap, decode, loads
 
@@ -395,6 +395,10 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
     rec = RECORD_SCHEMA.validate(rec_raw, prefix="record", where=rec_raw, what="keys of this section")
     log_raw = _section(tree, "log", False)
     log = log_spec(LOG_SCHEMA.validate(log_raw, prefix="log", where=log_raw, what="keys of this section"), log_raw)
+    # every type at once, before any is resolved: a lazy registry loads all it needs first, so a type
+    # two loaded plugins provide is a conflict whichever section needed the second plugin
+    registry.require([*station_types(_section(tree, "devices", False), "device"),
+                      *station_types(_section(tree, "blocks", False), "block")])
     devices = instances(_section(tree, "devices", False), "devices", registry, scan["period"])
     blocks = instances(_section(tree, "blocks", False), "blocks", registry, scan["period"])
     names: dict[str, str] = {}
