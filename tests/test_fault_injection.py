@@ -437,6 +437,138 @@ def test_every_malformed_station_file_is_refused(tmp_path):
     assert len(items) >= 400
 
 
+# ---- a hostile plugin the station does not use ------------------------------------------------
+
+HOSTILE = {
+    # kind: the plugin module's text ({mark}: a file it writes when its import begins)
+    "sys.exit(7) at import": "import pathlib, sys\npathlib.Path({mark!r}).write_text('x')\nsys.exit(7)\n",
+    "KeyboardInterrupt at import": "import pathlib\npathlib.Path({mark!r}).write_text('x')\nraise KeyboardInterrupt\n",
+    "an import that hangs": "import pathlib, time\npathlib.Path({mark!r}).write_text('x')\ntime.sleep(3600)\n",
+}
+HOSTILE_EP = "witness_extras"
+"""The hostile plugin's entry-point name: 'witness' is one of its words, so a station of witness.* types
+imports it (the prefix rule of hilsplc.station.registry) without using any of its types."""
+
+
+def hostile_env(tmp: Path, kind: str, timeout: float) -> tuple[dict[str, str], Path, str]:
+    """An installed distribution (dist-info on PYTHONPATH) whose entry point HOSTILE_EP is ``kind``;
+    the environment, the import-began marker file, and its distribution's name."""
+    n = list(HOSTILE).index(kind)
+    site, mark, dist = tmp / "site", tmp / "import-began", f"hilsplc-hostile-{n}"
+    site.mkdir()
+    (site / f"hostile_{n}.py").write_text(HOSTILE[kind].format(mark=str(mark)))
+    info = site / f"hilsplc_hostile_{n}-0.3.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: 0.3\n")
+    (info / "entry_points.txt").write_text(f"[hilsplc]\n{HOSTILE_EP} = hostile_{n}\n")
+    env = {**ENV, "PYTHONPATH": os.pathsep.join([str(site), ENV["PYTHONPATH"]]),
+           "HILSPLC_PLUGIN_TIMEOUT": format(timeout, "g")}
+    return env, mark, dist
+
+
+def hilsplc_with(env: dict[str, str], *args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen([sys.executable, "-m", "hilsplc", *args], cwd=ROOT, env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def _hostile_case(base: Path, kind: str, command: str) -> Outcome:
+    tmp = base / f"hostile-{list(HOSTILE).index(kind)}-{command}"
+    tmp.mkdir()
+    env, mark, dist = hostile_env(tmp, kind, timeout=5.0)
+    path, log = station(tmp, duration=0.3)
+    run = tmp / "run"
+    args = {"run": ["run", str(path), "--out", str(run), "-q"], "plugins": ["plugins"]}.get(command,
+                                                                                              [command, str(path)])
+    p = hilsplc_with(env, *args)
+    try:
+        out, err = p.communicate(timeout=120)
+        problems = ending_problems(p.returncode, err, 0, tail=True)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        out, err = p.communicate()
+        problems = ["still running after 120 s (killed)"]
+    if not mark.exists():
+        problems.append("the hostile plugin was never imported (the case tests nothing)")
+    named = f"plugin {HOSTILE_EP!r} from {dist} 0.3: failed to import"
+    if named not in err:
+        problems.append(f"no line naming the broken plugin and its distribution: {err.strip()[-300:]!r}")
+    if command == "run":
+        problems += check_record(run) + check_safe(log, p.pid)
+        if not (run / "summary.json").exists():
+            problems.append("no run was recorded")
+    elif command == "safe":
+        reached = {r[1] for r in witness(log) if r[0] == p.pid and r[2] == "safe"}
+        if reached != {"out", "out2"}:
+            problems.append(f"hilsplc safe reached {sorted(reached)}")
+    elif command == "check" and "is valid" not in out:
+        problems.append(f"check did not say the station is valid: {out.strip()[-200:]!r}")
+    elif command == "plugins" and "hils.dynamics" not in out:
+        problems.append("hilsplc plugins did not list the other plugins' types")
+    return Outcome(kind, f"hilsplc {command}: exit {p.returncode}", not problems, problems,
+                   kind=f"hilsplc {command}")
+
+
+@pytest.mark.parametrize("kind", list(HOSTILE))
+def test_a_hostile_plugin_the_station_does_not_use_breaks_only_itself(tmp_path, kind):
+    """Each hostile plugin kind x (safe, check, run, plugins), through real processes, for a station of
+    the witness plugin that uses none of its types but imports it (its name matches the prefix): the
+    command does its work, exits 0 and names the plugin with its distribution and version."""
+    commands = ["safe", "check", "run", "plugins"]
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        outcomes = list(pool.map(lambda c: _hostile_case(tmp_path, kind, c), commands))
+    for o in outcomes:
+        record("a hostile plugin the station does not use", o)
+    bad = [f"{o.case} ({o.detail}): {o.problems}" for o in outcomes if not o.held]
+    assert not bad, bad
+
+
+def _hung_import_sigterm_case(base: Path, k: int, at: float) -> Outcome:
+    command = ("check", "safe", "run")[k % 3]
+    tmp = base / f"hung{k}"
+    tmp.mkdir()
+    env, mark, _ = hostile_env(tmp, "an import that hangs", timeout=600.0)
+    path, log = station(tmp)
+    run = tmp / "run"
+    p = hilsplc_with(env, *([command, str(path)] + (["--out", str(run), "-q"] if command == "run" else [])))
+    problems = []
+    deadline = time.monotonic() + 60
+    while not mark.exists() and p.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    if not mark.exists():
+        problems.append("the hung import never began")
+    time.sleep(at)  # the injection: SIGTERM this long into the hung import
+    sent = time.monotonic()
+    p.send_signal(signal.SIGTERM)
+    try:
+        _, err = p.communicate(timeout=20)  # the import waits 600 s: 20 s is 'promptly' on a loaded machine
+    except subprocess.TimeoutExpired:
+        p.kill()
+        _, err = p.communicate()
+        problems.append("still running 20 s after SIGTERM")
+    took = time.monotonic() - sent
+    documented = 0 if command == "run" else 128 + signal.SIGTERM
+    problems += ending_problems(p.returncode, err, documented, tail=True)
+    said = "before the run started (nothing was opened)" if command == "run" else "interrupted by SIGTERM"
+    if said not in err:
+        problems.append(f"did not say {said!r}: {err.strip()[-200:]!r}")
+    if run.exists() or witness(log):
+        problems.append("something was opened")
+    return Outcome(f"SIGTERM during a hung plugin import, hilsplc {command}",
+                   f"hilsplc {command}: SIGTERM {at * 1e3:.0f} ms into the import, ended {took:.2f} s later, "
+                   f"exit {p.returncode}", not problems, problems, kind=f"hilsplc {command}")
+
+
+def test_sigterm_at_random_moments_of_a_hung_plugin_import_ends_the_command(tmp_path):
+    """check, safe and run wait for a plugin whose import hangs (timeout 600 s): SIGTERM at a random
+    moment of the wait ends each at once, documented (143; run: 0, nothing opened), 9 of 9 tries."""
+    seed = 16
+    try:
+        campaign("SIGTERM during a hung plugin import", _hung_import_sigterm_case, tmp_path,
+                 random.Random(seed), 9, 0.0, 1.0)
+    except AssertionError as exc:
+        raise AssertionError(f"seed {seed}: {exc}") from None
+
+
 # ---- the report ----------------------------------------------------------------------------
 
 def test_write_the_reliability_report():

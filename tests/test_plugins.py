@@ -457,3 +457,43 @@ def test_a_plugin_that_declares_no_contract_is_loaded_with_a_warning(installed):
         f"plugin 'old' from hilsplc-old 0.9: declares no HILSPLC_CONTRACT (the hilsplc contract versions it "
         f"supports): loaded unchecked against contract {CONTRACT_VERSION}; add HILSPLC_CONTRACT = "
         f"\">={CONTRACT_VERSION},<{major + 1}\" to its module (docs/plugins.md)"]
+
+
+# --- loading only what a station needs -----------------------------------------------------------------------------
+
+def test_a_station_command_never_imports_a_plugin_whose_types_the_station_does_not_name(tmp_path):
+    """hilsplc check of a built-in station: a plugin named after none of its type prefixes is not imported
+    (it would hang), and the check says nothing about it."""
+    mark = tmp_path / "imported"
+    write_dist(tmp_path, "hilsplc-sleepy", "hilsplc_sleepy",
+               f"import pathlib, time\npathlib.Path({str(mark)!r}).write_text('x')\ntime.sleep(3600)\n", "sleepy")
+    from conftest import ROOT
+    r = subprocess.run([sys.executable, "-m", "hilsplc", "check", str(ROOT / "stations/sim-exp1-hils.yaml")],
+                       capture_output=True, text=True, env={"PYTHONPATH": str(tmp_path), "PATH": "/usr/bin:/bin"},
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert not mark.exists() and "sleepy" not in r.stderr
+
+
+def test_a_lazy_registry_sees_a_conflict_whichever_type_made_it_load_the_second_provider(installed):
+    """vendor.drive is found in the plugin named 'vendor'; the block type lab.filter, in a plugin named
+    after no prefix, makes the registry load every plugin, also 'zz_other' which provides vendor.drive
+    again: the station is refused for the conflict, whichever section the types are in."""
+    from hilsplc.errors import StationError
+    from hilsplc.station.spec import parse_station
+    installed("hilsplc-lazy-vendor", "hilsplc_lazy_vendor", plugin_body(("Drive", "device", "lzvendor.drive")),
+              "lzvendor")
+    installed("hilsplc-lazy-other", "hilsplc_lazy_other", plugin_body(("Drive", "device", "lzvendor.drive"),
+                                                                      ("Filter", "block", "lzlab.filter")), "zz_other")
+    text = ("station: {name: s}\nscan: {period: 0.1}\ndevices:\n  d: {type: lzvendor.drive}\n"
+            "blocks:\n  f: {type: lzlab.filter}\n")
+    reg = load_registry(lazy=True)
+    assert "lzvendor.drive" not in reg.devices and not reg.conflicts  # nothing but the core loaded yet
+    with pytest.raises(StationError, match="device type 'lzvendor.drive' is provided by "):
+        parse_station(text, reg, source="s.yaml")
+    # the prefix alone: the device type is found in its own plugin, the other one is never loaded
+    reg = load_registry(lazy=True)
+    st = parse_station("station: {name: s}\nscan: {period: 0.1}\ndevices:\n  d: {type: lzvendor.drive}\n", reg)
+    assert st.devices[0].type.plugin.name == "lzvendor" and "zz_other" not in {p.name for p in reg.plugins}
+    # an eager registry loads both: the conflict is there from the start
+    assert load_registry().conflict("device", "lzvendor.drive") is not None
