@@ -569,6 +569,71 @@ def test_sigterm_at_random_moments_of_a_hung_plugin_import_ends_the_command(tmp_
         raise AssertionError(f"seed {seed}: {exc}") from None
 
 
+# ---- a stop signal to hilsplc status --watch of a live run --------------------------------------
+
+def _watch_case(base: Path, k: int, at: float, run: Path) -> Outcome:
+    import pty
+    import threading
+    sig = (signal.SIGINT, signal.SIGTERM)[k % 2]
+    master, slave = pty.openpty()
+    w = subprocess.Popen([sys.executable, "-m", "hilsplc", "status", str(run), "--watch", "--interval", "1"],
+                         cwd=ROOT, env=ENV, stdin=slave, stdout=slave, stderr=subprocess.PIPE, text=True)
+    os.close(slave)
+    seen: list[bytes] = []
+
+    def drain() -> None:
+        try:
+            while chunk := os.read(master, 4096):
+                seen.append(chunk)
+        except OSError:  # the pty closed with the process
+            pass
+    reader = threading.Thread(target=drain, daemon=True)
+    reader.start()
+    time.sleep(at)  # the injection: the signal this long into the watch (its 1 s refresh wait)
+    sent = time.monotonic()
+    w.send_signal(sig)
+    problems = []
+    try:
+        _, err = w.communicate(timeout=8)  # the run goes on for ~20 s more: 8 s apart from it on a loaded machine
+    except subprocess.TimeoutExpired:
+        w.kill()
+        _, err = w.communicate()
+        problems.append(f"still watching 8 s after {sig.name}")
+    took = time.monotonic() - sent
+    os.close(master)
+    reader.join(timeout=5)
+    problems += ending_problems(w.returncode, err, 0, tail=True)
+    status = json.loads((run / "status.json").read_text())
+    if status.get("state") == "ended":
+        problems.append("the run had ended: the case tests nothing")
+    if b"scans" not in b"".join(seen):
+        problems.append("the watch printed no status on its terminal")
+    return Outcome(f"{sig.name} to hilsplc status --watch", f"{sig.name} at {at * 1e3:.0f} ms: ended {took:.2f} s "
+                   f"later, exit {w.returncode}", not problems, problems, kind=f"{sig.name}, the run live")
+
+
+def test_a_stop_signal_ends_status_watch_of_a_live_run(tmp_path):
+    """hilsplc status --watch on a pty, of a live hilsplc run (realtime, 30 s): SIGINT or SIGTERM at a
+    random moment ends the watch (exit 0) while the run goes on; 6 seeded tries."""
+    path, _ = station(tmp_path, duration=30.0)
+    run = tmp_path / "run"
+    r = hilsplc("run", str(path), "--out", str(run), "-q")
+    try:
+        deadline = time.monotonic() + 60
+        while not (run / "status.json").exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert (run / "status.json").exists(), "the run wrote no status.json"
+        seed = 1616
+        rng = random.Random(seed)
+        outcomes = [record("a stop signal to hilsplc status --watch", _watch_case(tmp_path, k, rng.uniform(0.3, 2.0),
+                                                                                    run)) for k in range(6)]
+        bad = [f"{o.detail}: {o.problems}" for o in outcomes if not o.held]
+        assert not bad, f"seed {seed}: {bad}"
+    finally:
+        r.send_signal(signal.SIGTERM)
+        r.communicate(timeout=60)
+
+
 # ---- the report ----------------------------------------------------------------------------
 
 def test_write_the_reliability_report():

@@ -66,7 +66,8 @@ def main(argv: Sequence[str] | None = None, *, stop: StopRequest | None = None) 
     configure_logging(args.verbose)
     try:
         code = int(args.fn(args))
-        if stop.requested and args.command not in ("run", "safe"):  # run and safe end safely on their own
+        # run and safe end safely on their own; a stop signal is how status --watch is meant to end
+        if stop.requested and args.command not in ("run", "safe", "status"):
             return _stopped(stop)
         return code
     except HilsError as exc:  # UsageError, StationError, PluginError, CompareError, ...: nothing was started
