@@ -117,8 +117,17 @@ def cmd_unit(args: argparse.Namespace) -> int:
     if args.watchdog_sec is not None and args.watchdog_sec < 2 * station.scan.period:
         raise UsageError(f"must be at least twice the scan period ({2 * station.scan.period:g} s)",
                          option="--watchdog-sec")
-    print(unit_text(station, station_path=Path(args.station), exe=hilsplc_command(), user=args.user,
-                    run_as=None if args.user else (args.run_as or getpass.getuser()), workdir=Path.cwd(),
+    run_as = None if args.user else (args.run_as or getpass.getuser())
+    exe, workdir = hilsplc_command(), Path.cwd()
+    # a line break in any value would start a directive of its own (ExecStartPre=...): refuse every control
+    # character in what goes into the unit, naming where it came from
+    for option, value in [("--run-as", run_as or ""), ("the working directory", str(workdir)),
+                          ("STATION", str(Path(args.station).absolute())),
+                          *(("--set", o) for o in args.set or ()), *(("the hilsplc command", a) for a in exe)]:
+        if bad_char(value, key=True):
+            raise UsageError(f"{bad_char(value, key=True)} in {shown(value)}: it would break the unit file",
+                             option=option)
+    print(unit_text(station, station_path=Path(args.station), exe=exe, user=args.user, run_as=run_as, workdir=workdir,
                     clock=clock, overrides=args.set or (), duration=args.duration, clock_option=args.clock,
                     watchdog=args.watchdog_sec), end="")
     return EXIT_OK
