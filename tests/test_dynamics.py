@@ -107,3 +107,53 @@ def test_constant_load():
 def test_form_must_be_chosen():
     with pytest.raises(Exception, match="missing required parameter 'form'"):
         make(Dynamics)
+
+
+class _NanLoad:
+    """A plugin with one block, test.nan_load: F_vir = 0 N, then NaN from scan 5 on."""
+
+    @staticmethod
+    def block():
+        from hilsplc import Block
+
+        class NanLoad(Block):
+            """F_vir, NaN from scan 5."""
+            TYPE = "test.nan_load"
+            WRITES = {"F_vir": "N"}
+
+            def reset(self) -> None:
+                self.n = 0
+
+            def update(self, t: float) -> None:
+                self.n += 1
+                self.image[self.slot["F_vir"]] = math.nan if self.n >= 5 else 0.0
+        return NanLoad
+
+
+def test_a_nan_written_into_f_vir_before_dynamics_is_the_writer_s_fault_not_a_divergence():
+    """The first non-finite value is attributed to the block that wrote it, naming the signal; dynamics
+    says 'diverged' only when its inputs were finite."""
+    from hilsplc import Session, hookimpl
+    from hilsplc.station.registry import load_registry
+
+    cls = _NanLoad.block()
+
+    class Plugin:
+        HILSPLC_CONTRACT = ">=1.0,<2"
+
+        @hookimpl
+        def hilsplc_block_types(self):
+            return [cls]
+
+    from conftest import ROOT
+    text = (ROOT / "stations/sim-exp1-hils.yaml").read_text().replace("type: hils.constant_load\n    F_vir: 0 N",
+                                                                       "type: test.nan_load\n    #")
+    assert "test.nan_load" in text
+    reg = load_registry({"test": Plugin()})
+    result = Session.from_text(text, registry=reg, clock="virtual").run(None, duration=2.0, record=False)
+    assert result.ended == "fault", result
+    fault = result.fault
+    assert fault is not None and fault.get("component") == "blocks.load", fault
+    msg = str(fault.get("reason") or fault)
+    assert msg.startswith("signal F_vir is nan, not finite on its way into blocks.dynamics"), msg
+    assert "input F_vir is nan (not finite on the way in)" in msg and "diverged" not in msg

@@ -45,8 +45,10 @@ against Toyoura sand at 0.1 s, ``g`` is 15-25, so Eq. 3 read literally with d = 
 diverges, while the effective-mass form is overdamped. All forms are kept; the station
 chooses.
 
-Before the first scan ``v_{t-1} = v_{t-2} = v0``. A velocity that is not finite (the loop
-diverged, or an input is NaN) faults the run (FaultError).
+Before the first scan ``v_{t-1} = v_{t-2} = v0``. A velocity that is not finite faults the run
+(FaultError): when an input (``F_hat``, a load, a force) was not finite on the way in, naming that
+port (the executive then names the signal and the component that wrote it), else "the loop
+diverged" (every input was finite).
 """
 from __future__ import annotations
 
@@ -252,9 +254,8 @@ class Dynamics(Block):
             v = damped_velocity(_EFFECTIVE_MASS, v1, self._v2, a, self._dt, self._adapt(t, f_hat, v1))
         else:
             v = damped_velocity(form, v1, self._v2, a, self._dt, self._dd)
-        if v - v != 0.0:  # inf or NaN: the loop diverged (or an input is not finite)
-            raise FaultError(f"velocity is not finite (v = {v}, F_hat = {f_hat}): the loop diverged; "
-                             "see 'hilsplc stability'", component=f"blocks.{self.name}")
+        if v - v != 0.0:  # inf or NaN: an input that is not finite, or the loop diverged
+            self._not_finite(v, f_hat)
         self._v2 = v1
         self._v1 = v
         img[self._i_ft] = f_t
@@ -262,6 +263,20 @@ class Dynamics(Block):
         img[self._i_v] = v
         if self._i_d >= 0:
             img[self._i_d] = self._dd
+
+    def _not_finite(self, v: float, f_hat: float) -> None:
+        """The rare branch of a velocity that is not finite: an input that was not finite on the way in
+        (named by its port; the executive names its writer), else the loop diverged."""
+        img = self.image
+        ports = [("F_hat", self._i_fhat), *zip(self.params["loads"], self._i_loads),
+                 *zip(self.params["forces"], self._i_forces)]
+        for port, i in ports:
+            x = img[i]
+            if x - x != 0.0:
+                raise FaultError(f"input {port} is {x!r} (not finite on the way in); v = {v}",
+                                 component=f"blocks.{self.name}")
+        raise FaultError(f"velocity is not finite (v = {v}, F_hat = {f_hat}, every input finite): the loop "
+                         "diverged; see 'hilsplc stability'", component=f"blocks.{self.name}")
 
     def _adapt(self, t: float, f_hat: float, v1: float) -> float:
         """One step of the estimator and of the d schedule; returns the d of this scan."""

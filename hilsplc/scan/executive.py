@@ -393,7 +393,9 @@ class Executive:
                     next_deadline = t0 + slot * period
                 deadline = next_deadline
             return ("stopped", stop.why) if stop.requested else ("duration", "")
-        except (FaultError, StopNow):
+        except FaultError as exc:  # of a component, or of the writer of a non-finite value it was given
+            raise plan.blame(exc, image, j - jb - 1) from exc
+        except StopNow:
             raise
         except (Exception, KeyboardInterrupt, SystemExit) as exc:  # plugin code: a fault of the component
             phase, who = plan.who(j - jb - 1)

@@ -216,6 +216,20 @@ class ScanPlan:
         raise FaultError(f"signal {sig.name} is {values[first]!r}: a non-finite value never reaches an output{also}",
                          component=sig.writer)
 
+    def blame(self, fault: FaultError, values: list[float], position: int) -> FaultError:
+        """The fault of the component at ``position`` (:meth:`who`), or, when a non-finite value that a
+        component before it wrote this scan is in the image, a fault of that value's writer naming the
+        signal (the first non-finite value is its writer's: it is what made the other one fail)."""
+        bad = [n for n, v in enumerate(values) if v - v != 0.0]
+        if not bad:
+            return fault
+        first = min(bad, key=lambda n: self._writer_rank[n])
+        if self._writer_rank[first] >= position:
+            return fault
+        sig = self._image.signals[first]
+        return FaultError(f"signal {sig.name} is {values[first]!r}, not finite on its way into "
+                          f"{self.who(position)[1]} ({fault})", component=sig.writer)
+
     def who(self, position: int) -> tuple[str, str]:
         """(phase, component) running at stamp ``position`` of a scan (-1: before the read phase)."""
         if 0 <= position < len(self.components):
