@@ -14,7 +14,7 @@ from hilsplc.errors import UsageError
 from hilsplc.scan.executive import EXIT_FAULT, EXIT_OK
 from hilsplc.scan.lifecycle import apply_safe_outputs
 from hilsplc.scan.status import StatusFile, TerminalLine
-from hilsplc.scan.stop import StopRequest
+from hilsplc.scan.stop import StopNow, StopRequest
 from hilsplc.scan.summary import describe_end
 from hilsplc.session import Session, default_run_dir
 from hilsplc.station.assembly import build
@@ -23,7 +23,7 @@ from hilsplc.systemd.notify import Notifier
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    reg = command_registry()
+    reg = command_registry(args.stop)
     station = load_command_station(args, reg)
     check_runnable(station, station.default_clock, station.scan.duration, need_duration=False)
     clock = VirtualClock()
@@ -38,7 +38,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_safe(args: argparse.Namespace) -> int:
-    reg = command_registry()
+    reg = command_registry(args.stop)
     station = load_command_station(args, reg)
     assembly = build(station, RealtimeClock())
     report = apply_safe_outputs(assembly)
@@ -52,15 +52,19 @@ def cmd_safe(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    reg = command_registry()
-    station = load_command_station(args, reg)
+    stop: StopRequest = args.stop
+    try:
+        reg = command_registry(stop)
+        station = load_command_station(args, reg)
+    except StopNow:  # a stop signal while a plugin's import was awaited: nothing was opened
+        print(f"hilsplc run: stopped by {stop.why} before the run started (nothing was opened)", file=sys.stderr)
+        return EXIT_OK
     if args.out and bad_char(args.out, key=True):
         raise UsageError(f"{bad_char(args.out, key=True)} in the path {shown(args.out)}", option="--out")
     session = Session(station, clock=args.clock, seed=args.seed, registry=reg)
     clock_name = session.clock_name
     duration = args.duration if args.duration is not None else station.scan.duration
     out = Path(args.out) if args.out else default_run_dir(station)
-    stop: StopRequest = args.stop
     exe = session.executive(out, duration=duration, stop=stop, notifier=Notifier.from_env(),
                             summary_base={"command": sys.argv},
                             observers=[StatusFile(out), TerminalLine(sys.stderr)])
@@ -101,7 +105,7 @@ def cmd_unit(args: argparse.Namespace) -> int:
 
     from hilsplc.systemd.unit import hilsplc_command, unit_text
 
-    reg = command_registry()
+    reg = command_registry(args.stop)
     station = load_command_station(args, reg)
     build(station, VirtualClock())  # the wiring too: a unit must not start a station that cannot run
     clock = args.clock or station.default_clock
@@ -113,8 +117,17 @@ def cmd_unit(args: argparse.Namespace) -> int:
     if args.watchdog_sec is not None and args.watchdog_sec < 2 * station.scan.period:
         raise UsageError(f"must be at least twice the scan period ({2 * station.scan.period:g} s)",
                          option="--watchdog-sec")
-    print(unit_text(station, station_path=Path(args.station), exe=hilsplc_command(), user=args.user,
-                    run_as=None if args.user else (args.run_as or getpass.getuser()), workdir=Path.cwd(),
+    run_as = None if args.user else (args.run_as or getpass.getuser())
+    exe, workdir = hilsplc_command(), Path.cwd()
+    # a line break in any value would start a directive of its own (ExecStartPre=...): refuse every control
+    # character in what goes into the unit, naming where it came from
+    for option, value in [("--run-as", run_as or ""), ("the working directory", str(workdir)),
+                          ("STATION", str(Path(args.station).absolute())),
+                          *(("--set", o) for o in args.set or ()), *(("the hilsplc command", a) for a in exe)]:
+        if bad_char(value, key=True):
+            raise UsageError(f"{bad_char(value, key=True)} in {shown(value)}: it would break the unit file",
+                             option=option)
+    print(unit_text(station, station_path=Path(args.station), exe=exe, user=args.user, run_as=run_as, workdir=workdir,
                     clock=clock, overrides=args.set or (), duration=args.duration, clock_option=args.clock,
                     watchdog=args.watchdog_sec), end="")
     return EXIT_OK
