@@ -17,7 +17,8 @@ _WHERE = {
     "Block": "contract.component", "Component": "contract.component", "Context": "contract.component",
     "Device": "contract.component", "Ports": "contract.component", "Status": "contract.component",
     "CompareError": "errors", "DeviceError": "errors", "FaultError": "errors", "HilsError": "errors",
-    "Location": "errors", "PluginError": "errors", "RecordError": "errors", "StabilityError": "errors",
+    "Location": "errors", "NotConfirmedError": "errors", "PluginError": "errors", "RecordError": "errors",
+    "StabilityError": "errors",
     "StationError": "errors", "UnitError": "errors", "UsageError": "errors", "WiringError": "errors",
     "CONTRACT_VERSION": "contract.hookspecs", "hookimpl": "contract.hookspecs",
     "REQUIRED": "contract.params", "Param": "contract.params",
@@ -27,7 +28,8 @@ _WHERE = {
 
 __all__ = [
     "Block", "CONTRACT_VERSION", "Clock", "CompareError", "Component", "Context", "Device", "DeviceError",
-    "FaultError", "HilsError", "Location", "Param", "PluginError", "Ports", "REQUIRED", "RealtimeClock",
+    "FaultError", "HilsError", "Location", "NotConfirmedError", "Param", "PluginError", "Ports", "REQUIRED",
+    "RealtimeClock",
     "RecordError", "Registry", "RunResult", "Session", "StabilityError", "StationError", "Status", "UnitError",
     "UsageError", "VirtualClock", "WiringError", "hookimpl", "load_registry", "run", "station_path", "units",
     "__version__",
@@ -45,6 +47,7 @@ if TYPE_CHECKING:
         FaultError,
         HilsError,
         Location,
+        NotConfirmedError,
         PluginError,
         RecordError,
         StabilityError,

@@ -14,6 +14,7 @@
     |         carries: the kind, the type name, every provider (plugin, distribution, version)
     +-- DeviceError                a device could not do what was asked (open, configure, I/O)
     |     carries: device instance name
+    |   +-- NotConfirmedError      a safe output was not sent, or not confirmed where the protocol can
     +-- FaultError                 the executive stopped the run for a fault (exit 3)
     |     carries: the reason, and the component that caused it
     +-- RecordError                a run directory cannot be created or written
@@ -127,6 +128,15 @@ class DeviceError(HilsError):
         self.device = device
         self.message = message
         super().__init__(f"device {device!r}: {message}")
+
+
+class NotConfirmedError(DeviceError):
+    """A device's ``on_safe()`` could not confirm its safe output: the frame or command was not sent
+    (the adapter refused it, the bus is gone), or the protocol's confirmation never came.
+
+    Raised from ``on_safe()`` instead of returning: the shutdown then reports the device's ``safe``
+    step as ``NOT confirmed: <message>`` (``summary.json``'s ``safe_state``), the run is a fault, and
+    neither ``hilsplc run`` nor ``hilsplc safe`` counts the device as safe."""
 
 
 class FaultError(HilsError):

@@ -351,7 +351,7 @@ def test_a_step_that_raises_during_shutdown_stops_no_other_device(station_from, 
     result, assembly, out = run_station(line(station_from, f"devices.actuator.fails_in={step}"), duration=0.5)
     if step == "safe":  # outputs that were not confirmed safe are a fault of the run (exit 3)
         assert result.exit_code == EXIT_FAULT and result.fault["component"] == "devices.actuator"
-        assert "safe outputs not confirmed on actuator" in result.reason
+        assert "safe outputs NOT confirmed on actuator" in result.reason
     else:  # the outputs are safe: a failed deactivate or close is a warning
         assert result.exit_code == EXIT_OK and result.ended == "duration"
     for s in ("safe", "deactivate", "close"):

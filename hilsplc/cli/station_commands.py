@@ -44,10 +44,14 @@ def cmd_safe(args: argparse.Namespace) -> int:
     report = apply_safe_outputs(assembly)
     for line in report.problems:
         error(line)
-    unsafe = report.unsafe
-    print(f"{station.name}: safe outputs applied to {len(assembly.devices) - len(unsafe)} of "
-          f"{len(assembly.devices)} devices" if report.problems
-          else f"{station.name}: safe outputs applied to every device")
+    missing = report.not_applied()  # safe_open() failed, or safe() failed / timed out / NOT confirmed
+    n = len(assembly.devices)
+    if missing:
+        print(f"{station.name}: safe outputs applied to {n - len(missing)} of {n} devices; NOT applied to "
+              + "; ".join(f"{name} ({why})" for name, why in missing.items()))
+    else:
+        print(f"{station.name}: safe outputs applied to every device" if not report.problems
+              else f"{station.name}: safe outputs applied to every device (see the errors above)")
     return EXIT_FAULT if report.problems else EXIT_OK
 
 
@@ -85,11 +89,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"  warnings of {name}: " + ", ".join(f"{k} {n}" for k, n in sorted(kinds.items())))
     print(f"  record: {out if result.started else 'none (the run directory could not be made)'}")
     if result.exit_code == EXIT_FAULT:
-        unsafe = [n for n, st in s.get("safe_state", {}).items() if st.get("safe", "").startswith(("failed", "timed"))]
+        unsafe = {n: st["safe"] for n, st in s.get("safe_state", {}).items()
+                  if st.get("safe", "done") != "done" and not st["safe"].startswith("skipped")}
         if not result.started:
             safety = "nothing had been started"
         elif unsafe:
-            safety = f"safe outputs NOT confirmed on {', '.join(unsafe)}: check the hardware"
+            safety = (f"safe outputs NOT confirmed on {', '.join(sorted(unsafe))}: check the hardware; "
+                      + "; ".join(f"{n}: {why}" for n, why in sorted(unsafe.items())))
         else:
             safety = "safe outputs written"
         error(f"run ended by a fault: {result.reason} ({safety})")

@@ -265,7 +265,7 @@ class Executive:
         """Settle the outcome with the shutdown's, write the summary, tell the observers."""
         state, assembly = self.state, self.assembly
         if report.unsafe:
-            why = f"safe outputs not confirmed on {', '.join(report.unsafe)}"
+            why = f"safe outputs NOT confirmed on {', '.join(report.unsafe)}"
             if state.ended != "fault":
                 self._fault(why, f"devices.{report.unsafe[0]}", why)
             else:

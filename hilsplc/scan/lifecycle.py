@@ -20,8 +20,13 @@ its deadline: the ``safe_timeout`` of the device's instance spec, or else its ty
 step that does not return by then is reported as *timed out*, the device gets no later step
 (its thread may still hold it), and the next device goes on: one hung ``safe()`` never keeps
 the others from going safe. :class:`ShutdownReport` says, per device and step, what happened
-(``done``, ``failed: ...``, ``timed out after X s``, or ``skipped: ...``); a device whose
-``safe()`` did not finish is a fault of the run.
+(``done``, ``failed: ...``, ``NOT confirmed: ...``, ``timed out after X s``, or ``skipped: ...``);
+a device whose ``safe()`` did not finish is a fault of the run.
+
+**Sent, or not.** ``done`` for ``safe()`` means the device's ``on_safe()`` returned, and a device
+returns only when its safe output was sent (and confirmed, where the protocol allows: an SDO
+answer, a heartbeat showing idle, the CAN adapter's acknowledgement of the frame). One that cannot
+say so raises :class:`hilsplc.errors.NotConfirmedError`, recorded as ``NOT confirmed: <why>``.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from hilsplc.contract.component import Device
+from hilsplc.errors import NotConfirmedError
 from hilsplc.station.assembly import Assembly
 
 STEPS = ("safe", "deactivate", "close")
@@ -45,6 +51,8 @@ class ShutdownReport:
     steps: dict[str, dict[str, str]] = field(default_factory=dict)
     problems: list[str] = field(default_factory=list)
     """One message per failed or timed-out step, naming the device and the step."""
+    open_failed: dict[str, str] = field(default_factory=dict)
+    """``hilsplc safe`` only: device -> how its ``safe_open()`` failed (``failed: ...``, ``timed out ...``)."""
 
     def record(self, dev: Device, step: str, outcome: str) -> None:
         self.steps.setdefault(dev.name, {})[step] = outcome
@@ -53,9 +61,28 @@ class ShutdownReport:
 
     @property
     def unsafe(self) -> list[str]:
-        """Devices that were configured but whose ``safe()`` did not finish."""
+        """Devices that were configured but whose ``safe()`` did not finish (failed, timed out, NOT confirmed)."""
         return [name for name, st in self.steps.items() if st.get("safe", "done") != "done"
                 and not st["safe"].startswith("skipped")]
+
+    def not_applied(self) -> dict[str, str]:
+        """Devices whose safe outputs are not known to be applied, in station order -> why: ``safe_open()``
+        failed (``hilsplc safe``), or ``safe()`` failed, timed out or was NOT confirmed."""
+        why: dict[str, str] = {}
+        for name, st in self.steps.items():
+            if name in self.open_failed:
+                why[name] = f"safe_open() {self.open_failed[name]}"
+            elif name in self.unsafe:
+                why[name] = f"safe() {st['safe']}"
+        return dict(reversed(why.items()))  # the steps were recorded in reverse station order
+
+
+def failure(exc: BaseException) -> str:
+    """The outcome of a step that raised ``exc``: ``NOT confirmed: ...`` for a :class:`NotConfirmedError`
+    (its message, which names the device's hardware), else ``failed: TYPE: message``."""
+    if isinstance(exc, NotConfirmedError):
+        return f"NOT confirmed: {exc.message}"
+    return f"failed: {type(exc).__name__}: {exc}"
 
 
 def run_with_deadline(fn: Callable[[], object], timeout: float, name: str) -> str:
@@ -71,7 +98,7 @@ def run_with_deadline(fn: Callable[[], object], timeout: float, name: str) -> st
             fn()
             outcome.append("done")
         except BaseException as exc:  # every failure is reported, whatever it is
-            outcome.append(f"failed: {type(exc).__name__}: {exc}")
+            outcome.append(failure(exc))
 
     worker = threading.Thread(target=call, name=f"hilsplc-{name}", daemon=True)
     t0 = time.monotonic()
@@ -109,7 +136,7 @@ class StepThread:
                     fn()
                     outcome.append("done")
                 except BaseException as exc:  # every failure is reported, whatever it is
-                    outcome.append(f"failed: {type(exc).__name__}: {exc}")
+                    outcome.append(failure(exc))
                 done.set()
 
         threading.Thread(target=loop, name=f"hilsplc-{name}", daemon=True).start()
@@ -195,16 +222,20 @@ def apply_safe_outputs(assembly: Assembly) -> ShutdownReport:
     default its ``configure()``; a device may open with fewer checks) in station order with
     its deadline (a failure is reported and the next one goes on), then :func:`shutdown`
     applies the safe outputs and closes them in reverse order; nothing is activated, so
-    nothing is deactivated.
+    nothing is deactivated. A device counts as made safe only when its ``safe_open()`` and its
+    ``safe()`` were both ``done`` (:meth:`ShutdownReport.not_applied` lists the others with why).
     """
     configured: list[Device] = []
     failed: list[str] = []
+    open_failed: dict[str, str] = {}
     limits = deadlines(assembly)
     for dev in assembly.devices:
         configured.append(dev)
         outcome = run_with_deadline(dev.safe_open, limits[dev.name], f"{dev.name}-safe_open")
         if outcome != "done":
             failed.append(f"device {dev.name!r}: safe_open() {outcome}")
+            open_failed[dev.name] = outcome
     report = shutdown(configured, assembly.devices, limits)
     report.problems[:0] = failed
+    report.open_failed = open_failed
     return report

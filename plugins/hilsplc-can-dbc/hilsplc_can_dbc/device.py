@@ -29,7 +29,10 @@ Contract:
   replaced by its safe value and counted (``non_finite``). A frame whose send failed (the bus's
   ``bus_error`` warning) is a ``send_failed`` warning of the device at its next ``write``.
 * ``safe()`` sends each transmitted message once with its outputs at their safe values
-  (bounded: one send per message, with the bus's ``send_timeout``). The bus itself reports
+  (bounded: one send per message, with the bus's ``send_timeout``, confirmed: on slcan the adapter
+  acknowledged it, :meth:`hilsplc_can.CanBus.send_confirmed`); a message not sent (or the bus not
+  open) is a :class:`hilsplc.NotConfirmedError` naming it, so the run reports the device's safe
+  outputs as NOT confirmed instead of written. The bus itself reports
   error frames, failed sends and an adapter that fails (its ``end_of_scan``).
 """
 from __future__ import annotations
@@ -41,7 +44,7 @@ from typing import Any
 
 import can
 
-from hilsplc import Context, DeviceError, Param, Ports, StationError, Status
+from hilsplc import Context, DeviceError, NotConfirmedError, Param, Ports, StationError, Status
 from hilsplc_can import BUS_PARAM, CanBus, CanDevice
 
 from . import dbc
@@ -160,15 +163,23 @@ class DbcDevice(CanDevice):
         self._last = [None] * len(self._out)
 
     def on_safe(self) -> None:
-        """Send every transmitted message once with its outputs at their safe values."""
+        """Send every transmitted message once with its outputs at their safe values, each confirmed
+        (:meth:`hilsplc_can.CanBus.send_confirmed`); one that is not makes it a :class:`NotConfirmedError`."""
         bus = self.can
-        if bus is None:
-            return
+        if not self._out:
+            return              # an input-only device: no safe output to send
+        if bus is None or bus.bus is None:
+            raise NotConfirmedError(self.name, f"the safe values were not sent: the bus {self.params['bus']!r} "
+                                               "is not open")
+        lost = []
         for _every, frame, _base, _sigs, _values, encode, tx in self._out:
             frame.data[:] = encode({**tx.defaults, **tx.safe})
-            if not bus.send(frame):
-                self.log.warning("safe: message 0x%X %s not sent", tx.message.frame_id, tx.message.name)
+            why = bus.send_confirmed(frame)
+            if why:
+                lost.append(f"message 0x{tx.message.frame_id:X} {tx.message.name}: {why}")
         self._last = [None] * len(self._out)
+        if lost:
+            raise NotConfirmedError(self.name, "the safe values were not sent: " + "; ".join(lost))
 
     def on_close(self) -> None:
         if self.can is not None and self._listening:

@@ -19,6 +19,8 @@ Run one in another process behind the fake slcan adapter of the bus plugin
 
 which prints the pty path on its first line, then takes commands on stdin, one a line:
 ``set MSG.SIG VALUE``, ``missing MSG``, ``present MSG``, ``bad_dlc MSG``, ``good_dlc MSG``,
+``received MSG`` (answered ``ok received MSG SIG=VALUE ...`` with the newest decoded frame of a
+message the node receives, ``none`` before the first),
 ``unplug`` (the emulator stops and the adapter's pty is closed), and the adapter's other fault
 modes ``bus_off``, ``recover``, ``drop_tx on|off``, ``flags 0xA0``
 (:func:`hilsplc_can.slcan_emulator.adapter_command`); each is answered ``ok LINE`` or
@@ -180,6 +182,11 @@ def _commands(emu: DbcEmulator, adapter: SlcanAdapter, lines: Iterable[str]) -> 
                 (emu.missing.add if cmd == "missing" else emu.missing.discard)(args[0])
             elif cmd in ("bad_dlc", "good_dlc"):
                 (emu.bad_dlc.add if cmd == "bad_dlc" else emu.bad_dlc.discard)(args[0])
+            elif cmd == "received":
+                got = emu.received.get(args[0])
+                shown = " ".join(f"{k}={v:g}" for k, v in got.items()) if got is not None else "none"
+                print(f"ok received {args[0]} {shown}", flush=True)
+                continue
             elif cmd == "unplug":
                 emu.unplug()
                 adapter.unplug()

@@ -4,7 +4,7 @@ from __future__ import annotations
 import can
 import pytest
 
-from hilsplc import DeviceError, Status
+from hilsplc import DeviceError, NotConfirmedError, Status
 from hilsplc.testing import wait_until
 from hilsplc_can_dbc.emulator import DbcEmulator
 
@@ -195,7 +195,11 @@ def test_sends_failing_on_a_bus_off_never_raise_and_the_bus_faults(make, bus, em
     assert "5 consecutive sends failed" in bus.fault_reason
     assert dev.write(0.05) == Status.OK and dev.warning_counts == {"send_failed": 5}
     assert dev.last_warning["send_failed"] == "send of 0x201 failed: bus off"
-    dev.safe()  # bounded, never raises: the failed send is logged
+    with pytest.raises(NotConfirmedError, match=r"device 'dbc': the safe values were not sent: message 0x201 "
+                                                 r"WheelCommand: send of 0x201 failed: bus off \(can.bus 'can0'"):
+        dev.safe()  # bounded; the send failed, so the safe output is NOT confirmed (never "done")
+    monkeypatch.undo()
+    dev.safe()      # the bus back: the same stop is sent and confirmed (python-can's send returned)
 
 
 def test_the_frame_is_encoded_in_place_only_when_an_output_changed(make, bus, emu):

@@ -103,3 +103,60 @@ def test_check_refuses_a_dbc_unit_the_station_does_not_expect(tmp_path):
     assert r.returncode != 0 and "Traceback" not in r.stderr
     assert ("signal 'omega_cmd' is written by blocks.command in [rad/s] but read by devices.force in [deg/s]"
             in r.stderr), r.stderr
+
+
+def _slcan(port: str) -> list[str]:
+    return ["--set", "devices.can0.interface=slcan", "--set", f"devices.can0.channel={port}",
+            "--set", "devices.can0.options={sleep_after_open: 0}", "--set", "devices.can0.bitrate=null"]
+
+
+def _omega(remote: Remote) -> float | None:
+    """The node's newest WheelCommand.omega_cmd [deg/s] (None before the first)."""
+    line = remote.command("received WheelCommand")
+    assert line.startswith("ok received WheelCommand "), line
+    fields = dict(f.split("=") for f in line.split()[3:] if "=" in f)
+    return float(fields["omega_cmd"]) if "omega_cmd" in fields else None
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="needs a pty")
+@pytest.mark.parametrize("fault", ["unplug", "bus_off", "kill the emulator", "missing ForceSensor"])
+def test_a_safe_output_counts_as_written_only_when_the_adapter_acknowledged_it(tmp_path, fault):
+    """The adapter unplugged, bus-off, the emulator killed: the stop frame never reaches the node, so the run says
+    NOT confirmed for the device (exit 3, safe_state). A stale sensor (the bus fine): the stop reaches the node and
+    the run says the safe outputs were written."""
+    from hilsplc.testing import wait_until
+    remote = Remote("--set", "ForceSensor.Fx=4.33", "--set", "ForceSensor.Fz=60")
+    out = tmp_path / "run"
+    try:
+        run = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", str(STATION), "--duration", "60", "--out",
+                                str(out), *_slcan(remote.port)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+        try:
+            wait_until(lambda: _omega(remote) is not None, 30.0, what="the node to receive the wheel command")
+            assert _omega(remote) == pytest.approx(10.0)                   # the station's 10 deg/s
+            if fault == "kill the emulator":
+                remote.proc.kill()
+                remote.proc.wait(10)
+            else:
+                assert remote.command(fault) == f"ok {fault}"
+            _, stderr = run.communicate(timeout=60)
+        finally:
+            if run.poll() is None:
+                run.kill()
+                run.communicate()
+        summary = json.loads((out / "summary.json").read_text())
+        safe = summary["safe_state"]["force"]["safe"]
+        assert run.returncode == 3 and "Traceback" not in stderr, stderr
+        if fault == "missing ForceSensor":
+            assert safe == "done" and "(safe outputs written)" in stderr, stderr
+            assert _omega(remote) == 0.0                                       # the stop did reach the node
+            return
+        assert safe.startswith("NOT confirmed: the safe values were not sent: message 0x201 WheelCommand"), safe
+        assert "safe outputs written" not in stderr and "safe outputs NOT confirmed on force" in stderr, stderr
+        assert "NOT confirmed on force" in summary["reason"]
+        if fault == "bus_off":
+            assert remote.command("recover") == "ok recover"
+            assert _omega(remote) == pytest.approx(10.0)                   # the stop never left: still 10 deg/s
+    finally:
+        if remote.proc.poll() is None:
+            remote.close()

@@ -23,6 +23,13 @@ What users get (from ``configure()`` on):
   faulted in the output phase) are discarded by the bus's ``safe()``, never sent after a stop;
 * :meth:`CanBus.send`, sending at once, for everything off the scan path (``safe()``,
   ``safe_open()``, configure and activate traffic, the end-of-scan actions themselves);
+* :meth:`CanBus.send_confirmed`, for safe outputs: sends at once and returns only when the send's
+  result is known: "" when the frame was sent, else why not. "Sent" is what the interface can
+  confirm: on slcan the adapter acknowledged the frame (``z``/``Z``, not BEL; waited for at most
+  :data:`CONFIRM_WAIT`), on any other interface python-can's ``send`` returned without error (a
+  CAN frame is acknowledged on the bus by its receivers: the controller retries until it is, and
+  an unacknowledged one ends in error passive, the bus's ``error_frame``/``bus_error``). A device
+  whose safe frame was not confirmed raises :class:`hilsplc.NotConfirmedError` from its ``on_safe``;
 * every send, queued or not, has the timeout :attr:`CanBus.send_timeout`: two scan periods, at
   least 20 ms, at most 50 ms. A frame that cannot go out within that has failed; a shorter stall
   has not: on a loaded host the process can be preempted for milliseconds (on slcan the write
@@ -61,16 +68,20 @@ from __future__ import annotations
 import logging
 import threading
 from collections.abc import Callable, Mapping
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import can
 
 from hilsplc import Context, Device, DeviceError, Param, Status
 
 if TYPE_CHECKING:
-    from .slcan import AdapterStatus
+    from .slcan import AdapterStatus, StatusSlcanBus
 
 log = logging.getLogger("hilsplc.can_bus")
+
+CONFIRM_WAIT = 0.5
+"""Seconds :meth:`CanBus.send_confirmed` waits for an slcan adapter's acknowledgement of one frame
+(off the scan path: a loaded host answers within milliseconds; an adapter that is gone never does)."""
 
 
 class CanBus(Device):
@@ -198,6 +209,32 @@ class CanBus(Device):
         """Send ``msg`` now (``timeout`` [s], default :attr:`send_timeout`); True when sent. Never raises:
         a failure is a warning."""
         return not self._transmit(msg, self.send_timeout if timeout is None else timeout)
+
+    def send_confirmed(self, msg: can.Message, timeout: float | None = None) -> str:
+        """Send ``msg`` now and wait until its result is known (module docstring): "" when it was sent and,
+        on slcan, acknowledged by the adapter; else why not, naming the frame and the interface. Never raises;
+        for ``on_safe()`` and other steps off the scan path (on slcan it waits up to :data:`CONFIRM_WAIT`)."""
+        bus = self.bus
+        if self.adapter_status is None or bus is None:  # not slcan (or not open): the send's own result
+            why = self._transmit(msg, self.send_timeout if timeout is None else timeout)
+            return f"{why} ({self._where()})" if why else ""
+        try:
+            slcan = cast("StatusSlcanBus", bus)  # adapter_status is set for slcan only
+            why = slcan.send_confirmed(msg, self.send_timeout if timeout is None else timeout, CONFIRM_WAIT)
+        except (can.CanError, OSError) as exc:
+            self._send_errors += 1
+            why = f"send of 0x{msg.arbitration_id:X} failed: {exc}"
+            self.warn("bus_error", why)
+            return why
+        if why:
+            self._send_errors += 1
+            return f"0x{msg.arbitration_id:X} not confirmed: {why}"
+        self._send_errors = 0
+        self.frames_sent += 1
+        return ""
+
+    def _where(self) -> str:
+        return f"can.bus {self.name!r}: {self.params['interface']} {self.params['channel']!r}"
 
     def _transmit(self, msg: can.Message, timeout: float) -> str:
         """Send ``msg``; "" when sent, else what failed (counted as a ``bus_error`` warning)."""

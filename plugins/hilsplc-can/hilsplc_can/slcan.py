@@ -10,6 +10,11 @@ receives (the bus's one ``Notifier``), never in the scan thread:
   ``status_poll`` plus the notifier's receive timeout (0.1 s) while the thread runs;
 * it reads what the adapter answers before handing the rest to python-can's own parser: an
   ``Fxx`` line, a BEL and the ``z``/``Z``/CR acknowledgements go to :class:`AdapterStatus`.
+* it pairs every answer with the command it answers (the adapter answers each command once, in
+  order: ``z``/``Z``/CR, ``Fxx``, or BEL), so that :meth:`StatusSlcanBus.send_confirmed` knows
+  whether *its* frame was accepted (``z``/``Z``) or refused (BEL): what ``can.bus`` uses for the safe
+  outputs (:meth:`hilsplc_can.CanBus.send_confirmed`). An answer of another kind than the oldest
+  command waiting (a lost answer) skips the commands before the one it answers: theirs never came.
 
 Writes are serialized by a lock (the scan thread's :meth:`StatusSlcanBus.send` and the poll's
 two bytes), and never block past their timeout (:meth:`StatusSlcanBus._write`): python-can's
@@ -27,6 +32,7 @@ has come, a BEL is taken for the refusal of a poll, not of a frame.
 """
 from __future__ import annotations
 
+import collections
 import os
 import select
 import threading
@@ -104,6 +110,33 @@ class AdapterStatus:
         return None
 
 
+class Answer:
+    """What the adapter answered to one command sent with :meth:`StatusSlcanBus.send_confirmed`."""
+
+    __slots__ = ("kind", "accepted", "done")
+
+    def __init__(self, kind: str):
+        self.kind = kind                # the command's first character: t, T, r, R, ...
+        self.accepted: bool | None = None
+        self.done = threading.Event()
+
+    def settle(self, accepted: bool | None) -> None:
+        """``True``: acknowledged; ``False``: refused (BEL); ``None``: its answer never came (skipped)."""
+        self.accepted = accepted
+        self.done.set()
+
+
+def _answers(kind: str, answer: str) -> bool:
+    """Whether ``answer`` (an answer line's first character) is the one a command of ``kind`` gets."""
+    if kind in "tr":
+        return answer == "z"
+    if kind in "TR":
+        return answer == "Z"
+    if kind in "FVN":
+        return answer == kind
+    return answer == "\r"
+
+
 class StatusSlcanBus(slcanBus):
     """python-can's slcan bus that polls and reports the adapter's status; see the module docstring."""
 
@@ -112,11 +145,69 @@ class StatusSlcanBus(slcanBus):
         self.status_poll = status_poll
         self._write_lock = threading.Lock()
         self._next_poll = time.monotonic()
+        # the commands written whose answer has not come yet, oldest first: the command's first
+        # character (a str of one character: no allocation per frame) or, for send_confirmed, its Answer
+        self._waiting: collections.deque[str | Answer] = collections.deque(maxlen=4096)
+        self._answer: Answer | None = None
         super().__init__(channel, **kwargs)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         with self._write_lock:
             super().send(msg, timeout)
+
+    def send_confirmed(self, msg: can.Message, timeout: float | None, wait: float) -> str:
+        """Send ``msg`` and wait at most ``wait`` [s] for the adapter's answer to it: "" when it acknowledged
+        the frame (``z``/``Z``), else why not (refused with BEL, no answer). A failed write raises as ``send``."""
+        answer = Answer("T" if msg.is_extended_id else "t")
+        with self._write_lock:
+            self._answer = answer
+            try:
+                super().send(msg, timeout)
+            finally:
+                self._answer = None
+        if not answer.done.wait(wait):
+            return f"the slcan adapter on {self.status.port} did not acknowledge it within {wait:g} s"
+        if answer.accepted is None:
+            return f"the slcan adapter on {self.status.port} never answered it"
+        if not answer.accepted:
+            return f"the slcan adapter on {self.status.port} refused it (BEL)"
+        return self._bus_state(wait)
+
+    def _bus_state(self, wait: float) -> str:
+        """After an acknowledged frame: "" unless a fresh ``F`` reply shows bus error or error passive (the
+        frame is then queued in the adapter, not known to reach the bus: bus-off). An adapter that does not
+        answer ``F`` (never has) is taken at its acknowledgement."""
+        st = self.status
+        if st.replies == 0:
+            return ""
+        poll = Answer("F")
+        with self._write_lock:
+            self._answer = poll
+            try:
+                self._write("F")
+            finally:
+                self._answer = None
+        st.polls += 1
+        if not poll.done.wait(wait) or not poll.accepted:
+            return f"the slcan adapter on {st.port} acknowledged it, then did not answer a status request (F)"
+        if st.flags & BUS_ERROR_FLAGS:
+            return (f"the slcan adapter on {st.port} acknowledged it but reports {', '.join(flag_names(st.flags))} "
+                    f"(status 0x{st.flags:02X}): bus off, the frame is not known to have reached the bus")
+        return ""
+
+    def _settle(self, answer: str) -> None:
+        """Pair one answer of the adapter (its first character; BEL: a refusal) with its command."""
+        waiting = self._waiting
+        refused = answer == "\a"
+        while waiting:
+            head = waiting.popleft()
+            kind = head if isinstance(head, str) else head.kind
+            if refused or _answers(kind, answer):
+                if not isinstance(head, str):
+                    head.settle(not refused)
+                return
+            if not isinstance(head, str):  # an answer of another command came first: this one's was lost
+                head.settle(None)
 
     def _write(self, string: str) -> None:
         """Write one line to the adapter: the whole line or a ``CanOperationError``, within the timeout.
@@ -128,6 +219,8 @@ class StatusSlcanBus(slcanBus):
         the kernel's queue to the adapter, which is all a send promises."""
         port = self.serialPortOrig
         fd = getattr(port, "fd", None)
+        answer = self._answer
+        self._waiting.append(answer if answer is not None else (string[:1] or "\r"))  # before: the answer is fast
         if fd is None:  # not a POSIX port: python-can's own write
             super()._write(string)
             return
@@ -142,6 +235,8 @@ class StatusSlcanBus(slcanBus):
                 except BlockingIOError:
                     n = 0
                     if len(view) == len(data):
+                        if self._waiting:  # nothing was written: no answer will come (the write lock is held)
+                            self._waiting.pop()
                         raise can.CanOperationError(f"the slcan adapter on {port.port} is not taking data "
                                                     "(its input is full)") from None
                 view = view[n:]
@@ -175,12 +270,16 @@ class StatusSlcanBus(slcanBus):
             except ValueError:
                 return line
             self.status.on_flags(flags)
+            self._settle("F")  # after the flags: a send_confirmed waiting for this reply reads them
             return ""
         if kind == "\a":
+            self._settle(kind)
             self.status.on_refused()
             return ""
-        if kind in "zZ\r":
-            self.status.on_accepted()
+        if kind in "zZ\rVN":
+            self._settle(kind)
+            if kind in "zZ\r":
+                self.status.on_accepted()
         return line
 
     def shutdown(self) -> None:
