@@ -23,7 +23,7 @@ station:
   seed: 1
 
 scan:
-  period: 0.01 s             # the set input vel is sent every scan: it feeds the axis watchdog
+  period: 0.01 s             # the set input vel is sent every scan: it feeds the axis watchdog (set with odrivetool)
   duration: 60 s
 
 devices:
@@ -45,7 +45,6 @@ devices:
     clear_errors: false      # true: clear the axis errors at configure
     heartbeat_timeout: 0.3 s # no heartbeat this long: FAULT
     encoder_timeout: 50 ms   # no encoder estimate this long: STALE
-    watchdog: 0.1 s          # axis.config.watchdog_timeout as set with odrivetool (CAN simple cannot)
     safe_state: idle         # or estop
     timeout: 1 s             # configure/activate waits: first heartbeat, closed loop
     signals: {cmd: omega_cmd, vel: omega, pos: wheel_angle, axis_state: wheel_axis_state,

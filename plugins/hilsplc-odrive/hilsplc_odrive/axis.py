@@ -31,13 +31,18 @@ Contract
   a failed send is the bus's warning, counts toward its fault, and is a ``send_failed`` warning of
   the axis at its next ``write``). A non-finite ``cmd`` sends 0 at once and is a FAULT.
 * ``safe()`` sends set input vel 0, then set axis state idle (``safe_state: idle``) or estop
-  (``estop``), and waits at most ``SAFE_WAIT`` for a heartbeat saying idle; none is a DeviceError
-  (the axis is not known to be stopped). ``safe_open()`` only attaches the listener (no heartbeat
-  wait, no error check), so ``hilsplc safe`` gets the stop to an axis in fault too.
+  (``estop``), and waits at most ``SAFE_WAIT`` for a heartbeat saying idle. ``safe_open()`` only attaches the listener (no heartbeat
+  wait, no error check), so ``hilsplc safe`` gets the stop to an axis in fault too. No idle heartbeat
+  (or no open bus) is a :class:`hilsplc.NotConfirmedError`: the run says NOT confirmed.
   ``deactivate()`` sends idle; ``close()`` removes the listener.
-* Watchdog: CAN simple in firmware 0.5 cannot set ``axis.config.watchdog_timeout``; ``watchdog``
-  states the value set beforehand with odrivetool (``enable_watchdog``), is reported in
-  ``info()``, and is fed by the set input vel sent every scan. See the README.
+* Watchdog: this plugin cannot arm the axis watchdog over CAN. CAN simple (firmware 0.5.x) has no
+  command for ``axis.config.watchdog_timeout`` / ``enable_watchdog``; firmware 0.6.x can write
+  endpoints over CAN (RxSdo, 0x004), but by endpoint ids that come from that exact build's
+  ``flat_endpoints.json``, which this plugin does not use. So a station's ``watchdog:`` key is refused
+  when the station is built (``hilsplc check``: :data:`WATCHDOG_REFUSED`, naming the odrivetool
+  settings to make instead), rather than reported as armed when nothing armed it; the configure
+  log says, for every axis, that the watchdog must be set with odrivetool. The set input vel
+  sent every scan feeds an armed watchdog. See the README.
 """
 from __future__ import annotations
 
@@ -49,13 +54,20 @@ from typing import Any
 
 import can
 
-from hilsplc import Context, DeviceError, Param, Ports, StationError, Status
+from hilsplc import Context, DeviceError, NotConfirmedError, Param, Ports, StationError, Status
 from hilsplc_can import BUS_PARAM, CanDevice
 
 from . import protocol as p
 
 SAFE_WAIT = 0.5
 """safe() waits at most this long [s] for the heartbeat that confirms idle."""
+WATCHDOG_REFUSED = (
+    "odrive.axis cannot arm the axis watchdog over CAN (CAN simple of firmware 0.5.x has no command for it; "
+    "firmware 0.6.x endpoint writes need that build's flat_endpoints.json, which this plugin does not use), so "
+    "hilsplc would report a watchdog nothing armed: remove watchdog: from the station and set it on the ODrive "
+    "with odrivetool: odrv0.axis{axis}.config.watchdog_timeout = {value:g}; odrv0.axis{axis}.config.enable_watchdog "
+    "= True; odrv0.save_configuration() (the set input vel hilsplc sends every scan feeds it)")
+"""The StationError of a station that gives ``watchdog``: the key, formatted with its value."""
 
 
 class ODriveAxis(CanDevice):
@@ -82,7 +94,8 @@ class ODriveAxis(CanDevice):
         Param("encoder_timeout", "float", default=0.05, unit="s", minimum=0.0, exclusive_minimum=True,
               doc="no encoder estimate this long: STALE"),
         Param("watchdog", "float", default=None, unit="s", nullable=True, minimum=0.0, exclusive_minimum=True,
-              doc="axis.config.watchdog_timeout set with odrivetool (CAN simple 0.5 cannot set it); reported"),
+              doc="refused: the axis watchdog cannot be armed over CAN; set axis.config.watchdog_timeout and "
+                  "enable_watchdog with odrivetool (the error says how)"),
         Param("safe_state", "choice", default="idle", choices=("idle", "estop"),
               doc="what safe() sends after a zero velocity"),
         Param("timeout", "float", default=1.0, unit="s", minimum=0.0, exclusive_minimum=True,
@@ -94,6 +107,8 @@ class ODriveAxis(CanDevice):
         q = self.params
         if q["quantity"] == "linear" and q["lead"] is None:
             raise StationError("quantity: linear needs lead [m/rev]", key=f"devices.{name}.lead")
+        if q["watchdog"] is not None:
+            raise StationError(WATCHDOG_REFUSED.format(axis=0, value=q["watchdog"]), key=f"devices.{name}.watchdog")
         self.node_id: int = q["node_id"]
         # motor rev -> port unit
         self._scale = float(q["lead"]) if q["quantity"] == "linear" else 2.0 * math.pi / float(q["gear_ratio"])
@@ -186,9 +201,9 @@ class ODriveAxis(CanDevice):
         if hb.axis_error:
             raise DeviceError(self.name, f"{self._where()} reports axis error 0x{hb.axis_error:X} "
                                          f"({p.axis_error_text(hb.axis_error)}); fix it or set clear_errors: true")
-        if self.params["watchdog"] is None:
-            self.log.warning("%s: no axis watchdog declared (watchdog: null): if this process is killed, the axis "
-                             "keeps its last velocity; set axis.config.watchdog_timeout with odrivetool", self._where())
+        self.log.warning("%s: hilsplc cannot arm or check the axis watchdog over CAN simple: unless "
+                         "axis.config.watchdog_timeout and enable_watchdog were set with odrivetool, the axis keeps "
+                         "its last velocity if this process is killed", self._where())
         mode = p.INPUT_VEL_RAMP if self.params["input_mode"] == "vel_ramp" else p.INPUT_PASSTHROUGH
         self._send(p.SET_CONTROLLER_MODE, p.controller_mode(p.CONTROL_VELOCITY, mode))
 
@@ -208,8 +223,9 @@ class ODriveAxis(CanDevice):
             raise DeviceError(self.name, f"{self._where()} refused closed loop within {self._timeout:g} s: {seen}")
 
     def on_safe(self) -> None:
+        """Zero velocity, then idle (or estop); confirmed by a heartbeat saying idle, else NotConfirmedError."""
         if self.can is None or self.can.bus is None:
-            raise DeviceError(self.name, f"cannot stop {self._where()}: the bus is not open")
+            raise NotConfirmedError(self.name, f"cannot stop {self._where()}: the bus is not open")
         self._sent_vel = 0.0
         self._send(p.SET_INPUT_VEL, p.set_input_vel(0.0))
         if self.params["safe_state"] == "estop":
@@ -217,8 +233,8 @@ class ODriveAxis(CanDevice):
         else:
             self._send(p.SET_AXIS_STATE, p.set_axis_state(p.STATE_IDLE))
         if self._wait_heartbeat(lambda h: h.axis_state == p.STATE_IDLE, SAFE_WAIT) is None:
-            raise DeviceError(self.name, f"{self._where()}: no heartbeat saying idle within {SAFE_WAIT:g} s "
-                                         f"after the stop (the axis is not known to be stopped)")
+            raise NotConfirmedError(self.name, f"{self._where()}: no heartbeat saying idle within {SAFE_WAIT:g} s "
+                                               f"after the stop (the axis is not known to be stopped)")
 
     def on_deactivate(self) -> None:
         self._send(p.SET_AXIS_STATE, p.set_axis_state(p.STATE_IDLE))
@@ -230,10 +246,9 @@ class ODriveAxis(CanDevice):
 
     def info(self) -> Mapping[str, Any]:
         q = self.params
-        wd = q["watchdog"]
         return {"node_id": self.node_id, "bus": q["bus"], "input_mode": q["input_mode"],
-                "hardware_watchdog": (f"axis watchdog {wd * 1e3:g} ms, set with odrivetool (not verifiable over "
-                                      f"CAN simple), fed by set input vel every scan") if wd else "none",
+                "hardware_watchdog": "not armed by hilsplc (CAN simple cannot): axis.config.watchdog_timeout as "
+                                     "set with odrivetool, if it was, fed by set input vel every scan",
                 "corrupt_frames": self._bad_frames}
 
     # ---------------------------------------------------------------- per scan

@@ -7,7 +7,7 @@ import time
 import can
 import pytest
 
-from hilsplc import DeviceError, StationError, Status
+from hilsplc import DeviceError, NotConfirmedError, StationError, Status
 from hilsplc.testing import standalone, wait_until
 from hilsplc_odrive import ODriveAxis
 from hilsplc_odrive import protocol as p
@@ -161,9 +161,9 @@ def test_leaving_closed_loop_is_a_fault(make_axis, emu):
 
 
 def test_the_emulated_watchdog_stops_the_axis_when_writes_stop(make_axis, emu):
-    emu.watchdog = 0.1
-    axis, image, slots = run(make_axis, watchdog=0.1)
-    assert "axis watchdog 100 ms" in axis.info()["hardware_watchdog"]
+    emu.watchdog = 0.1  # as set with odrivetool: hilsplc cannot arm it over CAN simple
+    axis, image, slots = run(make_axis)
+    assert "not armed by hilsplc" in axis.info()["hardware_watchdog"]
     scan_until(axis, image, slots, Status.OK)
     wait_until(lambda: emu.state == p.STATE_IDLE, 2.0, what="the emulated watchdog to idle the axis")
     assert axis.read(0.0) == Status.FAULT or scan_until(axis, image, slots, Status.FAULT)
@@ -225,8 +225,22 @@ def test_safe_sends_zero_then_idle_or_estop_and_the_axis_idles(make_axis, emu, s
 def test_safe_on_a_dead_node_says_the_axis_is_not_known_stopped(make_axis, emu):
     axis, image, slots = run(make_axis)
     emu.send_heartbeat = False
-    with pytest.raises(DeviceError, match="not known to be stopped"):
+    with pytest.raises(NotConfirmedError, match="not known to be stopped"):
         axis.safe()
+
+
+def test_safe_on_a_closed_bus_is_not_confirmed(make_axis, bus, emu):
+    axis, image, slots = run(make_axis)
+    bus.close()
+    with pytest.raises(NotConfirmedError, match="cannot stop node 1 on bus 'can0' .*: the bus is not open"):
+        axis.safe()
+
+
+def test_a_watchdog_key_is_refused_with_the_odrivetool_settings_to_make():
+    with pytest.raises(StationError, match=r"devices.wheel.watchdog: odrive.axis cannot arm the axis watchdog over "
+                                           r"CAN .* odrv0.axis0.config.watchdog_timeout = 0.1; "
+                                           r"odrv0.axis0.config.enable_watchdog = True; odrv0.save_configuration\(\)"):
+        standalone(ODriveAxis, period=0.01, name="wheel", lookup=lambda n: None, node_id=1, watchdog=0.1)
 
 
 def test_safe_open_stops_an_axis_in_fault_without_the_handshake(make_axis, make_emu):

@@ -24,6 +24,18 @@ def test_check_accepts_the_example_station():
     assert "wheel (odrive.axis)" in r.stdout
 
 
+def test_check_refuses_a_watchdog_key_naming_the_line_and_the_odrivetool_settings(tmp_path):
+    """CAN simple cannot arm the axis watchdog: the key is refused, not copied into the summary as if armed."""
+    text = STATION.read_text().replace("    safe_state: idle", "    watchdog: 0.2 s\n    safe_state: idle")
+    (tmp_path / "station.yaml").write_text(text)
+    line = next(k for k, t in enumerate(text.splitlines(), 1) if t.strip().startswith("watchdog:"))
+    r = hilsplc("check", tmp_path / "station.yaml")
+    assert r.returncode == 2 and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert f"station.yaml:{line}:" in r.stderr and "devices.wheel.watchdog: odrive.axis cannot arm" in r.stderr
+    assert ("odrv0.axis0.config.watchdog_timeout = 0.2; odrv0.axis0.config.enable_watchdog = True; "
+            "odrv0.save_configuration()") in r.stderr
+
+
 def test_runs_two_seconds_with_the_wheel_following_its_command(tmp_path):
     emu = subprocess.Popen([sys.executable, "-m", "hilsplc_odrive.emulator", "--node", "1"],
                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
