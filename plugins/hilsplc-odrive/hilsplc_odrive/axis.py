@@ -31,9 +31,10 @@ Contract
   a failed send is the bus's warning, counts toward its fault, and is a ``send_failed`` warning of
   the axis at its next ``write``). A non-finite ``cmd`` sends 0 at once and is a FAULT.
 * ``safe()`` sends set input vel 0, then set axis state idle (``safe_state: idle``) or estop
-  (``estop``), and waits at most ``SAFE_WAIT`` for a heartbeat saying idle. ``safe_open()`` only attaches the listener (no heartbeat
-  wait, no error check), so ``hilsplc safe`` gets the stop to an axis in fault too. No idle heartbeat
-  (or no open bus) is a :class:`hilsplc.NotConfirmedError`: the run says NOT confirmed.
+  (``estop``), and waits at most ``SAFE_WAIT`` for a heartbeat saying idle. ``safe_open()`` only
+  attaches the listener (no heartbeat wait, no error check), so ``hilsplc safe`` gets the stop to
+  an axis in fault too. No idle heartbeat (or no open bus) is a :class:`hilsplc.NotConfirmedError`:
+  the run says NOT confirmed.
   ``deactivate()`` sends idle; ``close()`` removes the listener.
 * Watchdog: this plugin cannot arm the axis watchdog over CAN. CAN simple (firmware 0.5.x) has no
   command for ``axis.config.watchdog_timeout`` / ``enable_watchdog``; firmware 0.6.x can write
