@@ -17,10 +17,12 @@ Contract
   ``DeviceError`` naming the node, the object and the SDO abort.
 * ``activate()``: a drive in FAULT is reset (``fault_reset: true``) or refused with how to reset
   it; NMT OPERATIONAL; mode 0x6060 written and read back from 0x6061 (``mode not accepted``
-  otherwise); target 0; abort-connection option 0x6007 = quick stop; consumer heartbeat 0x1016 =
-  ``consumer_heartbeat`` on hilsplc's heartbeat (the shared end-of-scan sends it); then shutdown
-  -> switch on -> enable operation, each verified from the statusword (``refused to enable``
-  names the state reached). Every wait is bounded by ``timeout``.
+  otherwise); target 0; abort-connection option 0x6007 = quick stop; the watchdog armed before
+  any enable (:meth:`Cia402Drive._arm_watchdog`): hilsplc's heartbeat running, consumer heartbeat
+  0x1016 = ``consumer_heartbeat`` written, then one heartbeat sent and confirmed, which arms it (the
+  shared end-of-scan keeps sending it); then shutdown -> switch on -> enable operation, each
+  verified from the statusword (``refused to enable`` names the state reached). Every wait is
+  bounded by ``timeout``.
 * ``read(t)`` never blocks: FAULT on an EMCY (code and text), a statusword in FAULT / FAULT
   REACTION (with 0x603F's text when an EMCY gave it), a drive that left OPERATION ENABLED
   (names the state), a drive heartbeat older than ``watchdog`` or an NMT state that is not
@@ -35,7 +37,9 @@ Contract
   for all drives of the bus). An RPDO whose send failed (the bus's ``bus_error`` warning) is also
   a ``send_failed`` warning of the drive, counted in its next ``write``.
 * ``safe()``: RPDO quick stop (0x02) with target 0, then by SDO quick stop, target 0, disable
-  voltage (0x00); each SDO bounded (``SDO_TIMEOUT``). ``safe_open()`` only attaches the node to
+  voltage (0x00); each SDO bounded (``SDO_TIMEOUT``). Done only when the drive answered the quick
+  stop or the disable voltage SDO; else (or a node never attached) a
+  :class:`hilsplc.NotConfirmedError`. ``safe_open()`` only attaches the node to
   the network (no mapping, no identity): a drive in fault still gets its stop.
   ``deactivate()`` disarms the consumer heartbeat. ``close()`` removes the listener.
 """
@@ -51,7 +55,7 @@ import can
 import canopen
 from canopen.profiles.p402 import BaseNode402
 
-from hilsplc import DeviceError, Param, Ports, StationError, Status
+from hilsplc import DeviceError, NotConfirmedError, Param, Ports, StationError, Status
 from hilsplc_can import BUS_PARAM, CanDevice
 
 from . import cia402 as c
@@ -277,12 +281,7 @@ class Cia402Drive(CanDevice):
                                                  f"0x6061 shows {shown} ({c.MODE_NAMES.get(shown, 'unknown')})")
                 time.sleep(0.005)
             self._sdo_write(c.OBJ_ABORT_OPTION, None, c.ABORT_QUICK_STOP, "the abort connection option")
-            consumer_ms = round(p["consumer_heartbeat"] * 1000)
-            self.share.want_heartbeat(min(p["consumer_heartbeat"] / 3.0, p["heartbeat"]))
-            self.share.bridge_heartbeat()
-            self._sdo_write(c.OBJ_CONSUMER_HEARTBEAT, 1, c.consumer_heartbeat_entry(c.MASTER_NODE_ID, consumer_ms),
-                            "the consumer heartbeat")
-            self._armed = True
+            self._arm_watchdog()
             self._sdo_write(c.OBJ_CONTROLWORD, None, c.CW_SHUTDOWN, "shutdown")
             self._wait_state("READY TO SWITCH ON", "shutdown (0x06)")
             self._sdo_write(c.OBJ_CONTROLWORD, None, c.CW_SWITCH_ON, "switch on")
@@ -304,6 +303,31 @@ class Cia402Drive(CanDevice):
         self.decoder.tpdo1 = self.decoder.tpdo2 = None  # a TPDO of an earlier activation is older than the SDO values
         self._sync_at_tpdo = self.share.syncs
         self._tpdo_seen = self.decoder.tpdo1_count
+
+    def _arm_watchdog(self) -> None:
+        """Arm the drive's consumer heartbeat (0x1016) on a heartbeat that is already running, so that the
+        drive is never enabled with its watchdog written but not armed.
+
+        CiA 301: a consumer heartbeat arms on the first heartbeat it receives after it is written. So:
+        hilsplc's heartbeat producer runs first (the bridge, a periodic task until scan 1), then 0x1016 is
+        written (confirmed by the SDO answer), then one heartbeat is sent and confirmed (the adapter
+        acknowledged it: :meth:`hilsplc_can.CanBus.send_confirmed`). The drive handles frames in bus order,
+        so the enable sequence's SDOs that follow, each answered, come after the drive received that
+        heartbeat: when it is enabled its watchdog is armed and running, and it quick-stops if the
+        heartbeats stop (a SIGKILL at any moment from here on). A heartbeat that cannot be confirmed is a
+        DeviceError: the drive is not enabled."""
+        assert self.share is not None and self.can is not None
+        p = self.params
+        consumer_ms = round(p["consumer_heartbeat"] * 1000)
+        self.share.want_heartbeat(min(p["consumer_heartbeat"] / 3.0, p["heartbeat"]))
+        self.share.bridge_heartbeat()
+        self._sdo_write(c.OBJ_CONSUMER_HEARTBEAT, 1, c.consumer_heartbeat_entry(c.MASTER_NODE_ID, consumer_ms),
+                        "the consumer heartbeat")
+        self._armed = True
+        why = self.share.send_heartbeat_confirmed()
+        if why:
+            raise DeviceError(self.name, f"node {self.node_id}: the consumer heartbeat 0x1016 was written but the "
+                                         f"heartbeat that arms it was not sent ({why}): the drive is not enabled")
 
     def _wait_operational_heartbeat(self) -> None:
         """Wait (bounded) for a heartbeat of the drive that shows OPERATIONAL."""
@@ -410,22 +434,27 @@ class Cia402Drive(CanDevice):
     # ---------------------------------------------------------------- stopping
 
     def on_safe(self) -> None:
-        """Quick stop by RPDO, then by SDO quick stop, target 0, disable voltage; bounded."""
+        """Quick stop by RPDO, then by SDO quick stop, target 0, disable voltage; bounded. Confirmed when the
+        drive answered the SDO quick stop or the disable voltage; else a NotConfirmedError."""
         if self.can is None or self.node is None:
-            return
+            raise NotConfirmedError(self.name, f"node {self.node_id}: no stop was sent: the node is not attached "
+                                               f"to bus {self.params['bus']!r} (its configure failed)")
         self._send_rpdo(c.CW_QUICK_STOP, 0)
         errors = []
+        stopped = False  # the drive answered the quick stop or the disable voltage
         for index, value, what in ((c.OBJ_CONTROLWORD, c.CW_QUICK_STOP, "quick stop"),
                                    (c.OBJ_TARGET_VELOCITY, 0, "target 0"),
                                    (c.OBJ_CONTROLWORD, c.CW_DISABLE_VOLTAGE, "disable voltage")):
             try:
                 self._sdo_write(index, None, value, what)
+                stopped = stopped or index == c.OBJ_CONTROLWORD
             except SdoFailure as exc:
                 errors.append(str(exc))
         if self.share is not None:
             self.share.stop_bridge()
-        if len(errors) == 3:
-            raise DeviceError(self.name, f"the stop was sent by RPDO but not confirmed: {errors[0]}")
+        if not stopped:
+            raise NotConfirmedError(self.name, "the stop was sent by RPDO but the drive confirmed neither quick "
+                                               f"stop nor disable voltage: {errors[0]}")
 
     def on_deactivate(self) -> None:
         """Disarm the consumer heartbeat (0x1016)."""

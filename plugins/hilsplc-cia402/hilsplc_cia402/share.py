@@ -69,6 +69,12 @@ class BusShare:
         self._last_heartbeat = time.monotonic()
         self.canbus.send(self._heartbeat)
 
+    def send_heartbeat_confirmed(self) -> str:
+        """One heartbeat now, its send confirmed (:meth:`hilsplc_can.CanBus.send_confirmed`): "" or why not.
+        A drive's ``activate()`` sends it after writing 0x1016, to arm the consumer heartbeat before the enable."""
+        self._last_heartbeat = time.monotonic()
+        return self.canbus.send_confirmed(self._heartbeat)
+
     def bridge_heartbeat(self) -> None:
         """Keep the heartbeat going from a periodic task until the first scan."""
         if self._bridge is None and self.heartbeat_interval is not None and self.canbus.bus is not None:
