@@ -87,12 +87,17 @@ def hilsplc(*args: str) -> subprocess.Popen[str]:
 
 
 def witness(log: Path) -> list[tuple[int, str, str, float]]:
+    return [row[:4] for row in witness_stamped(log)]
+
+
+def witness_stamped(log: Path) -> list[tuple[int, str, str, float, float]]:
+    """The witness's rows: pid, device, step, last command, and the ``time.monotonic()`` the step began at."""
     if not log.exists():
         return []
     rows = []
     for line in log.read_text().splitlines():
-        pid, name, step, last = line.split()
-        rows.append((int(pid), name, step, float(last)))
+        pid, name, step, last, began = line.split()
+        rows.append((int(pid), name, step, float(last), float(began)))
     return rows
 
 
@@ -435,6 +440,118 @@ def test_every_malformed_station_file_is_refused(tmp_path):
     bad = [f"{o.case} ({o.detail}): {o.problems}" for o in outcomes if not o.held]
     assert not bad, bad[:10]
     assert len(items) >= 400
+
+
+# ---- SIGTERM during the start-up: nothing is activated after the stop ------------------------
+
+def _startup_term_case(base: Path, k: int, at: float) -> Outcome:
+    """SIGTERM ``at`` s after the first device began to configure (each output takes 0.3 s to configure): no
+    device may begin ``activate()`` after the stop was sent (10 ms allowed for the signal's delivery)."""
+    from hilsplc.testing import wait_until
+    tmp = base / f"startup{k}"
+    tmp.mkdir()
+    path, log = station(tmp, out=", configure_time: 0.3 s")
+    text = path.read_text().replace("signals: {u: y}}", "signals: {u: y}, configure_time: 0.3 s}")
+    path.write_text(text)
+    run = tmp / "run"
+    p = hilsplc("run", str(path), "--out", str(run), "-q")
+    try:
+        wait_until(lambda: any(r[2] == "configure" for r in witness(log)) or p.poll() is not None, 60.0,
+                   what="the first configure")
+        time.sleep(at)
+        p.send_signal(signal.SIGTERM)
+        sent = time.monotonic()
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
+    rows = [r for r in witness_stamped(log) if r[0] == p.pid]
+    late = [f"{r[1]} activated {(r[4] - sent) * 1e3:.0f} ms after the SIGTERM" for r in rows
+            if r[2] == "activate" and r[4] > sent + 0.01]
+    problems = ending_problems(p.returncode, err, 0) + late + check_record(run) + check_safe(log, p.pid)
+    activated = [r for r in rows if r[2] == "activate"]
+    if activated and min(r[4] for r in activated) <= sent:
+        kind = "after the activates began (the run then stopped)"
+    else:
+        kind = "before activate: no device activated"
+        if activated:
+            problems.append("a device was activated although the stop came before activate")
+    summary = json.loads((run / "summary.json").read_text()) if (run / "summary.json").exists() else {}
+    if summary.get("ended") != "stopped" or summary.get("reason") != "SIGTERM":
+        problems.append(f"ended {summary.get('ended')!r} for {summary.get('reason')!r}")
+    return Outcome("SIGTERM in the start-up", f"at {at * 1e3:.0f} ms after the first configure: {kind}",
+                   not problems, problems, kind=kind)
+
+
+def test_sigterm_at_10_random_moments_of_the_start_up_activates_nothing_after_it(tmp_path):
+    """10 of 10 tries (seeded): a stop during configure or between activates means no device is activated
+    after it (the executive checks the stop before each configure and each activate)."""
+    seed = 1604
+    outcomes = campaign("SIGTERM at a random moment of the start-up (during configure/activate)",
+                        _startup_term_case, tmp_path, random.Random(seed), 10, 0.0, 0.7)
+    assert any(o.kind.startswith("before activate") for o in outcomes), f"seed {seed}: {[o.kind for o in outcomes]}"
+
+
+# ---- CiA 402 drives: SIGKILL at random moments of the start-up ----------------------------
+
+def _cia402_kill_case(tmp: Path, k: int, at: float) -> Outcome:
+    """``hilsplc run`` of stations/cia402-example.yaml against two emulated drives behind a fake slcan adapter,
+    SIGKILLed ``at`` s after its summary.json appears (configure and activate run then): a drive that was enabled
+    must leave OPERATION ENABLED by itself (its consumer heartbeat expired: quick stop) within its heartbeat
+    time, whatever moment the kill hit."""
+    from hilsplc.testing import wait_until
+    from hilsplc_can.slcan_emulator import SlcanAdapter
+    from hilsplc_cia402.emulator import ENABLED, DriveEmulator
+
+    channel = f"fi-cia402-{os.getpid()}-{k}"
+    run = tmp / f"cia402-{k}"
+    consumer = 0.3  # the station's consumer_heartbeat
+    with SlcanAdapter(channel) as adapter, DriveEmulator(channel, 2) as wheel, DriveEmulator(channel, 3) as carriage:
+        p = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", "stations/cia402-example.yaml", "--duration",
+                              "30", "--out", str(run), "-q", "--set", "devices.can0.interface=slcan",
+                              "--set", f"devices.can0.channel={adapter.port}",
+                              "--set", "devices.can0.options={sleep_after_open: 0}"],
+                             cwd=ROOT, env=ENV, text=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            wait_until(lambda: (run / "summary.json").exists() or p.poll() is not None, 60.0,
+                       what="summary.json of the run")
+            time.sleep(at)
+            p.kill()
+            killed = time.monotonic()
+            p.wait(30)
+            enabled = [d.node_id for d in (wheel, carriage) if d.state == ENABLED]
+            try:  # the kill is the injection; the drives' own watchdog must do the rest, within its time
+                wait_until(lambda: wheel.state != ENABLED and carriage.state != ENABLED, consumer + 1.0,
+                           interval=0.01)
+                problems = []
+            except AssertionError:
+                problems = [f"node {d.node_id} still OPERATION ENABLED {time.monotonic() - killed:.1f} s after the "
+                            f"kill (consumer heartbeat armed: {d.last_master_heartbeat is not None})"
+                            for d in (wheel, carriage) if d.state == ENABLED]
+        finally:
+            if p.poll() is None:
+                p.kill()
+                p.wait(30)
+    kind = (f"killed with {len(enabled)} drive(s) enabled: each stopped by its consumer heartbeat" if enabled
+            else "killed before any drive was enabled")
+    return Outcome("SIGKILL in the start-up of CiA 402 drives", f"at {at * 1e3:.0f} ms after summary.json: {kind}",
+                   not problems, problems, kind=kind)
+
+
+@pytest.mark.slow
+def test_sigkill_at_10_random_moments_of_a_cia402_start_up_leaves_no_drive_enabled(tmp_path):
+    """10 of 10 tries (seeded; the seed and each moment are in the failure): a drive never stays enabled
+    after a SIGKILL at any moment of the start-up (0-0.25 s after summary.json appears)."""
+    pytest.importorskip("hilsplc_cia402")
+    if not sys.platform.startswith("linux"):
+        pytest.skip("needs a pty")
+    seed = 1602
+    rng = random.Random(seed)
+    outcomes = [record("SIGKILL at a random moment of a CiA 402 start-up (0-0.25 s after summary.json)",
+                       _cia402_kill_case(tmp_path, k, rng.uniform(0.0, 0.25))) for k in range(10)]
+    bad = [f"{o.detail}: {o.problems}" for o in outcomes if not o.held]
+    assert not bad, f"seed {seed}: {bad}"
 
 
 # ---- the report ----------------------------------------------------------------------------

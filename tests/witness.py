@@ -1,7 +1,7 @@
 """A witness plugin for tests that run ``hilsplc`` in a subprocess (``HILSPLC_PLUGINS=witness``).
 
 ``witness.output`` is an output device that appends every lifecycle step and its last command
-to a log file (one line each, flushed and fsynced), so that a test can see from outside, even
+to a log file (one line each, with the ``time.monotonic()`` it began at: flushed and fsynced), so that a test can see from outside, even
 after the process was killed, whether the device was made safe and closed, and what the last
 command was. ``witness.source`` is an input that writes a ramp, and can be told to emit a
 non-finite value, go silent or raise at a given scan.
@@ -9,6 +9,7 @@ non-finite value, go silent or raise at a given scan.
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Mapping
 from typing import Any
 
@@ -21,6 +22,7 @@ class WitnessOutput(Device):
     TYPE = "witness.output"
     SIMULATED = True
     PARAMS = (Param("log", "str", doc="the file to append the lifecycle to"),
+              Param("configure_time", "float", default=0.0, unit="s", doc="configure() takes this long (a slow drive)"),
               Param("hang_in_safe", "bool", default=False, doc="safe() never returns"),
               Param("raise_in_safe", "bool", default=False, doc="safe() raises (after logging)"))
     SAFE_TIMEOUT = 10.0  # generous: each step fsyncs its log line, which a loaded CI disk can make slow
@@ -32,12 +34,14 @@ class WitnessOutput(Device):
 
     def _log(self, step: str) -> None:
         with open(self.params["log"], "a") as f:
-            f.write(f"{os.getpid()} {self.name} {step} {self.last!r}\n")
+            f.write(f"{os.getpid()} {self.name} {step} {self.last!r} {time.monotonic()!r}\n")  # when the step began
             f.flush()
             os.fsync(f.fileno())
 
     def on_configure(self) -> None:
         self._log("configure")
+        if self.params["configure_time"]:
+            time.sleep(self.params["configure_time"])
 
     def on_activate(self) -> None:
         self._log("activate")

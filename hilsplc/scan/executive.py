@@ -15,7 +15,10 @@ is OK, so that scan 1 computes with real inputs, never with the image's initial 
   from before the priming, and a simulated run is exactly what it was without the priming;
 * after a wait, the scan schedule starts when the priming ends and scan 1 reads every input
   again (its STALE reads then count towards ``stale_limit`` as in any scan);
-* a stop requested meanwhile ends the run before scan 1, safely ("stopped", 0 scans);
+* a stop requested meanwhile ends the run before scan 1, safely ("stopped", 0 scans); so does one
+  requested during the start-up: it is checked before each device's ``configure()`` and each
+  ``activate()``, so no device is configured or activated after a stop was requested (a drive is
+  never enabled for a run that was already asked to stop);
 * ``summary.json``'s ``priming`` records the periods waited and each input's reads (None when the
   run never got there).
 
@@ -185,9 +188,11 @@ class Executive:
                 opened = True
                 self._publish()
                 for dev in self.assembly.devices:
+                    self._not_stopped("configure")
                     self._configured.append(dev)
                     self._guard(dev.configure, f"devices.{dev.name}", "configure")
                 for dev in self.assembly.devices:
+                    self._not_stopped("activate")  # a stop before (or during) activate: no device is activated after it
                     self._guard(dev.activate, f"devices.{dev.name}", "activate")
                 for blk in self.assembly.blocks:
                     self._guard(blk.reset, f"blocks.{blk.name}", "reset")
@@ -230,6 +235,12 @@ class Executive:
             if sched is not None:
                 sched.restore()
         return self._finish(report, opened)
+
+    def _not_stopped(self, step: str) -> None:
+        """Raise StopNow when a stop was requested: the start-up goes no further (the shutdown follows)."""
+        if self.stop.requested:
+            log.info("stop (%s) requested during the start-up: no %s from now on", self.stop.why, step)
+            raise StopNow(self.stop.why)
 
     def _fault(self, reason: str, component: str | None, text: str | None) -> None:
         state = self.state
