@@ -290,6 +290,52 @@ def test_one_failure_in_a_run(tmp_path, case):
     assert o.held, o.problems
 
 
+# ---- hilsplc safe counts only what it applied -----------------------------------------------
+
+@pytest.mark.parametrize("present", ["no port", "the CAN adapter and its drives only"])
+def test_hilsplc_safe_on_the_rig_station_counts_only_the_devices_it_made_safe(tmp_path, present):
+    """stations/rig-single-wheel.yaml with its ports missing: a device whose safe_open() failed, or whose
+    stop was not confirmed, is not counted, and the message names each with why (exit 3)."""
+    pytest.importorskip("hilsplc_cia402")
+    import contextlib
+
+    from hilsplc_can.slcan_emulator import SlcanAdapter
+    from hilsplc_cia402.emulator import DriveEmulator
+
+    missing = ["--set", f"devices.force.port={tmp_path}/no-leptrino", "--set", f"devices.z_scale.port={tmp_path}/no-dro"]
+    with contextlib.ExitStack() as stack:
+        if present == "no port":
+            can = ["--set", "devices.can0.interface=slcan", "--set", f"devices.can0.channel={tmp_path}/no-adapter"]
+            applied, not_applied = [], ["can0", "force", "wheel", "carriage", "z_scale"]
+        else:
+            channel = f"fi-safe-{os.getpid()}"
+            adapter = stack.enter_context(SlcanAdapter(channel))
+            drives = [stack.enter_context(DriveEmulator(channel, n)) for n in (2, 3)]
+            for d in drives:
+                d.target = 500
+            can = ["--set", "devices.can0.interface=slcan", "--set", f"devices.can0.channel={adapter.port}",
+                   "--set", "devices.can0.options={sleep_after_open: 0}"]
+            applied, not_applied = ["can0", "wheel", "carriage"], ["force", "z_scale"]
+        s, out, err = run_case(tmp_path, ["safe", "stations/rig-single-wheel.yaml", *can, *missing])
+        if present != "no port" and not all(d.target == 0 for d in drives):
+            not_applied.append("the drives' targets were not zeroed")
+    problems = ending_problems(s.returncode, err, 3)
+    head = f"rig-single-wheel: safe outputs applied to {len(applied)} of 5 devices; NOT applied to "
+    if not out.startswith(head):
+        problems.append(f"stdout: {out.strip()[:300]!r}")
+    listed = out[len(head):] if out.startswith(head) else ""
+    for name in not_applied:
+        if f"{name} (safe_open() failed" not in listed and f"{name} (safe() NOT confirmed" not in listed:
+            problems.append(f"{name} not listed with its reason")
+    for name in applied:
+        if f"{name} (" in listed:
+            problems.append(f"{name} listed although it was made safe")
+    o = record("one failure in a run", Outcome(f"hilsplc safe on the rig station, {present} present",
+                                               f"exit {s.returncode}, applied to {len(applied)} of 5, the others "
+                                               f"named with why", not problems, problems))
+    assert o.held, o.problems
+
+
 # ---- the record's disk ---------------------------------------------------------------------
 
 def test_a_full_disk(tmp_path):
