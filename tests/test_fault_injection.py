@@ -302,7 +302,8 @@ def test_hilsplc_safe_on_the_rig_station_counts_only_the_devices_it_made_safe(tm
     from hilsplc_can.slcan_emulator import SlcanAdapter
     from hilsplc_cia402.emulator import DriveEmulator
 
-    missing = ["--set", f"devices.force.port={tmp_path}/no-leptrino", "--set", f"devices.z_scale.port={tmp_path}/no-dro"]
+    missing = ["--set", f"devices.force.port={tmp_path}/no-leptrino",
+               "--set", f"devices.z_scale.port={tmp_path}/no-dro"]
     with contextlib.ExitStack() as stack:
         if present == "no port":
             can = ["--set", "devices.can0.interface=slcan", "--set", f"devices.can0.channel={tmp_path}/no-adapter"]

@@ -116,3 +116,23 @@ def test_exp4_overshoot_falls_as_d_rises_with_a_slow_servo_and_not_with_the_ship
     assert slow[0] > 0.3 and slow[0] > slow[1] > slow[2]
     shipped = [_overshoot(run_station, registry, [], d) for d in (0.990, 0.998)]
     assert max(shipped) < 0.005  # overdamped: no overshoot
+
+
+@pytest.mark.parametrize("type_name", ["WheelMotor", "Carriage", "LoadActuator"])
+def test_a_sim_output_without_its_testbed_says_its_safe_output_was_not_applied(type_name):
+    """Never "safe_applied" when nothing was set: an output device whose testbed was never linked raises
+    NotConfirmedError (the shutdown reports it NOT confirmed), an input device has nothing to apply."""
+    from hilsplc import NotConfirmedError
+    from hilsplc.sim import devices
+    from hilsplc.testing import standalone
+
+    dev, _, _ = standalone(getattr(devices, type_name), name="out")
+    dev.state = "configured"  # as after a configure that failed before link() gave it the testbed
+    with pytest.raises(NotConfirmedError, match="device 'out': .*no testbed linked"):
+        dev.safe()
+    assert not getattr(dev, "safe_applied", False)
+    sensor, _, _ = standalone(devices.ForceSensor, name="in")
+    sensor.state = "configured"
+    sensor.safe()
+    assert sensor.safe_applied
+    dev.state = sensor.state = "closed"

@@ -1,10 +1,10 @@
 """A witness plugin for tests that run ``hilsplc`` in a subprocess (``HILSPLC_PLUGINS=witness``).
 
 ``witness.output`` is an output device that appends every lifecycle step and its last command
-to a log file (one line each, with the ``time.monotonic()`` it began at: flushed and fsynced), so that a test can see from outside, even
-after the process was killed, whether the device was made safe and closed, and what the last
-command was. ``witness.source`` is an input that writes a ramp, and can be told to emit a
-non-finite value, go silent or raise at a given scan.
+to a log file (one line each, with the ``time.monotonic()`` it began at: flushed and fsynced),
+so that a test can see from outside, even after the process was killed, whether the device was
+made safe and closed, and what the last command was. ``witness.source`` is an input that writes
+a ramp, and can be told to emit a non-finite value, go silent or raise at a given scan.
 """
 from __future__ import annotations
 

@@ -23,7 +23,7 @@ from typing import Any, ClassVar
 
 from hilsplc.contract.component import Context, Device, Ports, Status
 from hilsplc.contract.params import Param
-from hilsplc.errors import StationError
+from hilsplc.errors import NotConfirmedError, StationError
 from hilsplc.sim.testbed import Testbed
 
 _TESTBED = Param("testbed", "str", default="testbed", doc="name of the sim.testbed device")
@@ -43,8 +43,11 @@ class _SimDevice(Device):
     """The testbed command this device drives, set to 0 by ``safe()`` ("" for an input only)."""
 
     def on_safe(self) -> None:
+        """The driven testbed command to 0; an output device without its testbed has sent nothing (NOT confirmed)."""
         bed = getattr(self, "bed", None)
-        if bed is not None and self._SAFE_COMMAND:
+        if self._SAFE_COMMAND:
+            if bed is None:
+                raise NotConfirmedError(self.name, f"{self._SAFE_COMMAND} was not set to 0: no testbed linked")
             setattr(bed, self._SAFE_COMMAND, 0.0)
         self.safe_applied = True
 
@@ -201,7 +204,10 @@ class LoadActuator(_SimDevice):
         return Status.OK
 
     def on_safe(self) -> None:
+        """The load back to the testbed's W; without a testbed nothing was applied (NOT confirmed)."""
         bed = getattr(self, "bed", None)
-        if bed is not None and bed.loaded is not None:
+        if bed is None:
+            raise NotConfirmedError(self.name, "the load was not returned to W: no testbed linked")
+        if bed.loaded is not None:  # None: the actuator never attached (its configure failed), the soil carries W
             bed.set_load(float(bed.params["W"]))
         self.safe_applied = True
