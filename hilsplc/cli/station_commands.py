@@ -11,7 +11,7 @@ from hilsplc.cli.common import command_registry, error, load_command_station, st
 from hilsplc.contract.clock import RealtimeClock, VirtualClock
 from hilsplc.contract.text import bad_char, shown
 from hilsplc.errors import UsageError
-from hilsplc.scan.executive import EXIT_FAULT, EXIT_OK
+from hilsplc.scan.executive import EXIT_FAULT, EXIT_INVALID, EXIT_OK
 from hilsplc.scan.lifecycle import apply_safe_outputs
 from hilsplc.scan.status import StatusFile, TerminalLine
 from hilsplc.scan.stop import StopRequest
@@ -42,6 +42,10 @@ def cmd_safe(args: argparse.Namespace) -> int:
     station = load_command_station(args, reg)
     assembly = build(station, RealtimeClock())
     report = apply_safe_outputs(assembly)
+    if report.refused:  # a run holds the hardware: it is that run's to make safe
+        error(f"safe refused: {report.refused} (a running station is not seized: stop that run, its own "
+              "shutdown writes the safe outputs)")
+        return EXIT_INVALID
     for line in report.problems:
         error(line)
     unsafe = report.unsafe
@@ -72,6 +76,9 @@ def cmd_run(args: argparse.Namespace) -> int:
               f"{'duration ' + format(duration, 'g') + ' s' if duration else 'until stopped'}) -> {out}",
               file=sys.stderr)
     result = exe.run()
+    if result.ended == "refused":  # the hardware is another process's: one line, exit 2
+        error(f"run refused: {result.reason} (nothing was started)")
+        return result.exit_code
     s = result.summary
     late = s["timing"]["lateness"]
     exe_t = s["timing"]["execution"]

@@ -48,6 +48,10 @@ Policy lives here, not in devices:
   counted, outputs are never caught up). The run faults after
   ``overrun.max_consecutive`` overruns in a row, or when one scan takes longer than
   ``overrun.max_scan_periods`` periods (both ignored for the first ``grace_scans``).
+* a device whose ``configure`` finds its port, adapter or bus channel held by another process
+  (:class:`hilsplc.ports.PortBusyError`: a second run on a running rig) ends the run as
+  ``"refused"`` before anything is activated, exit status 2 (``EXIT_INVALID``: nothing was started,
+  it is no fault); the devices configured before it are made safe and closed as on any exit;
 * every exit path (duration reached, stop requested by a signal, fault, exception)
   ends with :func:`hilsplc.scan.lifecycle.shutdown`: ``safe()`` on every configured device,
   then ``deactivate()`` on those that activated, then ``close()`` on all, each step in
@@ -77,6 +81,7 @@ from typing import Any
 
 from hilsplc.contract.component import Device, Status
 from hilsplc.errors import DeviceError, FaultError, HilsError, RecordError
+from hilsplc.ports import PortBusyError
 from hilsplc.record.recorder import Recorder
 from hilsplc.scan.health import WarningWatch
 from hilsplc.scan.lifecycle import ShutdownReport, deadlines, shutdown
@@ -113,7 +118,7 @@ def _primed(t: float) -> Status:
 class RunResult:
     """How a run ended."""
 
-    ended: str                 # "duration" | "stopped" | "fault"
+    ended: str                 # "duration" | "stopped" | "fault" | "refused" (hardware held by another process)
     reason: str
     scans: int
     exit_code: int
@@ -205,6 +210,8 @@ class Executive:
                     self.notifier.ready(f"scanning {self.assembly.station.name} every "
                                         f"{self.assembly.station.scan.period:g} s")
                 state.ended, state.reason = self._scan_loop()
+            except PortBusyError as exc:  # another process owns the hardware: refused, not a fault (exit 2)
+                state.ended, state.reason = "refused", str(exc)
             except FaultError as exc:
                 self._fault(exc.reason, exc.component, str(exc))
             except RecordError as exc:
@@ -241,7 +248,7 @@ class Executive:
         try:
             fn()
             log.info("%s: %s done in %.1f ms", who, step, (time.perf_counter() - t0) * 1e3)
-        except (FaultError, StopNow):
+        except (FaultError, StopNow, PortBusyError):
             raise
         except DeviceError as exc:  # the component names the device: do not name it twice
             raise FaultError(f"{step} failed: {exc.message}", component=who) from exc
@@ -273,7 +280,7 @@ class Executive:
         if state.fault is not None and state.fault.get("component") is not None and "image" not in state.fault:
             # the process image as the faulting scan left it (its row was not recorded)
             state.fault["image"] = dict(zip(assembly.image.names, assembly.image.values))
-        state.exit_code = EXIT_FAULT if state.ended == "fault" else EXIT_OK
+        state.exit_code = {"fault": EXIT_FAULT, "refused": EXIT_INVALID}.get(state.ended or "", EXIT_OK)
         self._count_devices()
         if self._monitor is not None:
             self._monitor.log.flush()  # the overrun warnings the rate limit held back

@@ -33,6 +33,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from hilsplc.contract.component import Device
+from hilsplc.ports import PortBusyError
 from hilsplc.station.assembly import Assembly
 
 STEPS = ("safe", "deactivate", "close")
@@ -45,6 +46,9 @@ class ShutdownReport:
     steps: dict[str, dict[str, str]] = field(default_factory=dict)
     problems: list[str] = field(default_factory=list)
     """One message per failed or timed-out step, naming the device and the step."""
+    refused: str = ""
+    """``hilsplc safe`` only: why it opened no more devices (a port held by a run: :class:`PortBusyError`'s
+    message), else empty."""
 
     def record(self, dev: Device, step: str, outcome: str) -> None:
         self.steps.setdefault(dev.name, {})[step] = outcome
@@ -196,15 +200,35 @@ def apply_safe_outputs(assembly: Assembly) -> ShutdownReport:
     its deadline (a failure is reported and the next one goes on), then :func:`shutdown`
     applies the safe outputs and closes them in reverse order; nothing is activated, so
     nothing is deactivated.
+
+    A device whose port, adapter or bus channel another process holds (a run on the rig:
+    :class:`~hilsplc.ports.PortBusyError`) is not seized: no later device is opened, those opened
+    before it are made safe and closed, and :attr:`ShutdownReport.refused` says who holds what
+    (``hilsplc safe`` then exits 2).
     """
     configured: list[Device] = []
     failed: list[str] = []
+    busy: list[PortBusyError] = []
     limits = deadlines(assembly)
     for dev in assembly.devices:
         configured.append(dev)
-        outcome = run_with_deadline(dev.safe_open, limits[dev.name], f"{dev.name}-safe_open")
+        outcome = run_with_deadline(_busy_apart(dev.safe_open, busy), limits[dev.name], f"{dev.name}-safe_open")
+        if busy:  # a run holds this device's port: it is not seized, and no later device is opened
+            break
         if outcome != "done":
             failed.append(f"device {dev.name!r}: safe_open() {outcome}")
     report = shutdown(configured, assembly.devices, limits)
     report.problems[:0] = failed
+    if busy:
+        report.refused = str(busy[0])
     return report
+
+
+def _busy_apart(step: Callable[[], object], busy: list[PortBusyError]) -> Callable[[], None]:
+    """``step``, with a :class:`PortBusyError` kept in ``busy`` instead of raised."""
+    def call() -> None:
+        try:
+            step()
+        except PortBusyError as exc:
+            busy.append(exc)
+    return call

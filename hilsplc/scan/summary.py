@@ -47,6 +47,8 @@ def describe_end(ended: str | None, reason: str = "") -> str:
         return f"stopped by {reason}" if reason else "stopped"
     if ended == "fault":
         return f"ended by a fault: {reason}" if reason else "ended by a fault"
+    if ended == "refused":
+        return f"refused: {reason}" if reason else "refused"
     return f"ended ({ended})"
 
 

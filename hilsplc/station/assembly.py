@@ -15,6 +15,7 @@ from types import MappingProxyType
 from hilsplc.contract.clock import Clock
 from hilsplc.contract.component import Block, Context, Device
 from hilsplc.errors import HilsError, StationError
+from hilsplc.ports import Claim
 from hilsplc.station.image import ProcessImage, Wired, wire
 from hilsplc.station.instances import InstanceSpec
 from hilsplc.station.spec import Station
@@ -67,6 +68,28 @@ def _check_order(station: Station, uses: list[tuple[InstanceSpec, str]]) -> None
                                location=user.location, key=f"devices.{user.name}")
 
 
+def _check_claims(station: Station, devices: list[Device]) -> None:
+    """No two devices may claim one thing (:meth:`Device.claims`: a port, a bus channel, a CAN id): a
+    StationError at the second instance that names the first one's file:line too."""
+    taken: dict[tuple[object, ...], list[tuple[Claim, InstanceSpec]]] = {}
+    for spec, dev in zip(station.devices, devices):
+        try:
+            claims = list(dev.claims())
+        except HilsError:
+            raise
+        except Exception as exc:  # a bug in a plugin: name the instance
+            raise StationError(f"{type(exc).__name__} in claims(): {exc}", location=spec.location,
+                               key=f"devices.{spec.name}") from None
+        for claim in claims:
+            for earlier, other in taken.get(claim.key, ()):
+                if other.name != spec.name and claim.conflicts(earlier):
+                    same = "" if earlier.what == claim.what else f" (there: {earlier.what})"
+                    raise StationError(f"{claim.what} is also used by devices.{other.name} at {other.location}"
+                                       f"{same}: one owner per piece of hardware", location=spec.location,
+                                       key=f"devices.{spec.name}")
+            taken.setdefault(claim.key, []).append((claim, spec))
+
+
 def build(station: Station, clock: Clock, *, seed: int | None = None) -> Assembly:
     """Construct, wire and bind the station's components (no hardware is touched)."""
     devices: dict[str, Device] = {}
@@ -110,5 +133,6 @@ def build(station: Station, clock: Clock, *, seed: int | None = None) -> Assembl
             raise StationError(f"{type(exc).__name__} while binding: {exc}", location=spec.location,
                                key=f"{spec.kind}s.{spec.name}") from None
     _check_order(station, uses)
+    _check_claims(station, [c for c in built if isinstance(c, Device)])
     return Assembly(station, [c for c in built if isinstance(c, Device)], [c for c in built if isinstance(c, Block)],
                     image, clock)

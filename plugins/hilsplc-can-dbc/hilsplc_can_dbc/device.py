@@ -42,6 +42,7 @@ from typing import Any
 import can
 
 from hilsplc import Context, DeviceError, Param, Ports, StationError, Status
+from hilsplc.ports import Claim
 from hilsplc_can import BUS_PARAM, CanBus, CanDevice
 
 from . import dbc
@@ -96,6 +97,11 @@ class DbcDevice(CanDevice):
         self._out: list[tuple[int, can.Message, int | None, tuple[OutSignal, ...], dict[str, float],
                               Callable[[Mapping[str, float]], bytes], dbc.TxMessage]] = []
         self._last: list[object] = []   # per transmitted message: its last encoding (raw int or values)
+
+    def claims(self) -> list[Claim]:
+        """The ids of the messages it sends (received ones are not claimed: listening takes nothing)."""
+        return [self.id_claim(tx.message.frame_id, f"message {tx.message.name} sent by this DBC device",
+                              extended=tx.message.is_extended_frame) for tx in self.plan.tx]
 
     def ports(self) -> Ports:
         """Inputs are signals this device writes into the image; outputs, signals it reads from it."""

@@ -39,6 +39,14 @@ What users get (from ``configure()`` on):
   scan after every queued frame is sent, in registration order (a CANopen SYNC after the
   drives' target writes).
 
+One owner: ``configure`` takes the channel before it opens anything (:func:`hilsplc.ports.lock_channel`:
+an slcan adapter's port by its resolved path, with a lock file and a flock of the tty; a socketcan or
+other channel by a lock file; a ``virtual`` channel within the process), and ``close`` gives it back. A
+channel held by another process (a second run on a running rig) is a
+:class:`hilsplc.ports.PortBusyError` naming it and the holder's pid and command line: the adapter is
+never touched, so the run that holds it does not notice. :meth:`CanBus.claims` makes ``hilsplc check``
+refuse two buses on one channel, or an slcan adapter on a serial device's port.
+
 Errors: a bus that cannot be opened is a ``DeviceError`` naming the interface and channel;
 error frames received are counted warnings (``error_frame``); the notifier thread's own
 exception (an adapter unplugged: python-can's read fails within its receive timeout) makes
@@ -48,7 +56,9 @@ slcan adapters (``interface: slcan``, :mod:`hilsplc_can.slcan`): the bus asks th
 status flags every ``status_poll`` seconds from the notifier's thread (null: never), never from
 the scan thread. Each flag set in a reply is a counted warning named after it (``bus_error``,
 ``error_passive``, ``data_overrun``, ``error_warning``, ``arbitration_lost``, ``rx_fifo_full``,
-``tx_fifo_full``), a frame the adapter refuses (BEL) a warning ``frame_refused``. ``end_of_scan``
+``tx_fifo_full``), a frame the adapter refuses (BEL) a warning ``frame_refused``, and every line from
+the adapter that is no valid LAWICEL line (a garbled frame, non-ASCII bytes, an unknown letter) a
+warning ``malformed_frame`` showing the line (escaped): never an exception, the run goes on. ``end_of_scan``
 returns FAULT, with a reason naming the port and the flags, when ``max_bus_error_polls`` replies
 in a row had bus error or error passive set (bus-off: LAWICEL has no flag of its own for it), or
 when ``max_send_errors`` commands in a row were refused. These checks are the bus's first
@@ -66,6 +76,7 @@ from typing import TYPE_CHECKING, Any
 import can
 
 from hilsplc import Context, Device, DeviceError, Param, Status
+from hilsplc.ports import Claim, PortLock, channel_key, lock_channel
 
 if TYPE_CHECKING:
     from .slcan import AdapterStatus
@@ -113,6 +124,8 @@ class CanBus(Device):
         self.frames_sent = 0
         self.error_frames = 0
         self.adapter_status: AdapterStatus | None = None
+        self._port_lock: PortLock | None = None
+        self._malformed_reported = 0
 
     # ---- lifecycle -------------------------------------------------------------------------
     def on_configure(self) -> None:
@@ -120,6 +133,8 @@ class CanBus(Device):
         kwargs: dict[str, Any] = dict(p["options"])
         if p["bitrate"] is not None:
             kwargs["bitrate"] = p["bitrate"]
+        if self._port_lock is None:  # before anything is opened: a port another run holds is never touched
+            self._port_lock = lock_channel(p["interface"], p["channel"], self.name)
         try:
             if p["interface"] == "slcan":
                 from .slcan import AdapterStatus, StatusSlcanBus  # pyserial and python-can's slcan: only when used
@@ -129,6 +144,7 @@ class CanBus(Device):
             else:
                 self.bus = can.Bus(interface=p["interface"], channel=p["channel"], **kwargs)
         except (can.CanError, OSError, ValueError, ImportError) as exc:
+            self._release_port()
             raise DeviceError(self.name, f"cannot open CAN interface {p['interface']!r} channel "
                                          f"{p['channel']!r}: {type(exc).__name__}: {exc}") from None
         if self._check_adapter not in self._end_actions:
@@ -142,6 +158,8 @@ class CanBus(Device):
                 self.notifier.stop(timeout=1.0)
             finally:
                 self.notifier = None
+        if self.adapter_status is not None and self.adapter_status.malformed != self._malformed_reported:
+            self._report_malformed(self.adapter_status)  # those since the last end of scan
         if self.bus is not None:
             try:
                 self.bus.shutdown()
@@ -149,6 +167,20 @@ class CanBus(Device):
                 log.warning("can.bus %r: shutting the interface down failed: %s", self.name, exc)
             finally:
                 self.bus = None
+        self._release_port()
+
+    def _release_port(self) -> None:
+        lock, self._port_lock = self._port_lock, None
+        if lock is not None:
+            lock.release()
+
+    def claims(self) -> list[Claim]:
+        """The channel (slcan: the adapter's resolved port, which no serial device may use too)."""
+        p = self.params
+        key = channel_key(p["interface"], p["channel"])
+        what = (f"the slcan adapter's port {p['channel']}" if p["interface"] == "slcan"
+                else f"CAN channel {p['channel']!r} ({p['interface']})")
+        return [Claim(("port", key) if p["interface"] == "slcan" else ("can-channel", key), what)]
 
     def info(self) -> Mapping[str, Any]:
         p = self.params
@@ -162,7 +194,7 @@ class CanBus(Device):
         if st is None:
             return {}
         return {"status_polls": st.polls, "status_replies": st.replies, "status_flags": st.flags,
-                "frames_refused": st.refused}
+                "frames_refused": st.refused, "malformed_lines": st.malformed}
 
     def _check_adapter(self, t: float) -> Status:
         """The bus's first end-of-scan action: FAULT for a failed adapter or, on slcan, its reported state."""
@@ -174,11 +206,20 @@ class CanBus(Device):
             return Status.FAULT
         st = self.adapter_status
         if st is not None:
+            if st.malformed != self._malformed_reported:
+                self._report_malformed(st)
             reason = st.fault_reason(self.params["max_bus_error_polls"], self.params["max_send_errors"])
             if reason is not None:
                 self.fault_reason = reason
                 return Status.FAULT
         return Status.OK
+
+    def _report_malformed(self, st: AdapterStatus) -> None:
+        """Each malformed line since the last report: one ``malformed_frame`` warning (the scan thread's)."""
+        n = st.malformed
+        for _ in range(n - self._malformed_reported):
+            self.warn("malformed_frame", st.last_malformed)
+        self._malformed_reported = n
 
     # ---- what users get ------------------------------------------------------------------------
     def add_listener(self, listener: Callable[[can.Message], object] | can.Listener) -> None:

@@ -8,8 +8,14 @@ receives (the bus's one ``Notifier``), never in the scan thread:
 * every ``status_poll`` seconds (None: never) it writes ``F`` to the adapter; the poll happens
   when the receiving thread next reads, so at most once per ``status_poll`` and at least every
   ``status_poll`` plus the notifier's receive timeout (0.1 s) while the thread runs;
-* it reads what the adapter answers before handing the rest to python-can's own parser: an
-  ``Fxx`` line, a BEL and the ``z``/``Z``/CR acknowledgements go to :class:`AdapterStatus`.
+* it reads the adapter's lines itself (:meth:`StatusSlcanBus._read_raw`: whole lines, ended by CR or
+  BEL) and hands each to :func:`take_line`, which never raises: an ``Fxx`` line, a BEL and the
+  ``z``/``Z``/CR acknowledgements go to :class:`AdapterStatus`; a frame line is parsed strictly by
+  :func:`parse_frame` (hex digits only, the id in range, the DLC and the data length agreeing, an
+  optional 4-digit timestamp); every other line (a garbled frame such as ``t18211``, bytes that are
+  not ASCII, an unknown command letter, a line longer than :data:`MAX_LINE` bytes without a
+  terminator) is **malformed**: counted, never an exception. python-can's own parser raises
+  ``ValueError`` on a garbled frame, which stops the notifier and so the run.
 
 Writes are serialized by a lock (the scan thread's :meth:`StatusSlcanBus.send` and the poll's
 two bytes), and never block past their timeout (:meth:`StatusSlcanBus._write`): python-can's
@@ -23,7 +29,10 @@ then drains the output with ``tcdrain`` (no timeout at all).
 scan thread; plain ints) and says when it is a fault: :meth:`AdapterStatus.fault_reason`.
 An adapter that has never answered ``F`` after :data:`UNANSWERED_POLLS` polls is not polled any
 more (one warning ``status_unanswered``): some firmwares do not implement it; until one ``F`` reply
-has come, a BEL is taken for the refusal of a poll, not of a frame.
+has come, a BEL is taken for the refusal of a poll, not of a frame. Malformed lines are counted in
+:attr:`AdapterStatus.malformed` (with the last one, shown as escaped ASCII, in
+:attr:`AdapterStatus.last_malformed`) by the receiving thread; the bus turns them into its
+``malformed_frame`` warnings in its ``end_of_scan`` (the scan thread), and at close.
 """
 from __future__ import annotations
 
@@ -35,10 +44,25 @@ from collections.abc import Callable
 from typing import Any
 
 import can
+from can.exceptions import error_check
 from can.interfaces.slcan import slcanBus
+from can.util import CAN_FD_DLC
+
+from hilsplc.contract.text import shown
 
 from .slcan_emulator import STATUS_BITS
 
+MAX_LINE = 256
+"""Bytes without a CR or BEL after which the adapter's input is dropped as one malformed line (the longest
+LAWICEL line, a CAN FD frame with 64 data bytes and a timestamp, has 143)."""
+HEX = frozenset(b"0123456789ABCDEFabcdef")
+FRAME_KINDS = {ord("t"): (3, False, False, False, False), ord("T"): (8, True, False, False, False),
+               ord("r"): (3, False, True, False, False), ord("R"): (8, True, True, False, False),
+               ord("d"): (3, False, False, True, False), ord("D"): (8, True, False, True, False),
+               ord("b"): (3, False, False, True, True), ord("B"): (8, True, False, True, True)}
+"""Frame line letter -> (id digits, extended, remote, FD, bit rate switch)."""
+REPLIES = frozenset(b"VvN")
+"""Letters of the adapter's replies that carry no frame and no status (version, serial number): ignored."""
 BUS_ERROR_FLAGS = 0x80 | 0x20
 """Flags that make a sustained bus-error condition (bus error, error passive): LAWICEL has no bus-off bit."""
 UNANSWERED_POLLS = 5
@@ -64,6 +88,8 @@ class AdapterStatus:
         self.refused_in_row = 0         # BELs since the last acknowledgement
         self.polls_refused = 0          # BELs taken for the refusal of an F poll (no F reply yet)
         self.gave_up = False
+        self.malformed = 0              # malformed lines so far
+        self.last_malformed = ""        # the last one, for the warning
 
     def on_flags(self, flags: int) -> None:
         self.flags = flags
@@ -85,6 +111,11 @@ class AdapterStatus:
     def on_accepted(self) -> None:
         self.refused_in_row = 0
 
+    def on_malformed(self, line: bytes, why: str) -> None:
+        """A line that is no valid LAWICEL line (``why``): counted, shown safely (escaped ASCII, cut)."""
+        self.last_malformed = f"slcan adapter on {self.port}: malformed line {shown(bytes(line), 40)}: {why}"
+        self.malformed += 1
+
     def should_poll(self) -> bool:
         """False once an adapter that never answered ``F`` has had :data:`UNANSWERED_POLLS` polls."""
         if not self.gave_up and self.replies == 0 and self.polls >= UNANSWERED_POLLS:
@@ -102,6 +133,88 @@ class AdapterStatus:
             return (f"the slcan adapter on {self.port} refused {self.refused_in_row} commands in a row (BEL): "
                     "its transmit path is failing")
         return None
+
+
+def _hex(data: bytes) -> bool:
+    return all(ch in HEX for ch in data)
+
+
+def parse_frame(line: bytes) -> can.Message | str:
+    """The frame of one adapter line (``t``/``T``/``r``/``R``/``d``/``D``/``b``/``B``, its terminator removed):
+    a ``can.Message``, or why the line is malformed (a str). Never raises."""
+    spec = FRAME_KINDS.get(line[0]) if line else None
+    if spec is None:
+        return "not a frame"
+    n, extended, remote, fd, brs = spec
+    if len(line) < 2 + n:
+        return f"too short for a frame ({len(line)} characters)"
+    head = line[1:2 + n]
+    if not _hex(head):
+        return "the id or the DLC is not hexadecimal"
+    can_id = int(head[:n], 16)
+    if can_id > (0x1FFFFFFF if extended else 0x7FF):
+        return f"id 0x{can_id:X} out of range"
+    dlc = int(head[n:], 16)
+    if not fd and dlc > 8:
+        return f"DLC {dlc} over 8"
+    size = CAN_FD_DLC[dlc] if fd else dlc
+    data = b""
+    rest = line[2 + n:]
+    if not remote:
+        data, rest = rest[:2 * size], rest[2 * size:]
+        if len(data) != 2 * size:
+            return f"{size} data bytes announced, {len(data) // 2} given"
+        if not _hex(data):
+            return "the data are not hexadecimal"
+    if rest and not (len(rest) == 4 and _hex(rest)):  # an optional timestamp (Z1): 4 hex digits
+        return f"{len(rest)} characters after the frame"
+    return can.Message(arbitration_id=can_id, is_extended_id=extended, is_remote_frame=remote, is_fd=fd,
+                       bitrate_switch=brs, dlc=size, data=bytes.fromhex(data.decode("ascii")) if data else None,
+                       timestamp=time.time())
+
+
+def take_line(line: bytes, status: AdapterStatus) -> can.Message | None:
+    """One line from the adapter (its CR or BEL terminator included, or none for an over-long one): the
+    frame it carries, or None after giving the status lines, acknowledgements and malformed lines to
+    ``status``. Never raises."""
+    if not line:
+        return None
+    end = line[-1]
+    if end == 0x07:                              # BEL: a command refused, maybe after garbage
+        if len(line) > 1:
+            status.on_malformed(line[:-1], "garbage before a BEL")
+        status.on_refused()
+        return None
+    if end != 0x0D:
+        status.on_malformed(line, f"no CR or BEL in {len(line)} bytes")
+        return None
+    body = line[:-1]
+    if not body:
+        status.on_accepted()                     # CR: OK
+        return None
+    kind = body[0]
+    if kind in FRAME_KINDS:
+        msg = parse_frame(body)
+        if isinstance(msg, str):
+            status.on_malformed(line, msg)
+            return None
+        return msg
+    if kind in b"zZ":
+        if len(body) == 1:
+            status.on_accepted()
+        else:
+            status.on_malformed(line, "characters after an acknowledgement")
+        return None
+    if kind == ord("F"):
+        if len(body) == 3 and _hex(body[1:]):
+            status.on_flags(int(body[1:], 16))
+        else:
+            status.on_malformed(line, "a status reply needs two hex digits")
+        return None
+    if kind in REPLIES and body.isascii() and body.isalnum():
+        return None
+    status.on_malformed(line, "not a LAWICEL line")
+    return None
 
 
 class StatusSlcanBus(slcanBus):
@@ -162,26 +275,40 @@ class StatusSlcanBus(slcanBus):
             self._write("F")
         self.status.polls += 1
 
-    def _read(self, timeout: float | None) -> str | None:
-        """python-can's line reader, with the status lines taken out (returned as "": no frame)."""
+    def _read_raw(self, timeout: float | None) -> bytes | None:
+        """The adapter's next line, its CR or BEL included (an over-long one: :data:`MAX_LINE` bytes without
+        any); None when no whole line came within ``timeout``. Reads what the port has, not byte by byte
+        (python-can's reader does). An I/O error (the adapter unplugged) is a ``CanOperationError``."""
+        buf = self._buffer
+        port = self.serialPortOrig
+        deadline = None if timeout is None else time.monotonic() + timeout
+        with error_check("Could not read from serial device"):
+            while True:
+                cr, bel = buf.find(0x0D), buf.find(0x07)
+                end = bel if cr < 0 or 0 <= bel < cr else cr
+                if end >= 0:
+                    line = bytes(buf[:end + 1])
+                    del buf[:end + 1]
+                    return line
+                if len(buf) >= MAX_LINE:
+                    line = bytes(buf)
+                    buf.clear()
+                    return line
+                chunk = port.read(max(1, min(port.in_waiting, MAX_LINE)))  # at most the port's timeout (1 ms)
+                if chunk:
+                    buf.extend(chunk)
+                elif deadline is not None and time.monotonic() >= deadline:
+                    return None
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        """The next frame: the adapter's lines go through :func:`take_line` (never raises for a bad line)."""
         self._poll()
-        line = super()._read(timeout)
-        if not line:
-            return line
-        kind = line[0]
-        if kind == "F" and len(line) == 4:
-            try:
-                flags = int(line[1:3], 16)
-            except ValueError:
-                return line
-            self.status.on_flags(flags)
-            return ""
-        if kind == "\a":
-            self.status.on_refused()
-            return ""
-        if kind in "zZ\r":
-            self.status.on_accepted()
-        return line
+        if self._queue.qsize():  # lines python-can's get_version()/get_serial_number() put aside
+            return take_line(self._queue.get_nowait().encode("ascii", "replace") + b"\r", self.status), False
+        line = self._read_raw(timeout)
+        if line is None:
+            return None, False
+        return take_line(line, self.status), False
 
     def shutdown(self) -> None:
         try:

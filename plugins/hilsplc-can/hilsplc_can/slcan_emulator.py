@@ -28,9 +28,12 @@ Contract
   - :meth:`drop_tx` ``(on=True)``: every frame from the host is refused with BEL and not sent.
   - :meth:`unplug`: the pty's master is closed, as when a USB adapter is pulled: the host's reads
     and writes fail (EIO) from then on; the adapter stays unplugged until :meth:`close`.
+  - :meth:`inject` ``(data)``: these bytes go to the host as they are, between two whole lines
+    (a garbled line such as ``b"t18211\\r"``, noise, non-ASCII bytes).
 
 * :func:`adapter_command` applies one of these from a text line (``bus_off``, ``recover``,
-  ``drop_tx on|off``, ``flags 0xA0``, ``unplug``): the emulators' ``python -m`` stdin commands.
+  ``drop_tx on|off``, ``flags 0xA0``, ``unplug``, ``inject 7431383231310d``: hex bytes): the
+  emulators' ``python -m`` stdin commands.
 """
 from __future__ import annotations
 
@@ -49,7 +52,7 @@ STATUS_BITS = {0x01: "rx_fifo_full", 0x02: "tx_fifo_full", 0x04: "error_warning"
 """The LAWICEL status flags (``F`` reply) by bit, with hilsplc's warning names."""
 BUS_OFF_FLAGS = 0x80 | 0x20
 """What ``F`` reports while :meth:`SlcanAdapter.bus_off`: bus error and error passive."""
-COMMANDS = ("bus_off", "recover", "drop_tx on|off", "flags N", "unplug")
+COMMANDS = ("bus_off", "recover", "drop_tx on|off", "flags N", "unplug", "inject HEX")
 """The text commands of :func:`adapter_command`."""
 
 
@@ -108,6 +111,7 @@ class SlcanAdapter:
         self.frames_from_host = 0
         self.frames_lost = 0                    # bus frames not forwarded to the host while bus-off
         self.lines_dropped = 0                  # lines to the host dropped because it did not read them
+        self.lines_injected = 0                 # inject() calls
         self._overrun = False
         self.status_requests = 0
         self._lock = threading.Lock()           # guards the master fd: closed (-1) only under it
@@ -143,6 +147,11 @@ class SlcanAdapter:
             if self._master >= 0:
                 os.close(self._master)
                 self._master = -1
+
+    def inject(self, data: bytes) -> None:
+        """Send ``data`` to the host as it is (garbled lines), between two whole lines of the adapter's own."""
+        self.lines_injected += 1
+        self._write(bytes(data))
 
     def status_flags(self) -> int:
         """What ``F`` answers now."""
@@ -284,6 +293,10 @@ def adapter_command(adapter: SlcanAdapter, words: list[str]) -> bool:
         adapter.set_status_flags(int(args[0], 0))
     elif cmd == "unplug":
         adapter.unplug()
+    elif cmd == "inject":
+        if not args:
+            raise ValueError("inject needs hex bytes, e.g. inject 7431383231310d")
+        adapter.inject(bytes.fromhex("".join(args)))
     else:
         return False
     return True

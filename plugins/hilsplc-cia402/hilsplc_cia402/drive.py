@@ -52,6 +52,7 @@ import canopen
 from canopen.profiles.p402 import BaseNode402
 
 from hilsplc import DeviceError, Param, Ports, StationError, Status
+from hilsplc.ports import Claim
 from hilsplc_can import BUS_PARAM, CanDevice
 
 from . import cia402 as c
@@ -60,6 +61,10 @@ from .share import BusShare, share_of
 SDO_TIMEOUT = 0.3
 """Seconds an SDO request waits for the drive's answer."""
 INT32 = (-(2**31), 2**31 - 1)
+COB_IDS = ((0x080, "EMCY"), (0x180, "TPDO1"), (0x200, "RPDO1"), (0x280, "TPDO2"), (0x300, "RPDO2"),
+           (0x380, "TPDO3"), (0x400, "RPDO3"), (0x480, "TPDO4"), (0x500, "RPDO4"), (0x580, "SDO response"),
+           (0x600, "SDO request"), (0x700, "heartbeat"))
+"""CiA 301's predefined connection set: COB-ID = base + node id (the ids a drive's node uses)."""
 DEFAULT_EDS = Path(__file__).with_name("data") / "cia402-generic.eds"
 
 
@@ -132,6 +137,18 @@ class Cia402Drive(CanDevice):
     def on_bind(self) -> None:
         s = self.slot
         self._slots = (s["cmd"], s["vel"], s["pos"], s["statusword"])
+
+    def claims(self) -> list[Claim]:
+        """The node id and the CAN ids of CiA 301's predefined connection set for it; NMT, SYNC and hilsplc's
+        heartbeat are shared by the CANopen drives of the bus."""
+        n, bus = self.node_id, self.params["bus"]
+        out = [Claim(("canopen-node", bus, n), f"CANopen node id {n} on bus {bus}")]
+        for base, name in COB_IDS:
+            out.append(self.id_claim(base + n, f"{name} of CANopen node {n}"))
+        out += [self.id_claim(0x000, "CANopen NMT", shared="canopen"),
+                self.id_claim(c.SYNC_ID, "CANopen SYNC", shared="canopen"),
+                self.id_claim(0x700 + c.MASTER_NODE_ID, "hilsplc's CANopen heartbeat", shared="canopen")]
+        return out
 
     # ---------------------------------------------------------------- configure
 

@@ -5,7 +5,9 @@ Contract
 * Ports: writes ``F_hat`` [N] = ``sign * (value - tare)`` of ``axis``, and one port per axis named
   in ``extra_ports`` (``Fx Fy Fz`` [N], ``Mx My Mz`` [N*m]), each ``value - tare`` (no sign).
   Reads nothing. ``value = count * rated / 10000``; the rated values always come from the sensor.
-* ``configure()`` opens the port (exclusive, read timeout ``READ_TIMEOUT``), sends STOP and waits
+* ``configure()`` takes the port (:func:`hilsplc.ports.lock_port`: a port another run holds is refused,
+  naming its pid and command line, before it is opened), opens it (exclusive, read timeout
+  ``READ_TIMEOUT``), sends STOP and waits
   at most ``timeout`` [s] of wall time for its reply (measurement frames still in flight are
   skipped), drains the input, then asks for the product info and the rated values. It does not
   start the stream. Every failure is a :class:`hilsplc.DeviceError` naming the port: a port that
@@ -41,6 +43,7 @@ from typing import Any
 import serial
 
 from hilsplc import Device, DeviceError, Param, Ports, Status
+from hilsplc.ports import Claim, PortLock, lock_port, port_key
 
 from . import messages as msg
 from .protocol import NAK_BODY, Decoder, command
@@ -114,6 +117,7 @@ class LeptrinoFTSensor(Device):
         super().__init__(name, params, ctx)
         p = self.params
         self._port: str = p["port"]
+        self._port_lock: PortLock | None = None
         self._axis = msg.AXES.index(p["axis"])
         self._sign = float(p["sign"])
         self._extra = tuple(msg.AXES.index(a) for a in p["extra_ports"])
@@ -174,6 +178,8 @@ class LeptrinoFTSensor(Device):
     def _open(self) -> None:
         kwargs: dict[str, Any] = dict(baudrate=self.params["baudrate"], timeout=READ_TIMEOUT,
                                       write_timeout=WRITE_TIMEOUT)
+        if self._port_lock is None:  # before the port is opened: one held by another run is never touched
+            self._port_lock = lock_port(self._port, self.name)
         try:
             try:
                 self._ser = serial.serial_for_url(self._port, exclusive=True, **kwargs)
@@ -182,7 +188,18 @@ class LeptrinoFTSensor(Device):
                     raise
                 self._ser = serial.serial_for_url(self._port, **kwargs)
         except (serial.SerialException, ValueError, OSError) as exc:
+            self._release_port()
             raise DeviceError(self.name, _open_error(self._port, exc)) from None
+
+    def _release_port(self) -> None:
+        lock, self._port_lock = self._port_lock, None
+        if lock is not None:
+            lock.release()
+
+    def claims(self) -> list[Claim]:
+        """The serial port (resolved: two names of one tty are one port)."""
+        key = port_key(self._port)
+        return [] if key is None else [Claim(("port", key), f"serial port {self._port}")]
 
     def _transact(self, cmd: int, what: str) -> bytes:
         """Send ``cmd``; return its reply body (configure time only, bounded by ``timeout``)."""
@@ -360,6 +377,7 @@ class LeptrinoFTSensor(Device):
         if ser is not None:
             with contextlib.suppress(Exception):   # closing must never raise
                 ser.close()
+        self._release_port()
 
     def _stop_reader(self) -> None:
         self._stop.set()

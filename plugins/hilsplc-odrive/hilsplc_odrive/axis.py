@@ -50,6 +50,7 @@ from typing import Any
 import can
 
 from hilsplc import Context, DeviceError, Param, Ports, StationError, Status
+from hilsplc.ports import Claim
 from hilsplc_can import BUS_PARAM, CanDevice
 
 from . import protocol as p
@@ -114,6 +115,13 @@ class ODriveAxis(CanDevice):
         # the per-scan frame, reused: queued once per scan, python-can serialises (or copies) it when sent
         self._vel_msg = can.Message(arbitration_id=self._ids[p.SET_INPUT_VEL], data=bytearray(8), is_extended_id=False)
         self._s_cmd = self._s_vel = self._s_pos = self._s_state = self._s_err = -1
+
+    def claims(self) -> list[Claim]:
+        """The node id and its CAN simple ids (node_id << 5 | command, commands 1 to 0x1F; 0 is reserved for
+        CANopen NMT by the ODrive)."""
+        n, bus = self.node_id, self.params["bus"]
+        return [Claim(("odrive-node", bus, n), f"ODrive node id {n} on bus {bus}"),
+                *(self.id_claim(p.frame_id(n, cmd), f"ODrive node {n}, command 0x{cmd:02X}") for cmd in range(1, 0x20))]
 
     def ports(self) -> Ports:
         lin = self.params["quantity"] == "linear"

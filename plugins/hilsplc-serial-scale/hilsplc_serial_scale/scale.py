@@ -24,7 +24,9 @@ Contract
   ``STALE`` when none did (the image keeps the last value), ``FAULT`` with
   ``fault_reason`` set when an error line arrived, when no valid reading came for
   more than ``stale_timeout`` seconds of ``ctx.clock`` time, or on an I/O error.
-* ``configure()`` opens the port (``exclusive``), flushes its input and waits at most
+* ``configure()`` takes the port (:func:`hilsplc.ports.lock_port`: a port another run holds is refused,
+  naming its pid and command line, before it is opened), opens it (``exclusive``), flushes its input
+  and waits at most
   ``open_timeout`` seconds of wall time for a first valid reading; every failure is
   a :class:`hilsplc.DeviceError` naming the port. ``activate()`` flushes the input
   again (discarding what streamed in while the other devices were being configured),
@@ -44,6 +46,7 @@ from typing import Any
 import serial
 
 from hilsplc import Device, DeviceError, Param, Status
+from hilsplc.ports import Claim, PortLock, lock_port, port_key
 
 DEFAULT_PATTERN = (r"^\s*(?:\w+\s*[=:]\s*|\w*[A-Za-z_]\s*)?"
                    r"([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*[^\d\s]*\s*$")
@@ -91,6 +94,7 @@ class SerialScale(Device):
         super().__init__(name, params, ctx)
         p = self.params
         self._port: str = p["port"]
+        self._port_lock: PortLock | None = None
         if not p["terminator"]:
             raise ValueError("terminator must not be empty")
         self._term = p["terminator"].encode("utf-8")
@@ -169,6 +173,7 @@ class SerialScale(Device):
                 ser.close()
             except Exception:  # noqa: BLE001 - closing must never raise
                 pass
+        self._release_port()
 
     def info(self) -> Mapping[str, Any]:
         return {
@@ -281,6 +286,8 @@ class SerialScale(Device):
     def _open(self) -> None:
         port = self._port
         kwargs = dict(baudrate=self.params["baudrate"], timeout=0, write_timeout=0)
+        if self._port_lock is None:  # before the port is opened: one held by another run is never touched
+            self._port_lock = lock_port(port, self.name)
         try:
             try:
                 self._ser = serial.serial_for_url(port, exclusive=True, **kwargs)
@@ -298,9 +305,21 @@ class SerialScale(Device):
                 why = f"no permission to open port {port} (is the user in the dialout group?)"
             else:
                 why = f"cannot open port {port}: {exc}"
+            self._release_port()
             raise DeviceError(self.name, why) from None
         except (ValueError, OSError) as exc:
+            self._release_port()
             raise DeviceError(self.name, f"cannot open port {port}: {exc}") from None
+
+    def _release_port(self) -> None:
+        lock, self._port_lock = self._port_lock, None
+        if lock is not None:
+            lock.release()
+
+    def claims(self) -> list[Claim]:
+        """The serial port (resolved: two names of one tty are one port)."""
+        key = port_key(self._port)
+        return [] if key is None else [Claim(("port", key), f"serial port {self._port}")]
 
     def _await_first_reading(self) -> None:
         """Block (configure time only) until a valid reading, an error line, or open_timeout.
