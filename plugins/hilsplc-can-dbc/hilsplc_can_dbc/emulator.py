@@ -20,7 +20,7 @@ Run one in another process behind the fake slcan adapter of the bus plugin
 which prints the pty path on its first line, then takes commands on stdin, one a line:
 ``set MSG.SIG VALUE``, ``missing MSG``, ``present MSG``, ``bad_dlc MSG``, ``good_dlc MSG``,
 ``unplug`` (the emulator stops and the adapter's pty is closed), and the adapter's other fault
-modes ``bus_off``, ``recover``, ``drop_tx on|off``, ``flags 0xA0``
+modes ``bus_off``, ``recover``, ``drop_tx on|off``, ``flags 0xA0``, ``inject HEX`` (raw bytes to the host)
 (:func:`hilsplc_can.slcan_emulator.adapter_command`); each is answered ``ok LINE`` or
 ``error LINE: REASON``; it exits at the end of stdin.
 """

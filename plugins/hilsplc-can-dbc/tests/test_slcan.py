@@ -1,9 +1,12 @@
 """dbc.device on python-can's slcan interface, against the emulator in another process behind a fake adapter."""
 from __future__ import annotations
 
+import csv
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import can
 import pytest
@@ -142,3 +145,47 @@ def test_bus_errors_and_bus_off_fault_the_bus_and_bus_off_makes_the_device_stale
                    what="bus and device OK again")
     finally:
         dev.close()
+
+
+GARBLED = [b"t18211\r", b"\xff\xfe\x00noise\r", b"tXYZ0\r", b"FZZ\r", b"T1FFFFFFF9\r", b"t7FF8" + b"0" * 15 + b"\r"]
+"""Garbled lines an adapter may send (none ends in BEL, which would also count as a refusal)."""
+
+
+def test_garbled_lines_between_good_frames_are_counted_and_the_run_completes(remote, tmp_path):
+    """A whole run (hilsplc.Session, real-time clock) on the slcan adapter of the emulator's process while the
+    adapter sends garbled lines between its good frames: the run ends by its duration, the force sensor's frames
+    keep arriving (every scan reads Fx = 4.33 N), and can0 counts each garbled line as one malformed_frame warning
+    (python-can's own parser raised ValueError at the first one, and the run faulted: "CAN adapter failed")."""
+    import random
+    import threading
+
+    import hilsplc
+
+    station = Path(__file__).resolve().parents[3] / "stations" / "can-dbc-example.yaml"
+    session = hilsplc.Session(station, overrides=[
+        "devices.can0.interface=slcan", f"devices.can0.channel={remote.port}", "devices.can0.bitrate=null",
+        "devices.can0.options={sleep_after_open: 0}", "devices.force.max_age=1 s",   # margins of a loaded machine
+        "scan.overrun={max_consecutive: 1000, max_scan_periods: 100}", "scan.clock=realtime"])
+    exe = session.executive(tmp_path / "run", duration=4.0)
+    result: list[hilsplc.RunResult] = []
+    runner = threading.Thread(target=lambda: result.append(exe.run()))
+    runner.start()
+    rng = random.Random(16)
+    injected = 0
+    try:
+        wait_until(lambda: exe.state.scans >= 3 or not runner.is_alive(), 20.0, what="the first scans")
+        for _ in range(40):
+            line = rng.choice(GARBLED)
+            assert remote.command(f"inject {line.hex()}") == f"ok inject {line.hex()}"
+            injected += 1
+            time.sleep(rng.uniform(0.0, 0.04))
+    finally:
+        runner.join(60)
+    r = result[0]
+    assert r.ended == "duration", r.reason
+    s = r.summary
+    assert s["device_warnings"]["can0"] == {"malformed_frame": injected}, s["device_warnings"]
+    assert s["device_counts"]["force"]["fault"] == 0 and s["device_counts"]["force"]["ok"] >= 30
+    with (tmp_path / "run" / "scan.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == s["scans"] and [float(row["F_hat[N]"]) for row in rows] == [pytest.approx(4.33)] * len(rows)
