@@ -119,6 +119,7 @@ def build(station: Station, clock: Clock, *, seed: int | None = None) -> Assembl
             devices[spec.name] = comp  # type: ignore[assignment]  # the registry checked a device type is a Device
         built.append(comp)
         wired.append(Wired(f"{spec.kind}s.{spec.name}", comp, spec.signals, spec.location))
+    _check_claims(station, [c for c in built if isinstance(c, Device)])  # one owner per port: before the wiring
     image, slots = wire(wired)
     for spec, comp, slot in zip(station.devices + station.blocks, built, slots):
         try:
@@ -133,6 +134,5 @@ def build(station: Station, clock: Clock, *, seed: int | None = None) -> Assembl
             raise StationError(f"{type(exc).__name__} while binding: {exc}", location=spec.location,
                                key=f"{spec.kind}s.{spec.name}") from None
     _check_order(station, uses)
-    _check_claims(station, [c for c in built if isinstance(c, Device)])
     return Assembly(station, [c for c in built if isinstance(c, Device)], [c for c in built if isinstance(c, Block)],
                     image, clock)

@@ -100,7 +100,7 @@ class DbcDevice(CanDevice):
 
     def claims(self) -> list[Claim]:
         """The ids of the messages it sends (received ones are not claimed: listening takes nothing)."""
-        return [self.id_claim(tx.message.frame_id, f"message {tx.message.name} sent by this DBC device",
+        return [self.id_claim(tx.message.frame_id, f"message {tx.message.name} sent by a dbc.device",
                               extended=tx.message.is_extended_frame) for tx in self.plan.tx]
 
     def ports(self) -> Ports:

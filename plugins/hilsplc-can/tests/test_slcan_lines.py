@@ -154,7 +154,7 @@ def test_the_issue_line_t18211_is_one_malformed_line():
     events = Events()
     assert take_line(b"t18211\r", events.status) is None
     assert events.status.malformed == 1 and events.seen == ["on_malformed"]
-    assert "t18211" in events.status.last_malformed and "1 data bytes announced, 0 given" in events.status.last_malformed
+    assert events.status.last_malformed.endswith("malformed line b't18211\\r': 1 data bytes announced, 0 given")
     assert parse_frame(b"t18211") == "1 data bytes announced, 0 given"
     assert parse_frame(b"t1 8100") == "the id or the DLC is not hexadecimal"  # int(" 18", 16) would take it
 
