@@ -437,6 +437,161 @@ def test_every_malformed_station_file_is_refused(tmp_path):
     assert len(items) >= 400
 
 
+# ---- one owner per piece of hardware: a second run, and hilsplc safe, on the running emulated rig -------------
+
+RIG = ROOT / "stations" / "emulated-rig.yaml"
+RIG_MARGINS = [  # the margins of a loaded machine: what is tested is the ownership, not the heartbeat timing
+    "--set", "devices.wheel.watchdog=2 s", "--set", "devices.carriage.watchdog=2 s",
+    "--set", "devices.wheel.consumer_heartbeat=4 s", "--set", "devices.carriage.consumer_heartbeat=4 s",
+    "--set", "devices.force.max_age=2 s", "--set", "devices.x_scale.stale_timeout=4 s",
+    "--set", "devices.z_scale.stale_timeout=4 s", "--set", f"scan.overrun={RELAXED}",
+    *(a for dev in ("force", "x_scale", "z_scale", "wheel", "carriage")
+      for a in ("--set", f"devices.{dev}.stale_limit=2 s"))]
+RIG_DURATION = 6.0
+
+
+def _rig_emulator(where: Path) -> tuple[subprocess.Popen[str], list[str]]:
+    """``python -m hilsplc_rig_emulator`` in a process; the ``--set`` options that point the station at its links."""
+    ports_file = where / "ports.json"
+    # a coarser physics step and a slower Leptrino than the defaults (1 ms, 1200 frames/s): the emulator must keep
+    # up on a loaded machine while two hilsplc processes start beside it (its SDO answers have 0.3 s)
+    emu = subprocess.Popen([sys.executable, "-m", "hilsplc_rig_emulator", "--links", str(where / "links"),
+                            "--ports-file", str(ports_file), "--step", "0.005", "--leptrino-rate", "200"],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=ENV)
+    deadline = time.monotonic() + 30
+    while not ports_file.exists() and emu.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert ports_file.exists(), "the rig emulator did not start"
+    links = json.loads(ports_file.read_text())["links"]
+    keys = {"can": "devices.can0.channel", "leptrino": "devices.force.port", "x_scale": "devices.x_scale.port",
+            "z_scale": "devices.z_scale.port"}
+    return emu, [a for name, key in keys.items() for a in ("--set", f"{key}={links[name]}")]
+
+
+def _refusal_problems(rc: int, out: str, err: str, what: str, holder: int) -> list[str]:
+    """A refusal: exit 2, nothing on stdout, one error line naming the adapter's port and the holder's pid."""
+    problems = ending_problems(rc, err, 2)
+    lines = [line for line in err.splitlines() if line.strip()]
+    if out.strip() or len(lines) != 1 or not lines[0].startswith(f"hilsplc: error: {what} refused: device 'can0': "
+                                                                    "slcan adapter "):
+        problems.append(f"not one refusal line: {err.strip()[-300:]!r}")
+    elif f"is in use by pid {holder} (" not in lines[0] or "hilsplc run" not in lines[0]:
+        problems.append(f"the holder (pid {holder}) is not named: {lines[0]!r}")
+    return problems
+
+
+def _second_run_case(base: Path, k: int, at: float, rig: list[str]) -> tuple[Outcome, Outcome]:
+    tmp = base / f"owner{k}"
+    tmp.mkdir()
+    runs = [tmp / "first", tmp / "second"]
+    args = ["run", str(RIG), "--duration", str(RIG_DURATION), "-q", *rig, *RIG_MARGINS]
+    first = hilsplc(*args, "--out", str(runs[0]))
+    time.sleep(at)  # the injection: a second run at this moment of the first one's life
+    second = hilsplc(*args, "--out", str(runs[1]))
+    procs = [first, second]
+    deadline = time.monotonic() + 120
+    while all(pr.poll() is None for pr in procs) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    # the refused one is out; the one that took the rig first still runs: hilsplc safe now must not seize it
+    safe = hilsplc("safe", str(RIG), *rig, *RIG_MARGINS)
+    safe_out, safe_err = safe.communicate(timeout=60)
+    texts = [pr.communicate(timeout=120) for pr in procs]
+    results = [(pr.returncode, *text) for pr, text in zip(procs, texts)]
+    problems: list[str] = []
+    winners = [i for i in (0, 1) if results[i][0] == 0]
+    if len(winners) != 1:
+        problems.append(f"exit statuses {[r[0] for r in results]}: not exactly one run kept the rig "
+                        f"({[r[2].strip()[-200:] for r in results]})")
+        kind = "no single owner"
+        safe_problems = ["not checked"]
+    else:
+        w, loser = winners[0], 1 - winners[0]
+        kind = "the first run kept the rig, the second was refused" if w == 0 else \
+            "the second run took the rig first, the first was refused"
+        problems += _refusal_problems(*results[loser], "run", procs[w].pid)
+        summary = json.loads((runs[w] / "summary.json").read_text())
+        if summary["ended"] != "duration" or summary["fault"] is not None:
+            problems.append(f"the owner noticed: ended {summary['ended']}: {summary['reason']}")
+        if summary.get("device_warnings"):
+            problems.append(f"the owner noticed: warnings {summary['device_warnings']}")
+        problems += ending_problems(results[w][0], results[w][2], 0) + check_record(runs[w])
+        lost = json.loads((runs[loser] / "summary.json").read_text()) if (runs[loser] / "summary.json").exists() else {}
+        if lost.get("ended") != "refused" or lost.get("exit_code") != 2 or lost.get("scans"):
+            problems.append(f"the refused run's summary says {lost.get('ended')}, exit {lost.get('exit_code')}")
+        safe_problems = _refusal_problems(safe.returncode, safe_out, safe_err, "safe", procs[w].pid)
+    return (Outcome("second run", f"at {at * 1e3:.0f} ms: {kind}", not problems, problems, kind=kind),
+            Outcome("hilsplc safe", f"try {k}", not safe_problems, safe_problems,
+                    kind="refused, naming the run that holds the rig" if not safe_problems else "NOT refused"))
+
+
+@pytest.mark.slow
+def test_a_second_run_and_hilsplc_safe_on_the_running_rig_at_10_random_moments(tmp_path):
+    """An operator's slip, 10 times: a second ``hilsplc run`` on the emulated rig (slcan adapter, Leptrino and
+    two scales on ptys behind symlinks) at a random moment of the first run's life, then ``hilsplc safe``
+    while one of them runs. Each time exactly one run owns the rig and runs its full duration with no
+    warning and a complete record; the other is refused (exit 2, one line naming the adapter and the owner's
+    pid and command line); hilsplc safe is refused the same way. Seeded; the seed is in the failure message."""
+    pytest.importorskip("hilsplc_rig_emulator")
+    seed = 1616
+    rng = random.Random(seed)
+    emu, rig = _rig_emulator(tmp_path)
+    try:
+        outcomes = [_second_run_case(tmp_path, k, rng.uniform(0.0, 3.0), rig) for k in range(10)]
+    finally:
+        emu.send_signal(signal.SIGTERM)
+        emu.communicate(timeout=30)
+    for run_o, safe_o in outcomes:
+        record("a second `hilsplc run` on the running rig, at a random moment", run_o)
+        record("`hilsplc safe` while a run owns the rig", safe_o)
+    bad = [f"{o.detail}: {o.problems}" for pair in outcomes for o in pair if not o.held]
+    assert not bad, f"seed {seed}: {bad}"
+
+
+# ---- garbled lines from an slcan adapter, in a run ---------------------------------------------------------
+
+def test_garbled_slcan_lines_during_a_run(tmp_path):
+    """The DBC node's emulator in its own process behind the fake slcan adapter; ``hilsplc run`` of the DBC
+    station on it while the adapter sends 30 garbled lines between its good frames: the run completes (exit 0),
+    Fx arrives every scan, can0 counts each garbled line as one malformed_frame warning."""
+    pytest.importorskip("hilsplc_can_dbc")
+    emu = subprocess.Popen([sys.executable, "-m", "hilsplc_can_dbc.emulator", "--set", "ForceSensor.Fx=4.33",
+                            "--set", "ForceSensor.Fz=60"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                           env=ENV)
+    assert emu.stdin is not None and emu.stdout is not None
+    port = emu.stdout.readline().strip()
+    run = tmp_path / "run"
+    p = hilsplc("run", "stations/can-dbc-example.yaml", "--duration", "4", "--out", str(run), "-q",
+                "--set", "devices.can0.interface=slcan", "--set", f"devices.can0.channel={port}",
+                "--set", "devices.can0.bitrate=null", "--set", "devices.can0.options={sleep_after_open: 0}",
+                "--set", "devices.force.max_age=1 s", "--set", f"scan.overrun={RELAXED}", "--clock", "realtime")
+    rng = random.Random(30)
+    garbled = [b"t18211\r", b"\xff\xfe\x00noise\r", b"tXYZ0\r", b"FZZ\r", b"T1FFFFFFF9\r"]
+    try:
+        deadline = time.monotonic() + 30
+        while not (run / "scan.csv").exists() or (run / "scan.csv").read_text().count("\n") < 3:
+            assert time.monotonic() < deadline and p.poll() is None, "the run did not start scanning"
+            time.sleep(0.05)
+        for _ in range(30):
+            emu.stdin.write(f"inject {rng.choice(garbled).hex()}\n")
+            emu.stdin.flush()
+            assert emu.stdout.readline().startswith("ok inject")
+            time.sleep(rng.uniform(0.0, 0.05))
+        _, err = p.communicate(timeout=60)
+    finally:
+        emu.stdin.close()
+        emu.wait(20)
+    problems = ending_problems(p.returncode, err, 0, tail=True) + check_record(run)
+    summary = json.loads((run / "summary.json").read_text())
+    if summary["device_warnings"] != {"can0": {"malformed_frame": 30}}:
+        problems.append(f"warnings {summary['device_warnings']}")
+    if summary["device_counts"]["force"]["fault"] or summary["device_counts"]["force"]["ok"] < 30:
+        problems.append(f"force counts {summary['device_counts']['force']}")
+    o = record("one failure in a run", Outcome("30 garbled slcan lines between good frames",
+                                               f"exit {p.returncode}, counted (malformed_frame), run completed",
+                                               not problems, problems))
+    assert o.held, o.problems
+
+
 # ---- the report ----------------------------------------------------------------------------
 
 def test_write_the_reliability_report():
