@@ -37,7 +37,7 @@ Nothing here runs per scan: locks are taken at configure time and released at cl
 :func:`holder` says who holds a port now (None: nobody), without taking it.
 
 **At check time** (``hilsplc check``, and so ``hilsplc run`` before anything is opened), each device
-says what it takes for itself alone, :meth:`hilsplc.Device.claims` (a list of :class:`Claim`), and
+says what it takes for itself alone, a device's optional ``claims()`` (a list of :class:`Claim`), and
 the station is refused when two devices claim one thing: two serial devices (or a serial device and
 an slcan adapter) on one port, two ``can.bus`` devices on one channel, two CAN devices with one CAN
 id on one bus. The :class:`~hilsplc.errors.StationError` points at the second instance and names the
@@ -81,7 +81,7 @@ _held: dict[str, str] = {}
 
 @dataclass(frozen=True)
 class Claim:
-    """Something a device takes for itself alone (:meth:`hilsplc.Device.claims`), checked at build time.
+    """Something a device takes for itself alone (a device's optional ``claims()``), checked at build time.
 
     ``key`` identifies the thing (``("port", "/dev/ttyACM0")``, ``("can-id", "can0", 0x181, False)``): two
     devices whose claims have equal keys conflict, unless both claims have the same ``shared`` tag (not

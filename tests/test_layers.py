@@ -265,7 +265,7 @@ def test_no_module_imports_a_private_name_of_another_package():
 
 # --- the plugins use only the public API -------------------------------------------------------
 
-PUBLIC = {"hilsplc", "hilsplc.testing", "hilsplc.sim.soil", "hilsplc.sim.testbed"}
+PUBLIC = {"hilsplc", "hilsplc.testing", "hilsplc.ports", "hilsplc.sim.soil", "hilsplc.sim.testbed"}
 """What a plugin may import of hilsplc: the package's public names (``from hilsplc import ...``), the
 testing helpers, and the simulated testbed's physics (which the rig emulator serves)."""
 PUBLIC_IN_TESTS = PUBLIC | {"hilsplc.analysis.runs", "hilsplc.analysis.compare"}

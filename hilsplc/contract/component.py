@@ -66,7 +66,7 @@ import enum
 import functools
 import logging
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -78,7 +78,6 @@ from hilsplc.errors import HilsError, StationError
 
 if TYPE_CHECKING:
     from hilsplc.contract.clock import Clock
-    from hilsplc.ports import Claim
 
 
 class Status(enum.IntEnum):
@@ -416,14 +415,6 @@ class Device(Component):
     def on_close(self) -> None:
         """Release every resource. Called once, on every exit path (even after a failed
         ``on_configure``: release only what was opened)."""
-
-    def claims(self) -> Sequence[Claim]:
-        """What this device takes for itself alone (:class:`hilsplc.ports.Claim`): its serial port, its
-        bus channel, the CAN ids of its node. Called once after ``link()`` by ``hilsplc check`` (and so
-        before any run): a station where two devices claim one thing is refused with the file:line of
-        both. Touches no hardware. Default: nothing. (The run-time lock is taken by ``on_configure``,
-        with :func:`hilsplc.ports.lock_port` or :func:`~hilsplc.ports.lock_channel`.)"""
-        return ()
 
     # ---- the per-scan calls: plain methods, overridden directly -----------------------------
     def read(self, t: float) -> Status:

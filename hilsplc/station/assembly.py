@@ -69,12 +69,17 @@ def _check_order(station: Station, uses: list[tuple[InstanceSpec, str]]) -> None
 
 
 def _check_claims(station: Station, devices: list[Device]) -> None:
-    """No two devices may claim one thing (:meth:`Device.claims`: a port, a bus channel, a CAN id): a
-    StationError at the second instance that names the first one's file:line too."""
+    """No two devices may claim one thing: a StationError at the second instance that names the first one's
+    file:line too. A device type says what it alone may use with an optional method ``claims()``, a list of
+    :class:`hilsplc.ports.Claim` (its port, its bus channel, its CAN ids) made from its parameters without
+    touching hardware (docs/plugins.md); a type without one claims nothing."""
     taken: dict[tuple[object, ...], list[tuple[Claim, InstanceSpec]]] = {}
     for spec, dev in zip(station.devices, devices):
+        method = getattr(dev, "claims", None)
+        if method is None:
+            continue
         try:
-            claims = list(dev.claims())
+            claims = list(method())
         except HilsError:
             raise
         except Exception as exc:  # a bug in a plugin: name the instance

@@ -7,7 +7,7 @@ not a ``can.bus``) into :attr:`CanDevice.can`, and takes the device's place in t
 transmit queue, :attr:`CanDevice.tx` (a :class:`~hilsplc_can.Sender`: ``write()`` queues, the
 bus's ``end_of_scan`` sends). A subclass that overrides ``link()`` calls ``super().link()``.
 
-A subclass lists the CAN ids its node uses in ``claims()`` (:meth:`hilsplc.Device.claims`), each made
+A subclass lists the CAN ids its node uses in ``claims()`` (see :class:`hilsplc.ports.Claim`), each made
 with :meth:`CanDevice.id_claim`: ``hilsplc check`` then refuses a station where two devices of one bus
 use one id (two drives with one node id, an ODrive whose command ids are a CANopen node's PDOs, two
 DBC devices that send one message).

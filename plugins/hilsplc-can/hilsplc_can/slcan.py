@@ -48,8 +48,6 @@ from can.exceptions import error_check
 from can.interfaces.slcan import slcanBus
 from can.util import CAN_FD_DLC
 
-from hilsplc.contract.text import shown
-
 from .slcan_emulator import STATUS_BITS
 
 MAX_LINE = 256
@@ -113,7 +111,8 @@ class AdapterStatus:
 
     def on_malformed(self, line: bytes, why: str) -> None:
         """A line that is no valid LAWICEL line (``why``): counted, shown safely (escaped ASCII, cut)."""
-        self.last_malformed = f"slcan adapter on {self.port}: malformed line {shown(bytes(line), 40)}: {why}"
+        cut = "..." if len(line) > 40 else ""  # a bytes repr is printable ASCII whatever the bytes
+        self.last_malformed = f"slcan adapter on {self.port}: malformed line {bytes(line[:40])!r}{cut}: {why}"
         self.malformed += 1
 
     def should_poll(self) -> bool:
