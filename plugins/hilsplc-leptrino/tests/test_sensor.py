@@ -154,8 +154,15 @@ def test_a_port_that_cannot_be_opened_is_a_device_error_naming_it(make, port, me
 
 def test_busy_port(make, emu):
     make(emu.port)
-    with pytest.raises(DeviceError, match="busy"):
+    with pytest.raises(DeviceError, match="is in use by device 'force' of this process"):  # hilsplc's own lock
         make(emu.port)
+
+
+def test_a_port_another_program_holds_is_busy(make, emu):
+    import serial
+    with serial.Serial(emu.port, exclusive=True):  # a program that locks the tty, not through hilsplc.ports
+        with pytest.raises(DeviceError, match="busy"):
+            make(emu.port)
 
 
 def test_a_port_that_answers_garbage_is_not_a_leptrino(make):

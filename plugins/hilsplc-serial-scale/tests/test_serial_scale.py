@@ -373,8 +373,16 @@ def test_missing_port_raises_device_error_naming_it(make):
 
 def test_busy_port_raises_device_error(make, emu):
     make(emu.port)
-    with pytest.raises(DeviceError, match="busy") as err:
+    with pytest.raises(DeviceError, match="is in use by device 'scale' of this process") as err:  # hilsplc's lock
         make(emu.port)
+    assert emu.port in str(err.value)
+
+
+def test_a_port_another_program_holds_is_busy(make, emu):
+    import serial
+    with serial.Serial(emu.port, exclusive=True):  # a program that locks the tty, not through hilsplc.ports
+        with pytest.raises(DeviceError, match="busy") as err:
+            make(emu.port)
     assert emu.port in str(err.value)
 
 
