@@ -13,7 +13,8 @@ Contract:
   ``record.dir/<name>-<UTC time>``; ``record=False`` writes none) and returns its
   :class:`~hilsplc.scan.executive.RunResult`. Every exit path writes safe outputs and closes
   the devices (the executive's contract); it never raises for a fault of the run: the result
-  says ``ended == "fault"`` and ``exit_code == 3``. A session runs once; :meth:`Session.rebuild`
+  says ``ended == "fault"`` and ``exit_code == 3`` (``"refused"`` and 2 when another process holds a
+  port of the station: :mod:`hilsplc.ports`). A session runs once; :meth:`Session.rebuild`
   gives a fresh one for the next run.
 * :func:`run` is ``Session(station, ...).run(...)``.
 
