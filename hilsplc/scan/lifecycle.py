@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 
 from hilsplc.contract.component import Device
 from hilsplc.errors import NotConfirmedError
+from hilsplc.ports import PortBusyError
 from hilsplc.station.assembly import Assembly
 
 STEPS = ("safe", "deactivate", "close")
@@ -53,6 +54,9 @@ class ShutdownReport:
     """One message per failed or timed-out step, naming the device and the step."""
     open_failed: dict[str, str] = field(default_factory=dict)
     """``hilsplc safe`` only: device -> how its ``safe_open()`` failed (``failed: ...``, ``timed out ...``)."""
+    refused: str = ""
+    """``hilsplc safe`` only: why it opened no more devices (a port held by a run: :class:`PortBusyError`'s
+    message), else empty."""
 
     def record(self, dev: Device, step: str, outcome: str) -> None:
         self.steps.setdefault(dev.name, {})[step] = outcome
@@ -224,18 +228,38 @@ def apply_safe_outputs(assembly: Assembly) -> ShutdownReport:
     applies the safe outputs and closes them in reverse order; nothing is activated, so
     nothing is deactivated. A device counts as made safe only when its ``safe_open()`` and its
     ``safe()`` were both ``done`` (:meth:`ShutdownReport.not_applied` lists the others with why).
+
+    A device whose port, adapter or bus channel another process holds (a run on the rig:
+    :class:`~hilsplc.ports.PortBusyError`) is not seized: no later device is opened, those opened
+    before it are made safe and closed, and :attr:`ShutdownReport.refused` says who holds what
+    (``hilsplc safe`` then exits 2).
     """
     configured: list[Device] = []
     failed: list[str] = []
     open_failed: dict[str, str] = {}
+    busy: list[PortBusyError] = []
     limits = deadlines(assembly)
     for dev in assembly.devices:
         configured.append(dev)
-        outcome = run_with_deadline(dev.safe_open, limits[dev.name], f"{dev.name}-safe_open")
+        outcome = run_with_deadline(_busy_apart(dev.safe_open, busy), limits[dev.name], f"{dev.name}-safe_open")
+        if busy:  # a run holds this device's port: it is not seized, and no later device is opened
+            break
         if outcome != "done":
             failed.append(f"device {dev.name!r}: safe_open() {outcome}")
             open_failed[dev.name] = outcome
     report = shutdown(configured, assembly.devices, limits)
     report.problems[:0] = failed
     report.open_failed = open_failed
+    if busy:
+        report.refused = str(busy[0])
     return report
+
+
+def _busy_apart(step: Callable[[], object], busy: list[PortBusyError]) -> Callable[[], None]:
+    """``step``, with a :class:`PortBusyError` kept in ``busy`` instead of raised."""
+    def call() -> None:
+        try:
+            step()
+        except PortBusyError as exc:
+            busy.append(exc)
+    return call

@@ -15,6 +15,7 @@ from types import MappingProxyType
 from hilsplc.contract.clock import Clock
 from hilsplc.contract.component import Block, Context, Device
 from hilsplc.errors import HilsError, StationError
+from hilsplc.ports import Claim
 from hilsplc.station.image import ProcessImage, Wired, wire
 from hilsplc.station.instances import InstanceSpec
 from hilsplc.station.spec import Station
@@ -67,6 +68,33 @@ def _check_order(station: Station, uses: list[tuple[InstanceSpec, str]]) -> None
                                location=user.location, key=f"devices.{user.name}")
 
 
+def _check_claims(station: Station, devices: list[Device]) -> None:
+    """No two devices may claim one thing: a StationError at the second instance that names the first one's
+    file:line too. A device type says what it alone may use with an optional method ``claims()``, a list of
+    :class:`hilsplc.ports.Claim` (its port, its bus channel, its CAN ids) made from its parameters without
+    touching hardware (docs/plugins.md); a type without one claims nothing."""
+    taken: dict[tuple[object, ...], list[tuple[Claim, InstanceSpec]]] = {}
+    for spec, dev in zip(station.devices, devices):
+        method = getattr(dev, "claims", None)
+        if method is None:
+            continue
+        try:
+            claims = list(method())
+        except HilsError:
+            raise
+        except Exception as exc:  # a bug in a plugin: name the instance
+            raise StationError(f"{type(exc).__name__} in claims(): {exc}", location=spec.location,
+                               key=f"devices.{spec.name}") from None
+        for claim in claims:
+            for earlier, other in taken.get(claim.key, ()):
+                if other.name != spec.name and claim.conflicts(earlier):
+                    same = "" if earlier.what == claim.what else f" (there: {earlier.what})"
+                    raise StationError(f"{claim.what} is also used by devices.{other.name} at {other.location}"
+                                       f"{same}: one owner per piece of hardware", location=spec.location,
+                                       key=f"devices.{spec.name}")
+            taken.setdefault(claim.key, []).append((claim, spec))
+
+
 def build(station: Station, clock: Clock, *, seed: int | None = None) -> Assembly:
     """Construct, wire and bind the station's components (no hardware is touched)."""
     devices: dict[str, Device] = {}
@@ -96,6 +124,7 @@ def build(station: Station, clock: Clock, *, seed: int | None = None) -> Assembl
             devices[spec.name] = comp  # type: ignore[assignment]  # the registry checked a device type is a Device
         built.append(comp)
         wired.append(Wired(f"{spec.kind}s.{spec.name}", comp, spec.signals, spec.location))
+    _check_claims(station, [c for c in built if isinstance(c, Device)])  # one owner per port: before the wiring
     image, slots = wire(wired)
     for spec, comp, slot in zip(station.devices + station.blocks, built, slots):
         try:

@@ -22,7 +22,7 @@ which prints the pty path on its first line, then takes commands on stdin, one a
 ``received MSG`` (answered ``ok received MSG SIG=VALUE ...`` with the newest decoded frame of a
 message the node receives, ``none`` before the first),
 ``unplug`` (the emulator stops and the adapter's pty is closed), and the adapter's other fault
-modes ``bus_off``, ``recover``, ``drop_tx on|off``, ``flags 0xA0``
+modes ``bus_off``, ``recover``, ``drop_tx on|off``, ``flags 0xA0``, ``inject HEX`` (raw bytes to the host)
 (:func:`hilsplc_can.slcan_emulator.adapter_command`); each is answered ``ok LINE`` or
 ``error LINE: REASON``; it exits at the end of stdin.
 """
