@@ -437,6 +437,79 @@ def test_every_malformed_station_file_is_refused(tmp_path):
     assert len(items) >= 400
 
 
+# ---- hilsplc sweep: SIGKILL of its parent ----------------------------------------------------
+
+def _proc_stat(pid: int) -> tuple[int, str, int] | None:
+    """(ppid, state, start time) of process ``pid``, or None when there is none."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = stat[stat.rindex(")") + 2:].split()
+    return int(fields[1]), fields[0], int(fields[19])
+
+
+def _children(parent: int) -> dict[int, int]:
+    """The live children of ``parent``: pid -> start time."""
+    out = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit() and (st := _proc_stat(int(entry))) is not None and st[0] == parent and st[1] != "Z":
+            out[int(entry)] = st[2]
+    return out
+
+
+def _alive(pid: int, start: int) -> bool:
+    st = _proc_stat(pid)
+    return st is not None and st[1] != "Z" and st[2] == start
+
+
+def _sweep_kill_case(base: Path, k: int, at: float) -> Outcome:
+    """SIGKILL a `hilsplc sweep --jobs 2` at ``at`` s after its first worker started: every worker must be
+    gone within 2 s."""
+    out = base / f"sweep{k}"
+    p = hilsplc("sweep", str(ROOT / "stations/sim-exp4-hils-w5.yaml"), "--vary",
+                "blocks.dynamics.d=0.990,0.991,0.992,0.993,0.994,0.995,0.996,0.997", "--duration", "600",
+                "--jobs", "2", "--out", str(out))
+    problems: list[str] = []
+    workers: dict[int, int] = {}
+    try:
+        deadline = time.monotonic() + 60
+        while not workers and p.poll() is None and time.monotonic() < deadline:
+            workers = _children(p.pid)
+            time.sleep(0.02)
+        if not workers:
+            problems.append(f"no worker started (exit {p.poll()})")
+        time.sleep(at)  # the injection: a random moment of the workers' life
+        workers = _children(p.pid) or workers
+        p.kill()
+        p.wait()
+        gone_by = time.monotonic() + 2.0
+        while time.monotonic() < gone_by and any(_alive(w, s) for w, s in workers.items()):
+            time.sleep(0.05)
+        left = [w for w, s in workers.items() if _alive(w, s)]
+        if left:
+            problems.append(f"workers {left} still running 2 s after the sweep's parent was killed")
+    finally:
+        for w, s in workers.items():  # never leave one behind, whatever the test found
+            if _alive(w, s):
+                os.kill(w, signal.SIGKILL)
+        if p.poll() is None:
+            p.kill()
+        p.communicate()
+    kind = f"{len(workers)} workers running at the kill, gone within 2 s" if not problems else "a worker outlived it"
+    return Outcome("sweep SIGKILL", f"at {at * 1e3:.0f} ms after the first worker", not problems, problems, kind=kind)
+
+
+def test_a_sigkilled_sweep_leaves_no_worker_running(tmp_path):
+    """10 random moments (seeded): SIGKILL of the sweep's parent, all its workers gone within 2 s."""
+    seed = 16
+    try:
+        campaign("SIGKILL of a `hilsplc sweep` parent (workers gone within 2 s)", _sweep_kill_case, tmp_path,
+                 random.Random(seed), 10, 0.0, 3.0)
+    except AssertionError as exc:
+        raise AssertionError(f"seed {seed}: {exc}") from None
+
+
 # ---- the report ----------------------------------------------------------------------------
 
 def test_write_the_reliability_report():

@@ -18,7 +18,12 @@ Contract:
   ``{"ended": "not run"}``) and the running ones finish. ``on_done(index, row)`` is called in
   the calling process as each job ends, in completion order (a :class:`Progress` prints).
   With ``workers=1`` the jobs run in the calling process, in order (no pool: for tests and
-  small batches).
+  small batches). A worker never outlives the calling process: its initializer
+  (:func:`worker_init`) asks the kernel to SIGKILL it when its parent dies (``PR_SET_PDEATHSIG``
+  through ``prctl``), then checks that the parent is still the one that started it (a parent killed
+  before the call would leave it orphaned), and a watchdog thread polls ``os.getppid()`` every
+  :data:`ORPHAN_POLL` s where ``prctl`` is missing: a SIGKILLed sweep leaves no worker writing into
+  run directories that ``--resume`` then renames.
 * :class:`Progress` prints ``[k/n] label: ended (elapsed, ETA)``: one line rewritten in place on
   a terminal, a line per finished job otherwise (so a log keeps every one).
 """
@@ -26,7 +31,9 @@ from __future__ import annotations
 
 import os
 import queue
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -62,6 +69,37 @@ def warm_up() -> None:
     """Load the registry and the modules a run and its summary need (a worker's initializer)."""
     registry()
     from hilsplc.analysis import compare, metrics  # noqa: F401  (imported now, not in the first job)
+
+
+PR_SET_PDEATHSIG = 1
+ORPHAN_POLL = 0.5
+"""Seconds between two checks of a worker's watchdog that its parent is still alive (without prctl)."""
+
+
+def _set_pdeathsig(sig: int) -> bool:
+    """``prctl(PR_SET_PDEATHSIG, sig)``: the kernel sends ``sig`` to this process when its parent dies."""
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+    try:
+        return int(ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, sig, 0, 0, 0)) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _watch_parent(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(ORPHAN_POLL)
+    os._exit(128 + signal.SIGKILL)
+
+
+def worker_init(parent: int) -> None:
+    """A worker's initializer: die with the parent ``parent`` (module docstring), then :func:`warm_up`."""
+    if not _set_pdeathsig(signal.SIGKILL):
+        threading.Thread(target=_watch_parent, args=(parent,), name="hilsplc-orphan-watch", daemon=True).start()
+    if os.getppid() != parent:  # the parent died before the kernel was told: nobody would kill this worker
+        os._exit(128 + signal.SIGKILL)
+    warm_up()
 
 
 class _KeepingRecorder(Recorder):
@@ -138,7 +176,7 @@ def run_all(work: Callable[[J], Row], jobs: Sequence[J], *, workers: int | None 
                 on_done(i, rows[i])
         return rows
     warm_up()  # in this process first: forked workers start with it loaded
-    pool = ProcessPoolExecutor(max_workers=n, initializer=warm_up)
+    pool = ProcessPoolExecutor(max_workers=n, initializer=worker_init, initargs=(os.getpid(),))
     try:
         futures: dict[Future[Row], int] = {pool.submit(work, job): i for i, job in enumerate(jobs)}
         ended: queue.SimpleQueue[Future[Row]] = queue.SimpleQueue()

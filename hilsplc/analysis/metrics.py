@@ -47,7 +47,6 @@ station (an ``hils.obstacle`` block, or a ``sim.testbed`` with ``obstacle_x``) u
 """
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -183,17 +182,22 @@ def _si(value: Any) -> float | None:
 
 
 def station_bar(run: Run) -> Bar | None:
-    """The bar of a run's resolved station (``summary.json``): an ``hils.obstacle`` block or a testbed's bar."""
-    try:
-        summary = json.loads((run.path / "summary.json").read_text())
-    except (OSError, ValueError):
-        return None
+    """The bar of a run's resolved station (``summary.json``): an ``hils.obstacle`` block or a testbed's bar.
+
+    CompareError naming ``summary.json`` when it, or the sections of its resolved station, are malformed."""
+    from hilsplc.analysis.runs import read_summary
+
+    where = run.path / "summary.json"
+    summary = run.summary or read_summary(where)
     station = summary.get("resolved_station") or {}
     if not isinstance(station, dict):
-        return None
+        raise CompareError(f"{where}: resolved_station must be an object, not a {type(station).__name__}")
     for section, kind, keys in (("blocks", "hils.obstacle", ("x0", "width", "r")),
                                 ("devices", "sim.testbed", ("obstacle_x", "obstacle_width", "r"))):
-        for spec in (station.get(section) or {}).values():
+        specs = station.get(section) or {}
+        if not isinstance(specs, dict):
+            raise CompareError(f"{where}: resolved_station.{section} must be an object, not a {type(specs).__name__}")
+        for spec in specs.values():
             if isinstance(spec, dict) and spec.get("type") == kind and spec.get(keys[0]) is not None:
                 x, width, r = (_si(spec.get(k)) for k in keys)
                 if x is not None:

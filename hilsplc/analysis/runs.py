@@ -1,22 +1,49 @@
-"""A recorded run, read back: its rows, its columns with units and its summary.
+"""A recorded run, read back: its rows, its columns with units and its summary, checked as they are read.
 
 Contract: :func:`load_run` reads a run directory (``scan.csv``, ``summary.json``) into a :class:`Run`
-or raises :class:`~hilsplc.errors.CompareError` naming the file and what is wrong;
-:func:`finished_run` is the run of an experiment's row, or None for one that did not run or
-cannot be read. Every analysis tool reads runs through this module.
+or raises :class:`~hilsplc.errors.CompareError` naming the file (``file:line`` for a row) and what is
+wrong; :func:`finished_run` is the run of an experiment's row, or None for one that did not run or
+cannot be read. Every analysis tool reads runs through this module, so that none of them computes a
+figure from a damaged record. A record is refused (:func:`load_run`) when:
+
+* a file is missing where one is needed (``scan.csv``), is a directory, cannot be read, or is not
+  UTF-8 text; ``summary.json`` (optional: a record from elsewhere may have none) is not a JSON object;
+* the header of ``scan.csv`` is not ``t[s]`` then ``name[unit]`` cells with distinct names, or does
+  not match the ``signals`` (names and units, in order) that ``summary.json`` lists;
+* a row does not have one number per header cell, a value is not finite (the executive records none)
+  or larger in magnitude than :data:`MAX_VALUE`, the last row has no line end (cut off), or there
+  are fewer than two rows;
+* ``summary.json``'s ``period`` is there but is not a positive finite number of seconds (``null``, 0,
+  a negative number, NaN, ``"0.1 s"``), or the time column disagrees with it (or, without one, with
+  itself): the times must be ``slot * period`` for increasing slots starting at 0 (so duplicated,
+  reordered or dropped rows are found), with no more slots missing than the summary's
+  ``skipped_scans`` (none without it, for a run that ended);
+* a final summary (``ended`` set) counts another number of ``scans`` than there are rows;
+* a key the tools use has the wrong type (``station``, ``scans``, ``skipped_scans``, ``ended``,
+  ``signals``, ``resolved_station``, ``overrides``).
+
+A run still being written (its summary is the first one, ``ended`` null) is read as far as it has
+been recorded (the recorder writes whole rows); a scans count or a slot gap is checked only in a
+final summary.
 """
 from __future__ import annotations
 
-import csv
 import json
+import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from hilsplc.errors import CompareError
+
+MAX_VALUE = 1e12
+"""Largest magnitude a recorded value may have: anything above is taken as a damaged record (no signal
+of a wheel on soil, in SI units, comes near it)."""
+SLOT_TOLERANCE = 1e-6
+"""How far (in periods) a recorded time may be from ``slot * period``."""
 
 
 @dataclass(frozen=True)
@@ -26,43 +53,192 @@ class Run:
     columns: dict[str, np.ndarray]
     period: float
     station: str
+    summary: Mapping[str, Any] = field(default_factory=dict)
+    """``summary.json`` as read and checked (empty for a record without one)."""
+    units: Mapping[str, str] = field(default_factory=dict)
+    """Each column's unit, from the header of ``scan.csv``."""
 
     def signal(self, name: str) -> np.ndarray:
         try:
             return self.columns[name]
         except KeyError:
-            raise CompareError(f"{self.path}: scan.csv has no signal {name!r} "
+            raise CompareError(f"{self.path / 'scan.csv'}: no signal {name!r} "
                                f"(signals: {', '.join(self.columns)})") from None
 
 
+def read_text(path: Path) -> str:
+    """The UTF-8 text of ``path``; CompareError naming it when it is missing, a directory, unreadable or not UTF-8."""
+    if path.is_dir():
+        raise CompareError(f"{path}: a directory, not a file")
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise CompareError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise CompareError(f"{path}: not UTF-8 text (byte {exc.start} is {data[exc.start]:#04x})") from None
+
+
+def _kind(value: Any) -> str:
+    return "null" if value is None else type(value).__name__
+
+
+def _positive(value: Any) -> bool:
+    return (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+            and value > 0)
+
+
+def _count(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+_TYPES: dict[str, tuple[str, Any]] = {  # key -> (what it must be, the check)
+    "station": ("a string", lambda v: isinstance(v, str)),
+    "scans": ("a whole number >= 0", _count),
+    "skipped_scans": ("a whole number >= 0", _count),
+    "ended": ("a string or null", lambda v: v is None or isinstance(v, str)),
+    "resolved_station": ("an object", lambda v: isinstance(v, dict)),
+    "overrides": ("a list of strings", lambda v: isinstance(v, list) and all(isinstance(x, str) for x in v)),
+    "signals": ("a list of {name, unit, writer} objects",
+                lambda v: isinstance(v, list) and all(isinstance(s, dict) and isinstance(s.get("name"), str)
+                                                      and isinstance(s.get("unit"), str) for s in v)),
+}
+
+
+def read_summary(path: Path, *, required: bool = False) -> dict[str, Any]:
+    """``summary.json`` at ``path``, checked (module docstring); ``{}`` when there is none and not ``required``."""
+    if not path.exists() and not path.is_symlink() and not required:
+        return {}
+    text = read_text(path)
+    try:
+        summary = json.loads(text)
+    except ValueError as exc:
+        raise CompareError(f"{path}: malformed JSON, cut off or damaged ({exc})") from None
+    if not isinstance(summary, dict):
+        raise CompareError(f"{path}: not a JSON object (a {_kind(summary)})")
+    for key, (what, ok) in _TYPES.items():
+        if key in summary and not ok(summary[key]):
+            raise CompareError(f"{path}: {key} must be {what}, not {summary[key]!r:.60}")
+    if "period" in summary and not _positive(summary["period"]):
+        raise CompareError(f"{path}: period must be a positive number of seconds, not {summary['period']!r:.60}")
+    return summary
+
+
+def _header(csv_path: Path, line: str) -> tuple[list[str], list[str]]:
+    names, units = [], []
+    for k, cell in enumerate(line.split(","), start=1):
+        name, bracket, unit = cell.partition("[")
+        if not bracket or not unit.endswith("]") or not name.isidentifier():
+            raise CompareError(f"{csv_path}:1: header cell {k} ({cell[:40]!r}) is not NAME[UNIT]")
+        names.append(name)
+        units.append(unit[:-1])
+    if names[0] != "t" or units[0] != "s":
+        raise CompareError(f"{csv_path}:1: the first column must be t[s], not {line.split(',')[0][:40]!r}")
+    dup = next((n for n in names if names.count(n) > 1), None)
+    if dup is not None:
+        raise CompareError(f"{csv_path}:1: two columns are named {dup!r}")
+    return names, units
+
+
+def _bad_line(csv_path: Path, lines: list[str], width: int) -> CompareError:
+    """The error of the first row that is not ``width`` numbers."""
+    for n, line in enumerate(lines[1:], start=2):
+        cells = line.split(",")
+        if len(cells) != width:
+            return CompareError(f"{csv_path}:{n}: {len(cells)} values, the header has {width} columns")
+        for cell in cells:
+            try:
+                float(cell)
+            except ValueError:
+                return CompareError(f"{csv_path}:{n}: not a number: {cell[:40]!r}")
+    return CompareError(f"{csv_path}: malformed scan record")
+
+
+def _rows(csv_path: Path, text: str) -> tuple[list[str], list[str], np.ndarray]:
+    if not text:
+        raise CompareError(f"{csv_path}: empty (no header)")
+    if not text.endswith("\n"):
+        raise CompareError(f"{csv_path}:{text.count(chr(10)) + 1}: the last row is cut off (no line end)")
+    lines = text[:-1].split("\n")
+    names, units = _header(csv_path, lines[0])
+    width = len(names)
+    if len(lines) < 3:
+        raise CompareError(f"{csv_path}: fewer than two scans recorded ({len(lines) - 1})")
+    if any(not line for line in lines):
+        raise CompareError(f"{csv_path}:{lines.index('') + 1}: an empty line")
+    try:
+        data = np.loadtxt(lines[1:], delimiter=",", ndmin=2, comments=None, dtype=float)
+    except ValueError:
+        raise _bad_line(csv_path, lines, width) from None
+    if data.shape[1] != width:
+        raise _bad_line(csv_path, lines, width)
+    bad = ~(np.abs(data) <= MAX_VALUE)  # NaN too
+    if bad.any():
+        i, j = (int(x[0]) for x in np.nonzero(bad))
+        what = "not finite" if not math.isfinite(data[i, j]) else f"beyond {MAX_VALUE:g} in magnitude"
+        raise CompareError(f"{csv_path}:{i + 2}: {names[j]} = {data[i, j]!r} is {what}")
+    return names, units, data
+
+
+def _check_times(csv_path: Path, t: np.ndarray, period: float, summary: Mapping[str, Any], said: str) -> None:
+    slots = t / period
+    whole = np.round(slots)
+    off = np.nonzero(np.abs(slots - whole) > SLOT_TOLERANCE)[0]
+    if len(off):
+        i = int(off[0])
+        raise CompareError(f"{csv_path}:{i + 2}: t = {t[i]!r} s is not a whole number of periods of {period:g} s "
+                           f"({said}): the time column disagrees with the period")
+    if whole[0] != 0:
+        raise CompareError(f"{csv_path}:2: the first row is at t = {t[0]!r} s, not 0: rows are missing")
+    back = np.nonzero(np.diff(whole) <= 0)[0]
+    if len(back):
+        i = int(back[0]) + 1
+        raise CompareError(f"{csv_path}:{i + 2}: t = {t[i]!r} s does not follow {t[i - 1]!r} s "
+                           "(rows duplicated or out of order)")
+    gaps = int(whole[-1]) - (len(t) - 1)
+    skipped = summary.get("skipped_scans")
+    allowed = skipped if isinstance(skipped, int) else (0 if summary.get("ended") or not summary else None)
+    if allowed is not None and gaps > allowed:
+        raise CompareError(f"{csv_path}: {gaps} scan slots are missing between rows, but the run skipped "
+                           f"{allowed} ({said}): rows are missing or the period is wrong")
+
+
 def load_run(path: str | Path) -> Run:
-    """Read ``scan.csv`` and ``summary.json`` of a run directory."""
+    """Read and check ``scan.csv`` and ``summary.json`` of a run directory (module docstring)."""
     p = Path(path)
     csv_path = p / "scan.csv"
-    try:
-        with open(csv_path, newline="") as f:
-            header = next(csv.reader(f))
-        data = np.loadtxt(csv_path, delimiter=",", skiprows=1, ndmin=2)
-    except (OSError, StopIteration) as exc:
-        raise CompareError(f"{csv_path}: cannot read the scan record ({exc})") from None
-    except ValueError as exc:
-        raise CompareError(f"{csv_path}: malformed scan record ({exc})") from None
-    if data.shape[0] < 2:
-        raise CompareError(f"{csv_path}: fewer than two scans recorded")
-    names = [h.split("[", 1)[0] for h in header]
+    if not p.is_dir():
+        raise CompareError(f"{csv_path}: cannot be read ({p} {'does not exist' if not p.exists() else 'is a file'})")
+    if not csv_path.exists():
+        raise CompareError(f"{csv_path}: cannot be read (no such file)")
+    summary_path = p / "summary.json"
+    summary = read_summary(summary_path)
+    names, units, data = _rows(csv_path, read_text(csv_path))
+    signals = summary.get("signals")
+    if signals is not None:
+        expected = ["t[s]"] + [f"{s['name']}[{s['unit']}]" for s in signals]
+        header = [f"{n}[{u}]" for n, u in zip(names, units)]
+        if header != expected:
+            raise CompareError(f"{csv_path}:1: the header ({','.join(header)[:160]}) does not match the signals of "
+                               f"{summary_path} ({','.join(expected)[:160]})")
+    t = data[:, 0]
+    if "period" in summary:
+        period, said = float(summary["period"]), f"the period of {summary_path}"
+    else:
+        period, said = float(np.median(np.diff(t))), "the period the rows give"
+        if not period > 0:
+            raise CompareError(f"{csv_path}: the time column does not increase")
+    _check_times(csv_path, t, period, summary, said)
+    scans = summary.get("scans")
+    if summary.get("ended") and isinstance(scans, int) and scans != len(t):
+        raise CompareError(f"{csv_path}: {len(t)} rows, but {summary_path} counts {scans} scans")
     columns = {n: data[:, i] for i, n in enumerate(names)}
-    period, station = float(np.median(np.diff(data[:, 0]))), p.name
-    try:
-        summary = json.loads((p / "summary.json").read_text())
-        period, station = float(summary.get("period", period)), summary.get("station", station)
-    except (OSError, ValueError):
-        pass
-    return Run(p, data[:, 0], columns, period, station)
+    return Run(p, t, columns, period, str(summary.get("station", p.name)), summary, dict(zip(names, units)))
 
 
 def finished_run(directory: Path, row: Mapping[str, Any] | None) -> Any:
     """The run's record (a :class:`~hilsplc.analysis.compare.Run`), or None if it did not run or cannot be read."""
-    from hilsplc.analysis.runs import load_run
     if row is None or row.get("ended") in ("not run", "error"):
         return None
     try:
