@@ -437,6 +437,87 @@ def test_every_malformed_station_file_is_refused(tmp_path):
     assert len(items) >= 400
 
 
+# ---- record.format both: SIGKILL of the run and its MCAP writer together (a cgroup kill) -------------
+
+MCAP_LAG = 1.5
+"""Seconds of rows at the end of scan.csv that scan.mcap may lack after a cgroup kill: the writer flushes a
+whole chunk at least once a second, plus the feeder's 0.05 s and a loaded machine's margin."""
+
+
+def _mcap_rows(path: Path) -> tuple[list[list[float]], dict[str, dict[str, str]]]:
+    from mcap.reader import make_reader
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        rows = [list(json.loads(m.data).values()) for _, _, m in reader.iter_messages()]
+        return rows, {m.name: m.metadata for m in reader.iter_metadata()}
+
+
+def _cgroup_kill_case(base: Path, k: int, at: float) -> Outcome:
+    tmp = base / f"cgroup{k}"
+    tmp.mkdir()
+    run = tmp / "run"
+    p = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", str(ROOT / "stations/sim-exp1-hils.yaml"),
+                          "--clock", "realtime", "--duration", "60", "--set", "scan.period=0.005",
+                          "--set", "scan.overrun.max_scan_periods=1e6", "--set",
+                          "scan.overrun.max_consecutive=1000000000", "--set", "record.format=both", "--out", str(run),
+                          "-q"], cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                         start_new_session=True)
+    time.sleep(at)  # the injection: a random moment of the run's life
+    writers = [w for w in _children(p.pid) if b"hilsplc.record.mcap_file" in _cmdline(w)]
+    for w in writers:  # the writer (in its own session) first: killed second, it could finish the file
+        os.kill(w, signal.SIGKILL)
+    os.killpg(p.pid, signal.SIGKILL)  # then the run's process group: together, as a cgroup kill does
+    p.wait()
+    problems: list[str] = []
+    csv_path, mcap_path = run / "scan.csv", run / "scan.mcap"
+    if not mcap_path.exists():
+        kind = "killed before scan.mcap was created"
+        if csv_path.exists() and csv_path.read_text().count("\n") > 1:
+            problems.append("rows in scan.csv without a scan.mcap")
+        return Outcome("cgroup kill", f"at {at * 1e3:.0f} ms: {kind}", not problems, problems, kind=kind)
+    r = subprocess.run([sys.executable, "-m", "hilsplc", "recover", str(run)], cwd=ROOT, env=ENV, text=True,
+                       capture_output=True, timeout=60)
+    problems += ending_problems(r.returncode, r.stderr, 0, tail=True)
+    try:
+        rows, metadata = _mcap_rows(mcap_path)
+    except Exception as exc:  # what the test is about: mcap's reader must read it
+        problems.append(f"mcap's reader fails on the recovered file: {type(exc).__name__}: {exc}")
+        return Outcome("cgroup kill", f"at {at * 1e3:.0f} ms", False, problems, kind="unreadable")
+    lines = csv_path.read_text().splitlines()[1:] if csv_path.exists() else []
+    csv_rows = [[float(x) for x in line.split(",")] for line in lines]
+    if rows != csv_rows[:len(rows)]:
+        problems.append("scan.mcap's messages are not the first rows of scan.csv, in order")
+    last_csv = csv_rows[-1][0] if csv_rows else 0.0
+    last_mcap = rows[-1][0] if rows else 0.0
+    if csv_rows and last_csv - MCAP_LAG > last_mcap:
+        problems.append(f"scan.mcap ends at t = {last_mcap} s, scan.csv at {last_csv} s: more than {MCAP_LAG} s lost")
+    if "hilsplc.recovered" not in metadata and rows:
+        problems.append("the recovered file does not say it was recovered")
+    kind = ("recovered, every row up to the last flush" if rows else
+            "recovered (killed before the first flush: no rows yet)")
+    detail = f"at {at * 1e3:.0f} ms: {len(rows)} of {len(csv_rows)} rows in scan.mcap"
+    return Outcome("cgroup kill", detail, not problems, problems, kind=kind)
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
+
+
+def test_a_cgroup_kill_leaves_an_mcap_that_hilsplc_recover_makes_readable(tmp_path):
+    """10 random moments (seeded): SIGKILL of the run and its MCAP writer together, then `hilsplc recover`:
+    mcap's reader gets every scan.csv row up to about a second before the kill, in order, the same values."""
+    seed = 1616
+    try:
+        outcomes = campaign("SIGKILL of a run and its MCAP writer together (a cgroup kill), then `hilsplc recover`",
+                            _cgroup_kill_case, tmp_path, random.Random(seed), 10, 0.5, 5.0)
+    except AssertionError as exc:
+        raise AssertionError(f"seed {seed}: {exc}") from None
+    assert any(o.kind.startswith("recovered, every row") for o in outcomes)  # the campaign reached the scan loop
+
+
 # ---- hilsplc sweep: SIGKILL of its parent ----------------------------------------------------
 
 def _proc_stat(pid: int) -> tuple[int, str, int] | None:

@@ -24,11 +24,16 @@ values to a flat ``array("d")`` (two C calls); a feeder thread takes the whole r
 ``FEED_INTERVAL`` seconds (one copy of their bytes, then a pipe write that releases the lock) and
 sends them to a **writer process** (``python -m hilsplc.record.mcap_file``, in its own session, ignoring
 SIGINT, SIGTERM and SIGHUP: it ends when its input does), which writes the MCAP file the
-recorder created and passed to it, as one chunk every ``flush_interval`` seconds (fsynced when
-``fsync``). A killed run: the writer process reads what it was sent, then finishes the file
-(summary section and footer, without the run summary): ``scan.mcap`` lacks the rows of the last
-``FEED_INTERVAL`` at most; ``scan.csv`` lacks none (choose ``both`` when the record must lose
-nothing). A writer process that fails or dies is reported through ``on_fail`` (the recorder's
+recorder created and passed to it, as one complete chunk every ``flush_interval`` seconds (at
+most 1 s: the recorder's ``fsync_interval`` when shorter; fsynced when ``fsync``). A killed run:
+the writer process reads what it was sent, then finishes the file (summary section and footer,
+without the run summary): ``scan.mcap`` lacks the rows of the last ``FEED_INTERVAL`` at most;
+``scan.csv`` lacks none (choose ``both`` when the record must lose nothing). A run killed
+**together with** its writer process (a SIGKILL of the unit's cgroup) leaves ``scan.mcap``
+without its footer, holding every row up to the last flush (about a second before the kill) in
+whole chunks: ``hilsplc recover RUN_DIR`` (:mod:`hilsplc.record.recover`) makes it a complete
+MCAP again, and ``hilsplc status`` says when a run needs it. A writer process that fails or
+dies is reported through ``on_fail`` (the recorder's
 health: the run faults with component ``record``) and by :meth:`McapSink.close`.
 """
 from __future__ import annotations

@@ -137,7 +137,8 @@ class Recorder:
                 self._end = len(header)
             if self.format != "csv":
                 made_files.append(MCAP_FILE)
-                self.mcap = McapSink(self._dirfd, self.dir, self.image, flush_interval=self.fsync_interval or 1.0,
+                flush = min(self.fsync_interval or 1.0, 1.0)  # whole chunks at least once a second
+                self.mcap = McapSink(self._dirfd, self.dir, self.image, flush_interval=flush,
                                       fsync=self.fsync_interval > 0, on_fail=self._fail)
                 self.mcap.open()
             self._ids = (_id(os.fstat(self._dirfd)), _id(os.fstat(self._fd)) if self._fd >= 0 else None)
