@@ -29,10 +29,14 @@ assumes what the device contract says: devices write the image in ``read``, at t
 scan.
 
 **Not replayable** (:class:`NotReplayable`, exit status 2, naming the run directory and file):
-a missing or unreadable file; a summary without ``signals`` and their writers, or one that says
-``"replayable": false`` (and why); a ``scan.csv`` whose header does not match the summary's
-signals, a malformed row (file:line), or rows missing: a first row not at ``t = 0``, times not
-increasing, or more slots missing between rows than the run skipped; a ``--set`` of
+a missing or unreadable file, or one that is not UTF-8 (``scan.csv``: ASCII) text; a summary
+without ``signals`` and their writers, or one that says ``"replayable": false`` (and why), or whose
+``period`` is not a positive number of seconds (or ``replay``, ``overrides``, ``scans``,
+``skipped_scans``, ``ended`` of the wrong type); a ``scan.csv`` whose header does not match the
+summary's signals, a malformed row (file:line: not one finite number per column, or one beyond
+``MAX_VALUE`` of :mod:`hilsplc.analysis.runs`), or rows missing: a first row not at ``t = 0``,
+times not increasing, a time that is not a whole number of periods, more slots missing between
+rows than the run skipped, or (for a run that ended) another number of rows than its scans; a ``--set`` of
 ``devices.*`` or ``scan.period`` (the inputs and their times are the recording's); a block that
 looks up a device. A run that faulted or was killed mid-way is replayable up to its last row; a
 block fault in the replay ends it with the rows before it recorded (exit status 3).
@@ -47,6 +51,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, NoReturn
 
+from hilsplc.analysis.runs import MAX_VALUE, SLOT_TOLERANCE
 from hilsplc.contract.component import Device, Ports, Status
 from hilsplc.contract.hookspecs import hookimpl
 from hilsplc.contract.params import Param
@@ -69,22 +74,37 @@ class Recording:
         self.summary = self._summary()
         self.station_text = self._read(STATION_COPY)
         signals = self.summary.get("signals")
-        if not isinstance(signals, list) or not all(isinstance(s, dict) and {"name", "unit", "writer"} <= set(s)
+        if not isinstance(signals, list) or not all(isinstance(s, dict) and all(isinstance(s.get(k), str) for k in
+                                                                                ("name", "unit", "writer"))
                                                     for s in signals):
             self.refuse(SUMMARY, "it does not say which component wrote each signal (a record made before "
                                  "hilsplc recorded signals with their writers)")
         self.signals: list[dict[str, str]] = signals
+        replay = self.summary.get("replay") or {}
+        if not isinstance(replay, dict):
+            self.refuse(SUMMARY, f"replay must be an object, not {replay!r:.60}")
         if self.summary.get("replayable") is False:
-            why = (self.summary.get("replay") or {}).get("not_replayable") or "the run says so"
-            self.refuse(SUMMARY, why)
-        seed = (self.summary.get("replay") or {}).get("seed", self.summary.get("seed"))
-        if not isinstance(seed, int):
+            self.refuse(SUMMARY, str(replay.get("not_replayable") or "the run says so"))
+        seed = replay.get("seed", self.summary.get("seed"))
+        if not isinstance(seed, int) or isinstance(seed, bool):
             self.refuse(SUMMARY, "the run's random seed is not recorded (replay.seed)")
         self.seed: int = seed
-        self.period = float(self.summary.get("period") or 0.0)
-        if not self.period > 0:
-            self.refuse(SUMMARY, "no scan period recorded")
-        self.overrides: list[str] = [str(o) for o in self.summary.get("overrides") or []]
+        period = self.summary.get("period")
+        if not (isinstance(period, (int, float)) and not isinstance(period, bool) and math.isfinite(period)
+                and period > 0):
+            self.refuse(SUMMARY, f"period must be a positive number of seconds, not {period!r:.60}")
+        self.period = float(period)
+        overrides = self.summary.get("overrides") or []
+        if not isinstance(overrides, list) or not all(isinstance(o, str) for o in overrides):
+            self.refuse(SUMMARY, f"overrides must be a list of strings, not {overrides!r:.60}")
+        for key in ("scans", "skipped_scans"):
+            value = self.summary.get(key)
+            if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < 0):
+                self.refuse(SUMMARY, f"{key} must be a whole number >= 0, not {value!r:.60}")
+        ended = self.summary.get("ended")
+        if ended is not None and not isinstance(ended, str):
+            self.refuse(SUMMARY, f"ended must be a string or null, not {ended!r:.60}")
+        self.overrides: list[str] = overrides
         self.inputs = [s for s in signals if str(s["writer"]).startswith("devices.")]
         self.header = self._header()
 
@@ -123,18 +143,25 @@ class Recording:
         """Every complete row of ``scan.csv``, as numbers, read as they are needed (a long run's record
         is never held in memory). A last row without its line end (cut off by a kill) is left out."""
         width = len(self.header)
-        with open(self.dir / SCAN_CSV, encoding="ascii") as f:
-            f.readline()
-            for n, line in enumerate(f, start=2):
-                if not line.endswith("\n"):
-                    return
-                try:
-                    row = [float(x) for x in line.split(",")]
-                except ValueError:
-                    row = []
-                if len(row) != width or not all(map(math.isfinite, row)):
-                    self.refuse(f"{SCAN_CSV}:{n}", f"malformed row (expected {width} finite numbers)")
-                yield row
+        n = 1  # the last line read whole
+        try:
+            with open(self.dir / SCAN_CSV, encoding="ascii") as f:
+                f.readline()
+                for n, line in enumerate(f, start=2):
+                    if not line.endswith("\n"):
+                        return
+                    try:
+                        row = [float(x) for x in line.split(",")]
+                    except ValueError:
+                        row = []
+                    if len(row) != width or not all(abs(x) <= MAX_VALUE for x in row):
+                        self.refuse(f"{SCAN_CSV}:{n}", f"malformed row (expected {width} finite numbers of "
+                                                       f"magnitude at most {MAX_VALUE:g})")
+                    yield row
+        except UnicodeDecodeError as exc:
+            self.refuse(SCAN_CSV, f"not ASCII text after line {n} (a byte {exc.object[exc.start]:#04x})")
+        except OSError as exc:
+            self.refuse(SCAN_CSV, f"cannot be read ({exc.strerror or exc})")
 
     def check_rows(self) -> int:
         """Read every row once before the replay starts: numbers, a first row at t = 0, increasing
@@ -146,6 +173,9 @@ class Recording:
                 self.refuse(f"{SCAN_CSV}:{n}", f"the first row is at t = {t!r} s, not 0: rows are missing")
             if not t > last:
                 self.refuse(f"{SCAN_CSV}:{n}", f"t = {t!r} s does not follow {last!r} s")
+            if abs(t / self.period - round(t / self.period)) > SLOT_TOLERANCE:
+                self.refuse(f"{SCAN_CSV}:{n}", f"t = {t!r} s is not a whole number of periods of {self.period:g} s "
+                                               f"(the period of {SUMMARY}): the time column disagrees with it")
             count, last, slot = count + 1, t, round(t / self.period)
         if not count:
             self.refuse(SCAN_CSV, "no scan recorded")
@@ -154,6 +184,9 @@ class Recording:
         if self.summary.get("ended") is not None and isinstance(skipped, int) and gaps > skipped:
             self.refuse(SCAN_CSV, f"rows are missing: {gaps} slots are missing between rows but the run skipped "
                                   f"{skipped} scans")
+        scans = self.summary.get("scans")
+        if self.summary.get("ended") is not None and isinstance(scans, int) and count != scans:
+            self.refuse(SCAN_CSV, f"{count} complete rows, but {SUMMARY} counts {scans} scans")
         return count
 
 

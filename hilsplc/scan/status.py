@@ -22,12 +22,14 @@ An observer returns quickly and never raises.
   ``summary.json`` when the run has ended (or status.json is missing), plus whether the process
   is still alive (:func:`run_alive`: the pid exists **and** has the recorded start time, on the
   recorded boot; a record without ``pid_start``, from an older hilsplc, by the pid alone, and
-  the output says so); :func:`format_status` renders it.
+  the output says so), and ``mcap_needs_recovery`` when ``scan.mcap`` has no footer (its writer was
+  killed: ``hilsplc recover``); :func:`format_status` renders it.
 """
 from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import shutil
 import socket
@@ -296,14 +298,86 @@ def from_summary(summary: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _read_json(path: Path) -> dict[str, Any] | None:
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
+def _number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _count(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+
+
+def _opt(check: Any) -> Any:
+    return lambda v: v is None or check(v)
+
+
+def _str(v: Any) -> bool:
+    return isinstance(v, str)
+
+
+def _counts(v: Any) -> bool:
+    return isinstance(v, dict) and all(isinstance(c, dict) and all(_count(n) for n in c.values()) for c in v.values())
+
+
+def _fault(v: Any) -> bool:
+    return isinstance(v, dict) and _opt(_str)(v.get("reason")) and _opt(_str)(v.get("component"))
+
+
+def _strings(v: Any) -> bool:
+    return isinstance(v, list) and all(isinstance(x, str) for x in v)
+
+
+def _positive(v: Any) -> bool:
+    return _number(v) and v > 0
+
+
+_STATUS_TYPES: dict[str, tuple[str, Any]] = {  # what hilsplc status reads of status.json: key -> (what, check)
+    "state": ("'running' or 'ended'", lambda v: v in ("running", "ended")),
+    "station": ("a string", _opt(_str)), "clock": ("a string", _opt(_str)), "host": ("a string", _opt(_str)),
+    "period": ("a positive number", _opt(_positive)), "t": ("a number", _opt(_number)),
+    "duration": ("a positive number or null", _opt(_positive)),
+    "scans": ("a whole number >= 0", _opt(_count)), "overruns": ("a whole number >= 0", _opt(_count)),
+    "skipped": ("a whole number >= 0", _opt(_count)),
+    "lateness_p99_us": ("a number or null", _opt(_number)), "execution_p99_us": ("a number or null", _opt(_number)),
+    "devices": ("an object of counts", _opt(_counts)), "warnings": ("a list of strings", _opt(_strings)),
+    "fault": ("null or an object with a reason", _opt(_fault)), "ended": ("a string or null", _opt(_str)),
+    "reason": ("a string or null", _opt(_str)), "exit_code": ("a whole number or null", _opt(_count)),
+    "wall": ("a number or null", _opt(_number)), "updated": ("a number", _opt(_number)),
+    "pid": ("a whole number", _opt(_count)), "pid_start": ("a whole number or null", _opt(_count)),
+    "boot_id": ("a string or null", _opt(_str)),
+}
+_SUMMARY_TYPES: dict[str, tuple[str, Any]] = {  # what from_summary reads of summary.json
+    "station": ("a string", _opt(_str)), "clock": ("a string", _opt(_str)),
+    "period": ("a positive number", _opt(_positive)),
+    "requested_duration": ("a positive number or null", _opt(_positive)),
+    "duration": ("a number >= 0 or null", _opt(lambda v: _number(v) and v >= 0)),
+    "scans": ("a whole number >= 0", _opt(_count)), "skipped_scans": ("a whole number >= 0", _opt(_count)),
+    "ended": ("a string or null", _opt(_str)), "reason": ("a string or null", _opt(_str)),
+    "timing": ("an object", _opt(lambda v: isinstance(v, dict) and _opt(_count)(v.get("overruns"))
+                                 and all(_opt(lambda x: isinstance(x, dict) and _opt(_number)(x.get("p99")))(v.get(k))
+                                         for k in ("lateness", "execution")))),
+    "warnings": ("a list of strings", _opt(_strings)), "fault": ("null or an object with a reason", _opt(_fault)),
+    "exit_code": ("a whole number or null", _opt(_count)), "wall_time": ("a number or null", _opt(_number)),
+    "device_counts": ("an object of counts", _opt(_counts)),
+}
+
+
+def _read_json(path: Path, types: Mapping[str, tuple[str, Any]]) -> dict[str, Any] | None:
+    """The JSON object at ``path`` (None when there is none), its keys of ``types`` checked: UsageError naming
+    the file and what is wrong (not UTF-8, malformed or cut-off JSON, not an object, a key of the wrong type)."""
+    if not path.exists():
         return None
+    try:
+        data = json.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise UsageError(f"{path}: not UTF-8 text (byte {exc.start})") from None
     except (OSError, ValueError) as exc:
         raise UsageError(f"{path}: cannot read: {getattr(exc, 'strerror', None) or exc}") from None
-    return data if isinstance(data, dict) else None
+    if not isinstance(data, dict):
+        raise UsageError(f"{path}: not a JSON object (a {'null' if data is None else type(data).__name__})")
+    for key, (what, ok) in types.items():
+        if key in data and not ok(data[key]):
+            raise UsageError(f"{path}: {key} must be {what}, not {data[key]!r:.60}")
+    return data
 
 
 def find_run(path: str | Path) -> Path:
@@ -322,14 +396,18 @@ def find_run(path: str | Path) -> Path:
 def read_run(run_dir: str | Path) -> dict[str, Any]:
     """What ``hilsplc status`` shows about ``run_dir`` (see the module docstring); adds ``run_dir``, ``alive``."""
     d = find_run(run_dir)
-    status = _read_json(d / STATUS_FILE)
-    summary = _read_json(d / SUMMARY_FILE)
+    status = _read_json(d / STATUS_FILE, _STATUS_TYPES)
+    summary = _read_json(d / SUMMARY_FILE, _SUMMARY_TYPES)
     if status is None and summary is None:
         raise UsageError(f"{d}: neither {STATUS_FILE} nor {SUMMARY_FILE} is readable")
     out: dict[str, Any] = dict(status or {})
     if summary is not None and (summary.get("ended") or status is None or status.get("state") == "ended"):
         out.update({k: v for k, v in from_summary(summary).items() if v is not None or k not in out})
     out["run_dir"] = str(d)
+    mcap = d / "scan.mcap"
+    if mcap.is_file():
+        from hilsplc.record.recover import has_footer
+        out["mcap_needs_recovery"] = not has_footer(mcap)
     here = out.get("host") in (None, socket.gethostname())
     if out.get("state") != "running":
         out["alive"], out["alive_how"] = False, ""
@@ -368,6 +446,8 @@ def format_status(run: Mapping[str, Any]) -> str:
     if fault:
         who = fault.get("component")
         lines.append(f"  FAULT{' in ' + who if who else ''}: {fault.get('reason')}")
+    if run.get("mcap_needs_recovery") and run.get("alive") is False:
+        lines.append(f"  scan.mcap has no footer (its writer was killed): run 'hilsplc recover {run.get('run_dir')}'")
     warnings = run.get("warnings") or []
     for w in warnings[:10]:
         lines.append(f"  warning: {w}")
