@@ -177,7 +177,7 @@ def _rows(csv_path: Path, text: str) -> tuple[list[str], list[str], np.ndarray]:
     if bad.any():
         i, j = (int(x[0]) for x in np.nonzero(bad))
         what = "not finite" if not math.isfinite(data[i, j]) else f"beyond {MAX_VALUE:g} in magnitude"
-        raise CompareError(f"{csv_path}:{i + 2}: {names[j]} = {data[i, j]!r} is {what}")
+        raise CompareError(f"{csv_path}:{i + 2}: {names[j]} = {float(data[i, j])!r} is {what}")
     return names, units, data
 
 

@@ -32,7 +32,9 @@ of another sweep is a UsageError. A point whose run directory holds a complete r
 is not the record's, with the point's overrides) is not rerun: its row is recomputed from the
 record, which gives the same values as the run gave. Any other run directory (a run stopped
 halfway, one killed with no final summary) is renamed ``<name>.partial[-k]`` (kept, never
-deleted) and the point runs again.
+deleted) and the point runs again; so is one whose record :func:`~hilsplc.analysis.runs.load_run`
+refuses (a damaged ``scan.csv`` or ``summary.json``: a warning names the file and what is wrong).
+An ``against`` run is read and checked before anything runs: a damaged one fails the sweep.
 """
 from __future__ import annotations
 
@@ -40,6 +42,7 @@ import csv
 import hashlib
 import itertools
 import json
+import logging
 import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -53,6 +56,8 @@ from hilsplc.errors import CompareError, StationError, UsageError
 
 if TYPE_CHECKING:
     from hilsplc.analysis.runs import Run
+
+log = logging.getLogger("hilsplc")
 
 MAX_AXIS_POINTS = 10_000
 """Most values a ``START:STOP:STEP`` grid may give."""
@@ -211,7 +216,8 @@ def _resumed(job: Job) -> Row | None:
                 "scans": summary.get("scans")}
     try:
         run = load_run(out)
-    except CompareError:
+    except CompareError as exc:  # damaged: the point runs again (its directory set aside, never deleted)
+        log.warning("sweep: %s: the point runs again", exc)
         return None
     return summarise(row, run, against, signal)
 
@@ -265,6 +271,8 @@ def sweep(station_path: str, axes: Sequence[Axis], *, overrides: Sequence[str] =
     for the resumed points too, first). ``resume``: see the module docstring. ``scheduler``: the
     address of a Dask scheduler to run the points on (:func:`.sweep_dask.run_on_cluster`)."""
     combos = combinations(axes)
+    if against:  # read and checked before anything runs: a damaged actual run fails the sweep (exit 2)
+        _actual(str(against))
     if scheduler is not None:  # the workers of a cluster find the files by these paths (a shared file system)
         station_path = str(Path(station_path).resolve())
         out = out.resolve()

@@ -140,6 +140,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     duration = args.duration if args.duration is not None else station.scan.duration
     if duration is None:
         raise UsageError("a sweep needs a duration (scan.duration or --duration)", option="--duration")
+    if args.against:  # a damaged actual run fails the sweep before anything runs
+        from hilsplc.analysis.runs import load_run
+        load_run(args.against)
     if args.resume:
         if args.out and Path(args.out) != Path(args.resume):
             raise UsageError(f"--resume {args.resume} and --out {args.out} name two directories", option="--resume")

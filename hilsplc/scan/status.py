@@ -332,25 +332,25 @@ def _positive(v: Any) -> bool:
 
 _STATUS_TYPES: dict[str, tuple[str, Any]] = {  # what hilsplc status reads of status.json: key -> (what, check)
     "state": ("'running' or 'ended'", lambda v: v in ("running", "ended")),
-    "station": ("a string", _opt(_str)), "clock": ("a string", _opt(_str)), "host": ("a string", _opt(_str)),
-    "period": ("a positive number", _opt(_positive)), "t": ("a number", _opt(_number)),
+    "station": ("a string", _str), "clock": ("a string", _str), "host": ("a string", _str),
+    "period": ("a positive number", _positive), "t": ("a number", _number),
     "duration": ("a positive number or null", _opt(_positive)),
-    "scans": ("a whole number >= 0", _opt(_count)), "overruns": ("a whole number >= 0", _opt(_count)),
-    "skipped": ("a whole number >= 0", _opt(_count)),
+    "scans": ("a whole number >= 0", _count), "overruns": ("a whole number >= 0", _count),
+    "skipped": ("a whole number >= 0", _count),
     "lateness_p99_us": ("a number or null", _opt(_number)), "execution_p99_us": ("a number or null", _opt(_number)),
     "devices": ("an object of counts", _opt(_counts)), "warnings": ("a list of strings", _opt(_strings)),
     "fault": ("null or an object with a reason", _opt(_fault)), "ended": ("a string or null", _opt(_str)),
     "reason": ("a string or null", _opt(_str)), "exit_code": ("a whole number or null", _opt(_count)),
-    "wall": ("a number or null", _opt(_number)), "updated": ("a number", _opt(_number)),
-    "pid": ("a whole number", _opt(_count)), "pid_start": ("a whole number or null", _opt(_count)),
+    "wall": ("a number or null", _opt(_number)), "updated": ("a number", _number),
+    "pid": ("a whole number", _count), "pid_start": ("a whole number or null", _opt(_count)),
     "boot_id": ("a string or null", _opt(_str)),
 }
 _SUMMARY_TYPES: dict[str, tuple[str, Any]] = {  # what from_summary reads of summary.json
-    "station": ("a string", _opt(_str)), "clock": ("a string", _opt(_str)),
-    "period": ("a positive number", _opt(_positive)),
+    "station": ("a string", _str), "clock": ("a string", _str),
+    "period": ("a positive number", _positive),
     "requested_duration": ("a positive number or null", _opt(_positive)),
     "duration": ("a number >= 0 or null", _opt(lambda v: _number(v) and v >= 0)),
-    "scans": ("a whole number >= 0", _opt(_count)), "skipped_scans": ("a whole number >= 0", _opt(_count)),
+    "scans": ("a whole number >= 0", _count), "skipped_scans": ("a whole number >= 0", _count),
     "ended": ("a string or null", _opt(_str)), "reason": ("a string or null", _opt(_str)),
     "timing": ("an object", _opt(lambda v: isinstance(v, dict) and _opt(_count)(v.get("overruns"))
                                  and all(_opt(lambda x: isinstance(x, dict) and _opt(_number)(x.get("p99")))(v.get(k))
@@ -380,6 +380,14 @@ def _read_json(path: Path, types: Mapping[str, tuple[str, Any]]) -> dict[str, An
     return data
 
 
+def _consistent(path: Path, covered: float, period: float, scans: int, key: str) -> None:
+    """UsageError unless the station time ``covered`` is a whole number of periods holding the ``scans``."""
+    slots = covered / period
+    if scans and (abs(slots - round(slots)) > 1e-6 or round(slots) < scans):
+        raise UsageError(f"{path}: {key} ({covered - period if key == 't' else covered:g} s) disagrees with the "
+                         f"period ({period:g} s) and the {scans} scans")
+
+
 def find_run(path: str | Path) -> Path:
     """``path`` itself when it is a run directory, else its newest run subdirectory (e.g. ``runs/``)."""
     p = Path(path)
@@ -398,6 +406,18 @@ def read_run(run_dir: str | Path) -> dict[str, Any]:
     d = find_run(run_dir)
     status = _read_json(d / STATUS_FILE, _STATUS_TYPES)
     summary = _read_json(d / SUMMARY_FILE, _SUMMARY_TYPES)
+    if summary is not None and summary.get("ended"):  # a final summary: what the output is computed from
+        missing = [k for k in ("station", "clock", "period", "scans", "duration") if k not in summary]
+        if missing:
+            raise UsageError(f"{d / SUMMARY_FILE}: a final summary without {', '.join(missing)}")
+        _consistent(d / SUMMARY_FILE, summary["duration"], summary["period"], summary["scans"], "duration")
+        req = summary.get("requested_duration")
+        if summary["ended"] == "duration" and req is not None and not (
+                summary["duration"] - summary["period"] < req <= summary["duration"] + 1e-9):
+            raise UsageError(f"{d / SUMMARY_FILE}: the run ended by its duration, but requested_duration ({req:g} s) "
+                             f"is not the {summary['duration']:g} s it ran")
+    if status is not None and isinstance(status.get("t"), (int, float)) and "period" in status:
+        _consistent(d / STATUS_FILE, status["t"] + status["period"], status["period"], status.get("scans", 0), "t")
     if status is None and summary is None:
         raise UsageError(f"{d}: neither {STATUS_FILE} nor {SUMMARY_FILE} is readable")
     out: dict[str, Any] = dict(status or {})
