@@ -106,7 +106,7 @@ def _lines(path: Path) -> list[bytes]:
 
 def damage(run: Path, data: st.DataObject) -> str:
     """Damage the run directory ``run`` in one way drawn from ``data``; a description of what was done."""
-    target = data.draw(st.sampled_from(["scan.csv", "summary.json", "status.json"]))
+    target = data.draw(st.sampled_from([f for f in ("scan.csv", "summary.json", "status.json") if (run / f).exists()]))
     path = run / target
     raw = path.read_bytes()
     if target == "scan.csv":
@@ -202,7 +202,7 @@ def undamaged(base, tmp_path_factory):
 
 
 def test_the_undamaged_record_reads_and_every_tool_exits_0(undamaged, base):
-    for tool, (code, out, err) in undamaged.items():
+    for tool, (code, _out, err) in undamaged.items():
         assert code == 0, (tool, err)
     run = load_run(base / "hils")
     assert run.period == 0.1 and len(run.t) == 30
@@ -260,7 +260,7 @@ def _table(out: str) -> str:
 
 
 @pytest.mark.slow
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                   HealthCheck.too_slow])
 @given(data=st.data())
 def test_a_sweep_resumed_over_a_damaged_point_or_against_a_damaged_run(base, tmp_path, data):

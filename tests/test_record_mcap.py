@@ -199,3 +199,22 @@ def test_a_sigkilled_run_leaves_a_finished_mcap_with_its_rows(tmp_path):
     assert len(lines) - 100 <= len(messages) <= len(lines) and not attachments  # 0.05 s of rows (more under load)
     for (_, _, msg), line in zip(messages, lines):
         assert list(json.loads(msg.data).values()) == [float(x) for x in line.split(",")]
+
+
+def test_hilsplc_recover_reads_every_whole_chunk_of_a_file_cut_anywhere(tmp_path, capsys):
+    out = run(tmp_path, "both")
+    data = (out / "scan.mcap").read_bytes()
+    full, _, _ = read_mcap(out / "scan.mcap")
+    assert main(["recover", str(out)]) == 0 and "nothing to recover" in capsys.readouterr().out
+    for cut in (0, 8, 200, len(data) // 2, len(data) - 30):  # the magic, the header, a chunk, the summary
+        (out / "scan.mcap").write_bytes(data[:cut])
+        with pytest.raises(Exception):
+            read_mcap(out / "scan.mcap")  # mcap's reader refuses a file without its footer
+        assert main(["recover", str(out)]) == 0, cut
+        messages, _, metadata = read_mcap(out / "scan.mcap")
+        assert [m.data for _, _, m in messages] == [m.data for _, _, m in full[:len(messages)]]
+        assert "hilsplc.recovered" in metadata
+        if cut > len(data) // 2:
+            assert len(messages) == len(full)
+    (out / "scan.mcap").unlink()
+    assert main(["recover", str(out)]) == 2 and "scan.mcap: no such file" in capsys.readouterr().err

@@ -189,7 +189,7 @@ def test_skipped_scans_stay_skipped(tmp_path):
     gap = tmp_path / "gap"
     gap.mkdir()
     (gap / "station.yaml").write_bytes((run / "station.yaml").read_bytes())
-    (gap / "summary.json").write_text(json.dumps({**summary(run), "skipped_scans": 1, "scans": 29}))  # a real-time overrun
+    (gap / "summary.json").write_text(json.dumps({**summary(run), "skipped_scans": 1, "scans": 29}))  # an overrun
     (gap / "scan.csv").write_text("".join(lines[:11] + lines[12:]))  # the slot at t = 1.0 s was skipped
     code, out, r = replay(gap, [], tmp_path / "re", load_registry())
     assert code == 0 and r["scans"] == 29 and r["skipped_scans"] == 1
