@@ -3,10 +3,12 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 import sys
 
 import pytest
 from conftest import ROOT
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
 from hilsplc.cli import main
@@ -208,7 +210,7 @@ def test_hilsplc_recover_reads_every_whole_chunk_of_a_file_cut_anywhere(tmp_path
     assert main(["recover", str(out)]) == 0 and "nothing to recover" in capsys.readouterr().out
     for cut in (0, 8, 200, len(data) // 2, len(data) - 30):  # the magic, the header, a chunk, the summary
         (out / "scan.mcap").write_bytes(data[:cut])
-        with pytest.raises(Exception):
+        with pytest.raises((McapError, struct.error, OSError)):
             read_mcap(out / "scan.mcap")  # mcap's reader refuses a file without its footer
         assert main(["recover", str(out)]) == 0, cut
         messages, _, metadata = read_mcap(out / "scan.mcap")

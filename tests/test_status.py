@@ -226,7 +226,7 @@ def test_status_watch_follows_the_run_until_it_ends(tmp_path, run_pid):
     try:
         first = json.loads(p.stdout.readline())
         assert first["state"] == "running"
-        obs(snap(state="ended", ended="stopped", exit_code=0, scans=50))
+        obs(snap(state="ended", ended="stopped", exit_code=0, scans=50, t=4.9))
         lines = p.stdout.read().splitlines()
         assert p.wait(timeout=30) == 0
     finally:
