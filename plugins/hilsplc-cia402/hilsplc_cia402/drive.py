@@ -37,7 +37,7 @@ Contract
   for all drives of the bus). An RPDO whose send failed (the bus's ``bus_error`` warning) is also
   a ``send_failed`` warning of the drive, counted in its next ``write``.
 * ``safe()``: RPDO quick stop (0x02) with target 0, then by SDO quick stop, target 0, disable
-  voltage (0x00); each SDO bounded (``SDO_TIMEOUT``). Done only when the drive answered the quick
+  voltage (0x00); each SDO bounded (``sdo_timeout``). Done only when the drive answered the quick
   stop or the disable voltage SDO; else (or a node never attached) a
   :class:`hilsplc.NotConfirmedError`. ``safe_open()`` only attaches the node to
   the network (no mapping, no identity): a drive in fault still gets its stop.
@@ -63,7 +63,7 @@ from . import cia402 as c
 from .share import BusShare, share_of
 
 SDO_TIMEOUT = 0.3
-"""Seconds an SDO request waits for the drive's answer."""
+"""Seconds an SDO request waits for the drive's answer, by default (canopen's; ``sdo_timeout``)."""
 INT32 = (-(2**31), 2**31 - 1)
 COB_IDS = ((0x080, "EMCY"), (0x180, "TPDO1"), (0x200, "RPDO1"), (0x280, "TPDO2"), (0x300, "RPDO2"),
            (0x380, "TPDO3"), (0x400, "RPDO3"), (0x480, "TPDO4"), (0x500, "RPDO4"), (0x580, "SDO response"),
@@ -107,6 +107,9 @@ class Cia402Drive(CanDevice):
         Param("fault_reset", "bool", False, doc="at activate, reset a drive in FAULT (else: refuse to start)"),
         Param("timeout", "float", 1.0, unit="s", minimum=0.0, exclusive_minimum=True,
               doc="wait for each state change of the enable sequence and the mode read-back"),
+        Param("sdo_timeout", "float", SDO_TIMEOUT, unit="s", minimum=0.001, maximum=5.0,
+              doc="wait for the drive's answer to each SDO request (one try); raise it for a slow "
+                  "gateway or a drive emulated on a busy host"),
     )
 
     def __init__(self, name: str, params: Mapping[str, Any], ctx: Any):
@@ -184,7 +187,7 @@ class Cia402Drive(CanDevice):
         except (OSError, ValueError, KeyError) as exc:
             raise DeviceError(self.name, f"cannot read eds: {type(exc).__name__}: {exc}") from None
         network.add_node(node)
-        node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT
+        node.sdo.RESPONSE_TIMEOUT = float(self.params["sdo_timeout"])
         node.sdo.MAX_RETRIES = 1                 # one try (0 would retry forever in canopen 2.4.1)
         self.node = node
         if not self._listener_on:

@@ -25,10 +25,11 @@ pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="ne
 LOADED = ["--set", "scan.overrun.grace_scans=50", "--set", "scan.overrun.max_scan_periods=100",
           "--set", "scan.overrun.max_consecutive=100",
           *(arg for drive in ("wheel", "carriage") for arg in ("--set", f"devices.{drive}.watchdog=1 s",
-                                                                "--set", f"devices.{drive}.stale_limit=1 s"))]
+                                                                "--set", f"devices.{drive}.stale_limit=1 s",
+                                                                "--set", f"devices.{drive}.sdo_timeout=1 s"))]
 """The margins of a loaded test machine for a run, where hilsplc or the emulated drives (threads of the test
 process) stall for 0.1 s and more now and then: overruns in the first 0.5 s are counted but never fault, and
-an overrun, a run of them, a drive's heartbeat (``watchdog``) and its TPDOs may each be 1 s late (the
+an overrun, a run of them, a drive's heartbeat (``watchdog``), its TPDOs and its SDO answers may each be 1 s late (the
 station's limits are for a quiet rig computer). The drives' own ``consumer_heartbeat`` stays the station's."""
 
 

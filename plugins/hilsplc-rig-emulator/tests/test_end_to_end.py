@@ -86,8 +86,9 @@ the test (the test is about the steady velocity through the real plugins, not ab
 def rate_args(period: float) -> list[str]:
     """The station at ``period``, with the margins of a loaded machine (the station's own limits are for a
     quiet rig computer): one overrun, a run of overruns, a stale device, a drive heartbeat (``watchdog``) or
-    hilsplc's heartbeat at the drives (``consumer_heartbeat``, 1.5 times) may each last :data:`LOAD_MARGIN`
-    before the run faults; overruns in the first 0.5 s of start-up are counted but never fault."""
+    hilsplc's heartbeat at the drives (``consumer_heartbeat``, 1.5 times) and a drive's answer to an SDO
+    request at start-up (``sdo_timeout``) may each last :data:`LOAD_MARGIN` before the run faults; overruns
+    in the first 0.5 s of start-up are counted but never fault."""
     args = ["--set", f"scan.period={period} s",
             "--set", f"scan.overrun.max_scan_periods={round(LOAD_MARGIN / period)}",
             "--set", f"scan.overrun.max_consecutive={round(LOAD_MARGIN / period)}",
@@ -96,7 +97,8 @@ def rate_args(period: float) -> list[str]:
         args += ["--set", f"devices.{device}.stale_limit={LOAD_MARGIN} s"]
     for drive in ("wheel", "carriage"):
         args += ["--set", f"devices.{drive}.watchdog={LOAD_MARGIN} s",
-                 "--set", f"devices.{drive}.consumer_heartbeat={1.5 * LOAD_MARGIN} s"]
+                 "--set", f"devices.{drive}.consumer_heartbeat={1.5 * LOAD_MARGIN} s",
+                 "--set", f"devices.{drive}.sdo_timeout={LOAD_MARGIN} s"]
     return args
 
 
