@@ -1,7 +1,10 @@
 """Shared fixtures: a registry with the built-ins and the inline fake plugin, station helpers."""
 from __future__ import annotations
 
+import os
+import shutil
 import sys
+import tempfile
 import textwrap
 from pathlib import Path
 
@@ -20,6 +23,31 @@ from hilsplc.station.registry import load_registry  # noqa: E402
 from hilsplc.station.spec import parse_station  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
+FAULT_RESULTS = pytest.StashKey[str]()
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """The session's folder of fault-injection outcomes (tests/test_fault_injection.py), made by the controller
+    (or the one process without xdist) before any worker starts, so that every worker inherits its name."""
+    if not hasattr(config, "workerinput"):
+        where = tempfile.mkdtemp(prefix="hilsplc-faults-")
+        os.environ["HILSPLC_FAULT_RESULTS"] = where
+        config.stash[FAULT_RESULTS] = where
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    """At the end of the session (in the controller): docs/reliability.md from every worker's outcomes, when
+    the fault-injection campaigns ran (not when -k or -m selected a few of them)."""
+    where = session.config.stash.get(FAULT_RESULTS, None)
+    if where is None:
+        return
+    try:
+        from test_fault_injection import collected, write_report
+        results = collected(Path(where))
+        if len(results) >= 3:
+            write_report(results)
+    finally:
+        shutil.rmtree(where, ignore_errors=True)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

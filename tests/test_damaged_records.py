@@ -30,6 +30,13 @@ EXP1 = str(ROOT / "stations" / "sim-exp1-hils.yaml")
 ACTUAL = str(ROOT / "stations" / "sim-exp1-actual.yaml")
 
 
+def index(data: st.DataObject, low: int, n: int) -> int:
+    """A position from ``low`` to ``n - 1``, drawn with the same constraints whatever ``n`` is: a damaged
+    file's size can change from one run to the next (a summary holds wall times), and hypothesis replays a
+    case only when each draw has the constraints it had (else FlakyStrategyDefinition)."""
+    return low + data.draw(st.integers(0, 2**20)) % max(n - low, 1)
+
+
 def cli(*args: str) -> tuple[int, str, str]:
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
@@ -113,8 +120,8 @@ def damage(run: Path, data: st.DataObject) -> str:
         lines = _lines(path)
         op = data.draw(st.sampled_from(["drop", "dup", "swap", "cut", "flip", "header", "cell", "width", "empty",
                                         "header-only", "blank-line", "directory"]))
-        i = data.draw(st.integers(1, len(lines) - 1))
-        j = data.draw(st.integers(1, len(lines) - 1))
+        i = index(data, 1, len(lines))
+        j = index(data, 1, len(lines))
         if op == "drop":
             del lines[i]
         elif op == "dup":
@@ -122,12 +129,12 @@ def damage(run: Path, data: st.DataObject) -> str:
         elif op == "swap":
             lines[i], lines[j] = lines[j], lines[i]
         elif op in ("cut", "flip"):
-            k = data.draw(st.integers(0, len(raw) - 1))
+            k = index(data, 0, len(raw))
             path.write_bytes(raw[:k] if op == "cut" else raw[:k] + bytes([raw[k] ^ 0x80]) + raw[k + 1:])
             return f"{target}: {op} at byte {k}"
         elif op == "header":
             cells = lines[0].rstrip(b"\n").split(b",")
-            c = data.draw(st.integers(0, len(cells) - 1))
+            c = index(data, 0, len(cells))
             how = data.draw(st.sampled_from(["rename", "unit", "no-unit", "drop", "add", "swap"]))
             if how == "rename":
                 cells[c] = b"w" + cells[c]
@@ -140,13 +147,13 @@ def damage(run: Path, data: st.DataObject) -> str:
             elif how == "add":
                 cells.insert(c, b"extra[m]")
             else:
-                d = data.draw(st.integers(0, len(cells) - 1))
+                d = index(data, 0, len(cells))
                 cells[c], cells[d] = cells[d], cells[c]
             lines[0] = b",".join(cells) + b"\n"
             op = f"header {how} of cell {c}"
         elif op == "cell":
             cells = lines[i].rstrip(b"\n").split(b",")
-            c = data.draw(st.integers(0, len(cells) - 1))
+            c = index(data, 0, len(cells))
             cells[c] = data.draw(st.sampled_from(CELLS)).encode()
             lines[i] = b",".join(cells) + b"\n"
             op = f"cell {c} of row {i} = {cells[c]!r}"
@@ -190,7 +197,7 @@ def damage(run: Path, data: st.DataObject) -> str:
         else:
             path.write_text(text)
         return f"{target}: the whole file is {text!r}"
-    k = data.draw(st.integers(0, len(raw) - 1))
+    k = index(data, 0, len(raw))
     path.write_bytes(raw[:k] if op == "cut" else raw[:k] + bytes([raw[k] ^ 0x80]) + raw[k + 1:])
     return f"{target}: {op} at byte {k}"
 

@@ -14,28 +14,30 @@ hold whatever happens:
 
 The campaigns run a few processes in parallel (the machine has 2 cores). They are marked
 ``faults`` and ``slow`` (selected by default; ``-m "not faults"`` or the fast tier ``-m "not slow"``
-skips them), those on the real-time clock ``realtime`` too. The module is one ``xdist_group``: its
-tests run in order on one pytest-xdist worker, so that the last one, after a full run, writes what all
-of them saw to ``docs/reliability.md``.
+skips them), those on the real-time clock ``realtime`` too. Its tests run on any pytest-xdist worker:
+each outcome is also written to the folder that ``$HILSPLC_FAULT_RESULTS`` names (``tests/conftest.py``
+makes one per session), and at the end of the session, when enough campaigns ran, ``tests/conftest.py``
+writes what they all saw to ``docs/reliability.md`` (:func:`write_report`).
 """
 from __future__ import annotations
 
 import json
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import pytest
 from conftest import ROOT
 
-pytestmark = [pytest.mark.faults, pytest.mark.slow, pytest.mark.xdist_group("fault_injection")]
+pytestmark = [pytest.mark.faults, pytest.mark.slow]
 
 TESTS = Path(__file__).resolve().parent
 ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")]),
@@ -145,9 +147,34 @@ def check_safe(log: Path, pid: int, exempt: frozenset[str] = frozenset()) -> lis
     return problems
 
 
+RESULTS_DIR = "HILSPLC_FAULT_RESULTS"
+"""The environment variable naming the session's folder of outcomes (one JSON-lines file per process)."""
+
+
 def record(campaign: str, outcome: Outcome) -> Outcome:
     RESULTS.setdefault(campaign, []).append(outcome)
+    where = os.environ.get(RESULTS_DIR)
+    if where:
+        with open(Path(where) / f"outcomes-{os.getpid()}.jsonl", "a") as f:
+            f.write(json.dumps({"campaign": campaign, **asdict(outcome)}) + "\n")
     return outcome
+
+
+def collected(where: Path) -> dict[str, list[Outcome]]:
+    """Every outcome the session's processes recorded in ``where``, by campaign, campaigns in the order this
+    module declares them (the order of their names in its source)."""
+    found: dict[str, list[Outcome]] = {}
+    for path in sorted(where.glob("outcomes-*.jsonl")):
+        for line in path.read_text().splitlines():
+            row = json.loads(line)
+            found.setdefault(row.pop("campaign"), []).append(Outcome(**row))
+    source = Path(__file__).read_text()
+
+    def place(campaign: str) -> tuple[int, str]:
+        fragment = max(re.split(r"[`{}()]", campaign), key=len)  # a piece of the name as the source spells it
+        at = source.find(fragment)
+        return (at if at >= 0 else len(source), campaign)
+    return {c: found[c] for c in sorted(found, key=place)}
 
 
 def ending_problems(returncode: int, stderr: str, documented: int, *, tail: bool = False) -> list[str]:
@@ -1104,10 +1131,8 @@ def test_a_sigkilled_sweep_leaves_no_worker_running(tmp_path):
 
 # ---- the report ----------------------------------------------------------------------------
 
-def test_write_the_reliability_report():
-    """Runs last in this module: writes docs/reliability.md from what the campaigns above saw."""
-    if len(RESULTS) < 3:
-        pytest.skip("the campaigns did not all run (e.g. -k selected a few): no report")
+def write_report(results: dict[str, list[Outcome]]) -> None:
+    """docs/reliability.md from what the campaigns of a session saw (``tests/conftest.py`` calls it at its end)."""
     lines = ["# Reliability: fault injection", "",
              "Written by `tests/test_fault_injection.py` (part of the test suite; "
              "`python -m pytest tests/test_fault_injection.py` reruns it). Every case runs real `hilsplc` processes "
@@ -1117,7 +1142,7 @@ def test_write_the_reliability_report():
              f"Latest run: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
              f"CPython {sys.version.split()[0]}, {os.cpu_count()} CPUs.", "",
              "| injected | times | held | outcomes |", "|---|---|---|---|"]
-    for campaign, outcomes in RESULTS.items():
+    for campaign, outcomes in results.items():
         held = sum(o.held for o in outcomes)
         if campaign == "one failure in a run":
             for o in outcomes:
@@ -1128,6 +1153,6 @@ def test_write_the_reliability_report():
             kinds[o.kind] = kinds.get(o.kind, 0) + 1
         summary = "; ".join(f"{k}: {n}" for k, n in sorted(kinds.items()))
         lines.append(f"| {campaign} | {len(outcomes)} | {held}/{len(outcomes)} | {summary} |")
-    failures = [f"- {c}: {o.detail}: {o.problems}" for c, os_ in RESULTS.items() for o in os_ if not o.held]
+    failures = [f"- {c}: {o.detail}: {o.problems}" for c, os_ in results.items() for o in os_ if not o.held]
     lines += ["", "Failures:" if failures else "Every case held.", *failures, ""]
     (ROOT / "docs" / "reliability.md").write_text("\n".join(lines))
