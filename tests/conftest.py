@@ -9,6 +9,7 @@ import textwrap
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 sys.path.insert(0, str(Path(__file__).parent))  # for `import fakes`: hence the noqa: E402 below
 
@@ -24,6 +25,12 @@ from hilsplc.station.spec import parse_station  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 FAULT_RESULTS = pytest.StashKey[str]()
+
+settings.register_profile("hilsplc", derandomize=True)
+"""The property tests draw the same examples on every run (a suite that passes passes again); the
+``explore`` profile draws new ones: ``HYPOTHESIS_PROFILE=explore pytest tests``."""
+settings.register_profile("explore", derandomize=False, max_examples=1000)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "hilsplc"))
 
 
 def pytest_configure(config: pytest.Config) -> None:

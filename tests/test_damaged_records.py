@@ -103,6 +103,9 @@ BAD_VALUES = [None, 0, -1, -0.1, float("nan"), 1000, "0.1 s", [], {}, "x", True,
 CELLS = ["nan", "inf", "-inf", "1e300", "abc", "", "1.0.0", "0x10", "1,2"]
 SUMMARY_KEYS = ["period", "scans", "skipped_scans", "station", "ended", "signals", "overrides", "resolved_station",
                 "replay", "clock", "timing", "fault", "warnings", "device_counts", "exit_code", "requested_duration"]
+VALID_NULL = {"ended", "requested_duration", "fault", "exit_code", "reason"}
+"""Keys of ``summary.json`` and ``status.json`` whose null is valid (a run still going or killed, a run until
+stopped): setting them to null is no damage, so the mutation uses ``[null]`` instead."""
 STATUS_KEYS = ["state", "station", "clock", "period", "t", "scans", "overruns", "skipped", "devices", "warnings",
                "fault", "exit_code", "pid", "updated", "lateness_p99_us", "host"]
 
@@ -181,6 +184,8 @@ def damage(run: Path, data: st.DataObject) -> str:
         value = data.draw(st.sampled_from(BAD_VALUES))
         if key in doc and type(doc[key]) is type(value) and not isinstance(value, (list, dict)):
             value = [value]  # always another type, or an invalid value of the same one
+        if value is None and key in VALID_NULL:
+            value = [None]  # null is a valid value there (a run not ended, a run until stopped): no damage
         doc[key] = value
         path.write_text(json.dumps(doc))
         return f"{target}: {key} = {value!r}"
