@@ -908,18 +908,20 @@ def _second_run_case(base: Path, k: int, at: float, rig: list[str]) -> tuple[Out
 
 
 @pytest.mark.slow
-def test_a_second_run_and_hilsplc_safe_on_the_running_rig_at_10_random_moments(tmp_path):
-    """An operator's slip, 10 times: a second ``hilsplc run`` on the emulated rig (slcan adapter, Leptrino and
+@pytest.mark.parametrize("half", [0, 1], ids=["tries 1-5", "tries 6-10"])
+def test_a_second_run_and_hilsplc_safe_on_the_running_rig_at_10_random_moments(tmp_path, half):
+    """An operator's slip, 10 times (two halves of 5, each with its own emulated rig, so that the two xdist
+    workers share them): a second ``hilsplc run`` on the emulated rig (slcan adapter, Leptrino and
     two scales on ptys behind symlinks) at a random moment of the first run's life, then ``hilsplc safe``
     while one of them runs. Each time exactly one run owns the rig and runs its full duration with no
     warning and a complete record; the other is refused (exit 2, one line naming the adapter and the owner's
     pid and command line); hilsplc safe is refused the same way. Seeded; the seed is in the failure message."""
     pytest.importorskip("hilsplc_rig_emulator")
-    seed = 1616
+    seed = 1616 + half
     rng = random.Random(seed)
     emu, rig = _rig_emulator(tmp_path)
     try:
-        outcomes = [_second_run_case(tmp_path, k, rng.uniform(0.0, 3.0), rig) for k in range(10)]
+        outcomes = [_second_run_case(tmp_path, k, rng.uniform(0.0, 3.0), rig) for k in range(5 * half, 5 * half + 5)]
     finally:
         emu.send_signal(signal.SIGTERM)
         emu.communicate(timeout=30)
