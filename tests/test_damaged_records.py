@@ -220,6 +220,7 @@ def test_the_undamaged_record_reads_and_every_tool_exits_0(undamaged, base):
     assert run.period == 0.1 and len(run.t) == 30
 
 
+@pytest.mark.slow  # 150 damaged records through five tools: about a minute
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                    HealthCheck.too_slow])
 @given(data=st.data())
