@@ -63,7 +63,7 @@ from pathlib import Path
 from hilsplc.errors import DeviceError
 
 __all__ = ["LOCK_DIR_ENV", "Claim", "Holder", "PortBusyError", "PortLock", "channel_key", "holder", "lock_channel",
-           "lock_dir", "lock_port", "port_key"]
+           "lock_dir", "lock_port", "port_key", "serial_port_claims"]
 
 LOCK_DIR_ENV = "HILSPLC_LOCK_DIR"
 """The environment variable that sets the lock directory (tests, or a site's own choice)."""
@@ -371,3 +371,11 @@ def holder(port: str, *, interface: str | None = None) -> Holder | None:
     finally:
         os.close(fd)
     return None
+
+
+def serial_port_claims(port: str) -> list[Claim]:
+    """What a device on the serial ``port`` alone uses, for its ``claims()``: the port, resolved (two names of
+    one tty are one port); none for a port that is no path (a pyserial URL)."""
+    key = port_key(port)
+    return [] if key is None else [Claim(("port", key), f"serial port {port}")]
+

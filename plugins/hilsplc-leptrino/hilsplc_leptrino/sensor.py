@@ -43,7 +43,7 @@ from typing import Any
 import serial
 
 from hilsplc import Device, DeviceError, Param, Ports, Status
-from hilsplc.ports import Claim, PortLock, lock_port, port_key
+from hilsplc.ports import Claim, PortLock, lock_port, serial_port_claims
 
 from . import messages as msg
 from .protocol import NAK_BODY, Decoder, command
@@ -198,8 +198,7 @@ class LeptrinoFTSensor(Device):
 
     def claims(self) -> list[Claim]:
         """The serial port (resolved: two names of one tty are one port)."""
-        key = port_key(self._port)
-        return [] if key is None else [Claim(("port", key), f"serial port {self._port}")]
+        return serial_port_claims(self._port)
 
     def _transact(self, cmd: int, what: str) -> bytes:
         """Send ``cmd``; return its reply body (configure time only, bounded by ``timeout``)."""

@@ -46,7 +46,7 @@ from typing import Any
 import serial
 
 from hilsplc import Device, DeviceError, Param, Status
-from hilsplc.ports import Claim, PortLock, lock_port, port_key
+from hilsplc.ports import Claim, PortLock, lock_port, serial_port_claims
 
 DEFAULT_PATTERN = (r"^\s*(?:\w+\s*[=:]\s*|\w*[A-Za-z_]\s*)?"
                    r"([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*[^\d\s]*\s*$")
@@ -318,8 +318,7 @@ class SerialScale(Device):
 
     def claims(self) -> list[Claim]:
         """The serial port (resolved: two names of one tty are one port)."""
-        key = port_key(self._port)
-        return [] if key is None else [Claim(("port", key), f"serial port {self._port}")]
+        return serial_port_claims(self._port)
 
     def _await_first_reading(self) -> None:
         """Block (configure time only) until a valid reading, an error line, or open_timeout.
