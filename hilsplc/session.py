@@ -43,6 +43,7 @@ from hilsplc.contract.clock import Clock, RealtimeClock, VirtualClock
 from hilsplc.errors import UsageError
 from hilsplc.record.recorder import Recorder
 from hilsplc.scan.executive import Executive, Observer, RunResult
+from hilsplc.scan.online import Online
 from hilsplc.scan.stop import StopRequest
 from hilsplc.station.assembly import Assembly, build
 from hilsplc.station.registry import Registry, load_registry
@@ -115,7 +116,9 @@ class Session:
     def _build(self) -> Assembly:
         st = self.station
         clock: Clock = VirtualClock() if self.clock_name == "virtual" else RealtimeClock(spin=st.scan.realtime.spin)
-        return build(st, clock, seed=self.seed)
+        assembly = build(st, clock, seed=self.seed)
+        Online(assembly)  # live.forceable checked now, before anything is opened
+        return assembly
 
     def rebuild(self) -> Session:
         """A new session of the same station, clock and seed (a session runs once)."""
@@ -132,12 +135,15 @@ class Session:
     def executive(self, out: str | Path | None = None, *, duration: float | None = None, record: bool = True,
                   recorder: Recorder | None = None, stop: StopRequest | None = None,
                   notifier: Notifier | None = None, observers: Sequence[Observer] = (),
-                  summary_base: dict[str, Any] | None = None, schedule: Sequence[int] | None = None) -> Executive:
+                  summary_base: dict[str, Any] | None = None, schedule: Sequence[int] | None = None,
+                  online: Online | None = None) -> Executive:
         """The executive of this session's run, not started (for tools that observe or stop it).
 
         ``duration`` [s] defaults to ``scan.duration``; ``out`` to :func:`default_run_dir`; an existing
         non-empty ``out`` is a UsageError. ``recorder`` replaces the default one (``record`` is then
-        ignored). ``schedule``: the slots to scan (see :class:`~hilsplc.scan.executive.Executive`)."""
+        ignored). ``schedule``: the slots to scan (see :class:`~hilsplc.scan.executive.Executive`);
+        ``online``: the run's online changes (:class:`~hilsplc.scan.online.Online`; default: one made from
+        the station's ``live:``)."""
         if self._ran:
             raise UsageError("this session has run already: use session.rebuild() for another run")
         st = self.station
@@ -152,7 +158,7 @@ class Session:
         base.update(summary_base or {})
         self._ran = True
         return Executive(self.assembly, recorder=recorder, duration=duration, stop=stop, notifier=notifier,
-                         observers=observers, summary_base=base, schedule=schedule)
+                         observers=observers, summary_base=base, schedule=schedule, online=online)
 
     def run(self, out: str | Path | None = None, *, duration: float | None = None, record: bool = True,
             stop: StopRequest | None = None, observers: Sequence[Observer] = ()) -> RunResult:

@@ -192,7 +192,7 @@ def test_virtual_clock_is_deterministic(station_from, run_station):
 
 def test_header_has_units(station_from, run_station):
     _, _, out = run_station(station_from(FAKE_STATION), duration=0.3)
-    assert (out / "scan.csv").read_text().splitlines()[0] == "t[s],y[m],u[m]"
+    assert (out / "scan.csv").read_text().splitlines()[0] == "t[s],y[m],u[m],status__sensor[1],status__actuator[1]"
     assert (out / "station.yaml").read_text() == station_from(FAKE_STATION).text
 
 

@@ -179,7 +179,8 @@ def test_observers_see_the_start_every_second_and_the_end(station_from):
     assert seen[0]["state"] == "running" and seen[0]["scans"] == 0
     last = seen[-1]
     assert last["state"] == "ended" and last["ended"] == "duration" and last["exit_code"] == 0
-    assert last["scans"] == 20 and last["devices"]["sensor"] == {"ok": 20, "stale": 0, "fault": 0, "warnings": 0}
+    assert last["scans"] == 20 and last["devices"]["sensor"] == {"ok": 20, "stale": 0, "fault": 0, "warnings": 0,
+                                                                  "state": "OK", "reason": ""}
     assert last["pid"] == os.getpid() and last["station"] == "fake"
 
 

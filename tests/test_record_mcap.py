@@ -5,6 +5,7 @@ import json
 import os
 import struct
 import sys
+import time
 
 import pytest
 from conftest import ROOT
@@ -52,13 +53,15 @@ def test_format_both_writes_every_csv_row_as_one_mcap_message(tmp_path):
     props = json.loads(schema.data)["properties"]
     assert list(props) == names and [p["unit"] for p in props.values()] == units  # every column, with its unit
     assert props["F_hat"]["unit"] == "N" and props["v"]["unit"] == "m/s"
+    summary = json.loads((out / "summary.json").read_text())
+    start = summary["start_ns"]  # the first deadline on the UNIX epoch: absolute log times
+    assert abs(start / 1e9 - time.time()) < 3600 and metadata["hilsplc.run"]["start_ns"] == str(start)
     for k, ((_, ch, msg), row) in enumerate(zip(messages, rows)):
         data = json.loads(msg.data)
         assert list(data) == names and list(data.values()) == row  # the same values, exactly
-        assert msg.log_time == msg.publish_time == round(row[0] * 1e9) and msg.sequence == k
+        assert msg.log_time == msg.publish_time == start + round(row[0] * 1e9) and msg.sequence == k
         assert ch.id == channel.id
-    assert messages[0][2].log_time == 0
-    summary = json.loads((out / "summary.json").read_text())
+    assert messages[0][2].log_time == start
     assert json.loads(attachments["summary.json"].data)["scans"] == summary["scans"] == 100
     assert attachments["summary.json"].media_type == "application/json"
     assert metadata["hilsplc.run"]["ended"] == "duration" and metadata["hilsplc.run"]["station"] == "sim-exp1-hils"
@@ -67,8 +70,9 @@ def test_format_both_writes_every_csv_row_as_one_mcap_message(tmp_path):
 def test_format_mcap_writes_no_csv(tmp_path):
     out = run(tmp_path, "mcap", duration=3.0)
     assert not (out / "scan.csv").exists()
-    messages, _, _ = read_mcap(out / "scan.mcap")
-    assert [m.log_time for _, _, m in messages] == [k * 100_000_000 for k in range(30)]
+    messages, _, metadata = read_mcap(out / "scan.mcap")
+    start = int(metadata["hilsplc.run"]["start_ns"])
+    assert [m.log_time - start for _, _, m in messages] == [k * 100_000_000 for k in range(30)]
 
 
 def recorder(registry, tmp_path, fmt="mcap", fsync_interval=0.02):

@@ -320,7 +320,8 @@ def test_a_stale_write_counts_against_the_stale_limit(station_from):
                                       "transmit queue full")
     assert "<Status" not in result.reason
     assert ex._scan_plan.stale_total("actuator") == 4 * 3 + 3
-    assert result.summary["device_counts"]["actuator"] == {"ok": 23 - 15, "stale": 15, "fault": 1, "warnings": 0}
+    assert result.summary["device_counts"]["actuator"] == {"ok": 23 - 15, "stale": 15, "fault": 1, "warnings": 0,
+                                                           "state": "FAULT", "reason": result.fault["reason"]}
 
 
 def test_a_device_stale_in_read_and_write_counts_each_scan_once(station_from):

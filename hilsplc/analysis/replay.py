@@ -57,7 +57,9 @@ from hilsplc.contract.hookspecs import hookimpl
 from hilsplc.contract.params import Param
 from hilsplc.errors import HilsError, StationError
 from hilsplc.record.recorder import SCAN_CSV, STATION_COPY, SUMMARY
+from hilsplc.scan.online import ChangeRefused, Online
 from hilsplc.session import Session
+from hilsplc.station.image import STATUS_PREFIX, status_signal
 from hilsplc.station.registry import Registry, load_registry
 from hilsplc.station.spec import parse_station
 
@@ -205,7 +207,9 @@ class RecordedDevice(Device):
     TYPE = "replay.recorded"
     SIMULATED = True
     PARAMS = (Param("run", "str", doc="the recorded run directory"),
-              Param("writes", "mapping", doc="signal -> unit: what the device wrote in the run"))
+              Param("writes", "mapping", doc="signal -> unit: what the device wrote in the run"),
+              Param("status", "bool", default=False,
+                    doc="replay the device's recorded status column too: STALE in the scans it was STALE"))
 
     def ports(self) -> Ports:
         return Ports({}, {str(k): str(v) for k, v in self.params["writes"].items()})
@@ -220,16 +224,24 @@ class RecordedDevice(Device):
                 store.append(row[col])
         self._slots = [self.slot[str(name)] for name in self.params["writes"]]
         self._row = 0
+        self._stale = array("b")
+        status_col = index.get(status_signal(self.name)) if self.params["status"] else None
+        if status_col is not None:
+            self._stale.extend(1 if row[status_col] == 1.0 else 0 for row in rec.rows())
+        self._n = len(self._columns[0]) if self._columns else (len(self._stale) if status_col is not None else -1)
+        self.stale_reason = "STALE in the recorded run"
 
     def read(self, t: float) -> Status:
         i = self._row
-        if self._columns and i >= len(self._columns[0]):
+        if 0 <= self._n <= i:
             self.fault_reason = f"no recorded row for t = {t} s"
             return Status.FAULT
         image = self.image
         for slot, store in zip(self._slots, self._columns):
             image[slot] = store[i]
         self._row = i + 1
+        if self._stale and self._stale[i]:
+            return Status.STALE
         return Status.OK
 
 
@@ -241,6 +253,7 @@ class RecordingCheck(Device):
 
     TYPE = "replay.check"
     SIMULATED = True
+    STATUS_COLUMN = False  # hilsplc's own instrument, not a device of the run: no column of its own
     PARAMS = (Param("run", "str", doc="the recorded run directory"),
               Param("reads", "mapping", doc="signal -> unit: the block outputs to compare"))
 
@@ -314,8 +327,14 @@ def replay_session(rec: Recording, sets: Sequence[str], registry: Registry) -> S
     while check in writers:
         check += "_"
     outputs = {str(s["name"]): str(s["unit"]) for s in rec.signals if str(s["writer"]).startswith("blocks.")}
-    devices = [f"devices.{name}=" + json.dumps({"type": RecordedDevice.TYPE, "run": str(rec.dir), "writes": writes})
-               for name, writes in writers.items()]
+    # in the run's device order (its status columns'), so that the replay's columns are the run's
+    scanned = [str(s["name"])[len(STATUS_PREFIX):] for s in rec.signals
+               if s["writer"] == "scan" and str(s["name"]).startswith(STATUS_PREFIX)]
+    order = [*scanned, *(w for w in writers if w not in scanned)]
+    devices = [f"devices.{name}=" + json.dumps({"type": RecordedDevice.TYPE, "run": str(rec.dir),
+                                                "writes": writers.get(name, {}), "status": name in scanned,
+                                                "stale_limit": None})
+               for name in order]
     if outputs:
         devices.append(f"devices.{check}=" + json.dumps({"type": RecordingCheck.TYPE, "run": str(rec.dir),
                                                           "reads": outputs}))
@@ -344,8 +363,16 @@ def replay(run_dir: Path, sets: Sequence[str], out: Path | None,
     out = out or _default_out(run_dir)
     base = {"replay_of": str(rec.dir), "overrides": [*rec.overrides, *sets],
             "replay": {"of": str(rec.dir), "sets": list(sets), "rows_recorded": n_rows}}
+    online = Online(session.assembly)
+    changes = rec.summary.get("changes") or []
+    try:  # the run's online changes (tunes, forces), each after as many scans as in the run
+        if not isinstance(changes, list) or not all(isinstance(c, dict) for c in changes):
+            raise ChangeRefused(f"changes must be a list of objects, not {changes!r:.60}")
+        online.script(changes)
+    except (ChangeRefused, StationError, KeyError, TypeError, ValueError) as exc:
+        rec.refuse(SUMMARY, f"a recorded online change cannot be applied again: {exc}")
     result = session.executive(out, duration=(slots[-1] + 1) * rec.period, summary_base=base,
-                               schedule=slots).run()
+                               schedule=slots, online=online).run()
     return result.exit_code, out, result.summary
 
 

@@ -109,10 +109,11 @@ class Dynamics(Block):
 
     TYPE = "hils.dynamics"
     PARAMS: ClassVar[tuple[Param, ...]] = (
-        Param("m", unit="kg", default=10.0, minimum=0.0, exclusive_minimum=True, doc="mass of the moving frame"),
-        Param("F_D", unit="N", default=4.33, doc="constant resistance of the slide guide"),
-        Param("d", unit="1", default=0.994, minimum=0.0, maximum=1.0,
-              doc="damping coefficient (adaptive: its initial value)"),
+        Param("m", unit="kg", default=10.0, minimum=0.0, exclusive_minimum=True, tunable=True,
+              doc="mass of the moving frame"),
+        Param("F_D", unit="N", default=4.33, tunable=True, doc="constant resistance of the slide guide"),
+        Param("d", unit="1", default=0.994, minimum=0.0, maximum=1.0, tunable=True,
+              doc="damping coefficient (adaptive: its initial value; tuned online, the d it moves on from)"),
         # no default: Eq. 3 verbatim (form: paper) diverges against a stiff soil (hilsplc stability),
         # so a station must say which form it drives the rig with
         Param("form", "choice", choices=FORMS,
@@ -123,7 +124,7 @@ class Dynamics(Block):
               doc="signals [N] subtracted from F_t: virtual traction loads (Eq. 6), obstacles"),
         Param("forces", "names", default=(), check=_distinct,
               doc="signals [N] added to F_t: external disturbances"),
-        Param("b", unit="N*s/m", default=0.0,
+        Param("b", unit="N*s/m", default=0.0, tunable=True,
               doc="virtual viscous damper: F_t -= b v_{t-1} (every form; shifts the equilibrium by b v)"),
         Param("record_d", "bool", default=False,
               doc="also write the signal d for the non-adaptive forms (adaptive always writes d, c_s_est)"),
@@ -208,6 +209,20 @@ class Dynamics(Block):
             self._lam = math.exp(-dt / p["T_forget"])
             self._p0 = 1.0 / (p["dv_min"] * p["dv_min"])  # prior worth one sample at the threshold
             self._m_over_dt = p["m"] / dt
+
+    def on_tune(self, name: str, value: float) -> None:
+        """m, F_D, d and b take effect from the next scan on; the velocity history is kept. The
+        adaptive form takes a tuned ``d`` (bounded to ``[d_min, d_max]``) as the d it moves on from."""
+        if name == "m":
+            self._m = value
+            if self._form == _ADAPTIVE:
+                self._m_over_dt = value / self._dt
+        elif name == "F_D":
+            self._fd = value
+        elif name == "b":
+            self._b = value
+        elif name == "d":
+            self._dd = min(max(value, self._d_min), self._d_max) if self._form == _ADAPTIVE else value
 
     def initial_estimate(self) -> float:
         """The adaptive form's initial c_s estimate [N s/m]: ``c_s0``, or the stiffness for which

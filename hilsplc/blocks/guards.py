@@ -53,6 +53,7 @@ class Limit(Block):
     """Bounds [min, max] and a rate limit on a signal: clamp it into an output signal, or fault the run."""
 
     TYPE = "hils.limit"
+    GUARD = True
     PARAMS: ClassVar[tuple[Param, ...]] = (
         Param("signal", "str", check=check_signal_name, doc="the signal to limit"),
         Param("unit", "str", check=_known_unit, doc="its unit (as the signal's writer declares it, e.g. m/s)"),
@@ -160,6 +161,7 @@ class DivergenceGuard(Block):
     """Faults the run when the velocity [m/s] exceeds max_abs or oscillates: reversals within a sliding window."""
 
     TYPE = "hils.divergence_guard"
+    GUARD = True
     PARAMS: ClassVar[tuple[Param, ...]] = (
         Param("signal", "str", default="v", check=check_signal_name, doc="the velocity signal [m/s] to watch"),
         Param("max_abs", unit="m/s", default=0.1, nullable=True, minimum=0.0, exclusive_minimum=True,

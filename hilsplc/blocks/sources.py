@@ -13,7 +13,7 @@ class ConstantLoad(Block):
 
     TYPE = "hils.constant_load"
     PARAMS: ClassVar[tuple[Param, ...]] = (
-        Param("F_vir", unit="N", default=0.0, doc="virtual traction load"),
+        Param("F_vir", unit="N", default=0.0, tunable=True, doc="virtual traction load"),
         Param("start", unit="s", default=0.0, minimum=0.0, doc="time from which the load applies"),
     )
     WRITES = {"F_vir": "N"}
@@ -22,6 +22,9 @@ class ConstantLoad(Block):
         self._i = self.slot["F_vir"]
         self._f = self.params["F_vir"]
         self._start = self.params["start"]
+
+    def on_tune(self, name: str, value: float) -> None:
+        self._f = value  # F_vir, the only tunable parameter
 
     def reset(self) -> None:
         self.image[self._i] = self._f if self._start <= 0.0 else 0.0
@@ -35,7 +38,7 @@ class WheelCommand(Block):
 
     TYPE = "hils.wheel_command"
     PARAMS: ClassVar[tuple[Param, ...]] = (
-        Param("omega", unit="deg/s", doc="commanded wheel angular velocity"),
+        Param("omega", unit="deg/s", tunable=True, doc="commanded wheel angular velocity"),
         Param("start", unit="s", default=0.0, minimum=0.0, doc="time at which the wheel starts"),
         Param("stop", unit="s", default=None, nullable=True, minimum=0.0,
               doc="time at which the command returns to zero (none: never)"),
@@ -48,6 +51,9 @@ class WheelCommand(Block):
         self._start = self.params["start"]
         stop = self.params["stop"]
         self._stop = math.inf if stop is None else stop
+
+    def on_tune(self, name: str, value: float) -> None:
+        self._w = math.radians(value)  # omega, the only tunable parameter
 
     def reset(self) -> None:
         self.image[self._i] = 0.0

@@ -1,4 +1,5 @@
 """The ``hilsplc`` command: run, check, safe, plugins, unit, status, recover (the station and run commands);
+set, force, unforce (a running station's online changes);
 compare, metrics, stability, sweep, experiment, plot, replay (the analysis commands).
 
 Exit status: 0 the run ended normally (duration reached, or stopped by SIGINT/SIGTERM);
@@ -16,7 +17,7 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 from hilsplc import __version__
-from hilsplc.cli import plugin_commands, record_commands, station_commands, status_command
+from hilsplc.cli import online_commands, plugin_commands, record_commands, station_commands, status_command
 from hilsplc.cli.common import error
 from hilsplc.contract.logs import configure_logging
 from hilsplc.errors import HilsError
@@ -43,6 +44,7 @@ def make_parser() -> argparse.ArgumentParser:
     station_commands.add_parsers(sub)
     plugin_commands.add_parsers(sub)
     status_command.add_parsers(sub)
+    online_commands.add_parsers(sub)
     record_commands.add_parsers(sub)
     from hilsplc.cli import analysis_commands  # light: each command imports its analysis when it runs
     analysis_commands.add_parsers(sub)

@@ -79,11 +79,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     if stop.requested:  # a stop signal while the station was being loaded: nothing was opened
         print(f"{station.name}: stopped by {stop.why} before the run started (nothing was opened)", file=sys.stderr)
         return EXIT_OK
+    servers = online_servers(exe, station, args.live, out)  # a live server that cannot bind: exit 2, nothing opened
     if not args.quiet:
         print(f"run {station.name!r} ({clock_name} clock, period {station.scan.period:g} s, "
               f"{'duration ' + format(duration, 'g') + ' s' if duration else 'until stopped'}) -> {out}",
               file=sys.stderr)
-    result = exe.run()
+    try:
+        result = exe.run()
+    finally:
+        for server in reversed(servers):
+            server.close()
     if result.ended == "refused":  # the hardware is another process's: one line, exit 2
         error(f"run refused: {result.reason} (nothing was started)")
         return result.exit_code
@@ -111,6 +116,53 @@ def cmd_run(args: argparse.Namespace) -> int:
             safety = "safe outputs written"
         error(f"run ended by a fault: {result.reason} ({safety})")
     return result.exit_code
+
+
+def live_address(text: str, default_host: str) -> tuple[str, int]:
+    """``[HOST:]PORT`` (``--live``) as (host, port); UsageError naming ``--live``."""
+    host, sep, port = text.rpartition(":")
+    host = host.strip("[]") if sep else default_host
+    try:
+        number = int(port)
+    except ValueError:
+        raise UsageError(f"expected [HOST:]PORT, got {shown(text)}", option="--live") from None
+    if not 0 <= number <= 65535 or not host or bad_char(host, key=True):
+        raise UsageError(f"expected [HOST:]PORT with a port from 0 to 65535, got {shown(text)}", option="--live")
+    return host, number
+
+
+def online_servers(exe: Any, station: Any, live_option: str | None, out: Path) -> list[Any]:
+    """Start the run's live server (``--live`` or ``live.port``) now, and the control socket once the run
+    directory exists; returns them, to be closed after the run."""
+    from hilsplc.online.control import ControlServer
+
+    live = station.live
+    servers: list[Any] = []
+    host, port = live.host, live.port
+    if live_option is not None:
+        host, port = live_address(live_option, live.host)
+    if port is not None:
+        from hilsplc.online.live import LiveServer, is_loopback
+
+        server = LiveServer(exe, host=host, port=port)
+        exe.live_url = server.start()
+        servers.append(server)
+        print(f"live: {exe.live_url} (Foxglove: Open connection, Foxglove WebSocket; "
+              f"{'read-only' if server.read_only else 'parameters and forces allowed'})", file=sys.stderr)
+        if not is_loopback(host) and not server.read_only:
+            print(f"hilsplc run: WARNING: live.allow_changes on {host}, not loopback: anyone who can reach port "
+                  f"{port} can change parameters and force signals, and so move the rig (the Foxglove protocol has "
+                  "no authentication); prefer an SSH tunnel to a loopback port", file=sys.stderr)
+    if live.control:
+        control = ControlServer(out, exe.online, wait=max(5.0, 20 * station.scan.period))
+
+        def control_socket() -> None:
+            control.start()
+            exe.control_path = str(control.path)
+
+        exe.on_open.append(control_socket)
+        servers.append(control)
+    return servers
 
 
 def cmd_unit(args: argparse.Namespace) -> int:
@@ -155,6 +207,9 @@ def add_parsers(sub: Any) -> None:
     r.add_argument("--out", metavar="DIR", help="run directory (default: RECORD_DIR/NAME-TIMESTAMP)")
     r.add_argument("--seed", type=int, help="random seed (default: station.seed)")
     r.add_argument("-q", "--quiet", action="store_true")
+    r.add_argument("--live", metavar="[HOST:]PORT",
+                   help="serve the run live over the Foxglove WebSocket protocol (needs hilsplc[live]; "
+                        "default host 127.0.0.1; port 0: a free one)")
     r.set_defaults(fn=cmd_run)
 
     c = sub.add_parser("check", help="validate a station without touching hardware")

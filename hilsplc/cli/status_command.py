@@ -10,7 +10,8 @@ from typing import Any
 
 from hilsplc.errors import UsageError
 from hilsplc.scan.executive import EXIT_OK
-from hilsplc.scan.status import format_status, read_run
+from hilsplc.scan.status import read_run
+from hilsplc.scan.status_text import format_status
 from hilsplc.scan.stop import StopNow, StopRequest
 
 

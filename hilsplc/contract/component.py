@@ -66,18 +66,17 @@ import enum
 import functools
 import logging
 import warnings
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
-from pathlib import Path
+from collections.abc import Mapping
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Any, ClassVar, Literal, Self, TypeVar, final
+from typing import Any, ClassVar, Literal, Self, TypeVar, final
 
+from hilsplc.contract.context import Context, Ports
 from hilsplc.contract.logs import component_logger
 from hilsplc.contract.params import Param, Schema
+from hilsplc.contract.tuning import Tunable
 from hilsplc.errors import HilsError, StationError
 
-if TYPE_CHECKING:
-    from hilsplc.contract.clock import Clock
+__all__ = ["DEVICE_STATES", "LIFECYCLE_STEPS", "Block", "Component", "Context", "Device", "Ports", "Status"]
 
 
 class Status(enum.IntEnum):
@@ -95,44 +94,12 @@ class Status(enum.IntEnum):
     """The device is in fault; ``fault_reason`` says why. The executive faults the run."""
 
 
-@dataclass(frozen=True)
-class Ports:
-    """Signals a component reads from and writes to the process image: port name -> unit."""
-
-    reads: Mapping[str, str] = field(default_factory=dict)
-    writes: Mapping[str, str] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class Context:
-    """What the station gives a component when it is built.
-
-    ``period`` is the scan period [s]; ``clock`` the station's clock (read time only
-    through it; its ``now()`` has an arbitrary origin: use it for intervals and timeouts.
-    The scan time ``t`` that ``read``/``update``/``write`` receive starts at 0 with the first
-    scan and is ``k * period`` for slot ``k``); ``seed`` the run's random seed (derive
-    per-component generators from it); ``station_dir`` the folder of the station file (for
-    relative paths); ``lookup`` returns another device of the station by instance name (valid
-    from ``link`` on; :meth:`Component.resource` is the checked way to use it); ``devices``
-    returns every device of the station by name (for error messages).
-    """
-
-    name: str
-    period: float
-    clock: Clock
-    seed: int
-    station_dir: Path
-    lookup: Callable[[str], Device]
-    source: str = ""
-    devices: Callable[[], Mapping[str, Device]] = lambda: {}
-
-
 R = TypeVar("R", bound="Device")
 """A device class a component uses as a resource (:meth:`Component.resource`)."""
 
 
-class Component:
-    """Common part of devices and blocks: parameters, ports, binding."""
+class Component(Tunable):
+    """Common part of devices and blocks: parameters, ports, binding, tuning (:class:`Tunable`)."""
 
     TYPE: ClassVar[str] = ""
     """The type name used in station files, e.g. ``"sim.force_sensor"``."""
@@ -172,7 +139,7 @@ class Component:
         Here: abstract methods left unimplemented. The registry refuses a class with problems.
         """
         return [f"abstract method {m}() is not implemented"
-                for m in sorted(getattr(cls, "__abstractmethods__", ()))]
+                for m in sorted(getattr(cls, "__abstractmethods__", ()))] + cls._tune_problems()
 
     def ports(self) -> Ports:
         """The ports of this instance (default: the class's READS and WRITES).
@@ -260,6 +227,11 @@ class Device(Component):
     state: DeviceState = "built"
     """Where the device is in its lifecycle (:data:`DEVICE_STATES`); set by the base class."""
 
+    STATUS_COLUMN: ClassVar[bool] = True
+    """Whether the record carries this device's status column ``status__NAME`` (0 OK, 1 STALE, 2 FAULT
+    per scan; :meth:`hilsplc.station.image.ProcessImage.with_status`); False only for hilsplc's own
+    instruments (a replay's check)."""
+
     def __init_subclass__(cls, **kwargs: Any) -> None:
         """Compute the class's abstract methods (as ``abc.update_abstractmethods`` does), plus
         ``read`` and ``write`` when it implements neither and is no ``SHARED_RESOURCE``: Python
@@ -302,7 +274,7 @@ class Device(Component):
         if not (cls.implements("read") or cls.implements("write") or cls.SHARED_RESOURCE):
             problems.append("implements neither read() nor write() (a device that only serves other "
                             "devices declares SHARED_RESOURCE = True)")
-        return problems + [_override_problem(step) for step in cls.overridden_steps()]
+        return problems + [_override_problem(step) for step in cls.overridden_steps()] + cls._tune_problems()
 
     @classmethod
     def implements(cls, method: str) -> bool:
@@ -484,6 +456,10 @@ class Block(Component, abc.ABC):
     :class:`hilsplc.FaultError` from ``update``: the executive then writes the safe
     outputs and ends the run with exit status 3.
     """
+
+    GUARD: ClassVar[bool] = False
+    """True for a guard or limit between the blocks and the outputs (``hils.limit``): a signal it writes
+    cannot be forced online (the forced value would bypass it; see :mod:`hilsplc.scan.online`)."""
 
     def reset(self) -> None:
         """Set the initial state (and initial values of the signals it writes)."""

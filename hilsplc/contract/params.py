@@ -30,6 +30,8 @@ REQUIRED: Any = _Required()
 """Default of a parameter that the station must give."""
 
 _KINDS = ("float", "int", "str", "bool", "choice", "list", "names", "mapping", "any")
+TUNABLE_KINDS = ("float", "int", "bool", "choice")
+"""The kinds of parameter that may be declared ``tunable``."""
 
 
 @dataclass(frozen=True)
@@ -46,6 +48,10 @@ class Param:
     A str (or each of names) may hold no control character but tab, LF and CR.
     ``check``, when given, is called with the converted value and returns an error
     message (reported with the value's file, line and column) or None.
+    ``tunable``: the value may be changed while a run lasts (online mode: ``hilsplc set``, a
+    Foxglove parameter), validated exactly as here and applied at a scan boundary through the
+    component's ``on_tune`` (:meth:`hilsplc.contract.component.Component.tune`); only float, int,
+    bool and choice parameters may be tunable.
     Messages show at most about 60 characters of an offending value.
     """
 
@@ -60,6 +66,7 @@ class Param:
     nullable: bool = False
     finite: bool = True
     doc: str = ""
+    tunable: bool = False
     check: Callable[[Any], str | None] | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -67,6 +74,9 @@ class Param:
             raise ValueError(f"Param {self.name!r}: unknown kind {self.kind!r}")
         if self.unit is not None and not units.is_known(self.unit):
             raise ValueError(f"Param {self.name!r}: unknown unit {self.unit!r}")
+        if self.tunable and self.kind not in TUNABLE_KINDS:
+            raise ValueError(f"Param {self.name!r}: a {self.kind} parameter cannot be tunable "
+                             f"(only {', '.join(TUNABLE_KINDS)})")
 
     @property
     def required(self) -> bool:
@@ -84,6 +94,8 @@ class Param:
             hi = "" if self.maximum is None else f"<={self.maximum}"
             bits.append(f"{lo}x{hi}")
         bits.append("required" if self.required else f"default {self.default!r}")
+        if self.tunable:
+            bits.append("tunable")
         return f"{self.name}: {' '.join(bits)}" + (f" -- {self.doc}" if self.doc else "")
 
     def coerce(self, value: Any, where: Location | None, key: str) -> Any:

@@ -9,12 +9,17 @@ a station asking for it without the package is refused at load, see :func:`mcap_
 * the channel's schema is a JSON Schema (encoding ``jsonschema``) listing every field with
   its unit (the keyword ``unit`` and the description ``"F_hat [N], written by devices.force"``);
 * one message per recorded scan (encoding ``json``): ``{"t": 0.1, "F_hat": 12.5, ...}``, floats
-  written exactly (``repr``, as in ``scan.csv``); ``log_time`` and ``publish_time`` are the scan's
-  station time in nanoseconds, ``round(t * 1e9)``: 0 at the run's first scan, increasing with it;
+  written exactly (``repr``, as in ``scan.csv``); ``log_time`` and ``publish_time`` are absolute:
+  the scan's deadline on the UNIX epoch in nanoseconds, ``start_ns + round(t * 1e9)``, where
+  ``start_ns`` is the wall time of the first scan's deadline (so a record lines up with a camera or
+  a ROS bag in Foxglove; on the virtual clock, the run's start plus its station time);
   ``sequence`` is the row number;
+* the online changes (:mod:`hilsplc.scan.online`: tunes, forces) as messages of the topic
+  ``changes`` (JSON: ``t``, ``scan``, ``op``, ``key``, ``old``, ``new``, ``source``), at the log time
+  of the scan from which each holds;
 * at close, the final summary as the attachment ``summary.json`` (``application/json``) and the
-  metadata record ``hilsplc.run`` (station, start, how it ended, scans), then mcap's summary
-  section and footer.
+  metadata record ``hilsplc.run`` (station, start, ``start_ns``, how it ended, scans), then mcap's
+  summary section and footer. The chunks are flushed at least once a second while the run lasts.
 
 **Off the scan path, and out of the process.** Encoding a row as JSON and as an MCAP record
 costs ~20 us of Python: done in a thread of the run's process it would hold the interpreter
@@ -49,7 +54,8 @@ import sys
 import threading
 import time
 from array import array
-from collections.abc import Callable
+from collections import deque
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -59,6 +65,14 @@ MCAP_FILE = "scan.mcap"
 TOPIC = "scan"
 """The topic (and record group) of the scan rows."""
 SCHEMA_NAME = "hilsplc.scan"
+CHANGES_TOPIC = "changes"
+"""The topic of the online changes (tunes, forces)."""
+CHANGE_SCHEMA_NAME = "hilsplc.change"
+CHANGE_SCHEMA = {"title": CHANGE_SCHEMA_NAME, "type": "object", "properties": {
+    "t": {"type": "number", "unit": "s", "description": "scan time from which the change holds"},
+    "scan": {"type": "integer", "description": "scans done before it"},
+    "op": {"type": "string", "enum": ["set", "force", "unforce"]},
+    "key": {"type": "string"}, "old": {}, "new": {}, "source": {"type": "string"}}}
 
 
 THREAD_JOIN = 5.0
@@ -87,7 +101,8 @@ FEED_INTERVAL = 0.05
 """Seconds between two batches of rows sent to the writer process."""
 CLOSE_TIMEOUT = 60.0
 """Seconds close() waits for the writer process to write what it was sent and finish the file."""
-_BATCH, _SUMMARY = b"R", b"S"  # the two records of the pipe: a batch of rows, the run summary
+_BATCH, _SUMMARY, _START, _CHANGE = b"R", b"S", b"T", b"C"  # the records of the pipe: a batch of rows,
+# the run summary, the start time (UNIX ns of t = 0) and an online change
 _COUNT, _LENGTH = struct.Struct("<I"), struct.Struct("<Q")
 
 
@@ -119,6 +134,15 @@ class McapSink:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._failed: str | None = None
+        self.start_ns: int | None = None
+        """UNIX time [ns] of the first scan's deadline (set by the recorder before the first row)."""
+        self._start_sent = False
+        self.changes: deque[bytes] = deque()
+        """Online changes queued for the writer process (JSON; appended on the scan thread)."""
+
+    def change(self, entry: Mapping[str, Any]) -> None:
+        """Queue an online change for the ``changes`` topic (a deque append: the feeder sends it)."""
+        self.changes.append(json.dumps(entry, default=str).encode())
 
     def open(self) -> None:
         """Create ``scan.mcap``, start the writer process and the feeder thread. Raises OSError."""
@@ -158,14 +182,22 @@ class McapSink:
     def feed(self) -> None:
         """Send every queued row to the writer process as one batch. Raises OSError."""
         with self._lock:
+            if not self._start_sent and self.start_ns is not None:
+                self._send(_START + _LENGTH.pack(self.start_ns))
+                self._start_sent = True
             rows, width = self.rows, self._width
             n = len(rows) // width  # whole rows: the scan thread may be between its two appends
-            if not n:
-                return
-            data = rows[:n * width].tobytes()  # native doubles: the writer process runs on this machine
-            del rows[:n * width]
-            self._send(_BATCH + _COUNT.pack(n) + data)
-            self.sent += n
+            if n and not self._start_sent:  # rows before a start time (a recorder used without one)
+                self._send(_START + _LENGTH.pack(0))
+                self._start_sent = True
+            if n:
+                data = rows[:n * width].tobytes()  # native doubles: the writer process runs on this machine
+                del rows[:n * width]
+                self._send(_BATCH + _COUNT.pack(n) + data)
+                self.sent += n
+            while self.changes:
+                blob = self.changes.popleft()
+                self._send(_CHANGE + _LENGTH.pack(len(blob)) + blob)
 
     def _loop(self) -> None:
         rows = self.rows
@@ -289,7 +321,8 @@ def write_mcap(inp: BinaryIO) -> None:
         writer.start(profile="", library=hdr["library"])
         schema = writer.register_schema(SCHEMA_NAME, "jsonschema", json.dumps(hdr["schema"]).encode())
         channel = writer.register_channel(TOPIC, "json", schema)
-        add, seq = writer.add_message, 0
+        changes_channel = -1
+        add, seq, change_seq, start_ns = writer.add_message, 0, 0, 0
         interval, last = float(hdr["flush_interval"]), time.monotonic()
         while tag := inp.read(1):
             if tag == _BATCH:
@@ -300,7 +333,7 @@ def write_mcap(inp: BinaryIO) -> None:
                         text = json.dumps({k: v if math.isfinite(v) else None for k, v in zip(names, row)})
                     else:
                         text = template % row
-                    ns = round(row[0] * 1e9)
+                    ns = start_ns + round(row[0] * 1e9)
                     add(channel, log_time=ns, data=text.encode(), publish_time=ns, sequence=seq)
                     seq += 1
                 if time.monotonic() - last >= interval:
@@ -308,14 +341,26 @@ def write_mcap(inp: BinaryIO) -> None:
                     if hdr["fsync"]:
                         os.fsync(f.fileno())
                     last = time.monotonic()
+            elif tag == _START:
+                (start_ns,) = _LENGTH.unpack(inp.read(_LENGTH.size))
+            elif tag == _CHANGE:
+                (n,) = _LENGTH.unpack(inp.read(_LENGTH.size))
+                blob = inp.read(n)
+                if changes_channel < 0:
+                    changes_channel = writer.register_channel(CHANGES_TOPIC, "json", writer.register_schema(
+                        CHANGE_SCHEMA_NAME, "jsonschema", json.dumps(CHANGE_SCHEMA).encode()))
+                ns = start_ns + round(float(json.loads(blob).get("t") or 0.0) * 1e9)
+                add(changes_channel, log_time=ns, data=blob, publish_time=ns, sequence=change_seq)
+                change_seq += 1
             elif tag == _SUMMARY:
                 (n,) = _LENGTH.unpack(inp.read(_LENGTH.size))
                 summary = json.loads(inp.read(n))
-                ns = round(float(summary.get("duration") or 0.0) * 1e9)
+                ns = start_ns + round(float(summary.get("duration") or 0.0) * 1e9)
                 writer.add_attachment(create_time=ns, log_time=ns, name="summary.json", media_type="application/json",
                                       data=json.dumps(summary).encode())
-                writer.add_metadata("hilsplc.run", {k: str(summary.get(k)) for k in
-                                                    ("station", "started", "ended", "reason", "scans")})
+                meta = {k: str(summary.get(k)) for k in ("station", "started", "ended", "reason", "scans")}
+                meta["start_ns"] = str(start_ns)
+                writer.add_metadata("hilsplc.run", meta)
             else:
                 raise ValueError(f"unknown record {tag!r} from the recorder")
         writer.finish()

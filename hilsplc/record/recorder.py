@@ -94,6 +94,7 @@ class Recorder:
         self.dir = Path(out_dir)
         self.format = format
         self.mcap: McapSink | None = None
+        self.start_ns: int | None = None
         """The MCAP writer while the record is open with format ``mcap`` or ``both``, else None."""
         self.image = image
         self.station_text = station_text
@@ -192,6 +193,19 @@ class Recorder:
             except OSError as exc:
                 left.append(f"{d} ({_why(exc)})")
         return f"; could not remove {', '.join(left)}" if left else ""
+
+    def start(self, start_ns: int) -> None:
+        """The UNIX time [ns] of the first scan's deadline (before the first row): the MCAP record's log
+        times count from it."""
+        self.start_ns = start_ns
+        if self.mcap is not None:
+            self.mcap.start_ns = start_ns
+
+    def change(self, entry: Any) -> None:
+        """An online change (:mod:`hilsplc.scan.online`), on the scan thread: queued for the MCAP record's
+        ``changes`` topic (the summary's ``changes`` holds every change in any format)."""
+        if self.mcap is not None:
+            self.mcap.change(entry)
 
     # ---- the scan path ---------------------------------------------------------------------
     def bind_row(self) -> Callable[[float], None]:

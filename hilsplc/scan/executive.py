@@ -83,16 +83,17 @@ from pathlib import Path
 from typing import Any
 
 from hilsplc.contract.component import Device, Status
-from hilsplc.errors import DeviceError, FaultError, HilsError, RecordError
+from hilsplc.errors import FaultError, HilsError, RecordError
 from hilsplc.ports import PortBusyError
 from hilsplc.record.recorder import Recorder
-from hilsplc.scan.health import WarningWatch
-from hilsplc.scan.lifecycle import ShutdownReport, deadlines, shutdown
+from hilsplc.scan.health import WarningWatch, beat_slots
+from hilsplc.scan.lifecycle import ShutdownReport, deadlines, guarded, shutdown
+from hilsplc.scan.online import Online
 from hilsplc.scan.overrun import OverrunMonitor
 from hilsplc.scan.plan import ScanPlan
 from hilsplc.scan.scheduler import SchedulerState, apply_realtime, describe_realtime
 from hilsplc.scan.stop import StopNow, StopRequest
-from hilsplc.scan.summary import RunState, describe_end, run_summary, snapshot
+from hilsplc.scan.summary import RunState, count_devices, describe_end, online_facts, run_summary, snapshot
 from hilsplc.scan.timing import CHUNK, RunTiming
 from hilsplc.station.assembly import Assembly
 from hilsplc.systemd.notify import Notifier
@@ -146,7 +147,7 @@ class Executive:
     def __init__(self, assembly: Assembly, *, recorder: Recorder | None = None, duration: float | None = None,
                  stop: StopRequest | None = None, summary_base: dict[str, Any] | None = None,
                  notifier: Notifier | None = None, observers: Sequence[Observer] = (),
-                 schedule: Sequence[int] | None = None):
+                 schedule: Sequence[int] | None = None, online: Online | None = None):
         if duration is not None and not (math.isfinite(duration) and duration > 0):
             raise ValueError(f"duration must be a positive finite number of seconds, got {duration}")
         if schedule is not None and (not schedule or schedule[0] != 0
@@ -176,6 +177,17 @@ class Executive:
         self.device_warnings = WarningWatch(assembly.devices, {
             s.name: s.max_warnings for s in assembly.station.devices if s.max_warnings is not None})
         self._next_beat_wall = 0.0
+        self.online = online if online is not None else Online(assembly)
+        """The run's online changes (tunes and forces, :mod:`hilsplc.scan.online`), applied at scan boundaries."""
+        if recorder is not None:
+            self.online.listeners.append(recorder.change)
+        self.live_url: str | None = None  # status.json's live: the live server's URL, when one serves the run
+        self.control_path: str | None = None  # status.json's control: the control socket's path, when served
+        self.on_open: list[Callable[[], None]] = []
+        """Called once the run directory exists (after the record opened), before any device is configured;
+        one that raises is a warning of the run, not a fault."""
+        self.tap: Callable[[float], None] | None = None
+        """Called after every scan's record with its ``t`` (a live server's snapshot tap), or None."""
 
     # ---- lifecycle -------------------------------------------------------------------------
     def run(self) -> RunResult:
@@ -191,16 +203,22 @@ class Executive:
                 if self.recorder is not None:
                     self.recorder.open(self._summary(running=True))
                 opened = True
+                for hook in self.on_open:  # e.g. the control socket, in the run directory now made
+                    try:
+                        hook()
+                    except Exception as exc:  # the run goes on without it, and says so
+                        self.warnings.append(f"{getattr(hook, '__qualname__', hook)}: {type(exc).__name__}: {exc}")
+                        log.warning("%s", self.warnings[-1])
                 self._publish()
                 for dev in self.assembly.devices:
                     self._not_stopped("configure")
                     self._configured.append(dev)
-                    self._guard(dev.configure, f"devices.{dev.name}", "configure")
+                    guarded(dev.configure, f"devices.{dev.name}", "configure")
                 for dev in self.assembly.devices:
                     self._not_stopped("activate")  # a stop before (or during) activate: no device is activated after it
-                    self._guard(dev.activate, f"devices.{dev.name}", "activate")
+                    guarded(dev.activate, f"devices.{dev.name}", "activate")
                 for blk in self.assembly.blocks:
-                    self._guard(blk.reset, f"blocks.{blk.name}", "reset")
+                    guarded(blk.reset, f"blocks.{blk.name}", "reset")
                 if not self.assembly.clock.virtual:
                     sched = SchedulerState()
                     self.warnings += apply_realtime(self.assembly.station.scan.realtime)
@@ -236,7 +254,9 @@ class Executive:
             self.stop.shutting_down = True  # a signal from now on cannot cut the shutdown short
             if state.ended is None:  # only a BaseException we do not know can leave it unset
                 self._fault("interrupted by an unexpected exception", None, None)
+            self.online.end("faulted" if state.ended == "fault" else "ending")  # no change reaches the safe path
             report = self._shut_down(state.ended or "fault", state.reason)
+            self.online.phase = "ended"
             if gc_was_frozen:
                 gc.unfreeze()
             if sched is not None:
@@ -253,20 +273,6 @@ class Executive:
         state = self.state
         state.ended, state.reason = "fault", text or reason
         state.fault = {"reason": reason, "component": component}
-
-    def _guard(self, fn: Callable[[], None], who: str, step: str) -> None:
-        t0 = time.perf_counter()
-        try:
-            fn()
-            log.info("%s: %s done in %.1f ms", who, step, (time.perf_counter() - t0) * 1e3)
-        except (FaultError, StopNow, PortBusyError):
-            raise
-        except DeviceError as exc:  # the component names the device: do not name it twice
-            raise FaultError(f"{step} failed: {exc.message}", component=who) from exc
-        except HilsError as exc:
-            raise FaultError(f"{step} failed: {exc}", component=who) from exc
-        except (Exception, KeyboardInterrupt, SystemExit) as exc:  # plugin code: a fault of the component
-            raise FaultError(f"{step} failed: {type(exc).__name__}: {exc}", component=who) from exc
 
     def _shut_down(self, ended: str, reason: str) -> ShutdownReport:
         """Tell systemd, then safe outputs, deactivate, close (see :mod:`hilsplc.scan.lifecycle`)."""
@@ -303,7 +309,8 @@ class Executive:
         summary = self._summary(running=False, extra={
             "safe_state": report.steps, "signals_during_shutdown": list(self.stop.during_shutdown),
             "device_warnings": self.device_warnings.summary(),
-            "priming": self._scan_plan.priming if self._scan_plan is not None else None})
+            "priming": self._scan_plan.priming if self._scan_plan is not None else None,
+            "changes": list(self.online.changes), "forced": dict(self.online.forced)})
         if self.recorder is not None and opened:
             problems = self.recorder.close(summary)  # logs each problem itself; never raises for OSError
             if problems and state.ended != "fault":  # the record failed at its end: the run is no success
@@ -338,6 +345,8 @@ class Executive:
         if self._last_slot is not None:
             n_slots = min(n_slots, self._last_slot + 1)
         skips = self._skips
+        online = self.online
+        pending, tap, marked = online.pending, self.tap, plan.marked
         rate = round(1 / period)  # scan time t = slot / rate is exact in decimal when 1/period is whole
         rate = rate if abs(rate * period - 1) < 1e-12 else 0
         eps = 1e-9 * period
@@ -358,6 +367,11 @@ class Executive:
                 reads = in_fns
                 deadline = t0 = now()
             monitor = self._monitor = OverrunMonitor(self.assembly.station.scan.overrun, period, t0, tm)
+            self.state.start_ns = time.time_ns() - round((now() - t0) * 1e9)  # the first deadline, on the epoch
+            if self.recorder is not None:
+                self.recorder.start(self.state.start_ns)
+            online.attach(plan)
+            online.phase = "scanning"
             while not stop.requested and slot < n_slots:
                 sleep_until(deadline)
                 wake = now()
@@ -392,6 +406,10 @@ class Executive:
                     j += 1
                 if row is not None:
                     row(t)
+                if tap is not None:
+                    tap(t)
+                if marked:  # a device's status column was set this scan: back to OK for the next
+                    plan.clear_marks()
                 stamps[j] = perf()
                 j += 1
                 scans += 1
@@ -409,13 +427,17 @@ class Executive:
                 if end > next_deadline + eps:
                     slot = monitor.overrun(end, deadline, slot, scans - 1, t)
                     next_deadline = t0 + slot * period
+                if pending or scans >= online.script_at:  # online changes, at the scan boundary
+                    online.apply(slot / rate if rate else round(slot * period, 9), scans)
                 deadline = next_deadline
             return ("stopped", stop.why) if stop.requested else ("duration", "")
         except FaultError as exc:  # of a component, or of the writer of a non-finite value it was given
+            online.end("faulted")
             raise plan.blame(exc, image, j - jb - 1) from exc
         except StopNow:
             raise
         except (Exception, KeyboardInterrupt, SystemExit) as exc:  # plugin code: a fault of the component
+            online.end("faulted")
             phase, who = plan.who(j - jb - 1)
             raise FaultError(f"{type(exc).__name__} in {phase}: {exc}", component=who) from exc
         finally:
@@ -427,18 +449,11 @@ class Executive:
 
     def _beat_every(self, period: float) -> int:
         """Slots between two beats on the real-time clock (virtual runs beat on wall time)."""
-        notifier = self.notifier
-        interval = BEAT_INTERVAL
-        if notifier is not None and notifier.watchdog_interval:
-            interval = min(interval, notifier.watchdog_interval)
-            if period > notifier.watchdog_interval:
-                msg = (f"the scan period {period:g} s is longer than half of WatchdogSec "
-                       f"({notifier.watchdog_interval:g} s): systemd may kill a healthy run")
-                self.warnings.append(msg)
-                log.warning("%s", msg)
-        if self.assembly.clock.virtual:
-            return sys.maxsize
-        return max(1, int(interval / period))
+        slots, warning = beat_slots(period, BEAT_INTERVAL, self.notifier, self.assembly.clock.virtual)
+        if warning:
+            self.warnings.append(warning)
+            log.warning("%s", warning)
+        return slots
 
     def _tick(self, rows: int, slot: int, beat_next: int, beat_every: int) -> int:
         """Fold the timing buffer; beat when it is time. Returns the slot of the next beat."""
@@ -466,19 +481,13 @@ class Executive:
         self._publish()
 
     def _count_devices(self) -> None:
-        plan, scans = self._scan_plan, self.state.scans
-        counts = self.state.device_counts
-        fault = self.state.fault.get("component") if self.state.fault else None
-        for dev in self.assembly.devices:
-            stale = plan.stale_total(dev.name) if plan is not None else 0
-            faulted = 1 if fault == f"devices.{dev.name}" else 0
-            counts[dev.name] = {"ok": max(scans - stale, 0), "stale": stale, "fault": faulted,
-                                "warnings": int(getattr(dev, "warning_count", 0))}
+        count_devices(self.assembly, self.state, self._scan_plan)
 
     def _publish(self) -> None:
         if not self.observers:
             return
         snap = snapshot(self.assembly, self.state, self.timing)
+        snap.update(online_facts(self.assembly, self.online, live=self.live_url, control=self.control_path))
         for obs in list(self.observers):
             try:
                 obs(snap)

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import collections
 import logging
+import sys
 from collections.abc import Sequence
+from typing import Any
 
 from hilsplc.contract.component import Device
 from hilsplc.contract.logs import RateLimitedLog
@@ -60,3 +62,18 @@ class WarningWatch:
     def summary(self) -> dict[str, dict[str, int]]:
         """Per device with warnings: the count of each kind."""
         return {d.name: dict(d.warning_counts) for d in self.devices if d.warning_count}
+
+
+def beat_slots(period: float, interval: float, notifier: Any, virtual: bool) -> tuple[int, str | None]:
+    """Scan slots between two beats (status, watchdog, record health) of a real-time run: every
+    ``interval`` seconds, or half of systemd's WatchdogSec when shorter (sys.maxsize for a virtual run,
+    which beats on wall time); and a warning when the period is longer than half of WatchdogSec."""
+    warning = None
+    if notifier is not None and notifier.watchdog_interval:
+        interval = min(interval, notifier.watchdog_interval)
+        if period > notifier.watchdog_interval:
+            warning = (f"the scan period {period:g} s is longer than half of WatchdogSec "
+                       f"({notifier.watchdog_interval:g} s): systemd may kill a healthy run")
+    if virtual:
+        return sys.maxsize, warning
+    return max(1, int(interval / period)), warning

@@ -31,6 +31,7 @@ say so raises :class:`hilsplc.errors.NotConfirmedError`, recorded as ``NOT confi
 
 from __future__ import annotations
 
+import logging
 import queue
 import threading
 import time
@@ -38,9 +39,12 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from hilsplc.contract.component import Device
-from hilsplc.errors import NotConfirmedError
+from hilsplc.errors import DeviceError, FaultError, HilsError, NotConfirmedError
 from hilsplc.ports import PortBusyError
+from hilsplc.scan.stop import StopNow
 from hilsplc.station.assembly import Assembly
+
+log = logging.getLogger("hilsplc")
 
 STEPS = ("safe", "deactivate", "close")
 
@@ -263,3 +267,21 @@ def _busy_apart(step: Callable[[], object], busy: list[PortBusyError]) -> Callab
         except PortBusyError as exc:
             busy.append(exc)
     return call
+
+
+def guarded(fn: Callable[[], None], who: str, step: str) -> None:
+    """Run one start-up step (``configure``, ``activate``, a block's ``reset``) of component ``who``: any
+    failure is a :class:`~hilsplc.errors.FaultError` of that component naming the step (a stop request,
+    a busy port and a fault pass through as they are)."""
+    t0 = time.perf_counter()
+    try:
+        fn()
+        log.info("%s: %s done in %.1f ms", who, step, (time.perf_counter() - t0) * 1e3)
+    except (FaultError, StopNow, PortBusyError):
+        raise
+    except DeviceError as exc:  # the component names the device: do not name it twice
+        raise FaultError(f"{step} failed: {exc.message}", component=who) from exc
+    except HilsError as exc:
+        raise FaultError(f"{step} failed: {exc}", component=who) from exc
+    except (Exception, KeyboardInterrupt, SystemExit) as exc:  # plugin code: a fault of the component
+        raise FaultError(f"{step} failed: {type(exc).__name__}: {exc}", component=who) from exc

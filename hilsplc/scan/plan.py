@@ -36,6 +36,7 @@ from hilsplc.errors import FaultError
 from hilsplc.scan.stop import StopNow, StopRequest
 from hilsplc.scan.timing import ScanStamps
 from hilsplc.station.assembly import Assembly
+from hilsplc.station.image import status_signal
 
 
 def _first_call(fns: list[Callable[[float], Status]], k: int, method: str, who: str) -> None:
@@ -96,6 +97,11 @@ class ScanPlan:
         self._stale_scan = [-2] * len(self.devices)
         self._stale_total = [0] * len(self.devices)
         self._image = assembly.image
+        self._values = assembly.image.values
+        self.status_slot = [assembly.image.index.get(status_signal(d.name), -1) for d in self.devices]
+        """Per device: the slot of its status signal (0 OK, 1 STALE, 2 FAULT; -1: none)."""
+        self.marked: list[int] = []
+        """Status slots set this scan (the loop clears them after the record, :meth:`clear_marks`)."""
         order = {c: n for n, c in enumerate(self.components)}
         self._writer_rank = [order.get(s.writer, len(order)) for s in assembly.image.signals]
         self.stamps = ScanStamps(len(inputs), len(assembly.blocks), len(outputs), len(ends))
@@ -180,6 +186,9 @@ class ScanPlan:
         if status is Status.STALE:
             if self._stale_scan[d] == scan:  # the device's read was STALE in this scan already
                 return
+            if (i := self.status_slot[d]) >= 0:
+                self._values[i] = 1.0
+                self.marked.append(i)
             self._stale[d] = self._stale[d] + 1 if self._stale_scan[d] == scan - 1 else 1
             self._stale_scan[d] = scan
             self._stale_total[d] += 1
@@ -189,8 +198,17 @@ class ScanPlan:
                 raise FaultError(f"{what} for {self._stale[d]} consecutive scans "
                                  f"(stale_limit {self.stale_limit[d]}){why}", component=who)
             return
+        if (i := self.status_slot[d]) >= 0:
+            self._values[i] = 2.0
         raise FaultError(dev.fault_reason or f"{method}() returned Status.{status.name} (no fault_reason set)",
                          component=who)
+
+    def clear_marks(self) -> None:
+        """After a scan's record: the status signals set in it back to 0 (OK) for the next scan."""
+        values = self._values
+        for i in self.marked:
+            values[i] = 0.0
+        self.marked.clear()
 
     def stale_total(self, device: str) -> int:
         """How many scans ``device`` returned STALE so far, from any of its calls (0 for none)."""
@@ -198,6 +216,13 @@ class ScanPlan:
             if dev.name == device:
                 return self._stale_total[k]
         return 0
+
+    def stale_at(self, device: str, scan: int) -> bool:
+        """Whether ``device`` returned STALE in scan number ``scan`` (counted from 0)."""
+        for k, dev in enumerate(self.devices):
+            if dev.name == device:
+                return self._stale_scan[k] == scan
+        return False
 
     def check_finite(self, values: list[float]) -> None:
         """The image's sum is not finite: fault naming the first non-finite signal in scan order.

@@ -23,7 +23,7 @@ An observer returns quickly and never raises.
   is still alive (:func:`run_alive`: the pid exists **and** has the recorded start time, on the
   recorded boot; a record without ``pid_start``, from an older hilsplc, by the pid alone, and
   the output says so), and ``mcap_needs_recovery`` when ``scan.mcap`` has no footer (its writer was
-  killed: ``hilsplc recover``); :func:`format_status` renders it.
+  killed: ``hilsplc recover``); :func:`hilsplc.scan.status_text.format_status` renders it.
 """
 from __future__ import annotations
 
@@ -315,7 +315,17 @@ def _str(v: Any) -> bool:
 
 
 def _counts(v: Any) -> bool:
-    return isinstance(v, dict) and all(isinstance(c, dict) and all(_count(n) for n in c.values()) for c in v.values())
+    """Per device: counts, and its ``state`` and ``reason`` (strings)."""
+    return isinstance(v, dict) and all(isinstance(c, dict) and all(_str(n) if k in ("state", "reason") else _count(n)
+                                                                   for k, n in c.items()) for c in v.values())
+
+
+def _floats(v: Any) -> bool:
+    return isinstance(v, dict) and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v.values())
+
+
+def _plain_values(v: Any) -> bool:
+    return isinstance(v, dict) and all(x is None or isinstance(x, (bool, int, float, str)) for x in v.values())
 
 
 def _fault(v: Any) -> bool:
@@ -344,6 +354,10 @@ _STATUS_TYPES: dict[str, tuple[str, Any]] = {  # what hilsplc status reads of st
     "wall": ("a number or null", _opt(_number)), "updated": ("a number", _number),
     "pid": ("a whole number", _count), "pid_start": ("a whole number or null", _opt(_count)),
     "boot_id": ("a string or null", _opt(_str)),
+    "values": ("an object of numbers", _opt(_floats)), "forced": ("an object of numbers", _opt(_floats)),
+    "units": ("an object of strings", _opt(lambda v: isinstance(v, dict) and all(map(_str, v.values())))),
+    "parameters": ("an object of values", _opt(_plain_values)), "changes": ("a whole number >= 0", _opt(_count)),
+    "live": ("a string or null", _opt(_str)), "control": ("a string or null", _opt(_str)),
 }
 _SUMMARY_TYPES: dict[str, tuple[str, Any]] = {  # what from_summary reads of summary.json
     "station": ("a string", _str), "clock": ("a string", _str),
@@ -436,41 +450,3 @@ def read_run(run_dir: str | Path) -> dict[str, Any]:
     else:
         out["alive"], out["alive_how"] = None, f"it runs on {out.get('host')}, not here"
     return out
-
-
-def format_status(run: Mapping[str, Any]) -> str:
-    """The text ``hilsplc status`` prints for ``run`` (from :func:`read_run`)."""
-    lines = [f"{run.get('run_dir')}: station {run.get('station')!r}, {run.get('clock')} clock, "
-             f"period {run.get('period')} s"]
-    state = run.get("state")
-    if state == "ended":
-        code = f", exit status {run['exit_code']}" if run.get("exit_code") is not None else ""
-        lines.append(f"  {describe_end(run.get('ended'), run.get('reason') or '')}{code}")
-    elif run.get("alive") is False:
-        how = f" ({run['alive_how']})" if run.get("alive_how") else ""
-        lines.append(f"  NOT RUNNING: process {run.get('pid')} is gone{how} but the run never ended (killed?); "
-                     f"safe outputs may not have been written: run 'hilsplc safe' on the station")
-    else:
-        pid = f"process {run.get('pid')} " if run.get("pid") else ""
-        updated = run.get("updated")
-        age = f", updated {time.time() - updated:.0f} s ago" if isinstance(updated, (int, float)) else ""
-        how = f"; {run['alive_how']}" if run.get("alive_how") else ""
-        lines.append(f"  running ({pid}{'alive' if run.get('alive') else 'state unknown'}{how}{age})")
-    lines.append(f"  {progress(run)}, {run.get('scans', 0)} scans, {run.get('overruns', 0)} overruns, "
-                 f"{run.get('skipped', 0)} skipped; lateness p99 {_us(run.get('lateness_p99_us'))}, "
-                 f"execution p99 {_us(run.get('execution_p99_us'))}")
-    for name, counts in (run.get("devices") or {}).items():
-        lines.append(f"  device {name}: OK {counts.get('ok', 0)}, STALE {counts.get('stale', 0)}, "
-                     f"FAULT {counts.get('fault', 0)}, warnings {counts.get('warnings', 0)}")
-    fault = run.get("fault")
-    if fault:
-        who = fault.get("component")
-        lines.append(f"  FAULT{' in ' + who if who else ''}: {fault.get('reason')}")
-    if run.get("mcap_needs_recovery") and run.get("alive") is False:
-        lines.append(f"  scan.mcap has no footer (its writer was killed): run 'hilsplc recover {run.get('run_dir')}'")
-    warnings = run.get("warnings") or []
-    for w in warnings[:10]:
-        lines.append(f"  warning: {w}")
-    if len(warnings) > 10:
-        lines.append(f"  ... {len(warnings) - 10} more warnings")
-    return "\n".join(lines)

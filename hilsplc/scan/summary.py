@@ -34,8 +34,10 @@ class RunState:
     fault: dict[str, Any] | None = None
     exit_code: int | None = None
     warnings: list[str] = field(default_factory=list)
-    device_counts: dict[str, dict[str, int]] = field(default_factory=dict)
+    device_counts: dict[str, dict[str, Any]] = field(default_factory=dict)
     """Per device: scans that were ``ok``, ``stale`` or ``fault``, and ``warnings``."""
+    start_ns: int | None = None
+    """UNIX time [ns] of the first scan's deadline (the MCAP record's log times count from it)."""
 
 
 def describe_end(ended: str | None, reason: str = "") -> str:
@@ -112,6 +114,7 @@ def run_summary(assembly: Assembly, state: RunState, timing: RunTiming, base: Ma
         "fault": state.fault,
         "exit_code": state.exit_code,
         "scans": state.scans,
+        "start_ns": state.start_ns,
         "skipped_scans": timing.skipped,
         "duration": round(state.t_last + st.scan.period, 9) if state.scans else 0.0,
         "wall_time": round(time.monotonic() - state.wall0, 6),
@@ -161,3 +164,30 @@ def snapshot(assembly: Assembly, state: RunState, timing: RunTiming) -> dict[str
         "wall": round(time.monotonic() - state.wall0, 3),
         "pid": os.getpid(),
     }
+
+
+def count_devices(assembly: Assembly, state: RunState, plan: Any) -> None:
+    """Update ``state.device_counts``: per device the scans ``ok``/``stale``/``fault``, ``warnings``, and its
+    ``state`` now (``OK``, ``STALE`` in the last scan, ``FAULT``) with its ``reason``; ``plan`` is the
+    run's :class:`~hilsplc.scan.plan.ScanPlan` (None before the scan loop)."""
+    scans, counts = state.scans, state.device_counts
+    fault = state.fault.get("component") if state.fault else None
+    for dev in assembly.devices:
+        stale = plan.stale_total(dev.name) if plan is not None else 0
+        faulted = 1 if fault == f"devices.{dev.name}" else 0
+        now = "FAULT" if faulted else ("STALE" if plan is not None and plan.stale_at(dev.name, scans - 1) else "OK")
+        reason = {"FAULT": state.fault.get("reason") if state.fault else "",
+                  "STALE": getattr(dev, "stale_reason", "") or ""}.get(now, "")
+        counts[dev.name] = {"ok": max(scans - stale, 0), "stale": stale, "fault": faulted,
+                            "warnings": int(getattr(dev, "warning_count", 0)), "state": now, "reason": reason or ""}
+
+
+def online_facts(assembly: Assembly, online: Any, *, live: str | None, control: str | None) -> dict[str, Any]:
+    """What a status snapshot adds for the online mode: every signal's ``values`` and ``units``, the
+    ``forced`` signals, the tunable ``parameters``, the number of ``changes``, the ``online`` phase, the
+    ``live`` server's URL and the ``control`` socket's path (``online``: the run's
+    :class:`~hilsplc.scan.online.Online`)."""
+    image = assembly.image
+    return {"values": dict(zip(image.names, image.values)), "units": dict(zip(image.names, image.units)),
+            "forced": dict(online.forced), "parameters": online.values(), "changes": len(online.changes),
+            "online": online.phase, "live": live, "control": control}

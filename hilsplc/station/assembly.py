@@ -126,6 +126,9 @@ def build(station: Station, clock: Clock, *, seed: int | None = None) -> Assembl
         wired.append(Wired(f"{spec.kind}s.{spec.name}", comp, spec.signals, spec.location))
     _check_claims(station, [c for c in built if isinstance(c, Device)])  # one owner per port: before the wiring
     image, slots = wire(wired)
+    scanned = [c for c in built if isinstance(c, Device) and c.STATUS_COLUMN
+               and (c.has_read or c.has_write or c.has_end_of_scan)]
+    image = image.with_status([d.name for d in scanned])  # a status column per scanned device
     for spec, comp, slot in zip(station.devices + station.blocks, built, slots):
         try:
             comp.bind(image.values, slot)

@@ -41,6 +41,14 @@ class SignalInfo:
     readers: tuple[str, ...]
 
 
+STATUS_PREFIX = "status__"
+
+
+def status_signal(device: str) -> str:
+    """The name of ``device``'s status signal in the image and the record: ``status__DEVICE``."""
+    return STATUS_PREFIX + device
+
+
 class ProcessImage:
     """Named signals with units over one list of floats (``values``)."""
 
@@ -56,6 +64,21 @@ class ProcessImage:
 
     def __setitem__(self, name: str, value: float) -> None:
         self.values[self.index[name]] = float(value)
+
+    def with_status(self, devices: Sequence[str]) -> ProcessImage:
+        """This image with a status signal per device appended (:func:`status_signal`: 0 OK, 1 STALE, 2 FAULT
+        in the scan, written by the executive, ``writer`` ``"scan"``): the record shows a stale reading as
+        stale. The slots of the signals already there do not move. WiringError when a station signal has
+        the name of one."""
+        names = set(self.names)
+        extra = []
+        for dev in devices:
+            name = status_signal(dev)
+            if name in names:
+                raise WiringError(f"signal {name!r} has the name of device {dev}'s status column "
+                                  "(the record's status__DEVICE): rename it")
+            extra.append(SignalInfo(name, "1", "scan", ()))
+        return ProcessImage([*self.signals, *extra])
 
     def header(self) -> list[str]:
         """Column names with units, e.g. ``v[m/s]``."""

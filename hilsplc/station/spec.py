@@ -26,7 +26,7 @@ import json
 import math
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +38,7 @@ from hilsplc.station.instances import InstanceSpec, instances, station_types
 from hilsplc.station.registry import Registry
 from hilsplc.station.yamlsrc import MAX_BYTES, LocMap, decode, loads
 
-SECTIONS = ("station", "scan", "devices", "blocks", "record", "log")
+SECTIONS = ("station", "scan", "devices", "blocks", "record", "log", "live")
 """Instance names (matched whole)."""
 MIN_PERIOD, MAX_PERIOD = 1e-3, 10.0
 """Bounds of ``scan.period`` [s]."""
@@ -121,6 +121,19 @@ RECORD_SCHEMA = Schema((
     Param("format", "choice", default="csv", choices=RECORD_FORMATS, check=_record_format,
           doc="scan.csv, scan.mcap (Foxglove, PlotJuggler; needs the mcap extra) or both"),
 ))
+LIVE_SCHEMA = Schema((
+    Param("host", "str", default="127.0.0.1",
+          doc="address the Foxglove server binds (any other than loopback: read-only unless allow_changes)"),
+    Param("port", "int", default=None, nullable=True, minimum=0, maximum=65535,
+          doc="Foxglove WebSocket port (0: a free port; null: no Foxglove server; --live sets it)"),
+    Param("rate", unit="Hz", default=20.0, minimum=0.0, exclusive_minimum=True, maximum=1000.0,
+          doc="messages per second on /hilsplc/image (the scans are decimated to it)"),
+    Param("forceable", "names", default=(), doc="signals that 'hilsplc force' and Foxglove may force"),
+    Param("allow_changes", "bool", default=False,
+          doc="allow parameter changes and forces over a Foxglove server bound to a non-loopback address"),
+    Param("control", "bool", default=True,
+          doc="serve the control socket RUN_DIR/control.sock (hilsplc set, force, unforce)"),
+))
 LOG_SCHEMA = Schema((
     Param("level", "choice", default="warning", choices=LEVELS,
           doc="level of every logger not named in loggers (-v lowers it to info)"),
@@ -176,6 +189,21 @@ class RecordSpec:
 
 
 @dataclass(frozen=True)
+class LiveSpec:
+    """The ``live:`` section: the online mode (see ``docs/online.md``)."""
+
+    host: str = "127.0.0.1"
+    port: int | None = None
+    """None: no Foxglove server."""
+    rate: float = 20.0
+    forceable: tuple[str, ...] = ()
+    allow_changes: bool = False
+    control: bool = True
+    where: Location | None = field(default=None, compare=False)
+    """Where the section is (``forceable``'s value when given): errors about it name that line."""
+
+
+@dataclass(frozen=True)
 class Station:
     """A validated station. ``resolved`` is plain data (every default filled in)."""
 
@@ -191,6 +219,7 @@ class Station:
     resolved: Mapping[str, Any]
     overrides: tuple[str, ...]
     log: LogSpec = LogSpec()
+    live: LiveSpec = LiveSpec()
 
     @property
     def digest(self) -> str:
@@ -395,6 +424,10 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
     rec = RECORD_SCHEMA.validate(rec_raw, prefix="record", where=rec_raw, what="keys of this section")
     log_raw = _section(tree, "log", False)
     log = log_spec(LOG_SCHEMA.validate(log_raw, prefix="log", where=log_raw, what="keys of this section"), log_raw)
+    live_raw = _section(tree, "live", False)
+    lv = LIVE_SCHEMA.validate(live_raw, prefix="live", where=live_raw, what="keys of this section")
+    live = LiveSpec(lv["host"], lv["port"], lv["rate"], tuple(lv["forceable"]), lv["allow_changes"], lv["control"],
+                    where=live_raw.where("forceable") if "forceable" in live_raw else live_raw.loc)
     # every type at once, before any is resolved: a lazy registry loads all it needs first, so a type
     # two loaded plugins provide is a conflict whichever section needed the second plugin
     registry.require([*station_types(_section(tree, "devices", False), "device"),
@@ -440,10 +473,12 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
         "record": _plain(rec),
         "log": {"level": log.level, "loggers": dict(log.loggers)},
     }
+    if "live" in tree:  # a station without the section resolves as before (its hash unchanged)
+        resolved["live"] = _plain(lv)
     return Station(name=st["name"], description=st["description"], seed=st["seed"], path=path, text=text,
                    scan=scan_spec, devices=devices, blocks=blocks,
                    record=RecordSpec(rec["dir"], rec["fsync_interval"], rec["format"]), resolved=resolved,
-                   overrides=tuple(overrides), log=log)
+                   overrides=tuple(overrides), log=log, live=live)
 
 
 def load_station(path: str | Path, registry: Registry, overrides: Sequence[str] = ()) -> Station:
@@ -461,5 +496,5 @@ def load_station(path: str | Path, registry: Registry, overrides: Sequence[str] 
     return parse_station(decode(data, source), registry, source=source, path=p, overrides=overrides)
 
 
-__all__ = ["Station", "ScanSpec", "RecordSpec", "InstanceSpec", "OverrunPolicy", "RealtimeOptions",
+__all__ = ["Station", "LiveSpec", "ScanSpec", "RecordSpec", "InstanceSpec", "OverrunPolicy", "RealtimeOptions",
            "load_station", "parse_station", "apply_override", "check_runnable", "available_cpus"]
