@@ -35,7 +35,7 @@ def standalone(cls: type[Component], period: float = 0.1, *, name: str = "b", se
     kind = "devices" if issubclass(cls, Device) else "blocks"
     p = cls.schema().validate(params, prefix=f"{kind}.{name}")
     ctx = Context(name=name, period=period, clock=clock or VirtualClock(), seed=seed, station_dir=Path("."),
-                  lookup=lookup or (lambda n: None))  # type: ignore[arg-type, return-value]  # alone: no device to find
+                  lookup=lookup or (lambda n: None))  # alone: no device to find
     comp = cls(name, p, ctx)
     ports = comp.ports()
     names = list(dict.fromkeys(list(ports.reads) + list(ports.writes)))

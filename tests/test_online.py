@@ -112,7 +112,8 @@ def test_queued_changes_are_refused_when_the_run_leaves_its_scan_phase(tmp_path)
     online = scanning(exe)
     req = online.request_set("blocks.dynamics.d", 0.99, "test")
     online.end("faulted")
-    assert req.outcome == {"ok": False, "error": "blocks.dynamics.d: not applied: the run left its scan phase (faulted)"}
+    assert req.outcome == {"ok": False,
+                           "error": "blocks.dynamics.d: not applied: the run left its scan phase (faulted)"}
     with pytest.raises(ChangeRefused, match="has faulted"):
         online.request_set("blocks.dynamics.d", 0.99, "test")
 
