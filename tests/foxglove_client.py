@@ -15,7 +15,8 @@ SUBPROTOCOL = "foxglove.sdk.v1"
 
 class FoxgloveClient:
     def __init__(self, url: str, *, timeout: float = 10.0):
-        self.ws = connect(url, subprotocols=[SUBPROTOCOL], open_timeout=timeout, max_size=None)
+        self._connection = connect(url, subprotocols=[SUBPROTOCOL], open_timeout=timeout, max_size=None)
+        self.ws = self._connection.__enter__()  # websockets wants a context manager: entered here, left in close()
         self.timeout = timeout
         self.server_info: dict[str, Any] = {}
         self.channels: dict[str, dict[str, Any]] = {}
@@ -26,7 +27,7 @@ class FoxgloveClient:
         self._next = 1
 
     def close(self) -> None:
-        self.ws.close()
+        self._connection.__exit__(None, None, None)
 
     def __enter__(self) -> FoxgloveClient:
         return self

@@ -189,7 +189,9 @@ class LiveServer:
                 log.warning("live server: %s: %s", type(exc).__name__, exc)
 
     def _ns(self, t: float) -> int:
-        return int(round((self._epoch0 + t) * 1e9))
+        """The log time of scan time ``t``: the run's first deadline on the UNIX epoch (as the record's) plus t."""
+        start = self.executive.state.start_ns
+        return (start if start is not None else int(self._epoch0 * 1e9)) + round(t * 1e9)
 
     def _publish_once(self) -> None:
         online = self.online
