@@ -224,7 +224,7 @@ def test_live_without_the_sdk_is_an_error_naming_the_extra(monkeypatch):
 
     monkeypatch.setitem(sys.modules, "foxglove", None)  # as if foxglove-sdk were not installed
     with pytest.raises(UsageError, match=r"--live: the live server needs the optional extra hilsplc\[live\]"):
-        live._foxglove()
+        live._require_sdk()
 
 
 @pytest.mark.parametrize("text, says", [("80000", "port from 0 to 65535"), ("host:", "expected [HOST:]PORT"),
@@ -232,3 +232,24 @@ def test_live_without_the_sdk_is_an_error_naming_the_extra(monkeypatch):
 def test_a_bad_live_address_is_refused_before_anything_opens(tmp_path, text, says):
     r = hilsplc("run", STATION, "--live", text, "--out", tmp_path / "x", "--duration", "1")
     assert r.returncode == 2 and says in r.stderr and not (tmp_path / "x").exists()
+
+
+def test_a_live_port_in_use_is_refused_before_anything_opens(tmp_path):
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen(1)
+        port = taken.getsockname()[1]
+        r = hilsplc("run", STATION, "--live", str(port), "--out", tmp_path / "x", "--duration", "1")
+    assert r.returncode == 2 and f"--live: cannot serve on 127.0.0.1:{port}" in r.stderr, r.stderr
+    assert not (tmp_path / "x").exists()
+
+
+def test_check_refuses_a_forceable_signal_of_a_guard(tmp_path):
+    text = STATION.read_text().replace("\nrecord:", "  limit: {type: hils.limit, signal: v, unit: m/s, max: 0.1}\n"
+                                                   "\nrecord:") + "\nlive:\n  forceable: [v_lim]\n"
+    path = tmp_path / "st.yaml"
+    path.write_text(text)
+    r = hilsplc("check", path)
+    assert r.returncode == 2 and f"{path}:" in r.stderr and "written by the guard blocks.limit" in r.stderr, r.stderr

@@ -13,6 +13,7 @@ from hilsplc.contract.text import bad_char, shown
 from hilsplc.errors import UsageError
 from hilsplc.scan.executive import EXIT_FAULT, EXIT_INVALID, EXIT_OK
 from hilsplc.scan.lifecycle import apply_safe_outputs
+from hilsplc.scan.online import Online
 from hilsplc.scan.status import StatusFile, TerminalLine
 from hilsplc.scan.stop import StopNow, StopRequest
 from hilsplc.scan.summary import describe_end
@@ -28,6 +29,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     check_runnable(station, station.default_clock, station.scan.duration, need_duration=False)
     clock = VirtualClock()
     assembly = build(station, clock)
+    Online(assembly)  # live.forceable: signals of the station, none a guard's
     print(f"{station.source}: station {station.name!r} is valid")
     duration = "until stopped" if station.scan.duration is None else f"{station.scan.duration:g} s"
     print(f"  scan: period {station.scan.period:g} s, default clock {station.default_clock}, duration {duration}")

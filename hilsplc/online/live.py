@@ -12,9 +12,8 @@ Contract (``docs/online.md`` says how to open it in the Foxglove app or Lichtbli
   - ``/hilsplc/image``: ``t`` and every signal of the process image by name, one message per
     published scan, the scans decimated to ``live.rate`` (the tap copies the image on the scan
     thread every ``decimation``-th scan; this thread formats and sends it);
-  - ``/hilsplc/status``: about once a second, each device's ``OK``/``STALE``/``FAULT`` (STALE: it
-    returned STALE since the last status) with its reason, the scan counters, overruns, forced
-    signals;
+  - ``/hilsplc/status``: about once a second, each device's ``OK``/``STALE``/``FAULT`` (its state in
+    the last scan) with its reason, the scan counters, overruns, forced signals;
   - ``/hilsplc/events``: each applied change (tune, force, unforce) with ``t`` and its source, and
     each new warning and the fault, with ``t``;
 
@@ -27,24 +26,33 @@ Contract (``docs/online.md`` says how to open it in the Foxglove app or Lichtbli
   value in effect; a refused value keeps the old one, and a status message of level error says why;
 * **read-only** on any address but loopback unless the station says ``live.allow_changes: true``;
   every change names its source (``foxglove client ID``: the SDK gives a client's id, not its name);
-* never on the scan thread: a slow, stalled or flapping client costs the scan nothing. The SDK keeps
-  at most ``BACKLOG`` messages per client and drops the oldest for a client that does not keep up;
-  :attr:`LiveServer.replaced` counts the snapshots the publisher itself never sent because a newer
-  one replaced them.
+* never on the scan thread, and out of the run's process: the SDK's server, its channels and every
+  JSON encoding run in a process of their own (:mod:`hilsplc.online.live_process`); in the run's
+  process the tap copies the image every ``decimation``-th scan, and a pump thread sends the newest
+  snapshot (one ``tobytes`` and one pipe write, which releases the interpreter lock), the status and
+  the events at ``rate``. A slow, stalled or flapping client costs the scan nothing. The SDK keeps at
+  most ``BACKLOG`` messages per client and drops the oldest for a client that does not keep up;
+  :attr:`LiveServer.replaced` counts the snapshots the pump never sent because a newer one replaced
+  them.
 """
 from __future__ import annotations
 
+import importlib.util
 import ipaddress
 import json
 import logging
-import math
+import select
+import subprocess
+import sys
 import threading
 import time
+from array import array
 from collections import deque
 from collections.abc import Mapping
 from typing import Any
 
 from hilsplc.errors import UsageError
+from hilsplc.online.live_process import BACKLOG, EVENT, FRAME, HEADER, IMAGE, PARAMS, REPLY, STATUS
 from hilsplc.scan.online import ChangeRefused, Online
 
 __all__ = ["BACKLOG", "LiveServer", "is_loopback"]
@@ -53,8 +61,8 @@ log = logging.getLogger("hilsplc")
 
 SET_WAIT = 2.0
 """Seconds a setParameters waits for the scan boundary that applies it."""
-BACKLOG = 256
-"""Messages the SDK keeps per client before it drops the oldest."""
+START_TIMEOUT = 30.0
+"""Seconds the live server's process has to start listening."""
 FORCED = "forced."
 
 
@@ -68,22 +76,20 @@ def is_loopback(host: str) -> bool:
         return False
 
 
-def _foxglove() -> Any:
+def _require_sdk() -> None:
+    """UsageError naming the extra when foxglove-sdk is not installed."""
     try:
-        import foxglove
-    except ImportError:
+        found = importlib.util.find_spec("foxglove") is not None
+    except (ImportError, ValueError):
+        found = False
+    if not found:
         raise UsageError("the live server needs the optional extra hilsplc[live] (the foxglove-sdk package): "
-                         "pip install 'hilsplc[live]'", option="--live") from None
-    return foxglove
-
-
-def _schema(title: str, props: Mapping[str, Any]) -> dict[str, Any]:
-    return {"title": title, "type": "object", "properties": dict(props)}
+                         "pip install 'hilsplc[live]'", option="--live")
 
 
 class LiveServer:
     """Serves one run live (see the module docstring). Give it the executive before the run:
-    :meth:`start` binds the server and attaches the tap and the observer; :meth:`close` stops it."""
+    :meth:`start` starts the server's process and attaches the tap and the observer; :meth:`close` stops it."""
 
     def __init__(self, executive: Any, *, host: str | None = None, port: int | None = None,
                  rate: float | None = None, allow_changes: bool | None = None):
@@ -100,72 +106,99 @@ class LiveServer:
         self.decimation = max(1, round(1.0 / (self.rate * period)))
         self.url = ""
         self.published = 0
-        """Image messages sent to the SDK."""
+        """Image snapshots sent to the server's process."""
         self.replaced = 0
-        """Image snapshots replaced by a newer one before the publisher sent them."""
-        self._server: Any = None
-        self._fox: Any = None
+        """Image snapshots replaced by a newer one before the pump sent them."""
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._send_lock = threading.Lock()
         self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._threads: list[threading.Thread] = []
         self._events: deque[dict[str, Any]] = deque(maxlen=1000)
         self._status: Mapping[str, Any] | None = None
         self._last_counts: dict[str, int] = {}
         self._warned = 0
         self._faulted = False
-        self._epoch0 = 0.0
+        self._seen = 0
+        self._start_sent = False
 
     # ---- start and stop ----------------------------------------------------------------------
     def start(self) -> str:
         """Start serving; returns the URL. UsageError without foxglove-sdk or when the port cannot be bound."""
-        fox = self._fox = _foxglove()
-        from foxglove.websocket import Capability
-
-        ctx = self._ctx = fox.Context()  # kept: a context dropped closes its channels
+        _require_sdk()
         image = self.executive.assembly.image
-        props = {"t": {"type": "number", "unit": "s", "description": "t [s], the scan time"}}
-        for sig in image.signals:
-            props[sig.name] = {"type": "number", "unit": sig.unit,
-                               "description": f"{sig.name} [{sig.unit}], written by {sig.writer}"}
-        self._image_ch = fox.Channel("/hilsplc/image", schema=_schema("hilsplc.image", props), context=ctx)
-        self._status_ch = fox.Channel("/hilsplc/status", schema=_schema("hilsplc.status", {
-            "t": {"type": "number", "unit": "s"}, "scans": {"type": "integer"},
-            "overruns": {"type": "integer"}, "devices": {"type": "object"}, "forced": {"type": "object"},
-            "state": {"type": "string"}}), context=ctx)
-        self._events_ch = fox.Channel("/hilsplc/events", schema=_schema("hilsplc.event", {
-            "t": {"type": "number", "unit": "s"}, "kind": {"type": "string"}, "text": {"type": "string"},
-            "source": {"type": "string"}}), context=ctx)
-        names = ["t", *image.names]
-        self._template = ("{" + ",".join(f'"{n}":%r' for n in names) + "}")
+        self._proc = subprocess.Popen([sys.executable, "-m", "hilsplc.online.live_process"], stdin=subprocess.PIPE,
+                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        header = {"name": f"hilsplc {self.executive.assembly.station.name}", "host": self.host, "port": self.port,
+                  "names": list(image.names), "units": list(image.units),
+                  "writers": [s.writer for s in image.signals], "start_ns": None}
         try:
-            self._server = fox.start_server(name=f"hilsplc {self.executive.assembly.station.name}", host=self.host,
-                                            port=self.port, capabilities=[Capability.Parameters],
-                                            server_listener=_listener(self), context=ctx,
-                                            message_backlog_size=BACKLOG)
-        except Exception as exc:  # the SDK raises its own error for a port in use
-            raise UsageError(f"cannot serve on {self.host}:{self.port}: {exc}", option="--live") from None
+            self._send(HEADER, json.dumps(header).encode())
+            line = self._read_line(START_TIMEOUT)
+        except OSError as exc:
+            line = json.dumps({"op": "error", "message": f"the live server's process failed: {exc}"}).encode()
+        reply = json.loads(line) if line else {"op": "error", "message": self._died()}
+        if reply.get("op") != "ready":
+            self.close()
+            raise UsageError(f"cannot serve on {self.host}:{self.port}: {reply.get('message')}", option="--live")
         host = f"[{self.host}]" if ":" in self.host else self.host
-        self.url = f"ws://{host}:{self._server.port}"
-        self._epoch0 = time.time()
+        self.url = f"ws://{host}:{reply['port']}"
         self.executive.tap = self.online.tapper(self.decimation)
         self.executive.observers.append(self.observe)
         self.online.listeners.append(self._change)
-        self._thread = threading.Thread(target=self._publish_loop, name="hilsplc-live", daemon=True)
-        self._thread.start()
+        for target, name in ((self._pump_loop, "hilsplc-live"), (self._request_loop, "hilsplc-live-requests")):
+            thread = threading.Thread(target=target, name=name, daemon=True)
+            thread.start()
+            self._threads.append(thread)
         return self.url
 
+    def _died(self) -> str:
+        proc = self._proc
+        if proc is None or proc.poll() is None:
+            return f"the live server's process did not start listening within {START_TIMEOUT:g} s"
+        err = proc.stderr.read().decode(errors="replace").strip().splitlines() if proc.stderr else []
+        return f"the live server's process ended (exit status {proc.returncode}){': ' + err[-1] if err else ''}"
+
+    def _read_line(self, timeout: float) -> bytes:
+        proc = self._proc
+        assert proc is not None and proc.stdout is not None
+        ready, _, _ = select.select([proc.stdout], [], [], timeout)
+        return proc.stdout.readline() if ready else b""
+
     def close(self) -> None:
-        """Publish what is left, stop the thread and the server; idempotent."""
+        """Publish what is left, stop the threads and the server's process; idempotent."""
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join(2.0)
-            self._thread = None
-        if self._server is not None:
+        for thread in self._threads:
+            thread.join(2.0)
+        self._threads = []
+        proc, self._proc = self._proc, None
+        if proc is None:
+            return
+        try:
+            self._publish_once(proc)
+        except (OSError, ValueError):
+            pass
+        for f in (proc.stdin,):
             try:
-                self._publish_once()
-            except Exception:
+                if f is not None:
+                    f.close()
+            except OSError:
                 pass
-            self._server.stop()
-            self._server = None
+        try:
+            proc.wait(5.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        for f in (proc.stdout, proc.stderr):
+            if f is not None:
+                f.close()
+
+    def _send(self, tag: bytes, payload: bytes, proc: subprocess.Popen[bytes] | None = None) -> None:
+        proc = proc or self._proc
+        if proc is None or proc.stdin is None:
+            raise BrokenPipeError("the live server's process is gone")
+        with self._send_lock:
+            proc.stdin.write(FRAME.pack(tag, len(payload)) + payload)
+            proc.stdin.flush()
 
     # ---- inputs: the scan thread's tap and listener, the executive's observer -------------------
     def _change(self, entry: Mapping[str, Any]) -> None:
@@ -176,47 +209,49 @@ class LiveServer:
                              "new": entry["new"]})
 
     def observe(self, snap: Mapping[str, Any]) -> None:
-        """The executive's status snapshot (about once a second): kept for the publisher."""
+        """The executive's status snapshot (about once a second): kept for the pump."""
         self._status = snap
 
-    # ---- the publisher thread --------------------------------------------------------------------
-    def _publish_loop(self) -> None:
+    # ---- the pump thread: the run's process -> the server's ------------------------------------
+    def _pump_loop(self) -> None:
         interval = 1.0 / self.rate
         while not self._stop.wait(interval):
             try:
-                self._publish_once()
-            except Exception as exc:  # never let the live view stop: log and go on
-                log.warning("live server: %s: %s", type(exc).__name__, exc)
+                self._publish_once(self._proc)
+            except (OSError, ValueError) as exc:  # the server's process is gone: the run goes on without it
+                log.warning("live server: %s: %s (the run goes on without its live view)", type(exc).__name__, exc)
+                return
 
     def _ns(self, t: float) -> int:
         """The log time of scan time ``t``: the run's first deadline on the UNIX epoch (as the record's) plus t."""
         start = self.executive.state.start_ns
-        return (start if start is not None else int(self._epoch0 * 1e9)) + round(t * 1e9)
+        return (start if start is not None else time.time_ns()) + round(t * 1e9)
 
-    def _publish_once(self) -> None:
+    def _publish_once(self, proc: subprocess.Popen[bytes] | None) -> None:
         online = self.online
+        if not self._start_sent and self.executive.state.start_ns is not None:
+            self._send(HEADER, json.dumps({"start_ns": self.executive.state.start_ns}).encode(), proc)
+            self._start_sent = True
         latest, seen = online.latest, online.snapshots
-        if latest is not None and seen != getattr(self, "_seen", 0):
-            self.replaced += seen - getattr(self, "_seen", 0) - 1
+        if latest is not None and seen != self._seen and self._start_sent:
+            self.replaced += seen - self._seen - 1
             self._seen = seen
             t, values = latest
-            if self._image_ch.has_sinks():
-                row = (t, *values)
-                text = self._template % row if all(map(math.isfinite, values)) else json.dumps(
-                    dict(zip(["t", *self.executive.assembly.image.names], [v if math.isfinite(v) else None
-                                                                           for v in row])))
-                self._image_ch.log(text.encode(), log_time=self._ns(t))
-                self.published += 1
+            data = array("d", (t, *values)).tobytes()
+            self._send(IMAGE, data, proc)
+            self.published += 1
         snap, self._status = self._status, None
         if snap is not None:
-            self._status_message(snap)
+            self._send(STATUS, json.dumps(self._status_message(snap), default=str).encode(), proc)
         while self._events:
             ev = self._events.popleft()
-            self._events_ch.log(json.dumps(ev, default=str).encode(), log_time=self._ns(float(ev["t"])))
+            self._send(EVENT, json.dumps({**ev, "_log_time": self._ns(float(ev["t"]))}, default=str).encode(), proc)
             if ev["kind"] in ("set", "force", "unforce"):
-                self._publish_parameter(str(ev["key"]), ev["kind"])
+                key = str(ev["key"])
+                name = FORCED + key if ev["kind"] != "set" else key
+                self._send(PARAMS, json.dumps(self.parameters([name])).encode(), proc)
 
-    def _status_message(self, snap: Mapping[str, Any]) -> None:
+    def _status_message(self, snap: Mapping[str, Any]) -> dict[str, Any]:
         assembly = self.executive.assembly
         t = float(snap.get("t") or 0.0)
         fault = snap.get("fault") or {}
@@ -224,7 +259,9 @@ class LiveServer:
         for dev in assembly.devices:
             counts = (snap.get("devices") or {}).get(dev.name) or {}
             stale = int(counts.get("stale", 0))
-            if fault.get("component") == f"devices.{dev.name}":
+            if counts.get("state") in ("OK", "STALE", "FAULT"):  # the executive's: the state in the last scan
+                state, reason = str(counts["state"]), str(counts.get("reason") or "")
+            elif fault.get("component") == f"devices.{dev.name}":
                 state, reason = "FAULT", str(fault.get("reason") or dev.fault_reason or "")
             elif stale > self._last_counts.get(dev.name, 0):
                 state, reason = "STALE", str(dev.stale_reason or "")
@@ -233,10 +270,6 @@ class LiveServer:
             self._last_counts[dev.name] = stale
             devices[dev.name] = {"state": state, "reason": reason, "stale_scans": stale,
                                  "warnings": int(counts.get("warnings", 0))}
-        msg = {"t": t, "state": snap.get("state"), "scans": snap.get("scans"), "overruns": snap.get("overruns"),
-               "skipped": snap.get("skipped"), "devices": devices, "forced": dict(self.online.forced),
-               "published": self.published, "replaced": self.replaced}
-        self._status_ch.log(json.dumps(msg, default=str).encode(), log_time=self._ns(t))
         warnings = list(snap.get("warnings") or [])
         for w in warnings[self._warned:]:
             self._events.append({"t": t, "kind": "warning", "text": str(w), "source": "hilsplc"})
@@ -245,80 +278,70 @@ class LiveServer:
             self._faulted = True
             self._events.append({"t": t, "kind": "fault", "text": f"{fault.get('component')}: {fault.get('reason')}",
                                  "source": str(fault.get("component"))})
+        return {"t": t, "state": snap.get("state"), "scans": snap.get("scans"), "overruns": snap.get("overruns"),
+                "skipped": snap.get("skipped"), "devices": devices, "forced": dict(self.online.forced),
+                "published": self.published, "replaced": self.replaced, "_log_time": self._ns(t)}
 
-    # ---- parameters --------------------------------------------------------------------------------
-    def parameters(self, names: list[str] | None = None) -> list[Any]:
-        """The tunable parameters and ``forced.SIGNAL`` of ``names`` (all when empty), as the SDK's."""
-        out = []
-        values = self.online.values()
-        for key, value in values.items():
+    # ---- requests: the server's process -> the run's ------------------------------------------
+    def _request_loop(self) -> None:
+        proc = self._proc
+        assert proc is not None and proc.stdout is not None
+        for line in proc.stdout:
+            try:
+                msg = json.loads(line)
+                if msg.get("op") == "get":
+                    reply = {"id": msg["id"], "params": self.parameters(list(msg.get("names") or []))}
+                elif msg.get("op") == "set":
+                    outcome = self.set_parameters(int(msg.get("client", -1)), msg.get("params") or [])
+                    reply = {"id": msg["id"], **outcome}
+                else:
+                    continue
+                self._send(REPLY, json.dumps(reply, default=str).encode(), proc)
+            except (OSError, ValueError, KeyError, TypeError) as exc:
+                log.warning("live server: a request failed: %s: %s", type(exc).__name__, exc)
+                if isinstance(exc, OSError):
+                    return
+
+    def parameters(self, names: list[str] | None = None) -> list[list[Any]]:
+        """``[name, value]`` of the tunable parameters and ``forced.SIGNAL`` of ``names`` (all when empty)."""
+        out: list[list[Any]] = []
+        for key, value in self.online.values().items():
             if not names or key in names:
-                out.append(self._param(key, value))
+                out.append([key, value])
         for sig in self.online.forceable:
             key = FORCED + sig
             if not names or key in names:
                 forced = self.online.forced.get(sig)
-                out.append(self._param(key, False if forced is None else forced))
+                out.append([key, False if forced is None else forced])
         return out
 
-    def _param(self, key: str, value: Any) -> Any:
-        fox = self._fox
-        if isinstance(value, float):
-            return fox.Parameter(key, value=value, type=fox.ParameterType.Float64)
-        return fox.Parameter(key, value=value)
-
-    def _publish_parameter(self, key: str, kind: str) -> None:
-        if self._server is None:
-            return
-        if kind in ("force", "unforce"):
-            params = self.parameters([FORCED + key])
-        else:
-            params = self.parameters([key])
-        self._server.publish_parameter_values(params)
-
-    def set_parameters(self, client_id: int, params: list[Any]) -> list[Any]:
-        """The listener's setParameters: each through :class:`Online`; the values in effect."""
-        fox = self._fox
+    def set_parameters(self, client_id: int, params: list[list[Any]]) -> dict[str, Any]:
+        """A client's setParameters, each through :class:`Online`: the values in effect and the errors."""
         source = f"foxglove client {client_id}"
-        names = []
-        for p in params:
-            names.append(p.name)
+        names, errors = [], []
+        for name, value in params:
+            name = str(name)
+            names.append(name)
             try:
                 if self.read_only:
-                    raise ChangeRefused(f"{p.name}: this live server is read-only (bound to {self.host}, not "
+                    raise ChangeRefused(f"{name}: this live server is read-only (bound to {self.host}, not "
                                         "loopback, without live.allow_changes): change it through an SSH tunnel "
                                         "to a loopback port, or with hilsplc set on the rig")
-                value = p.get_value()
-                if p.name.startswith(FORCED):
-                    sig = p.name[len(FORCED):]
+                if name.startswith(FORCED):
+                    sig = name[len(FORCED):]
                     req = (self.online.request_unforce(sig, source) if value is None or value is False
                            else self.online.request_force(sig, value, source))
                 else:
-                    req = self.online.request_set(p.name, value, source)
+                    req = self.online.request_set(name, value, source)
                 outcome = req.wait(SET_WAIT)
                 if outcome is None and self.online.withdraw(req):
-                    raise ChangeRefused(f"{p.name}: not applied: no scan boundary within {SET_WAIT:g} s")
-                outcome = req.wait(1.0) or {"ok": False, "error": f"{p.name}: no outcome"}
+                    raise ChangeRefused(f"{name}: not applied: no scan boundary within {SET_WAIT:g} s")
+                outcome = req.wait(1.0) or {"ok": False, "error": f"{name}: no outcome"}
                 if not outcome["ok"]:
                     raise ChangeRefused(str(outcome["error"]))
             except ChangeRefused as exc:
-                self._server.publish_status(str(exc), fox.StatusLevel.Error)
+                errors.append(str(exc))
                 latest = self.online.latest
                 self._events.append({"t": latest[0] if latest is not None else 0.0,
                                      "kind": "refused", "text": str(exc), "source": source})
-        return self.parameters(names)
-
-
-def _listener(live: LiveServer) -> Any:
-    """The SDK's server listener (its protocol's defaults for everything else): parameter requests,
-    answered by the live server."""
-    from foxglove.websocket import ServerListener
-
-    class Listener(ServerListener):
-        def on_get_parameters(self, client: Any, param_names: list[str], request_id: str | None = None) -> list[Any]:
-            return live.parameters(list(param_names))
-
-        def on_set_parameters(self, client: Any, parameters: list[Any], request_id: str | None = None) -> list[Any]:
-            return live.set_parameters(int(client.id), list(parameters))
-
-    return Listener()
+        return {"params": self.parameters(names), "errors": errors}
