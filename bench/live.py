@@ -84,7 +84,6 @@ def one(kind: str, scans: int, clock: str, seconds: float) -> dict:
         stolen = steal_ms() - steal0
     finally:
         if server is not None:
-            published = server.published
             server.close()
         if proc is not None:
             proc.kill()
@@ -92,8 +91,7 @@ def one(kind: str, scans: int, clock: str, seconds: float) -> dict:
     s = result.summary
     return {"kind": kind, "per_scan_us": wall / result.scans * 1e6, "scans": result.scans,
             "overruns": s["timing"]["overruns"], "skipped": s["skipped_scans"],
-            "late_p99_us": s["timing"]["lateness"].get("p99"), "published": published if server else 0,
-            "ended": result.ended, "steal_ms": stolen}
+            "late_p99_us": s["timing"]["lateness"].get("p99"), "ended": result.ended, "steal_ms": stolen}
 
 
 def main() -> None:
@@ -138,9 +136,7 @@ def per_scan(args: argparse.Namespace) -> None:
     for k in kinds:
         m = median([r["per_scan_us"] for r in got[k]])
         extra = f", {m - base:+.2f} us against none" if k != "none" else ""
-        pub = f"; image messages sent per run: median {median([r['published'] for r in got[k]]):.0f}" \
-            if k != "none" else ""
-        print(f"  {k:<7} median {m:.2f} us per scan{extra}{pub}")
+        print(f"  {k:<7} median {m:.2f} us per scan{extra}")
     diff = median([r["per_scan_us"] for r in got["client"]]) - base
     print(f"result (per scan): client subscribed at 20 Hz costs {diff:+.2f} us per scan (target <= 3 us): "
           f"{'PASS' if diff <= 3 else 'ABOVE TARGET'}")

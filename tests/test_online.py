@@ -330,3 +330,32 @@ def test_build_without_a_recorder_still_takes_changes(tmp_path):
     cmd = next(b for b in assembly.blocks if b.name == "command")
     assert abs(assembly.image["omega_cmd"] - 5.0 * 3.141592653589793 / 180) < 1e-15 and cmd.params["omega"] == 5.0
     assert Recorder  # the recorder is optional: changes go to the summary only
+
+
+def test_the_control_socket_answers_in_a_run_directory_of_any_path_length(tmp_path):
+    import os
+    import stat
+
+    from hilsplc.online.control import ControlServer, request
+
+    exe, _ = executive(tmp_path)
+    deep = tmp_path / ("d" * 90) / ("e" * 90)  # longer than a socket address may be (108 bytes)
+    deep.mkdir(parents=True)
+    server = ControlServer(deep, exe.online, wait=1.0)
+    server.start()
+    try:
+        assert stat.S_IMODE(os.stat(deep / "control.sock").st_mode) == 0o600
+        got = request(deep, {"op": "get"})
+        assert got["ok"] and got["phase"] == "starting" and got["parameters"]["blocks.dynamics.d"] == 0.994
+        assert got["forceable"] == ["F_vir", "F_hat", "omega_cmd"]
+        refused = request(deep, {"op": "set", "key": "blocks.dynamics.d", "value": "0.9"})
+        assert refused == {"ok": False, "error": "changes are taken only while the run scans: the run has not "
+                                                 "started scanning yet"}
+        exe.online.phase = "scanning"  # no scan loop: the request waits, is withdrawn, and never applies
+        late = request(deep, {"op": "set", "key": "blocks.dynamics.d", "value": "0.9"})
+        assert late["ok"] is False and "withdrawn" in late["error"] and not exe.online.pending or all(
+            r.claim.get("by") == "withdrawn" for r in exe.online.pending)
+        assert request(deep, {"op": "nope", "key": "x"})["error"].startswith("malformed request: unknown op")
+    finally:
+        server.close()
+    assert not (deep / "control.sock").exists()

@@ -10,8 +10,7 @@ Contract (``docs/online.md`` says how to open it in the Foxglove app or Lichtbli
 * three JSON channels whose JSON schemas carry the units:
 
   - ``/hilsplc/image``: ``t`` and every signal of the process image by name, one message per
-    published scan, the scans decimated to ``live.rate`` (the tap copies the image on the scan
-    thread every ``decimation``-th scan; this thread formats and sends it);
+    published scan, the scans decimated to ``live.rate``;
   - ``/hilsplc/status``: about once a second, each device's ``OK``/``STALE``/``FAULT`` (its state in
     the last scan) with its reason, the scan counters, overruns, forced signals;
   - ``/hilsplc/events``: each applied change (tune, force, unforce) with ``t`` and its source, and
@@ -27,13 +26,16 @@ Contract (``docs/online.md`` says how to open it in the Foxglove app or Lichtbli
 * **read-only** on any address but loopback unless the station says ``live.allow_changes: true``;
   every change names its source (``foxglove client ID``: the SDK gives a client's id, not its name);
 * never on the scan thread, and out of the run's process: the SDK's server, its channels and every
-  JSON encoding run in a process of their own (:mod:`hilsplc.online.live_process`); in the run's
-  process the tap copies the image every ``decimation``-th scan, and a pump thread sends the newest
-  snapshot (one ``tobytes`` and one pipe write, which releases the interpreter lock), the status and
-  the events at ``rate``. A slow, stalled or flapping client costs the scan nothing. The SDK keeps at
-  most ``BACKLOG`` messages per client and drops the oldest for a client that does not keep up;
-  :attr:`LiveServer.replaced` counts the snapshots the pump never sent because a newer one replaced
-  them.
+  JSON encoding run in a process of their own (:mod:`hilsplc.online.live_process`, at nice 10). The
+  scan thread's tap writes ``t`` and the image every ``decimation``-th scan into a shared snapshot
+  (a memfd mapped by both processes, under a seqlock: one ``pack_into``, no lock, no thread to wake);
+  the server's process reads it at ``rate``. A pump thread of the run's process, woken by the status
+  snapshot (about 1 Hz) and by changes, sends the status and the events through a pipe; a request
+  thread answers the clients' parameter requests. No thread of the run's process does periodic work
+  at ``rate``. A slow, stalled or flapping client costs the scan nothing. The SDK keeps at most
+  ``BACKLOG`` messages per client and drops the oldest for a client that does not keep up; the
+  status message says how many snapshots the server's process published and how many it found
+  replaced by a newer one before it read them (``published``, ``replaced``).
 """
 from __future__ import annotations
 
@@ -41,18 +43,20 @@ import importlib.util
 import ipaddress
 import json
 import logging
+import mmap
+import os
 import select
+import struct
 import subprocess
 import sys
 import threading
 import time
-from array import array
 from collections import deque
 from collections.abc import Mapping
 from typing import Any
 
 from hilsplc.errors import UsageError
-from hilsplc.online.live_process import BACKLOG, EVENT, FRAME, HEADER, IMAGE, PARAMS, REPLY, STATUS
+from hilsplc.online.live_process import BACKLOG, EVENT, FRAME, HEADER, PARAMS, REPLY, SEQ, SNAPSHOT_OFFSET, STATUS
 from hilsplc.scan.online import ChangeRefused, Online
 
 __all__ = ["BACKLOG", "LiveServer", "is_loopback"]
@@ -105,10 +109,6 @@ class LiveServer:
         period = executive.assembly.station.scan.period
         self.decimation = max(1, round(1.0 / (self.rate * period)))
         self.url = ""
-        self.published = 0
-        """Image snapshots sent to the server's process."""
-        self.replaced = 0
-        """Image snapshots replaced by a newer one before the pump sent them."""
         self._proc: subprocess.Popen[bytes] | None = None
         self._send_lock = threading.Lock()
         self._stop = threading.Event()
@@ -118,19 +118,26 @@ class LiveServer:
         self._last_counts: dict[str, int] = {}
         self._warned = 0
         self._faulted = False
-        self._seen = 0
         self._start_sent = False
+        self._wake = threading.Event()
+        self._shm: mmap.mmap | None = None
+        self._shm_fd = -1
 
     # ---- start and stop ----------------------------------------------------------------------
     def start(self) -> str:
         """Start serving; returns the URL. UsageError without foxglove-sdk or when the port cannot be bound."""
         _require_sdk()
         image = self.executive.assembly.image
-        self._proc = subprocess.Popen([sys.executable, "-m", "hilsplc.online.live_process"], stdin=subprocess.PIPE,
-                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        self._shm_fd = os.memfd_create("hilsplc-live", 0)
+        self._shm_size = SNAPSHOT_OFFSET + 8 * (1 + len(image.names))
+        os.ftruncate(self._shm_fd, self._shm_size)
+        self._shm = mmap.mmap(self._shm_fd, self._shm_size)
+        self._proc = subprocess.Popen([sys.executable, "-m", "hilsplc.online.live_process", str(self._shm_fd)],
+                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                      pass_fds=(self._shm_fd,))
         header = {"name": f"hilsplc {self.executive.assembly.station.name}", "host": self.host, "port": self.port,
                   "names": list(image.names), "units": list(image.units),
-                  "writers": [s.writer for s in image.signals], "start_ns": None}
+                  "writers": [s.writer for s in image.signals], "start_ns": None, "rate": self.rate}
         try:
             self._send(HEADER, json.dumps(header).encode())
             line = self._read_line(START_TIMEOUT)
@@ -142,7 +149,7 @@ class LiveServer:
             raise UsageError(f"cannot serve on {self.host}:{self.port}: {reply.get('message')}", option="--live")
         host = f"[{self.host}]" if ":" in self.host else self.host
         self.url = f"ws://{host}:{reply['port']}"
-        self.executive.tap = self.online.tapper(self.decimation)
+        self.executive.tap = self._tap()
         self.executive.observers.append(self.observe)
         self.online.listeners.append(self._change)
         for target, name in ((self._pump_loop, "hilsplc-live"), (self._request_loop, "hilsplc-live-requests")):
@@ -150,6 +157,27 @@ class LiveServer:
             thread.start()
             self._threads.append(thread)
         return self.url
+
+    def _tap(self) -> Any:
+        """The per-scan tap: every ``decimation``-th scan, ``t`` and the image into the shared snapshot
+        (a seqlock: the sequence number odd while it is written; one ``pack_into``, no lock, no thread)."""
+        mm, values, decimation = self._shm, self.executive.assembly.image.values, self.decimation
+        assert mm is not None, "start() maps the snapshot first"
+        seq_into = SEQ.pack_into
+        row_into = struct.Struct(f"={1 + len(values)}d").pack_into
+        state = [1, 0]  # scans left to the next snapshot, the sequence number
+
+        def tap(t: float) -> None:
+            state[0] -= 1
+            if not state[0]:
+                state[0] = decimation
+                n = state[1] + 1
+                seq_into(mm, 0, n)           # odd: being written
+                row_into(mm, SNAPSHOT_OFFSET, t, *values)
+                seq_into(mm, 0, n + 1)       # even: complete
+                state[1] = n + 1
+
+        return tap
 
     def _died(self) -> str:
         proc = self._proc
@@ -172,6 +200,7 @@ class LiveServer:
         self._threads = []
         proc, self._proc = self._proc, None
         if proc is None:
+            self._close_shm()
             return
         try:
             self._publish_once(proc)
@@ -191,6 +220,16 @@ class LiveServer:
         for f in (proc.stdout, proc.stderr):
             if f is not None:
                 f.close()
+        self._close_shm()
+
+    def _close_shm(self) -> None:
+        if self._shm is not None:
+            self.executive.tap = None
+            self._shm.close()
+            self._shm = None
+        if self._shm_fd >= 0:
+            os.close(self._shm_fd)
+            self._shm_fd = -1
 
     def _send(self, tag: bytes, payload: bytes, proc: subprocess.Popen[bytes] | None = None) -> None:
         proc = proc or self._proc
@@ -207,15 +246,18 @@ class LiveServer:
                              "text": f"{entry['key']}: {entry['old']} -> {entry['new']}",
                              "source": entry["source"], "key": entry["key"], "old": entry["old"],
                              "new": entry["new"]})
+        self._wake.set()
 
     def observe(self, snap: Mapping[str, Any]) -> None:
-        """The executive's status snapshot (about once a second): kept for the pump."""
+        """The executive's status snapshot (about once a second): kept for the pump, which it wakes."""
         self._status = snap
+        self._wake.set()
 
     # ---- the pump thread: the run's process -> the server's ------------------------------------
     def _pump_loop(self) -> None:
-        interval = 1.0 / self.rate
-        while not self._stop.wait(interval):
+        while not self._stop.is_set():
+            self._wake.wait(0.5)  # a status snapshot or an event; else twice a second
+            self._wake.clear()
             try:
                 self._publish_once(self._proc)
             except (OSError, ValueError) as exc:  # the server's process is gone: the run goes on without it
@@ -228,18 +270,9 @@ class LiveServer:
         return (start if start is not None else time.time_ns()) + round(t * 1e9)
 
     def _publish_once(self, proc: subprocess.Popen[bytes] | None) -> None:
-        online = self.online
         if not self._start_sent and self.executive.state.start_ns is not None:
             self._send(HEADER, json.dumps({"start_ns": self.executive.state.start_ns}).encode(), proc)
             self._start_sent = True
-        latest, seen = online.latest, online.snapshots
-        if latest is not None and seen != self._seen and self._start_sent:
-            self.replaced += seen - self._seen - 1
-            self._seen = seen
-            t, values = latest
-            data = array("d", (t, *values)).tobytes()
-            self._send(IMAGE, data, proc)
-            self.published += 1
         snap, self._status = self._status, None
         if snap is not None:
             self._send(STATUS, json.dumps(self._status_message(snap), default=str).encode(), proc)
@@ -280,7 +313,7 @@ class LiveServer:
                                  "source": str(fault.get("component"))})
         return {"t": t, "state": snap.get("state"), "scans": snap.get("scans"), "overruns": snap.get("overruns"),
                 "skipped": snap.get("skipped"), "devices": devices, "forced": dict(self.online.forced),
-                "published": self.published, "replaced": self.replaced, "_log_time": self._ns(t)}
+                "_log_time": self._ns(t)}
 
     # ---- requests: the server's process -> the run's ------------------------------------------
     def _request_loop(self) -> None:
@@ -341,7 +374,6 @@ class LiveServer:
                     raise ChangeRefused(str(outcome["error"]))
             except ChangeRefused as exc:
                 errors.append(str(exc))
-                latest = self.online.latest
-                self._events.append({"t": latest[0] if latest is not None else 0.0,
+                self._events.append({"t": self.executive.state.t_last,
                                      "kind": "refused", "text": str(exc), "source": source})
         return {"params": self.parameters(names), "errors": errors}

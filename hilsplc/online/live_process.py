@@ -6,9 +6,12 @@ encoding, so that none of that holds the run's interpreter lock (measured: a pub
 process held it in bursts that made a 1 kHz scan thread wake late). The run's process talks to it
 through two pipes:
 
+* a shared snapshot, the file descriptor given as its argument (a memfd): a sequence number, then
+  ``t`` and every signal as native doubles, written by the run's scan thread under a seqlock (odd
+  while written); this process reads it at the header's ``rate`` and publishes each new one;
 * its stdin, frames ``TAG + uint32 length + payload``: ``H`` the header (JSON: the server's name,
-  host, port, the signals and units), ``I`` an image snapshot (native doubles: ``t`` then every
-  signal), ``S`` a status message, ``E`` an event (JSON, published as they are), ``P`` parameter
+  host, port, the signals and units, the rate; a later ``H`` adds the run's ``start_ns``), ``S`` a
+  status message, ``E`` an event (JSON, published as they are), ``P`` parameter
   values to publish (JSON ``[[name, value], ...]``), ``R`` the answer to a request (JSON ``{"id",
   "params": [[name, value], ...], "errors": [...]}``). Its end (EOF) ends this process;
 * its stdout, JSON lines: ``{"op": "ready", "port": N}`` once the server listens (or ``{"op":
@@ -30,8 +33,12 @@ import sys
 import threading
 from typing import Any, BinaryIO
 
-HEADER, IMAGE, STATUS, EVENT, PARAMS, REPLY = b"H", b"I", b"S", b"E", b"P", b"R"
+HEADER, STATUS, EVENT, PARAMS, REPLY = b"H", b"S", b"E", b"P", b"R"
 FRAME = struct.Struct("<cI")
+SEQ = struct.Struct("=Q")
+"""The shared snapshot's sequence number, at offset 0: odd while the run writes it."""
+SNAPSHOT_OFFSET = 8
+"""Where ``t`` and the image's values (native doubles) start in the shared snapshot."""
 REQUEST_TIMEOUT = 10.0
 """Seconds a client's parameter request waits for the run's answer."""
 BACKLOG = 256
@@ -93,8 +100,10 @@ def _parameters(fox: Any, pairs: list[list[Any]]) -> list[Any]:
     return out
 
 
-def serve(inp: BinaryIO, out: BinaryIO) -> None:
+def serve(inp: BinaryIO, out: BinaryIO, shm_fd: int) -> None:
     """Read the header, start the server, then publish what the run sends until its end."""
+    import mmap
+
     import foxglove as fox
     from foxglove.websocket import Capability, ServerListener, StatusLevel
 
@@ -120,6 +129,36 @@ def serve(inp: BinaryIO, out: BinaryIO) -> None:
     events_ch = fox.Channel("/hilsplc/events", schema=_schema("hilsplc.event", EVENT_PROPS), context=ctx)
     template = "{" + ",".join(f'"{n}":%r' for n in ["t", *names]) + "}"  # names are identifiers
     row = struct.Struct(f"={1 + len(names)}d")
+    shm = mmap.mmap(shm_fd, SNAPSHOT_OFFSET + row.size, prot=mmap.PROT_READ)
+    counts = {"published": 0, "replaced": 0}
+    done = threading.Event()
+
+    def publish_image(values: tuple[float, ...]) -> None:
+        if all(map(math.isfinite, values)):
+            text = template % values
+        else:
+            text = json.dumps({k: v if math.isfinite(v) else None for k, v in zip(["t", *names], values)})
+        start = hdr.get("start_ns")
+        image_ch.log(text.encode(), log_time=int(start) + round(values[0] * 1e9) if start is not None else None)
+        counts["published"] += 1
+
+    def snapshots() -> None:
+        """Every 1/rate s: the newest complete snapshot, when it is new (and someone watches)."""
+        last = 0
+        while not done.wait(1.0 / float(hdr["rate"])):
+            for _ in range(3):  # a snapshot being written: read again
+                seq = SEQ.unpack_from(shm, 0)[0]
+                if seq & 1 or seq == last:
+                    break
+                values = row.unpack_from(shm, SNAPSHOT_OFFSET)
+                if SEQ.unpack_from(shm, 0)[0] != seq:
+                    continue
+                if last:
+                    counts["replaced"] += max(0, (seq - last) // 2 - 1)
+                last = seq
+                if hdr.get("start_ns") is not None and image_ch.has_sinks():
+                    publish_image(values)
+                break
 
     class Listener(ServerListener):
         def on_get_parameters(self, client: Any, param_names: list[str], request_id: str | None = None) -> list[Any]:
@@ -148,6 +187,8 @@ def serve(inp: BinaryIO, out: BinaryIO) -> None:
     with side.lock:
         out.write(json.dumps({"op": "ready", "port": server.port}).encode() + b"\n")
         out.flush()
+    reader = threading.Thread(target=snapshots, name="snapshots", daemon=True)
+    reader.start()
     try:
         while True:
             try:
@@ -155,19 +196,11 @@ def serve(inp: BinaryIO, out: BinaryIO) -> None:
                 data = read(n)
             except EOFError:
                 return
-            if tag == IMAGE:
-                values = row.unpack(data)
-                if not image_ch.has_sinks():
-                    continue
-                if all(map(math.isfinite, values)):
-                    text = template % values
-                else:
-                    text = json.dumps({k: v if math.isfinite(v) else None for k, v in zip(["t", *names], values)})
-                image_ch.log(text.encode(), log_time=int(hdr["start_ns"]) + round(values[0] * 1e9)
-                             if hdr.get("start_ns") is not None else None)
-            elif tag in (STATUS, EVENT):
+            if tag in (STATUS, EVENT):
                 msg = json.loads(data)
                 log_time = msg.pop("_log_time", None)
+                if tag == STATUS:
+                    msg.update(counts)
                 (status_ch if tag == STATUS else events_ch).log(json.dumps(msg).encode(), log_time=log_time)
             elif tag == PARAMS:
                 server.publish_parameter_values(_parameters(fox, json.loads(data)))
@@ -178,6 +211,8 @@ def serve(inp: BinaryIO, out: BinaryIO) -> None:
             else:
                 raise ValueError(f"unknown frame {tag!r}")
     finally:
+        done.set()
+        reader.join(2.0)
         server.stop()
 
 
@@ -189,7 +224,7 @@ if __name__ == "__main__":
     except OSError:
         pass
     try:
-        serve(sys.stdin.buffer, os.fdopen(os.dup(sys.stdout.fileno()), "wb"))
+        serve(sys.stdin.buffer, os.fdopen(os.dup(sys.stdout.fileno()), "wb"), int(sys.argv[1]))
     except Exception as _exc:
         print(f"{type(_exc).__name__}: {_exc}", file=sys.stderr)
         sys.exit(1)
