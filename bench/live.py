@@ -12,8 +12,10 @@ the machine's drift hits them alike:
    run's process (the pump, the status writer) and the server's process compete with it for the
    two cores. The quoted cost is ``median(wall / scans)`` per
    variant and the difference to ``none`` (target: at most 3 us more per scan).
-2. **At 1 kHz on the real-time clock**, ``--seconds`` per run, ``none`` against ``client``:
-   overruns, skipped scans and the wake-up lateness p99 of each run (target: no overrun added).
+2. **At 1 kHz on the real-time clock**, ``--seconds`` per run, ``none`` against ``client`` and
+   ``remote`` (the same client at nice 19, the nearest this one machine comes to a viewer on
+   another machine): overruns, skipped scans, the wake-up lateness p99 and the host's steal time
+   of each run (target: no overrun added).
 
     python bench/live.py [--scans 100000] [--repeat 5] [--seconds 10]
 
@@ -72,8 +74,11 @@ def one(kind: str, scans: int, clock: str, seconds: float) -> dict:
 
         server = LiveServer(exe, port=0, rate=20.0)
         url = server.start()
-        if kind == "client":
-            proc = subprocess.Popen([sys.executable, __file__, "--client", url], stdout=subprocess.PIPE, text=True)
+        if kind in ("client", "remote"):
+            # "remote": the viewer at nice 19, as if it ran on another machine (it still takes CPU here)
+            nice = ["nice", "-n", "19"] if kind == "remote" else []
+            proc = subprocess.Popen([*nice, sys.executable, __file__, "--client", url], stdout=subprocess.PIPE,
+                                    text=True)
             assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
             time.sleep(0.2)  # the subscription reaches the server
     try:
@@ -111,7 +116,7 @@ def main() -> None:
     if not args.realtime_only:
         per_scan(args)
     print(f"\n1 kHz on the real-time clock, {args.seconds:g} s per run, {rt_runs} runs of each, interleaved")
-    rt: dict[str, list[dict]] = {"none": [], "client": []}
+    rt: dict[str, list[dict]] = {"none": [], "client": [], "remote": []}
     for _ in range(rt_runs):
         for k in rt:
             rt[k].append(one(k, 0, "realtime", args.seconds))
@@ -119,9 +124,10 @@ def main() -> None:
         print(f"  {k:<7} overruns {[r['overruns'] for r in runs]}, skipped {[r['skipped'] for r in runs]}, "
               f"lateness p99 {[round(r['late_p99_us'] or 0, 1) for r in runs]} us, "
               f"host steal {[round(r['steal_ms']) for r in runs]} ms")
-    added = median([r["overruns"] for r in rt["client"]]) - median([r["overruns"] for r in rt["none"]])
-    print(f"result (1 kHz): median overruns per run with the client minus without: {added:+g} "
-          f"({'PASS' if added <= 0 else 'overruns added: compare the steal time with bench/realtime.py'})")
+    for k in ("client", "remote"):
+        added = median([r["overruns"] for r in rt[k]]) - median([r["overruns"] for r in rt["none"]])
+        print(f"result (1 kHz, {k}): median overruns per run minus those without a live server: {added:+g} "
+              f"({'PASS' if added <= 0 else 'overruns added'})")
 
 
 def per_scan(args: argparse.Namespace) -> None:
