@@ -9,14 +9,17 @@ paper's blocks, with recording for the executive):
   k-th wake is behind k periods after the start, at the end;
 * ``executive, defaults``: the hilsplc executive on the real-time clock with no
   ``scan.realtime`` section: absolute phase-aligned deadlines, timer slack 1 ns, and the
-  default sleep-then-spin (``min(0.3 ms, 0.3 * period)``); lateness = wake - deadline;
+  default sleep-then-spin through a margin the clock learns from its own oversleeps (the 99.5 %
+  quantile of the last 256 plus 20 us, at most ``min(0.3 * period, 2 ms)``); lateness = wake -
+  deadline; the row gives the learned margin's range and the CPU its spin costs (margin / period);
 * ``executive, spin 0``: the same with the spin turned off (``scan.realtime.spin: 0``);
+* ``executive, old default spin 0.3 ms``: the fixed ``min(0.3 ms, 0.3 * period)`` of before;
 * ``executive, spin S``: each ``--spins`` value;
 * ``defaults+fifo``: the defaults with ``scan.realtime.fifo_priority`` too (SCHED_FIFO;
   needs root or CAP_SYS_NICE, else the executive warns and the row equals the defaults').
 
-Targets at 1 kHz, for the defaults: p99 lateness at most 20 us, and at least 10x lower
-than the naive loop in the same run; overruns are reported. Prints p50/p99/max lateness [us],
+Targets at 10 Hz and at 1 kHz, for the defaults: p99 lateness at most 20 us, and at least 10x
+lower than the naive loop in the same run; overruns are reported. Prints p50/p99/max lateness [us],
 overrun counts, and the CPU time the hypervisor stole during each loop (from /proc/stat): on a
 shared VM, stalls of the whole guest show up as overruns that no code in the guest can prevent.
 The overrun policy is relaxed for the measurement (overruns are counted, never fault).
@@ -87,7 +90,7 @@ def executive_loop(st, seconds: float) -> dict:
     tm = result.summary["timing"]
     return {"lateness": tm["lateness"], "overruns": tm["overruns"], "skipped": tm["skipped_scans"],
             "execution": tm["execution"], "cycles": result.scans, "warnings": result.summary["warnings"],
-            "ended": result.ended}
+            "ended": result.ended, "margin": result.summary.get("spin_margin") or {}}
 
 
 def steal_ms() -> float:
@@ -121,8 +124,8 @@ def main() -> None:
         # measure, do not fault: a host stall must not end the measurement
         base = [f"scan.period={period!r}", "scan.overrun.max_scan_periods=1e6",
                 "scan.overrun.max_consecutive=1000000000"]
-        default = station("stations/sim-exp1-hils.yaml", base).scan.realtime.spin
-        variants = [(f"defaults (spin {default * 1e3:g} ms)", base), ("spin 0", base + ["scan.realtime.spin=0"])]
+        variants = [("defaults (learned margin)", base), ("spin 0", base + ["scan.realtime.spin=0"]),
+                    ("old default spin 0.3 ms", base + [f"scan.realtime.spin={min(0.3e-3, 0.3 * period)!r}"])]
         variants += [(f"spin {sp * 1e3:g} ms", base + [f"scan.realtime.spin={sp!r}"]) for sp in spins if sp < period]
         if args.fifo:
             variants.append((f"defaults+fifo {args.fifo}", base + [f"scan.realtime.fifo_priority={args.fifo}"]))
@@ -141,13 +144,17 @@ def main() -> None:
                   f"{r['cycles']} scans, skipped {r['skipped']}, execution p50 {r['execution']['p50']:.1f} us, "
                   f"host steal {steal_ms() - s0:.0f} ms"
                   + (f", ended by {r['ended']}" if r["ended"] != "duration" else "")
+                  + (f"; margin {r['margin']['min_us']:g}-{r['margin']['max_us']:g} us (end "
+                     f"{r['margin']['margin_us']:g}), spin CPU {r['margin']['margin_us'] * 1e-4 / period:.2f} %"
+                     if r["margin"].get("learned") else "")
                   + (f"; warnings: {r['warnings']}" if r["warnings"] else ""), flush=True)
-        if rate >= 1000:
+        if results:  # every rate: the learned margin must fit 10 Hz and 1 kHz alike
             name, r = results[0]
             ratio = nv["lateness"]["p99"] / max(r["lateness"]["p99"], 1e-3)
             ok = ratio >= 10 and r["lateness"]["p99"] <= 20
             verdicts.append(ok)
-            print(f"{'':>7s} 1 kHz, executive with the defaults: p99 {r['lateness']['p99']:.1f} us (target <= 20 us), "
+            print(f"{'':>7s} {label}, executive with the defaults: p99 {r['lateness']['p99']:.1f} us "
+                  "(target <= 20 us), "
                   f"naive p99 / p99 = {ratio:.1f}x (target >= 10x), overruns {r['overruns']}: "
                   f"{'PASS' if ok else 'BELOW TARGET'}")
     if verdicts:

@@ -115,7 +115,8 @@ class Session:
 
     def _build(self) -> Assembly:
         st = self.station
-        clock: Clock = VirtualClock() if self.clock_name == "virtual" else RealtimeClock(spin=st.scan.realtime.spin)
+        clock: Clock = (VirtualClock() if self.clock_name == "virtual"
+                        else RealtimeClock(spin=st.scan.realtime.spin, period=st.scan.period))
         assembly = build(st, clock, seed=self.seed)
         Online(assembly)  # live.forceable checked now, before anything is opened
         return assembly

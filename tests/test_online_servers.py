@@ -89,7 +89,8 @@ def test_set_force_unforce_through_the_control_socket(tmp_path):
         shown = wait_until(lambda: "FORCED" in (r := hilsplc("status", out)).stdout and r.stdout, WAIT,
                            what="hilsplc status marking F_vir forced")
         assert re.search(r"^\s+F_vir\s+5\.0 N  FORCED$", shown, re.M), shown
-        assert re.search(r"^\s+v\s+\S+ m/s$", shown, re.M) and "device force: OK;" in shown, shown
+        assert re.search(r"^\s+v\s+\S+ m/s$", shown, re.M), shown
+        assert "device force: OK " in shown and "; state OK" in shown, shown
         assert "tunable parameters: " in shown and "'blocks.dynamics.d': 0.99" not in shown
         assert "blocks.dynamics.d = 0.99" in shown and "control socket: " in shown
         released = hilsplc("unforce", out, "F_vir")

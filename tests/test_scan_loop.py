@@ -13,7 +13,6 @@ from hilsplc.contract.component import Status
 from hilsplc.scan.executive import EXIT_FAULT, EXIT_OK, Executive
 from hilsplc.scan.timing import CHUNK
 from hilsplc.station.assembly import build
-from hilsplc.station.spec import DEFAULT_SPIN, default_spin
 
 
 def test_grace_overruns_do_not_count_towards_the_limit_but_stay_in_the_longest_run(station_from, run_station):
@@ -100,13 +99,13 @@ def test_a_scan_cut_short_by_a_fault_is_not_timed(station_from, run_station):
     assert "p99" not in tm["blocks"]["gain"]  # summary timing by default: count, mean, min, max
 
 
-def test_default_spin_is_derived_from_the_period_and_can_be_turned_off(station_from):
-    assert default_spin(0.001) == DEFAULT_SPIN == 0.3e-3 and default_spin(0.1) == 0.3e-3
-    assert default_spin(0.0005) == pytest.approx(0.15e-3)
+def test_the_spin_margin_is_learned_by_default_and_can_be_fixed_or_turned_off(station_from):
     st = station_from(FAKE_STATION.replace("{period: 0.1}", "{period: 1 ms}"))
-    assert st.scan.realtime.spin == 0.3e-3 and st.resolved["scan"]["realtime"]["spin"] == 0.3e-3
+    assert st.scan.realtime.spin is None and st.resolved["scan"]["realtime"]["spin"] is None  # learned
     off = station_from(FAKE_STATION, ["scan.realtime.spin=0"])
     assert off.scan.realtime.spin == 0.0
+    fixed = station_from(FAKE_STATION, ["scan.realtime.spin=0.5 ms"])
+    assert fixed.scan.realtime.spin == pytest.approx(0.5e-3)
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:

@@ -160,7 +160,7 @@ def online_servers(exe: Any, station: Any, live_option: str | None, out: Path) -
 
         def control_socket() -> None:
             control.start()
-            exe.control_path = str(control.path)
+            exe.control_path = control.path.name  # relative to the run directory (which may move)
 
         exe.on_open.append(control_socket)
         servers.append(control)

@@ -10,10 +10,13 @@ rig and as fast as possible in simulation.
   code runs. ``advance(dt)`` lets a (fake) device consume virtual time.
 * :class:`RealtimeClock` sleeps on CLOCK_MONOTONIC to absolute, phase-aligned
   deadlines (CPython 3.11's ``time.sleep`` uses an absolute deadline internally) and
-  can spin on the last ``spin`` seconds for sub-10-microsecond wake-up lateness.
+  spins through a margin before each deadline for microsecond wake-up lateness: a margin it
+  learns from its own oversleeps (the default), or a fixed ``spin``.
 """
 from __future__ import annotations
 
+import heapq
+import math
 import time
 from typing import Protocol
 
@@ -52,24 +55,91 @@ class VirtualClock:
         self._t += dt
 
 
+_monotonic, _sleep = time.monotonic, time.sleep  # module globals: a test may replace them
+
+MARGIN_PERCENTILE = 0.995
+"""The share of the recent oversleeps the learned margin covers."""
+MARGIN_GUARD = 20e-6
+"""Added to that percentile [s]: the spin's own exit and the scan's first call."""
+MARGIN_MAX_SHARE = 0.3
+"""The learned margin is at most this share of the period ..."""
+MARGIN_MAX = 2e-3
+"""... and at most this [s] (2 % of a 10 Hz period): the CPU a spin may cost."""
+MARGIN_WINDOW = 256
+"""Oversleeps kept: the margin follows the machine over the last this many sleeps."""
+MARGIN_EVERY = 32
+"""Sleeps between two updates of the margin."""
+
+
 class RealtimeClock:
-    """Monotonic wall time. ``spin`` [s]: sleep to ``deadline - spin``, then busy-wait."""
+    """Monotonic wall time: sleep to ``deadline - margin``, then busy-wait to the deadline.
+
+    ``spin`` [s] fixes the margin (0: no spin, a plain sleep). ``spin=None`` **learns** it: the clock
+    keeps the oversleep of its own last :data:`MARGIN_WINDOW` sleeps (how much later than asked
+    ``time.sleep`` returned) and, every :data:`MARGIN_EVERY` sleeps, sets the margin to their
+    :data:`MARGIN_PERCENTILE` quantile plus :data:`MARGIN_GUARD`, bounded by ``min(MARGIN_MAX_SHARE *
+    period, MARGIN_MAX)``. It starts at that bound (so the first scans are on time while it learns).
+    So the margin fits this machine at 10 Hz and at 1 kHz alike: at 1 kHz with a 1 ns timer slack
+    the oversleeps are microseconds, at 10 Hz a VM's can be hundreds. The update (a partial sort
+    of 256 floats, ~15 us) runs before a sleep that has the time for it, never in the spin.
+    """
 
     virtual = False
 
-    def __init__(self, spin: float = 0.0):
-        if spin < 0:
+    def __init__(self, spin: float | None = 0.0, *, period: float = 0.0):
+        if spin is not None and spin < 0:
             raise ValueError("spin must be >= 0")
-        self.spin = spin
+        self.learned = spin is None
+        self.bound = min(MARGIN_MAX_SHARE * period, MARGIN_MAX) if self.learned else float(spin or 0.0)
+        if self.learned and not self.bound > 0:
+            raise ValueError("a learned spin margin needs the scan period")
+        self.spin = self.bound
+        """The margin in use [s]."""
+        self._over = [0.0] * MARGIN_WINDOW
+        self._n = 0
+        self._due = False
+        self.margins: list[float] = []
+        """Every margin the clock set, in order (learned: one per update; :meth:`facts`)."""
 
     now = staticmethod(time.monotonic)
     """CLOCK_MONOTONIC [s]; a plain builtin, so the hot path's ``clock.now`` costs no Python frame."""
 
     def sleep_until(self, deadline: float) -> None:
-        now = time.monotonic
-        remaining = deadline - now() - self.spin
+        now = _monotonic
+        spin = self.spin
+        target = deadline - spin
+        remaining = target - now()
         if remaining > 0:
-            time.sleep(remaining)
-        if self.spin:
+            if self._due and remaining > 1e-3 * 0.2:  # the time for the update: take it before the sleep
+                self._update()
+                remaining = target - now()
+            if remaining > 0:
+                _sleep(remaining)
+                if self.learned:
+                    over = now() - target
+                    k = self._n % MARGIN_WINDOW
+                    self._over[k] = over if over > 0.0 else 0.0
+                    self._n += 1
+                    if not self._n % MARGIN_EVERY:
+                        self._due = True
+        if spin:
             while now() < deadline:
                 pass
+
+    def _update(self) -> None:
+        self._due = False
+        n = min(self._n, MARGIN_WINDOW)
+        if n < MARGIN_EVERY:
+            return
+        k = n - math.ceil(MARGIN_PERCENTILE * n)  # how many of the largest lie above the quantile
+        top = heapq.nlargest(k + 1, self._over[:n] if n < MARGIN_WINDOW else self._over)
+        self.spin = min(top[-1] + MARGIN_GUARD, self.bound)
+        self.margins.append(self.spin)
+
+    def facts(self) -> dict[str, object]:
+        """For the run summary: ``learned``, the margin at the end and its range over the run [us], the
+        sleeps measured, and the bound."""
+        ms = self.margins or [self.spin]
+        return {"learned": self.learned, "margin_us": round(self.spin * 1e6, 1),
+                "min_us": round(min(ms) * 1e6, 1), "max_us": round(max(ms) * 1e6, 1),
+                "sleeps_measured": self._n, "bound_us": round(self.bound * 1e6, 1)}

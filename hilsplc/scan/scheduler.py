@@ -63,7 +63,8 @@ def apply_realtime(opts: RealtimeOptions) -> list[str]:
 
 def describe_realtime(opts: RealtimeOptions) -> str:
     """One line saying what ``opts`` asks of the scan thread (for the log)."""
-    parts = [f"spin {opts.spin * 1e3:g} ms" if opts.spin else "no spin",
+    parts = [("spin margin learned from the clock's oversleeps" if opts.spin is None
+              else f"spin {opts.spin * 1e3:g} ms" if opts.spin else "no spin"),
              f"SCHED_FIFO {opts.fifo_priority}" if opts.fifo_priority is not None else "normal scheduler",
              f"CPUs {list(opts.cpus)}" if opts.cpus is not None else "any CPU",
              "timer slack 1 ns" if opts.timer_slack else "default timer slack"]

@@ -30,10 +30,10 @@ def _values(run: Mapping[str, Any]) -> list[str]:
         out.append("  tunable parameters: " + ", ".join(f"{k} = {v!r}" for k, v in params.items()))
     if run.get("changes"):
         out.append(f"  online changes so far: {run.get('changes')}")
-    if run.get("live"):
+    if run.get("live") and run.get("state") != "ended":
         out.append(f"  live: {run.get('live')}")
     if run.get("control") and run.get("state") != "ended":
-        out.append(f"  control socket: {run.get('control')} (hilsplc set / force / unforce)")
+        out.append(f"  control socket: {run.get('run_dir')}/{run.get('control')} (hilsplc set / force / unforce)")
     return out
 
 
@@ -60,9 +60,9 @@ def format_status(run: Mapping[str, Any]) -> str:
                  f"execution p99 {_us(run.get('execution_p99_us'))}")
     for name, counts in (run.get("devices") or {}).items():
         reason = f": {counts['reason']}" if counts.get("reason") else ""
-        now = f"{counts['state']}{reason}; " if counts.get("state") else ""
-        lines.append(f"  device {name}: {now}OK {counts.get('ok', 0)}, STALE {counts.get('stale', 0)}, "
-                     f"FAULT {counts.get('fault', 0)}, warnings {counts.get('warnings', 0)}")
+        now = f"; state {counts['state']}{reason}" if counts.get("state") else ""
+        lines.append(f"  device {name}: OK {counts.get('ok', 0)}, STALE {counts.get('stale', 0)}, "
+                     f"FAULT {counts.get('fault', 0)}, warnings {counts.get('warnings', 0)}{now}")
     lines += _values(run)
     fault = run.get("fault")
     if fault:

@@ -124,6 +124,9 @@ def run_summary(assembly: Assembly, state: RunState, timing: RunTiming, base: Ma
         "devices": device_info,
         "blocks": {name: facts for name, facts in block_info.items() if facts},
     })
+    margin = getattr(assembly.clock, "facts", None)
+    if margin is not None:  # the real-time clock: its spin margin (learned or fixed) over the run
+        out["spin_margin"] = margin()
     out.update(extra or {})
     return out
 
@@ -185,7 +188,7 @@ def count_devices(assembly: Assembly, state: RunState, plan: Any) -> None:
 def online_facts(assembly: Assembly, online: Any, *, live: str | None, control: str | None) -> dict[str, Any]:
     """What a status snapshot adds for the online mode: every signal's ``values`` and ``units``, the
     ``forced`` signals, the tunable ``parameters``, the number of ``changes``, the ``online`` phase, the
-    ``live`` server's URL and the ``control`` socket's path (``online``: the run's
+    ``live`` server's URL and the ``control`` socket's name in the run directory (``online``: the run's
     :class:`~hilsplc.scan.online.Online`)."""
     image = assembly.image
     return {"values": dict(zip(image.names, image.values)), "units": dict(zip(image.names, image.units)),

@@ -106,8 +106,8 @@ OVERRUN_SCHEMA = Schema((
 ))
 REALTIME_SCHEMA = Schema((
     Param("spin", unit="s", default=None, nullable=True, minimum=0.0,
-          doc="sleep to deadline - spin, then busy-wait (costs CPU, cuts lateness); default: "
-              "min(0.3 ms, 0.3 * period); 0 turns it off"),
+          doc="sleep to deadline - spin, then busy-wait (costs CPU, cuts lateness); default (null): a margin "
+              "the clock learns from its own oversleeps, at most min(0.3 * period, 2 ms); 0 turns it off"),
     Param("fifo_priority", "int", default=None, nullable=True, minimum=1, maximum=99,
           doc="SCHED_FIFO priority, when the process may (a warning otherwise)"),
     Param("cpus", "list", default=None, nullable=True, doc="CPU affinity"),
@@ -149,22 +149,10 @@ class OverrunPolicy:
     grace_scans: int = 0
 
 
-DEFAULT_SPIN = 0.3e-3
-"""The longest default spin [s]; the default is ``min(DEFAULT_SPIN, DEFAULT_SPIN_FRACTION * period)``."""
-DEFAULT_SPIN_FRACTION = 0.3
-
-
-def default_spin(period: float) -> float:
-    """The sleep-then-spin time a station gets when ``scan.realtime.spin`` is absent [s].
-
-    0.3 ms at 1 kHz and slower (a p99 wake-up lateness of a few microseconds instead of
-    hundreds, for 0.3 ms of busy CPU a scan: 30 % of a core at 1 kHz, 0.3 % at 10 Hz)."""
-    return min(DEFAULT_SPIN, DEFAULT_SPIN_FRACTION * period)
-
-
 @dataclass(frozen=True)
 class RealtimeOptions:
-    spin: float = 0.0
+    spin: float | None = None
+    """The spin margin [s]; None (the default): learned by the clock (:class:`hilsplc.contract.clock.RealtimeClock`)."""
     fifo_priority: int | None = None
     cpus: tuple[int, ...] | None = None
     timer_slack: bool = True
@@ -447,10 +435,9 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
         period=scan["period"], clock=scan["clock"], duration=scan["duration"],
         overrun=OverrunPolicy(ov["max_consecutive"], ov["max_scan_periods"], ov["grace_scans"]),
         timing=scan["timing"],
-        realtime=RealtimeOptions(default_spin(scan["period"]) if rt["spin"] is None else rt["spin"],
-                                 rt["fifo_priority"], cpus,
+        realtime=RealtimeOptions(rt["spin"], rt["fifo_priority"], cpus,
                                  rt["timer_slack"]))
-    if scan_spec.realtime.spin >= scan_spec.period:
+    if scan_spec.realtime.spin is not None and scan_spec.realtime.spin >= scan_spec.period:
         raise StationError("spin must be shorter than the scan period", location=rt_raw.where("spin"),
                            key="scan.realtime.spin")
 
