@@ -9,8 +9,9 @@ paper's blocks, with recording for the executive):
   k-th wake is behind k periods after the start, at the end;
 * ``executive, defaults``: the hilsplc executive on the real-time clock with no
   ``scan.realtime`` section: absolute phase-aligned deadlines, timer slack 1 ns, and the
-  default sleep-then-spin through a margin the clock learns from its own oversleeps (the 99.5 %
-  quantile of the last 256 plus 20 us, at most ``min(0.3 * period, 2 ms)``); lateness = wake -
+  default sleep-then-spin through a margin the clock learns from its own oversleeps (the largest
+  of the last 256 plus 20 us, at least 1 % of the period, at most ``min(0.3 * period, 2 ms)``);
+  lateness = wake -
   deadline; the row gives the learned margin's range and the CPU its spin costs (margin / period);
 * ``executive, spin 0``: the same with the spin turned off (``scan.realtime.spin: 0``);
 * ``executive, old default spin 0.3 ms``: the fixed ``min(0.3 ms, 0.3 * period)`` of before;

@@ -60,15 +60,16 @@ def test_the_learned_margin_covers_the_oversleeps_it_saw_within_its_bound(monkey
         t[0] += dt + next(oversleeps)
 
     monkeypatch.setattr(clock_mod, "_sleep", sleep)
-    c = RealtimeClock(spin=None, period=0.1)
-    assert c.learned and c.spin == c.bound == 2e-3  # 2 ms: 0.3 * 100 ms is more
+    c = RealtimeClock(spin=None, period=0.01)
+    assert c.learned and c.spin == c.bound == 2e-3 and c.floor == pytest.approx(1e-4)  # 2 ms: 0.3 * 10 ms is more
     for k in range(1, 400):
-        c.sleep_until(k * 0.1)
-        assert t[0] >= k * 0.1
-    # 2 or 3 of the last 256 were 0.4 ms late: the 99.5 % quantile (all but the largest one) covers them
+        c.sleep_until(k * 0.01)
+        assert t[0] >= k * 0.01
+    # 2 or 3 of the last 256 were 0.4 ms late: the margin covers the largest of them
     assert c.spin == pytest.approx(400e-6 + clock_mod.MARGIN_GUARD, abs=5e-6)
     assert c.facts()["learned"] and c.facts()["max_us"] == pytest.approx(420.0, abs=5)
     assert RealtimeClock(spin=None, period=0.001).bound == pytest.approx(0.3e-3)  # 30 % of 1 ms
+    assert RealtimeClock(spin=None, period=0.1).floor == pytest.approx(1e-3)  # 1 % of 100 ms
     fixed = RealtimeClock(spin=0.25e-3)
     assert not fixed.learned and fixed.spin == 0.25e-3 and fixed.facts()["margin_us"] == 250.0
     with pytest.raises(ValueError):

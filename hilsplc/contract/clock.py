@@ -57,14 +57,19 @@ class VirtualClock:
 
 _monotonic, _sleep = time.monotonic, time.sleep  # module globals: a test may replace them
 
-MARGIN_PERCENTILE = 0.995
-"""The share of the recent oversleeps the learned margin covers."""
+MARGIN_PERCENTILE = 1.0
+"""The share of the recent oversleeps the learned margin covers (1: the largest of them). A quantile
+below 1 (0.995 was tried) left 10 Hz runs on this VM with a p99 lateness of 21-34 us: at 10 Hz the
+window holds 25 s of sleeps and the next long oversleep is often longer than all but the largest."""
 MARGIN_GUARD = 20e-6
 """Added to that percentile [s]: the spin's own exit and the scan's first call."""
 MARGIN_MAX_SHARE = 0.3
 """The learned margin is at most this share of the period ..."""
 MARGIN_MAX = 2e-3
 """... and at most this [s] (2 % of a 10 Hz period): the CPU a spin may cost."""
+MARGIN_MIN_SHARE = 0.01
+"""... and at least this share of the period: 1 ms at 10 Hz (1 % of a core), where a VM's rare long
+oversleeps (0.5-1 ms, seen here) are longer than any in the window; 10 us at 1 kHz."""
 MARGIN_WINDOW = 256
 """Oversleeps kept: the margin follows the machine over the last this many sleeps."""
 MARGIN_EVERY = 32
@@ -76,12 +81,12 @@ class RealtimeClock:
 
     ``spin`` [s] fixes the margin (0: no spin, a plain sleep). ``spin=None`` **learns** it: the clock
     keeps the oversleep of its own last :data:`MARGIN_WINDOW` sleeps (how much later than asked
-    ``time.sleep`` returned) and, every :data:`MARGIN_EVERY` sleeps, sets the margin to their
-    :data:`MARGIN_PERCENTILE` quantile plus :data:`MARGIN_GUARD`, bounded by ``min(MARGIN_MAX_SHARE *
-    period, MARGIN_MAX)``. It starts at that bound (so the first scans are on time while it learns).
+    ``time.sleep`` returned) and, every :data:`MARGIN_EVERY` sleeps, sets the margin to the largest
+    of them (:data:`MARGIN_PERCENTILE`) plus :data:`MARGIN_GUARD`, at least :data:`MARGIN_MIN_SHARE` of
+    the period and at most ``min(MARGIN_MAX_SHARE * period, MARGIN_MAX)``. It starts at that bound (so the first scans are on time while it learns).
     So the margin fits this machine at 10 Hz and at 1 kHz alike: at 1 kHz with a 1 ns timer slack
-    the oversleeps are microseconds, at 10 Hz a VM's can be hundreds. The update (a partial sort
-    of 256 floats, ~15 us) runs before a sleep that has the time for it, never in the spin.
+    the oversleeps are tens of microseconds, at 10 Hz a VM's are hundreds. The update (a ``max``
+    of 256 floats, a few us) runs before a sleep that has the time for it, never in the spin.
     """
 
     virtual = False
@@ -91,6 +96,7 @@ class RealtimeClock:
             raise ValueError("spin must be >= 0")
         self.learned = spin is None
         self.bound = min(MARGIN_MAX_SHARE * period, MARGIN_MAX) if self.learned else float(spin or 0.0)
+        self.floor = min(MARGIN_MIN_SHARE * period, self.bound) if self.learned else self.bound
         if self.learned and not self.bound > 0:
             raise ValueError("a learned spin margin needs the scan period")
         self.spin = self.bound
@@ -133,7 +139,7 @@ class RealtimeClock:
             return
         k = n - math.ceil(MARGIN_PERCENTILE * n)  # how many of the largest lie above the quantile
         top = heapq.nlargest(k + 1, self._over[:n] if n < MARGIN_WINDOW else self._over)
-        self.spin = min(top[-1] + MARGIN_GUARD, self.bound)
+        self.spin = min(max(top[-1] + MARGIN_GUARD, self.floor), self.bound)
         self.margins.append(self.spin)
 
     def facts(self) -> dict[str, object]:

@@ -195,28 +195,31 @@ class LiveServer:
     def close(self) -> None:
         """Publish what is left, stop the threads and the server's process; idempotent."""
         self._stop.set()
-        for thread in self._threads:
-            thread.join(2.0)
-        self._threads = []
+        self._wake.set()
+        pump, requests = (self._threads + [None, None])[:2]
+        if pump is not None:
+            pump.join(2.0)
         proc, self._proc = self._proc, None
         if proc is None:
             self._close_shm()
             return
         try:
-            self._publish_once(proc)
+            self._publish_once(proc)  # the last status (ended) and events
         except (OSError, ValueError):
             pass
-        for f in (proc.stdin,):
-            try:
-                if f is not None:
-                    f.close()
-            except OSError:
-                pass
+        try:
+            if proc.stdin is not None:
+                proc.stdin.close()  # the server's process ends, and with its output the request thread
+        except OSError:
+            pass
         try:
             proc.wait(5.0)
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+        if requests is not None:
+            requests.join(2.0)
+        self._threads = []
         for f in (proc.stdout, proc.stderr):
             if f is not None:
                 f.close()

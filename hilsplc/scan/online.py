@@ -306,7 +306,8 @@ class Online:
         key = (id(fns), k)
         original = self._originals.setdefault(key, fns[k])
         image = self.assembly.image.values
-        pairs = tuple((self.forceable[s], v) for s, v in self.forced.items() if self._writers.get(s) == where)
+        pairs = tuple((self.forceable[s], v) for s, v in self.forced.items()
+                      if (w := self._writers.get(s)) is not None and w[0] is fns and w[1] == k)
         if not pairs:
             fns[k] = original
             del self._originals[key]
