@@ -83,7 +83,8 @@ class RealtimeClock:
     keeps the oversleep of its own last :data:`MARGIN_WINDOW` sleeps (how much later than asked
     ``time.sleep`` returned) and, every :data:`MARGIN_EVERY` sleeps, sets the margin to the largest
     of them (:data:`MARGIN_PERCENTILE`) plus :data:`MARGIN_GUARD`, at least :data:`MARGIN_MIN_SHARE` of
-    the period and at most ``min(MARGIN_MAX_SHARE * period, MARGIN_MAX)``. It starts at that bound (so the first scans are on time while it learns).
+    the period and at most ``min(MARGIN_MAX_SHARE * period, MARGIN_MAX)``. It starts at that bound
+    (so the first scans are on time while it learns).
     So the margin fits this machine at 10 Hz and at 1 kHz alike: at 1 kHz with a 1 ns timer slack
     the oversleeps are tens of microseconds, at 10 Hz a VM's are hundreds. The update (a ``max``
     of 256 floats, a few us) runs before a sleep that has the time for it, never in the spin.
