@@ -46,6 +46,8 @@ CONTROL_SOCKET = "control.sock"
 CLIENT_TIMEOUT = 2.0
 """Seconds a client has to send its request line."""
 MAX_REQUEST = 64 * 1024
+MAX_REPLY = 16 * 1024 * 1024
+"""The longest answer a client reads (a get of a station with thousands of parameters)."""
 _MAX_ADDRESS = 100
 
 
@@ -123,14 +125,7 @@ class ControlServer:
     def _handle(self, conn: socket.socket) -> None:
         conn.settimeout(CLIENT_TIMEOUT)
         source = _peer(conn)
-        data = b""
-        while b"\n" not in data:
-            chunk = conn.recv(4096)
-            if not chunk:
-                break
-            data += chunk
-            if len(data) > MAX_REQUEST:
-                raise ValueError(f"a request longer than {MAX_REQUEST} bytes")
+        data = _read_line(conn)
         try:
             msg = json.loads(data.partition(b"\n")[0] or b"null")
             if not isinstance(msg, dict):
@@ -165,6 +160,19 @@ class ControlServer:
         return req.wait(1.0) or {"ok": False, "error": f"{key}: no outcome"}
 
 
+def _read_line(sock: socket.socket, limit: int = MAX_REQUEST) -> bytes:
+    """Bytes from ``sock`` up to its first line end (or its end); ValueError past ``limit`` bytes."""
+    data = b""
+    while b"\n" not in data:
+        chunk = sock.recv(65536)
+        if not chunk:
+            break
+        data += chunk
+        if len(data) > limit:
+            raise ValueError(f"a line longer than {limit} bytes")
+    return data
+
+
 def _peer(conn: socket.socket) -> str:
     """The connecting process's user, from the kernel."""
     try:
@@ -195,12 +203,9 @@ def request(run_dir: str | Path, msg: dict[str, Any], *, timeout: float = 10.0) 
         with _address(run_dir) as address:
             sock.connect(address)
         sock.sendall(json.dumps(msg).encode() + b"\n")
-        data = b""
-        while b"\n" not in data:
-            chunk = sock.recv(65536)
-            if not chunk:
-                break
-            data += chunk
+        data = _read_line(sock, MAX_REPLY)
+    except ValueError:
+        raise UsageError(f"{path}: the run's answer is longer than {MAX_REPLY} bytes", option="RUN_DIR") from None
     except (ConnectionRefusedError, FileNotFoundError):
         raise UsageError(f"{path}: no run is listening (it has ended)", option="RUN_DIR") from None
     except PermissionError:
