@@ -15,15 +15,16 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from hilsplc.analysis.runs import Run, load_run
+from hilsplc.analysis.runs import Run, load_task_run
 from hilsplc.errors import CompareError, UsageError
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 
-def read_runs(paths: Sequence[str | Path]) -> list[Run]:
-    """Each run directory's record; UsageError for a path that is not a readable run."""
+def read_runs(paths: Sequence[str | Path], task: str | None = None) -> list[Run]:
+    """Each run directory's record (of a multi-task run, ``task``'s table: :func:`load_task_run`); UsageError
+    for a path that is not a readable run."""
     runs = []
     for path in paths:
         p = Path(path)
@@ -33,7 +34,7 @@ def read_runs(paths: Sequence[str | Path]) -> list[Run]:
                     "or PlotJuggler)" if (p / "scan.mcap").exists() else "is not a run directory (no scan.csv)")
             raise UsageError(f"{p} {what}", option="RUN_DIR")
         try:
-            runs.append(load_run(p))
+            runs.append(load_task_run(p, task))
         except CompareError as exc:
             raise UsageError(str(exc), option="RUN_DIR") from None
     return runs
@@ -54,12 +55,13 @@ def labels(runs: Sequence[Run]) -> list[str]:
     return [n if names.count(n) == 1 else str(r.path) for n, r in zip(names, runs)]
 
 
-def plot(paths: Sequence[str | Path], signals: Sequence[str], out: Path) -> Path:
-    """Draw ``signals`` of the runs at ``paths`` over time into the PNG ``out`` (module docstring)."""
+def plot(paths: Sequence[str | Path], signals: Sequence[str], out: Path, *, task: str | None = None) -> Path:
+    """Draw ``signals`` of the runs at ``paths`` over time into the PNG ``out`` (module docstring); of a
+    multi-task run, those of ``task``'s table (None: the default task's)."""
     from hilsplc.analysis.figure_kit import save
     if not signals:
         raise UsageError("give at least one signal, e.g. --signal v,F_hat", option="--signal")
-    runs = read_runs(paths)
+    runs = read_runs(paths, task)
     check_signals(runs, signals)
     return save(figure(runs, signals), out)
 

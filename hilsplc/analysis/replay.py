@@ -22,6 +22,10 @@ with the component that wrote each, ``replay.seed`` and ``period``) and ``scan.c
    block output, how many rows differ from the recording and by how much at most): ``compare`` and
    ``plot`` read it as any run, and it can be replayed in turn.
 
+**Multi-task runs** (``tasks:``): each recorded device runs in its task and reads that task's table
+(``scan.TASK.csv``), and each task with block outputs has its own check device (``replay_check`` for
+the default task, ``replay_check_TASK`` for the others); the replay's tables are the run's.
+
 **Exactness.** Without ``--set``, every column equals the recorded one bit for bit: blocks are
 functions of the image, the scan time, the period and the seed (their generators are drawn from
 the run's ``replay.seed``), values are read back exactly (``repr`` in ``scan.csv``). The replay
@@ -37,7 +41,8 @@ summary's signals, a malformed row (file:line: not one finite number per column,
 ``MAX_VALUE`` of :mod:`hilsplc.analysis.runs`), or rows missing: a first row not at ``t = 0``,
 times not increasing, a time that is not a whole number of periods, more slots missing between
 rows than the run skipped, or (for a run that ended) another number of rows than its scans; a ``--set`` of
-``devices.*`` or ``scan.period`` (the inputs and their times are the recording's); a block that
+``devices.*``, ``scan.period``, ``tasks.*`` or a block's ``task`` (the inputs, their times and tasks are the
+recording's); a multi-task run in which a task skipped scans; a block that
 looks up a device. A run that faulted or was killed mid-way is replayable up to its last row; a
 block fault in the replay ends it with the rows before it recorded (exit status 3).
 """
@@ -108,6 +113,8 @@ class Recording:
             self.refuse(SUMMARY, f"ended must be a string or null, not {ended!r:.60}")
         self.overrides: list[str] = overrides
         self.inputs = [s for s in signals if str(s["writer"]).startswith("devices.")]
+        self.tasks: dict[str, dict[str, Any]] = self._tasks()
+        """A multi-task run's tasks (``summary.json``'s ``tasks``: each with its ``table`` and ``columns``)."""
         self.header = self._header()
 
     def refuse(self, name: str, why: str) -> NoReturn:
@@ -128,26 +135,56 @@ class Recording:
             return self.refuse(SUMMARY, f"malformed JSON ({exc})")
         return summary if isinstance(summary, dict) else self.refuse(SUMMARY, "not a JSON object")
 
-    def _header(self) -> list[str]:
+    def _tasks(self) -> dict[str, dict[str, Any]]:
+        tasks = self.summary.get("tasks")
+        if tasks is None:
+            return {}
+        if not isinstance(tasks, dict) or not all(
+                isinstance(v, dict) and isinstance(v.get("table"), str) and "/" not in v["table"]
+                and isinstance(v.get("columns"), list) and isinstance(v.get("devices"), list) for v in tasks.values()):
+            self.refuse(SUMMARY, "tasks must map each task to its table, columns and devices")
+        for name, task in tasks.items():
+            if task.get("skipped_scans"):
+                self.refuse(SUMMARY, f"task {name} skipped {task['skipped_scans']} scans: a multi-task run is "
+                                     "replayed only when no task skipped a scan")
+        return tasks
+
+    def task_of(self, device: str) -> str | None:
+        """The task ``device`` ran in (None for a run without tasks)."""
+        return next((n for n, t in self.tasks.items() if device in t["devices"]), None)
+
+    def table_of(self, task: str | None) -> str:
+        return SCAN_CSV if task is None else str(self.tasks[task]["table"])
+
+    def _header(self, table: str = SCAN_CSV) -> list[str]:
         try:
-            with open(self.dir / SCAN_CSV, encoding="ascii") as f:
+            with open(self.dir / table, encoding="ascii") as f:
                 first = f.readline()
         except (OSError, UnicodeDecodeError) as exc:
-            return self.refuse(SCAN_CSV, f"cannot be read ({getattr(exc, 'strerror', None) or exc})")
+            return self.refuse(table, f"cannot be read ({getattr(exc, 'strerror', None) or exc})")
         header = first.rstrip("\n").split(",")
-        expected = ["t[s]"] + [f"{s['name']}[{s['unit']}]" for s in self.signals]
+        signals = self.signals
+        task = next((t for t in self.tasks.values() if t["table"] == table), None)
+        if task is not None:
+            unit = {s["name"]: s["unit"] for s in self.signals}
+            signals = [{"name": n, "unit": unit.get(n, "?")} for n in task["columns"]]
+        expected = ["t[s]"] + [f"{s['name']}[{s['unit']}]" for s in signals]
         if header != expected:
-            self.refuse(SCAN_CSV, f"its header ({','.join(header)[:200]}) does not match the signals of "
-                                  f"{SUMMARY} ({','.join(expected)[:200]})")
+            self.refuse(table, f"its header ({','.join(header)[:200]}) does not match the signals of "
+                               f"{SUMMARY} ({','.join(expected)[:200]})")
         return [h.split("[", 1)[0] for h in header]
 
-    def rows(self) -> Iterator[list[float]]:
-        """Every complete row of ``scan.csv``, as numbers, read as they are needed (a long run's record
-        is never held in memory). A last row without its line end (cut off by a kill) is left out."""
-        width = len(self.header)
+    def header_of(self, table: str) -> list[str]:
+        """The column names of ``table`` (checked against the summary)."""
+        return self.header if table == SCAN_CSV else self._header(table)
+
+    def rows(self, table: str = SCAN_CSV) -> Iterator[list[float]]:
+        """Every complete row of ``table`` (``scan.csv``), as numbers, read as they are needed (a long run's
+        record is never held in memory). A last row without its line end (cut off by a kill) is left out."""
+        width = len(self.header_of(table))
         n = 1  # the last line read whole
         try:
-            with open(self.dir / SCAN_CSV, encoding="ascii") as f:
+            with open(self.dir / table, encoding="ascii") as f:
                 f.readline()
                 for n, line in enumerate(f, start=2):
                     if not line.endswith("\n"):
@@ -157,13 +194,13 @@ class Recording:
                     except ValueError:
                         row = []
                     if len(row) != width or not all(abs(x) <= MAX_VALUE for x in row):
-                        self.refuse(f"{SCAN_CSV}:{n}", f"malformed row (expected {width} finite numbers of "
+                        self.refuse(f"{table}:{n}", f"malformed row (expected {width} finite numbers of "
                                                        f"magnitude at most {MAX_VALUE:g})")
                     yield row
         except UnicodeDecodeError as exc:
-            self.refuse(SCAN_CSV, f"not ASCII text after line {n} (a byte {exc.object[exc.start]:#04x})")
+            self.refuse(table, f"not ASCII text after line {n} (a byte {exc.object[exc.start]:#04x})")
         except OSError as exc:
-            self.refuse(SCAN_CSV, f"cannot be read ({exc.strerror or exc})")
+            self.refuse(table, f"cannot be read ({exc.strerror or exc})")
 
     def check_rows(self) -> int:
         """Read every row once before the replay starts: numbers, a first row at t = 0, increasing
@@ -209,17 +246,19 @@ class RecordedDevice(Device):
     PARAMS = (Param("run", "str", doc="the recorded run directory"),
               Param("writes", "mapping", doc="signal -> unit: what the device wrote in the run"),
               Param("status", "bool", default=False,
-                    doc="replay the device's recorded status column too: STALE in the scans it was STALE"))
+                    doc="replay the device's recorded status column too: STALE in the scans it was STALE"),
+              Param("table", "str", default=SCAN_CSV, doc="the record's table of its task (scan.TASK.csv)"))
 
     def ports(self) -> Ports:
         return Ports({}, {str(k): str(v) for k, v in self.params["writes"].items()})
 
     def on_configure(self) -> None:
         rec = Recording(Path(self.params["run"]))
-        index = {n: k for k, n in enumerate(rec.header)}
+        table = self.params["table"]
+        index = {n: k for k, n in enumerate(rec.header_of(table))}
         cols = [index[str(name)] for name in self.params["writes"]]
         self._columns = [array("d") for _ in cols]
-        for row in rec.rows():
+        for row in rec.rows(table):
             for col, store in zip(cols, self._columns):
                 store.append(row[col])
         self._slots = [self.slot[str(name)] for name in self.params["writes"]]
@@ -227,7 +266,7 @@ class RecordedDevice(Device):
         self._stale = array("b")
         status_col = index.get(status_signal(self.name)) if self.params["status"] else None
         if status_col is not None:
-            self._stale.extend(1 if row[status_col] == 1.0 else 0 for row in rec.rows())
+            self._stale.extend(1 if row[status_col] == 1.0 else 0 for row in rec.rows(table))
         self._n = len(self._columns[0]) if self._columns else (len(self._stale) if status_col is not None else -1)
         self.stale_reason = "STALE in the recorded run"
 
@@ -255,19 +294,21 @@ class RecordingCheck(Device):
     SIMULATED = True
     STATUS_COLUMN = False  # hilsplc's own instrument, not a device of the run: no column of its own
     PARAMS = (Param("run", "str", doc="the recorded run directory"),
-              Param("reads", "mapping", doc="signal -> unit: the block outputs to compare"))
+              Param("reads", "mapping", doc="signal -> unit: the block outputs to compare"),
+              Param("table", "str", default=SCAN_CSV, doc="the record's table of its task (scan.TASK.csv)"))
 
     def ports(self) -> Ports:
         return Ports({str(k): str(v) for k, v in self.params["reads"].items()}, {})
 
     def on_configure(self) -> None:
         rec = Recording(Path(self.params["run"]))
-        index = {n: k for k, n in enumerate(rec.header)}
+        table = self.params["table"]
+        index = {n: k for k, n in enumerate(rec.header_of(table))}
         self._names = [str(n) for n in self.params["reads"] if str(n) in index]
         cols = [index[n] for n in self._names]
         self._columns = [array("d") for _ in cols]
         self._rows_recorded = 0
-        for row in rec.rows():
+        for row in rec.rows(table):
             self._rows_recorded += 1
             for col, store in zip(cols, self._columns):
                 store.append(row[col])
@@ -317,9 +358,10 @@ def replay_session(rec: Recording, sets: Sequence[str], registry: Registry) -> S
     its devices replaced by recorded ones and the check (module docstring), on the virtual clock."""
     for s in sets:
         key = s.partition("=")[0].strip()
-        if key == "devices" or key.startswith("devices.") or key == "scan.period":
+        if (key in ("devices", "scan.period", "tasks") or key.startswith(("devices.", "tasks."))
+                or (key.startswith("blocks.") and key.endswith(".task"))):
             raise NotReplayable(f"--set {s}: a replay re-runs the blocks on the recorded device inputs, at the "
-                                f"recorded period: {key} cannot change")
+                                f"recorded periods, in the recorded tasks: {key} cannot change")
     writers: dict[str, dict[str, str]] = {}
     for s in rec.inputs:
         writers.setdefault(str(s["writer"]).removeprefix("devices."), {})[str(s["name"])] = str(s["unit"])
@@ -333,11 +375,15 @@ def replay_session(rec: Recording, sets: Sequence[str], registry: Registry) -> S
     order = [*scanned, *(w for w in writers if w not in scanned)]
     devices = [f"devices.{name}=" + json.dumps({"type": RecordedDevice.TYPE, "run": str(rec.dir),
                                                 "writes": writers.get(name, {}), "status": name in scanned,
-                                                "stale_limit": None})
+                                                "stale_limit": None, **_in_task(rec, rec.task_of(name))})
                for name in order]
-    if outputs:
-        devices.append(f"devices.{check}=" + json.dumps({"type": RecordingCheck.TYPE, "run": str(rec.dir),
-                                                          "reads": outputs}))
+    for task in rec.tasks or [None]:  # a check per task, of the outputs of that task's blocks (its own columns)
+        blocks = set(rec.tasks[task].get("blocks") or ()) if task is not None else None
+        mine = {n: u for n, u in outputs.items() if blocks is None or _writer(rec, n) in blocks}
+        if mine:
+            name = check if task is None or rec.tasks[task]["table"] == SCAN_CSV else f"{check}_{task}"
+            devices.append(f"devices.{name}=" + json.dumps({"type": RecordingCheck.TYPE, "run": str(rec.dir),
+                                                             "reads": mine, **_in_task(rec, task)}))
     overrides = [*rec.overrides, *sets, "devices={}", *devices]
     seed = None if any(s.partition("=")[0].strip() == "station.seed" for s in sets) else rec.seed
     reg = replay_registry(registry)
@@ -349,6 +395,16 @@ def replay_session(rec: Recording, sets: Sequence[str], registry: Registry) -> S
         return Session(station, clock="virtual", seed=seed, registry=reg)
     except StationError as exc:
         raise NotReplayable(f"{rec.dir}: not replayable: {exc}") from None
+
+
+def _in_task(rec: Recording, task: str | None) -> dict[str, str]:
+    """A replaced device's keys for a multi-task run: its ``task`` and its ``table``."""
+    return {} if task is None else {"task": task, "table": rec.table_of(task)}
+
+
+def _writer(rec: Recording, signal: str) -> str:
+    """The name of the block that wrote ``signal`` in the run ("" for none)."""
+    return next((str(s["writer"]).removeprefix("blocks.") for s in rec.signals if s["name"] == signal), "")
 
 
 def replay(run_dir: Path, sets: Sequence[str], out: Path | None,
@@ -372,7 +428,7 @@ def replay(run_dir: Path, sets: Sequence[str], out: Path | None,
     except (ChangeRefused, StationError, KeyError, TypeError, ValueError) as exc:
         rec.refuse(SUMMARY, f"a recorded online change cannot be applied again: {exc}")
     result = session.executive(out, duration=(slots[-1] + 1) * rec.period, summary_base=base,
-                               schedule=slots, online=online).run()
+                               schedule=None if rec.tasks else slots, online=online).run()
     return result.exit_code, out, result.summary
 
 

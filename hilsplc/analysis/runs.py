@@ -57,12 +57,14 @@ class Run:
     """``summary.json`` as read and checked (empty for a record without one)."""
     units: Mapping[str, str] = field(default_factory=dict)
     """Each column's unit, from the header of ``scan.csv``."""
+    table: str = "scan.csv"
+    """The file its rows are from (a multi-task run's other tasks: ``scan.TASK.csv``)."""
 
     def signal(self, name: str) -> np.ndarray:
         try:
             return self.columns[name]
         except KeyError:
-            raise CompareError(f"{self.path / 'scan.csv'}: no signal {name!r} "
+            raise CompareError(f"{self.path / self.table}: no signal {name!r} "
                                f"(signals: {', '.join(self.columns)})") from None
 
 
@@ -204,25 +206,51 @@ def _check_times(csv_path: Path, t: np.ndarray, period: float, summary: Mapping[
                            f"{allowed} ({said}): rows are missing or the period is wrong")
 
 
-def load_run(path: str | Path) -> Run:
-    """Read and check ``scan.csv`` and ``summary.json`` of a run directory (module docstring)."""
+def _task_table(p: Path, summary: Mapping[str, Any], task: str | None) -> tuple[str, dict[str, Any] | None]:
+    """The table of ``task`` in a multi-task run (``scan.csv``, the default task's, when None) and its facts."""
+    tasks = summary.get("tasks")
+    if not isinstance(tasks, Mapping) or not tasks:
+        if task is not None:
+            raise CompareError(f"{p}: a run without tasks has no task {task!r} (its one table is scan.csv)")
+        return "scan.csv", None
+    if task is None:
+        task = next((n for n, v in tasks.items() if isinstance(v, Mapping) and v.get("table") == "scan.csv"), None)
+    info = tasks.get(task) if task is not None else None
+    if not isinstance(info, Mapping) or not isinstance(info.get("table"), str) or "/" in info["table"]:
+        raise CompareError(f"{p / 'summary.json'}: no task {task!r} (tasks: {', '.join(map(str, tasks))})")
+    return info["table"], dict(info)
+
+
+def load_run(path: str | Path, task: str | None = None) -> Run:
+    """Read and check ``scan.csv`` and ``summary.json`` of a run directory (module docstring); of a multi-task
+    run, the table of ``task`` (``scan.TASK.csv``; None: the default task's, ``scan.csv``)."""
     p = Path(path)
     csv_path = p / "scan.csv"
     if not p.is_dir():
         raise CompareError(f"{csv_path}: cannot be read ({p} {'does not exist' if not p.exists() else 'is a file'})")
-    if not csv_path.exists():
-        raise CompareError(f"{csv_path}: cannot be read (no such file)")
     summary_path = p / "summary.json"
     summary = read_summary(summary_path)
+    table, info = _task_table(p, summary, task)
+    csv_path = p / table
+    if not csv_path.exists():
+        raise CompareError(f"{csv_path}: cannot be read (no such file)")
     names, units, data = _rows(csv_path, read_text(csv_path))
     signals = summary.get("signals")
     if signals is not None:
+        if info is not None:
+            unit_of = {s["name"]: s["unit"] for s in signals}
+            signals = [{"name": n, "unit": unit_of.get(n, "?")} for n in info.get("columns") or ()]
         expected = ["t[s]"] + [f"{s['name']}[{s['unit']}]" for s in signals]
         header = [f"{n}[{u}]" for n, u in zip(names, units)]
         if header != expected:
             raise CompareError(f"{csv_path}:1: the header ({','.join(header)[:160]}) does not match the signals of "
                                f"{summary_path} ({','.join(expected)[:160]})")
     t = data[:, 0]
+    if info is not None:  # a task's table: its period, scans and skipped slots
+        summary = {**summary, "period": info.get("period"), "scans": info.get("scans"),
+                   "skipped_scans": info.get("skipped_scans")}
+        if not _positive(summary["period"]):
+            raise CompareError(f"{summary_path}: the period of task {task!r} must be a positive number of seconds")
     if "period" in summary:
         period, said = float(summary["period"]), f"the period of {summary_path}"
     else:
@@ -234,7 +262,16 @@ def load_run(path: str | Path) -> Run:
     if summary.get("ended") and isinstance(scans, int) and scans != len(t):
         raise CompareError(f"{csv_path}: {len(t)} rows, but {summary_path} counts {scans} scans")
     columns = {n: data[:, i] for i, n in enumerate(names)}
-    return Run(p, t, columns, period, str(summary.get("station", p.name)), summary, dict(zip(names, units)))
+    return Run(p, t, columns, period, str(summary.get("station", p.name)), summary, dict(zip(names, units)), table)
+
+
+def load_task_run(path: str | Path, task: str | None) -> Run:
+    """:func:`load_run` of ``task``'s table when the run has tasks; a run without tasks has one table, read as
+    it is (the commands' ``--task`` applies to the multi-task runs among those given)."""
+    p = Path(path)
+    if task is not None and p.is_dir() and not isinstance(read_summary(p / "summary.json").get("tasks"), Mapping):
+        task = None
+    return load_run(p, task)
 
 
 def finished_run(directory: Path, row: Mapping[str, Any] | None) -> Any:

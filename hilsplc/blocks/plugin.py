@@ -12,6 +12,7 @@ from hilsplc.blocks import (
     loads,
     obstacles,
     profiles,
+    rates,
     rover_body,
     rover_wheels,
     sources,
@@ -19,7 +20,8 @@ from hilsplc.blocks import (
 from hilsplc.contract.component import Block
 from hilsplc.contract.hookspecs import hookimpl
 
-MODULES = (sources, profiles, loads, obstacles, disturbances, derived, dynamics, guards, rover_wheels, rover_body)
+MODULES = (sources, profiles, loads, obstacles, disturbances, derived, rates, dynamics, guards, rover_wheels,
+           rover_body)
 
 HILSPLC_CONTRACT = ">=1.0,<2"
 """The hilsplc contract versions (``hilsplc.CONTRACT_VERSION``) this plugin supports."""

@@ -49,13 +49,13 @@ def _seconds(text: str) -> float:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from hilsplc.analysis.compare import compare
-    from hilsplc.analysis.runs import load_run
+    from hilsplc.analysis.runs import load_task_run
 
     if not args.tol > 0:
         raise UsageError(f"must be > 0, got {args.tol}", option="--tol")
     if not 0 < args.ref_fraction <= 1:
         raise UsageError(f"must be in (0, 1], got {args.ref_fraction}", option="--ref-fraction")
-    hils, actual = load_run(args.hils_run), load_run(args.actual_run)
+    hils, actual = load_task_run(args.hils_run, args.task), load_task_run(args.actual_run, args.task)
     result = compare(hils, actual, signal=args.signal, force=args.force, tol=args.tol,
                      ref_fraction=args.ref_fraction, window=_window(args.window))
     for warning in result.warnings:  # not steady, zero velocity: said, and still a result (exit 0)
@@ -69,11 +69,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def cmd_metrics(args: argparse.Namespace) -> int:
     from hilsplc.analysis.metrics import bar_metrics, metrics_table, station_bar, transient_metrics
-    from hilsplc.analysis.runs import load_run
+    from hilsplc.analysis.runs import load_task_run
 
     rows: list[dict[str, object]] = []
     for path in args.run_dirs:
-        run = load_run(path)
+        run = load_task_run(path, args.task)
         row: dict[str, object] = {"run": str(path), **transient_metrics(run, args.signal, args.window)}
         if station_bar(run) is not None and "x" in run.columns:
             row.update(bar_metrics(run, args.signal))
@@ -216,14 +216,17 @@ def cmd_plot(args: argparse.Namespace) -> int:
     from hilsplc.analysis.plot import plot, read_runs
 
     signals = [s.strip() for s in args.signal.split(",") if s.strip()]
-    runs = read_runs(args.run_dirs)
+    runs = read_runs(args.run_dirs, args.task)
     out = Path(args.output) if args.output else Path(f"plot-{runs[0].path.resolve().name}.png")
     missing = matplotlib_missing()
     if missing:
         log.error("plot: %s", missing)
         return 1
-    print(plot(args.run_dirs, signals, out))
+    print(plot(args.run_dirs, signals, out, task=args.task))
     return EXIT_OK
+
+
+TASK_HELP = "of a multi-task run, the table of this task (default: the default task's, scan.csv)"
 
 
 def add_parsers(sub: Any) -> None:
@@ -238,6 +241,7 @@ def add_parsers(sub: Any) -> None:
                     help="fraction of the run at its end that gives the steady reference (default 0.2)")
     cp.add_argument("--window", metavar="A:B", help="use this steady window [s] for both runs")
     cp.add_argument("--json", action="store_true")
+    cp.add_argument("--task", metavar="NAME", help=TASK_HELP)
     cp.set_defaults(fn=cmd_compare)
 
     mt = sub.add_parser("metrics", help="steady velocity, overshoot, settling, sinkage, the bar's dip and surge")
@@ -246,6 +250,7 @@ def add_parsers(sub: Any) -> None:
     mt.add_argument("--window", type=_seconds, default=10.0, metavar="S",
                     help="steady velocity and final sinkage: the mean over the last S seconds (default 10)")
     mt.add_argument("--json", action="store_true")
+    mt.add_argument("--task", metavar="NAME", help=TASK_HELP)
     mt.set_defaults(fn=cmd_metrics)
 
     sb = sub.add_parser("stability", help="poles and stable ranges of the loop for every damping form")
@@ -290,6 +295,7 @@ def add_parsers(sub: Any) -> None:
     pt = sub.add_parser("plot", help="draw signals of run directories over time, runs overlaid (PNG)")
     pt.add_argument("run_dirs", nargs="+", metavar="RUN_DIR")
     pt.add_argument("--signal", default="v", metavar="NAME,...", help="signals, one panel each (default v)")
+    pt.add_argument("--task", metavar="NAME", help=TASK_HELP)
     pt.add_argument("-o", "--output", metavar="FILE.png", help="the PNG to write (default plot-RUN.png)")
     pt.set_defaults(fn=cmd_plot)
 

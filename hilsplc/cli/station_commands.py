@@ -17,9 +17,11 @@ from hilsplc.scan.online import Online
 from hilsplc.scan.status import StatusFile, TerminalLine
 from hilsplc.scan.stop import StopNow, StopRequest
 from hilsplc.scan.summary import describe_end
+from hilsplc.scan.tasks import crossings
 from hilsplc.session import Session, default_run_dir
 from hilsplc.station.assembly import build
 from hilsplc.station.spec import check_runnable
+from hilsplc.station.tasks import describe_tasks
 from hilsplc.systemd.notify import Notifier
 
 
@@ -32,7 +34,13 @@ def cmd_check(args: argparse.Namespace) -> int:
     Online(assembly)  # live.forceable: signals of the station, none a guard's
     print(f"{station.source}: station {station.name!r} is valid")
     duration = "until stopped" if station.scan.duration is None else f"{station.scan.duration:g} s"
-    print(f"  scan: period {station.scan.period:g} s, default clock {station.default_clock}, duration {duration}")
+    tick = "base tick" if station.tasks else "period"
+    print(f"  scan: {tick} {station.scan.period:g} s, default clock {station.default_clock}, duration {duration}")
+    if station.tasks:
+        print(f"  tasks: {describe_tasks(station.tasks)}")
+        for c in crossings(assembly):
+            readers = ", ".join(f"{r} ({t})" for r, t in c.readers.items())
+            print(f"  crossing: {c.signal} written by {c.writer} ({c.writer_task}), read by {readers}")
     print(f"  devices: {', '.join(f'{d.name} ({d.type.name})' for d in station.devices) or 'none'}")
     print(f"  blocks:  {', '.join(f'{b.name} ({b.type.name})' for b in station.blocks) or 'none'}")
     print("  signals: " + ", ".join(assembly.image.header()))
@@ -83,7 +91,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         return EXIT_OK
     servers = online_servers(exe, station, args.live, out)  # a live server that cannot bind: exit 2, nothing opened
     if not args.quiet:
-        print(f"run {station.name!r} ({clock_name} clock, period {station.scan.period:g} s, "
+        rates = f"tasks {describe_tasks(station.tasks)}" if station.tasks else f"period {station.scan.period:g} s"
+        print(f"run {station.name!r} ({clock_name} clock, {rates}, "
               f"{'duration ' + format(duration, 'g') + ' s' if duration else 'until stopped'}) -> {out}",
               file=sys.stderr)
     try:
@@ -95,14 +104,18 @@ def cmd_run(args: argparse.Namespace) -> int:
         error(f"run refused: {result.reason} (nothing was started)")
         return result.exit_code
     s = result.summary
-    late = s["timing"]["lateness"]
-    exe_t = s["timing"]["execution"]
     print(f"{station.name}: {describe_end(result.ended, result.reason)}; {result.scans} scans, "
           f"{s['duration']:g} s station time in {s['wall_time']:.2f} s wall; "
           f"overruns {s['timing']['overruns']}, skipped {s['skipped_scans']}")
-    if exe_t.get("count"):
-        print(f"  scan execution p50/p99/max {exe_t['p50']:.1f}/{exe_t['p99']:.1f}/{exe_t['max']:.1f} us; "
-              f"wake lateness p50/p99/max {late['p50']:.1f}/{late['p99']:.1f}/{late['max']:.1f} us")
+    tasks = s.get("tasks") or {"": {"timing": s["timing"], "scans": result.scans, "period": s["period"]}}
+    for name, task in tasks.items():
+        exe_t, late, which = task["timing"]["execution"], task["timing"]["lateness"], "scan"
+        if name:
+            which = f"task {name} ({task['period']:g} s, {task['table']}): {task['scans']} scans, " \
+                    f"overruns {task['overruns']}, skipped {task['skipped_scans']};"
+        if exe_t.get("count"):
+            print(f"  {which} execution p50/p99/max {exe_t['p50']:.1f}/{exe_t['p99']:.1f}/{exe_t['max']:.1f} us; "
+                  f"wake lateness p50/p99/max {late['p50']:.1f}/{late['p99']:.1f}/{late['max']:.1f} us")
     for name, kinds in (s.get("device_warnings") or {}).items():
         print(f"  warnings of {name}: " + ", ".join(f"{k} {n}" for k, n in sorted(kinds.items())))
     print(f"  record: {out if result.started else 'none (the run directory could not be made)'}")

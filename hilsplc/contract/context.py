@@ -27,7 +27,8 @@ class Ports:
 class Context:
     """What the station gives a component when it is built.
 
-    ``period`` is the scan period [s]; ``clock`` the station's clock (read time only
+    ``period`` is the scan period [s] (of the component's task, in a station with ``tasks:``);
+    ``clock`` the station's clock (read time only
     through it; its ``now()`` has an arbitrary origin: use it for intervals and timeouts.
     The scan time ``t`` that ``read``/``update``/``write`` receive starts at 0 with the first
     scan and is ``k * period`` for slot ``k``); ``seed`` the run's random seed (derive

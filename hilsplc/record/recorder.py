@@ -30,17 +30,21 @@ place; a deleted one cannot, and :meth:`Recorder.health` and :meth:`Recorder.clo
 from __future__ import annotations
 
 import errno
-import json
 import logging
-import math
 import os
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
 from hilsplc.errors import RecordError
+from hilsplc.record.files import encode_summary as _encode
+from hilsplc.record.files import file_id as _id
+from hilsplc.record.files import make_dirs as _make_dirs
+from hilsplc.record.files import why as _why
+from hilsplc.record.files import write_all as _write_all
 from hilsplc.record.mcap_file import MCAP_FILE, THREAD_JOIN, McapSink, stop_thread
+from hilsplc.record.task_tables import CsvTable, picker, table_name
 from hilsplc.station.image import ProcessImage
 from hilsplc.station.spec import RECORD_FORMATS
 
@@ -88,7 +92,8 @@ class Recorder:
     """
 
     def __init__(self, out_dir: Path, image: ProcessImage, *, station_text: str, fsync_interval: float = 1.0,
-                 format: str = "csv", durable: bool = True):
+                 format: str = "csv", durable: bool = True, columns: Sequence[int] | None = None,
+                 tables: Mapping[str, Sequence[int]] | None = None):
         if format not in RECORD_FORMATS:
             raise ValueError(f"record format must be one of {', '.join(RECORD_FORMATS)}, got {format!r}")
         self.dir = Path(out_dir)
@@ -102,6 +107,11 @@ class Recorder:
         self.durable = durable
         """False: no fsync at all, not even of the summary and at close (batch runs of a simulation,
         which a sweep reruns or resumes: a host crash may lose them, a killed process does not)."""
+        self.columns = None if columns is None else list(columns)
+        """The image slots ``scan.csv`` holds (None: all): a multi-task run's default task's table."""
+        self.task_tables: dict[str, CsvTable] = {}
+        self._table_columns = dict(tables or {})
+        """The other tasks' tables (:mod:`hilsplc.record.task_tables`), made by :meth:`open`."""
         self.problems: list[str] = []
         """What went wrong with the record (filled by :meth:`close`); empty when nothing did."""
         self._dirfd = -1
@@ -133,9 +143,17 @@ class Recorder:
             self.write_summary(summary, reserve=SUMMARY_RESERVE)
             if self.format != "mcap":
                 made_files.append(SCAN_CSV)
-                header = (",".join(["t[s]"] + self.image.header()) + "\n").encode("ascii")
+                names = self.image.header()
+                names = names if self.columns is None else [names[c] for c in self.columns]
+                header = (",".join(["t[s]"] + names) + "\n").encode("ascii")
                 self._fd = self._create(SCAN_CSV, header, keep_open=True)
                 self._end = len(header)
+                for task, cols in self._table_columns.items():
+                    table = CsvTable(self._dirfd, self.dir, table_name(task), [self.image.header()[c] for c in cols],
+                                     cols, self.image.values, self._fail)
+                    made_files.append(table.name)
+                    table.create()
+                    self.task_tables[task] = table
             if self.format != "csv":
                 made_files.append(MCAP_FILE)
                 flush = min(self.fsync_interval or 1.0, 1.0)  # whole chunks at least once a second
@@ -174,6 +192,9 @@ class Recorder:
         if self.mcap is not None:
             self.mcap.abort()
             self.mcap = None
+        for table in self.task_tables.values():
+            table.abort()
+        self.task_tables.clear()
         if self._fd >= 0:
             os.close(self._fd)
             self._fd = -1
@@ -208,9 +229,12 @@ class Recorder:
             self.mcap.change(entry)
 
     # ---- the scan path ---------------------------------------------------------------------
-    def bind_row(self) -> Callable[[float], None]:
-        """Return the per-scan function ``row(t)``: the image as one CSV line, and/or one MCAP row queued."""
+    def bind_row(self, task: str | None = None) -> Callable[[float], None]:
+        """Return the per-scan function ``row(t)``: the image as one CSV line, and/or one MCAP row queued;
+        with ``task``, that task's table's (:mod:`hilsplc.record.task_tables`)."""
         assert self._dirfd >= 0, "open() first"
+        if task is not None:
+            return self.task_tables[task].bind_row()
         if self.mcap is None:
             return self._csv_row()
         mcap_row = self.mcap.bind_row()
@@ -230,9 +254,28 @@ class Recorder:
         values = self.image.values
         join = ",".join
         fr = float.__repr__  # a value that is not a float is an error here, never a malformed row
+        if self.columns is not None:
+            return self._csv_row_of(picker(self.columns))
 
         def row(t: float) -> None:
             data = f"{t!r},{join(map(fr, values))}\n".encode()
+            end = self._end
+            try:
+                n = pwrite(fd, data, end)
+            except OSError as exc:
+                self._row_failed(exc)
+            if n != len(data):
+                self._rest_of_row(data, n, end)
+            self._end = end + len(data)
+
+        return row
+
+    def _csv_row_of(self, pick: Callable[[list[float]], Sequence[float]]) -> Callable[[float], None]:
+        """``scan.csv``'s row of some columns of the image (a multi-task run's default task)."""
+        fd, pwrite, values, join, fr = self._fd, os.pwrite, self.image.values, ",".join, float.__repr__
+
+        def row(t: float) -> None:
+            data = f"{t!r},{join(map(fr, pick(values)))}\n".encode()
             end = self._end
             try:
                 n = pwrite(fd, data, end)
@@ -268,6 +311,8 @@ class Recorder:
         while not self._stop.wait(self.fsync_interval):
             try:
                 os.fsync(self._fd)
+                for table in self.task_tables.values():
+                    table.fsync()
             except OSError as exc:
                 self._fail(f"{self.csv_path}: fsync failed: {_why(exc)}")
                 return
@@ -296,6 +341,9 @@ class Recorder:
             return f"run directory {self.dir} was moved away{self._now_at()}"
         if self.mcap is not None and (why := self.mcap.check()) is not None:
             return why
+        for table in self.task_tables.values():
+            if (why := table.check()) is not None:
+                return why
         if csv_id is None:
             return None
         try:
@@ -375,6 +423,8 @@ class Recorder:
             reason = self.health()
             if self._fd >= 0:
                 found += self._finish_csv()
+            for table in self.task_tables.values():
+                found += table.finish(self.durable)
             if self.mcap is not None:
                 found += [p for p in self.mcap.close(summary) if p not in found and p != reason]
                 self.mcap = None
@@ -434,66 +484,3 @@ class Recorder:
             return os.fstat(self._dirfd).st_nlink == 0
         except OSError:
             return True
-
-
-def _make_dirs(path: Path) -> list[Path]:
-    """``mkdir -p path``; return the directories it created, outermost first."""
-    missing: list[Path] = []
-    p = path
-    while not p.exists():
-        missing.append(p)
-        if p.parent == p:
-            break
-        p = p.parent
-    made: list[Path] = []
-    for d in reversed(missing):
-        try:
-            d.mkdir()
-        except FileExistsError:
-            if not d.is_dir():
-                raise
-            continue
-        except OSError:
-            for m in reversed(made):
-                try:
-                    m.rmdir()
-                except OSError:
-                    pass
-            raise
-        made.append(d)
-    if not missing and not path.is_dir():
-        raise NotADirectoryError(errno.ENOTDIR, "not a directory (a file of that name is in the way)")
-    return made
-
-
-def _write_all(fd: int, data: bytes, offset: int) -> None:
-    """pwrite all of ``data`` at ``offset``, however many calls it takes (a short write is not an error)."""
-    view = memoryview(data)
-    while view:
-        n = os.pwrite(fd, view, offset)
-        if n <= 0:
-            raise OSError(errno.EIO, f"write of {len(view)} bytes wrote nothing")
-        view, offset = view[n:], offset + n
-
-
-def _id(st: os.stat_result) -> tuple[int, int]:
-    return st.st_dev, st.st_ino
-
-
-def _why(exc: OSError) -> str:
-    return exc.strerror or str(exc)
-
-
-def _encode(summary: dict[str, Any]) -> bytes:
-    return (json.dumps(_finite(summary), indent=2, sort_keys=False, default=str, allow_nan=False) + "\n").encode()
-
-
-def _finite(value: Any) -> Any:
-    """Replace NaN and infinities (invalid JSON) by None, recursively."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    return value

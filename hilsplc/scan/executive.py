@@ -77,9 +77,7 @@ import sys
 import time
 import traceback
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
 from datetime import UTC, datetime
-from pathlib import Path
 from typing import Any
 
 from hilsplc.contract.component import Device, Status
@@ -91,9 +89,11 @@ from hilsplc.scan.lifecycle import ShutdownReport, deadlines, guarded, shutdown
 from hilsplc.scan.online import Online
 from hilsplc.scan.overrun import OverrunMonitor
 from hilsplc.scan.plan import ScanPlan
+from hilsplc.scan.result import EXIT_FAULT, EXIT_INVALID, EXIT_OK, RunResult, primed_read
 from hilsplc.scan.scheduler import SchedulerState, apply_realtime, describe_realtime
 from hilsplc.scan.stop import StopNow, StopRequest
 from hilsplc.scan.summary import RunState, count_devices, describe_end, online_facts, run_summary, snapshot
+from hilsplc.scan.tasks import TaskSet, run_tasks
 from hilsplc.scan.timing import CHUNK, RunTiming
 from hilsplc.station.assembly import Assembly
 from hilsplc.systemd.notify import Notifier
@@ -102,36 +102,11 @@ __all__ = ["EXIT_FAULT", "EXIT_INVALID", "EXIT_OK", "Executive", "Observer", "Ru
 
 log = logging.getLogger("hilsplc")
 
-EXIT_OK = 0
-EXIT_INVALID = 2
-EXIT_FAULT = 3
-
 BEAT_INTERVAL = 1.0
 """Seconds between two status snapshots (and record health checks) of a run."""
 
 Observer = Callable[[Mapping[str, Any]], None]
 """Called with a status snapshot; must return quickly and not raise (one that raises is dropped)."""
-
-
-def _primed(t: float) -> Status:
-    """Scan 1's read of an input whose priming read was OK (and is scan 1's read)."""
-    return Status.OK
-
-
-@dataclass
-class RunResult:
-    """How a run ended."""
-
-    ended: str                 # "duration" | "stopped" | "fault" | "refused" (hardware held by another process)
-    reason: str
-    scans: int
-    exit_code: int
-    fault: dict[str, Any] | None
-    summary: dict[str, Any] = field(default_factory=dict)
-    started: bool = True
-    """False when nothing was opened (the record could not be created)."""
-    record: Path | None = None
-    """The run directory, when the run was recorded."""
 
 
 class Executive:
@@ -162,17 +137,20 @@ class Executive:
         self.duration = duration
         self.stop = stop or StopRequest()
         self.summary_base = dict(summary_base or {})
-        self.timing = RunTiming([d.name for d in assembly.devices], [d.name for d in assembly.devices if d.has_read],
-                                [b.name for b in assembly.blocks], [d.name for d in assembly.devices if d.has_write],
-                                detailed=assembly.station.scan.timing == "detailed",
-                                ends=[d.name for d in assembly.devices if d.has_end_of_scan])
+        detailed = assembly.station.scan.timing == "detailed"
+        self.tasks = TaskSet(assembly, detailed) if assembly.station.tasks else None
+        """The tasks of a station with ``tasks:`` (:mod:`hilsplc.scan.tasks`), else None (one scan)."""
+        self.timing = self.tasks.main.timing if self.tasks is not None else RunTiming(
+            [d.name for d in assembly.devices], [d.name for d in assembly.devices if d.has_read],
+            [b.name for b in assembly.blocks], [d.name for d in assembly.devices if d.has_write],
+            detailed=detailed, ends=[d.name for d in assembly.devices if d.has_end_of_scan])
         self.notifier = notifier
         """systemd notification (READY, WATCHDOG from the scan loop, STATUS, STOPPING), or None."""
         self.observers = list(observers)
         self.state = RunState(started="", wall0=0.0, duration=duration)
         self.warnings = self.state.warnings
         self._configured: list[Device] = []
-        self._scan_plan: ScanPlan | None = None
+        self._scan_plan: ScanPlan | TaskSet | None = None
         self._monitor: OverrunMonitor | None = None
         self.device_warnings = WarningWatch(assembly.devices, {
             s.name: s.max_warnings for s in assembly.station.devices if s.max_warnings is not None})
@@ -232,7 +210,7 @@ class Executive:
                 if self.notifier is not None:
                     self.notifier.ready(f"scanning {self.assembly.station.name} every "
                                         f"{self.assembly.station.scan.period:g} s")
-                state.ended, state.reason = self._scan_loop()
+                state.ended, state.reason = self._scan_loop() if self.tasks is None else self._task_loop()
             except PortBusyError as exc:  # another process owns the hardware: refused, not a fault (exit 2)
                 state.ended, state.reason = "refused", str(exc)
             except FaultError as exc:
@@ -301,6 +279,8 @@ class Executive:
         self._count_devices()
         if self._monitor is not None:
             self._monitor.log.flush()  # the overrun warnings the rate limit held back
+        if self.tasks is not None:
+            self.tasks.flush_logs()
         try:
             self.device_warnings.check(state.t_last, state.scans)  # log what is new (no fault now: it ended)
         except FaultError:
@@ -310,7 +290,8 @@ class Executive:
             "safe_state": report.steps, "signals_during_shutdown": list(self.stop.during_shutdown),
             "device_warnings": self.device_warnings.summary(),
             "priming": self._scan_plan.priming if self._scan_plan is not None else None,
-            "changes": list(self.online.changes), "forced": dict(self.online.forced)})
+            "changes": list(self.online.changes), "forced": dict(self.online.forced),
+            **(self.tasks.summary() if self.tasks is not None else {})})
         if self.recorder is not None and opened:
             problems = self.recorder.close(summary)  # logs each problem itself; never raises for OSError
             if problems and state.ended != "fault":  # the record failed at its end: the run is no success
@@ -355,14 +336,11 @@ class Executive:
         slot = scans = i = j = jb = 0
         beat_next, deadline, t = beat_every, t0, 0.0
         try:
-            interval = BEAT_INTERVAL
-            if self.notifier is not None and self.notifier.watchdog_interval:
-                interval = min(interval, self.notifier.watchdog_interval)
-            primed = plan.prime(self.assembly.clock, period, stop, self._beat, interval)
+            primed = plan.prime(self.assembly.clock, period, stop, self._beat, self.beat_interval())
             if primed is None:
                 return "stopped", stop.why
             if primed:  # the priming's reads were scan 1's: it does not read again
-                reads: list[Callable[[float], Status]] = [_primed] * len(in_fns)
+                reads: list[Callable[[float], Status]] = [primed_read] * len(in_fns)
             else:       # it waited: the schedule starts now and scan 1 reads again
                 reads = in_fns
                 deadline = t0 = now()
@@ -444,6 +422,18 @@ class Executive:
             tm.fold(plan.stamps, i)  # the complete scans; a scan cut short by a fault is not timed
             self.state.scans, self.state.t_last = scans, t
 
+    def _task_loop(self) -> tuple[str, str]:
+        """The scan loop of a station with ``tasks:`` (:func:`hilsplc.scan.tasks.run_tasks`)."""
+        assert self.tasks is not None
+        self._scan_plan = self.tasks
+        return run_tasks(self, self.tasks)
+
+    def beat_interval(self) -> float:
+        """Seconds between two beats: :data:`BEAT_INTERVAL`, or less when the systemd watchdog needs it."""
+        if self.notifier is not None and self.notifier.watchdog_interval:
+            return min(BEAT_INTERVAL, self.notifier.watchdog_interval)
+        return BEAT_INTERVAL
+
     def _plan(self) -> ScanPlan:
         return ScanPlan(self.assembly, self.recorder.bind_row() if self.recorder is not None else None)
 
@@ -487,6 +477,8 @@ class Executive:
         if not self.observers:
             return
         snap = snapshot(self.assembly, self.state, self.timing)
+        if self.tasks is not None:
+            snap["tasks"] = self.tasks.brief()
         snap.update(online_facts(self.assembly, self.online, live=self.live_url, control=self.control_path))
         for obs in list(self.observers):
             try:

@@ -132,6 +132,7 @@ class Online:
         """The scan count at which the next scripted change is due (sys.maxsize: none)."""
         self._script: deque[Request] = deque()
         self._plan: Any = None
+        self._reads: set[int] = set()  # id() of the plans' in_fns lists
         self._writers: dict[str, tuple[list[Any], int]] = {}
         self._originals: dict[tuple[int, int], Any] = {}
         self.latest: tuple[float, list[float]] | None = None
@@ -231,17 +232,19 @@ class Online:
         self.script_at = reqs[0].scan if reqs else sys.maxsize  # type: ignore[assignment]
 
     # ---- the scan thread -------------------------------------------------------------------
-    def attach(self, plan: Any) -> None:
-        """Learn where each forceable signal's writer sits in the scan plan (before the first scan)."""
-        self._plan = plan
-        inputs = {f"devices.{d.name}": k for k, d in enumerate(plan.inputs)}
-        blocks = {f"blocks.{b.name}": k for k, b in enumerate(self.assembly.blocks)}
-        for name, slot in self.forceable.items():
-            writer = self.assembly.image.signals[slot].writer
-            if writer in inputs:
-                self._writers[name] = (plan.in_fns, inputs[writer])
-            elif writer in blocks:
-                self._writers[name] = (plan.blk_fns, blocks[writer])
+    def attach(self, *plans: Any) -> None:
+        """Learn where each forceable signal's writer sits in the scan plans (one per task; before the first scan)."""
+        self._plan = plans[0] if plans else None
+        self._reads = {id(p.in_fns) for p in plans}
+        for plan in plans:
+            inputs = {f"devices.{d.name}": k for k, d in enumerate(plan.inputs)}
+            blocks = {f"blocks.{b.name}": k for k, b in enumerate(plan.blocks)}
+            for name, slot in self.forceable.items():
+                writer = self.assembly.image.signals[slot].writer
+                if writer in inputs:
+                    self._writers[name] = (plan.in_fns, inputs[writer])
+                elif writer in blocks:
+                    self._writers[name] = (plan.blk_fns, blocks[writer])
 
     def apply(self, t: float, scans: int) -> None:
         """At a scan boundary: apply every pending (and every due scripted) change; ``t`` is the next
@@ -312,7 +315,7 @@ class Online:
             fns[k] = original
             del self._originals[key]
             return
-        if fns is getattr(self._plan, "in_fns", None):
+        if id(fns) in self._reads:
             def forced_read(t: float, fn: Any = original, pairs: Any = pairs, image: Any = image) -> Status:
                 st = fn(t)
                 for i, v in pairs:

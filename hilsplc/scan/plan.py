@@ -68,6 +68,7 @@ class ScanPlan:
         self.inputs: list[Device] = inputs
         self.outputs: list[Device] = outputs
         self.in_fns: list[Callable[[float], Status]] = [d.read for d in inputs]
+        self.blocks = list(assembly.blocks)
         self.blk_fns: list[Callable[[float], None]] = [b.update for b in assembly.blocks]
         self.out_fns: list[Callable[[float], Status]] = [d.write for d in outputs]
         ends = [d for d in assembly.devices if d.has_end_of_scan]

@@ -58,6 +58,12 @@ def format_status(run: Mapping[str, Any]) -> str:
     lines.append(f"  {progress(run)}, {run.get('scans', 0)} scans, {run.get('overruns', 0)} overruns, "
                  f"{run.get('skipped', 0)} skipped; lateness p99 {_us(run.get('lateness_p99_us'))}, "
                  f"execution p99 {_us(run.get('execution_p99_us'))}")
+    tasks = run.get("tasks")
+    for name, task in (tasks.items() if isinstance(tasks, Mapping) else ()):
+        if isinstance(task, Mapping):
+            lines.append(f"  task {name} every {task.get('period')} s: {task.get('scans', 0)} scans, "
+                         f"{task.get('overruns', 0)} overruns, {task.get('skipped', 0)} skipped; lateness p99 "
+                         f"{_us(task.get('lateness_p99_us'))}, execution p99 {_us(task.get('execution_p99_us'))}")
     for name, counts in (run.get("devices") or {}).items():
         reason = f": {counts['reason']}" if counts.get("reason") else ""
         now = f"; state {counts['state']}{reason}" if counts.get("state") else ""

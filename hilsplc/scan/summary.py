@@ -95,7 +95,7 @@ def run_summary(assembly: Assembly, state: RunState, timing: RunTiming, base: Ma
         "resolved_station": st.resolved,
         "started": state.started,
         "clock": "virtual" if assembly.clock.virtual else "realtime",
-        "period": st.scan.period,
+        "period": st.main_period,
         "requested_duration": state.duration,
         "versions": versions(assembly),
         "signals": [{"name": s.name, "unit": s.unit, "writer": s.writer, "readers": list(s.readers)}
@@ -116,7 +116,7 @@ def run_summary(assembly: Assembly, state: RunState, timing: RunTiming, base: Ma
         "scans": state.scans,
         "start_ns": state.start_ns,
         "skipped_scans": timing.skipped,
-        "duration": round(state.t_last + st.scan.period, 9) if state.scans else 0.0,
+        "duration": round(state.t_last + st.main_period, 9) if state.scans else 0.0,
         "wall_time": round(time.monotonic() - state.wall0, 6),
         "timing": timing.summary(),
         "warnings": list(state.warnings),
@@ -149,7 +149,7 @@ def snapshot(assembly: Assembly, state: RunState, timing: RunTiming) -> dict[str
         "state": "ended" if state.ended is not None else "running",
         "station": assembly.station.name,
         "clock": "virtual" if assembly.clock.virtual else "realtime",
-        "period": assembly.station.scan.period,
+        "period": assembly.station.main_period,
         "t": state.t_last,
         "duration": state.duration,
         "scans": state.scans,
@@ -177,6 +177,7 @@ def count_devices(assembly: Assembly, state: RunState, plan: Any) -> None:
     fault = state.fault.get("component") if state.fault else None
     for dev in assembly.devices:
         stale = plan.stale_total(dev.name) if plan is not None else 0
+        scans = plan.scans_of(dev.name) if hasattr(plan, "scans_of") else state.scans  # its task's scans
         faulted = 1 if fault == f"devices.{dev.name}" else 0
         now = "FAULT" if faulted else ("STALE" if plan is not None and plan.stale_at(dev.name, scans - 1) else "OK")
         reason = {"FAULT": state.fault.get("reason") if state.fault else "",

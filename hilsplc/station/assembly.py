@@ -116,7 +116,7 @@ def build(station: Station, clock: Clock, *, seed: int | None = None) -> Assembl
     wired: list[Wired] = []
     built: list[Device | Block] = []
     for spec in station.devices + station.blocks:
-        ctx = Context(name=spec.name, period=station.scan.period, clock=clock, seed=run_seed,
+        ctx = Context(name=spec.name, period=spec.period or station.scan.period, clock=clock, seed=run_seed,
                       station_dir=station_dir, lookup=lookup_for(spec), source=str(spec.location),
                       devices=lambda: MappingProxyType(devices))
         comp = _construct(spec, ctx)

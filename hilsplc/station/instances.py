@@ -22,10 +22,11 @@ from hilsplc.contract.text import bad_char
 from hilsplc.contract.units import value_in
 from hilsplc.errors import Location, StationError, UnitError
 from hilsplc.station.registry import Registry, TypeInfo
+from hilsplc.station.tasks import TaskSpec, task_of
 from hilsplc.station.yamlsrc import LocMap
 
-INSTANCE_KEYS_DEVICE = ("type", "signals", "stale_limit", "safe_timeout", "max_warnings")
-INSTANCE_KEYS_BLOCK = ("type", "signals")
+INSTANCE_KEYS_DEVICE = ("type", "signals", "stale_limit", "safe_timeout", "max_warnings", "task")
+INSTANCE_KEYS_BLOCK = ("type", "signals", "task")
 DEFAULT_STALE_LIMIT = 3
 """Consecutive STALE scans a device may return before the run faults, at least (see :func:`stale_scans`)."""
 IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
@@ -75,6 +76,13 @@ class InstanceSpec:
     """Devices: the deadline [s] of each stopping step, overriding the type's ``SAFE_TIMEOUT``."""
     max_warnings: WarningLimit | None = None
     """Devices: fault the run when the device's warnings exceed this (None: never)."""
+    task: TaskSpec | None = None
+    """The task it runs in (:mod:`hilsplc.station.tasks`); None for a station without ``tasks:``."""
+
+    @property
+    def period(self) -> float | None:
+        """Its task's period [s], or None without tasks (then ``scan.period``)."""
+        return self.task.period if self.task is not None else None
 
     @property
     def stop_deadline(self) -> float:
@@ -113,8 +121,10 @@ def station_types(sec: Mapping[str, Any], kind: str) -> list[tuple[str, str]]:
             if isinstance(raw, Mapping) and isinstance(raw.get("type"), str)]
 
 
-def instances(sec: LocMap, section: str, registry: Registry, period: float) -> tuple[InstanceSpec, ...]:
-    """The instances of section ``sec`` (``section``: ``"devices"`` or ``"blocks"``), validated."""
+def instances(sec: LocMap, section: str, registry: Registry, period: float,
+              tasks: tuple[TaskSpec, ...] | None = None) -> tuple[InstanceSpec, ...]:
+    """The instances of section ``sec`` (``section``: ``"devices"`` or ``"blocks"``), validated; with
+    ``tasks``, each in the task its ``task:`` names (or the default one), its stale limit in its task's scans."""
     kind = "device" if section == "devices" else "block"
     registry.require(station_types(sec, kind))  # a lazy registry loads the plugins they need first
     table = registry.devices if kind == "device" else registry.blocks
@@ -148,8 +158,9 @@ def instances(sec: LocMap, section: str, registry: Registry, period: float) -> t
                 for k, v in signals_raw.items()):
             raise StationError("expected a mapping of port: signal name (no line breaks or control characters)",
                                location=raw.where("signals"), key=f"{key}.signals")
+        task = task_of(raw, tasks, key)
         try:
-            stale_limit = stale_scans(raw.get("stale_limit", _ABSENT), period)
+            stale_limit = stale_scans(raw.get("stale_limit", _ABSENT), task.period if task is not None else period)
         except (ValueError, UnitError) as exc:
             raise StationError(f"{exc}: expected a whole number of scans >= 0, a time such as 50 ms, or null "
                                "(no limit)", location=raw.where("stale_limit"), key=f"{key}.stale_limit") from None
@@ -164,7 +175,7 @@ def instances(sec: LocMap, section: str, registry: Registry, period: float) -> t
                                    location=raw.where("safe_timeout"), key=f"{key}.safe_timeout")
         limit = _warning_limit(raw["max_warnings"], raw, f"{key}.max_warnings") if "max_warnings" in raw else None
         out.append(InstanceSpec(kind, name, info, params, dict(signals_raw), stale_limit, raw.loc, raw, safe_timeout,
-                                limit))
+                                limit, task))
     return tuple(out)
 
 

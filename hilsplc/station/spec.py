@@ -35,11 +35,11 @@ from hilsplc.contract.params import Param, Schema, did_you_mean
 from hilsplc.contract.text import bad_char, shown
 from hilsplc.errors import Location, StationError, UsageError
 from hilsplc.station.instances import InstanceSpec, instances, station_types
+from hilsplc.station.overrides import SECTIONS, apply_override
 from hilsplc.station.registry import Registry
+from hilsplc.station.tasks import TaskSpec, default_task, parse_tasks, resolved_tasks
 from hilsplc.station.yamlsrc import MAX_BYTES, LocMap, decode, loads
 
-SECTIONS = ("station", "scan", "devices", "blocks", "record", "log", "live")
-"""Instance names (matched whole)."""
 MIN_PERIOD, MAX_PERIOD = 1e-3, 10.0
 """Bounds of ``scan.period`` [s]."""
 MAX_DURATION = 365 * 86400.0
@@ -208,12 +208,20 @@ class Station:
     overrides: tuple[str, ...]
     log: LogSpec = LogSpec()
     live: LiveSpec = LiveSpec()
+    tasks: tuple[TaskSpec, ...] = ()
+    """The declared tasks (:mod:`hilsplc.station.tasks`); empty: one task at ``scan.period``."""
 
     @property
     def digest(self) -> str:
         """sha256 of the resolved station (canonical JSON)."""
         blob = json.dumps(self.resolved, sort_keys=True, separators=(",", ":"), default=str)
         return hashlib.sha256(blob.encode()).hexdigest()
+
+    @property
+    def main_period(self) -> float:
+        """The period of the default task (``scan.csv``'s rows, ``summary.json``'s ``period``): ``scan.period``
+        without ``tasks:``."""
+        return default_task(self.tasks).period if self.tasks else self.scan.period
 
     @property
     def simulated(self) -> bool:
@@ -227,65 +235,6 @@ class Station:
     @property
     def source(self) -> str:
         return str(self.path) if self.path else "<station>"
-
-
-def apply_override(tree: LocMap, assignment: str) -> None:
-    """Apply ``KEY=VALUE`` (dotted KEY, YAML VALUE) to the raw tree, in place.
-
-    The value is YAML within the limits of a station file; errors are located as
-    ``--set KEY=VALUE`` (shortened and escaped when long or unprintable)."""
-    key, eq, text = assignment.partition("=")
-    short = assignment if len(assignment) <= 100 else assignment[:80] + f"... ({len(assignment)} characters)"
-    where = Location("--set " + (repr(short)[1:-1] if bad_char(short, key=True) else short))
-    if not eq:
-        raise StationError("expected KEY=VALUE (e.g. blocks.dynamics.d=0.992)", location=where)
-    problem = bad_char(key, key=True)
-    if problem or len(key) > 200:
-        raise StationError(f"{problem or 'too long'} in the key {shown(key)}", location=where)
-    path = [p for p in key.strip().split(".")]
-    if not path or any(not p for p in path):
-        raise StationError("empty key in dotted path", location=where, key=key)
-    if len(text.encode("utf-8", "surrogatepass")) > MAX_BYTES:
-        raise StationError(f"value too large: at most {MAX_BYTES} bytes", location=where, key=key)
-    try:
-        problem = bad_char(text)
-        if problem:
-            raise StationError(problem)
-        value = loads(text, where.source) if text.strip() else text  # KEY= gives "", KEY=null gives null
-    except StationError as exc:
-        raise StationError(exc.message, location=where, key=key) from None
-    if isinstance(value, LocMap) and not value and text.strip() != "{}":
-        value = None  # YAML "~" and comments-only parse to an empty document
-    node = tree
-    for i, part in enumerate(path[:-1]):
-        child = node.get(part)
-        if child is None:
-            if i == 0 and part not in SECTIONS:
-                raise StationError(f"unknown section{did_you_mean(part, SECTIONS)} (sections: {', '.join(SECTIONS)})",
-                                   location=where, key=key)
-            child = LocMap(loc=where)
-            node[part] = child
-            node.key_loc[part] = where
-            node.value_loc[part] = where
-        if not isinstance(child, LocMap):
-            raise StationError(f"{'.'.join(path[:i + 1])} is not a mapping", location=where, key=key)
-        node = child
-    last = path[-1]
-    if len(path) == 1 and last not in SECTIONS:
-        raise StationError(f"unknown section{did_you_mean(last, SECTIONS)}", location=where, key=key)
-    _relocate(value, where)
-    node[last] = value
-    node.key_loc[last] = where
-    node.value_loc[last] = where
-
-
-def _relocate(value: Any, where: Location) -> None:
-    if isinstance(value, LocMap):
-        value.loc = where
-        for k in value:
-            value.key_loc[k] = where
-            value.value_loc[k] = where
-            _relocate(value[k], where)
 
 
 def _section(tree: LocMap, name: str, required: bool) -> LocMap:
@@ -420,8 +369,10 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
     # two loaded plugins provide is a conflict whichever section needed the second plugin
     registry.require([*station_types(_section(tree, "devices", False), "device"),
                       *station_types(_section(tree, "blocks", False), "block")])
-    devices = instances(_section(tree, "devices", False), "devices", registry, scan["period"])
-    blocks = instances(_section(tree, "blocks", False), "blocks", registry, scan["period"])
+    tasks = (parse_tasks(tree["tasks"], scan["period"], ov, tree, OVERRUN_SCHEMA, OverrunPolicy)
+             if "tasks" in tree else None)
+    devices = instances(_section(tree, "devices", False), "devices", registry, scan["period"], tasks)
+    blocks = instances(_section(tree, "blocks", False), "blocks", registry, scan["period"], tasks)
     names: dict[str, str] = {}
     for inst in devices + blocks:
         if inst.name in names:
@@ -437,6 +388,10 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
         timing=scan["timing"],
         realtime=RealtimeOptions(rt["spin"], rt["fifo_priority"], cpus,
                                  rt["timer_slack"]))
+    if tasks and rec["format"] != "csv":
+        raise StationError("a station with tasks: records CSV tables (scan.csv and scan.TASK.csv); MCAP is not "
+                           "written for multi-task runs yet: record.format csv", location=rec_raw.where("format"),
+                           key="record.format")
     if scan_spec.realtime.spin is not None and scan_spec.realtime.spin >= scan_spec.period:
         raise StationError("spin must be shorter than the scan period", location=rt_raw.where("spin"),
                            key="scan.realtime.spin")
@@ -448,6 +403,8 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
         if inst.kind == "device":
             d["stale_limit"] = inst.stale_limit
             d["safe_timeout"] = inst.stop_deadline
+        if inst.task is not None:
+            d["task"] = inst.task.name
         return d
 
     resolved = {
@@ -462,10 +419,12 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
     }
     if "live" in tree:  # a station without the section resolves as before (its hash unchanged)
         resolved["live"] = _plain(lv)
+    if tasks:
+        resolved["tasks"] = resolved_tasks(tasks)
     return Station(name=st["name"], description=st["description"], seed=st["seed"], path=path, text=text,
                    scan=scan_spec, devices=devices, blocks=blocks,
                    record=RecordSpec(rec["dir"], rec["fsync_interval"], rec["format"]), resolved=resolved,
-                   overrides=tuple(overrides), log=log, live=live)
+                   overrides=tuple(overrides), log=log, live=live, tasks=tasks or ())
 
 
 def load_station(path: str | Path, registry: Registry, overrides: Sequence[str] = ()) -> Station:
