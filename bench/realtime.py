@@ -19,13 +19,19 @@ paper's blocks, with recording for the executive):
 * ``defaults+fifo``: the defaults with ``scan.realtime.fifo_priority`` too (SCHED_FIFO;
   needs root or CAP_SYS_NICE, else the executive warns and the row equals the defaults').
 
+Then (``--tasks``, on by default) the multi-task example ``sim-exp1-hils-1khz-sensor`` (a 1 kHz task
+and the 10 Hz HILS task on a 1 ms base tick) with the defaults: each task's lateness (its scan's
+start minus its deadline: the 10 Hz task's includes the 1 kHz scan that runs before it in the
+same tick), judged at the base tick (the 1 kHz task, the first of every tick) against the naive
+1 kHz loop of the same run.
+
 Targets at 10 Hz and at 1 kHz, for the defaults: p99 lateness at most 20 us, and at least 10x
 lower than the naive loop in the same run; overruns are reported. Prints p50/p99/max lateness [us],
 overrun counts, and the CPU time the hypervisor stole during each loop (from /proc/stat): on a
 shared VM, stalls of the whole guest show up as overruns that no code in the guest can prevent.
 The overrun policy is relaxed for the measurement (overruns are counted, never fault).
 
-    python bench/realtime.py [--seconds 30] [--rates 10,1000] [--spins 0.0009]
+    python bench/realtime.py [--seconds 30] [--rates 10,1000] [--spins 0.0009] [--no-tasks]
 """
 from __future__ import annotations
 
@@ -115,11 +121,13 @@ def main() -> None:
     ap.add_argument("--spins", default="0.0009",
                     help="more spin windows [s] to compare (0.9 ms at 1 kHz is a near-continuous busy wait)")
     ap.add_argument("--fifo", type=int, default=50, help="SCHED_FIFO priority of the +fifo loop (0: skip it)")
+    ap.add_argument("--no-tasks", dest="tasks", action="store_false", help="skip the multi-task loop")
     args = ap.parse_args()
     spins = [float(x) for x in args.spins.split(",") if x]
     print(f"# real-time loop, {args.seconds:g} s per loop ({machine()})")
     print(f"{'rate':>7s} {'loop':34s} {'p50 [us]':>9s} {'p99 [us]':>9s} {'max [us]':>9s} {'overruns':>9s}  notes")
     verdicts = []
+    naive_p99: dict[float, float] = {}
     for rate in (float(r) for r in args.rates.split(",")):
         period = 1.0 / rate
         # measure, do not fault: a host stall must not end the measurement
@@ -133,6 +141,7 @@ def main() -> None:
         s0 = steal_ms()
         nv = naive_loop(station("stations/sim-exp1-hils.yaml", base), args.seconds)
         label = f"{rate:g} Hz"
+        naive_p99[rate] = nv["lateness"]["p99"]
         print(f"{label:>7s} {'naive sleep':34s} {fmt(nv['lateness'])} {nv['overruns']:9d}  "
               f"drift {nv['drift_ms']} ms after {nv['cycles']} cycles; host steal {steal_ms() - s0:.0f} ms",
               flush=True)
@@ -158,8 +167,32 @@ def main() -> None:
                   "(target <= 20 us), "
                   f"naive p99 / p99 = {ratio:.1f}x (target >= 10x), overruns {r['overruns']}: "
                   f"{'PASS' if ok else 'BELOW TARGET'}")
+    if args.tasks:
+        verdicts.append(tasks_loop(args.seconds, naive_p99.get(1000.0)))
     if verdicts:
         print("result:", "PASS" if all(verdicts) else "BELOW TARGET")
+
+
+def tasks_loop(seconds: float, naive: float | None) -> bool:
+    """The 1 kHz + 10 Hz example on the real-time clock with the defaults; True when the base tick meets the targets."""
+    relaxed = ["scan.overrun.max_scan_periods=1e6", "scan.overrun.max_consecutive=1000000000"]
+    s0 = steal_ms()
+    result, _ = run(station("stations/sim-exp1-hils-1khz-sensor.yaml", relaxed), seconds, clock="realtime")
+    tasks = result.summary["tasks"]
+    margin = result.summary.get("spin_margin") or {}
+    for name, task in tasks.items():
+        tm = task["timing"]
+        print(f"{'tasks':>7s} {'executive, task ' + name + ' (' + format(task['period'], 'g') + ' s)':34s} "
+              f"{fmt(tm['lateness'])} {task['overruns']:9d}  {task['scans']} scans, skipped {task['skipped_scans']}, "
+              f"execution p50 {tm['execution']['p50']:.1f} us", flush=True)
+    print(f"{'':>7s} base tick 1 ms: margin {margin.get('min_us', 0):g}-{margin.get('max_us', 0):g} us, host steal "
+          f"{steal_ms() - s0:.0f} ms" + (f", ended by {result.ended}" if result.ended != "duration" else ""))
+    p99 = tasks["fast"]["timing"]["lateness"]["p99"]
+    ratio = naive / max(p99, 1e-3) if naive else float("nan")
+    ok = p99 <= 20 and (naive is None or ratio >= 10)
+    print(f"{'':>7s} multi-task, base tick (task fast): p99 {p99:.1f} us (target <= 20 us), naive 1 kHz p99 / p99 = "
+          f"{ratio:.1f}x (target >= 10x): {'PASS' if ok else 'BELOW TARGET'}")
+    return ok
 
 
 if __name__ == "__main__":

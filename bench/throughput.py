@@ -9,6 +9,10 @@ thread), the median scans/s of the scan loop (``wall_time`` of the summary: unti
 run, before the record is closed) and the median time the record's close took (for MCAP:
 waiting for the writer process, which encodes the rows on another core, to finish the file).
 
+Then the multi-task example, ``sim-exp1-hils-1khz-sensor`` (the force sensor and its mean at 1 kHz,
+the HILS loop at 10 Hz, both tables recorded): the median base ticks per second (target >= 40,000)
+and each task's median execution p50.
+
     python bench/throughput.py [--duration 600] [--repeat 5]
 """
 from __future__ import annotations
@@ -18,6 +22,7 @@ import argparse
 from _common import machine, median, run, station
 
 TARGET = 50_000  # scans/s with recording
+TASKS_TARGET = 40_000  # base ticks/s of the 1 kHz + 10 Hz example with recording
 
 
 def cost(res, wall: float) -> tuple[float, float, float]:
@@ -65,6 +70,27 @@ def main() -> None:
         rec, loop, close = (median([x[k] for x in xs]) for k in range(3))
         print(f"  {f:5s} record {rec:5.1f} us/scan   loop {loop:9,.0f} scans/s   close {close * 1e3:6.0f} ms")
     print("result:", "PASS" if med >= TARGET else "BELOW TARGET")
+    tasks(args)
+
+
+def tasks(args: argparse.Namespace) -> None:
+    """The 1 kHz + 10 Hz example: base ticks per second with recording (one tick = 1 ms of station time)."""
+    st = station("stations/sim-exp1-hils-1khz-sensor.yaml")
+    duration = min(args.duration, 120.0)
+    run(st, 2.0)  # warm-up
+    rates, fast, hils = [], [], []
+    for _ in range(args.repeat):
+        res, wall = run(st, duration)
+        ticks = round(duration / st.scan.period)
+        rates.append(ticks / wall)
+        fast.append(res.summary["tasks"]["fast"]["timing"]["execution"]["p50"])
+        hils.append(res.summary["tasks"]["hils"]["timing"]["execution"]["p50"])
+    med = median(rates)
+    print(f"# multi-task: sim-exp1-hils-1khz-sensor ({duration:g} s = {round(duration / st.scan.period):,} base ticks "
+          f"per run, {args.repeat} runs, recording scan.csv and scan.fast.csv)")
+    print(f"base ticks/s: median {med:,.0f} (min {min(rates):,.0f}, max {max(rates):,.0f}); target >= "
+          f"{TASKS_TARGET:,}; execution p50: fast {median(fast):.1f} us, hils {median(hils):.1f} us")
+    print("result:", "PASS" if med >= TASKS_TARGET else "BELOW TARGET")
 
 
 if __name__ == "__main__":

@@ -82,8 +82,10 @@ def registry():
 @pytest.fixture(autouse=True)
 def _clear_events():
     fakes.EVENTS.clear()
+    fakes.TRACE.clear()
     yield
     fakes.EVENTS.clear()
+    fakes.TRACE.clear()
 
 
 def open_fakes() -> list[str]:

@@ -204,6 +204,26 @@ class Const(Block):
         self.image[self._o] = self.params["value"]
 
 
+TRACE: list[tuple[str, float, float]] = []
+"""Every ``fake.trace`` update, as (instance name, t, input value): tests inspect and clear it."""
+
+
+class Trace(Block):
+    """Copies a to b (in m) and logs each call in TRACE."""
+
+    TYPE = "fake.trace"
+    READS = {"a": "m"}
+    WRITES = {"b": "m"}
+
+    def on_bind(self) -> None:
+        self._i, self._o = self.slot["a"], self.slot["b"]
+
+    def update(self, t: float) -> None:
+        x = self.image[self._i]
+        TRACE.append((self.name, t, x))
+        self.image[self._o] = x
+
+
 class RowCounter(Block):
     """Reads back the record while the run goes on: how many rows reached the file."""
 
@@ -228,4 +248,4 @@ def hilsplc_device_types() -> list[type[Device]]:
 
 @hookimpl
 def hilsplc_block_types() -> list[type[Block]]:
-    return [Gain, Noop, Const, RowCounter]
+    return [Gain, Noop, Const, RowCounter, Trace]

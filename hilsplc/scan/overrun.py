@@ -28,8 +28,10 @@ LOG_INTERVAL = 10.0
 class OverrunMonitor:
     """Applies an :class:`~hilsplc.station.spec.OverrunPolicy`; counts into a :class:`RunTiming`."""
 
-    def __init__(self, policy: OverrunPolicy, period: float, t0: float, timing: RunTiming):
+    def __init__(self, policy: OverrunPolicy, period: float, t0: float, timing: RunTiming, who: str = "scan"):
         self.policy = policy
+        self.who = who
+        """The component its faults name: ``scan``, or ``tasks.NAME`` in a multi-task run."""
         self.period = period
         self.t0 = t0
         self.timing = timing
@@ -57,8 +59,8 @@ class OverrunMonitor:
         if scan >= pol.grace_scans:
             if end - deadline > pol.max_scan_periods * self.period:
                 raise FaultError(f"scan at t={t} s took {(end - deadline) / self.period:.1f} periods "
-                                 f"(limit {pol.max_scan_periods:g})", component="scan")
+                                 f"(limit {pol.max_scan_periods:g})", component=self.who)
             counted = min(self.consecutive, scan + 1 - pol.grace_scans)
             if counted >= pol.max_consecutive:
-                raise FaultError(f"{counted} consecutive overruns (limit {pol.max_consecutive})", component="scan")
+                raise FaultError(f"{counted} consecutive overruns (limit {pol.max_consecutive})", component=self.who)
         return next_slot

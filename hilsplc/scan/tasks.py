@@ -41,7 +41,7 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from hilsplc.contract.component import Status
 from hilsplc.errors import FaultError
@@ -53,9 +53,6 @@ from hilsplc.scan.timing import CHUNK, RunTiming
 from hilsplc.station.assembly import Assembly
 from hilsplc.station.image import STATUS_PREFIX
 from hilsplc.station.tasks import TaskSpec, default_task
-
-if TYPE_CHECKING:
-    from hilsplc.scan.executive import Executive
 
 
 def component_tasks(assembly: Assembly) -> dict[str, str]:
@@ -296,8 +293,10 @@ class TaskSet:
         return {r.name: r.brief() for r in self.runs}
 
 
-def run_tasks(ex: Executive, tasks: TaskSet) -> tuple[str, str]:
-    """The multi-task scan loop (the module docstring); returns (ended, reason) as the executive's loop does."""
+def run_tasks(ex: Any, tasks: TaskSet) -> tuple[str, str]:
+    """The multi-task scan loop (the module docstring) of the :class:`~hilsplc.scan.executive.Executive` ``ex``
+    (its clock, stop request, online changes, recorder, tap and beat); returns (ended, reason) as its
+    single-task loop does."""
     assembly = ex.assembly
     stop, state, online = ex.stop, ex.state, ex.online
     clock, base = assembly.clock, tasks.base
@@ -321,7 +320,7 @@ def run_tasks(ex: Executive, tasks: TaskSet) -> tuple[str, str]:
             r.reads = plan.in_fns
         t0 = now()
     for r in runs:
-        r.monitor = OverrunMonitor(r.spec.overrun, r.period, t0, r.timing)
+        r.monitor = OverrunMonitor(r.spec.overrun, r.period, t0, r.timing, who=f"tasks.{r.name}")
     state.start_ns = time.time_ns() - round((now() - t0) * 1e9)
     if ex.recorder is not None:
         ex.recorder.start(state.start_ns)
