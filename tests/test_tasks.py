@@ -229,6 +229,9 @@ def test_status_snapshots_and_the_console_report_each_task(tmp_path):
     assert last["tasks"]["fast"]["scans"] == 1000 and last["tasks"]["hils"]["scans"] == 10
     text = format_status({**last, "run_dir": "r"})
     assert "task fast every 0.001 s: 1000 scans" in text and "task hils every 0.1 s: 10 scans" in text
+    from hilsplc.scan.status import one_line
+    assert "fast 1000 scans  hils 10 scans" in one_line(last)
+    assert "fast 1000 scans  0 overruns  late p99" in one_line({**last, "clock": "realtime"})
 
 
 # ---- online changes in a multi-task run -------------------------------------------------------

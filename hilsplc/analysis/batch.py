@@ -42,6 +42,8 @@ from typing import TYPE_CHECKING, Any, TextIO, TypeVar
 
 from hilsplc.errors import UsageError
 from hilsplc.record.recorder import Recorder
+from hilsplc.record.task_tables import picker
+from hilsplc.scan.tasks import record_layout
 
 if TYPE_CHECKING:
     from hilsplc.analysis.runs import Run
@@ -103,18 +105,22 @@ def worker_init(parent: int) -> None:
 
 
 class _KeepingRecorder(Recorder):
-    """A :class:`~hilsplc.record.recorder.Recorder` that also keeps every row it writes, as a tuple of floats."""
+    """A :class:`~hilsplc.record.recorder.Recorder` that also keeps every row of ``scan.csv`` it writes, as a tuple
+    of floats (of a multi-task run: the default task's; the other tasks' tables are written, not kept)."""
 
     def __init__(self, *args: Any, **kw: Any):
         super().__init__(*args, **kw)
         self.kept: list[tuple[float, ...]] = []
 
-    def bind_row(self) -> Callable[[float], None]:
+    def bind_row(self, task: str | None = None) -> Callable[[float], None]:
+        if task is not None:
+            return super().bind_row(task)
         write, keep, values = super().bind_row(), self.kept.append, self.image.values
+        pick = picker(self.columns) if self.columns is not None else None
 
         def row(t: float) -> None:
             write(t)
-            keep((t, *values))
+            keep((t, *(values if pick is None else pick(values))))
 
         return row
 
@@ -134,11 +140,13 @@ def run_recorded(station_path: str, overrides: Sequence[str], duration: float | 
     if duration is None:
         raise UsageError(f"{station_path}: a batch run needs a duration (scan.duration or --duration)",
                          option="--duration")
-    rec = _KeepingRecorder(Path(out), assembly.image, station_text=st.text, fsync_interval=0, durable=False)
+    columns, tables = record_layout(assembly)
+    rec = _KeepingRecorder(Path(out), assembly.image, station_text=st.text, fsync_interval=0, durable=False,
+                           columns=columns, tables=tables)
     result = session.executive(duration=duration, recorder=rec).run()
-    names = ("t",) + tuple(assembly.image.names)
+    names = ("t",) + tuple(assembly.image.names[c] for c in (columns or range(len(assembly.image.names))))
     data = np.array(rec.kept, dtype=float).reshape(len(rec.kept), len(names))
-    run = Run(Path(out), data[:, 0], {n: data[:, i] for i, n in enumerate(names)}, st.scan.period, st.name)
+    run = Run(Path(out), data[:, 0], {n: data[:, i] for i, n in enumerate(names)}, st.main_period, st.name)
     return {"run": str(out), "ended": result.ended, "reason": result.reason, "scans": result.scans}, run
 
 

@@ -31,7 +31,7 @@ def picker(columns: Sequence[int]) -> Callable[[list[float]], Sequence[float]]:
     if len(columns) == 1:
         c = columns[0]
         return lambda values: (values[c],)
-    return itemgetter(*columns)  # type: ignore[return-value]
+    return itemgetter(*columns)
 
 
 class CsvTable:

@@ -447,7 +447,7 @@ class Executive:
 
     def _tick(self, rows: int, slot: int, beat_next: int, beat_every: int) -> int:
         """Fold the timing buffer; beat when it is time. Returns the slot of the next beat."""
-        assert self._scan_plan is not None
+        assert isinstance(self._scan_plan, ScanPlan)  # the single-task loop's (run_tasks folds its own)
         self.timing.fold(self._scan_plan.stamps, rows)
         wall = time.monotonic()
         if slot < beat_next and wall < self._next_beat_wall:

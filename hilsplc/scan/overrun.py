@@ -32,6 +32,7 @@ class OverrunMonitor:
         self.policy = policy
         self.who = who
         """The component its faults name: ``scan``, or ``tasks.NAME`` in a multi-task run."""
+        self._prefix = "" if who == "scan" else f"{who}: "
         self.period = period
         self.t0 = t0
         self.timing = timing
@@ -53,9 +54,9 @@ class OverrunMonitor:
         if first_free > next_slot:
             tm.skipped += first_free - next_slot
             next_slot = first_free
-        self.log.warning("overrun", "scan at t=%g s overran: it ended %.1f ms after the next deadline "
-                         "(%d overruns, %d skipped scans so far)", t, (end - deadline - self.period) * 1e3,
-                         tm.overruns, tm.skipped)
+        self.log.warning("overrun", "%sscan at t=%g s overran: it ended %.1f ms after the next deadline "
+                         "(%d overruns, %d skipped scans so far)", self._prefix, t,
+                         (end - deadline - self.period) * 1e3, tm.overruns, tm.skipped)
         if scan >= pol.grace_scans:
             if end - deadline > pol.max_scan_periods * self.period:
                 raise FaultError(f"scan at t={t} s took {(end - deadline) / self.period:.1f} periods "

@@ -156,13 +156,20 @@ def progress(snapshot: Mapping[str, Any]) -> str:
 
 
 def one_line(snapshot: Mapping[str, Any]) -> str:
-    """The live line: progress, scans, overruns (and lateness p99 on the real-time clock), problems."""
-    parts = [str(snapshot.get("station", "")), progress(snapshot), f"{snapshot.get('scans', 0)} scans"]
-    if snapshot.get("clock") == "realtime":
-        parts.append(f"{snapshot.get('overruns', 0)} overruns")
-        parts.append(f"late p99 {_us(snapshot.get('lateness_p99_us'))}")
-    elif snapshot.get("overruns"):
-        parts.append(f"{snapshot.get('overruns')} overruns")
+    """The live line: progress, scans, overruns (and lateness p99 on the real-time clock; each task's in a
+    multi-task run), problems."""
+    parts = [str(snapshot.get("station", "")), progress(snapshot)]
+    tasks = snapshot.get("tasks")
+    rows = tasks.items() if isinstance(tasks, Mapping) and tasks else [("", snapshot)]
+    for name, task in rows:  # a multi-task run: each task's scans, overruns and lateness
+        if not isinstance(task, Mapping):
+            continue
+        parts.append(f"{name + ' ' if name else ''}{task.get('scans', 0)} scans")
+        if snapshot.get("clock") == "realtime":
+            parts.append(f"{task.get('overruns', 0)} overruns")
+            parts.append(f"late p99 {_us(task.get('lateness_p99_us'))}")
+        elif task.get("overruns"):
+            parts.append(f"{task.get('overruns')} overruns")
     devices: Mapping[str, Mapping[str, int]] = snapshot.get("devices") or {}
     stale = sum(int(d.get("stale", 0)) for d in devices.values())
     if stale:

@@ -349,8 +349,8 @@ def run_tasks(ex: Any, tasks: TaskSet) -> tuple[str, str]:
                     r.next_tick = r.slot * r.ticks
                 if r.i == CHUNK:
                     r.fold()
-            if tap is not None:
-                tap(main.t_last)
+            if tap is not None:  # the image as this tick left it, at the tick's time
+                tap(round(tick * base, 9))
             ticks_done += 1
             tick = min(r.next_tick for r in runs)
             if time.monotonic() >= beat_wall:

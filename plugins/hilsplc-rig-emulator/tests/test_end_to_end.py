@@ -138,6 +138,36 @@ def test_the_emulated_rig_runs_experiment_1_at_the_simulations_steady_velocity(e
     assert moved_scale == pytest.approx(moved_drive, abs=0.0155 * LOAD_MARGIN / 5) and moved_drive > 0.07
 
 
+def test_the_emulated_rig_with_the_sensor_in_a_1khz_task_matches_the_simulation(emulator, tmp_path):
+    """stations/emulated-rig-1khz-sensor.yaml: the Leptrino read every 1 ms and averaged into the 10 Hz loop."""
+    rig_run, sim_run = tmp_path / "rig1k", tmp_path / "sim"
+    margins = ["--set", f"tasks.hils.overrun={{max_consecutive: {round(LOAD_MARGIN / 0.1)}, "
+                        f"max_scan_periods: {round(LOAD_MARGIN / 0.1)}, grace_scans: 5}}",
+               "--set", f"tasks.fast.overrun={{max_consecutive: {round(LOAD_MARGIN / 1e-3)}, "
+                        f"max_scan_periods: {round(LOAD_MARGIN / 1e-3)}, grace_scans: 500}}"]
+    for device in ("can0", "force", "wheel", "carriage", "x_scale", "z_scale"):
+        margins += ["--set", f"devices.{device}.stale_limit={LOAD_MARGIN} s"]
+    for drive in ("wheel", "carriage"):
+        margins += ["--set", f"devices.{drive}.watchdog={LOAD_MARGIN} s",
+                    "--set", f"devices.{drive}.consumer_heartbeat={1.5 * LOAD_MARGIN} s",
+                    "--set", f"devices.{drive}.sdo_timeout={LOAD_MARGIN} s"]
+    r = hilsplc("run", ROOT / "stations" / "emulated-rig-1khz-sensor.yaml", "--duration", DURATION, "--out", rig_run,
+                *margins, *emulator.station_args())
+    assert r.returncode == 0, r.stderr
+    s = hilsplc("run", SIMULATION, "--duration", DURATION, "--clock", "virtual", "--out", sim_run, "-q")
+    assert s.returncode == 0, s.stderr
+    summary = json.loads((rig_run / "summary.json").read_text())
+    assert summary["ended"] == "duration" and summary["fault"] is None
+    fast, hils = summary["tasks"]["fast"], summary["tasks"]["hils"]
+    assert fast["scans"] + fast["skipped_scans"] == pytest.approx(DURATION / 1e-3, abs=1)
+    assert hils["scans"] + hils["skipped_scans"] == pytest.approx(DURATION / 0.1, abs=1)
+    table = compare(load_run(rig_run), load_run(sim_run))
+    assert abs(table.v_hils - table.v_actual) / table.v_actual < 0.03, table.table()
+    fast_run = load_run(rig_run, "fast")
+    assert fast_run.columns["F_hat"][-1] == pytest.approx(4.33, abs=0.15)  # the mean of the last 100 samples
+    assert fast_run.columns["Fz"][-1] == pytest.approx(60.0, abs=0.05)
+
+
 def test_sigterm_stops_the_emulator_and_removes_its_links(tmp_path):
     emu = Emulator(tmp_path, "--print-every", "0.2")
     try:
