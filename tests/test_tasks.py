@@ -347,3 +347,29 @@ def test_a_multi_task_run_replays_bit_for_bit_and_keeps_its_tasks(tmp_path, regi
     (out / "summary.json").write_text(json.dumps(summ))
     with pytest.raises(NotReplayable, match="task fast skipped 3 scans"):
         replay(out, [], tmp_path / "no2", registry)
+
+
+def test_max_warnings_counts_per_scan_of_the_devices_own_task(station_from, tmp_path, monkeypatch):
+    """A fast device warning on every 3rd of its scans is at 1/3 per scan, not 5/3 per slow scan."""
+    monkeypatch.setattr(Executive, "beat_interval", lambda self: 0.0)  # a beat (and the check) every tick
+    def warner(limit: float):
+        st = station_from(TWO.replace("sensor: {type: fake.sensor, task: fast}",
+                                      f"sensor: {{type: fake.sensor, task: fast, "
+                                      f"max_warnings: {{per_scan: {limit}, window: 10 s}}}}"))
+        assembly = build(st, VirtualClock())
+        sensor = assembly.devices[0]
+        fresh, calls = sensor.read, [0]
+
+        def read(t: float):
+            calls[0] += 1
+            if calls[0] % 3 == 0:
+                sensor.warn("corrupt_frame")
+            return fresh(t)
+
+        sensor.read = read
+        return Executive(assembly, duration=3.0).run()
+
+    assert warner(0.5).exit_code == EXIT_OK
+    result = warner(0.2)
+    assert result.exit_code == EXIT_FAULT and result.fault["component"] == "devices.sensor"
+    assert "(max_warnings: 0.2 per scan over 10 s)" in result.reason

@@ -128,6 +128,8 @@ class Executive:
         if schedule is not None and (not schedule or schedule[0] != 0
                                      or any(b <= a for a, b in zip(schedule, schedule[1:]))):
             raise ValueError("schedule must be increasing slot numbers starting at 0")
+        if schedule is not None and assembly.station.tasks:
+            raise ValueError("a schedule is for a station without tasks (a multi-task replay scans every tick)")
         self._skips: dict[int, int] = {} if schedule is None else {
             a + 1: b for a, b in zip(schedule, schedule[1:]) if b != a + 1}
         """After slot k-1, the next slot to scan when it is not k (``schedule``'s gaps; empty without one)."""
@@ -154,6 +156,8 @@ class Executive:
         self._monitor: OverrunMonitor | None = None
         self.device_warnings = WarningWatch(assembly.devices, {
             s.name: s.max_warnings for s in assembly.station.devices if s.max_warnings is not None})
+        if self.tasks is not None:
+            self.device_warnings.scans_of = self.tasks.scans_of
         self._next_beat_wall = 0.0
         self.online = online if online is not None else Online(assembly)
         """The run's online changes (tunes and forces, :mod:`hilsplc.scan.online`), applied at scan boundaries."""

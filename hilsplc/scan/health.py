@@ -34,6 +34,8 @@ class WarningWatch:
         self._seen = {d.name: 0 for d in self.devices}
         self._history: dict[str, collections.deque[tuple[float, int, int]]] = {
             name: collections.deque() for name in limits}
+        self.scans_of: Any = None
+        """A multi-task run's ``scans_of(device)``: each device's scans in its own task (None: ``check``'s)."""
 
     def check(self, t: float, scans: int) -> None:
         """Log new warnings; raise FaultError for a device over its limit (``t``: station time)."""
@@ -50,6 +52,8 @@ class WarningWatch:
             if limit is None:
                 continue
             hist = self._history[dev.name]
+            if self.scans_of is not None:  # per scan of the device's own task
+                scans = self.scans_of(dev.name)
             hist.append((t, scans, n))
             while len(hist) > 1 and t - hist[1][0] >= limit.window:
                 hist.popleft()
