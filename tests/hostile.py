@@ -14,7 +14,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 STATIONS = sorted((ROOT / "stations").glob("*.yaml"))
-MIB = 1024 * 1024
+MIB = 8 * 1024 * 1024  # hilsplc.station.yamlsrc.MAX_BYTES
 
 _PERIOD = re.compile(rb"^(  period:)[^\n]*$", re.M)
 _NAME = re.compile(rb"^(  name:)[^\n]*$", re.M)
@@ -118,7 +118,7 @@ MUTATIONS: dict[str, Callable[[bytes], bytes]] = {
     "utf16-le-no-bom": lambda data: data.decode("utf-8", "replace").encode("utf-16-le"),
     "utf32-bom": lambda data: data.decode("utf-8", "replace").encode("utf-32"),
     "latin1-byte-in-comment": lambda data: b"# \xff\xfe caf\xe9\n" + data,
-    "over-1-mib": lambda data: data + b"#" * (MIB + 1),
+    "over-8-mib": lambda data: data + b"#" * (MIB + 1),
     "nul-at-end": lambda data: data + b"\x00",
 }
 """Mutations of a station file's bytes; each makes any shipped station invalid."""
@@ -137,7 +137,7 @@ WHOLE_FILES: dict[str, bytes] = {
     "billion-laughs-only": _billion_laughs(),
     "merge-bomb": b"a: &a {x: 1, y: 2}\n" + b"".join(
         b"b%d: &b%d {<<: [%s]}\n" % (i, i, b", ".join([b"*a" if i == 0 else b"*b%d" % (i - 1)] * 9)) for i in range(9)),
-    "many-nodes": b"station: {name: x, description: [" + b"1, " * 30_000 + b"1]}\n",
+    "many-nodes": b"station: {name: x, description: [" + b"1, " * 160_000 + b"1]}\n",
     "two-documents": b"station: {name: x}\n---\nscan: {period: 1}\n",
 }
 """Files that are malformed whatever the base."""

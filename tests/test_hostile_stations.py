@@ -33,7 +33,7 @@ from hilsplc.errors import StationError, UsageError
 from hilsplc.station import spec as station_mod
 from hilsplc.station.assembly import build
 from hilsplc.station.spec import check_runnable, load_station
-from hilsplc.station.yamlsrc import MAX_BYTES, MAX_DEPTH, MAX_NODES, loads
+from hilsplc.station.yamlsrc import MAX_ALIAS_NODES, MAX_BYTES, MAX_DEPTH, MAX_NODES, loads
 
 HILS = ROOT / "stations/sim-exp1-hils.yaml"
 HARDWARE = ROOT / "stations/sim-exp1-hils-serial-scale.yaml"
@@ -187,8 +187,13 @@ def test_aliases_count_each_time_they_expand():
     ten = "a: &a [1, 2, 3, 4, 5, 6, 7, 8, 9]\n"
     loads(ten + "b: [" + ", ".join(["*a"] * 100) + "]\n")  # about 1,000 nodes
     bomb = ten + "b: &b [" + ", ".join(["*a"] * 100) + "]\nc: [" + ", ".join(["*b"] * 100) + "]\n"
-    with pytest.raises(StationError, match=f"more than {MAX_NODES} YAML nodes"):
+    with pytest.raises(StationError, match=f"aliases expand to more than {MAX_ALIAS_NODES} YAML nodes"):
         loads(bomb)  # 100,000 nodes from a 1 kB text
+
+
+def test_a_station_of_more_written_nodes_than_the_bound_is_refused():
+    with pytest.raises(StationError, match=f"more than {MAX_NODES} YAML nodes"):
+        loads("a: [" + ", ".join(["1"] * MAX_NODES) + "]\n")
 
 
 def test_recursive_aliases_are_refused():
@@ -302,7 +307,7 @@ CLI_FILES: dict[str, bytes] = {
         "period-deep-flow-map", "name-nul-raw", "name-esc-raw", "name-control-escape", "key-control",
         "period-bigint", "period-inf-literal", "period-nan", "period-tag-int-1e3", "period-tag-float-abc",
         "period-tag-python-object", "period-tag-unknown", "period-tag-binary-junk", "period-tag-timestamp-junk",
-        "over-1-mib", "name-not-utf8", "utf16-bom", "utf16-le-no-bom", "instance-name-dot", "period-period-1us",
+        "over-8-mib", "name-not-utf8", "utf16-bom", "utf16-le-no-bom", "instance-name-dot", "period-period-1us",
         "cpus-missing", "fsync-1ms", "duplicate-section", "key-mapping")},
     **{k: WHOLE_FILES[k] for k in ("empty", "list", "scalar", "deep-block-mapping", "merge-bomb", "many-nodes")},
 }
@@ -331,7 +336,7 @@ CLI_RUNS: dict[str, list[str]] = {
 }
 
 
-CLI_SAMPLE = ("billion-laughs", "merge-bomb", "many-nodes", "period-deep-flow-seq", "over-1-mib", "name-esc-raw",
+CLI_SAMPLE = ("billion-laughs", "merge-bomb", "many-nodes", "period-deep-flow-seq", "over-8-mib", "name-esc-raw",
               "set-alias-bomb", "set-huge-value", "run-duration-nan", "run-hostile-file")
 """The CLI cases that run the real ``hilsplc`` command in a subprocess (address space limited): those whose
 failure would be a blow-up (memory, nesting, size), one control character, one of each command line."""

@@ -116,8 +116,7 @@ def wire(items: Sequence[Wired]) -> tuple[ProcessImage, list[dict[str, int]]]:
                 raise WiringError(f"signal {sig!r} is written by both {other} and {it.label}",
                                   location=it.location, key=f"{it.label}.signals.{port}")
             writers[sig] = (it.label, unit, it.location)
-            if sig not in order:
-                order.append(sig)
+            order.append(sig)  # new: a signal written twice was refused above
         for port, sig in reads.items():
             readers.setdefault(sig, []).append((it.label, ports.reads[port], it.location))
     for sig, rs in readers.items():

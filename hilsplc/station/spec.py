@@ -19,7 +19,6 @@ the duration); ``hilsplc check`` and ``hilsplc run`` both call it.
 """
 from __future__ import annotations
 
-import copy
 import hashlib
 import importlib
 import json
@@ -38,7 +37,7 @@ from hilsplc.station.instances import InstanceSpec, instances, station_types
 from hilsplc.station.overrides import SECTIONS, apply_override
 from hilsplc.station.registry import Registry
 from hilsplc.station.tasks import TaskSpec, default_task, parse_tasks, resolved_tasks
-from hilsplc.station.yamlsrc import MAX_BYTES, LocMap, decode, loads
+from hilsplc.station.yamlsrc import MAX_BYTES, LocMap, copy_tree, decode, loads
 
 MIN_PERIOD, MAX_PERIOD = 1e-3, 10.0
 """Bounds of ``scan.period`` [s]."""
@@ -334,7 +333,7 @@ def _parsed(text: str, source: str) -> Any:
         if len(_TREES) >= 8:
             _TREES.clear()
         _TREES[key] = tree
-    return copy.deepcopy(tree)
+    return copy_tree(tree)
 
 
 def parse_station(text: str, registry: Registry, *, source: str = "<station>", path: Path | None = None,

@@ -14,8 +14,10 @@ whatever the input (the limits are documented in ``docs/stations.md``):
 * no control characters other than tab, line feed and carriage return, no surrogates and
   no non-characters, in the text or produced by an escape (``"\\x07"``); keys allow none
   at all, and must be scalars;
-* at most :data:`MAX_NODES` nodes, counted as they are built, so aliases that expand
+* at most :data:`MAX_NODES` nodes written, counted as they are composed, and at most
+  :data:`MAX_ALIAS_NODES` more as aliases expand while the data is built, so aliases that expand
   exponentially ("billion laughs") are refused, and a recursive alias too;
+* events from libyaml's parser when PyYAML has it (the composing and its checks stay in Python);
 * at most :data:`MAX_DEPTH` levels of nesting (before Python's recursion limit is near);
 * only the tags ``!!null``, ``!!bool``, ``!!int``, ``!!float``, ``!!str``, ``!!map`` and
   ``!!seq``; a value its tag cannot construct (``!!int '1e3'``) is refused; integers are
@@ -29,14 +31,19 @@ import codecs
 from typing import Any
 
 import yaml
+from yaml.composer import Composer
+from yaml.constructor import SafeConstructor
+from yaml.resolver import Resolver
 
 from hilsplc.contract.text import BAD_CHAR, bad_char, shown
 from hilsplc.errors import Location, StationError
 
-MAX_BYTES = 1024 * 1024
-"""Largest station text (1 MiB, UTF-8 bytes); the shipped stations are a few kB."""
-MAX_NODES = 20_000
-"""Most YAML nodes (scalars, mappings, sequences; aliases count each time they expand)."""
+MAX_BYTES = 8 * 1024 * 1024
+"""Largest station text (8 MiB, UTF-8 bytes): a generated station of 10,000 components takes about 1 MiB."""
+MAX_NODES = 150_000
+"""Most YAML nodes written in a station (scalars, mappings, sequences): 10,000 components of a dozen each (120,000)."""
+MAX_ALIAS_NODES = 20_000
+"""Most nodes that aliases may add as they expand (each use counts its whole subtree): alias bombs."""
 MAX_DEPTH = 32
 """Deepest nesting of mappings and sequences (a station needs about 6)."""
 MAX_KEY = 200
@@ -76,6 +83,26 @@ class LocList(list):
 
 
 
+def copy_tree(value: Any) -> Any:
+    """A copy of a loaded tree whose mappings and lists are new (a ``--set`` may change them), sharing the
+    scalars and locations (immutable): ``copy.deepcopy``'s result, 10x faster."""
+    if isinstance(value, LocMap):
+        out = LocMap(loc=value.loc)
+        for k, v in value.items():
+            out[k] = copy_tree(v)
+        out.key_loc = dict(value.key_loc)
+        out.value_loc = dict(value.value_loc)
+        return out
+    if isinstance(value, LocList):
+        lst = LocList([copy_tree(v) for v in value], loc=value.loc)
+        lst.item_loc = list(value.item_loc)
+        return lst
+    if isinstance(value, (dict, list)):  # not made by the loader, but copied all the same
+        import copy
+        return copy.deepcopy(value)
+    return value
+
+
 def _position(text: str, index: int) -> tuple[int, int]:
     line_start = text.rfind("\n", 0, index) + 1
     return text.count("\n", 0, index) + 1, index - line_start + 1
@@ -86,7 +113,7 @@ def decode(data: bytes, source: str) -> str:
 
     Raises StationError naming ``source`` (and the line and column of a byte that is not UTF-8)."""
     if len(data) > MAX_BYTES:
-        raise StationError(f"file too large: a station file is at most {MAX_BYTES} bytes (1 MiB)",
+        raise StationError(f"file too large: a station file is at most {MAX_BYTES} bytes (8 MiB)",
                            location=Location(source))
     for bom, name in ((codecs.BOM_UTF32_LE, "UTF-32"), (codecs.BOM_UTF32_BE, "UTF-32"),
                       (codecs.BOM_UTF16_LE, "UTF-16"), (codecs.BOM_UTF16_BE, "UTF-16")):
@@ -103,7 +130,26 @@ def decode(data: bytes, source: str) -> str:
                            location=Location(source, line, col)) from None
 
 
-class _Loader(yaml.SafeLoader):
+try:  # libyaml's parser (PyYAML's C extension) when it is there: 6x faster; the composer stays Python's
+    from yaml._yaml import CParser as _Parser
+except ImportError:  # pragma: no cover - PyYAML built without libyaml
+    _Parser = None
+
+
+if _Parser is not None:
+    class _Base(Composer, SafeConstructor, Resolver, _Parser):  # type: ignore[misc,valid-type]
+        """The events from libyaml's parser; composing (with the checks below) and resolving in Python."""
+
+        def __init__(self, text: str) -> None:
+            _Parser.__init__(self, text)
+            SafeConstructor.__init__(self)
+            Resolver.__init__(self)
+            Composer.__init__(self)
+else:  # pragma: no cover
+    _Base = yaml.SafeLoader  # type: ignore[misc,assignment]
+
+
+class _Loader(_Base):  # type: ignore[misc,valid-type]
     """PyYAML's safe loader, with depth and node counts while composing, and no implicit timestamps."""
 
     yaml_implicit_resolvers = {first: [r for r in resolvers if r[0] != _TAG + "timestamp"]
@@ -147,9 +193,9 @@ class _Builder:
 
     def count(self, node: yaml.Node, n: int = 1) -> None:
         self.nodes += n
-        if self.nodes > MAX_NODES:
-            raise self.fail(node, f"more than {MAX_NODES} YAML nodes (aliases count each time they are used): "
-                                  "a station file is not this large")
+        if self.nodes - self.loader.nodes > MAX_ALIAS_NODES:
+            raise self.fail(node, f"aliases expand to more than {MAX_ALIAS_NODES} YAML nodes (each use counts "
+                                  "everything it stands for): a station file is not this large")
 
     def build(self, node: yaml.Node, depth: int = 1) -> Any:
         self.count(node)
@@ -252,7 +298,7 @@ class _Builder:
 def check_text(text: str, source: str) -> None:
     """Refuse text over MAX_BYTES or with a character :func:`bad_char` refuses, at its line and column."""
     if len(text) > MAX_BYTES or len(text.encode("utf-8", "surrogatepass")) > MAX_BYTES:
-        raise StationError(f"too large: a station text is at most {MAX_BYTES} bytes (1 MiB)",
+        raise StationError(f"too large: a station text is at most {MAX_BYTES} bytes (8 MiB)",
                            location=Location(source))
     m = BAD_CHAR.search(text)
     if m:
