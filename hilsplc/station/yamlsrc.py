@@ -130,26 +130,26 @@ def decode(data: bytes, source: str) -> str:
                            location=Location(source, line, col)) from None
 
 
-try:  # libyaml's parser (PyYAML's C extension) when it is there: 6x faster; the composer stays Python's
-    from yaml._yaml import CParser as _Parser
-except ImportError:  # pragma: no cover - PyYAML built without libyaml
-    _Parser = None
+_Base: Any = yaml.SafeLoader
+"""The loader's parser: libyaml's (PyYAML's C extension) when it is there, 6x faster; the composer stays Python's."""
+try:
+    from yaml._yaml import CParser as _CParser
 
-
-if _Parser is not None:
-    class _Base(Composer, SafeConstructor, Resolver, _Parser):  # type: ignore[misc,valid-type]
+    class _LibyamlBase(Composer, SafeConstructor, Resolver, _CParser):
         """The events from libyaml's parser; composing (with the checks below) and resolving in Python."""
 
         def __init__(self, text: str) -> None:
-            _Parser.__init__(self, text)
+            _CParser.__init__(self, text)
             SafeConstructor.__init__(self)
             Resolver.__init__(self)
             Composer.__init__(self)
-else:  # pragma: no cover
-    _Base = yaml.SafeLoader  # type: ignore[misc,assignment]
+
+    _Base = _LibyamlBase
+except ImportError:  # pragma: no cover - PyYAML built without libyaml
+    pass
 
 
-class _Loader(_Base):  # type: ignore[misc,valid-type]
+class _Loader(_Base):
     """PyYAML's safe loader, with depth and node counts while composing, and no implicit timestamps."""
 
     yaml_implicit_resolvers = {first: [r for r in resolvers if r[0] != _TAG + "timestamp"]
@@ -166,7 +166,7 @@ class _Loader(_Base):  # type: ignore[misc,valid-type]
         self.depth += 1
         try:
             if self.depth > MAX_DEPTH or self.nodes > MAX_NODES:
-                mark = self.peek_event().start_mark
+                mark: Any = self.peek_event().start_mark
                 what = (f"nested more than {MAX_DEPTH} levels deep" if self.depth > MAX_DEPTH
                         else f"more than {MAX_NODES} YAML nodes")
                 raise StationError(f"{what}: a station file is not this large",
