@@ -45,7 +45,7 @@ from hilsplc.record.recorder import Recorder
 from hilsplc.scan.executive import Executive, Observer, RunResult
 from hilsplc.scan.online import Online
 from hilsplc.scan.stop import StopRequest
-from hilsplc.scan.tasks import record_layout
+from hilsplc.scan.tasks import record_every, record_layout
 from hilsplc.station.assembly import Assembly, build
 from hilsplc.station.registry import Registry, load_registry
 from hilsplc.station.spec import Station, check_runnable, load_station, parse_station
@@ -131,9 +131,11 @@ class Session:
         defaults to ``record.fsync_interval``; ``durable=False`` never fsyncs (batch runs)."""
         st = self.station
         columns, tables = record_layout(self.assembly)  # a table per task (with tasks:), else the whole image
+        every, task_every = record_every(st)
         return Recorder(Path(out), self.assembly.image, station_text=st.text,
                         fsync_interval=st.record.fsync_interval if fsync_interval is None else fsync_interval,
-                        format=st.record.format, durable=durable, columns=columns, tables=tables)
+                        format=st.record.format, durable=durable, columns=columns, tables=tables, every=every,
+                        task_every=task_every)
 
     def executive(self, out: str | Path | None = None, *, duration: float | None = None, record: bool = True,
                   recorder: Recorder | None = None, stop: StopRequest | None = None,

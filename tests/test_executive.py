@@ -42,7 +42,8 @@ def test_normal_end(station_from, run_station):
     assert summary["station"] == "fake" and len(summary["station_hash"]) == 64
     assert summary["versions"]["hilsplc"]
     assert set(summary["timing"]["blocks"]) == {"gain"}
-    assert summary["timing"]["devices"]["sensor"]["read"]["count"] == 10
+    assert summary["timing"]["devices"]["sensor"]["read"]["count"] == 1  # sampled: scan 0 (of 0..9)
+    assert summary["timing"]["phases"]["read"]["count"] == 10
 
 
 def test_fault_status_from_device(station_from, run_station):

@@ -92,10 +92,27 @@ def test_timing_counts_every_completed_scan_across_fold_boundaries(station_from,
     assert "p99" in tm["execution"] and tm["lateness"]["max"] == 0.0
 
 
+def test_components_are_timed_on_every_16th_scan_by_default_and_faults_still_name_them(station_from, run_station):
+    n = 100
+    st = station_from(FAKE_STATION, ["scan.period=0.01"])
+    result, _, _ = run_station(st, duration=n * 0.01, record=False)
+    tm = result.summary["timing"]
+    assert tm["execution"]["count"] == tm["phases"]["write"]["count"] == n
+    assert tm["blocks"]["gain"]["count"] == tm["devices"]["sensor"]["read"]["count"] == 7  # scans 0, 16, ... 96
+    assert tm["phases"]["blocks"]["mean"] > 0 and tm["blocks"]["gain"]["mean"] > 0
+    for k in (17, 32):  # an unsampled scan and a sampled one: the fault names its component either way
+        for where, who in ((f"devices.sensor.raise_at={k}", "devices.sensor"), (f"blocks.gain.raise_at={k}",
+                                                                                   "blocks.gain"),
+                           (f"devices.actuator.write_fault_at={k}", "devices.actuator")):
+            result, _, _ = run_station(station_from(FAKE_STATION, ["scan.period=0.01", where]), duration=1.0)
+            assert result.fault["component"] == who and result.scans == k, (where, result.reason)
+
+
 def test_a_scan_cut_short_by_a_fault_is_not_timed(station_from, run_station):
     result, _, _ = run_station(station_from(FAKE_STATION, ["blocks.gain.raise_at=5"]), duration=1.0)
     tm = result.summary["timing"]
-    assert result.scans == 5 and tm["execution"]["count"] == 5 and tm["devices"]["sensor"]["read"]["count"] == 5
+    assert result.scans == 5 and tm["execution"]["count"] == 5 and tm["phases"]["blocks"]["count"] == 5
+    assert tm["devices"]["sensor"]["read"]["count"] == 1  # per component: the sampled scans (0, 16, ...)
     assert "p99" not in tm["blocks"]["gain"]  # summary timing by default: count, mean, min, max
 
 
@@ -201,7 +218,7 @@ def test_end_of_scan_actions_run_after_every_write_in_station_order(station_from
     assert result.exit_code == EXIT_OK
     assert order == ["actuator.write@0", "drive2.write@0", "bus.sync@0",
                      "actuator.write@0.1", "drive2.write@0.1", "bus.sync@0.1"]
-    assert result.summary["timing"]["devices"]["bus"]["end_of_scan"]["count"] == 2
+    assert result.summary["timing"]["devices"]["bus"]["end_of_scan"]["count"] == 1  # sampled: scan 0
 
 
 def test_an_end_of_scan_action_that_fails_faults_the_run_naming_its_device(station_from):

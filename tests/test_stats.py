@@ -78,6 +78,7 @@ def fill(buf: ScanStamps, rows: int, durations, start=1000, late=2e-6, period=0.
             buf.stamps[i * buf.width + 1 + k] = t
         buf.late[i] = late
         buf.wake[i] = i * period + late
+        buf.sampled[i] = 1
 
 
 def test_fold_gives_each_phase_and_component_its_time():
@@ -97,6 +98,22 @@ def test_fold_gives_each_phase_and_component_its_time():
     assert s["devices"]["dev"]["write"]["mean"] == 0.4 and s["devices"]["shared"]["read"] == {"count": 0}
     assert s["lateness"]["p50"] == 2.0
     assert s["period"]["count"] == 149 and s["period"]["p99"] == pytest.approx(1000.0, rel=1e-3)
+
+
+def test_components_are_timed_on_the_sampled_rows_and_the_phases_on_every_row():
+    tm = RunTiming(["d"], ["d"], ["b1", "b2"], [], detailed=True)
+    buf = ScanStamps(1, 2, 0)  # columns: start, after d, after b1 (a component's only), after b2, after the record
+    fill(buf, 64, [10, 20, 30, 5])
+    for i in range(64):  # 1 in 4 sampled; the others' component column holds junk the fold must skip
+        buf.sampled[i] = 1 if i % 4 == 0 else 0
+        if i % 4:
+            buf.stamps[i * buf.width + 2] = -10**9
+    tm.fold(buf, 64)
+    s = tm.summary()
+    assert s["phases"]["read"]["count"] == 64 and s["execution"]["count"] == 64
+    assert s["phases"]["blocks"]["p50"] == 0.05 and s["execution"]["p50"] == 0.065
+    assert s["blocks"]["b1"]["count"] == 16 and s["blocks"]["b1"]["p50"] == 0.02
+    assert s["blocks"]["b2"]["max"] == 0.03 and s["devices"]["d"]["read"]["count"] == 16
 
 
 def test_components_keep_no_histogram_unless_detailed():

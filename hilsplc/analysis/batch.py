@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING, Any, TextIO, TypeVar
 from hilsplc.errors import UsageError
 from hilsplc.record.recorder import Recorder
 from hilsplc.record.task_tables import picker
-from hilsplc.scan.tasks import record_layout
+from hilsplc.scan.tasks import record_every, record_layout
 
 if TYPE_CHECKING:
     from hilsplc.analysis.runs import Run
@@ -141,8 +141,9 @@ def run_recorded(station_path: str, overrides: Sequence[str], duration: float | 
         raise UsageError(f"{station_path}: a batch run needs a duration (scan.duration or --duration)",
                          option="--duration")
     columns, tables = record_layout(assembly)
+    every, task_every = record_every(st)
     rec = _KeepingRecorder(Path(out), assembly.image, station_text=st.text, fsync_interval=0, durable=False,
-                           columns=columns, tables=tables)
+                           columns=columns, tables=tables, every=every, task_every=task_every)
     result = session.executive(duration=duration, recorder=rec).run()
     names = ("t",) + tuple(assembly.image.names[c] for c in (columns or range(len(assembly.image.names))))
     data = np.array(rec.kept, dtype=float).reshape(len(rec.kept), len(names))

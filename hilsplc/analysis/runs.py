@@ -240,7 +240,9 @@ def load_run(path: str | Path, task: str | None = None) -> Run:
         if info is not None:
             unit_of = {s["name"]: s["unit"] for s in signals}
             signals = [{"name": n, "unit": unit_of.get(n, "?")} for n in info.get("columns") or ()]
-        expected = ["t[s]"] + [f"{s['name']}[{s['unit']}]" for s in signals]
+        every = (info or summary).get("record_every")
+        expected = ["t[s]"] + (["scan[1]"] if isinstance(every, int) and every > 1 else []) + [
+            f"{s['name']}[{s['unit']}]" for s in signals]
         header = [f"{n}[{u}]" for n, u in zip(names, units)]
         if header != expected:
             raise CompareError(f"{csv_path}:1: the header ({','.join(header)[:160]}) does not match the signals of "
@@ -257,10 +259,15 @@ def load_run(path: str | Path, task: str | None = None) -> Run:
         period, said = float(np.median(np.diff(t))), "the period the rows give"
         if not period > 0:
             raise CompareError(f"{csv_path}: the time column does not increase")
-    _check_times(csv_path, t, period, summary, said)
+    every = summary.get("record_every") if info is None else info.get("record_every")
+    every = every if isinstance(every, int) and not isinstance(every, bool) and every > 1 else 1
+    # decimated: every N-th scan recorded; the gaps between rows are the decimation's (and the skipped slots)
+    _check_times(csv_path, t, period, {**summary, "skipped_scans": None, "ended": None} if every > 1 else summary,
+                 said)
     scans = summary.get("scans")
-    if summary.get("ended") and isinstance(scans, int) and scans != len(t):
-        raise CompareError(f"{csv_path}: {len(t)} rows, but {summary_path} counts {scans} scans")
+    if summary.get("ended") and isinstance(scans, int) and -(-scans // every) != len(t):
+        raise CompareError(f"{csv_path}: {len(t)} rows, but {summary_path} counts {scans} scans"
+                           + (f", every {every}-th recorded" if every > 1 else ""))
     columns = {n: data[:, i] for i, n in enumerate(names)}
     return Run(p, t, columns, period, str(summary.get("station", p.name)), summary, dict(zip(names, units)), table)
 

@@ -44,7 +44,7 @@ from hilsplc.record.files import make_dirs as _make_dirs
 from hilsplc.record.files import why as _why
 from hilsplc.record.files import write_all as _write_all
 from hilsplc.record.mcap_file import MCAP_FILE, THREAD_JOIN, McapSink, stop_thread
-from hilsplc.record.task_tables import CsvTable, picker, table_name
+from hilsplc.record.task_tables import SCAN_COLUMN, CsvTable, csv_row, picker, table_name
 from hilsplc.station.image import ProcessImage
 from hilsplc.station.spec import RECORD_FORMATS
 
@@ -93,7 +93,8 @@ class Recorder:
 
     def __init__(self, out_dir: Path, image: ProcessImage, *, station_text: str, fsync_interval: float = 1.0,
                  format: str = "csv", durable: bool = True, columns: Sequence[int] | None = None,
-                 tables: Mapping[str, Sequence[int]] | None = None):
+                 tables: Mapping[str, Sequence[int]] | None = None, every: int = 1,
+                 task_every: Mapping[str, int] | None = None):
         if format not in RECORD_FORMATS:
             raise ValueError(f"record format must be one of {', '.join(RECORD_FORMATS)}, got {format!r}")
         self.dir = Path(out_dir)
@@ -109,6 +110,9 @@ class Recorder:
         which a sweep reruns or resumes: a host crash may lose them, a killed process does not)."""
         self.columns = None if columns is None else list(columns)
         """The image slots ``scan.csv`` holds (None: all): a multi-task run's default task's table."""
+        self.every = every
+        """``scan.csv`` records every N-th scan (``record.every``; with the scan's number after ``t`` when N > 1)."""
+        self._task_every = dict(task_every or {})
         self.task_tables: dict[str, CsvTable] = {}
         self._table_columns = dict(tables or {})
         """The other tasks' tables (:mod:`hilsplc.record.task_tables`), made by :meth:`open`."""
@@ -145,12 +149,12 @@ class Recorder:
                 made_files.append(SCAN_CSV)
                 names = self.image.header()
                 names = names if self.columns is None else [names[c] for c in self.columns]
-                header = (",".join(["t[s]"] + names) + "\n").encode("ascii")
+                header = (",".join(["t[s]"] + ([SCAN_COLUMN] if self.every > 1 else []) + names) + "\n").encode("ascii")
                 self._fd = self._create(SCAN_CSV, header, keep_open=True)
                 self._end = len(header)
                 for task, cols in self._table_columns.items():
                     table = CsvTable(self._dirfd, self.dir, table_name(task), [self.image.header()[c] for c in cols],
-                                     cols, self.image.values, self._fail)
+                                     cols, self.image.values, self._fail, self._task_every.get(task, 1))
                     made_files.append(table.name)
                     table.create()
                     self.task_tables[task] = table
@@ -254,8 +258,9 @@ class Recorder:
         values = self.image.values
         join = ",".join
         fr = float.__repr__  # a value that is not a float is an error here, never a malformed row
-        if self.columns is not None:
-            return self._csv_row_of(picker(self.columns))
+        if self.every > 1 or self.columns is not None:  # decimated (with the scan's number), or some columns
+            return csv_row(fd, values, None if self.columns is None else picker(self.columns), self.every,
+                           lambda: self._end, self._wrote, self._short)
 
         def row(t: float) -> None:
             data = f"{t!r},{join(map(fr, values))}\n".encode()
@@ -270,22 +275,13 @@ class Recorder:
 
         return row
 
-    def _csv_row_of(self, pick: Callable[[list[float]], Sequence[float]]) -> Callable[[float], None]:
-        """``scan.csv``'s row of some columns of the image (a multi-task run's default task)."""
-        fd, pwrite, values, join, fr = self._fd, os.pwrite, self.image.values, ",".join, float.__repr__
+    def _wrote(self, end: int) -> None:
+        self._end = end
 
-        def row(t: float) -> None:
-            data = f"{t!r},{join(map(fr, pick(values)))}\n".encode()
-            end = self._end
-            try:
-                n = pwrite(fd, data, end)
-            except OSError as exc:
-                self._row_failed(exc)
-            if n != len(data):
-                self._rest_of_row(data, n, end)
-            self._end = end + len(data)
-
-        return row
+    def _short(self, data: bytes, written: int, off: int, exc: OSError | None) -> None:
+        if exc is not None:
+            self._row_failed(exc)
+        self._rest_of_row(data, written, off)
 
     def _rest_of_row(self, data: bytes, n: int, end: int) -> None:
         """A short write (the disk filling up): write the rest, or cut the row off and fail."""

@@ -26,6 +26,41 @@ def table_name(task: str) -> str:
     return f"scan.{task}.csv"
 
 
+SCAN_COLUMN = "scan[1]"
+"""The column after ``t`` of a decimated table (``record.every`` > 1): the scan's number, from 0."""
+
+
+def csv_row(fd: int, values: list[float], pick: Callable[[list[float]], Sequence[float]] | None, every: int,
+            end: Callable[[], int], wrote: Callable[[int], None],
+            failed: Callable[[bytes, int, int, OSError | None], None]) -> Callable[[float], None]:
+    """The per-scan ``row(t)`` of a CSV table on ``fd``: ``t``, then ``pick(values)`` (all of ``values`` when
+    None), one ``pwrite`` at ``end()``, then ``wrote(new end)``; a short or failed write goes to ``failed(data,
+    written, offset, exc)`` (which writes the rest or raises). With ``every`` > 1, only every ``every``-th call
+    writes, with the call's number (the scan's, from 0) after ``t``."""
+    pwrite, join, fr = os.pwrite, ",".join, float.__repr__  # a value that is not a float fails, never malformed
+    k = 0
+
+    def row(t: float) -> None:
+        nonlocal k
+        n = k
+        k = n + 1
+        if n % every:
+            return
+        cells = join(map(fr, values if pick is None else pick(values)))
+        data = (f"{t!r},{n},{cells}\n" if every > 1 else f"{t!r},{cells}\n").encode()
+        off = end()
+        try:
+            written = pwrite(fd, data, off)
+        except OSError as exc:
+            failed(data, 0, off, exc)
+            raise AssertionError("unreachable: failed() raises") from None
+        if written != len(data):
+            failed(data, written, off, None)
+        wrote(off + len(data))
+
+    return row
+
+
 def picker(columns: Sequence[int]) -> Callable[[list[float]], Sequence[float]]:
     """A function returning ``values[c] for c in columns`` as one sequence (one C call)."""
     if len(columns) == 1:
@@ -38,19 +73,21 @@ class CsvTable:
     """One CSV file of the run directory whose rows are ``t`` and some columns of the image."""
 
     def __init__(self, dirfd: int, run_dir: Path, name: str, header: Sequence[str], columns: Sequence[int],
-                 values: list[float], fail: Callable[[str], None]):
+                 values: list[float], fail: Callable[[str], None], every: int = 1):
         self.dirfd, self.name, self.path = dirfd, name, run_dir / name
         self.header = header
         self.columns = list(columns)
         self.values = values
         self._fail = fail
+        self.every = every
+        """Record every N-th scan (with the scan's number after ``t`` when N > 1)."""
         self.fd = -1
         self.end = 0
         self.id: tuple[int, int] | None = None
 
     def create(self) -> None:
         """Create the file (it must not exist) with its header line; raises OSError."""
-        data = (",".join(["t[s]", *self.header]) + "\n").encode("ascii")
+        data = (",".join(["t[s]", *([SCAN_COLUMN] if self.every > 1 else []), *self.header]) + "\n").encode("ascii")
         fd = os.open(self.name, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644, dir_fd=self.dirfd)
         try:
             write_all(fd, data, 0)
@@ -61,24 +98,19 @@ class CsvTable:
 
     def bind_row(self) -> Callable[[float], None]:
         """The per-scan ``row(t)`` of this table."""
-        fd, pwrite, values, join, fr, pick = self.fd, os.pwrite, self.values, ",".join, float.__repr__, \
-            picker(self.columns)
+        return csv_row(self.fd, self.values, picker(self.columns), self.every, lambda: self.end,
+                       self._wrote, self._short)
 
-        def row(t: float) -> None:
-            data = f"{t!r},{join(map(fr, pick(values)))}\n".encode()
-            end = self.end
-            try:
-                n = pwrite(fd, data, end)
-            except OSError as exc:
-                self._row_failed(exc)
-            if n != len(data):
-                try:
-                    write_all(fd, data[n:], end + n)
-                except OSError as exc:
-                    self._row_failed(exc)
-            self.end = end + len(data)
+    def _wrote(self, end: int) -> None:
+        self.end = end
 
-        return row
+    def _short(self, data: bytes, written: int, off: int, exc: OSError | None) -> None:
+        if exc is not None:
+            self._row_failed(exc)
+        try:
+            write_all(self.fd, data[written:], off + written)
+        except OSError as exc2:
+            self._row_failed(exc2)
 
     def _row_failed(self, exc: OSError) -> NoReturn:
         reason = f"{self.path}: {why(exc)}"
@@ -133,4 +165,4 @@ class CsvTable:
             pass
 
 
-__all__ = ["CsvTable", "picker", "table_name"]
+__all__ = ["SCAN_COLUMN", "CsvTable", "csv_row", "picker", "table_name"]

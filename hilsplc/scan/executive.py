@@ -66,7 +66,8 @@ About once a second (and at the start and the end) the executive gives a status 
 (:func:`hilsplc.scan.summary.snapshot`) to its **observers**, beats the systemd watchdog and asks
 the record whether it is still healthy; all of that is off the per-scan path. The per-scan
 path calls only pre-resolved bound methods; it does no logging, no pluggy call and no
-formatting beyond the CSV row.
+formatting beyond the CSV row. It stamps the phases every scan and each component on a sample of
+the scans (:mod:`hilsplc.scan.timing`; the loop itself is :mod:`hilsplc.scan.loop`).
 """
 from __future__ import annotations
 
@@ -80,21 +81,22 @@ from collections.abc import Callable, Mapping, Sequence
 from datetime import UTC, datetime
 from typing import Any
 
-from hilsplc.contract.component import Device, Status
+from hilsplc.contract.component import Device
 from hilsplc.errors import FaultError, HilsError, RecordError
 from hilsplc.ports import PortBusyError
 from hilsplc.record.recorder import Recorder
 from hilsplc.scan.health import WarningWatch, beat_slots
 from hilsplc.scan.lifecycle import ShutdownReport, deadlines, guarded, shutdown
+from hilsplc.scan.loop import scan_loop
 from hilsplc.scan.online import Online
 from hilsplc.scan.overrun import OverrunMonitor
 from hilsplc.scan.plan import ScanPlan
-from hilsplc.scan.result import EXIT_FAULT, EXIT_INVALID, EXIT_OK, RunResult, primed_read
+from hilsplc.scan.result import EXIT_FAULT, EXIT_INVALID, EXIT_OK, RunResult
 from hilsplc.scan.scheduler import SchedulerState, apply_realtime, describe_realtime
 from hilsplc.scan.stop import StopNow, StopRequest
 from hilsplc.scan.summary import RunState, count_devices, describe_end, online_facts, run_summary, snapshot
 from hilsplc.scan.tasks import TaskSet, run_tasks
-from hilsplc.scan.timing import CHUNK, RunTiming
+from hilsplc.scan.timing import RunTiming
 from hilsplc.station.assembly import Assembly
 from hilsplc.systemd.notify import Notifier
 
@@ -313,118 +315,8 @@ class Executive:
 
     # ---- the scan loop ---------------------------------------------------------------------
     def _scan_loop(self) -> tuple[str, str]:
-        """Scan until the duration, a stop request or a fault; return (ended, reason).
-
-        The body below runs every scan; everything it calls was resolved in the
-        :class:`~hilsplc.scan.plan.ScanPlan`, and the rare branches (a status other than OK, a
-        non-finite signal, an overrun, a full timing buffer, a beat) are calls made only
-        when they happen.
-        """
-        plan = self._scan_plan = self._plan()
-        stop, tm, image = self.stop, self.timing, self.assembly.image.values
-        clock, period = self.assembly.clock, self.assembly.station.scan.period
-        now, sleep_until, perf, total = clock.now, clock.sleep_until, time.perf_counter_ns, sum
-        in_fns, blk_fns, out_fns, end_fns, row = plan.in_fns, plan.blk_fns, plan.out_fns, plan.end_fns, plan.row
-        stamps, late, wakes = plan.stamps.stamps, plan.stamps.late, plan.stamps.wake
-        n_slots = sys.maxsize if self.duration is None else max(1, math.ceil(self.duration / period - 1e-9))
-        if self._last_slot is not None:
-            n_slots = min(n_slots, self._last_slot + 1)
-        skips = self._skips
-        online = self.online
-        pending, tap, marked = online.pending, self.tap, plan.marked
-        rate = round(1 / period)  # scan time t = slot / rate is exact in decimal when 1/period is whole
-        rate = rate if abs(rate * period - 1) < 1e-12 else 0
-        eps = 1e-9 * period
-        beat_every = self._beat_every(period)
-        t0 = now()
-        slot = scans = i = j = jb = 0
-        beat_next, deadline, t = beat_every, t0, 0.0
-        try:
-            primed = plan.prime(self.assembly.clock, period, stop, self._beat, self.beat_interval())
-            if primed is None:
-                return "stopped", stop.why
-            if primed:  # the priming's reads were scan 1's: it does not read again
-                reads: list[Callable[[float], Status]] = [primed_read] * len(in_fns)
-            else:       # it waited: the schedule starts now and scan 1 reads again
-                reads = in_fns
-                deadline = t0 = now()
-            monitor = self._monitor = OverrunMonitor(self.assembly.station.scan.overrun, period, t0, tm)
-            self.state.start_ns = time.time_ns() - round((now() - t0) * 1e9)  # the first deadline, on the epoch
-            if self.recorder is not None:
-                self.recorder.start(self.state.start_ns)
-            online.attach(plan)
-            online.phase = "scanning"
-            while not stop.requested and slot < n_slots:
-                sleep_until(deadline)
-                wake = now()
-                late[i] = wake - deadline
-                wakes[i] = wake
-                t = slot / rate if rate else round(slot * period, 9)
-                jb = j
-                stamps[j] = perf()
-                j += 1
-                for k, fn in enumerate(reads):
-                    st = fn(t)
-                    stamps[j] = perf()
-                    j += 1
-                    if st:
-                        plan.input_status(k, st, scans)
-                reads = in_fns
-                for update in blk_fns:
-                    update(t)
-                    stamps[j] = perf()
-                    j += 1
-                if (s := total(image)) - s:  # NaN or an infinity somewhere (or a finite overflow)
-                    plan.check_finite(image)
-                for write in out_fns:
-                    if st := write(t):
-                        plan.output_status(j - jb - 1, st, scans)  # STALE: counted; FAULT: raises
-                    stamps[j] = perf()
-                    j += 1
-                for act in end_fns:  # after every output: e.g. a CANopen SYNC
-                    if st := act(t):
-                        plan.output_status(j - jb - 1, st, scans)
-                    stamps[j] = perf()
-                    j += 1
-                if row is not None:
-                    row(t)
-                if tap is not None:
-                    tap(t)
-                if marked:  # a device's status column was set this scan: back to OK for the next
-                    plan.clear_marks()
-                stamps[j] = perf()
-                j += 1
-                scans += 1
-                i += 1
-                slot += 1
-                if skips and slot in skips:  # a schedule's gap (a replay of a run that skipped scans)
-                    tm.skipped += skips[slot] - slot
-                    slot = skips[slot]
-                if i == CHUNK or slot >= beat_next:
-                    self.state.scans, self.state.t_last = scans, t
-                    beat_next = self._tick(i, slot, beat_next, beat_every)
-                    i = j = 0
-                next_deadline = t0 + slot * period
-                end = now()
-                if end > next_deadline + eps:
-                    slot = monitor.overrun(end, deadline, slot, scans - 1, t)
-                    next_deadline = t0 + slot * period
-                if pending or scans >= online.script_at:  # online changes, at the scan boundary
-                    online.apply(slot / rate if rate else round(slot * period, 9), scans)
-                deadline = next_deadline
-            return ("stopped", stop.why) if stop.requested else ("duration", "")
-        except FaultError as exc:  # of a component, or of the writer of a non-finite value it was given
-            online.end("faulted")
-            raise plan.blame(exc, image, j - jb - 1) from exc
-        except StopNow:
-            raise
-        except (Exception, KeyboardInterrupt, SystemExit) as exc:  # plugin code: a fault of the component
-            online.end("faulted")
-            phase, who = plan.who(j - jb - 1)
-            raise FaultError(f"{type(exc).__name__} in {phase}: {exc}", component=who) from exc
-        finally:
-            tm.fold(plan.stamps, i)  # the complete scans; a scan cut short by a fault is not timed
-            self.state.scans, self.state.t_last = scans, t
+        """The scan loop of a station without ``tasks:`` (:func:`hilsplc.scan.loop.scan_loop`)."""
+        return scan_loop(self)
 
     def _task_loop(self) -> tuple[str, str]:
         """The scan loop of a station with ``tasks:`` (:func:`hilsplc.scan.tasks.run_tasks`)."""

@@ -18,6 +18,7 @@ from hilsplc import __version__
 from hilsplc.contract.component import Block, Device
 from hilsplc.scan.timing import RunTiming
 from hilsplc.station.assembly import Assembly
+from hilsplc.station.tasks import default_task
 
 
 @dataclass
@@ -73,6 +74,8 @@ def replay_facts(assembly: Assembly) -> dict[str, Any]:
         why = "the station has no blocks"
     elif st.record.format == "mcap":
         why = "record.format is mcap: a replay reads scan.csv (record.format csv or both)"
+    elif st.record.every > 1 or any((t.record_every or 1) > 1 for t in st.tasks):
+        why = "record.every (or a task's record_every) > 1: not every scan's inputs are recorded"
     comps: list[Any] = [*assembly.blocks, *assembly.devices]
     seed = comps[0].ctx.seed if comps else st.seed
     inputs = [s.name for s in assembly.image.signals if s.writer.startswith("devices.")]
@@ -116,6 +119,7 @@ def run_summary(assembly: Assembly, state: RunState, timing: RunTiming, base: Ma
         "scans": state.scans,
         "start_ns": state.start_ns,
         "skipped_scans": timing.skipped,
+        "record_every": (default_task(st.tasks).record_every if st.tasks else None) or st.record.every,
         "duration": round(state.t_last + st.main_period, 9) if state.scans else 0.0,
         "wall_time": round(time.monotonic() - state.wall0, 6),
         "timing": timing.summary(),

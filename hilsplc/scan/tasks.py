@@ -45,6 +45,7 @@ from typing import Any
 
 from hilsplc.contract.component import Status
 from hilsplc.errors import FaultError
+from hilsplc.scan.loop import sample_mask
 from hilsplc.scan.overrun import OverrunMonitor
 from hilsplc.scan.plan import ScanPlan
 from hilsplc.scan.result import primed_read
@@ -106,6 +107,15 @@ def table_columns(assembly: Assembly) -> dict[str, list[int]]:
     return out
 
 
+def record_every(station: Any) -> tuple[int, dict[str, int]]:
+    """``(scan.csv's every, the other tasks' every)``: ``record.every``, or a task's ``record_every``."""
+    if not station.tasks:
+        return station.record.every, {}
+    main = default_task(station.tasks).name
+    every = {t.name: t.record_every or station.record.every for t in station.tasks}
+    return every.pop(main), every
+
+
 def record_layout(assembly: Assembly) -> tuple[list[int] | None, dict[str, list[int]]]:
     """``(scan.csv's columns, the other tasks' tables)`` for :class:`~hilsplc.record.recorder.Recorder`:
     ``(None, {})`` without tasks (``scan.csv`` holds the whole image, as always)."""
@@ -140,6 +150,10 @@ class TaskRun:
         self.reads: list[Callable[[float], Status]] = []
         self.columns: list[str] = []
         """The signals of its record table, in order (after ``t``)."""
+        self.record_every = spec.record_every or assembly.station.record.every
+        """Its table records every N-th scan (``record_every``, or ``record.every``)."""
+        self.mask = sample_mask(detailed)
+        """``scans & mask`` is 0 for a scan that stamps each component (:mod:`hilsplc.scan.timing`)."""
 
     def bind(self, row: Callable[[float], None] | None) -> ScanPlan:
         self.plan = ScanPlan(self.view, row)
@@ -151,7 +165,8 @@ class TaskRun:
 
     def scan(self, t: float, late: float, wake: float, perf: Callable[[], int] = time.perf_counter_ns,
              total: Callable[..., float] = sum) -> None:
-        """One whole scan of this task at scan time ``t`` (the contract of the executive's scan)."""
+        """One whole scan of this task at scan time ``t`` (the contract of the executive's scan); its
+        components stamped only in a sampled scan, as in :func:`hilsplc.scan.loop.scan_loop`."""
         plan = self.plan
         assert plan is not None
         st_ = plan.stamps
@@ -162,32 +177,62 @@ class TaskRun:
         self.jb = jb
         image = plan._values
         scans = self.scans
+        reads = self.reads
         try:
             stamps[j] = perf()
             j += 1
-            for k, fn in enumerate(self.reads):
-                st = fn(t)
-                stamps[j] = perf()
-                j += 1
-                if st:
-                    plan.input_status(k, st, scans)
-            self.reads = plan.in_fns
-            for update in plan.blk_fns:
-                update(t)
-                stamps[j] = perf()
-                j += 1
-            if (s := total(image)) - s:
-                plan.check_finite(image)
-            for write in plan.out_fns:
-                if st := write(t):
-                    plan.output_status(j - jb - 1, st, scans)
-                stamps[j] = perf()
-                j += 1
-            for act in plan.end_fns:
-                if st := act(t):
-                    plan.output_status(j - jb - 1, st, scans)
-                stamps[j] = perf()
-                j += 1
+            if scans & self.mask:  # not sampled: the phases' stamps only
+                st_.sampled[i] = 0
+                for k, fn in enumerate(reads):
+                    st = fn(t)
+                    j += 1
+                    if st:
+                        plan.input_status(k, st, scans)
+                if reads:
+                    stamps[j - 1] = perf()
+                self.reads = plan.in_fns
+                for update in plan.blk_fns:
+                    update(t)
+                    j += 1
+                if plan.blk_fns:
+                    stamps[j - 1] = perf()
+                if (s := total(image)) - s:
+                    plan.check_finite(image)
+                for write in plan.out_fns:
+                    if st := write(t):
+                        plan.output_status(j - jb - 1, st, scans)
+                    j += 1
+                for act in plan.end_fns:
+                    if st := act(t):
+                        plan.output_status(j - jb - 1, st, scans)
+                    j += 1
+                if plan.out_fns or plan.end_fns:
+                    stamps[j - 1] = perf()
+            else:
+                st_.sampled[i] = 1
+                for k, fn in enumerate(reads):
+                    st = fn(t)
+                    stamps[j] = perf()
+                    j += 1
+                    if st:
+                        plan.input_status(k, st, scans)
+                self.reads = plan.in_fns
+                for update in plan.blk_fns:
+                    update(t)
+                    stamps[j] = perf()
+                    j += 1
+                if (s := total(image)) - s:
+                    plan.check_finite(image)
+                for write in plan.out_fns:
+                    if st := write(t):
+                        plan.output_status(j - jb - 1, st, scans)
+                    stamps[j] = perf()
+                    j += 1
+                for act in plan.end_fns:
+                    if st := act(t):
+                        plan.output_status(j - jb - 1, st, scans)
+                    stamps[j] = perf()
+                    j += 1
             if plan.row is not None:
                 plan.row(t)
             if plan.marked:
@@ -216,7 +261,7 @@ class TaskRun:
         """This task's part of ``summary.json``'s ``tasks``."""
         tm = self.timing
         return {"period": self.period, "ticks": self.ticks, "scans": self.scans, "table": table,
-                "columns": list(self.columns),
+                "columns": list(self.columns), "record_every": self.record_every,
                 "devices": [d.name for d in self.view.devices], "blocks": [b.name for b in self.view.blocks],
                 "overruns": tm.overruns, "skipped_scans": tm.skipped,
                 "duration": round(self.t_last + self.period, 9) if self.scans else 0.0, "timing": tm.summary()}

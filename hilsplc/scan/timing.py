@@ -14,6 +14,14 @@ whatever the run's length. Negative values (a clock that stepped back) count as 
 Histograms are kept for the phases (lateness, period, execution, read, blocks, write,
 record) always, and per device and per block only when the station asks
 (``scan.timing: detailed``); otherwise those keep count, sum and max.
+
+**Sampling.** The phases are stamped every scan. A component's own time needs a stamp after
+each component (a ``perf_counter_ns()`` call, about 50 ns): by default (``scan.timing:
+summary``) only every :data:`SAMPLE_EVERY`-th scan takes them (scan numbers 0, 16, 32, ...), so
+the per-device and per-block figures are over those sampled scans (their ``count`` says how
+many); ``scan.timing: detailed`` stamps every component in every scan. :class:`ScanStamps`
+marks each row it holds as sampled or not; :meth:`RunTiming.fold` folds the phases of every
+row and the components of the sampled ones.
 """
 from __future__ import annotations
 
@@ -32,6 +40,8 @@ NBUCKETS = (64 - SUB_BITS) * _SUB
 
 CHUNK = 512
 """Scans between two folds of the raw stamps into the statistics."""
+SAMPLE_EVERY = 16
+"""With ``scan.timing: summary`` (the default), every this many scans stamp each component (a power of 2)."""
 
 
 def bucket_of(ns: np.ndarray) -> np.ndarray:
@@ -110,7 +120,9 @@ class ScanStamps:
     Row ``i`` holds ``stamps[i * width : (i + 1) * width]``: ``perf_counter_ns()`` at the start
     of the scan and after each input device, block, output device, end-of-scan action and the
     record; and
-    ``wake[i] - deadline[i]`` / ``wake[i]`` on the station clock [s].
+    ``wake[i] - deadline[i]`` / ``wake[i]`` on the station clock [s]. A row whose
+    ``sampled[i]`` is 0 holds only the phase columns (start, after the reads, after the
+    blocks, after the writes and end-of-scan actions, after the record); the others are stale.
     """
 
     def __init__(self, n_in: int, n_blk: int, n_out: int, n_end: int = 0) -> None:
@@ -118,6 +130,7 @@ class ScanStamps:
         self.stamps = array("q", bytes(8 * self.width * CHUNK))
         self.late = array("d", bytes(8 * CHUNK))
         self.wake = array("d", bytes(8 * CHUNK))
+        self.sampled = array("b", bytes(CHUNK))
 
 
 class RunTiming:
@@ -150,14 +163,15 @@ class RunTiming:
         if rows <= 0:
             return
         st = np.frombuffer(buf.stamps, np.int64, rows * buf.width).reshape(rows, buf.width)
-        d = np.diff(st, axis=1)
         n_in, n_blk = len(self.inputs), len(self.block_names)
         a, b, c = n_in, n_in + n_blk, buf.width - 2  # stamp columns: end of read, blocks, write
         self.read.add_many(st[:, a] - st[:, 0])
         self.blocks.add_many(st[:, b] - st[:, a])
         self.write.add_many(st[:, c] - st[:, b])
-        self.record.add_many(d[:, -1])
+        self.record.add_many(st[:, -1] - st[:, c])
         self.execution.add_many(st[:, -1] - st[:, 0])
+        sampled = np.frombuffer(buf.sampled, np.int8, rows).astype(bool)
+        d = np.diff(st[sampled], axis=1)  # the components' own times: the sampled rows
         for k, name in enumerate(self.inputs):
             self.device_read[name].add_many(d[:, k])
         for k, name in enumerate(self.block_names):

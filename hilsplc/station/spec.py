@@ -92,8 +92,8 @@ SCAN_SCHEMA = Schema((
     Param("overrun", "mapping", default={}),
     Param("realtime", "mapping", default={}),
     Param("timing", "choice", default="summary", choices=("summary", "detailed"),
-          doc="per-device and per-block timing: count, mean and max (summary), or with p50/p99 histograms "
-              "(detailed); the phases always keep histograms"),
+          doc="per-device and per-block timing: count, mean and max on every 16th scan (summary), or on every "
+              "scan with p50/p99 histograms (detailed); the phases are timed every scan, with histograms"),
 ))
 OVERRUN_SCHEMA = Schema((
     Param("max_consecutive", "int", default=5, minimum=1,
@@ -119,6 +119,8 @@ RECORD_SCHEMA = Schema((
           doc="fsync the record this often, off the scan path (0 = never)"),
     Param("format", "choice", default="csv", choices=RECORD_FORMATS, check=_record_format,
           doc="scan.csv, scan.mcap (Foxglove, PlotJuggler; needs the mcap extra) or both"),
+    Param("every", "int", default=1, minimum=1, maximum=1_000_000,
+          doc="record every N-th scan (of each task; its table gets a scan column); the statistics cover every scan"),
 ))
 LIVE_SCHEMA = Schema((
     Param("host", "str", default="127.0.0.1",
@@ -173,6 +175,8 @@ class RecordSpec:
     fsync_interval: float = 1.0
     format: str = "csv"
     """``csv``, ``mcap`` or ``both`` (:data:`RECORD_FORMATS`)."""
+    every: int = 1
+    """Record every N-th scan (of each task); 1: every scan."""
 
 
 @dataclass(frozen=True)
@@ -387,6 +391,9 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
         timing=scan["timing"],
         realtime=RealtimeOptions(rt["spin"], rt["fifo_priority"], cpus,
                                  rt["timer_slack"]))
+    if rec["every"] > 1 and rec["format"] != "csv":
+        raise StationError("record.every > 1 records CSV tables only: record.format csv",
+                           location=rec_raw.where("every"), key="record.every")
     if tasks and rec["format"] != "csv":
         raise StationError("a station with tasks: records CSV tables (scan.csv and scan.TASK.csv); MCAP is not "
                            "written for multi-task runs yet: record.format csv", location=rec_raw.where("format"),
@@ -413,7 +420,7 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
                  "realtime": {**_plain(rt), "spin": scan_spec.realtime.spin}},
         "devices": {i.name: inst_plain(i) for i in devices},
         "blocks": {i.name: inst_plain(i) for i in blocks},
-        "record": _plain(rec),
+        "record": {k: v for k, v in _plain(rec).items() if k != "every" or v != 1},  # the hash as before
         "log": {"level": log.level, "loggers": dict(log.loggers)},
     }
     if "live" in tree:  # a station without the section resolves as before (its hash unchanged)
@@ -422,7 +429,8 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
         resolved["tasks"] = resolved_tasks(tasks)
     return Station(name=st["name"], description=st["description"], seed=st["seed"], path=path, text=text,
                    scan=scan_spec, devices=devices, blocks=blocks,
-                   record=RecordSpec(rec["dir"], rec["fsync_interval"], rec["format"]), resolved=resolved,
+                   record=RecordSpec(rec["dir"], rec["fsync_interval"], rec["format"], rec["every"]),
+                   resolved=resolved,
                    overrides=tuple(overrides), log=log, live=live, tasks=tasks or ())
 
 

@@ -34,7 +34,7 @@ from hilsplc.contract.units import value_in
 from hilsplc.errors import StationError, UnitError
 from hilsplc.station.yamlsrc import LocMap
 
-TASK_KEYS = ("period", "overrun")
+TASK_KEYS = ("period", "overrun", "record_every")
 IDENT_CHARS = "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_"
 
 
@@ -49,6 +49,8 @@ class TaskSpec:
     overrun: Any  # hilsplc.station.spec.OverrunPolicy (spec imports this module)
     order: int
     """Declaration order (0 first)."""
+    record_every: int | None = None
+    """Record every N-th scan of the task (None: ``record.every``)."""
 
 
 def _identifier(name: str) -> bool:
@@ -97,8 +99,12 @@ def parse_tasks(raw: Any, base: float, overrun_default: Mapping[str, Any], where
                                    key=f"{key}.overrun")
             ov.update(overrun_schema.validate({**overrun_default, **ov_raw}, prefix=f"{key}.overrun",
                                               where=ov_raw, what="keys of this section"))
+        every = body.get("record_every")
+        if every is not None and (not isinstance(every, int) or isinstance(every, bool) or not 1 <= every <= 10**6):
+            raise StationError(f"expected a whole number of scans from 1 to 1000000, got {every!r}",
+                               location=body.where("record_every"), key=f"{key}.record_every")
         out.append(TaskSpec(name, ticks * base, ticks,
-                            policy(ov["max_consecutive"], ov["max_scan_periods"], ov["grace_scans"]), order))
+                            policy(ov["max_consecutive"], ov["max_scan_periods"], ov["grace_scans"]), order, every))
     return tuple(out)
 
 
@@ -133,6 +139,7 @@ def describe_tasks(tasks: tuple[TaskSpec, ...]) -> str:
 def resolved_tasks(tasks: tuple[TaskSpec, ...]) -> dict[str, Any]:
     """The ``tasks`` section of the resolved station (plain data)."""
     return {t.name: {"period": t.period, "ticks": t.ticks,
+                     **({"record_every": t.record_every} if t.record_every else {}),
                      "overrun": {"max_consecutive": t.overrun.max_consecutive,
                                  "max_scan_periods": t.overrun.max_scan_periods,
                                  "grace_scans": t.overrun.grace_scans}} for t in tasks}
