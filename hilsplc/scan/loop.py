@@ -3,9 +3,10 @@
 Every scan stamps its phases (start, after the reads, after the blocks, after the writes and
 end-of-scan actions, after the record); a sampled scan (every one with ``scan.timing: detailed``,
 else every :data:`~hilsplc.scan.timing.SAMPLE_EVERY`-th) stamps after each component too
-(:mod:`hilsplc.scan.timing`). The two bodies below call the same methods in the same order; the
-unsampled one only counts the components it has called (``j``), so that a fault names its
-component either way.
+(:mod:`hilsplc.scan.timing`). The two bodies below call the same methods in the same order. The
+unsampled one adds nothing per block to the bare loop of its calls: a fault learns its component
+from the phase it happened in (``ph``) and the loop's own variables (:meth:`ScanPlan.position`),
+the sampled one from its stamps' count (``j``); either way the fault names its component.
 """
 from __future__ import annotations
 
@@ -44,6 +45,9 @@ def scan_loop(ex: Any) -> tuple[str, str]:
     stamps, late, wakes, sampled = plan.stamps.stamps, plan.stamps.late, plan.stamps.wake, plan.stamps.sampled
     mask = sample_mask(tm.detailed)
     has_out = bool(out_fns or end_fns)
+    n_in, n_blk, n_out = len(in_fns), len(blk_fns), len(out_fns)
+    a, b, c = n_in, n_in + n_blk, plan.stamps.width - 2  # the phase columns: after reads, blocks, writes
+    ph = -1  # the phase of an unsampled scan (0 reads, 1 blocks, 2 check, 3 writes, 4 ends); -1: sampled
     n_slots = sys.maxsize if ex.duration is None else max(1, math.ceil(ex.duration / period - 1e-9))
     if ex._last_slot is not None:
         n_slots = min(n_slots, ex._last_slot + 1)
@@ -83,31 +87,33 @@ def scan_loop(ex: Any) -> tuple[str, str]:
             j += 1
             if scans & mask:  # not sampled: the phases' stamps only
                 sampled[i] = 0
+                ph = 0
                 for k, fn in enumerate(reads):
-                    st = fn(t)
-                    j += 1
-                    if st:
+                    if st := fn(t):
                         plan.input_status(k, st, scans)
-                if reads:
-                    stamps[j - 1] = perf()
+                if n_in:
+                    stamps[jb + a] = perf()
                 reads = in_fns
+                ph = 1
                 for update in blk_fns:
                     update(t)
-                    j += 1
-                if blk_fns:
-                    stamps[j - 1] = perf()
+                if n_blk:
+                    stamps[jb + b] = perf()
+                ph = 2
                 if (s := total(image)) - s:  # NaN or an infinity somewhere (or a finite overflow)
                     plan.check_finite(image)
-                for write in out_fns:
+                ph = 3
+                for k, write in enumerate(out_fns):
                     if st := write(t):
-                        plan.output_status(j - jb - 1, st, scans)  # STALE: counted; FAULT: raises
-                    j += 1
-                for act in end_fns:  # after every output: e.g. a CANopen SYNC
+                        plan.output_status(b + k, st, scans)  # STALE: counted; FAULT: raises
+                ph = 4
+                for k, act in enumerate(end_fns):  # after every output: e.g. a CANopen SYNC
                     if st := act(t):
-                        plan.output_status(j - jb - 1, st, scans)
-                    j += 1
+                        plan.output_status(b + n_out + k, st, scans)
                 if has_out:
-                    stamps[j - 1] = perf()
+                    stamps[jb + c] = perf()
+                j = jb + c + 1
+                ph = -1
             else:  # sampled: a stamp after each component
                 sampled[i] = 1
                 for k, fn in enumerate(reads):
@@ -162,12 +168,12 @@ def scan_loop(ex: Any) -> tuple[str, str]:
         return ("stopped", stop.why) if stop.requested else ("duration", "")
     except FaultError as exc:  # of a component, or of the writer of a non-finite value it was given
         online.end("faulted")
-        raise plan.blame(exc, image, j - jb - 1) from exc
+        raise plan.blame(exc, image, j - jb - 1 if ph < 0 else plan.position(ph, locals())) from exc
     except StopNow:
         raise
     except (Exception, KeyboardInterrupt, SystemExit) as exc:  # plugin code: a fault of the component
         online.end("faulted")
-        phase, who = plan.who(j - jb - 1)
+        phase, who = plan.who(j - jb - 1 if ph < 0 else plan.position(ph, locals()))
         raise FaultError(f"{type(exc).__name__} in {phase}: {exc}", component=who) from exc
     finally:
         tm.fold(plan.stamps, i)  # the complete scans; a scan cut short by a fault is not timed

@@ -256,6 +256,19 @@ class ScanPlan:
         return FaultError(f"signal {sig.name} is {values[first]!r}, not finite on its way into "
                           f"{self.who(position)[1]} ({fault})", component=sig.writer)
 
+    def position(self, phase: int, scope: dict[str, Any]) -> int:
+        """The position (:meth:`who`) of the component an unsampled scan was calling in ``phase`` (0 reads,
+        1 blocks, 2 the non-finite check, 3 writes, 4 end of scan), from the loop's variables in ``scope``
+        (its ``locals()``: ``k``, the index of the read, write or end-of-scan action; ``update``, the
+        block's bound update). Rare path: a fault."""
+        n_in, n_blk, n_out = len(self.in_fns), len(self.blk_fns), len(self.out_fns)
+        if phase == 1:
+            update = scope.get("update")
+            index = next((n for n, f in enumerate(self.blk_fns) if f is update), 0)
+            return n_in + index
+        k = int(scope.get("k", 0))
+        return {0: k, 2: n_in + n_blk, 3: n_in + n_blk + k, 4: n_in + n_blk + n_out + k}.get(phase, -1)
+
     def who(self, position: int) -> tuple[str, str]:
         """(phase, component) running at stamp ``position`` of a scan (-1: before the read phase)."""
         if 0 <= position < len(self.components):

@@ -178,36 +178,40 @@ class TaskRun:
         image = plan._values
         scans = self.scans
         reads = self.reads
+        ph = -1  # the phase of an unsampled scan (as in hilsplc.scan.loop); -1: sampled
         try:
             stamps[j] = perf()
             j += 1
             if scans & self.mask:  # not sampled: the phases' stamps only
                 st_.sampled[i] = 0
+                n_in, n_blk, width = len(plan.in_fns), len(plan.blk_fns), st_.width
+                ph = 0
                 for k, fn in enumerate(reads):
-                    st = fn(t)
-                    j += 1
-                    if st:
+                    if st := fn(t):
                         plan.input_status(k, st, scans)
-                if reads:
-                    stamps[j - 1] = perf()
+                if n_in:
+                    stamps[jb + n_in] = perf()
                 self.reads = plan.in_fns
+                ph = 1
                 for update in plan.blk_fns:
                     update(t)
-                    j += 1
-                if plan.blk_fns:
-                    stamps[j - 1] = perf()
+                if n_blk:
+                    stamps[jb + n_in + n_blk] = perf()
+                ph = 2
                 if (s := total(image)) - s:
                     plan.check_finite(image)
-                for write in plan.out_fns:
+                ph = 3
+                for k, write in enumerate(plan.out_fns):
                     if st := write(t):
-                        plan.output_status(j - jb - 1, st, scans)
-                    j += 1
-                for act in plan.end_fns:
+                        plan.output_status(n_in + n_blk + k, st, scans)
+                ph = 4
+                for k, act in enumerate(plan.end_fns):
                     if st := act(t):
-                        plan.output_status(j - jb - 1, st, scans)
-                    j += 1
+                        plan.output_status(n_in + n_blk + len(plan.out_fns) + k, st, scans)
                 if plan.out_fns or plan.end_fns:
-                    stamps[j - 1] = perf()
+                    stamps[jb + width - 2] = perf()
+                j = jb + width - 1
+                ph = -1
             else:
                 st_.sampled[i] = 1
                 for k, fn in enumerate(reads):
@@ -240,11 +244,11 @@ class TaskRun:
             stamps[j] = perf()
             j += 1
         except FaultError as exc:
-            raise plan.blame(exc, image, j - jb - 1) from exc
+            raise plan.blame(exc, image, j - jb - 1 if ph < 0 else plan.position(ph, locals())) from exc
         except StopNow:
             raise
         except (Exception, KeyboardInterrupt, SystemExit) as exc:  # plugin code: a fault of the component
-            phase, who = plan.who(j - jb - 1)
+            phase, who = plan.who(j - jb - 1 if ph < 0 else plan.position(ph, locals()))
             raise FaultError(f"{type(exc).__name__} in {phase} (task {self.name}): {exc}", component=who) from exc
         self.j = j
         self.i = i + 1
