@@ -3,7 +3,9 @@
 Whatever a station file or a ``--set`` value holds, loading it either succeeds or raises a
 StationError whose message starts with its source (``FILE:LINE:COL: `` or ``FILE: ``);
 through the CLI: exit 2, one line ``hilsplc: error: ...`` on stderr, no traceback, within
-200 MB of address space (the subprocesses run under RLIMIT_AS) and a generous hang guard.
+400 MB of address space (the subprocesses run under RLIMIT_AS: the largest station the bounds allow,
+150,000 YAML nodes, takes about 100 MB to compose, and the suite's coverage run traces these processes
+too) and a generous hang guard.
 The malformed files come from ``tests/hostile.py`` (mutations of the real stations); this module is the
 one place the whole corpus is checked (in process; the fast tier, ``-m "not slow"``, checks the mutations of
 two stations and the whole files). The CLI cases run ``hilsplc.cli.main`` in process too, except a sample
@@ -38,7 +40,7 @@ from hilsplc.station.yamlsrc import MAX_ALIAS_NODES, MAX_BYTES, MAX_DEPTH, MAX_N
 HILS = ROOT / "stations/sim-exp1-hils.yaml"
 HARDWARE = ROOT / "stations/sim-exp1-hils-serial-scale.yaml"
 HILSPLC = str(Path(sys.executable).with_name("hilsplc"))
-ADDRESS_SPACE = 200 * 1024 * 1024
+ADDRESS_SPACE = 400 * 1024 * 1024
 HANG_GUARD = 20.0  # seconds: a hang guard only (the runs take well under a second)
 
 
