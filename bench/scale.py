@@ -2,8 +2,9 @@
 
 For each N (default 10, 100, 1,000 and 5,000), a generated station: ``hils.wheel_command`` writes
 ``s0``, then N ``hils.limit`` blocks each clamp the previous signal into the next (``s1`` ... ``sN``),
-on the virtual clock. It runs for ``--scans`` scans without recording, with the CSV record and
-with the MCAP record (when the ``mcap`` package is there), and the same bound ``update`` methods
+on the virtual clock. It runs for ``--scans`` scans without recording, with the CSV record (``csv``: rows
+formatted on the scan thread; ``csv-p``: ``record.csv_writer: process``) and with the MCAP record (when
+the ``mcap`` package is there), and the same bound ``update`` methods
 run in a bare Python loop in the same process. Printed per N and record format:
 
 * ``loop``: wall time of the scan loop per scan, from its first wait for a deadline to its last
@@ -39,7 +40,8 @@ from hilsplc.station.spec import mcap_missing, parse_station
 
 
 def station_text(n: int, fmt: str = "csv") -> str:
-    lines = ["station: {name: scale}", "scan: {period: 1 ms}", f"record: {{format: {fmt}}}", "blocks:",
+    record = "{format: csv, csv_writer: process}" if fmt == "csv-p" else f"{{format: {fmt}}}"
+    lines = ["station: {name: scale}", "scan: {period: 1 ms}", f"record: {record}", "blocks:",
              "  command: {type: hils.wheel_command, omega: 10 deg/s, signals: {omega_cmd: s0}}"]
     lines += [f"  lim{k}: {{type: hils.limit, signal: s{k - 1}, unit: rad/s, max: 1, output: s{k}}}"
               for k in range(1, n + 1)]
@@ -83,8 +85,9 @@ def one(n: int, fmt: str | None, scans: int, registry) -> dict:
         clock = _TimedClock()
         assembly = build(st, clock)
         cols, tables = record_layout(assembly)
-        rec = Recorder(tmp / "run", assembly.image, station_text=st.text, fsync_interval=0, format=fmt,
-                       columns=cols, tables=tables) if fmt else None
+        rec = Recorder(tmp / "run", assembly.image, station_text=st.text, fsync_interval=0,
+                       format="csv" if fmt == "csv-p" else fmt, columns=cols, tables=tables,
+                       csv_writer=st.record.csv_writer) if fmt else None
         res = Executive(assembly, recorder=rec, duration=scans * st.scan.period).run()
         loop = (clock.last - clock.first) / (clock.waits - 1)
         record = res.summary["timing"]["phases"]["record"]["mean"] * 1e-6 if fmt else 0.0
@@ -101,7 +104,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     reg = load_registry()
-    fmts: list[str | None] = [None, "csv"] + ([] if mcap_missing() else ["mcap"])
+    fmts: list[str | None] = [None, "csv", "csv-p"] + ([] if mcap_missing() else ["mcap"])
     print(f"# scale: N hils.limit blocks in a chain, virtual clock, {args.scans} scans a run, median of "
           f"{args.repeat} ({machine()})")
     print(f"{'N':>6s} {'record':>6s} {'loop/scan':>11s} {'blocks (bare)':>14s} {'record':>10s} {'per signal':>11s} "

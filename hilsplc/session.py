@@ -135,7 +135,7 @@ class Session:
         return Recorder(Path(out), self.assembly.image, station_text=st.text,
                         fsync_interval=st.record.fsync_interval if fsync_interval is None else fsync_interval,
                         format=st.record.format, durable=durable, columns=columns, tables=tables, every=every,
-                        task_every=task_every)
+                        task_every=task_every, csv_writer=st.record.csv_writer)
 
     def executive(self, out: str | Path | None = None, *, duration: float | None = None, record: bool = True,
                   recorder: Recorder | None = None, stop: StopRequest | None = None,

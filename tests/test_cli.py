@@ -138,16 +138,21 @@ def test_signal_stops_a_realtime_run_safely(tmp_path, signum):
 
 @pytest.mark.realtime
 @pytest.mark.slow
-def test_sigkill_loses_no_completed_scan(tmp_path):
+@pytest.mark.parametrize("writer", ["scan", "process"])
+def test_sigkill_loses_no_completed_scan(tmp_path, writer):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", str(STATIONS / "sim-exp1-hils.yaml"),
                              "--clock", "realtime", "--duration", "60", "--set", "scan.period=0.005", *TOLERANT,
-                             "--out", str(out)],
+                             "--set", f"record.csv_writer={writer}", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     csv = out / "scan.csv"
     wait_until(lambda: rows_in(csv) >= 50, 30, interval=0.02, what=lambda: f"50 rows in {csv}, {rows_in(csv)}")
     proc.kill()
     proc.wait(timeout=10)
+    if writer == "process":  # the writer process writes the committed rows, then exits: the size settles
+        sizes = [-1]
+        wait_until(lambda: sizes.append(csv.stat().st_size) or sizes[-1] == sizes[-2], 10, interval=0.3,
+                   what="the writer process to finish")
     lines = csv.read_text().splitlines()
     ncol = len(lines[0].split(","))
     assert len(lines) >= 50

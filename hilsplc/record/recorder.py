@@ -1,21 +1,18 @@
 """Run records: one directory per run, and what becomes of it when the disk or the directory fails.
 
 ``scan.csv``
-    one row per executed scan: ``t[s]`` then every signal of the process image
-    (header ``name[unit]``), floats written with ``repr`` (shortest exact form).
-    Each row is one ``pwrite`` to the OS, so a killed process loses no completed scan;
-    ``fsync`` runs every ``fsync_interval`` seconds in a background thread, off the scan
-    path. The byte offset after the last complete row is kept: a row that cannot be
-    written whole (a full disk) is cut back to it at once, and the file is cut back to
-    it again at close, so ``scan.csv`` never ends in a partial row.
+    one row per executed scan: ``t[s]`` then every signal of the process image (header
+    ``name[unit]``), floats written with ``repr`` (shortest exact form). Each row is one ``pwrite``,
+    so a killed process loses no completed scan (``csv_writer="process"``: the rows are formatted and
+    written by :mod:`hilsplc.record.csv_process`); ``fsync`` runs every ``fsync_interval`` seconds in a
+    background thread. A row that cannot be written whole (a full disk) is cut back to the last
+    complete one at once, and the file again at close: ``scan.csv`` never ends in a partial row.
 ``summary.json``
-    written when the run starts (``"ended": null``, blank-padded to ``SUMMARY_RESERVE``
-    bytes) and replaced atomically when it ends (temporary file, fsync, rename, fsync of
-    the directory; the temporary file is removed when any step fails). On a full disk
-    (ENOSPC, EDQUOT) the final summary is written over the first one in place instead,
-    which needs no new blocks where the file system overwrites in place. It holds the
-    station name, the resolved station and its hash, start time, versions, duration, scan
-    counts, timing statistics, how the run ended and any fault.
+    written when the run starts (``"ended": null``, blank-padded to ``SUMMARY_RESERVE`` bytes) and
+    replaced atomically when it ends (temporary file, fsync, rename, fsync of the directory; the
+    temporary file is removed when any step fails). On a full disk (ENOSPC, EDQUOT) the final summary
+    is written over the first one in place instead. It holds the station, its hash, start time,
+    versions, duration, scan counts, timing statistics, how the run ended and any fault.
 ``station.yaml``
     a byte-for-byte copy of the station file (``--set`` overrides are in the summary).
 ``scan.mcap``
@@ -38,6 +35,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from hilsplc.errors import RecordError
+from hilsplc.record.csv_process import CsvWriterProcess, TableSpec
 from hilsplc.record.files import encode_summary as _encode
 from hilsplc.record.files import file_id as _id
 from hilsplc.record.files import make_dirs as _make_dirs
@@ -94,7 +92,7 @@ class Recorder:
     def __init__(self, out_dir: Path, image: ProcessImage, *, station_text: str, fsync_interval: float = 1.0,
                  format: str = "csv", durable: bool = True, columns: Sequence[int] | None = None,
                  tables: Mapping[str, Sequence[int]] | None = None, every: int = 1,
-                 task_every: Mapping[str, int] | None = None):
+                 task_every: Mapping[str, int] | None = None, csv_writer: str = "scan"):
         if format not in RECORD_FORMATS:
             raise ValueError(f"record format must be one of {', '.join(RECORD_FORMATS)}, got {format!r}")
         self.dir = Path(out_dir)
@@ -113,6 +111,8 @@ class Recorder:
         self.every = every
         """``scan.csv`` records every N-th scan (``record.every``; with the scan's number after ``t`` when N > 1)."""
         self._task_every = dict(task_every or {})
+        self.csv_writer = csv_writer  # scan: rows formatted on the scan thread; process: hilsplc.record.csv_process
+        self._proc: CsvWriterProcess | None = None
         self.task_tables: dict[str, CsvTable] = {}
         self._table_columns = dict(tables or {})
         """The other tasks' tables (:mod:`hilsplc.record.task_tables`), made by :meth:`open`."""
@@ -164,6 +164,11 @@ class Recorder:
                 self.mcap = McapSink(self._dirfd, self.dir, self.image, flush_interval=flush,
                                       fsync=self.fsync_interval > 0, on_fail=self._fail)
                 self.mcap.open()
+            if self.csv_writer == "process" and self._fd >= 0:  # the scan thread only copies the values
+                self._proc = CsvWriterProcess(
+                    [TableSpec(self._fd, self.columns, self.every, self._end),
+                     *(TableSpec(tb.fd, tb.columns, tb.every, tb.end) for tb in self.task_tables.values())],
+                    self.image.values, str(self.csv_path))
             self._ids = (_id(os.fstat(self._dirfd)), _id(os.fstat(self._fd)) if self._fd >= 0 else None)
         except (OSError, RecordError) as exc:
             left = self._undo(made_files, made_dirs)
@@ -196,6 +201,9 @@ class Recorder:
         if self.mcap is not None:
             self.mcap.abort()
             self.mcap = None
+        if self._proc is not None:
+            self._proc.abort()
+            self._proc = None
         for table in self.task_tables.values():
             table.abort()
         self.task_tables.clear()
@@ -237,6 +245,8 @@ class Recorder:
         """Return the per-scan function ``row(t)``: the image as one CSV line, and/or one MCAP row queued;
         with ``task``, that task's table's (:mod:`hilsplc.record.task_tables`)."""
         assert self._dirfd >= 0, "open() first"
+        if self._proc is not None:  # the writer process's rings: table 0 is scan.csv, then the tasks'
+            return self._proc.row(0 if task is None else 1 + list(self.task_tables).index(task))
         if task is not None:
             return self.task_tables[task].bind_row()
         if self.mcap is None:
@@ -340,6 +350,8 @@ class Recorder:
         for table in self.task_tables.values():
             if (why := table.check()) is not None:
                 return why
+        if self._proc is not None and (why := self._proc.check()) is not None:
+            return why
         if csv_id is None:
             return None
         try:
@@ -417,6 +429,11 @@ class Recorder:
         found: list[str] = []
         if self._dirfd >= 0 and self._opened:
             reason = self.health()
+            if self._proc is not None:  # the writer writes what is left; the files end where it says
+                (self._end, *ends), writer_problems = self._proc.close()
+                for table, end in zip(self.task_tables.values(), ends):
+                    table.end = end
+                found, self._proc = [p for p in writer_problems if p != reason], None
             if self._fd >= 0:
                 found += self._finish_csv()
             for table in self.task_tables.values():

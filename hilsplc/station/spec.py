@@ -119,6 +119,9 @@ RECORD_SCHEMA = Schema((
           doc="fsync the record this often, off the scan path (0 = never)"),
     Param("format", "choice", default="csv", choices=RECORD_FORMATS, check=_record_format,
           doc="scan.csv, scan.mcap (Foxglove, PlotJuggler; needs the mcap extra) or both"),
+    Param("csv_writer", "choice", default="scan", choices=("scan", "process"),
+          doc="who formats the CSV rows: the scan thread (scan), or a writer process fed through shared memory "
+              "(process: the scan thread only copies the values)"),
     Param("every", "int", default=1, minimum=1, maximum=1_000_000,
           doc="record every N-th scan (of each task; its table gets a scan column); the statistics cover every scan"),
 ))
@@ -177,6 +180,8 @@ class RecordSpec:
     """``csv``, ``mcap`` or ``both`` (:data:`RECORD_FORMATS`)."""
     every: int = 1
     """Record every N-th scan (of each task); 1: every scan."""
+    csv_writer: str = "scan"
+    """Who formats the CSV rows: ``scan`` (the scan thread) or ``process`` (:mod:`hilsplc.record.csv_process`)."""
 
 
 @dataclass(frozen=True)
@@ -420,7 +425,8 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
                  "realtime": {**_plain(rt), "spin": scan_spec.realtime.spin}},
         "devices": {i.name: inst_plain(i) for i in devices},
         "blocks": {i.name: inst_plain(i) for i in blocks},
-        "record": {k: v for k, v in _plain(rec).items() if k != "every" or v != 1},  # the hash as before
+        "record": {k: v for k, v in _plain(rec).items()  # the defaults of the new keys left out: the hash as before
+                   if (k, v) not in (("every", 1), ("csv_writer", "scan"))},
         "log": {"level": log.level, "loggers": dict(log.loggers)},
     }
     if "live" in tree:  # a station without the section resolves as before (its hash unchanged)
@@ -429,7 +435,7 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
         resolved["tasks"] = resolved_tasks(tasks)
     return Station(name=st["name"], description=st["description"], seed=st["seed"], path=path, text=text,
                    scan=scan_spec, devices=devices, blocks=blocks,
-                   record=RecordSpec(rec["dir"], rec["fsync_interval"], rec["format"], rec["every"]),
+                   record=RecordSpec(rec["dir"], rec["fsync_interval"], rec["format"], rec["every"], rec["csv_writer"]),
                    resolved=resolved,
                    overrides=tuple(overrides), log=log, live=live, tasks=tasks or ())
 

@@ -1,0 +1,265 @@
+"""CSV tables written by a writer process (``record.csv_writer: process``): the scan thread only copies.
+
+With ``record.csv_writer: scan`` (the default) each row is formatted (``repr`` of every value) and
+written on the scan thread, about 450 ns a signal. With ``process``, the scan thread packs ``t`` and
+the row's values into a **ring of rows in shared memory** (one ``struct.pack_into``: about 6-8 ns a
+signal) and a writer process (``python -m hilsplc.record.csv_process``, in its own session,
+ignoring SIGINT, SIGTERM and SIGHUP) formats them exactly as the scan thread would (the files are
+byte-identical) and writes them to the files the recorder created, many rows a ``pwrite``.
+
+Per table the ring is a memfd: a header of int64 words (``head``: rows the scan thread has
+committed, ``tail``: rows the writer has written, ``end``: the file's offset after its last complete
+row, ``close``: the recorder asks the writer to finish, ``failed``, ``errno``), a message area, and
+``capacity`` rows of float64. The scan thread writes a row's values, then ``head``; the writer reads
+up to ``head``, writes the rows, then ``end`` and ``tail``.
+
+* **A killed run** (SIGKILL of the run's process): the writer sees its parent gone, writes every
+  committed row, fsyncs and exits: nothing committed is lost. A kill of both (the unit's whole
+  cgroup) loses the rows not yet written, at most those of the writer's last few milliseconds.
+* **A full disk** or any write error: the writer cuts the file back to its last complete row, says
+  why in the header and stops; :meth:`CsvWriterProcess.check` returns the reason (the recorder's
+  health: the run faults with component ``record`` at its next beat, within about a second).
+* **A writer that falls behind** by a whole ring (``capacity`` rows: several seconds at 1 kHz) or
+  dies: the scan thread's row raises :class:`~hilsplc.errors.RecordError` / ``check`` says so.
+* ``close()`` asks the writer to finish, waits for it, and returns each table's ``end`` (the recorder
+  then cuts, fsyncs and closes the files as it always does).
+"""
+from __future__ import annotations
+
+import json
+import mmap
+import os
+import signal
+import struct
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from hilsplc.errors import RecordError
+
+HEAD, TAIL, END, CLOSE, FAILED, ERRNO = range(6)
+HEADER_WORDS = 8
+MESSAGE = 512
+"""Bytes of the failure message area after the header words."""
+DATA = HEADER_WORDS * 8 + MESSAGE
+RING_BYTES = 64 << 20
+"""The most a table's ring takes (its capacity is what fits, between 1,024 and 262,144 rows)."""
+IDLE = 0.002
+"""Seconds the writer sleeps when no ring has a row for it."""
+CLOSE_WAIT = 30.0
+"""Seconds close() waits for the writer to write what is left and exit."""
+
+
+def capacity_for(width: int) -> int:
+    return max(1024, min(262_144, RING_BYTES // (8 * width)))
+
+
+@dataclass
+class TableSpec:
+    """One table for the writer: its file descriptor, the values a row has (after ``t``) and its decimation."""
+
+    fd: int
+    columns: Sequence[int] | None
+    """The image slots of a row (None: the whole image)."""
+    every: int = 1
+    """Only every N-th scan is pushed, with its number (``scan[1]``) after ``t``."""
+    end: int = 0
+    """The file's offset after its header."""
+
+
+class _Ring:
+    def __init__(self, spec: TableSpec, n_values: int):
+        self.spec = spec
+        self.width = 1 + (spec.every > 1) + n_values
+        self.capacity = capacity_for(self.width)
+        size = DATA + 8 * self.width * self.capacity
+        self.fd = os.memfd_create("hilsplc-csv", 0)
+        try:
+            os.ftruncate(self.fd, size)
+            self.mm = mmap.mmap(self.fd, size)
+        except OSError as exc:  # a file size limit (RLIMIT_FSIZE) or no memory: say so, not "scan.csv"
+            os.close(self.fd)
+            raise RecordError(f"the CSV writer's ring of {size} bytes ({self.capacity} rows) cannot be made: "
+                              f"{exc.strerror or exc} (record.csv_writer: scan needs none)") from None
+        self.header = memoryview(self.mm)[:HEADER_WORDS * 8].cast("q")
+        self.header[END] = spec.end
+
+    def close(self) -> None:
+        self.header.release()
+        self.mm.close()
+        os.close(self.fd)
+
+
+class CsvWriterProcess:
+    """The parent's side: the rings, the writer process, the scan thread's rows (see the module docstring)."""
+
+    def __init__(self, tables: Sequence[TableSpec], values: list[float], name: str = "scan.csv"):
+        self.values = values
+        self.rings = [_Ring(t, len(values) if t.columns is None else len(t.columns)) for t in tables]
+        spec = [{"memfd": r.fd, "fd": r.spec.fd, "width": r.width, "capacity": r.capacity,
+                 "scan_column": r.spec.every > 1} for r in self.rings]
+        fds = [x for r in self.rings for x in (r.fd, r.spec.fd)]
+        self.proc = subprocess.Popen([sys.executable, "-m", "hilsplc.record.csv_process", json.dumps(spec)],
+                                     pass_fds=fds, start_new_session=True, stdin=subprocess.DEVNULL)
+        self.name = name
+
+    def row(self, k: int) -> Callable[[float], None]:
+        """The scan thread's ``row(t)`` of table ``k``: one pack of its values into the ring."""
+        ring = self.rings[k]
+        spec, header, mm, cap, values = ring.spec, ring.header, ring.mm, ring.capacity, self.values
+        pack = struct.Struct(f"{ring.width}d").pack_into
+        stride = 8 * ring.width
+        every = spec.every
+        from hilsplc.record.task_tables import picker
+        pick: Callable[[list[float]], Sequence[float]] = (
+            (lambda v: v) if spec.columns is None else picker(spec.columns))
+        state = {"n": 0, "tail": 0, "calls": 0}
+
+        def row(t: float) -> None:
+            c = state["calls"]
+            state["calls"] = c + 1
+            if c % every:
+                return
+            n = state["n"]
+            if n - state["tail"] >= cap:
+                state["tail"] = header[TAIL]
+                if n - state["tail"] >= cap:
+                    raise RecordError(self.check() or f"{self.name}: the CSV writer process fell behind by {cap} "
+                                      "rows (it writes the record; the disk or the machine is too slow)")
+            off = DATA + (n % cap) * stride
+            if every > 1:
+                pack(mm, off, t, c, *pick(values))
+            else:
+                pack(mm, off, t, *pick(values))
+            state["n"] = n + 1
+            header[HEAD] = n + 1
+
+        return row
+
+    def check(self) -> str | None:
+        """None while the writer is fine, else why not (it failed to write, or died)."""
+        for ring in self.rings:
+            if ring.header[FAILED]:
+                return ring.mm[HEADER_WORDS * 8:DATA].rstrip(b"\0").decode("utf-8", "replace")
+        code = self.proc.poll()
+        if code is not None and not all(r.header[CLOSE] for r in self.rings):
+            return f"the CSV writer process ended early (exit status {code}): the record is incomplete"
+        return None
+
+    def close(self) -> tuple[list[int], list[str]]:
+        """Ask the writer to finish, wait for it; each table's ``end`` and the problems. Idempotent."""
+        for ring in self.rings:
+            ring.header[CLOSE] = 1
+        problems = []
+        try:
+            code = self.proc.wait(CLOSE_WAIT)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            code = self.proc.wait()
+            problems.append(f"the CSV writer process did not finish within {CLOSE_WAIT:g} s: the record lacks "
+                            "the rows it had not written")
+        why = self.check()
+        if why is not None:
+            problems.append(why)
+        elif code:
+            problems.append(f"the CSV writer process ended with exit status {code}")
+        for ring in self.rings:
+            if ring.header[TAIL] != ring.header[HEAD] and not problems:
+                problems.append(f"the CSV writer process left {ring.header[HEAD] - ring.header[TAIL]} rows unwritten")
+        ends = [int(r.header[END]) for r in self.rings]
+        for ring in self.rings:
+            ring.close()
+        self.rings = []
+        return ends, problems
+
+    def abort(self) -> None:
+        """Kill the writer and free the rings (a failed open of the record)."""
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        for ring in self.rings:
+            ring.close()
+        self.rings = []
+
+
+# ---- the writer process ----------------------------------------------------------------------
+
+def _fail(mm: mmap.mmap, header: Any, exc: OSError, fd: int, end: int) -> None:
+    try:
+        os.ftruncate(fd, end)
+    except OSError:
+        pass
+    path = os.readlink(f"/proc/self/fd/{fd}") if os.path.exists(f"/proc/self/fd/{fd}") else f"fd {fd}"
+    msg = f"{path}: {exc.strerror or exc}".encode("utf-8", "replace")[:MESSAGE - 1]
+    mm[HEADER_WORDS * 8:HEADER_WORDS * 8 + len(msg)] = msg
+    header[ERRNO] = exc.errno or 0
+    header[FAILED] = 1
+
+
+def serve(spec: list[dict[str, Any]]) -> int:
+    """Write every ring's rows to its file until each ring is closed (or the parent is gone) and drained."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGXFSZ):
+        signal.signal(sig, signal.SIG_IGN)  # the run's shutdown ends it, through close; a file size limit is EFBIG
+    parent = os.getppid()
+    rings = []
+    for s in spec:
+        size = DATA + 8 * s["width"] * s["capacity"]
+        mm = mmap.mmap(s["memfd"], size)
+        rings.append({"mm": mm, "header": memoryview(mm)[:HEADER_WORDS * 8].cast("q"), "fd": s["fd"],
+                      "width": s["width"], "cap": s["capacity"], "unpack": struct.Struct(f"{s['width']}d").unpack_from,
+                      "scan": s["scan_column"], "done": False})
+    fr, join = float.__repr__, ",".join
+    while True:
+        busy = False
+        orphan = os.getppid() != parent
+        for r in rings:
+            header = r["header"]
+            if r["done"] or header[FAILED]:
+                continue
+            head, tail = header[HEAD], header[TAIL]
+            if head > tail:
+                busy = True
+                n = min(head - tail, 4096)
+                lines = []
+                unpack, mm, cap, stride = r["unpack"], r["mm"], r["cap"], 8 * r["width"]
+                for k in range(tail, tail + n):
+                    row = unpack(mm, DATA + (k % cap) * stride)
+                    if r["scan"]:
+                        lines.append(f"{row[0]!r},{int(row[1])},{join(map(fr, row[2:]))}\n")
+                    else:
+                        lines.append(f"{row[0]!r},{join(map(fr, row[1:]))}\n")
+                data = "".join(lines).encode()
+                end = header[END]
+                try:
+                    view = memoryview(data)
+                    off = end
+                    while view:
+                        w = os.pwrite(r["fd"], view, off)
+                        if w <= 0:
+                            raise OSError(5, "write wrote nothing")
+                        view, off = view[w:], off + w
+                except OSError as exc:
+                    _fail(mm, header, exc, r["fd"], end)
+                    continue
+                header[END] = end + len(data)
+                header[TAIL] = tail + n
+            elif header[CLOSE] or orphan:
+                r["done"] = True
+        if all(r["done"] or r["header"][FAILED] for r in rings):
+            break
+        if not busy:
+            time.sleep(IDLE)
+    if os.getppid() != parent:  # the run was killed: what was written must outlive the machine too
+        for r in rings:
+            try:
+                os.fsync(r["fd"])
+            except OSError:
+                pass
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(serve(json.loads(sys.argv[1])))
