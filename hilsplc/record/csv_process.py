@@ -46,7 +46,7 @@ MESSAGE = 512
 """Bytes of the failure message area after the header words."""
 DATA = HEADER_WORDS * 8 + MESSAGE
 RING_BYTES = 64 << 20
-"""The most a table's ring takes (its capacity is what fits, between 1,024 and 262,144 rows)."""
+"""The most a table's ring takes (its capacity is what fits, between 1,024 and 65,536 rows)."""
 IDLE = 0.002
 """Seconds the writer sleeps when no ring has a row for it."""
 CLOSE_WAIT = 30.0
@@ -54,7 +54,7 @@ CLOSE_WAIT = 30.0
 
 
 def capacity_for(width: int) -> int:
-    return max(1024, min(262_144, RING_BYTES // (8 * width)))
+    return max(1024, min(65_536, RING_BYTES // (8 * width)))
 
 
 @dataclass
