@@ -373,3 +373,12 @@ def test_max_warnings_counts_per_scan_of_the_devices_own_task(station_from, tmp_
     result = warner(0.2)
     assert result.exit_code == EXIT_FAULT and result.fault["component"] == "devices.sensor"
     assert "(max_warnings: 0.2 per scan over 10 s)" in result.reason
+
+
+def test_a_plot_of_a_task_table_labels_its_axes_with_that_tables_units(station_from, tmp_path):
+    pytest.importorskip("matplotlib")
+    from hilsplc.analysis.figure_kit import axis_label
+    _, _, out = run(station_from(TWO), tmp_path, duration=0.01)
+    fast = load_task_run(out, "fast")
+    assert axis_label([fast], "y_fast") == "y_fast [m]" and axis_label([fast], "status__sensor") == (
+        "status__sensor [1]")

@@ -48,8 +48,11 @@ class Series:
 
 
 def units(run: Run) -> dict[str, str]:
-    """Each signal's unit from the header of the run's ``scan.csv`` (``v[m/s]`` -> ``m/s``; ``-`` without)."""
-    with open(run.path / "scan.csv", newline="") as f:
+    """Each signal's unit from the header of the run's table (``scan.csv``, or the task's ``scan.TASK.csv``:
+    ``v[m/s]`` -> ``m/s``; ``-`` without)."""
+    if run.units:
+        return {name: unit or "-" for name, unit in run.units.items()}
+    with open(run.path / run.table, newline="") as f:
         header = next(csv.reader(f))
     out = {}
     for h in header:
