@@ -106,7 +106,8 @@ def witness_stamped(log: Path) -> list[tuple[int, str, str, float, float]]:
 
 
 def check_record(run: Path, *, killed: bool = False) -> list[str]:
-    """The record's problems (empty when it is intact)."""
+    """The record's problems (empty when it is intact). A record whose CSV writer process failed may hold
+    fewer rows than the run's scans, when its summary says how many were written (record_problems)."""
     if not run.exists():
         return []
     problems = []
@@ -129,7 +130,8 @@ def check_record(run: Path, *, killed: bool = False) -> list[str]:
         widths = {len(line.split(",")) for line in lines}
         if len(widths) > 1:
             problems.append(f"scan.csv rows of different widths {sorted(widths)}")
-        if summary.get("ended") is not None and len(lines) - 1 != summary["scans"]:
+        said = [p for p in summary.get("record_problems") or () if f"{len(lines) - 1} of the " in p]
+        if summary.get("ended") is not None and len(lines) - 1 != summary["scans"] and not said:
             problems.append(f"scan.csv has {len(lines) - 1} rows, the summary {summary['scans']} scans")
     return problems
 
@@ -371,13 +373,16 @@ def test_hilsplc_safe_on_the_rig_station_counts_only_the_devices_it_made_safe(tm
 
 # ---- the record's disk ---------------------------------------------------------------------
 
-def test_a_full_disk(tmp_path):
-    """A 100 KiB tmpfs in a private mount namespace (root, util-linux's unshare) holds the record."""
+@pytest.mark.parametrize("writer", ["scan", "process"])
+def test_a_full_disk(tmp_path, writer):
+    """A 100 KiB tmpfs in a private mount namespace (root, util-linux's unshare) holds the record; its CSV
+    rows written by the scan thread or by the writer process (record.csv_writer)."""
     path, log = station(tmp_path, duration=60.0)
     mnt, copy = tmp_path / "small", tmp_path / "copy"
     mnt.mkdir()
     script = (f"mount -t tmpfs -o size=100k tmpfs {mnt} || exit 97; "
-              f"{sys.executable} -m hilsplc run {path} --clock virtual --out {mnt}/run -q; rc=$?; "
+              f"{sys.executable} -m hilsplc run {path} --clock virtual --set record.csv_writer={writer} "
+              f"--out {mnt}/run -q; rc=$?; "
               f"cp -a {mnt}/run {copy}; exit $rc")
     p = subprocess.run(["unshare", "--mount", "sh", "-c", script], cwd=ROOT, env=ENV, capture_output=True,
                        text=True, timeout=120)
@@ -392,7 +397,8 @@ def test_a_full_disk(tmp_path):
     if [f.name for f in copy.iterdir() if f.name.startswith(".") or f.suffix == ".tmp"]:
         problems.append("a stray temporary file")
     problems += check_record(copy) + check_safe(log, _pid_of(log))
-    o = record("one failure in a run", Outcome("a full disk (100 KiB tmpfs)", f"exit {p.returncode}, fault of "
+    o = record("one failure in a run", Outcome(f"a full disk (100 KiB tmpfs), csv_writer {writer}",
+                                               f"exit {p.returncode}, fault of "
                                                f"record after {summary.get('scans')} complete rows", not problems,
                                                problems))
     assert o.held, o.problems

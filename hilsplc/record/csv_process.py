@@ -166,9 +166,10 @@ class CsvWriterProcess:
             problems.append(why)
         elif code:
             problems.append(f"the CSV writer process ended with exit status {code}")
-        for ring in self.rings:
-            if ring.header[TAIL] != ring.header[HEAD] and not problems:
-                problems.append(f"the CSV writer process left {ring.header[HEAD] - ring.header[TAIL]} rows unwritten")
+        for k, ring in enumerate(self.rings):
+            if ring.header[TAIL] != ring.header[HEAD]:  # the rows after a failure (the scans went on until a beat)
+                problems.append(f"{self.name if k == 0 else f'table {k}'}: {ring.header[TAIL]} of the "
+                                f"{ring.header[HEAD]} rows given to the CSV writer process were written")
         ends = [int(r.header[END]) for r in self.rings]
         for ring in self.rings:
             ring.close()
@@ -197,6 +198,17 @@ def _fail(mm: mmap.mmap, header: Any, exc: OSError, fd: int, end: int) -> None:
     mm[HEADER_WORDS * 8:HEADER_WORDS * 8 + len(msg)] = msg
     header[ERRNO] = exc.errno or 0
     header[FAILED] = 1
+
+
+def _write(fd: int, data: bytes, offset: int) -> int:
+    """Write all of ``data`` at ``offset`` (however many calls it takes); the offset after it. Raises OSError."""
+    view = memoryview(data)
+    while view:
+        w = os.pwrite(fd, view, offset)
+        if w <= 0:
+            raise OSError(5, "write wrote nothing")
+        view, offset = view[w:], offset + w
+    return offset
 
 
 def serve(spec: list[dict[str, Any]]) -> int:
@@ -231,20 +243,21 @@ def serve(spec: list[dict[str, Any]]) -> int:
                         lines.append(f"{row[0]!r},{int(row[1])},{join(map(fr, row[2:]))}\n")
                     else:
                         lines.append(f"{row[0]!r},{join(map(fr, row[1:]))}\n")
-                data = "".join(lines).encode()
                 end = header[END]
                 try:
-                    view = memoryview(data)
-                    off = end
-                    while view:
-                        w = os.pwrite(r["fd"], view, off)
-                        if w <= 0:
-                            raise OSError(5, "write wrote nothing")
-                        view, off = view[w:], off + w
-                except OSError as exc:
-                    _fail(mm, header, exc, r["fd"], end)
-                    continue
-                header[END] = end + len(data)
+                    header[END] = end = _write(r["fd"], "".join(lines).encode(), end)
+                except OSError:  # the batch did not fit: row by row, as the scan thread would, up to the error
+                    for k, line in enumerate(lines):
+                        try:
+                            end = _write(r["fd"], line.encode(), end)
+                        except OSError as exc:
+                            header[TAIL] = tail + k
+                            header[END] = end
+                            _fail(mm, header, exc, r["fd"], end)
+                            break
+                    if header[FAILED]:
+                        continue
+                    header[END] = end
                 header[TAIL] = tail + n
             elif header[CLOSE] or orphan:
                 r["done"] = True
