@@ -45,10 +45,11 @@ def test_the_writer_process_writes_the_scan_threads_files_byte_for_byte(tmp_path
         1 if "record.every=3" in sets else 0)
 
 
-def test_the_station_key_is_checked_and_resolves_as_before_by_default():
-    assert "csv_writer" not in Session(EXP1).station.resolved["record"]
-    st = Session(EXP1, overrides=["record.csv_writer=process"]).station
-    assert st.record.csv_writer == "process" and st.resolved["record"]["csv_writer"] == "process"
+def test_the_writer_process_is_the_default_and_a_station_resolves_as_before():
+    st = Session(EXP1).station
+    assert st.record.csv_writer == "process" and "csv_writer" not in st.resolved["record"]
+    st = Session(EXP1, overrides=["record.csv_writer=scan"]).station
+    assert st.record.csv_writer == "scan" and st.resolved["record"]["csv_writer"] == "scan"
 
 
 def test_a_dead_writer_is_seen_by_health_and_faults_the_record(tmp_path):

@@ -99,11 +99,13 @@ class CsvWriterProcess:
     def __init__(self, tables: Sequence[TableSpec], values: list[float], name: str = "scan.csv"):
         self.values = values
         self.rings = [_Ring(t, len(values) if t.columns is None else len(t.columns)) for t in tables]
-        spec = [{"memfd": r.fd, "fd": r.spec.fd, "width": r.width, "capacity": r.capacity,
-                 "scan_column": r.spec.every > 1} for r in self.rings]
+        spec = {"parent": os.getpid(), "tables": [{"memfd": r.fd, "fd": r.spec.fd, "width": r.width,
+                                                    "capacity": r.capacity, "scan_column": r.spec.every > 1}
+                                                   for r in self.rings]}
         fds = [x for r in self.rings for x in (r.fd, r.spec.fd)]
         self.proc = subprocess.Popen([sys.executable, "-m", "hilsplc.record.csv_process", json.dumps(spec)],
-                                     pass_fds=fds, start_new_session=True, stdin=subprocess.DEVNULL)
+                                     pass_fds=fds, start_new_session=True, stdin=subprocess.DEVNULL,
+                                     stdout=subprocess.DEVNULL)
         self.name = name
 
     def row(self, k: int) -> Callable[[float], None]:
@@ -211,13 +213,13 @@ def _write(fd: int, data: bytes, offset: int) -> int:
     return offset
 
 
-def serve(spec: list[dict[str, Any]]) -> int:
+def serve(spec: dict[str, Any]) -> int:
     """Write every ring's rows to its file until each ring is closed (or the parent is gone) and drained."""
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGXFSZ):
         signal.signal(sig, signal.SIG_IGN)  # the run's shutdown ends it, through close; a file size limit is EFBIG
-    parent = os.getppid()
+    parent = int(spec["parent"])  # the run's pid, given: it may be dead already when this process starts
     rings = []
-    for s in spec:
+    for s in spec["tables"]:
         size = DATA + 8 * s["width"] * s["capacity"]
         mm = mmap.mmap(s["memfd"], size)
         rings.append({"mm": mm, "header": memoryview(mm)[:HEADER_WORDS * 8].cast("q"), "fd": s["fd"],

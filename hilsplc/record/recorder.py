@@ -245,10 +245,9 @@ class Recorder:
         """Return the per-scan function ``row(t)``: the image as one CSV line, and/or one MCAP row queued;
         with ``task``, that task's table's (:mod:`hilsplc.record.task_tables`)."""
         assert self._dirfd >= 0, "open() first"
-        if self._proc is not None:  # the writer process's rings: table 0 is scan.csv, then the tasks'
-            return self._proc.row(0 if task is None else 1 + list(self.task_tables).index(task))
-        if task is not None:
-            return self.task_tables[task].bind_row()
+        if task is not None:  # with the writer process, its rings: table 0 is scan.csv, then the tasks'
+            return (self._proc.row(1 + list(self.task_tables).index(task)) if self._proc is not None
+                    else self.task_tables[task].bind_row())
         if self.mcap is None:
             return self._csv_row()
         mcap_row = self.mcap.bind_row()
@@ -263,6 +262,8 @@ class Recorder:
         return row
 
     def _csv_row(self) -> Callable[[float], None]:
+        if self._proc is not None:
+            return self._proc.row(0)
         fd = self._fd
         pwrite = os.pwrite
         values = self.image.values

@@ -119,9 +119,9 @@ RECORD_SCHEMA = Schema((
           doc="fsync the record this often, off the scan path (0 = never)"),
     Param("format", "choice", default="csv", choices=RECORD_FORMATS, check=_record_format,
           doc="scan.csv, scan.mcap (Foxglove, PlotJuggler; needs the mcap extra) or both"),
-    Param("csv_writer", "choice", default="scan", choices=("scan", "process"),
-          doc="who formats the CSV rows: the scan thread (scan), or a writer process fed through shared memory "
-              "(process: the scan thread only copies the values)"),
+    Param("csv_writer", "choice", default="process", choices=("scan", "process"),
+          doc="who formats the CSV rows: a writer process fed through shared memory (process: the scan thread "
+              "only copies the values), or the scan thread (scan: one pwrite a row, a full disk seen at once)"),
     Param("every", "int", default=1, minimum=1, maximum=1_000_000,
           doc="record every N-th scan (of each task; its table gets a scan column); the statistics cover every scan"),
 ))
@@ -180,8 +180,8 @@ class RecordSpec:
     """``csv``, ``mcap`` or ``both`` (:data:`RECORD_FORMATS`)."""
     every: int = 1
     """Record every N-th scan (of each task); 1: every scan."""
-    csv_writer: str = "scan"
-    """Who formats the CSV rows: ``scan`` (the scan thread) or ``process`` (:mod:`hilsplc.record.csv_process`)."""
+    csv_writer: str = "process"
+    """Who formats the CSV rows: ``process`` (:mod:`hilsplc.record.csv_process`) or ``scan`` (the scan thread)."""
 
 
 @dataclass(frozen=True)
@@ -426,7 +426,7 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
         "devices": {i.name: inst_plain(i) for i in devices},
         "blocks": {i.name: inst_plain(i) for i in blocks},
         "record": {k: v for k, v in _plain(rec).items()  # the defaults of the new keys left out: the hash as before
-                   if (k, v) not in (("every", 1), ("csv_writer", "scan"))},
+                   if (k, v) not in (("every", 1), ("csv_writer", "process"))},
         "log": {"level": log.level, "loggers": dict(log.loggers)},
     }
     if "live" in tree:  # a station without the section resolves as before (its hash unchanged)
