@@ -3,7 +3,8 @@
 For each N (default 10, 100, 1,000 and 5,000), a generated station: ``hils.wheel_command`` writes
 ``s0``, then N ``hils.limit`` blocks each clamp the previous signal into the next (``s1`` ... ``sN``),
 on the virtual clock. It runs for ``--scans`` scans without recording, with the CSV record (``csv``: rows
-formatted on the scan thread; ``csv-p``: ``record.csv_writer: process``) and with the MCAP record (when
+formatted on the scan thread, ``record.csv_writer: scan``; ``csv-p``: by the writer process, the default)
+and with the MCAP record (when
 the ``mcap`` package is there), and the same bound ``update`` methods
 run in a bare Python loop in the same process. Printed per N and record format:
 
@@ -40,7 +41,8 @@ from hilsplc.station.spec import mcap_missing, parse_station
 
 
 def station_text(n: int, fmt: str = "csv") -> str:
-    record = "{format: csv, csv_writer: process}" if fmt == "csv-p" else f"{{format: {fmt}}}"
+    record = {"csv-p": "{format: csv, csv_writer: process}", "csv": "{format: csv, csv_writer: scan}"}.get(
+        fmt, f"{{format: {fmt}}}")
     lines = ["station: {name: scale}", "scan: {period: 1 ms}", f"record: {record}", "blocks:",
              "  command: {type: hils.wheel_command, omega: 10 deg/s, signals: {omega_cmd: s0}}"]
     lines += [f"  lim{k}: {{type: hils.limit, signal: s{k - 1}, unit: rad/s, max: 1, output: s{k}}}"
