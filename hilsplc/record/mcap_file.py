@@ -25,8 +25,9 @@ a station asking for it without the package is refused at load, see :func:`mcap_
 costs ~20 us of Python: done in a thread of the run's process it would hold the interpreter
 lock in bursts and make the scan thread late (a CPU-busy thread moved the lateness p50 from
 ~50 us to ~3 ms, measured on these machines). So the scan path only appends ``t`` and the
-values to a flat ``array("d")`` (two C calls); a feeder thread takes the whole rows queued every
-``FEED_INTERVAL`` seconds (one copy of their bytes, then a pipe write that releases the lock) and
+values, packed as native doubles, to a flat ``bytearray`` (one pack, one append); a feeder
+thread takes the whole rows queued every ``FEED_INTERVAL`` seconds (one copy of their bytes, then
+a pipe write that releases the lock) and
 sends them to a **writer process** (``python -m hilsplc.record.mcap_file``, in its own session, ignoring
 SIGINT, SIGTERM and SIGHUP: it ends when its input does), which writes the MCAP file the
 recorder created and passed to it, as one complete chunk every ``flush_interval`` seconds (at
@@ -53,7 +54,6 @@ import subprocess
 import sys
 import threading
 import time
-from array import array
 from collections import deque
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -123,7 +123,8 @@ class McapSink:
         self.flush_interval = flush_interval
         self.fsync = fsync
         self.on_fail = on_fail
-        self.rows = array("d")
+        self.rows = bytearray()
+        """The queued rows, native doubles (``t`` then every value), whole rows only."""
         """The rows queued for the writer process, flat: ``t`` then the values, row after row."""
         self._width = 1 + len(image.names)
         self.sent = 0
@@ -159,14 +160,12 @@ class McapSink:
         self._thread.start()
 
     def bind_row(self) -> Callable[[float], None]:
-        """The per-scan ``row(t)``: ``t`` and the values appended to the flat queue (two C calls, no
-        object per value); the feeder thread takes whole rows only."""
-        append, extend = self.rows.append, self.rows.extend
-        values = self.image.values
+        """The per-scan ``row(t)``: ``t`` and the values packed and appended to the queue (one pack, one
+        append: a whole row at once, no object per value); the feeder thread takes whole rows only."""
+        rows, pack, values = self.rows, struct.Struct(f"{self._width}d").pack, self.image.values
 
         def row(t: float) -> None:
-            append(t)
-            extend(values)
+            rows.extend(pack(t, *values))
 
         return row
 
@@ -185,13 +184,13 @@ class McapSink:
             if not self._start_sent and self.start_ns is not None:
                 self._send(_START + _LENGTH.pack(self.start_ns))
                 self._start_sent = True
-            rows, width = self.rows, self._width
-            n = len(rows) // width  # whole rows: the scan thread may be between its two appends
+            rows, width = self.rows, 8 * self._width
+            n = len(rows) // width  # whole rows (the scan thread appends a row at once)
             if n and not self._start_sent:  # rows before a start time (a recorder used without one)
                 self._send(_START + _LENGTH.pack(0))
                 self._start_sent = True
             if n:
-                data = rows[:n * width].tobytes()  # native doubles: the writer process runs on this machine
+                data = bytes(rows[:n * width])  # native doubles: the writer process runs on this machine
                 del rows[:n * width]
                 self._send(_BATCH + _COUNT.pack(n) + data)
                 self.sent += n
@@ -203,7 +202,7 @@ class McapSink:
         rows = self.rows
         while not self._stop.wait(FEED_INTERVAL):
             if self._failed is not None:  # the writer is gone: drop the rows queued until the run faults
-                del rows[:len(rows) // self._width * self._width]
+                del rows[:len(rows) // (8 * self._width) * 8 * self._width]
                 continue
             try:
                 self.feed()
@@ -285,7 +284,8 @@ class McapSink:
         problems = [self._failed] if self._failed else []
         self.abort()
         if problems and self.sent:
-            problems.append(f"{self.path}: may lack rows of the {self.sent + len(self.rows) // self._width} recorded")
+            queued = len(self.rows) // (8 * self._width)
+            problems.append(f"{self.path}: may lack rows of the {self.sent + queued} recorded")
         return problems
 
     def abort(self) -> None:
@@ -314,7 +314,7 @@ def write_mcap(inp: BinaryIO) -> None:
 
     hdr = json.loads(inp.readline())
     names = hdr["names"]
-    row_struct = struct.Struct(f"={len(names)}d")  # native order, as array("d").tobytes() wrote them
+    row_struct = struct.Struct(f"={len(names)}d")  # native order, as the scan thread packed them
     template = "{" + ",".join(f'"{n}":%r' for n in names) + "}"  # names are identifiers: no escaping
     with os.fdopen(hdr["fd"], "wb") as f:
         writer = Writer(f, compression=CompressionType.NONE)
