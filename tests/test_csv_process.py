@@ -124,9 +124,10 @@ def test_a_ring_that_cannot_be_made_says_so(tmp_path):
 def test_sigkill_at_1khz_with_1000_signals_loses_no_committed_row(tmp_path):
     from scale import station_text
     station = tmp_path / "chain.yaml"
-    station.write_text(station_text(999).replace("scan: {period: 1 ms}", "scan: {period: 1 ms, clock: realtime, "
-                                                 "overrun: {max_consecutive: 100000, max_scan_periods: 1000}}")
-                       .replace("record: {format: csv}", "record: {format: csv, csv_writer: process}"))
+    text = station_text(999, "csv-p")  # record: {format: csv, csv_writer: process}
+    assert "csv_writer: process" in text
+    station.write_text(text.replace("scan: {period: 1 ms}", "scan: {period: 1 ms, clock: realtime, "
+                                    "overrun: {max_consecutive: 100000, max_scan_periods: 1000}}"))
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "hilsplc", "run", str(station), "--duration", "120",
                              "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
