@@ -116,30 +116,39 @@ class CsvWriterProcess:
         stride = 8 * ring.width
         every = spec.every
         from hilsplc.record.task_tables import picker
-        pick: Callable[[list[float]], Sequence[float]] = (
-            (lambda v: v) if spec.columns is None else picker(spec.columns))
-        state = {"n": 0, "tail": 0, "calls": 0}
+        whole = spec.columns is None
+        pick: Callable[[list[float]], Sequence[float]] = (lambda v: v) if whole else picker(spec.columns or ())
+        n = tail = calls = 0  # rows pushed, the writer's tail as last read, calls (scans) so far
 
-        def row(t: float) -> None:
-            c = state["calls"]
-            state["calls"] = c + 1
+        def behind() -> None:
+            raise RecordError(self.check() or f"{self.name}: the CSV writer process fell behind by {cap} "
+                              "rows (it writes the record; the disk or the machine is too slow)")
+
+        def row(t: float) -> None:  # every scan's row
+            nonlocal n, tail
+            if n - tail >= cap:
+                tail = header[TAIL]
+                if n - tail >= cap:
+                    behind()
+            pack(mm, DATA + (n % cap) * stride, t, *(values if whole else pick(values)))
+            n += 1
+            header[HEAD] = n
+
+        def every_row(t: float) -> None:  # every N-th scan's row, with its number
+            nonlocal n, tail, calls
+            c = calls
+            calls = c + 1
             if c % every:
                 return
-            n = state["n"]
-            if n - state["tail"] >= cap:
-                state["tail"] = header[TAIL]
-                if n - state["tail"] >= cap:
-                    raise RecordError(self.check() or f"{self.name}: the CSV writer process fell behind by {cap} "
-                                      "rows (it writes the record; the disk or the machine is too slow)")
-            off = DATA + (n % cap) * stride
-            if every > 1:
-                pack(mm, off, t, c, *pick(values))
-            else:
-                pack(mm, off, t, *pick(values))
-            state["n"] = n + 1
-            header[HEAD] = n + 1
+            if n - tail >= cap:
+                tail = header[TAIL]
+                if n - tail >= cap:
+                    behind()
+            pack(mm, DATA + (n % cap) * stride, t, c, *(values if whole else pick(values)))
+            n += 1
+            header[HEAD] = n
 
-        return row
+        return row if every == 1 else every_row
 
     def check(self) -> str | None:
         """None while the writer is fine, else why not (it failed to write, or died)."""
