@@ -20,15 +20,21 @@ from hilsplc.scan.tasks import crossings, record_layout
 from hilsplc.session import Session
 from hilsplc.station.assembly import build
 
-TWO = """
-station: {name: two}
-scan: {period: 1 ms}
+
+def two_tasks(name: str) -> str:
+    """A station's start: a 1 ms base tick, the tasks fast (1 ms) and slow (5 ms), a sensor in fast."""
+    return f"""
+station: {{name: {name}}}
+scan: {{period: 1 ms}}
 tasks:
-  fast: {period: 1 ms}
-  slow: {period: 5 ms}
+  fast: {{period: 1 ms}}
+  slow: {{period: 5 ms}}
 devices:
-  sensor: {type: fake.sensor, task: fast}
-  actuator: {type: fake.actuator}
+  sensor: {{type: fake.sensor, task: fast}}
+"""
+
+
+TWO = two_tasks("two") + """  actuator: {type: fake.actuator}
 blocks:
   probe: {type: fake.trace, task: fast, signals: {a: y, b: y_fast}}
   seen: {type: fake.trace, signals: {a: y_fast, b: y_seen}}
@@ -250,15 +256,7 @@ def test_a_signal_of_the_fast_task_can_be_forced_and_the_slow_task_sees_it(tmp_p
 
 # ---- rate-crossing blocks ---------------------------------------------------------------------
 
-RATES = """
-station: {name: rates}
-scan: {period: 1 ms}
-tasks:
-  fast: {period: 1 ms}
-  slow: {period: 5 ms}
-devices:
-  sensor: {type: fake.sensor, task: fast}
-blocks:
+RATES = two_tasks("rates") + """blocks:
   mean: {type: hils.mean, task: fast, signal: y, unit: m, output: y_mean, window: 5 ms}
   low: {type: hils.lowpass, task: fast, signal: y, unit: m, output: y_low, f_c: 50 Hz}
   step: {type: fake.const, value: 1.0, signals: {b: cmd}}

@@ -19,6 +19,7 @@ from typing import Any
 from hilsplc.contract.component import Status
 from hilsplc.errors import FaultError
 from hilsplc.scan.overrun import OverrunMonitor
+from hilsplc.scan.plan import ScanPlan
 from hilsplc.scan.result import primed_read
 from hilsplc.scan.stop import StopNow
 from hilsplc.scan.timing import CHUNK, SAMPLE_EVERY
@@ -27,6 +28,92 @@ from hilsplc.scan.timing import CHUNK, SAMPLE_EVERY
 def sample_mask(detailed: bool) -> int:
     """``scans & mask`` is 0 for a sampled scan: every scan when ``detailed``, else every SAMPLE_EVERY-th."""
     return 0 if detailed else SAMPLE_EVERY - 1
+
+
+def one_scan(plan: ScanPlan, reads: list[Callable[[float], Status]], t: float, scans: int, jb: int,
+             sampled: bool, tap: Callable[[float], None] | None = None, task: str = "",
+             perf: Callable[[], int] = time.perf_counter_ns, total: Callable[..., float] = sum) -> int:
+    """One whole scan of ``plan`` at scan time ``t`` (scan number ``scans``, its stamps from ``jb`` in
+    ``plan.stamps``): ``reads`` (the inputs' reads: ``plan.in_fns``, or scan 1's primed ones), blocks,
+    the non-finite check, writes, end-of-scan actions, the record's row, ``tap``, the status marks
+    cleared. ``sampled``: a stamp after each component, else the phases' only (module docstring).
+    Returns the index after its last stamp. A fault is raised as a FaultError naming its component
+    (``task``, when given, in the message of an exception)."""
+    in_fns, blk_fns, out_fns, end_fns = plan.in_fns, plan.blk_fns, plan.out_fns, plan.end_fns
+    stamps, image = plan.stamps.stamps, plan._values
+    n_in, n_blk = len(in_fns), len(blk_fns)
+    b = n_in + n_blk
+    ph = -1  # the phase of an unsampled scan (0 reads, 1 blocks, 2 check, 3 writes, 4 ends); -1: sampled
+    j = jb
+    try:
+        stamps[j] = perf()
+        j += 1
+        if not sampled:  # the phases' stamps only
+            ph = 0
+            for k, fn in enumerate(reads):
+                if st := fn(t):
+                    plan.input_status(k, st, scans)
+            if n_in:
+                stamps[jb + n_in] = perf()
+            ph = 1
+            for update in blk_fns:
+                update(t)
+            if n_blk:
+                stamps[jb + b] = perf()
+            ph = 2
+            if (s := total(image)) - s:  # NaN or an infinity somewhere (or a finite overflow)
+                plan.check_finite(image)
+            ph = 3
+            for k, write in enumerate(out_fns):
+                if st := write(t):
+                    plan.output_status(b + k, st, scans)  # STALE: counted; FAULT: raises
+            ph = 4
+            for k, act in enumerate(end_fns):  # after every output: e.g. a CANopen SYNC
+                if st := act(t):
+                    plan.output_status(b + len(out_fns) + k, st, scans)
+            j = jb + plan.stamps.width - 1
+            if out_fns or end_fns:
+                stamps[j - 1] = perf()
+            ph = -1
+        else:  # sampled: a stamp after each component
+            for k, fn in enumerate(reads):
+                st = fn(t)
+                stamps[j] = perf()
+                j += 1
+                if st:
+                    plan.input_status(k, st, scans)
+            for update in blk_fns:
+                update(t)
+                stamps[j] = perf()
+                j += 1
+            if (s := total(image)) - s:
+                plan.check_finite(image)
+            for write in out_fns:
+                if st := write(t):
+                    plan.output_status(j - jb - 1, st, scans)
+                stamps[j] = perf()
+                j += 1
+            for act in end_fns:
+                if st := act(t):
+                    plan.output_status(j - jb - 1, st, scans)
+                stamps[j] = perf()
+                j += 1
+        if plan.row is not None:
+            plan.row(t)
+        if tap is not None:
+            tap(t)
+        if plan.marked:  # a device's status column was set this scan: back to OK for the next
+            plan.clear_marks()
+        stamps[j] = perf()
+        return j + 1
+    except FaultError as exc:  # of a component, or of the writer of a non-finite value it was given
+        raise plan.blame(exc, image, j - jb - 1 if ph < 0 else plan.position(ph, locals())) from exc
+    except StopNow:
+        raise
+    except (Exception, KeyboardInterrupt, SystemExit) as exc:  # plugin code: a fault of the component
+        phase, who = plan.who(j - jb - 1 if ph < 0 else plan.position(ph, locals()))
+        where = f" (task {task})" if task else ""
+        raise FaultError(f"{type(exc).__name__} in {phase}{where}: {exc}", component=who) from exc
 
 
 def scan_loop(ex: Any) -> tuple[str, str]:
@@ -38,28 +125,24 @@ def scan_loop(ex: Any) -> tuple[str, str]:
     when they happen.
     """
     plan = ex._scan_plan = ex._plan()
-    stop, tm, image = ex.stop, ex.timing, ex.assembly.image.values
+    stop, tm = ex.stop, ex.timing
     clock, period = ex.assembly.clock, ex.assembly.station.scan.period
-    now, sleep_until, perf, total = clock.now, clock.sleep_until, time.perf_counter_ns, sum
-    in_fns, blk_fns, out_fns, end_fns, row = plan.in_fns, plan.blk_fns, plan.out_fns, plan.end_fns, plan.row
-    stamps, late, wakes, sampled = plan.stamps.stamps, plan.stamps.late, plan.stamps.wake, plan.stamps.sampled
+    now, sleep_until = clock.now, clock.sleep_until
+    in_fns = plan.in_fns
+    late, wakes, sampled = plan.stamps.late, plan.stamps.wake, plan.stamps.sampled
     mask = sample_mask(tm.detailed)
-    has_out = bool(out_fns or end_fns)
-    n_in, n_blk, n_out = len(in_fns), len(blk_fns), len(out_fns)
-    a, b, c = n_in, n_in + n_blk, plan.stamps.width - 2  # the phase columns: after reads, blocks, writes
-    ph = -1  # the phase of an unsampled scan (0 reads, 1 blocks, 2 check, 3 writes, 4 ends); -1: sampled
     n_slots = sys.maxsize if ex.duration is None else max(1, math.ceil(ex.duration / period - 1e-9))
     if ex._last_slot is not None:
         n_slots = min(n_slots, ex._last_slot + 1)
     skips = ex._skips
     online = ex.online
-    pending, tap, marked = online.pending, ex.tap, plan.marked
+    pending, tap = online.pending, ex.tap
     rate = round(1 / period)  # scan time t = slot / rate is exact in decimal when 1/period is whole
     rate = rate if abs(rate * period - 1) < 1e-12 else 0
     eps = 1e-9 * period
     beat_every = ex._beat_every(period)
     t0 = now()
-    slot = scans = i = j = jb = 0
+    slot = scans = i = j = 0
     beat_next, deadline, t = beat_every, t0, 0.0
     try:
         primed = plan.prime(ex.assembly.clock, period, stop, ex._beat, ex.beat_interval())
@@ -82,71 +165,9 @@ def scan_loop(ex: Any) -> tuple[str, str]:
             late[i] = wake - deadline
             wakes[i] = wake
             t = slot / rate if rate else round(slot * period, 9)
-            jb = j
-            stamps[j] = perf()
-            j += 1
-            if scans & mask:  # not sampled: the phases' stamps only
-                sampled[i] = 0
-                ph = 0
-                for k, fn in enumerate(reads):
-                    if st := fn(t):
-                        plan.input_status(k, st, scans)
-                if n_in:
-                    stamps[jb + a] = perf()
-                reads = in_fns
-                ph = 1
-                for update in blk_fns:
-                    update(t)
-                if n_blk:
-                    stamps[jb + b] = perf()
-                ph = 2
-                if (s := total(image)) - s:  # NaN or an infinity somewhere (or a finite overflow)
-                    plan.check_finite(image)
-                ph = 3
-                for k, write in enumerate(out_fns):
-                    if st := write(t):
-                        plan.output_status(b + k, st, scans)  # STALE: counted; FAULT: raises
-                ph = 4
-                for k, act in enumerate(end_fns):  # after every output: e.g. a CANopen SYNC
-                    if st := act(t):
-                        plan.output_status(b + n_out + k, st, scans)
-                if has_out:
-                    stamps[jb + c] = perf()
-                j = jb + c + 1
-                ph = -1
-            else:  # sampled: a stamp after each component
-                sampled[i] = 1
-                for k, fn in enumerate(reads):
-                    st = fn(t)
-                    stamps[j] = perf()
-                    j += 1
-                    if st:
-                        plan.input_status(k, st, scans)
-                reads = in_fns
-                for update in blk_fns:
-                    update(t)
-                    stamps[j] = perf()
-                    j += 1
-                if (s := total(image)) - s:
-                    plan.check_finite(image)
-                for write in out_fns:
-                    if st := write(t):
-                        plan.output_status(j - jb - 1, st, scans)
-                    stamps[j] = perf()
-                    j += 1
-                for act in end_fns:
-                    if st := act(t):
-                        plan.output_status(j - jb - 1, st, scans)
-                    stamps[j] = perf()
-                    j += 1
-            if row is not None:
-                row(t)
-            if tap is not None:
-                tap(t)
-            if marked:  # a device's status column was set this scan: back to OK for the next
-                plan.clear_marks()
-            stamps[j] = perf()
-            j += 1
+            sampled[i] = not scans & mask
+            j = one_scan(plan, reads, t, scans, j, sampled[i], tap)
+            reads = in_fns
             scans += 1
             i += 1
             slot += 1
@@ -166,15 +187,14 @@ def scan_loop(ex: Any) -> tuple[str, str]:
                 online.apply(slot / rate if rate else round(slot * period, 9), scans)
             deadline = next_deadline
         return ("stopped", stop.why) if stop.requested else ("duration", "")
-    except FaultError as exc:  # of a component, or of the writer of a non-finite value it was given
+    except FaultError:  # of a component (one_scan named it), of the overrun policy or of the record
         online.end("faulted")
-        raise plan.blame(exc, image, j - jb - 1 if ph < 0 else plan.position(ph, locals())) from exc
+        raise
     except StopNow:
         raise
-    except (Exception, KeyboardInterrupt, SystemExit) as exc:  # plugin code: a fault of the component
+    except (Exception, KeyboardInterrupt, SystemExit) as exc:  # around the scans: a fault of the scan loop
         online.end("faulted")
-        phase, who = plan.who(j - jb - 1 if ph < 0 else plan.position(ph, locals()))
-        raise FaultError(f"{type(exc).__name__} in {phase}: {exc}", component=who) from exc
+        raise FaultError(f"{type(exc).__name__} in the scan loop: {exc}", component="scan") from exc
     finally:
         tm.fold(plan.stamps, i)  # the complete scans; a scan cut short by a fault is not timed
         ex.state.scans, ex.state.t_last = scans, t

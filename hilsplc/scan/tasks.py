@@ -45,11 +45,10 @@ from typing import Any
 
 from hilsplc.contract.component import Status
 from hilsplc.errors import FaultError
-from hilsplc.scan.loop import sample_mask
+from hilsplc.scan.loop import one_scan, sample_mask
 from hilsplc.scan.overrun import OverrunMonitor
 from hilsplc.scan.plan import ScanPlan
 from hilsplc.scan.result import primed_read
-from hilsplc.scan.stop import StopNow
 from hilsplc.scan.timing import CHUNK, RunTiming
 from hilsplc.station.assembly import Assembly
 from hilsplc.station.image import STATUS_PREFIX
@@ -163,96 +162,20 @@ class TaskRun:
     def t_of(self, slot: int) -> float:
         return slot / self.rate if self.rate else round(slot * self.period, 9)
 
-    def scan(self, t: float, late: float, wake: float, perf: Callable[[], int] = time.perf_counter_ns,
-             total: Callable[..., float] = sum) -> None:
-        """One whole scan of this task at scan time ``t`` (the contract of the executive's scan); its
-        components stamped only in a sampled scan, as in :func:`hilsplc.scan.loop.scan_loop`."""
+    def scan(self, t: float, late: float, wake: float) -> None:
+        """One whole scan of this task at scan time ``t`` (:func:`hilsplc.scan.loop.one_scan`, the executive's
+        own scan), its components stamped on a sample of its scans."""
         plan = self.plan
         assert plan is not None
-        st_ = plan.stamps
-        stamps, i = st_.stamps, self.i
+        st_, i = plan.stamps, self.i
         st_.late[i] = late
         st_.wake[i] = wake
-        j = jb = self.j
-        self.jb = jb
-        image = plan._values
-        scans = self.scans
-        reads = self.reads
-        ph = -1  # the phase of an unsampled scan (as in hilsplc.scan.loop); -1: sampled
-        try:
-            stamps[j] = perf()
-            j += 1
-            if scans & self.mask:  # not sampled: the phases' stamps only
-                st_.sampled[i] = 0
-                n_in, n_blk, width = len(plan.in_fns), len(plan.blk_fns), st_.width
-                ph = 0
-                for k, fn in enumerate(reads):
-                    if st := fn(t):
-                        plan.input_status(k, st, scans)
-                if n_in:
-                    stamps[jb + n_in] = perf()
-                self.reads = plan.in_fns
-                ph = 1
-                for update in plan.blk_fns:
-                    update(t)
-                if n_blk:
-                    stamps[jb + n_in + n_blk] = perf()
-                ph = 2
-                if (s := total(image)) - s:
-                    plan.check_finite(image)
-                ph = 3
-                for k, write in enumerate(plan.out_fns):
-                    if st := write(t):
-                        plan.output_status(n_in + n_blk + k, st, scans)
-                ph = 4
-                for k, act in enumerate(plan.end_fns):
-                    if st := act(t):
-                        plan.output_status(n_in + n_blk + len(plan.out_fns) + k, st, scans)
-                if plan.out_fns or plan.end_fns:
-                    stamps[jb + width - 2] = perf()
-                j = jb + width - 1
-                ph = -1
-            else:
-                st_.sampled[i] = 1
-                for k, fn in enumerate(reads):
-                    st = fn(t)
-                    stamps[j] = perf()
-                    j += 1
-                    if st:
-                        plan.input_status(k, st, scans)
-                self.reads = plan.in_fns
-                for update in plan.blk_fns:
-                    update(t)
-                    stamps[j] = perf()
-                    j += 1
-                if (s := total(image)) - s:
-                    plan.check_finite(image)
-                for write in plan.out_fns:
-                    if st := write(t):
-                        plan.output_status(j - jb - 1, st, scans)
-                    stamps[j] = perf()
-                    j += 1
-                for act in plan.end_fns:
-                    if st := act(t):
-                        plan.output_status(j - jb - 1, st, scans)
-                    stamps[j] = perf()
-                    j += 1
-            if plan.row is not None:
-                plan.row(t)
-            if plan.marked:
-                plan.clear_marks()
-            stamps[j] = perf()
-            j += 1
-        except FaultError as exc:
-            raise plan.blame(exc, image, j - jb - 1 if ph < 0 else plan.position(ph, locals())) from exc
-        except StopNow:
-            raise
-        except (Exception, KeyboardInterrupt, SystemExit) as exc:  # plugin code: a fault of the component
-            phase, who = plan.who(j - jb - 1 if ph < 0 else plan.position(ph, locals()))
-            raise FaultError(f"{type(exc).__name__} in {phase} (task {self.name}): {exc}", component=who) from exc
-        self.j = j
+        st_.sampled[i] = sampled = not self.scans & self.mask
+        self.jb = self.j
+        self.j = one_scan(plan, self.reads, t, self.scans, self.j, sampled, task=self.name)
+        self.reads = plan.in_fns
         self.i = i + 1
-        self.scans = scans + 1
+        self.scans += 1
         self.t_last = t
 
     def fold(self) -> None:

@@ -93,6 +93,12 @@ def rate_args(period: float) -> list[str]:
             "--set", f"scan.overrun.max_scan_periods={round(LOAD_MARGIN / period)}",
             "--set", f"scan.overrun.max_consecutive={round(LOAD_MARGIN / period)}",
             "--set", f"scan.overrun.grace_scans={round(0.5 / period)}"]
+    return args + device_margins()
+
+
+def device_margins() -> list[str]:
+    """The devices' part of :func:`rate_args`: stale limits, drive heartbeats and SDO timeouts of LOAD_MARGIN."""
+    args = []
     for device in ("can0", "force", "wheel", "carriage", "x_scale", "z_scale"):
         args += ["--set", f"devices.{device}.stale_limit={LOAD_MARGIN} s"]
     for drive in ("wheel", "carriage"):
@@ -144,13 +150,7 @@ def test_the_emulated_rig_with_the_sensor_in_a_1khz_task_matches_the_simulation(
     margins = ["--set", f"tasks.hils.overrun={{max_consecutive: {round(LOAD_MARGIN / 0.1)}, "
                         f"max_scan_periods: {round(LOAD_MARGIN / 0.1)}, grace_scans: 5}}",
                "--set", f"tasks.fast.overrun={{max_consecutive: {round(LOAD_MARGIN / 1e-3)}, "
-                        f"max_scan_periods: {round(LOAD_MARGIN / 1e-3)}, grace_scans: 500}}"]
-    for device in ("can0", "force", "wheel", "carriage", "x_scale", "z_scale"):
-        margins += ["--set", f"devices.{device}.stale_limit={LOAD_MARGIN} s"]
-    for drive in ("wheel", "carriage"):
-        margins += ["--set", f"devices.{drive}.watchdog={LOAD_MARGIN} s",
-                    "--set", f"devices.{drive}.consumer_heartbeat={1.5 * LOAD_MARGIN} s",
-                    "--set", f"devices.{drive}.sdo_timeout={LOAD_MARGIN} s"]
+                        f"max_scan_periods: {round(LOAD_MARGIN / 1e-3)}, grace_scans: 500}}", *device_margins()]
     r = hilsplc("run", ROOT / "stations" / "emulated-rig-1khz-sensor.yaml", "--duration", DURATION, "--out", rig_run,
                 *margins, *emulator.station_args())
     assert r.returncode == 0, r.stderr
