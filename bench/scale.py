@@ -11,8 +11,9 @@ run in a bare Python loop in the same process. Printed per N and record format:
 * ``loop``: wall time of the scan loop per scan, from its first wait for a deadline to its last
   (start-up and close excluded);
 * ``blocks``: the bare loop's time per scan (the components' own calls);
-* ``record``: the record phase's mean per scan from the run's own timing (the cost on the scan thread),
-  and per signal;
+* ``record``: the record phase's mean per scan from the run's own timing, less the same phase's mean
+  without a record (the non-finite check of the image, and the stamp, which every scan has): the
+  record's cost on the scan thread, per scan and per signal;
 * ``executive``: loop minus bare loop minus record: what the executive adds around the calls, and that
   per component.
 
@@ -92,7 +93,7 @@ def one(n: int, fmt: str | None, scans: int, registry) -> dict:
                        csv_writer=st.record.csv_writer) if fmt else None
         res = Executive(assembly, recorder=rec, duration=scans * st.scan.period).run()
         loop = (clock.last - clock.first) / (clock.waits - 1)
-        record = res.summary["timing"]["phases"]["record"]["mean"] * 1e-6 if fmt else 0.0
+        record = res.summary["timing"]["phases"]["record"]["mean"] * 1e-6  # with no record: the check's
         b = bare(build(st, VirtualClock()), scans)
         return {"loop": loop, "bare": b, "record": record, "signals": len(assembly.image.names)}
     finally:
@@ -114,9 +115,14 @@ def main() -> None:
     verdicts = []
     for n in (int(x) for x in args.sizes.split(",")):
         one(n, None, 200, reg)  # warm-up
+        base = 0.0  # the record phase without a record (fmts[0] is None)
         for fmt in fmts:
             rs = [one(n, fmt, args.scans, reg) for _ in range(args.repeat)]
             loop, b, rec = (median([r[k] for r in rs]) for k in ("loop", "bare", "record"))
+            if fmt is None:
+                base, rec = rec, 0.0
+            else:
+                rec = max(0.0, rec - base)
             sigs = rs[0]["signals"]
             exe = loop - b - rec
             comps = n + 1

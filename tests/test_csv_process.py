@@ -174,3 +174,19 @@ def _alive(pid: int) -> bool:
     except ProcessLookupError:
         return False
     return not Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] == "Z"
+
+
+def test_a_helper_process_imports_what_the_run_imports(tmp_path, monkeypatch):
+    """The writers are ``python -m`` of a hilsplc module: a child started plainly finds nothing that the
+    run put on its ``sys.path`` itself (a source tree run from ``bench/``). module_argv gives it ours."""
+    from hilsplc.contract.child import module_argv
+    pkg = tmp_path / "only_here"
+    pkg.mkdir()
+    (pkg / "probe_child.py").write_text("import sys\nprint('found', *sys.argv[1:])\n")
+    monkeypatch.syspath_prepend(str(pkg))
+    plain = subprocess.run([sys.executable, "-m", "probe_child", "a"], capture_output=True, text=True,
+                           cwd=tmp_path)
+    assert plain.returncode != 0 and "No module named probe_child" in plain.stderr  # the old way: lost
+    ours = subprocess.run(module_argv("probe_child", "a", "b c"), capture_output=True, text=True, cwd=tmp_path)
+    assert ours.returncode == 0, ours.stderr
+    assert ours.stdout == "found a b c\n"

@@ -48,13 +48,13 @@ import os
 import select
 import struct
 import subprocess
-import sys
 import threading
 import time
 from collections import deque
 from collections.abc import Mapping
 from typing import Any
 
+from hilsplc.contract.child import module_argv
 from hilsplc.errors import UsageError
 from hilsplc.online.live_process import BACKLOG, EVENT, FRAME, HEADER, PARAMS, REPLY, SEQ, SNAPSHOT_OFFSET, STATUS
 from hilsplc.scan.online import ChangeRefused, Online
@@ -132,7 +132,7 @@ class LiveServer:
         self._shm_size = SNAPSHOT_OFFSET + 8 * (1 + len(image.names))
         os.ftruncate(self._shm_fd, self._shm_size)
         self._shm = mmap.mmap(self._shm_fd, self._shm_size)
-        self._proc = subprocess.Popen([sys.executable, "-m", "hilsplc.online.live_process", str(self._shm_fd)],
+        self._proc = subprocess.Popen(module_argv("hilsplc.online.live_process", str(self._shm_fd)),
                                       stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                       pass_fds=(self._shm_fd,))
         header = {"name": f"hilsplc {self.executive.assembly.station.name}", "host": self.host, "port": self.port,

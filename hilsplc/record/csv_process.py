@@ -1,17 +1,18 @@
-"""CSV tables written by a writer process (``record.csv_writer: process``): the scan thread only copies.
+"""CSV tables written by a writer process (``record.csv_writer: process``, the default): the scan thread only copies.
 
-With ``record.csv_writer: scan`` (the default) each row is formatted (``repr`` of every value) and
-written on the scan thread, about 450 ns a signal. With ``process``, the scan thread packs ``t`` and
-the row's values into a **ring of rows in shared memory** (one ``struct.pack_into``: about 6-8 ns a
-signal) and a writer process (``python -m hilsplc.record.csv_process``, in its own session,
-ignoring SIGINT, SIGTERM and SIGHUP) formats them exactly as the scan thread would (the files are
-byte-identical) and writes them to the files the recorder created, many rows a ``pwrite``.
+With ``record.csv_writer: scan`` each row is formatted (``repr`` of every value) and written on the scan
+thread, about 450 ns a signal. With ``process``, the scan thread packs ``t`` and the row's values into
+a **ring of rows in shared memory** (one ``struct.pack_into``: 7-13 ns a signal from 100 signals up,
+about 0.5 us a row at 10; ``bench/scale.py``) and a writer process (``python -m
+hilsplc.record.csv_process`` started with the run's ``sys.path``, :mod:`hilsplc.contract.child`; in its
+own session, ignoring SIGINT, SIGTERM and SIGHUP) formats them exactly as the scan thread would (the
+files are byte-identical) and writes them to the files the recorder created, many rows a ``pwrite``.
 
-Per table the ring is a memfd: a header of int64 words (``head``: rows the scan thread has
-committed, ``tail``: rows the writer has written, ``end``: the file's offset after its last complete
-row, ``close``: the recorder asks the writer to finish, ``failed``, ``errno``), a message area, and
-``capacity`` rows of float64. The scan thread writes a row's values, then ``head``; the writer reads
-up to ``head``, writes the rows, then ``end`` and ``tail``.
+Per table the ring is a memfd, its pages made at open (``MAP_POPULATE``): a header of int64 words
+(``head``: rows the scan thread has committed, ``tail``: rows the writer has written, ``end``: the
+file's offset after its last complete row, ``close``: the recorder asks the writer to finish,
+``failed``, ``errno``), a message area, and ``capacity`` rows of float64. The scan thread writes a
+row's values, then ``head``; the writer reads up to ``head``, writes the rows, then ``end`` and ``tail``.
 
 * **A killed run** (SIGKILL of the run's process): the writer sees its parent gone, writes every
   committed row, fsyncs and exits: nothing committed is lost. A kill of both (the unit's whole
@@ -38,6 +39,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from hilsplc.contract.child import module_argv
 from hilsplc.errors import RecordError
 
 HEAD, TAIL, END, CLOSE, FAILED, ERRNO = range(6)
@@ -51,6 +53,9 @@ IDLE = 0.002
 """Seconds the writer sleeps when no ring has a row for it."""
 CLOSE_WAIT = 30.0
 """Seconds close() waits for the writer to write what is left and exit."""
+MAP_FLAGS = mmap.MAP_SHARED | getattr(mmap, "MAP_POPULATE", 0)
+"""The ring's pages are made at open (MAP_POPULATE), not at the scan thread's first store to each: a
+first touch is a page fault of 2-10 us on a VM, about two a row at 1,000 signals, for the whole first lap."""
 
 
 def capacity_for(width: int) -> int:
@@ -79,7 +84,7 @@ class _Ring:
         self.fd = os.memfd_create("hilsplc-csv", 0)
         try:
             os.ftruncate(self.fd, size)
-            self.mm = mmap.mmap(self.fd, size)
+            self.mm = mmap.mmap(self.fd, size, flags=MAP_FLAGS)
         except OSError as exc:  # a file size limit (RLIMIT_FSIZE) or no memory: say so, not "scan.csv"
             os.close(self.fd)
             raise RecordError(f"the CSV writer's ring of {size} bytes ({self.capacity} rows) cannot be made: "
@@ -103,7 +108,7 @@ class CsvWriterProcess:
                                                     "capacity": r.capacity, "scan_column": r.spec.every > 1}
                                                    for r in self.rings]}
         fds = [x for r in self.rings for x in (r.fd, r.spec.fd)]
-        self.proc = subprocess.Popen([sys.executable, "-m", "hilsplc.record.csv_process", json.dumps(spec)],
+        self.proc = subprocess.Popen(module_argv("hilsplc.record.csv_process", json.dumps(spec)),
                                      pass_fds=fds, start_new_session=True, stdin=subprocess.DEVNULL,
                                      stdout=subprocess.DEVNULL)
         self.name = name
@@ -230,7 +235,7 @@ def serve(spec: dict[str, Any]) -> int:
     rings = []
     for s in spec["tables"]:
         size = DATA + 8 * s["width"] * s["capacity"]
-        mm = mmap.mmap(s["memfd"], size)
+        mm = mmap.mmap(s["memfd"], size, flags=MAP_FLAGS)
         rings.append({"mm": mm, "header": memoryview(mm)[:HEADER_WORDS * 8].cast("q"), "fd": s["fd"],
                       "width": s["width"], "cap": s["capacity"], "unpack": struct.Struct(f"{s['width']}d").unpack_from,
                       "scan": s["scan_column"], "done": False})

@@ -59,6 +59,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, BinaryIO
 
+from hilsplc.contract.child import module_argv
 from hilsplc.station.image import ProcessImage
 
 MCAP_FILE = "scan.mcap"
@@ -152,7 +153,7 @@ class McapSink:
         self._fd = os.open(MCAP_FILE, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644, dir_fd=self.dirfd)
         header = {"fd": self._fd, "names": ["t", *self.image.names], "schema": json_schema(self.image),
                   "library": f"hilsplc {__version__}", "flush_interval": self.flush_interval, "fsync": self.fsync}
-        self.proc = subprocess.Popen([sys.executable, "-m", "hilsplc.record.mcap_file"], stdin=subprocess.PIPE,
+        self.proc = subprocess.Popen(module_argv("hilsplc.record.mcap_file"), stdin=subprocess.PIPE,
                                      stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, pass_fds=(self._fd,),
                                      start_new_session=True)
         self._send(json.dumps(header).encode() + b"\n")
