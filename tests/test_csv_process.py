@@ -70,8 +70,8 @@ def test_a_dead_writer_is_seen_by_health_and_faults_the_record(tmp_path):
 
 
 def test_a_writer_that_falls_behind_a_whole_ring_raises_record_error(tmp_path, monkeypatch):
-    import hilsplc.record.csv_process as cp
-    monkeypatch.setattr(cp, "capacity_for", lambda width: 8)
+    import hilsplc.record.ring as ring
+    monkeypatch.setattr(ring, "capacity_for", lambda width: 8)
     session = Session(EXP1, overrides=["record.csv_writer=process"])
     rec = session.recorder(tmp_path / "run")
     rec.open({"station": "x", "ended": None})

@@ -42,7 +42,7 @@ from typing import TYPE_CHECKING, Any, TextIO, TypeVar
 
 from hilsplc.errors import UsageError
 from hilsplc.record.recorder import Recorder
-from hilsplc.record.task_tables import picker
+from hilsplc.record.ring import picker
 from hilsplc.scan.tasks import record_every, record_layout
 
 if TYPE_CHECKING:

@@ -28,10 +28,8 @@ row's values, then ``head``; the writer reads up to ``head``, writes the rows, t
 from __future__ import annotations
 
 import json
-import mmap
 import os
 import signal
-import struct
 import subprocess
 import sys
 import time
@@ -41,25 +39,12 @@ from typing import Any
 
 from hilsplc.contract.child import module_argv
 from hilsplc.errors import RecordError
+from hilsplc.record.ring import CLOSE, END, FAILED, HEAD, TAIL, Ring, RingReader
 
-HEAD, TAIL, END, CLOSE, FAILED, ERRNO = range(6)
-HEADER_WORDS = 8
-MESSAGE = 512
-"""Bytes of the failure message area after the header words."""
-DATA = HEADER_WORDS * 8 + MESSAGE
-RING_BYTES = 64 << 20
-"""The most a table's ring takes (its capacity is what fits, between 1,024 and 65,536 rows)."""
 IDLE = 0.002
 """Seconds the writer sleeps when no ring has a row for it."""
 CLOSE_WAIT = 30.0
 """Seconds close() waits for the writer to write what is left and exit."""
-MAP_FLAGS = mmap.MAP_SHARED | getattr(mmap, "MAP_POPULATE", 0)
-"""The ring's pages are made at open (MAP_POPULATE), not at the scan thread's first store to each: a
-first touch is a page fault of 2-10 us on a VM, about two a row at 1,000 signals, for the whole first lap."""
-
-
-def capacity_for(width: int) -> int:
-    return max(1024, min(65_536, RING_BYTES // (8 * width)))
 
 
 @dataclass
@@ -75,39 +60,24 @@ class TableSpec:
     """The file's offset after its header."""
 
 
-class _Ring:
-    def __init__(self, spec: TableSpec, n_values: int):
-        self.spec = spec
-        self.width = 1 + (spec.every > 1) + n_values
-        self.capacity = capacity_for(self.width)
-        size = DATA + 8 * self.width * self.capacity
-        self.fd = os.memfd_create("hilsplc-csv", 0)
-        try:
-            os.ftruncate(self.fd, size)
-            self.mm = mmap.mmap(self.fd, size, flags=MAP_FLAGS)
-        except OSError as exc:  # a file size limit (RLIMIT_FSIZE) or no memory: say so, not "scan.csv"
-            os.close(self.fd)
-            raise RecordError(f"the CSV writer's ring of {size} bytes ({self.capacity} rows) cannot be made: "
-                              f"{exc.strerror or exc} (record.csv_writer: scan needs none)") from None
-        self.header = memoryview(self.mm)[:HEADER_WORDS * 8].cast("q")
-        self.header[END] = spec.end
-
-    def close(self) -> None:
-        self.header.release()
-        self.mm.close()
-        os.close(self.fd)
-
-
 class CsvWriterProcess:
     """The parent's side: the rings, the writer process, the scan thread's rows (see the module docstring)."""
 
     def __init__(self, tables: Sequence[TableSpec], values: list[float], name: str = "scan.csv"):
         self.values = values
-        self.rings = [_Ring(t, len(values) if t.columns is None else len(t.columns)) for t in tables]
-        spec = {"parent": os.getpid(), "tables": [{"memfd": r.fd, "fd": r.spec.fd, "width": r.width,
-                                                    "capacity": r.capacity, "scan_column": r.spec.every > 1}
-                                                   for r in self.rings]}
-        fds = [x for r in self.rings for x in (r.fd, r.spec.fd)]
+        self.tables = list(tables)
+        self.rings: list[Ring] = []
+        try:
+            for t in self.tables:
+                n = len(values) if t.columns is None else len(t.columns)
+                self.rings.append(Ring(1 + (t.every > 1) + n, end=t.end, what="the CSV writer"))
+        except RecordError as exc:
+            for ring in self.rings:
+                ring.close()
+            raise RecordError(f"{exc} (record.csv_writer: scan needs none)") from None
+        spec = {"parent": os.getpid(), "tables": [{**r.spec(), "fd": t.fd, "scan_column": t.every > 1}
+                                                   for r, t in zip(self.rings, self.tables)]}
+        fds = [x for r, t in zip(self.rings, self.tables) for x in (r.fd, t.fd)]
         self.proc = subprocess.Popen(module_argv("hilsplc.record.csv_process", json.dumps(spec)),
                                      pass_fds=fds, start_new_session=True, stdin=subprocess.DEVNULL,
                                      stdout=subprocess.DEVNULL)
@@ -115,51 +85,16 @@ class CsvWriterProcess:
 
     def row(self, k: int) -> Callable[[float], None]:
         """The scan thread's ``row(t)`` of table ``k``: one pack of its values into the ring."""
-        ring = self.rings[k]
-        spec, header, mm, cap, values = ring.spec, ring.header, ring.mm, ring.capacity, self.values
-        pack = struct.Struct(f"{ring.width}d").pack_into
-        stride = 8 * ring.width
-        every = spec.every
-        from hilsplc.record.task_tables import picker
-        whole = spec.columns is None
-        pick: Callable[[list[float]], Sequence[float]] = (lambda v: v) if whole else picker(spec.columns or ())
-        n = tail = calls = 0  # rows pushed, the writer's tail as last read, calls (scans) so far
-
-        def behind() -> None:
-            raise RecordError(self.check() or f"{self.name}: the CSV writer process fell behind by {cap} "
-                              "rows (it writes the record; the disk or the machine is too slow)")
-
-        def row(t: float) -> None:  # every scan's row
-            nonlocal n, tail
-            if n - tail >= cap:
-                tail = header[TAIL]
-                if n - tail >= cap:
-                    behind()
-            pack(mm, DATA + (n % cap) * stride, t, *(values if whole else pick(values)))
-            n += 1
-            header[HEAD] = n
-
-        def every_row(t: float) -> None:  # every N-th scan's row, with its number
-            nonlocal n, tail, calls
-            c = calls
-            calls = c + 1
-            if c % every:
-                return
-            if n - tail >= cap:
-                tail = header[TAIL]
-                if n - tail >= cap:
-                    behind()
-            pack(mm, DATA + (n % cap) * stride, t, c, *(values if whole else pick(values)))
-            n += 1
-            header[HEAD] = n
-
-        return row if every == 1 else every_row
+        ring, spec = self.rings[k], self.tables[k]
+        return ring.bind_row(self.values, lambda: self.check() or (
+            f"{self.name}: the CSV writer process fell behind by {ring.capacity} rows (it writes the record; "
+            "the disk or the machine is too slow)"), columns=spec.columns, every=spec.every)
 
     def check(self) -> str | None:
         """None while the writer is fine, else why not (it failed to write, or died)."""
         for ring in self.rings:
-            if ring.header[FAILED]:
-                return ring.mm[HEADER_WORDS * 8:DATA].rstrip(b"\0").decode("utf-8", "replace")
+            if (why := ring.failure()) is not None:
+                return why
         code = self.proc.poll()
         if code is not None and not all(r.header[CLOSE] for r in self.rings):
             return f"the CSV writer process ended early (exit status {code}): the record is incomplete"
@@ -204,16 +139,13 @@ class CsvWriterProcess:
 
 # ---- the writer process ----------------------------------------------------------------------
 
-def _fail(mm: mmap.mmap, header: Any, exc: OSError, fd: int, end: int) -> None:
+def _fail(ring: RingReader, exc: OSError, fd: int, end: int) -> None:
     try:
         os.ftruncate(fd, end)
     except OSError:
         pass
     path = os.readlink(f"/proc/self/fd/{fd}") if os.path.exists(f"/proc/self/fd/{fd}") else f"fd {fd}"
-    msg = f"{path}: {exc.strerror or exc}".encode("utf-8", "replace")[:MESSAGE - 1]
-    mm[HEADER_WORDS * 8:HEADER_WORDS * 8 + len(msg)] = msg
-    header[ERRNO] = exc.errno or 0
-    header[FAILED] = 1
+    ring.fail(f"{path}: {exc.strerror or exc}", exc.errno or 0)
 
 
 def _write(fd: int, data: bytes, offset: int) -> int:
@@ -232,59 +164,49 @@ def serve(spec: dict[str, Any]) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGXFSZ):
         signal.signal(sig, signal.SIG_IGN)  # the run's shutdown ends it, through close; a file size limit is EFBIG
     parent = int(spec["parent"])  # the run's pid, given: it may be dead already when this process starts
-    rings = []
-    for s in spec["tables"]:
-        size = DATA + 8 * s["width"] * s["capacity"]
-        mm = mmap.mmap(s["memfd"], size, flags=MAP_FLAGS)
-        rings.append({"mm": mm, "header": memoryview(mm)[:HEADER_WORDS * 8].cast("q"), "fd": s["fd"],
-                      "width": s["width"], "cap": s["capacity"], "unpack": struct.Struct(f"{s['width']}d").unpack_from,
-                      "scan": s["scan_column"], "done": False})
+    rings = [(RingReader(s), s["fd"], s["scan_column"]) for s in spec["tables"]]
+    done = [False] * len(rings)
     fr, join = float.__repr__, ",".join
     while True:
         busy = False
         orphan = os.getppid() != parent
-        for r in rings:
-            header = r["header"]
-            if r["done"] or header[FAILED]:
+        for i, (ring, fd, scan_column) in enumerate(rings):
+            header = ring.header
+            if done[i] or header[FAILED]:
                 continue
-            head, tail = header[HEAD], header[TAIL]
-            if head > tail:
+            n, rows = ring.rows(4096)
+            if n:
                 busy = True
-                n = min(head - tail, 4096)
-                lines = []
-                unpack, mm, cap, stride = r["unpack"], r["mm"], r["cap"], 8 * r["width"]
-                for k in range(tail, tail + n):
-                    row = unpack(mm, DATA + (k % cap) * stride)
-                    if r["scan"]:
-                        lines.append(f"{row[0]!r},{int(row[1])},{join(map(fr, row[2:]))}\n")
-                    else:
-                        lines.append(f"{row[0]!r},{join(map(fr, row[1:]))}\n")
+                if scan_column:
+                    lines = [f"{row[0]!r},{int(row[1])},{join(map(fr, row[2:]))}\n" for row in rows]
+                else:
+                    lines = [f"{row[0]!r},{join(map(fr, row[1:]))}\n" for row in rows]
                 end = header[END]
                 try:
-                    header[END] = end = _write(r["fd"], "".join(lines).encode(), end)
+                    header[END] = end = _write(fd, "".join(lines).encode(), end)
                 except OSError:  # the batch did not fit: row by row, as the scan thread would, up to the error
                     for k, line in enumerate(lines):
                         try:
-                            end = _write(r["fd"], line.encode(), end)
+                            end = _write(fd, line.encode(), end)
                         except OSError as exc:
-                            header[TAIL] = tail + k
+                            ring.done(k)
                             header[END] = end
-                            _fail(mm, header, exc, r["fd"], end)
+                            _fail(ring, exc, fd, end)
                             break
                     if header[FAILED]:
                         continue
                     header[END] = end
-                header[TAIL] = tail + n
+                ring.done(n)
             elif header[CLOSE] or orphan:
-                r["done"] = True
-        if all(r["done"] or r["header"][FAILED] for r in rings):
+                done[i] = True
+        if all(d or r.header[FAILED] for d, (r, _, _) in zip(done, rings)):
             break
         if not busy:
             time.sleep(IDLE)
     if os.getppid() != parent:  # the run was killed: what was written must outlive the machine too
-        for r in rings:
+        for _, fd, _ in rings:
             try:
-                os.fsync(r["fd"])
+                os.fsync(fd)
             except OSError:
                 pass
     return 0

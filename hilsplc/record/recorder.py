@@ -42,7 +42,7 @@ from hilsplc.record.files import make_dirs as _make_dirs
 from hilsplc.record.files import why as _why
 from hilsplc.record.files import write_all as _write_all
 from hilsplc.record.mcap_file import MCAP_FILE, THREAD_JOIN, McapSink, stop_thread
-from hilsplc.record.task_tables import SCAN_COLUMN, CsvTable, csv_row, picker, table_name
+from hilsplc.record.task_tables import SCAN_COLUMN, CsvTable, csv_row, table_name
 from hilsplc.station.image import ProcessImage
 from hilsplc.station.spec import RECORD_FORMATS
 
@@ -270,7 +270,7 @@ class Recorder:
         join = ",".join
         fr = float.__repr__  # a value that is not a float is an error here, never a malformed row
         if self.every > 1 or self.columns is not None:  # decimated (with the scan's number), or some columns
-            return csv_row(fd, values, None if self.columns is None else picker(self.columns), self.every,
+            return csv_row(fd, values, self.columns, self.every,
                            lambda: self._end, self._wrote, self._short)
 
         def row(t: float) -> None:

@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Sequence
-from operator import itemgetter
 from pathlib import Path
 from typing import NoReturn
 
 from hilsplc.errors import RecordError
 from hilsplc.record.files import file_id, why, write_all
+from hilsplc.record.ring import picker
 
 
 def table_name(task: str) -> str:
@@ -30,14 +30,15 @@ SCAN_COLUMN = "scan[1]"
 """The column after ``t`` of a decimated table (``record.every`` > 1): the scan's number, from 0."""
 
 
-def csv_row(fd: int, values: list[float], pick: Callable[[list[float]], Sequence[float]] | None, every: int,
+def csv_row(fd: int, values: list[float], columns: Sequence[int] | None, every: int,
             end: Callable[[], int], wrote: Callable[[int], None],
             failed: Callable[[bytes, int, int, OSError | None], None]) -> Callable[[float], None]:
-    """The per-scan ``row(t)`` of a CSV table on ``fd``: ``t``, then ``pick(values)`` (all of ``values`` when
+    """The per-scan ``row(t)`` of a CSV table on ``fd``: ``t``, then the ``columns`` of ``values`` (all of them when
     None), one ``pwrite`` at ``end()``, then ``wrote(new end)``; a short or failed write goes to ``failed(data,
     written, offset, exc)`` (which writes the rest or raises). With ``every`` > 1, only every ``every``-th call
     writes, with the call's number (the scan's, from 0) after ``t``."""
     pwrite, join, fr = os.pwrite, ",".join, float.__repr__  # a value that is not a float fails, never malformed
+    pick = None if columns is None else picker(columns)
     k = 0
 
     def row(t: float) -> None:
@@ -59,14 +60,6 @@ def csv_row(fd: int, values: list[float], pick: Callable[[list[float]], Sequence
         wrote(off + len(data))
 
     return row
-
-
-def picker(columns: Sequence[int]) -> Callable[[list[float]], Sequence[float]]:
-    """A function returning ``values[c] for c in columns`` as one sequence (one C call)."""
-    if len(columns) == 1:
-        c = columns[0]
-        return lambda values: (values[c],)
-    return itemgetter(*columns)
 
 
 class CsvTable:
@@ -98,7 +91,7 @@ class CsvTable:
 
     def bind_row(self) -> Callable[[float], None]:
         """The per-scan ``row(t)`` of this table."""
-        return csv_row(self.fd, self.values, picker(self.columns), self.every, lambda: self.end,
+        return csv_row(self.fd, self.values, self.columns, self.every, lambda: self.end,
                        self._wrote, self._short)
 
     def _wrote(self, end: int) -> None:
