@@ -15,6 +15,7 @@ from mcap.reader import make_reader
 from hilsplc.cli import main
 from hilsplc.contract.clock import VirtualClock
 from hilsplc.errors import StationError
+from hilsplc.record.ring import TAIL
 from hilsplc.record.recorder import Recorder
 from hilsplc.scan.stop import StopRequest
 from hilsplc.station.assembly import build
@@ -87,12 +88,13 @@ def test_rows_go_to_the_writer_process_while_the_run_goes_on(registry, tmp_path)
     rec, image = recorder(registry, tmp_path)
     sink = rec.mcap
     assert sink is not None and sink.proc is not None and sink.proc.pid != os.getpid()
+    rec.start(time.time_ns())  # the writer process holds the rows until it knows their log times' origin
     row = rec.bind_row()
     for k in range(50):
         image.values[0] = float(k)
         row(k * 0.1)
-    wait_until(lambda: sink.sent == 50)  # sent by the feeder thread, off the scan path
-    assert not sink.rows
+    assert sink.ring is not None
+    wait_until(lambda: sink.ring.header[TAIL] == 50)  # taken from the ring by the writer process while the run lasts
     assert rec.close({"station": "t", "ended": "duration", "scans": 50}) == []
     messages, attachments, _ = read_mcap(tmp_path / "run" / "scan.mcap")
     assert [json.loads(m.data)["t"] for _, _, m in messages] == [k * 0.1 for k in range(50)]
@@ -106,7 +108,6 @@ def test_when_the_run_dies_the_writer_process_finishes_the_file(registry, tmp_pa
     row = rec.bind_row()
     for k in range(20):
         row(k * 0.1)
-    sink.feed()
     sink.proc.stdin.close()  # what the writer process sees when the run is killed
     assert sink.proc.wait(timeout=30) == 0
     messages, attachments, _ = read_mcap(tmp_path / "run" / "scan.mcap")  # indexed: summary section, footer
@@ -204,7 +205,8 @@ def test_a_sigkilled_run_leaves_a_finished_mcap_with_its_rows(tmp_path):
 
     messages, attachments, _ = wait_until(finished, 30, interval=0.05)
     lines = csv.read_text().splitlines()[1:]
-    assert len(lines) - 100 <= len(messages) <= len(lines) and not attachments  # 0.05 s of rows (more under load)
+    # every row: the writer process drains the ring (the CSV's ring is filled first in a scan: one row more at most)
+    assert len(lines) - 1 <= len(messages) <= len(lines) and not attachments
     for (_, _, msg), line in zip(messages, lines):
         assert list(json.loads(msg.data).values()) == [float(x) for x in line.split(",")]
 

@@ -24,42 +24,43 @@ a station asking for it without the package is refused at load, see :func:`mcap_
 **Off the scan path, and out of the process.** Encoding a row as JSON and as an MCAP record
 costs ~20 us of Python: done in a thread of the run's process it would hold the interpreter
 lock in bursts and make the scan thread late (a CPU-busy thread moved the lateness p50 from
-~50 us to ~3 ms, measured on these machines). So the scan path only appends ``t`` and the
-values, packed as native doubles, to a flat ``bytearray`` (one pack, one append); a feeder
-thread takes the whole rows queued every ``FEED_INTERVAL`` seconds (one copy of their bytes, then
-a pipe write that releases the lock) and
-sends them to a **writer process** (``python -m hilsplc.record.mcap_file``, in its own session, ignoring
-SIGINT, SIGTERM and SIGHUP: it ends when its input does), which writes the MCAP file the
-recorder created and passed to it, as one complete chunk every ``flush_interval`` seconds (at
-most 1 s: the recorder's ``fsync_interval`` when shorter; fsynced when ``fsync``). A killed run:
-the writer process reads what it was sent, then finishes the file (summary section and footer,
-without the run summary): ``scan.mcap`` lacks the rows of the last ``FEED_INTERVAL`` at most;
-``scan.csv`` lacks none (choose ``both`` when the record must lose nothing). A run killed
-**together with** its writer process (a SIGKILL of the unit's cgroup) leaves ``scan.mcap``
-without its footer, holding every row up to the last flush (about a second before the kill) in
-whole chunks: ``hilsplc recover RUN_DIR`` (:mod:`hilsplc.record.recover`) makes it a complete
-MCAP again, and ``hilsplc status`` says when a run needs it. A writer process that fails or
-dies is reported through ``on_fail`` (the recorder's
-health: the run faults with component ``record``) and by :meth:`McapSink.close`.
+~50 us to ~3 ms, measured on these machines). So the scan path only packs ``t`` and the values
+into a **ring of rows in shared memory** (:mod:`hilsplc.record.ring`, one ``struct.pack_into``,
+as the CSV writer process's), and a **writer process** (``python -m hilsplc.record.mcap_file``, with
+the run's ``sys.path``; in its own session, ignoring SIGINT, SIGTERM and SIGHUP) reads the rows from
+the ring and writes the MCAP file the recorder created and passed to it, as one complete chunk every
+``flush_interval`` seconds (at most 1 s: the recorder's ``fsync_interval`` when shorter; fsynced
+when ``fsync``). The few other records (the start time, the online changes, the summary) go
+through a pipe; the writer ends when the pipe does. No thread of the run takes part.
+
+A killed run (SIGKILL of the run's process): its end of the pipe closes, the writer process writes
+every row the scan thread had committed to the ring, then finishes the file (summary section and
+footer, without the run summary): ``scan.mcap`` lacks none of the rows. A run killed **together
+with** its writer process (a SIGKILL of the unit's cgroup) leaves ``scan.mcap`` without its footer,
+holding every row up to the last flush (about a second before the kill) in whole chunks:
+``hilsplc recover RUN_DIR`` (:mod:`hilsplc.record.recover`) makes it a complete MCAP again, and
+``hilsplc status`` says when a run needs it. A writer process that fails or dies is reported by
+:meth:`McapSink.check` (the recorder's health: the run faults with component ``record`` at its next
+beat; a ring left full by a dead writer faults the scan's row at once) and by :meth:`McapSink.close`.
 """
 from __future__ import annotations
 
-import errno
 import json
 import math
 import os
+import select
 import signal
 import struct
 import subprocess
 import sys
 import threading
 import time
-from collections import deque
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
 from hilsplc.contract.child import module_argv
+from hilsplc.record.ring import HEAD, TAIL, Ring, RingReader
 from hilsplc.station.image import ProcessImage
 
 MCAP_FILE = "scan.mcap"
@@ -98,22 +99,23 @@ def json_schema(image: ProcessImage) -> dict[str, Any]:
             "properties": props, "required": list(props)}
 
 
-FEED_INTERVAL = 0.05
-"""Seconds between two batches of rows sent to the writer process."""
 CLOSE_TIMEOUT = 60.0
 """Seconds close() waits for the writer process to write what it was sent and finish the file."""
-_BATCH, _SUMMARY, _START, _CHANGE = b"R", b"S", b"T", b"C"  # the records of the pipe: a batch of rows,
-# the run summary, the start time (UNIX ns of t = 0) and an online change
-_COUNT, _LENGTH = struct.Struct("<I"), struct.Struct("<Q")
+IDLE = 0.005
+"""Seconds the writer process waits on its pipe when the ring has no row for it."""
+_SUMMARY, _START, _CHANGE = b"S", b"T", b"C"  # the records of the pipe: the run summary, the start time
+# (UNIX ns of t = 0) and an online change, each a tag, a length and its bytes
+_LENGTH = struct.Struct("<Q")
 
 
 class McapSink:
     """Writes ``scan.mcap`` in the run directory open as ``dirfd`` (see the module docstring).
 
-    ``open()`` creates the file (it must not exist), starts the writer process and the feeder
-    thread (raises OSError); ``bind_row()`` returns the per-scan ``row(t)``; ``check()`` says what
-    went wrong so far (None: nothing); ``close(summary)`` returns the problems (never raises for an
-    OSError); ``abort()`` stops everything without finishing the file (a failed ``Recorder.open``).
+    ``open()`` creates the file (it must not exist), the ring and the writer process (raises OSError
+    or RecordError); ``start(start_ns)`` gives the log times' origin (before the first row);
+    ``bind_row()`` returns the per-scan ``row(t)``; ``check()`` says what went wrong so far (None:
+    nothing); ``close(summary)`` returns the problems (never raises for an OSError); ``abort()`` stops
+    everything without finishing the file (a failed ``Recorder.open``).
     """
 
     def __init__(self, dirfd: int, run_dir: Path, image: ProcessImage, *, flush_interval: float, fsync: bool,
@@ -124,91 +126,63 @@ class McapSink:
         self.flush_interval = flush_interval
         self.fsync = fsync
         self.on_fail = on_fail
-        self.rows = bytearray()
-        """The queued rows, native doubles (``t`` then every value), whole rows only."""
-        """The rows queued for the writer process, flat: ``t`` then the values, row after row."""
-        self._width = 1 + len(image.names)
-        self.sent = 0
-        """Rows sent to the writer process so far."""
         self.proc: subprocess.Popen[bytes] | None = None
+        self.ring: Ring | None = None
         self._fd = -1
-        self._lock = threading.Lock()  # one feed at a time: the thread's or close()'s
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         self._failed: str | None = None
-        self.start_ns: int | None = None
-        """UNIX time [ns] of the first scan's deadline (set by the recorder before the first row)."""
-        self._start_sent = False
-        self.changes: deque[bytes] = deque()
-        """Online changes queued for the writer process (JSON; appended on the scan thread)."""
-
-    def change(self, entry: Mapping[str, Any]) -> None:
-        """Queue an online change for the ``changes`` topic (a deque append: the feeder sends it)."""
-        self.changes.append(json.dumps(entry, default=str).encode())
+        self._out = bytearray()
+        """Bytes for the pipe not yet taken by it (it is non-blocking while the run lasts)."""
 
     def open(self) -> None:
-        """Create ``scan.mcap``, start the writer process and the feeder thread. Raises OSError."""
+        """Create ``scan.mcap``, the ring and the writer process. Raises OSError or RecordError."""
         from hilsplc import __version__
 
         self._fd = os.open(MCAP_FILE, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644, dir_fd=self.dirfd)
-        header = {"fd": self._fd, "names": ["t", *self.image.names], "schema": json_schema(self.image),
-                  "library": f"hilsplc {__version__}", "flush_interval": self.flush_interval, "fsync": self.fsync}
+        self.ring = Ring(1 + len(self.image.names), what="the MCAP writer")
+        header = {"fd": self._fd, "ring": self.ring.spec(), "names": ["t", *self.image.names],
+                  "schema": json_schema(self.image), "library": f"hilsplc {__version__}",
+                  "flush_interval": self.flush_interval, "fsync": self.fsync}
         self.proc = subprocess.Popen(module_argv("hilsplc.record.mcap_file"), stdin=subprocess.PIPE,
-                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, pass_fds=(self._fd,),
-                                     start_new_session=True)
-        self._send(json.dumps(header).encode() + b"\n")
-        self._thread = threading.Thread(target=self._loop, name="hilsplc-mcap", daemon=True)
-        self._thread.start()
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                     pass_fds=(self._fd, self.ring.fd), start_new_session=True)
+        self._queue(json.dumps(header).encode() + b"\n")
+
+    def start(self, start_ns: int) -> None:
+        """The UNIX time [ns] of the first scan's deadline: the log times count from it (the writer process
+        holds the rows until it has it; without one, until the run closes, then from 0)."""
+        self._queue(_START + _LENGTH.pack(_LENGTH.size) + _LENGTH.pack(start_ns))
+
+    def change(self, entry: Mapping[str, Any]) -> None:
+        """An online change for the ``changes`` topic (on the scan thread: one non-blocking pipe write)."""
+        blob = json.dumps(entry, default=str).encode()
+        self._queue(_CHANGE + _LENGTH.pack(len(blob)) + blob)
 
     def bind_row(self) -> Callable[[float], None]:
-        """The per-scan ``row(t)``: ``t`` and the values packed and appended to the queue (one pack, one
-        append: a whole row at once, no object per value); the feeder thread takes whole rows only."""
-        rows, pack, values = self.rows, struct.Struct(f"{self._width}d").pack, self.image.values
+        """The per-scan ``row(t)``: ``t`` and the values packed into the ring (one ``pack_into``)."""
+        assert self.ring is not None, "open() first"
+        ring = self.ring
+        return ring.bind_row(self.image.values, lambda: self.check() or (
+            f"{self.path}: the MCAP writer process fell behind by {ring.capacity} rows (the disk or the machine "
+            "is too slow)"))
 
-        def row(t: float) -> None:
-            rows.extend(pack(t, *values))
+    def _queue(self, data: bytes) -> None:
+        self._out += data
+        self._flush()
 
-        return row
-
-    def _send(self, data: bytes) -> None:
+    def _flush(self, *, block: bool = False) -> None:
+        """Give the pipe what it takes now (everything, with ``block``). A closed pipe is a failure."""
         stdin = self.proc.stdin if self.proc is not None else None
-        if stdin is None or stdin.closed:
-            raise BrokenPipeError(errno.EPIPE, "the pipe to the MCAP writer process is closed")
+        if not self._out or self._failed is not None or stdin is None or stdin.closed:
+            return
         fd = stdin.fileno()
-        view = memoryview(data)
-        while view:
-            view = view[os.write(fd, view):]
-
-    def feed(self) -> None:
-        """Send every queued row to the writer process as one batch. Raises OSError."""
-        with self._lock:
-            if not self._start_sent and self.start_ns is not None:
-                self._send(_START + _LENGTH.pack(self.start_ns))
-                self._start_sent = True
-            rows, width = self.rows, 8 * self._width
-            n = len(rows) // width  # whole rows (the scan thread appends a row at once)
-            if n and not self._start_sent:  # rows before a start time (a recorder used without one)
-                self._send(_START + _LENGTH.pack(0))
-                self._start_sent = True
-            if n:
-                data = bytes(rows[:n * width])  # native doubles: the writer process runs on this machine
-                del rows[:n * width]
-                self._send(_BATCH + _COUNT.pack(n) + data)
-                self.sent += n
-            while self.changes:
-                blob = self.changes.popleft()
-                self._send(_CHANGE + _LENGTH.pack(len(blob)) + blob)
-
-    def _loop(self) -> None:
-        rows = self.rows
-        while not self._stop.wait(FEED_INTERVAL):
-            if self._failed is not None:  # the writer is gone: drop the rows queued until the run faults
-                del rows[:len(rows) // (8 * self._width) * 8 * self._width]
-                continue
-            try:
-                self.feed()
-            except OSError:
-                self._fail(self._ended() or f"{self.path}: the MCAP writer process stopped reading")
+        os.set_blocking(fd, block)
+        try:
+            while self._out:
+                del self._out[:os.write(fd, self._out)]
+        except BlockingIOError:
+            pass  # the rest at the next change, check or close
+        except OSError:
+            self._fail(self._ended() or f"{self.path}: the MCAP writer process stopped reading")
 
     def _fail(self, reason: str) -> None:
         if self._failed is None:
@@ -237,7 +211,8 @@ class McapSink:
             return self._failed
         if self._fd < 0:
             return None
-        if self._thread is not None and (why := self._ended(wait=0)) is not None:
+        self._flush()
+        if (why := self._ended(wait=0)) is not None:
             self._fail(why)
             return why
         try:
@@ -255,22 +230,15 @@ class McapSink:
         return None
 
     def close(self, summary: dict[str, Any] | None) -> list[str]:
-        """Send the rows left and the summary, wait for the writer process to finish the file (up to
-        CLOSE_TIMEOUT s). Returns the problems (empty when every row is in the file)."""
-        if not stop_thread(self._stop, self._thread):
-            self._fail(f"{self.path}: the MCAP feeder thread did not return within {THREAD_JOIN:g} s")
-        self._thread = None
+        """Send the summary, close the pipe, wait for the writer process to write every row and finish the
+        file (up to CLOSE_TIMEOUT s). Returns the problems (empty when every row is in the file)."""
         proc = self.proc
         if proc is None:
             return []
-        try:
-            if self._failed is None:
-                self.feed()
-                if summary is not None:
-                    blob = json.dumps(summary, default=str).encode()
-                    self._send(_SUMMARY + _LENGTH.pack(len(blob)) + blob)
-        except OSError:
-            self._fail(self._ended() or f"{self.path}: the MCAP writer process stopped reading")
+        if summary is not None:
+            blob = json.dumps(summary, default=str).encode()
+            self._out += _SUMMARY + _LENGTH.pack(len(blob)) + blob
+        self._flush(block=True)
         if proc.stdin is not None:
             try:
                 proc.stdin.close()
@@ -283,15 +251,13 @@ class McapSink:
             except subprocess.TimeoutExpired:
                 self._fail(f"{self.path}: the MCAP writer process did not finish within {CLOSE_TIMEOUT:g} s")
         problems = [self._failed] if self._failed else []
+        if self.ring is not None and (head := self.ring.header[HEAD]) != (tail := self.ring.header[TAIL]):
+            problems.append(f"{self.path}: {tail} of the {head} rows recorded were written")
         self.abort()
-        if problems and self.sent:
-            queued = len(self.rows) // (8 * self._width)
-            problems.append(f"{self.path}: may lack rows of the {self.sent + queued} recorded")
         return problems
 
     def abort(self) -> None:
-        """Stop the feeder thread, kill the writer process if it still runs, close the file; idempotent."""
-        self._stop.set()
+        """Kill the writer process if it still runs, free the ring, close the file; idempotent."""
         proc, self.proc = self.proc, None
         if proc is not None:
             if proc.poll() is None:
@@ -303,19 +269,53 @@ class McapSink:
                         f.close()
                     except OSError:
                         pass
+        if self.ring is not None:
+            self.ring.close()
+            self.ring = None
         if self._fd >= 0:
             os.close(self._fd)
             self._fd = -1
 
 
-def write_mcap(inp: BinaryIO) -> None:
-    """The writer process: read the header line, then batches of rows and the summary from ``inp``
-    until its end; write them to the file descriptor the header names; finish the file."""
+class _Pipe:
+    """The writer process's end of the pipe: the records that arrived, without blocking for longer than asked."""
+
+    def __init__(self, fd: int):
+        self.fd, self.buf, self.eof = fd, bytearray(), False
+
+    def take(self, timeout: float) -> list[tuple[bytes, bytes]]:
+        """Wait up to ``timeout`` s for bytes, read what is there; the whole records (tag, payload) so far."""
+        if not self.eof and select.select([self.fd], [], [], timeout)[0]:
+            data = os.read(self.fd, 1 << 16)
+            self.eof = not data
+            self.buf += data
+        out, buf, k = [], self.buf, 0
+        while len(buf) - k >= 1 + _LENGTH.size:
+            (n,) = _LENGTH.unpack_from(buf, k + 1)
+            if len(buf) - k < 1 + _LENGTH.size + n:
+                break
+            out.append((bytes(buf[k:k + 1]), bytes(buf[k + 1 + _LENGTH.size:k + 1 + _LENGTH.size + n])))
+            k += 1 + _LENGTH.size + n
+        del buf[:k]
+        return out
+
+
+def write_mcap(fd: int) -> None:
+    """The writer process: read the header line from the pipe ``fd``, then the rows from the ring and the
+    records of the pipe until the pipe ends and the ring is drained; write them to the file descriptor
+    the header names; finish the file."""
     from mcap.writer import CompressionType, Writer
 
-    hdr = json.loads(inp.readline())
+    pipe = _Pipe(fd)
+    while b"\n" not in pipe.buf:
+        if pipe.eof:
+            raise ValueError("the recorder closed the pipe before the header")
+        pipe.take(1.0)
+    line, _, rest = bytes(pipe.buf).partition(b"\n")
+    pipe.buf[:] = rest
+    hdr = json.loads(line)
     names = hdr["names"]
-    row_struct = struct.Struct(f"={len(names)}d")  # native order, as the scan thread packed them
+    ring = RingReader(hdr["ring"])
     template = "{" + ",".join(f'"{n}":%r' for n in names) + "}"  # names are identifiers: no escaping
     with os.fdopen(hdr["fd"], "wb") as f:
         writer = Writer(f, compression=CompressionType.NONE)
@@ -323,13 +323,34 @@ def write_mcap(inp: BinaryIO) -> None:
         schema = writer.register_schema(SCHEMA_NAME, "jsonschema", json.dumps(hdr["schema"]).encode())
         channel = writer.register_channel(TOPIC, "json", schema)
         changes_channel = -1
-        add, seq, change_seq, start_ns = writer.add_message, 0, 0, 0
+        add, seq, change_seq, start_ns = writer.add_message, 0, 0, None
         interval, last = float(hdr["flush_interval"]), time.monotonic()
-        while tag := inp.read(1):
-            if tag == _BATCH:
-                (n,) = _COUNT.unpack(inp.read(_COUNT.size))
-                data = inp.read(n * row_struct.size)
-                for row in row_struct.iter_unpack(data[:len(data) - len(data) % row_struct.size]):
+        while True:
+            for tag, blob in pipe.take(0 if ring.pending() and start_ns is not None else IDLE):
+                if tag == _START:
+                    (start_ns,) = _LENGTH.unpack(blob)
+                elif tag == _CHANGE:
+                    if changes_channel < 0:
+                        changes_channel = writer.register_channel(CHANGES_TOPIC, "json", writer.register_schema(
+                            CHANGE_SCHEMA_NAME, "jsonschema", json.dumps(CHANGE_SCHEMA).encode()))
+                    ns = (start_ns or 0) + round(float(json.loads(blob).get("t") or 0.0) * 1e9)
+                    add(changes_channel, log_time=ns, data=blob, publish_time=ns, sequence=change_seq)
+                    change_seq += 1
+                elif tag == _SUMMARY:
+                    summary = json.loads(blob)
+                    ns = (start_ns or 0) + round(float(summary.get("duration") or 0.0) * 1e9)
+                    writer.add_attachment(create_time=ns, log_time=ns, name="summary.json",
+                                          media_type="application/json", data=json.dumps(summary).encode())
+                    meta = {k: str(summary.get(k)) for k in ("station", "started", "ended", "reason", "scans")}
+                    meta["start_ns"] = str(start_ns or 0)
+                    writer.add_metadata("hilsplc.run", meta)
+                else:
+                    raise ValueError(f"unknown record {tag!r} from the recorder")
+            if start_ns is None and pipe.eof:
+                start_ns = 0  # rows of a recorder used without a start time
+            if start_ns is not None:
+                n, rows = ring.rows(4096)
+                for row in rows:
                     if (s := sum(row)) - s:  # NaN or infinity (the executive records none): null in JSON
                         text = json.dumps({k: v if math.isfinite(v) else None for k, v in zip(names, row)})
                     else:
@@ -337,33 +358,14 @@ def write_mcap(inp: BinaryIO) -> None:
                     ns = start_ns + round(row[0] * 1e9)
                     add(channel, log_time=ns, data=text.encode(), publish_time=ns, sequence=seq)
                     seq += 1
-                if time.monotonic() - last >= interval:
-                    writer.flush()
-                    if hdr["fsync"]:
-                        os.fsync(f.fileno())
-                    last = time.monotonic()
-            elif tag == _START:
-                (start_ns,) = _LENGTH.unpack(inp.read(_LENGTH.size))
-            elif tag == _CHANGE:
-                (n,) = _LENGTH.unpack(inp.read(_LENGTH.size))
-                blob = inp.read(n)
-                if changes_channel < 0:
-                    changes_channel = writer.register_channel(CHANGES_TOPIC, "json", writer.register_schema(
-                        CHANGE_SCHEMA_NAME, "jsonschema", json.dumps(CHANGE_SCHEMA).encode()))
-                ns = start_ns + round(float(json.loads(blob).get("t") or 0.0) * 1e9)
-                add(changes_channel, log_time=ns, data=blob, publish_time=ns, sequence=change_seq)
-                change_seq += 1
-            elif tag == _SUMMARY:
-                (n,) = _LENGTH.unpack(inp.read(_LENGTH.size))
-                summary = json.loads(inp.read(n))
-                ns = start_ns + round(float(summary.get("duration") or 0.0) * 1e9)
-                writer.add_attachment(create_time=ns, log_time=ns, name="summary.json", media_type="application/json",
-                                      data=json.dumps(summary).encode())
-                meta = {k: str(summary.get(k)) for k in ("station", "started", "ended", "reason", "scans")}
-                meta["start_ns"] = str(start_ns)
-                writer.add_metadata("hilsplc.run", meta)
-            else:
-                raise ValueError(f"unknown record {tag!r} from the recorder")
+                ring.done(n)
+            if pipe.eof and not ring.pending():  # the run closed the pipe (or died): every row is written
+                break
+            if time.monotonic() - last >= interval:
+                writer.flush()
+                if hdr["fsync"]:
+                    os.fsync(f.fileno())
+                last = time.monotonic()
         writer.finish()
         f.flush()
         os.fsync(f.fileno())
@@ -373,7 +375,7 @@ if __name__ == "__main__":
     for _sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(_sig, signal.SIG_IGN)  # the recorder ends this process by closing its input
     try:
-        write_mcap(sys.stdin.buffer)
+        write_mcap(sys.stdin.fileno())
     except Exception as _exc:
         print(f"{type(_exc).__name__}: {_exc}", file=sys.stderr)
         sys.exit(1)

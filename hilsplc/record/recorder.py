@@ -232,7 +232,7 @@ class Recorder:
         times count from it."""
         self.start_ns = start_ns
         if self.mcap is not None:
-            self.mcap.start_ns = start_ns
+            self.mcap.start(start_ns)
 
     def change(self, entry: Any) -> None:
         """An online change (:mod:`hilsplc.scan.online`), on the scan thread: queued for the MCAP record's
