@@ -93,8 +93,8 @@ def test_rows_go_to_the_writer_process_while_the_run_goes_on(registry, tmp_path)
     for k in range(50):
         image.values[0] = float(k)
         row(k * 0.1)
-    assert sink.ring is not None
-    wait_until(lambda: sink.ring.header[TAIL] == 50)  # taken from the ring by the writer process while the run lasts
+    assert len(sink.rings) == 1
+    wait_until(lambda: sink.rings[0].header[TAIL] == 50)  # taken from the ring by the writer process while the run lasts
     assert rec.close({"station": "t", "ended": "duration", "scans": 50}) == []
     messages, attachments, _ = read_mcap(tmp_path / "run" / "scan.mcap")
     assert [json.loads(m.data)["t"] for _, _, m in messages] == [k * 0.1 for k in range(50)]
@@ -228,3 +228,30 @@ def test_hilsplc_recover_reads_every_whole_chunk_of_a_file_cut_anywhere(tmp_path
             assert len(messages) == len(full)
     (out / "scan.mcap").unlink()
     assert main(["recover", str(out)]) == 2 and "scan.mcap: no such file" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("station, sets", [("sim-exp1-hils.yaml", ("record.every=3",)),
+                                           ("sim-exp1-hils-1khz-sensor.yaml", ("tasks.fast.record_every=7",)),
+                                           ("sim-exp1-hils-1khz-sensor.yaml", ())])
+def test_each_table_is_a_channel_with_the_csv_tables_rows(tmp_path, station, sets):
+    """A multi-task station's tables (scan.csv, scan.TASK.csv) and decimated ones are channels of scan.mcap:
+    topic scan and scan.TASK, a decimated one with the field scan (the scan's number), the CSV's rows."""
+    from hilsplc.session import Session
+    station = ROOT / "stations" / station
+    out = tmp_path / "run"
+    res = Session(station, overrides=[*sets, "record.format=both"]).executive(out, duration=5.0).run()
+    assert res.summary["ended"] == "duration", res.summary
+    messages, attachments, _ = read_mcap(out / "scan.mcap")
+    tables = sorted(p.name for p in out.glob("scan*.csv"))
+    assert tables == (["scan.csv", "scan.fast.csv"] if "1khz" in station.name else ["scan.csv"])
+    for name in tables:
+        topic = name[:-len(".csv")]
+        lines = (out / name).read_text().splitlines()
+        header, rows = lines[0].split(","), [line.split(",") for line in lines[1:]]
+        got = [json.loads(m.data) for _, ch, m in messages if ch.topic == topic]
+        assert len(got) == len(rows) > 10
+        keys = ["t" if h == "t[s]" else "scan" if h == "scan[1]" else h.split("[")[0] for h in header]
+        assert list(got[0]) == keys
+        for msg, row in zip(got, rows):
+            assert [msg[k] for k in keys] == [int(x) if k == "scan" else float(x) for k, x in zip(keys, row)]
+    assert json.loads(attachments["summary.json"].data)["scans"] == res.summary["scans"]

@@ -4,8 +4,11 @@
 :class:`McapSink`, written with the ``mcap`` package (the optional extra ``hilsplc[mcap]``;
 a station asking for it without the package is refused at load, see :func:`mcap_missing`):
 
-* one channel per record group, its topic the group's name: today the record has one group,
-  ``scan`` (the scan time ``t`` and every signal of the process image, as in ``scan.csv``);
+* one channel per table of the record (:class:`McapTable`), its topic the table's name: ``scan``
+  (the scan time ``t`` and every signal of the process image, as in ``scan.csv``; with tasks, the
+  default task's signals) and, for each other task, ``scan.TASK`` (as ``scan.TASK.csv``). A
+  decimated table (``record.every``, ``record_every``) has the field ``scan``, the scan's number,
+  after ``t``;
 * the channel's schema is a JSON Schema (encoding ``jsonschema``) listing every field with
   its unit (the keyword ``unit`` and the description ``"F_hat [N], written by devices.force"``);
 * one message per recorded scan (encoding ``json``): ``{"t": 0.1, "F_hat": 12.5, ...}``, floats
@@ -55,7 +58,8 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -90,12 +94,33 @@ def stop_thread(stop: threading.Event, thread: threading.Thread | None) -> bool:
     return not thread.is_alive()
 
 
-def json_schema(image: ProcessImage) -> dict[str, Any]:
-    """The JSON Schema of one message of the ``scan`` channel: ``t`` and every signal, with units."""
+@dataclass(frozen=True)
+class McapTable:
+    """One channel of scan rows: its topic, the image slots it holds (None: all), its decimation."""
+
+    topic: str = TOPIC
+    columns: Sequence[int] | None = None
+    every: int = 1
+    """Every N-th scan only, with the scan's number (field ``scan``) after ``t``."""
+
+
+def mcap_tables(columns: Sequence[int] | None, every: int, tasks: Mapping[str, Sequence[int]],
+                task_every: Mapping[str, int]) -> list[McapTable]:
+    """The record's tables as channels: ``scan`` (``scan.csv``'s), then ``scan.TASK`` for each other task."""
+    return [McapTable(TOPIC, columns, every),
+            *(McapTable(f"{TOPIC}.{task}", cols, task_every.get(task, 1)) for task, cols in tasks.items())]
+
+
+def json_schema(image: ProcessImage, table: McapTable = McapTable()) -> dict[str, Any]:
+    """The JSON Schema of one message of ``table``'s channel: ``t`` (``scan``) and its signals, with units."""
     props: dict[str, Any] = {"t": {"type": "number", "unit": "s", "description": "t [s], the scan time"}}
-    for s in image.signals:
+    if table.every > 1:
+        props["scan"] = {"type": "integer", "description": f"the scan's number from 0 (every {table.every}th)"}
+    signals = image.signals if table.columns is None else [image.signals[c] for c in table.columns]
+    for s in signals:
         props[s.name] = {"type": "number", "unit": s.unit, "description": f"{s.name} [{s.unit}], written by {s.writer}"}
-    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": SCHEMA_NAME, "type": "object",
+    title = SCHEMA_NAME if table.topic == TOPIC else f"hilsplc.{table.topic}"
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title, "type": "object",
             "properties": props, "required": list(props)}
 
 
@@ -119,15 +144,17 @@ class McapSink:
     """
 
     def __init__(self, dirfd: int, run_dir: Path, image: ProcessImage, *, flush_interval: float, fsync: bool,
-                 on_fail: Callable[[str], None]):
+                 on_fail: Callable[[str], None], tables: Sequence[McapTable] = (McapTable(),)):
         self.dirfd = dirfd
+        self.tables = list(tables)
         self.path = run_dir / MCAP_FILE
         self.image = image
         self.flush_interval = flush_interval
         self.fsync = fsync
         self.on_fail = on_fail
         self.proc: subprocess.Popen[bytes] | None = None
-        self.ring: Ring | None = None
+        self.rings: list[Ring] = []
+        """One ring of rows per table, made by open()."""
         self._fd = -1
         self._failed: str | None = None
         self._out = bytearray()
@@ -138,13 +165,19 @@ class McapSink:
         from hilsplc import __version__
 
         self._fd = os.open(MCAP_FILE, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644, dir_fd=self.dirfd)
-        self.ring = Ring(1 + len(self.image.names), what="the MCAP writer")
-        header = {"fd": self._fd, "ring": self.ring.spec(), "names": ["t", *self.image.names],
-                  "schema": json_schema(self.image), "library": f"hilsplc {__version__}",
-                  "flush_interval": self.flush_interval, "fsync": self.fsync}
+        for tb in self.tables:
+            self.rings.append(Ring(1 + (tb.every > 1) + (len(self.image.names) if tb.columns is None
+                                                          else len(tb.columns)), what="the MCAP writer"))
+        names = self.image.names
+        header = {"fd": self._fd, "library": f"hilsplc {__version__}", "flush_interval": self.flush_interval,
+                  "fsync": self.fsync, "tables": [
+                      {"ring": r.spec(), "topic": tb.topic, "schema": json_schema(self.image, tb),
+                       "names": ["t", *(["scan"] if tb.every > 1 else []),
+                                 *(names if tb.columns is None else [names[c] for c in tb.columns])]}
+                      for r, tb in zip(self.rings, self.tables)]}
         self.proc = subprocess.Popen(module_argv("hilsplc.record.mcap_file"), stdin=subprocess.PIPE,
                                      stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                     pass_fds=(self._fd, self.ring.fd), start_new_session=True)
+                                     pass_fds=(self._fd, *(r.fd for r in self.rings)), start_new_session=True)
         self._queue(json.dumps(header).encode() + b"\n")
 
     def start(self, start_ns: int) -> None:
@@ -157,13 +190,13 @@ class McapSink:
         blob = json.dumps(entry, default=str).encode()
         self._queue(_CHANGE + _LENGTH.pack(len(blob)) + blob)
 
-    def bind_row(self) -> Callable[[float], None]:
-        """The per-scan ``row(t)``: ``t`` and the values packed into the ring (one ``pack_into``)."""
-        assert self.ring is not None, "open() first"
-        ring = self.ring
+    def bind_row(self, k: int = 0) -> Callable[[float], None]:
+        """The per-scan ``row(t)`` of table ``k``: ``t`` and its values packed into its ring (one ``pack_into``)."""
+        assert self.rings, "open() first"
+        ring, tb = self.rings[k], self.tables[k]
         return ring.bind_row(self.image.values, lambda: self.check() or (
             f"{self.path}: the MCAP writer process fell behind by {ring.capacity} rows (the disk or the machine "
-            "is too slow)"))
+            "is too slow)"), columns=tb.columns, every=tb.every)
 
     def _queue(self, data: bytes) -> None:
         self._out += data
@@ -251,8 +284,9 @@ class McapSink:
             except subprocess.TimeoutExpired:
                 self._fail(f"{self.path}: the MCAP writer process did not finish within {CLOSE_TIMEOUT:g} s")
         problems = [self._failed] if self._failed else []
-        if self.ring is not None and (head := self.ring.header[HEAD]) != (tail := self.ring.header[TAIL]):
-            problems.append(f"{self.path}: {tail} of the {head} rows recorded were written")
+        for ring, tb in zip(self.rings, self.tables):
+            if (head := ring.header[HEAD]) != (tail := ring.header[TAIL]):
+                problems.append(f"{self.path}: {tail} of the {head} rows of topic {tb.topic} were written")
         self.abort()
         return problems
 
@@ -269,9 +303,9 @@ class McapSink:
                         f.close()
                     except OSError:
                         pass
-        if self.ring is not None:
-            self.ring.close()
-            self.ring = None
+        for ring in self.rings:
+            ring.close()
+        self.rings = []
         if self._fd >= 0:
             os.close(self._fd)
             self._fd = -1
@@ -314,19 +348,23 @@ def write_mcap(fd: int) -> None:
     line, _, rest = bytes(pipe.buf).partition(b"\n")
     pipe.buf[:] = rest
     hdr = json.loads(line)
-    names = hdr["names"]
-    ring = RingReader(hdr["ring"])
-    template = "{" + ",".join(f'"{n}":%r' for n in names) + "}"  # names are identifiers: no escaping
+    tables = []
+    for tb in hdr["tables"]:
+        names = tb["names"]
+        cells = [f'"{n}":%d' if n == "scan" else f'"{n}":%r' for n in names]  # identifiers: no escaping
+        tables.append((RingReader(tb["ring"]), names, "{" + ",".join(cells) + "}", tb))
     with os.fdopen(hdr["fd"], "wb") as f:
         writer = Writer(f, compression=CompressionType.NONE)
         writer.start(profile="", library=hdr["library"])
-        schema = writer.register_schema(SCHEMA_NAME, "jsonschema", json.dumps(hdr["schema"]).encode())
-        channel = writer.register_channel(TOPIC, "json", schema)
+        channels = [writer.register_channel(tb["topic"], "json", writer.register_schema(
+            tb["schema"]["title"], "jsonschema", json.dumps(tb["schema"]).encode())) for _, _, _, tb in tables]
+        seqs = [0] * len(tables)
         changes_channel = -1
-        add, seq, change_seq, start_ns = writer.add_message, 0, 0, None
+        add, change_seq, start_ns = writer.add_message, 0, None
         interval, last = float(hdr["flush_interval"]), time.monotonic()
         while True:
-            for tag, blob in pipe.take(0 if ring.pending() and start_ns is not None else IDLE):
+            ready = start_ns is not None and any(r.pending() for r, _, _, _ in tables)
+            for tag, blob in pipe.take(0 if ready else IDLE):
                 if tag == _START:
                     (start_ns,) = _LENGTH.unpack(blob)
                 elif tag == _CHANGE:
@@ -349,17 +387,21 @@ def write_mcap(fd: int) -> None:
             if start_ns is None and pipe.eof:
                 start_ns = 0  # rows of a recorder used without a start time
             if start_ns is not None:
-                n, rows = ring.rows(4096)
-                for row in rows:
-                    if (s := sum(row)) - s:  # NaN or infinity (the executive records none): null in JSON
-                        text = json.dumps({k: v if math.isfinite(v) else None for k, v in zip(names, row)})
-                    else:
-                        text = template % row
-                    ns = start_ns + round(row[0] * 1e9)
-                    add(channel, log_time=ns, data=text.encode(), publish_time=ns, sequence=seq)
-                    seq += 1
-                ring.done(n)
-            if pipe.eof and not ring.pending():  # the run closed the pipe (or died): every row is written
+                for i, (ring, names, template, _) in enumerate(tables):
+                    n, rows = ring.rows(4096)
+                    channel, seq = channels[i], seqs[i]
+                    for row in rows:
+                        if (s := sum(row)) - s:  # NaN or infinity (the executive records none): null in JSON
+                            text = json.dumps({k: (int(v) if k == "scan" else v) if math.isfinite(v) else None
+                                               for k, v in zip(names, row)})
+                        else:
+                            text = template % row
+                        ns = start_ns + round(row[0] * 1e9)
+                        add(channel, log_time=ns, data=text.encode(), publish_time=ns, sequence=seq)
+                        seq += 1
+                    seqs[i] = seq
+                    ring.done(n)
+            if pipe.eof and not any(r.pending() for r, _, _, _ in tables):  # the run closed the pipe (or died)
                 break
             if time.monotonic() - last >= interval:
                 writer.flush()

@@ -41,7 +41,7 @@ from hilsplc.record.files import file_id as _id
 from hilsplc.record.files import make_dirs as _make_dirs
 from hilsplc.record.files import why as _why
 from hilsplc.record.files import write_all as _write_all
-from hilsplc.record.mcap_file import MCAP_FILE, THREAD_JOIN, McapSink, stop_thread
+from hilsplc.record.mcap_file import MCAP_FILE, THREAD_JOIN, McapSink, mcap_tables, stop_thread
 from hilsplc.record.task_tables import SCAN_COLUMN, CsvTable, csv_row, table_name
 from hilsplc.station.image import ProcessImage
 from hilsplc.station.spec import RECORD_FORMATS
@@ -162,7 +162,8 @@ class Recorder:
                 made_files.append(MCAP_FILE)
                 flush = min(self.fsync_interval or 1.0, 1.0)  # whole chunks at least once a second
                 self.mcap = McapSink(self._dirfd, self.dir, self.image, flush_interval=flush,
-                                      fsync=self.fsync_interval > 0, on_fail=self._fail)
+                                      fsync=self.fsync_interval > 0, on_fail=self._fail, tables=mcap_tables(
+                                          self.columns, self.every, self._table_columns, self._task_every))
                 self.mcap.open()
             if self.csv_writer == "process" and self._fd >= 0:  # the scan thread only copies the values
                 self._proc = CsvWriterProcess(
@@ -245,15 +246,14 @@ class Recorder:
         """Return the per-scan function ``row(t)``: the image as one CSV line, and/or one MCAP row queued;
         with ``task``, that task's table's (:mod:`hilsplc.record.task_tables`)."""
         assert self._dirfd >= 0, "open() first"
-        if task is not None:  # with the writer process, its rings: table 0 is scan.csv, then the tasks'
-            return (self._proc.row(1 + list(self.task_tables).index(task)) if self._proc is not None
-                    else self.task_tables[task].bind_row())
-        if self.mcap is None:
-            return self._csv_row()
-        mcap_row = self.mcap.bind_row()
-        if self._fd < 0:
-            return mcap_row
-        csv_row = self._csv_row()
+        k = 0 if task is None else 1 + list(self._table_columns).index(task)  # the writers' tables: scan.csv's first
+        rows = [] if self._fd < 0 else [self._csv_row() if task is None else self._proc.row(k) if self._proc
+                                        is not None else self.task_tables[task].bind_row()]
+        if self.mcap is not None:
+            rows.append(self.mcap.bind_row(k))
+        if len(rows) == 1:
+            return rows[0]
+        csv_row, mcap_row = rows
 
         def row(t: float) -> None:
             csv_row(t)

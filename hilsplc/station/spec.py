@@ -396,13 +396,6 @@ def parse_station(text: str, registry: Registry, *, source: str = "<station>", p
         timing=scan["timing"],
         realtime=RealtimeOptions(rt["spin"], rt["fifo_priority"], cpus,
                                  rt["timer_slack"]))
-    if rec["every"] > 1 and rec["format"] != "csv":
-        raise StationError("record.every > 1 records CSV tables only: record.format csv",
-                           location=rec_raw.where("every"), key="record.every")
-    if tasks and rec["format"] != "csv":
-        raise StationError("a station with tasks: records CSV tables (scan.csv and scan.TASK.csv); MCAP is not "
-                           "written for multi-task runs yet: record.format csv", location=rec_raw.where("format"),
-                           key="record.format")
     if scan_spec.realtime.spin is not None and scan_spec.realtime.spin >= scan_spec.period:
         raise StationError("spin must be shorter than the scan period", location=rt_raw.where("spin"),
                            key="scan.realtime.spin")
