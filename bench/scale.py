@@ -20,7 +20,7 @@ run in a bare Python loop in the same process. Printed per N and record format:
 Targets (issue "Scale"): the executive's cost at most 3 us + 20 ns per component; the record's cost on
 the scan thread at most 30 ns per signal.
 
-    python bench/scale.py [--sizes 10,100,1000,5000] [--scans 2000] [--repeat 3]
+    python bench/scale.py [--sizes 10,100,1000,5000] [--scans 2000] [--repeat 3] [--ring-bytes N]
 """
 from __future__ import annotations
 
@@ -33,6 +33,7 @@ from pathlib import Path
 from _common import machine, median
 
 from hilsplc.contract.clock import VirtualClock
+from hilsplc.record import ring
 from hilsplc.record.recorder import Recorder
 from hilsplc.scan.executive import Executive
 from hilsplc.scan.tasks import record_layout
@@ -105,14 +106,18 @@ def main() -> None:
     ap.add_argument("--sizes", default="10,100,1000,5000")
     ap.add_argument("--scans", type=int, default=2000)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--ring-bytes", type=int, default=0,
+                    help="the writer processes' ring size (hilsplc.record.ring.RING_BYTES; 0: as it is)")
     args = ap.parse_args()
+    if args.ring_bytes:
+        ring.RING_BYTES = args.ring_bytes
     reg = load_registry()
     fmts: list[str | None] = [None, "csv", "csv-p"] + ([] if mcap_missing() else ["mcap"])
     print(f"# scale: N hils.limit blocks in a chain, virtual clock, {args.scans} scans a run, median of "
-          f"{args.repeat} ({machine()})")
+          f"{args.repeat}, ring {ring.RING_BYTES >> 10} KiB ({machine()})")
     print(f"{'N':>6s} {'record':>6s} {'loop/scan':>11s} {'blocks (bare)':>14s} {'record':>10s} {'per signal':>11s} "
           f"{'executive':>10s} {'per comp.':>10s}")
-    verdicts = []
+    misses: list[str] = []
     for n in (int(x) for x in args.sizes.split(",")):
         one(n, None, 200, reg)  # warm-up
         base = 0.0  # the record phase without a record (fmts[0] is None)
@@ -128,11 +133,15 @@ def main() -> None:
             comps = n + 1
             print(f"{n:6d} {fmt or 'none':>6s} {loop * 1e6:9.1f}us {b * 1e6:12.1f}us {rec * 1e6:8.1f}us "
                   f"{rec / sigs * 1e9:9.0f}ns {exe * 1e6:8.1f}us {exe / comps * 1e9:8.0f}ns", flush=True)
-            verdicts.append(exe <= 3e-6 + 20e-9 * comps)
-            if fmt:
-                verdicts.append(rec / sigs <= 30e-9)
-    print("targets: executive <= 3 us + 20 ns per component, record <= 30 ns per signal on the scan thread")
-    print("result:", "PASS" if all(verdicts) else "BELOW TARGET")
+            if fmt == "csv":
+                continue  # record.csv_writer: scan, shown for comparison: the targets are the defaults'
+            if exe > 3e-6 + 20e-9 * comps:
+                misses.append(f"{n} {fmt or 'none'} executive {exe / comps * 1e9:.0f} ns a component")
+            if fmt and rec / sigs > 30e-9:
+                misses.append(f"{n} {fmt} record {rec / sigs * 1e9:.0f} ns a signal")
+    print("targets: executive <= 3 us + 20 ns per component, record <= 30 ns per signal on the scan thread, for the "
+          "default CSV writer (csv-p) and MCAP (csv: the scan thread's writer, for comparison)")
+    print("result:", "PASS" if not misses else "BELOW TARGET at " + "; ".join(misses))
 
 
 if __name__ == "__main__":

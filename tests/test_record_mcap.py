@@ -15,8 +15,8 @@ from mcap.reader import make_reader
 from hilsplc.cli import main
 from hilsplc.contract.clock import VirtualClock
 from hilsplc.errors import StationError
-from hilsplc.record.ring import TAIL
 from hilsplc.record.recorder import Recorder
+from hilsplc.record.ring import WRITTEN
 from hilsplc.scan.stop import StopRequest
 from hilsplc.station.assembly import build
 from hilsplc.testing import wait_until
@@ -94,7 +94,7 @@ def test_rows_go_to_the_writer_process_while_the_run_goes_on(registry, tmp_path)
         image.values[0] = float(k)
         row(k * 0.1)
     assert len(sink.rings) == 1
-    wait_until(lambda: sink.rings[0].header[TAIL] == 50)  # taken from the ring by the writer process while the run lasts
+    wait_until(lambda: sink.rings[0].header[WRITTEN] == 50)  # written by the writer process while the run lasts
     assert rec.close({"station": "t", "ended": "duration", "scans": 50}) == []
     messages, attachments, _ = read_mcap(tmp_path / "run" / "scan.mcap")
     assert [json.loads(m.data)["t"] for _, _, m in messages] == [k * 0.1 for k in range(50)]

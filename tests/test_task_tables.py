@@ -142,9 +142,9 @@ def test_a_task_decimates_its_own_table(station_from, tmp_path):
 
 @pytest.mark.parametrize("text, key", [
     ("record: {every: 0}\n", "record.every"),
-    ("record: {every: 2, format: both}\n", "record.every"),
+    ("record: {every: 1.5}\n", "record.every"),
 ])
-def test_record_every_is_checked(station_from, text, key):
+def test_record_every_is_checked(station_from, text, key):  # (with MCAP it is allowed: test_record_mcap.py)
     with pytest.raises(StationError) as info:
         station_from("station: {name: x}\nscan: {period: 0.1}\nblocks:\n  c: {type: fake.const}\n" + text)
     assert info.value.key == key

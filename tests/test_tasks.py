@@ -121,10 +121,8 @@ def test_stale_limits_count_in_the_scans_of_the_devices_task(station_from):
     assert limits == {"sensor": 5, "actuator": 1}
 
 
-def test_mcap_records_are_refused_for_tasks(station_from):
-    with pytest.raises(StationError) as info:
-        station_from(TWO + "record: {format: both}\n")
-    assert info.value.key == "record.format"
+def test_mcap_records_are_allowed_for_tasks(station_from):  # a channel a table: tests/test_record_mcap.py
+    assert station_from(TWO + "record: {format: both}\n").record.format == "both"
 
 
 # ---- the scan loop ----------------------------------------------------------------------------

@@ -39,7 +39,7 @@ from typing import Any
 
 from hilsplc.contract.child import module_argv
 from hilsplc.errors import RecordError
-from hilsplc.record.ring import CLOSE, END, FAILED, HEAD, TAIL, Ring, RingReader
+from hilsplc.record.ring import CLOSE, END, FAILED, HEAD, WRITTEN, Drainer, Ring, RingReader
 
 IDLE = 0.002
 """Seconds the writer sleeps when no ring has a row for it."""
@@ -86,9 +86,8 @@ class CsvWriterProcess:
     def row(self, k: int) -> Callable[[float], None]:
         """The scan thread's ``row(t)`` of table ``k``: one pack of its values into the ring."""
         ring, spec = self.rings[k], self.tables[k]
-        return ring.bind_row(self.values, lambda: self.check() or (
-            f"{self.name}: the CSV writer process fell behind by {ring.capacity} rows (it writes the record; "
-            "the disk or the machine is too slow)"), columns=spec.columns, every=spec.every)
+        return ring.bind_row(self.values, lambda: self.check() or f"{self.name}: {ring.behind('CSV')}",
+                             columns=spec.columns, every=spec.every)
 
     def check(self) -> str | None:
         """None while the writer is fine, else why not (it failed to write, or died)."""
@@ -118,8 +117,8 @@ class CsvWriterProcess:
         elif code:
             problems.append(f"the CSV writer process ended with exit status {code}")
         for k, ring in enumerate(self.rings):
-            if ring.header[TAIL] != ring.header[HEAD]:  # the rows after a failure (the scans went on until a beat)
-                problems.append(f"{self.name if k == 0 else f'table {k}'}: {ring.header[TAIL]} of the "
+            if ring.header[WRITTEN] != ring.header[HEAD]:  # the rows after a failure (the scans went on until a beat)
+                problems.append(f"{self.name if k == 0 else f'table {k}'}: {ring.header[WRITTEN]} of the "
                                 f"{ring.header[HEAD]} rows given to the CSV writer process were written")
         ends = [int(r.header[END]) for r in self.rings]
         for ring in self.rings:
@@ -165,6 +164,7 @@ def serve(spec: dict[str, Any]) -> int:
         signal.signal(sig, signal.SIG_IGN)  # the run's shutdown ends it, through close; a file size limit is EFBIG
     parent = int(spec["parent"])  # the run's pid, given: it may be dead already when this process starts
     rings = [(RingReader(s), s["fd"], s["scan_column"]) for s in spec["tables"]]
+    Drainer([r for r, _, _ in rings])
     done = [False] * len(rings)
     fr, join = float.__repr__, ",".join
     while True:
@@ -197,7 +197,7 @@ def serve(spec: dict[str, Any]) -> int:
                         continue
                     header[END] = end
                 ring.done(n)
-            elif header[CLOSE] or orphan:
+            elif (header[CLOSE] or orphan) and not ring.pending():
                 done[i] = True
         if all(d or r.header[FAILED] for d, (r, _, _) in zip(done, rings)):
             break

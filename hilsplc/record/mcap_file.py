@@ -64,7 +64,7 @@ from pathlib import Path
 from typing import Any
 
 from hilsplc.contract.child import module_argv
-from hilsplc.record.ring import HEAD, TAIL, Ring, RingReader
+from hilsplc.record.ring import HEAD, WRITTEN, Drainer, Ring, RingReader
 from hilsplc.station.image import ProcessImage
 
 MCAP_FILE = "scan.mcap"
@@ -194,9 +194,8 @@ class McapSink:
         """The per-scan ``row(t)`` of table ``k``: ``t`` and its values packed into its ring (one ``pack_into``)."""
         assert self.rings, "open() first"
         ring, tb = self.rings[k], self.tables[k]
-        return ring.bind_row(self.image.values, lambda: self.check() or (
-            f"{self.path}: the MCAP writer process fell behind by {ring.capacity} rows (the disk or the machine "
-            "is too slow)"), columns=tb.columns, every=tb.every)
+        return ring.bind_row(self.image.values, lambda: self.check() or f"{self.path}: {ring.behind('MCAP')}",
+                             columns=tb.columns, every=tb.every)
 
     def _queue(self, data: bytes) -> None:
         self._out += data
@@ -285,8 +284,8 @@ class McapSink:
                 self._fail(f"{self.path}: the MCAP writer process did not finish within {CLOSE_TIMEOUT:g} s")
         problems = [self._failed] if self._failed else []
         for ring, tb in zip(self.rings, self.tables):
-            if (head := ring.header[HEAD]) != (tail := ring.header[TAIL]):
-                problems.append(f"{self.path}: {tail} of the {head} rows of topic {tb.topic} were written")
+            if (head := ring.header[HEAD]) != (written := ring.header[WRITTEN]):
+                problems.append(f"{self.path}: {written} of the {head} rows of topic {tb.topic} were written")
         self.abort()
         return problems
 
@@ -353,6 +352,7 @@ def write_mcap(fd: int) -> None:
         names = tb["names"]
         cells = [f'"{n}":%d' if n == "scan" else f'"{n}":%r' for n in names]  # identifiers: no escaping
         tables.append((RingReader(tb["ring"]), names, "{" + ",".join(cells) + "}", tb))
+    Drainer([r for r, _, _, _ in tables])
     with os.fdopen(hdr["fd"], "wb") as f:
         writer = Writer(f, compression=CompressionType.NONE)
         writer.start(profile="", library=hdr["library"])
