@@ -8,7 +8,7 @@ every millisecond and advances ``tail`` (the slots are free again); its main thr
 writes them from there, and counts them in ``written`` (and ``end``, the file offset after its last
 complete row, for a CSV table).
 
-So the ring is small, 1 MiB (a 1,000-signal row is 8 KB: 130 rows), and can stay in the scan
+So the ring is small, 1 MiB (at least 256 rows: 2 MB at 1,000 signals), and can stay in the scan
 thread's cache, where a ring of 64 MiB sends every row to memory last touched a lap earlier
 (``bench/scale.py --ring-bytes``: at 1,000 signals the 64 MiB ring cost 0 to 10 us a scan more
 than the 1 MiB one, from one moment of this shared machine to the next). The writer's slack is
