@@ -8,6 +8,7 @@ virtual loads it subtracts, the wheel command and the ``sim.testbed`` parameters
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from hilsplc.analysis.lags import Lags
@@ -31,6 +32,7 @@ class Loop:
     testbed: dict[str, Any] | None  # the sim.testbed parameters, None for hardware
     v_max: float | None  # the sim carriage's velocity clamp [m/s], if any
     loads: tuple[tuple[str, str, float], ...] = ()  # (instance, type, steady F_vir [N]) summed in F_vir
+    station_dir: Path = Path(".")  # the station file's folder (a testbed's soil file is relative to it)
 
 
 def steady_load(inst: Any) -> float | None:
@@ -92,7 +94,8 @@ def station_loop(station: Any) -> Loop:
                 loads=tuple(loads), form=p["form"], d=p["d"], b=p.get("b", 0.0), adaptive=adaptive,
                 omega=cmds[0].params["omega"] if cmds else None,
                 testbed=dict(beds[0].params) if beds else None,
-                v_max=sim_carriage.params["v_max"] if sim_carriage is not None else None)
+                v_max=sim_carriage.params["v_max"] if sim_carriage is not None else None,
+                station_dir=station.path.parent if station.path else Path.cwd())
 
 
 def station_lags(loop: Loop) -> Lags | None:

@@ -12,8 +12,9 @@ import math
 from dataclasses import dataclass
 
 from hilsplc.analysis.loop import Loop
-from hilsplc.errors import StabilityError
-from hilsplc.sim.soil import SlipCurve, SoilParams, WheelGeometry, slip_curve
+from hilsplc.errors import StabilityError, StationError
+from hilsplc.sim.soil import SlipCurve, WheelGeometry, slip_curve
+from hilsplc.sim.soil_file import testbed_soil
 
 
 @dataclass(frozen=True)
@@ -88,10 +89,9 @@ def model_operating_point(loop: Loop) -> OperatingPoint:
         raise StabilityError(f"station {loop.name!r} has no hils.wheel_command: the wheel speed (and so the "
                              "operating point) is unknown; give a recorded run with --run DIR")
     try:
-        soil = SoilParams(c=bed["c"], phi_deg=bed["phi"], n=bed["n"], k_c=bed["k_c"], k_phi=bed["k_phi"],
-                          rho=bed["rho"], K=bed["K"], a0=bed["a0"], a1=bed["a1"], kappa=tuple(bed["kappa"]))
+        soil = testbed_soil(bed, loop.station_dir, "devices.testbed")
         curve = slip_curve(WheelGeometry(bed["r"], bed["b"]), soil, float(bed["W"]))
-    except ValueError as exc:
+    except (ValueError, StationError) as exc:
         raise StabilityError(f"soil model: {exc}") from None
     r_omega = bed["r"] * math.radians(loop.omega)
     return operating_point(curve, r_omega, loop.F_D + loop.F_vir, loop.b, r=bed["r"], W=bed["W"])

@@ -40,6 +40,7 @@ from hilsplc.errors import StationError
 from hilsplc.sim.bar import BarProfile
 from hilsplc.sim.loaded_soil import LoadedSoil, soil_params
 from hilsplc.sim.soil import WheelGeometry
+from hilsplc.sim.soil_file import load_soil
 
 _REST = 1e-7  # [m/s] both the rim speed and the travel below this: at rest (as sim.testbed)
 
@@ -61,7 +62,8 @@ class VirtualWheels(Block):
         Param("r", unit="m", default=0.10, minimum=0.01, maximum=2.0, doc="wheel radius"),
         Param("b", unit="m", default=0.10, minimum=0.01, maximum=2.0, doc="wheel width"),
         Param("soils", "mapping", default={"sand": {}},
-              doc="soil name -> mapping of sim.testbed soil keys (c, phi, n, k_c, k_phi, rho, K, a0, a1, kappa)"),
+              doc="soil name -> mapping of sim.testbed soil keys (c, phi, n, k_c, k_phi, rho, K, a0, a1, kappa), "
+                  "or a soil file (a name of hilsplc's soils, or a path relative to the station file)"),
         Param("patch_soil", "names", default=("sand",), doc="the soil of each patch along x, first to last"),
         Param("patch_x", "list", unit="m", default=(), doc="where each patch after the first begins"),
         Param("W_grid", "list", unit="N", default=DEFAULT_W_GRID,
@@ -109,10 +111,15 @@ class VirtualWheels(Block):
             if soil_name in built:
                 continue
             spec = p["soils"].get(soil_name)
-            if not isinstance(spec, Mapping):
-                raise StationError(f"soil {soil_name!r} is not a mapping in soils", key=f"{key}.patch_soil")
+            if not isinstance(spec, (Mapping, str)):
+                raise StationError(f"soil {soil_name!r} is not a mapping nor a soil file in soils",
+                                   key=f"{key}.patch_soil")
             try:
-                built[soil_name] = LoadedSoil(geom, soil_params(spec), p["W_grid"])
+                soil = load_soil(spec, ctx.station_dir) if isinstance(spec, str) else soil_params(spec)
+            except StationError as exc:
+                raise StationError(str(exc), key=f"{key}.soils.{soil_name}") from None
+            try:
+                built[soil_name] = LoadedSoil(geom, soil, p["W_grid"])
             except ValueError as exc:
                 raise StationError(f"soil {soil_name!r}: {exc}", key=f"{key}.soils.{soil_name}") from None
         self.patches = tuple(built[s] for s in p["patch_soil"])

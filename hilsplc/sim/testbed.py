@@ -78,7 +78,8 @@ from hilsplc.contract.params import Param
 from hilsplc.errors import DeviceError, StationError
 from hilsplc.sim.bar import BarProfile
 from hilsplc.sim.loaded_soil import LoadedSoil
-from hilsplc.sim.soil import SlipCurve, SoilAt, SoilParams, WheelGeometry, make_soil_at, slip_curve
+from hilsplc.sim.soil import SlipCurve, SoilAt, WheelGeometry, make_soil_at, slip_curve
+from hilsplc.sim.soil_file import testbed_soil
 
 _REST = 1e-7  # [m/s] below this both rim speed and carriage speed count as at rest
 
@@ -125,6 +126,9 @@ class Testbed(Device):
         Param("a1", unit="1", default=0.15, minimum=-1.0, maximum=1.0, doc="theta_m/theta_f slope in |s|"),
         Param("kappa", "list", unit="1", default=(2.1033, -1.9494, 0.8151),
               doc="exit-angle fit kappa(|s|) = k2 s^2 + k1 s + k0, as [k2, k1, k0]"),
+        Param("soil", "str", default=None, nullable=True,
+              doc="a soil file: a name of hilsplc's soils (toyoura, ...) or a path relative to the station file; "
+                  "it sets c, phi, n, k_c, k_phi, rho, K, a0, a1 and kappa (docs/calibration.md)"),
         # A physical rigid bar across the track (paper Exp. 3), off by default
         Param("obstacle_x", unit="m", default=None, nullable=True,
               doc="carriage position x at which the wheel centre is above the bar's front edge (none: no bar)"),
@@ -147,10 +151,9 @@ class Testbed(Device):
                                key=f"devices.{name}.kappa")
         try:
             self.geom = WheelGeometry(p["r"], p["b"])
-            self.soil = SoilParams(c=p["c"], phi_deg=p["phi"], n=p["n"], k_c=p["k_c"], k_phi=p["k_phi"],
-                                   rho=p["rho"], K=p["K"], a0=p["a0"], a1=p["a1"], kappa=tuple(p["kappa"]))
         except ValueError as exc:
             raise StationError(str(exc), key=f"devices.{name}") from None
+        self.soil = testbed_soil(p, ctx.station_dir, f"devices.{name}")
         self.bar: BarProfile | None = None
         if p["obstacle_x"] is not None:
             exposed = p["obstacle_height"] - p["obstacle_buried"]
