@@ -17,7 +17,14 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 from hilsplc import __version__
-from hilsplc.cli import online_commands, plugin_commands, record_commands, station_commands, status_command
+from hilsplc.cli import (
+    calibrate_command,
+    online_commands,
+    plugin_commands,
+    record_commands,
+    station_commands,
+    status_command,
+)
 from hilsplc.cli.common import error
 from hilsplc.contract.logs import configure_logging
 from hilsplc.errors import HilsError
@@ -46,6 +53,7 @@ def make_parser() -> argparse.ArgumentParser:
     status_command.add_parsers(sub)
     online_commands.add_parsers(sub)
     record_commands.add_parsers(sub)
+    calibrate_command.add_parsers(sub)
     from hilsplc.cli import analysis_commands  # light: each command imports its analysis when it runs
     analysis_commands.add_parsers(sub)
     return p
