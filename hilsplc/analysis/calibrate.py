@@ -257,15 +257,16 @@ def excitation_warnings(fit: SoilFit) -> list[str]:
                        f"slip sets {k}, so this fit of it leans on the low slips only")
     loads = {round(float(w), 6) for w in fit.samples.W}
     if len(loads) == 1 and {"n", "k_phi"} <= set(fit.fitted) | {"k_c"} & set(fit.fitted):
-        out.append(f"n and k_phi: every run has the load {next(iter(loads)):g} N; the sinkage under one load "
-                   "does not separate them (run at two loads or more)")
+        out.append(f"n and k_phi: every run has the load {next(iter(loads)):g} N; under one load only the slip's "
+                   "effect on the sinkage separates them (runs at two loads or more determine them)")
     for k in fit.fitted:
         v, e = fit.value(k), fit.stderr[k]
         if not math.isfinite(e) or (abs(v) > 0 and e / abs(v) > WEAK) or (v == 0 and e > 0):
             out.append(f"{k}: not determined by these runs (standard error {e:.3g} against {v:.4g})")
     for (a, b), c in fit.correlation.items():
         if math.isfinite(c) and abs(c) > 0.999:
-            out.append(f"{a} and {b}: correlated {c:+.3f} in this fit (the runs move them together: their intervals are wide together)")
+            out.append(f"{a} and {b}: correlated {c:+.3f} in this fit (the runs move them together; their "
+                       "intervals understate how far they may be off together)")
     return out
 
 

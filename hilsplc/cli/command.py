@@ -1,6 +1,6 @@
 """The ``hilsplc`` command: run, check, safe, plugins, unit, status, recover (the station and run commands);
 set, force, unforce (a running station's online changes);
-compare, metrics, stability, sweep, experiment, plot, replay (the analysis commands).
+compare, metrics, stability, sweep, experiment, plot, replay, calibrate (the analysis commands).
 
 Exit status: 0 the run ended normally (duration reached, or stopped by SIGINT/SIGTERM);
 2 the station file or the command line is invalid (nothing was started); 3 the run was
