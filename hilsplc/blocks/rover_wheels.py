@@ -116,11 +116,8 @@ class VirtualWheels(Block):
                                    key=f"{key}.patch_soil")
             try:
                 soil = load_soil(spec, ctx.station_dir) if isinstance(spec, str) else soil_params(spec)
-            except StationError as exc:
-                raise StationError(str(exc), key=f"{key}.soils.{soil_name}") from None
-            try:
                 built[soil_name] = LoadedSoil(geom, soil, p["W_grid"])
-            except ValueError as exc:
+            except (StationError, ValueError) as exc:
                 raise StationError(f"soil {soil_name!r}: {exc}", key=f"{key}.soils.{soil_name}") from None
         self.patches = tuple(built[s] for s in p["patch_soil"])
         self.bars: tuple[BarProfile, ...] = ()
