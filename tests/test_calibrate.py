@@ -112,3 +112,69 @@ def test_a_rig_run_needs_its_wheel_and_load(tmp_path, capsys, runs):
 def test_the_commands_lists_are_the_analysis(capsys):
     assert calibrate_command.FITTABLE == ",".join(cal.FITTABLE)
     assert calibrate_command.DEFAULT_FIT == ",".join(cal.DEFAULT_FIT)
+
+
+def test_the_paper_fit_is_what_the_command_makes_from_its_targets(tmp_path, capsys):
+    import yaml
+    out = tmp_path / "paper-fit.yaml"
+    assert main(["calibrate", "--targets", str(ROOT / "soils" / "paper-fit.targets.csv"), "--radius", "0.1",
+                 "--width", "0.1", "--fit", "phi,K", "--testbed-W", "150", "-o", str(out), "--name", "paper-fit"],
+                stop=StopRequest()) == 0
+    made, committed = yaml.safe_load(out.read_text()), yaml.safe_load((ROOT / "soils" / "paper-fit.yaml").read_text())
+    assert made["testbed_W"] == committed["testbed_W"] == 150.0
+    for k, v in committed["soil"].items():
+        assert made["soil"][k] == pytest.approx(v, rel=1e-9), k
+    assert "the fit is exact" in capsys.readouterr().err  # two targets, two parameters: said
+
+
+def test_the_paper_fit_meets_what_the_paper_reports(tmp_path):
+    """Exp. 1 within 5 % of 1.56e-2 m/s and, under every Exp. 2 load, a wheel that travels (no guard fault),
+    slower under a larger load; the default soil's Table 2 is untouched (docs/experiments.md's test)."""
+    from hilsplc.analysis.experiments import run_experiments
+    from hilsplc.cli.analysis_commands import soil_overrides
+    e1 = run_experiments("exp1", tmp_path / "e1", overrides=soil_overrides("exp1", "paper-fit"), figures=False)
+    v = e1.tables["exp1"].rows[0]
+    assert abs(v["hils"] - 1.56e-2) / 1.56e-2 < 0.05 and abs(v["actual"] - 1.56e-2) / 1.56e-2 < 0.05
+    e2 = run_experiments("exp2", tmp_path / "e2", overrides=soil_overrides("exp2", "paper-fit"), figures=False)
+    rows = e2.tables["exp2"].rows
+    assert len(rows) == 6 and all(r["hils_ended"] == "duration" for r in rows)
+    assert all(r["v_ss_hils"] > 0 and r["v_ss_actual"] > 0 for r in rows)
+    assert all(a["v_ss_hils"] > b["v_ss_hils"] for a, b in zip(rows, rows[1:]))
+
+
+def test_experiment_soil_is_for_the_testbed_experiments(capsys):
+    for exp in ("exp3", "rover"):
+        assert main(["experiment", exp, "--soil", "paper-fit", "--no-figures"], stop=StopRequest()) == 2
+        assert "--soil applies to exp1, exp2, exp4" in capsys.readouterr().err
+    assert main(["experiment", "exp1", "--soil", "clay", "--no-figures"], stop=StopRequest()) == 2
+    assert "no such soil" in capsys.readouterr().err
+
+
+def test_the_numbers_docs_physics_gives_for_the_paper_fit():
+    """docs/physics.md: the default soil's 24.9 N at full slip under 60 N, the 125.5 N it needs for 46.1 + 4.33 N,
+    Exp. 1's 1.745e-2 m/s at that load, and the friction angle the paper fit needs at 150, 125 and 100 N."""
+    import numpy as np
+
+    from hilsplc.sim.terramechanics import steady_state
+    geom, soil = WheelGeometry(0.1, 0.1), SoilParams()
+    assert steady_state(geom, soil, 1.0, 60.0)[1] == pytest.approx(24.9, abs=0.05)
+    lo, hi = 60.0, 200.0
+    for _ in range(40):  # the load at which full slip pulls 50.43 N
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if steady_state(geom, soil, 1.0, mid)[1] < 50.43 else (lo, mid)
+    assert lo == pytest.approx(125.5, abs=0.05)
+    slips = np.linspace(0.0, 0.2, 20001)
+    dp = steady_state(geom, soil, slips, np.full(slips.shape, lo))[1]
+    s = slips[np.argmin(abs(dp - 4.33))]
+    assert R_OMEGA * (1 - s) == pytest.approx(1.745e-2, abs=0.0005e-2)
+    targets = {}
+    for W in (150.0, 125.0, 100.0):
+        smp = cal.Samples(np.array([0.1062, 0.95]), np.array([W, W]), np.array([4.33, 50.43]), np.full(2, np.nan),
+                          np.array([0.05, 0.05]), np.full(2, np.nan), np.ones(2, dtype=int))
+        targets[W] = cal.fit_soil(smp, geom, soil, ("phi", "K")).value("phi")
+    assert [round(targets[W], 2) for W in (150.0, 125.0, 100.0)] == [41.72, pytest.approx(47.33, abs=0.01),
+                                                                   pytest.approx(55.95, abs=0.01)]
+    smp60 = cal.Samples(np.array([0.1062, 0.95]), np.array([60.0, 60.0]), np.array([4.33, 50.43]), np.full(2, np.nan),
+                        np.array([0.05, 0.05]), np.full(2, np.nan), np.ones(2, dtype=int))
+    fit60 = cal.fit_soil(smp60, geom, soil, ("phi", "K"))
+    assert fit60.value("phi") == pytest.approx(60.0) and fit60.force_rms > 1.0  # at its bound, and still short

@@ -15,7 +15,8 @@ The result (:class:`SoilFit`) has the fitted values, their standard errors and 9
 intervals (from the covariance ``(J^T J)^-1`` scaled by the reduced chi-square), the correlations,
 the residuals, and **warnings** for what the runs do not determine: a parameter whose relative
 standard error exceeds ``WEAK`` (10 %), slips that never exceed 30 % (``c`` and ``phi`` are set by
-the traction at high slip), one load only (``n`` and ``k_phi`` then trade off), a pair correlated
+the traction at high slip), one load only (``n`` and ``k_phi`` then trade off), no more residuals
+than parameters (an exact fit, whose intervals say nothing), a pair correlated
 beyond 0.999. The fit is deterministic (no random start).
 """
 from __future__ import annotations
@@ -113,6 +114,50 @@ def run_samples(run: Any, *, r: float, W: float | np.ndarray, omega: str = "omeg
     return Samples(a["s"], a["W"], a["F"], a["z"], a["se_F"], a["se_z"], a["scans"], runs=(str(run.path),))
 
 
+TARGET_COLUMNS = ("s", "W", "F", "se_F", "z", "se_z")
+
+
+def read_targets(path: Path) -> Samples:
+    """Samples given as numbers, not runs (``--targets``): a CSV file with the header ``s,W,F`` and optionally
+    ``se_F``, ``z`` [m] and ``se_z`` (a missing or empty sinkage: no sinkage residual); ``#`` starts a comment.
+    CompareError naming the file and the line for anything else."""
+    import csv
+    import io
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CompareError(f"{path}: cannot be read ({getattr(exc, 'strerror', None) or exc})") from None
+    lines = [(k, line) for k, line in enumerate(text.splitlines(), 1) if line.split("#", 1)[0].strip()]
+    if not lines:
+        raise CompareError(f"{path}: no header and no rows")
+    rows = list(csv.reader(io.StringIO("\n".join(line.split("#", 1)[0] for _, line in lines))))
+    header = [h.strip() for h in rows[0]]
+    bad = [h for h in header if h not in TARGET_COLUMNS]
+    if bad or not {"s", "W", "F"} <= set(header):
+        raise CompareError(f"{path}:{lines[0][0]}: the header must name s, W, F (and may name se_F, z, se_z), got "
+                           f"{','.join(header)}")
+    out: dict[str, list[float]] = {k: [] for k in TARGET_COLUMNS}
+    for (lineno, _), row in zip(lines[1:], rows[1:]):
+        if len(row) != len(header):
+            raise CompareError(f"{path}:{lineno}: {len(row)} values for the {len(header)} columns {','.join(header)}")
+        cells = dict(zip(header, (c.strip() for c in row)))
+        try:
+            vals = {k: float(cells[k]) if cells.get(k) else math.nan for k in TARGET_COLUMNS}
+        except ValueError:
+            raise CompareError(f"{path}:{lineno}: not a number in {','.join(row)}") from None
+        if not (0.0 <= vals["s"] <= 1.0 and vals["W"] > 0 and math.isfinite(vals["F"])):
+            raise CompareError(f"{path}:{lineno}: needs 0 <= s <= 1, W > 0 and a finite F, got {','.join(row)}")
+        vals["se_F"] = vals["se_F"] if math.isfinite(vals["se_F"]) else FORCE_FLOOR
+        vals["se_z"] = vals["se_z"] if math.isfinite(vals["se_z"]) else SINKAGE_FLOOR
+        for k in TARGET_COLUMNS:
+            out[k].append(vals[k])
+    if not out["s"]:
+        raise CompareError(f"{path}: a header and no rows")
+    a = {k: np.asarray(v) for k, v in out.items()}
+    return Samples(a["s"], a["W"], a["F"], a["z"], a["se_F"], a["se_z"], np.ones(a["s"].size, dtype=int),
+                   runs=(str(path),))
+
+
 def join(parts: Sequence[Samples]) -> Samples:
     """The samples of several runs together."""
     c = {k: np.concatenate([getattr(p, k) for p in parts]) for k in ("s", "W", "F", "z", "se_F", "se_z", "scans")}
@@ -150,7 +195,8 @@ class SoilFit:
             "loads": sorted({round(float(w), 6) for w in self.samples.W}),
             "fitted": {k: {"value": self.value(k), "stderr": self.stderr[k], "ci95": list(self.ci95[k]),
                            "start": _get(self.start, k)} for k in self.fitted},
-            "residuals": {"force_rms_N": self.force_rms, "sinkage_rms_m": self.sinkage_rms,
+            "residuals": {"force_rms_N": self.force_rms,
+                          "sinkage_rms_m": None if math.isnan(self.sinkage_rms) else self.sinkage_rms,
                           "chi2_reduced": self.chi2_reduced},
             "correlations": {f"{a},{b}": c for (a, b), c in self.correlation.items()},
             "iterations": self.iterations, "warnings": list(self.warnings)}
@@ -170,11 +216,12 @@ def fit_soil(samples: Samples, geom: WheelGeometry, start: SoilParams, names: Se
     unknown = [k for k in names if k not in FITTABLE]
     if unknown or not names:
         raise ValueError(f"cannot fit {', '.join(unknown) or 'nothing'}: choose among {', '.join(FITTABLE)}")
-    n_res = 2 * len(samples)
-    if n_res <= len(names):
+    n_res = len(samples) + int(np.isfinite(samples.z).sum())
+    if n_res < len(names):
         raise ValueError(f"{len(samples)} samples give {n_res} residuals for {len(names)} parameters: too few")
     sF = np.maximum(samples.se_F, FORCE_FLOOR)
-    sz = np.maximum(samples.se_z, SINKAGE_FLOOR)
+    has_z = np.isfinite(samples.z)  # a target without a sinkage (--targets) has no sinkage residual
+    sz = np.maximum(np.where(has_z, samples.se_z, 1.0), SINKAGE_FLOOR)
     x0 = np.array([_get(start, k) for k in names])
     scale = np.where(np.abs(x0) > 0, np.abs(x0), 1.0)  # the parameters relative to their start
     lo = np.array([BOUNDS[k][0] for k in names]) / scale
@@ -183,7 +230,7 @@ def fit_soil(samples: Samples, geom: WheelGeometry, start: SoilParams, names: Se
     def residuals(u: np.ndarray) -> np.ndarray:
         soil = _with(start, dict(zip(names, u * scale)))
         dp, h = model(geom, soil, samples)
-        return np.concatenate([(dp - samples.F) / sF, (h - samples.z) / sz])
+        return np.concatenate([(dp - samples.F) / sF, ((h - samples.z) / sz)[has_z]])
 
     def jacobian(u: np.ndarray, r0: np.ndarray) -> np.ndarray:
         J = np.empty((r0.size, u.size))
@@ -221,7 +268,7 @@ def fit_soil(samples: Samples, geom: WheelGeometry, start: SoilParams, names: Se
         if not improved or done:
             break
     J = jacobian(u, r)
-    dof = max(1, r.size - u.size)
+    dof = max(1, r.size - u.size)  # (an exactly determined fit, as many residuals as parameters: chi2 = cost)
     chi2 = cost / dof
     try:
         cov = np.linalg.inv(J.T @ J) * chi2
@@ -240,7 +287,8 @@ def fit_soil(samples: Samples, geom: WheelGeometry, start: SoilParams, names: Se
     dp, h = model(geom, soil, samples)
     fit = SoilFit(soil=soil, fitted=names, start=start, stderr=stderr, ci95=ci95, correlation=corr,
                   force_rms=float(np.sqrt(np.mean((dp - samples.F) ** 2))),
-                  sinkage_rms=float(np.sqrt(np.mean((h - samples.z) ** 2))),
+                  sinkage_rms=float(np.sqrt(np.mean((h - samples.z)[np.isfinite(samples.z)] ** 2)))
+                  if np.isfinite(samples.z).any() else math.nan,
                   force_residuals=dp - samples.F, sinkage_residuals=h - samples.z, samples=samples,
                   iterations=it, chi2_reduced=chi2)
     fit.warnings = excitation_warnings(fit)
@@ -250,6 +298,10 @@ def fit_soil(samples: Samples, geom: WheelGeometry, start: SoilParams, names: Se
 def excitation_warnings(fit: SoilFit) -> list[str]:
     """What the runs leave undetermined (module docstring)."""
     out = []
+    n_res = len(fit.samples) + int(np.isfinite(fit.samples.z).sum())
+    if n_res <= len(fit.fitted):
+        out.append(f"{n_res} residuals for {len(fit.fitted)} parameters: the fit is exact, and its standard errors "
+                   "and intervals say nothing")
     smax = float(fit.samples.s.max())
     for k in ("c", "phi"):
         if k in fit.fitted and smax < HIGH_SLIP:
@@ -270,10 +322,14 @@ def excitation_warnings(fit: SoilFit) -> list[str]:
     return out
 
 
-def soil_document(fit: SoilFit, name: str, description: str) -> dict[str, Any]:
-    """A soil file's mapping (:mod:`hilsplc.sim.soil_file`) for ``fit``: the soil and the fit's report."""
+def soil_document(fit: SoilFit, name: str, description: str, testbed_W: float | None = None) -> dict[str, Any]:
+    """A soil file's mapping (:mod:`hilsplc.sim.soil_file`) for ``fit``: the soil, the testbed load it is meant
+    with (``testbed_W``, when given) and the fit's report."""
     from hilsplc.sim.soil_file import soil_mapping
-    return {"name": name, "description": description, "soil": soil_mapping(fit.soil), "fit": fit.report()}
+    doc: dict[str, Any] = {"name": name, "description": description, "soil": soil_mapping(fit.soil)}
+    if testbed_W is not None:
+        doc["testbed_W"] = float(testbed_W)
+    return {**doc, "fit": fit.report()}
 
 
 def plot_fit(fit: SoilFit, geom: WheelGeometry, path: Path) -> None:

@@ -190,13 +190,16 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     from hilsplc.analysis.figure_kit import matplotlib_missing
 
     select(args.experiment)
+    overrides = list(args.set or ())
+    if args.soil:
+        overrides += soil_overrides(args.experiment, args.soil)
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     out = Path(args.out) if args.out else Path("runs") / f"{args.experiment}-{stamp}"
     missing = None if args.no_figures else matplotlib_missing()
     if missing:  # the tables are still run, printed and written
         log.error("experiment: %s; the tables are written without them", missing)
     print(f"experiment {args.experiment} -> {out}", file=sys.stderr)
-    outcome = run_experiments(args.experiment, out, overrides=args.set or (), workers=args.jobs,
+    outcome = run_experiments(args.experiment, out, overrides=overrides, workers=args.jobs,
                               should_stop=lambda: args.stop.requested, figures=not args.no_figures and not missing)
     for table in outcome.tables.values():
         print(table.as_text())
@@ -209,6 +212,24 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     for error in outcome.figure_errors:
         log.error("experiment: %s", error)
     return 1 if missing or outcome.figure_errors else EXIT_OK
+
+
+SOIL_EXPERIMENTS = ("exp1", "exp2", "exp4")
+
+
+def soil_overrides(experiment: str, ref: str) -> list[str]:
+    """``experiment --soil REF``: every testbed on that soil (a path: from the working folder), and at the
+    soil file's ``testbed_W`` when it has one."""
+    from hilsplc.sim.soil_file import is_soil_name, read_soil_file, soil_path
+    if experiment not in SOIL_EXPERIMENTS:
+        raise UsageError(f"--soil applies to {', '.join(SOIL_EXPERIMENTS)} (exp3's bar model and the rover's "
+                         "wheels have their own load and soil: set them with --set)", option="--soil")
+    path = soil_path(ref, Path.cwd())
+    doc = read_soil_file(path)
+    sets = [f"devices.testbed.soil={ref if is_soil_name(ref) else path.resolve()}"]
+    if doc.get("testbed_W") is not None:
+        sets.append(f"devices.testbed.W={float(doc['testbed_W'])}")
+    return sets
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
@@ -288,6 +309,9 @@ def add_parsers(sub: Any) -> None:
     ex.add_argument("--out", metavar="DIR", help="report directory (default runs/EXPERIMENT-TIMESTAMP)")
     ex.add_argument("--set", action="append", metavar="KEY=VALUE",
                     help="override a value in every station of the experiment (repeatable), e.g. scan.duration=20")
+    ex.add_argument("--soil", metavar="SOIL",
+                    help="every testbed on this soil (a name of hilsplc's soils, e.g. paper-fit, or a soil file), at "
+                         "its testbed_W if it gives one; exp1, exp2, exp4 (docs/calibration.md)")
     ex.add_argument("--jobs", type=int, help="parallel runs (default: the number of CPUs)")
     ex.add_argument("--no-figures", action="store_true", help="tables only")
     ex.set_defaults(fn=cmd_experiment)

@@ -33,7 +33,9 @@ def add_parsers(sub: Any) -> None:
     """Add ``calibrate`` to the subparsers ``sub`` of ``hilsplc``."""
     sp = sub.add_parser("calibrate", help="fit the soil model to recorded runs (slip, sinkage, load, force) and "
                                           "write a soil file")
-    sp.add_argument("run_dirs", nargs="+", help="recorded runs (of a rig or of the simulated testbed)")
+    sp.add_argument("run_dirs", nargs="*", help="recorded runs (of a rig or of the simulated testbed)")
+    sp.add_argument("--targets", help="samples given as numbers: a CSV file with the columns s,W,F (and se_F, z, "
+                                      "se_z), beside or instead of runs (docs/calibration.md)")
     sp.add_argument("--soil", default="toyoura",
                     help="the soil to start from and to keep for what is not fitted: a name of hilsplc's soils or "
                          "a soil file (default toyoura)")
@@ -41,6 +43,9 @@ def add_parsers(sub: Any) -> None:
                     help=f"the parameters to fit, comma-separated, among {FITTABLE} (default {DEFAULT_FIT})")
     sp.add_argument("-o", "--out", help="write the fitted soil file here (YAML)")
     sp.add_argument("--name", help="the soil file's name (default: the output file's stem)")
+    sp.add_argument("--testbed-W", type=float, metavar="N",
+                    help="write testbed_W: N in the soil file, the testbed's vertical load it is meant with "
+                         "(hilsplc experiment --soil applies it)")
     sp.add_argument("--plot", help="draw measured against fitted force over slip to this file (png, pdf, svg)")
     sp.add_argument("--settle", type=float, default=5.0, help="seconds of each run left out at its start (default 5)")
     sp.add_argument("--radius", type=float, help="wheel radius [m] (default: the run's sim.testbed r)")
@@ -84,7 +89,7 @@ def _geometry(args: argparse.Namespace, run_dir: Path, bed: dict[str, Any] | Non
 def cmd_calibrate(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from hilsplc.analysis.calibrate import fit_soil, join, plot_fit, run_samples, soil_document
+    from hilsplc.analysis.calibrate import fit_soil, join, plot_fit, read_targets, run_samples, soil_document
     from hilsplc.analysis.figure_kit import matplotlib_missing
     from hilsplc.analysis.runs import load_run
     from hilsplc.sim.soil import WheelGeometry
@@ -95,7 +100,17 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         raise UsageError(why, option="--plot")
     sig = _signals(args.signals)
     start = load_soil(args.soil, Path.cwd())
+    if not args.run_dirs and not args.targets:
+        raise UsageError("give recorded runs, or --targets FILE, or both")
     parts, geoms = [], set()
+    if args.targets:
+        parts.append(read_targets(Path(args.targets)))
+        if args.radius is None or args.width is None:
+            if not args.run_dirs:
+                raise UsageError("--targets without runs: give the wheel's --radius and --width",
+                                 option="--radius" if args.radius is None else "--width")
+        else:
+            geoms.add((float(args.radius), float(args.width)))
     for path in args.run_dirs:
         run_dir = Path(path)
         run = load_run(run_dir)
@@ -124,7 +139,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UsageError(str(exc), option="--fit") from None
     name = args.name or (Path(args.out).stem if args.out else "fitted")
-    doc = soil_document(fit, name, f"fitted by hilsplc calibrate to {len(args.run_dirs)} runs, from soil {args.soil}")
+    what = " and ".join(x for x in (f"{len(args.run_dirs)} runs" if args.run_dirs else "",
+                                    f"the targets of {args.targets}" if args.targets else "") if x)
+    doc = soil_document(fit, name, f"fitted by hilsplc calibrate to {what}, from soil {args.soil}", args.testbed_W)
     if args.out:
         import yaml
         Path(args.out).write_text("# written by hilsplc calibrate (docs/calibration.md)\n"
@@ -143,15 +160,15 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 def table(fit: Any, args: argparse.Namespace) -> str:
     smp = fit.samples
     loads = ", ".join(f"{w:g}" for w in sorted({round(float(x), 6) for x in smp.W}))
-    lines = [f"calibrate: {len(smp.runs)} runs, {len(smp)} samples ({int(smp.scans.sum())} scans), slip "
+    lines = [f"calibrate: {len(smp.runs)} inputs, {len(smp)} samples ({int(smp.scans.sum())} scans), slip "
              f"{smp.s.min():.3f}..{smp.s.max():.3f}, loads {loads} N; {fit.iterations} iterations",
              f"{'parameter':>10s} {'start':>12s} {'fitted':>12s} {'std. error':>12s} {'95 % interval':>27s}"]
     for k in fit.fitted:
         lo, hi = fit.ci95[k]
         lines.append(f"{k:>10s} {_start(fit, k):12.5g} {fit.value(k):12.5g} {fit.stderr[k]:12.3g} "
                      f"{f'[{lo:.5g}, {hi:.5g}]':>27s}")
-    lines.append(f"residuals: force rms {fit.force_rms:.4g} N, sinkage rms {fit.sinkage_rms * 1e3:.4g} mm, "
-                 f"reduced chi-square {fit.chi2_reduced:.3g}")
+    sink = "no sinkage given" if fit.sinkage_rms != fit.sinkage_rms else f"sinkage rms {fit.sinkage_rms * 1e3:.4g} mm"
+    lines.append(f"residuals: force rms {fit.force_rms:.4g} N, {sink}, reduced chi-square {fit.chi2_reduced:.3g}")
     if args.out:
         lines.append(f"soil file: {args.out}")
     if args.plot:

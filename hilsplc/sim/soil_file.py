@@ -43,9 +43,14 @@ def soil_names() -> list[str]:
     return sorted(p.stem for p in SOILS_DIR.glob("*.yaml"))
 
 
+def is_soil_name(ref: str) -> bool:
+    """A reference by name (hilsplc's soils), not by path."""
+    return "/" not in ref and not ref.endswith((".yaml", ".yml"))
+
+
 def soil_path(ref: str, base: Path) -> Path:
     """The file a soil reference names (see the module docstring). StationError for an unknown name."""
-    if "/" not in ref and not ref.endswith((".yaml", ".yml")):
+    if is_soil_name(ref):
         if not _NAME.fullmatch(ref):
             raise StationError(f"soil {ref!r}: not a soil name (letters, digits, - and _) nor a path to a .yaml file")
         path = SOILS_DIR / f"{ref}.yaml"
