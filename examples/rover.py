@@ -20,7 +20,7 @@ from _experiments import ROOT, run_recorded
 
 from hilsplc.analysis.experiments import rover_figures as rf
 from hilsplc.analysis.runs import Run
-from hilsplc.sim.loaded_soil import gradeability
+from hilsplc.sim.loaded_soil import gradeability, velocity_stiffness
 from hilsplc.sim.soil import SoilParams, WheelGeometry
 from hilsplc.station.registry import load_registry
 from hilsplc.station.spec import load_station
@@ -77,6 +77,18 @@ def main() -> None:
           f"{direct:.2f} deg from the soil model")
 
     slope = run(reg, "sim-rover-4wd-slope", out)
+    at20 = {"implicit": float(np.interp(20.0, slope.t, slope.signal("v")))}
+    for d in (0.994, 0.95, 0.8):
+        em = run(reg, "sim-rover-4wd-slope", out, ["blocks.body.form=effective_mass", f"blocks.body.d={d}"],
+                 label=f"slope-effective-mass-{d}")
+        at20[f"effective_mass d = {d}"] = float(np.interp(20.0, em.t, em.signal("v")))
+    print("0-20 deg ramp, v at t = 20 s: " + ", ".join(f"{k} {v:.4f} m/s" for k, v in at20.items()))
+    geom, soil = WheelGeometry(0.10, 0.10), SoilParams()
+    for name, n, deg, pull in (("sim-rover-4wd-flat", 4, 10.0, 4.33), ("sim-rover-4wd-slope (flat)", 4, 60.0, 0.0),
+                               ("sim-rover-4wd-slope (20 deg)", 4, 60.0, 60.0 * math.sin(math.radians(20.0))),
+                               ("sim-rover-6wd-bar", 6, 30.0, 0.0)):
+        s, c = velocity_stiffness(geom, soil, 60.0, 0.10 * math.radians(deg), pull)
+        print(f"c_v of {name}: {n} x dDP/ds / (r omega) at s = {s:.3f}: {n * c:.0f} N s/m")
     late = slope.t > 10.0
     print(f"0-20 deg ramp: x_rover {slope.signal('x_rover')[-1]:.2f} m after {slope.t[-1] + 0.1:.0f} s, final v "
           f"{slope.signal('v')[-1]:.4f} m/s, pitch {math.degrees(slope.signal('theta')[-1]):.1f} deg; W_cmd "
@@ -84,11 +96,13 @@ def main() -> None:
           f"10 s max {np.max(np.abs(slope.signal('F_hat') - slope.signal('DP_model'))[late]):.3f} N")
 
     bar = run(reg, "sim-rover-6wd-bar", out)
-    v_before = float(np.mean(bar.signal("v")[(bar.t > 10.0) & (bar.t < 14.0)]))
     first = {i: float(bar.t[np.argmax(bar.signal(f"F_obs_{i}") > 0.0)]) for i in (4, 5, 6)}
+    v_before = float(np.mean(bar.signal("v")[(bar.t > first[4] - 5.0) & (bar.t < first[4])]))
+    v_between = float(np.mean(bar.signal("v")[(bar.t >= first[4]) & (bar.t < first[6])]))
     print(f"6-wheel bar: v before the bar {v_before:.4f} m/s; the right side's front, middle and rear wheels "
           f"meet it at {first[4]:.1f}, {first[5]:.1f}, {first[6]:.1f} s: front to rear {first[6] - first[4]:.1f} s, "
-          f"wheelbase / v = {0.6 / v_before:.1f} s")
+          f"wheelbase / v = {0.6 / v_before:.1f} s; mean v between the front's and the rear's contact "
+          f"{v_between:.4f} m/s ({'faster' if v_between > v_before else 'slower'} than before the bar)")
     peak = float(np.max(bar.signal("F_hat")))
     print(f"  rig wheel's peak F_hat {peak:.1f} N against the model's {float(np.max(bar.signal('DP_model'))):.1f} N "
           f"(the model has no bar)")

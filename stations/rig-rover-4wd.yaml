@@ -98,8 +98,9 @@ blocks:                          # run in this order every scan
     h_cg: 0.1 m
     wheel_x: [0.2, 0.2, -0.2, -0.2]   # front left (the rig's), front right, rear left, rear right
     loads: [F_vir]
-    form: effective_mass
-    d: 0.994
+    form: implicit               # backward Euler of M dv/dt = F_t: the rover's own mass (docs/rover.md)
+    c_v: 8315 N s/m              # CHANGE: the soil's 4 x dDP/ds / (r omega) at the steady slip (Toyoura sand's at
+                                 # 10 deg/s: python examples/rover.py; hilsplc calibrate fits a real soil)
     hardware_wheel: 1
     hardware_load: fixed
     W_fixed: 60 N                # CHANGE: the rig's dead weight on the wheel

@@ -30,8 +30,8 @@ blocks:
     h_cg: 0 m
     wheel_x: [0.2, 0.2, -0.2, -0.2]
     loads: [F_vir]
-    form: effective_mass
-    d: 0.994
+    form: implicit       # backward Euler of M dv/dt = F_t: the transient of the rover's own mass
+    c_v: 8315 N s/m      # 4 x dDP/ds / (r omega) at the steady slip 0.109 (python examples/rover.py)
 
 record:
   dir: runs

@@ -58,8 +58,9 @@ blocks:
     wheel_x: [0.2, 0.2, -0.2, -0.2]   # front left, front right, rear left, rear right
     terrain_x: [0.5, 2.5]
     terrain_slope: [0, 20]            # deg: the ramp
-    form: effective_mass
-    d: 0.994
+    form: implicit       # backward Euler of M dv/dt = F_t: the transient of the rover's own mass
+    c_v: 1000 N s/m      # the soil's 4 x dDP/ds / (r omega): 2020 on the flat, 956 at 20 deg (python
+                         # examples/rover.py); stable for any soil stiffness below 2 (M / dt + c_v) = 2490
     hardware_wheel: 1
     hardware_load: actuated           # writes W_cmd, the load actuator's command
 

@@ -66,8 +66,8 @@ blocks:
     wheel_x: [0.3, 0.0, -0.3, 0.3, 0.0, -0.3]
     suspension: rocker_bogie
     bogie_x: [-0.15, -0.15]
-    form: effective_mass
-    d: 0.994
+    form: implicit       # backward Euler of M dv/dt = F_t: the transient of the rover's own mass
+    c_v: 6060 N s/m      # 6 x dDP/ds / (r omega) at the steady slip 0.009 (python examples/rover.py)
     hardware_wheel: 1
     hardware_load: fixed
     W_fixed: 60 N

@@ -19,8 +19,10 @@ from hilsplc.testing import standalone
 GEOM = WheelGeometry(0.10, 0.10)
 M4 = 24.4732  # 4 x 60 N / g
 
-TRANSIENT_BOUND = 0.02
-"""docs/rover.md: one wheel on the testbed against all four virtual, |v - v_virtual| <= 2 % of the steady v."""
+TRANSIENT_BOUND = 0.04
+"""docs/rover.md: one wheel on the testbed against all four virtual, |v - v_virtual| <= 4 % of the steady v in the
+first second (the rig's servo and force lags of 0.05 s each, in a start that the rover's own mass makes 0.3 s
+long), 0.1 % after."""
 
 
 def virtual_rover(n_wheels: int = 4, *, slope_deg: float = 0.0, h_cg: float = 0.0, omega: str = "10 deg/s",
@@ -71,6 +73,7 @@ def test_one_wheel_on_the_testbed_agrees_with_every_wheel_virtual(registry, run_
     assert v_ss == pytest.approx(1.556e-2, rel=0.01)  # Exp. 1's slip: 4.33 N per wheel
     assert abs(steady(hils) - v_ss) < 0.01 * v_ss
     assert np.max(np.abs(v_h - v_v)) <= TRANSIENT_BOUND * v_ss
+    assert np.max(np.abs(v_h - v_v)[hils.t >= 1.0]) <= 0.001 * v_ss
     assert np.max(np.abs(v_h - v_v)) > 0.0  # the testbed's servo and force lags: not the same run
 
 

@@ -10,8 +10,28 @@ offsets ``wheel_x`` (along the body, + forward of the CG; wheel ``i`` is the ``i
     F_i   = DP_i cos(delta_i) - W_i sin(delta_i)        wheel i's force along the body
     F_t   = sum F_i - M g sin(theta) - F_D - sum loads + sum forces
     a     = F_t / M
-    v     = the damping form of hils.dynamics (:func:`~.dynamics.damped_velocity`)
+    v     = v_{t-1} + F_t dt / (M + dt c_v)         form implicit (the default)
+          = the damping form of hils.dynamics       forms paper, effective_mass, viscous
+            (:func:`~.dynamics.damped_velocity`)
     x_cg += v cos(theta) dt,   x_i = x_cg + wheel_x_i cos(theta)
+
+**The implicit form** is the body's own equation ``M dv/dt = F_t(v)`` stepped by backward Euler,
+linearised with ``c_v``, the soil's velocity stiffness summed over the wheels (``-dF_t/dv`` at the
+operating point, ``sum_i dDP_i/ds / (r omega)``). Its steady state does not depend on ``c_v``, and
+it adds no mass: a force that does not answer the motion accelerates the rover by ``F_t / M`` less the
+``dt c_v / M`` of the linearisation, and a soil of stiffness ``c`` brings the velocity to its steady
+value by the factor ``1 - dt c / (M + dt c_v)`` a scan. That is stable for every ``c < 2 (M / dt +
+c_v)`` (the discrete loop of ``docs/physics.md`` section 2 with the mass ``M`` and no ``d``), and with
+``c_v`` near ``c`` a steady value is reached within a scan or two, as the physical rover (time
+constant ``M / c``, 16 ms for the 4-wheel stations) reaches it within one. The paper's forms exist for
+comparison: ``effective_mass`` steps by ``(1 - d) a dt``, a rover of ``M / (1 - d)`` (4,079 kg at
+``d = 0.994`` for 24.5 kg), which the slope's transient then follows.
+
+The implicit form holds the rover at ``v0`` for the first scan: the brakes are released at ``t = 0``
+with the drives holding, and the wheels' commands act from the next scan (as on the rig, at the first
+scan nothing has moved yet). Without that, a rover started on a slope slid back in the first scan:
+the soil at rest gives no force in the quasi-static model (a wheel at rest has no slip to shear
+with), so the grade alone acted.
 
 ``DP_i`` is the signal ``DP_i`` (the virtual wheels') or, for the hardware wheel
 (``hardware_wheel``), ``F_hat`` (the testbed's measured force). Then the new pitch is the
@@ -53,7 +73,9 @@ from hilsplc.errors import FaultError, StationError
 G = 9.80665
 """Standard gravity [m/s^2]."""
 
-BODY_FORMS = ("paper", "effective_mass", "viscous")
+BODY_FORMS = ("implicit", "paper", "effective_mass", "viscous")
+_IMPLICIT = -1
+"""The index of the implicit form (the others are :data:`~.dynamics.FORMS`')."""
 
 
 def _distinct(names: tuple[str, ...]) -> str | None:
@@ -84,7 +106,11 @@ class RoverBody(Block):
         Param("v0", unit="m/s", default=0.0, doc="initial velocity"),
         Param("F_D", unit="N", default=0.0, doc="constant resistance at the CG (e.g. a slide guide)"),
         Param("d", unit="1", default=0.994, minimum=0.0, maximum=1.0, doc="damping coefficient"),
-        Param("form", "choice", choices=BODY_FORMS, doc="damping form, as hils.dynamics (adaptive excepted)"),
+        Param("form", "choice", default="implicit", choices=BODY_FORMS,
+              doc="implicit: backward Euler of M dv/dt = F_t with c_v (no added mass); or a damping form of "
+                  "hils.dynamics (adaptive excepted), for comparison"),
+        Param("c_v", unit="N s/m", default=None, nullable=True, minimum=0.0,
+              doc="form implicit: the soil's velocity stiffness summed over the wheels, -dF_t/dv [N s/m]"),
         Param("loads", "names", default=(), check=_distinct, doc="signals [N] subtracted from F_t"),
         Param("forces", "names", default=(), check=_distinct, doc="signals [N] added to F_t"),
         Param("hardware_wheel", "int", default=None, nullable=True, minimum=1,
@@ -120,6 +146,9 @@ class RoverBody(Block):
                 if not f > bx[side] or not m > bx[side] > r:
                     raise StationError(f"side {side + 1}: expected front > bogie pivot and middle > pivot > rear, "
                                        f"got {f:g}, {m:g}, {r:g} around {bx[side]:g}", key=f"{key}.bogie_x")
+        if p["form"] == "implicit" and p["c_v"] is None:
+            raise StationError("form implicit needs c_v, the soil's velocity stiffness summed over the wheels "
+                               "(sum of dDP_i/ds / (r omega); docs/rover.md)", key=f"{key}.c_v")
         if len(p["terrain_x"]) != len(p["terrain_slope"]):
             raise StationError(f"terrain_x has {len(p['terrain_x'])} values, terrain_slope "
                                f"{len(p['terrain_slope'])}", key=f"{key}.terrain_slope")
@@ -175,7 +204,8 @@ class RoverBody(Block):
         self._constant = len(p["terrain_x"]) <= 1  # one slope everywhere: pitch and deltas never change
         self._m, self._inertia, self._h, self._g = p["M"], p["I_pitch"], p["h_cg"], p["g"]
         self._fd, self._d, self._dt = p["F_D"], p["d"], self.ctx.period
-        self._form = form_index(p["form"])
+        self._form = _IMPLICIT if p["form"] == "implicit" else form_index(p["form"])
+        self._mass_step = self._dt / (self._m + self._dt * float(p["c_v"] or 0.0))  # implicit: dt / (M + dt c_v)
         self._rocker = p["suspension"] == "rocker_bogie"
         self._bogie = [float(x) for x in p["bogie_x"]]
         off = self._off
@@ -191,6 +221,7 @@ class RoverBody(Block):
     def reset(self) -> None:
         p, img = self.params, self.image
         self._v1 = self._v2 = p["v0"]
+        self._released = False
         self._x = p["x0"]
         self._th = self._th1 = self._th2 = 0.0
         self._cos_th = 1.0
@@ -291,7 +322,11 @@ class RoverBody(Block):
         f_t = net_force(img, traction - self._m * self._g * math.sin(th) - self._fd, self._i_loads, self._i_forces)
         a = f_t / self._m
         v1 = self._v1
-        v = damped_velocity(self._form, v1, self._v2, a, self._dt, self._d)
+        if self._form == _IMPLICIT:
+            v = v1 + f_t * self._mass_step if self._released else v1  # the first scan: held (module docstring)
+            self._released = True
+        else:
+            v = damped_velocity(self._form, v1, self._v2, a, self._dt, self._d)
         if v - v != 0.0:
             raise FaultError(f"velocity is not finite (v = {v}, sum of wheel forces = {traction}): the loop "
                              "diverged; see 'hilsplc stability'", component=f"blocks.{self.name}")

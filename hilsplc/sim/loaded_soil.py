@@ -8,7 +8,9 @@ grid loads around ``W``, interpolated linearly in ``W`` (extrapolated from the l
 ``W_m``; below ``W_0`` both DP and the sinkage are scaled by ``W / W_0``, to 0 for a lifted
 wheel). Two closure calls and one bisection on the grid: no table is built per call.
 
-:func:`gradeability` is the steepest slope equally loaded wheels climb, straight from the model.
+:func:`gradeability` is the steepest slope equally loaded wheels climb, straight from the model;
+:func:`velocity_stiffness` the soil's ``-dDP/dv`` at a wheel's steady slip under a pull (``rover.body``'s
+``c_v`` is its sum over the wheels).
 :func:`soil_params` reads a station's soil mapping (the keys and defaults of ``sim.testbed``'s
 soil parameters) into a :class:`~hilsplc.sim.soil.SoilParams`.
 """
@@ -100,3 +102,20 @@ def gradeability(geom: WheelGeometry, soil: SoilParams, mass: float, n: int, g: 
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if excess(mid) > 0.0 else (lo, mid)
     return 0.5 * (lo + hi)
+
+
+def velocity_stiffness(geom: WheelGeometry, soil: SoilParams, W: float, r_omega: float,
+                       pull: float) -> tuple[float, float]:
+    """``(slip, c)``: the driving slip at which one wheel under ``W`` [N] pulls ``pull`` [N] (bisection on the
+    slip curve) and its velocity stiffness ``c = -dDP/dv = dDP/ds / (r omega)`` [N s/m] there (``v = r omega
+    (1 - s)``). ValueError when the wheel cannot pull that much."""
+    curve = slip_curve(geom, soil, W)
+    lo, hi = 0.0, 1.0
+    if not curve.drawbar_pull(lo) <= pull <= curve.drawbar_pull(hi):
+        raise ValueError(f"a wheel under {W:g} N pulls {curve.drawbar_pull(lo):.3g}..{curve.drawbar_pull(hi):.3g} N "
+                         f"between slips 0 and 1, not {pull:g} N")
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if curve.drawbar_pull(mid) < pull else (lo, mid)
+    s = 0.5 * (lo + hi)
+    return s, curve.slope(s) / r_omega
