@@ -23,7 +23,7 @@ import time
 
 from _common import machine
 
-from hilsplc.contract.clock import VirtualClock
+from hilsplc.contract.clock import RealtimeClock, VirtualClock
 from hilsplc.station.assembly import build
 from hilsplc.station.registry import load_registry
 from hilsplc.station.spec import parse_station
@@ -48,6 +48,9 @@ EXAMPLES: dict[str, dict] = {
     "rover.body": {"M": 36.7, "wheel_x": [0.3, 0.0, -0.3, 0.3, 0.0, -0.3], "form": "effective_mass",
                    "suspension": "rocker_bogie", "bogie_x": [-0.15, -0.15], "h_cg": 0.15},
     "rover.virtual_wheels": {"wheels": [2, 3, 4, 5, 6]},  # inputs near 1: loads below the grid (the cheap path)
+    "hils.mean": {"signal": "F_raw", "unit": "N", "output": "F_mean", "window": 0.1},
+    "hils.lowpass": {"signal": "F_raw", "unit": "N", "output": "F_lp", "f_c": 5.0},
+    "hils.hold": {"signal": "F_raw", "unit": "N", "output": "F_held"},
 }
 LIMITS = {"default": 5.0, "hils.dynamics:adaptive": 20.0, "rover.body": 50.0, "rover.virtual_wheels": 50.0,
           "rover: 6 wheels, 5 virtual (p99)": 50.0}
@@ -66,9 +69,15 @@ blocks:
 """
 
 
-def time_rover(reg, calls: int) -> tuple[float, float]:
+LEARN = ROVER.replace("model_omega: omega_cmd}", "model_omega: omega_cmd, learn: [K, k_phi], learn_every: 1 s,\n"
+                                                  "          learn_sinkage: h_model}")
+"""The rover with its virtual wheels learning the soil from the rig's wheel (a refit every second, in the worker
+thread: the real-time clock's way)."""
+
+
+def time_rover(reg, calls: int, text: str = ROVER, clock: object | None = None) -> tuple[float, float]:
     """(p50, p99) [s] of one scan of the rover's two blocks (module docstring), timed scan by scan."""
-    assembly = build(parse_station(ROVER, reg, source="bench-rover"), VirtualClock())
+    assembly = build(parse_station(text, reg, source="bench-rover"), clock or VirtualClock())
     blocks = [b for b in assembly.blocks if b.name in ("command", "rig")]
     rover = [b for b in assembly.blocks if b.name in ("wheels", "body")]
     for b in assembly.blocks:
@@ -156,6 +165,15 @@ def main() -> None:
         failed.append(label)
     print(f"{'rover: 6 wheels, 5 virtual (p50)':40s} {p50:8.2f}")
     print(f"{label:40s} {p99:8.2f} {'< 50':>7s}{'' if ok else '  ABOVE TARGET'}")
+    base = p99
+    _, p99 = (x * 1e6 for x in min((time_rover(reg, args.calls, LEARN, RealtimeClock())
+                                     for _ in range(args.repeat)), key=lambda pair: pair[1]))
+    label = "rover learning: p99 added by learn"
+    ok = p99 - base < 20.0
+    if not ok:
+        failed.append(label)
+    print(f"{'rover: 6 wheels, 5 virtual, learning (p99)':40s} {p99:8.2f}")
+    print(f"{label:40s} {p99 - base:8.2f} {'< 20':>7s}{'' if ok else '  ABOVE TARGET'}")
     print("result:", "PASS" if not failed else f"ABOVE TARGET or not measured: {', '.join(failed)}")
 
 

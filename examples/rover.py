@@ -12,6 +12,7 @@ number docs/rover.md quotes and writes the figures (small PNGs) into ``--figures
 from __future__ import annotations
 
 import argparse
+import json
 import math
 from pathlib import Path
 
@@ -94,6 +95,23 @@ def main() -> None:
           f"{slope.signal('v')[-1]:.4f} m/s, pitch {math.degrees(slope.signal('theta')[-1]):.1f} deg; W_cmd "
           f"{slope.signal('W_cmd').min():.1f}..{slope.signal('W_cmd').max():.1f} N; |F_hat - DP_model| after "
           f"10 s max {np.max(np.abs(slope.signal('F_hat') - slope.signal('DP_model'))[late]):.3f} N")
+
+    learn = run(reg, "sim-rover-4wd-learn", out, ["scan.duration=70"])
+    info = json.loads((out / "sim-rover-4wd-learn" / "summary.json").read_text())["blocks"]["wheels"]["soil_learning"]
+    by60 = [u for u in info["updates"] if u["t"] <= 60.0][-1]
+    virtual = run(reg, "sim-rover-4wd-learn", out, [
+        "scan.duration=70", "blocks.body.hardware_wheel=null", "blocks.wheels.wheels=[1, 2, 3, 4]",
+        "blocks.wheels.model_wheel=null", "blocks.wheels.learn=[]",
+        "blocks.wheels.soils={sand: {K: 0.03679, k_phi: 159.51}}"], label="learn-all-virtual")
+    w = (learn.t >= 55.0) & (learn.t < 60.0)
+    late = learn.t >= 60.0
+    dv = float(np.max(np.abs(learn.signal("v")[late] - virtual.signal("v")[late]) / virtual.signal("v")[late]))
+    print(f"learning the soil (true K 0.03679 m, k_phi 159.51): first refit at {info['updates'][0]['t']:g} s; at "
+          f"{by60['t']:g} s K {by60['values']['K']:.5f} m (+-{by60['stderr']['K']:.1e}), k_phi "
+          f"{by60['values']['k_phi']:.2f} (+-{by60['stderr']['k_phi']:.2f}), from {by60['samples']} samples; "
+          f"F_hat {learn.signal('F_hat')[w].mean():.3f} N against DP_model {learn.signal('DP_model')[w].mean():.3f} N "
+          f"over 55..60 s; v against the all-virtual rover on the true soil after 60 s: largest difference "
+          f"{100 * dv:.3f} %")
 
     bar = run(reg, "sim-rover-6wd-bar", out)
     first = {i: float(bar.t[np.argmax(bar.signal(f"F_obs_{i}") > 0.0)]) for i in (4, 5, 6)}

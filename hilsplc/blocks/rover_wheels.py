@@ -34,6 +34,7 @@ from bisect import bisect_right
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
+from hilsplc.blocks.rover_learn import SoilLearner
 from hilsplc.contract.component import Block, Context, Ports
 from hilsplc.contract.params import Param
 from hilsplc.errors import StationError
@@ -44,11 +45,21 @@ from hilsplc.sim.soil_file import load_soil
 
 _REST = 1e-7  # [m/s] both the rim speed and the travel below this: at rest (as sim.testbed)
 
+_SOIL_UNITS = {"c": "Pa", "phi": "deg", "n": "1", "k_c": "1", "k_phi": "1", "K": "m", "rho": "kg/m^3", "a0": "1",
+               "a1": "1"}
 DEFAULT_W_GRID = (5.0, 10.0, 20.0, 30.0, 45.0, 60.0, 80.0, 100.0, 130.0)
 
 
 def _alpha(dt: float, tau: float) -> float:
     return 1.0 if tau <= 0.0 else -math.expm1(-dt / tau)
+
+
+def _learnable(names: tuple[str, ...]) -> str | None:
+    from hilsplc.sim.soil_fit import FITTABLE
+    bad = [k for k in names if k not in FITTABLE]
+    if bad:
+        return f"cannot learn {', '.join(bad)}: choose among {', '.join(FITTABLE)}"
+    return "names must not repeat" if len(set(names)) != len(names) else None
 
 
 class VirtualWheels(Block):
@@ -81,6 +92,12 @@ class VirtualWheels(Block):
         Param("model_wheel", "int", default=None, nullable=True, minimum=1,
               doc="the hardware wheel: also write the model's DP_model, s_model, h_model for it"),
         Param("model_omega", "str", default="omega", doc="model_wheel: its measured angular velocity signal"),
+        Param("learn", "names", default=(), check=_learnable,
+              doc="soil keys learned online from the hardware wheel (model_wheel), e.g. [K, k_phi] (docs/rover.md)"),
+        Param("learn_every", unit="s", default=5.0, minimum=0.1, doc="learn: a refit this often, off the scan thread"),
+        Param("learn_settle", unit="s", default=2.0, minimum=0.0, doc="learn: the start left out"),
+        Param("learn_force", "str", default="F_hat", doc="learn: the hardware wheel's measured force signal"),
+        Param("learn_sinkage", "str", default="sinkage", doc="learn: the hardware wheel's sinkage signal"),
     )
 
     def __init__(self, name: str, params: Mapping[str, Any], ctx: Context):
@@ -120,6 +137,17 @@ class VirtualWheels(Block):
             except (StationError, ValueError) as exc:
                 raise StationError(f"soil {soil_name!r}: {exc}", key=f"{key}.soils.{soil_name}") from None
         self.patches = tuple(built[s] for s in p["patch_soil"])
+        self._first_patches = self.patches
+        self.learner: SoilLearner | None = None
+        if p["learn"]:
+            if p["model_wheel"] is None:
+                raise StationError("learn needs model_wheel, the hardware wheel it learns from", key=f"{key}.learn")
+            if p["patch_x"]:
+                raise StationError("learn needs one soil (no patches): it learns the soil under the hardware wheel",
+                                   key=f"{key}.learn")
+            self._first_soil = soil
+            self.learner = SoilLearner(geom, soil, p["learn"], p["W_grid"], p["learn_every"], p["learn_settle"],
+                                       inline=bool(getattr(ctx.clock, "virtual", False)))
         self.bars: tuple[BarProfile, ...] = ()
         if p["bar_x0"] is not None:
             exposed = p["bar_height"] - p["bar_buried"]
@@ -149,6 +177,12 @@ class VirtualWheels(Block):
             reads[f"x_{mw}"] = "m"
             reads[self.params["model_omega"]] = "rad/s"
             writes.update({"DP_model": "N", "s_model": "1", "h_model": "m"})
+        if self.learner is not None:
+            reads[self.params["learn_force"]] = "N"
+            reads[self.params["learn_sinkage"]] = "m"
+            for k in self.learner.names:
+                writes[f"soil_{k}"] = writes[f"soil_{k}_se"] = _SOIL_UNITS[k]
+            writes["soil_updates"] = "1"
         return Ports(reads=reads, writes=writes)
 
     def on_bind(self) -> None:
@@ -174,6 +208,10 @@ class VirtualWheels(Block):
         self._i_mx = s[f"x_{mw}"] if mw is not None else -1
         self._i_mom = s[p["model_omega"]] if mw is not None else -1
         self._i_mdp, self._i_ms, self._i_mh = (s.get(k, -1) for k in ("DP_model", "s_model", "h_model"))
+        if self.learner is not None:
+            self._i_lf, self._i_lz = s[p["learn_force"]], s[p["learn_sinkage"]]
+            self._i_est = [(s[f"soil_{k}"], s[f"soil_{k}_se"], k) for k in self.learner.names]
+            self._i_upd = s["soil_updates"]
         self._omega = [0.0] * n
         self._cmd = [0.0] * n  # the previous scan's commands
         self._h = [0.0] * n
@@ -191,6 +229,24 @@ class VirtualWheels(Block):
                 img[self._i_fo[j]] = 0.0
         if self._i_mdp >= 0:
             img[self._i_mdp] = img[self._i_ms] = img[self._i_mh] = 0.0
+        if self.learner is not None:
+            self.learner.reset()
+            self.learner.soil = self._first_soil
+            self.patches = self._first_patches
+            self._write_estimate()
+
+    def _write_estimate(self) -> None:
+        img, learner = self.image, self.learner
+        assert learner is not None
+        for i_v, i_se, k in self._i_est:
+            img[i_v] = learner.value(k)
+            se = learner.stderr[k]
+            img[i_se] = se if se - se == 0.0 else -1.0  # -1: none yet (soil_updates 0) or not determined
+        img[self._i_upd] = float(len(learner.updates))
+
+    def info(self) -> Mapping[str, Any]:
+        """With ``learn``: the learned soil's estimate, its standard errors and every update."""
+        return {} if self.learner is None else {"soil_learning": self.learner.info()}
 
     def _soil(self, x: float) -> LoadedSoil:
         if not self._patch_x:
@@ -244,6 +300,16 @@ class VirtualWheels(Block):
             else:
                 s, dp, h_ss = self._soil(img[self._i_mx]).at(v, rw, img[self._i_mw])
                 img[self._i_mdp], img[self._i_ms], img[self._i_mh] = dp, s, h_ss
+                if self.learner is not None:
+                    self.learner.add(t, s, img[self._i_mw], img[self._i_lf], img[self._i_lz])
+        learner = self.learner
+        if learner is not None:
+            new = learner.poll()
+            if new is not None:  # a refit finished in the worker: the virtual wheels stand on it from now on
+                self.patches = (new,)
+                self._write_estimate()
+            if learner.due(t):
+                learner.start(t)
 
 
 BLOCKS = [VirtualWheels]
