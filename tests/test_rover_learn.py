@@ -77,3 +77,35 @@ def test_learning_is_checked_at_load(sets, key, message):
     with pytest.raises(StationError) as info:
         Session(LEARN, overrides=sets).executive(None, duration=1.0)
     assert info.value.key == key and message in str(info.value)
+
+
+def test_off_the_virtual_clock_the_refit_runs_in_a_worker_thread():
+    """The real-time clock's way: start() only wakes the worker; poll() picks the new soil up when it is done;
+    a reset drops a refit in flight; too few samples give no update."""
+    from hilsplc.blocks.rover_learn import SoilLearner
+    from hilsplc.sim.soil import SoilParams, WheelGeometry
+    from hilsplc.sim.terramechanics import steady_state
+    from hilsplc.testing import wait_until
+    geom, true = WheelGeometry(0.1, 0.1), SoilParams(K=TRUE["K"], k_phi=TRUE["k_phi"])
+    learner = SoilLearner(geom, SoilParams(), ("K", "k_phi"), (20.0, 60.0, 100.0), every=1.0, settle=0.0)
+    assert not learner.inline
+    learner.start(1.0)  # no samples yet: nothing to fit
+    wait_until(lambda: learner._result is not None, 10)
+    assert learner.poll() is None and not learner.updates
+    t = 2.0
+    for s in (0.05, 0.1, 0.2, 0.3, 0.45):
+        h, dp, _ = steady_state(geom, true, s, 60.0)
+        for _ in range(5):
+            learner.add(t, s + 0.001, 60.0, dp, h)
+            t += 0.1
+    learner.add(t, 1.5, 60.0, 1.0, 0.01)  # not driving forwards: left out
+    assert learner.due(t)
+    learner.start(t)
+    assert not learner.due(t + 10)  # one refit at a time
+    soil = wait_until(learner.poll, 30, interval=0.01)
+    assert soil.at(0.01, 0.0175, 60.0)[1] != 0.0
+    assert learner.value("K") == pytest.approx(TRUE["K"], rel=0.01) and learner.info()["updates"][0]["samples"] == 5
+    learner.start(t + 2.0)
+    learner.reset()  # the run restarts: a refit in flight (or done and not picked up) is dropped
+    wait_until(lambda: learner._request is None and not learner.running, 30)
+    assert learner.poll() is None and learner.updates == []

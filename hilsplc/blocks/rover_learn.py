@@ -55,6 +55,8 @@ class SoilLearner:
             self._worker: threading.Thread | None = None
             self._wake = threading.Event()
             self._request: tuple[int, float] | None = None
+            self.running = False
+            """The worker is refitting."""
         self._result: Any = None
         self._generation = getattr(self, "_generation", 0) + 1
         self.updates: list[dict[str, Any]] = []
@@ -102,7 +104,11 @@ class SoilLearner:
             self._wake.clear()
             request, self._request = self._request, None
             if request is not None:
-                self._refit(*request)
+                self.running = True
+                try:
+                    self._refit(*request)
+                finally:
+                    self.running = False
 
     def _snapshot(self) -> Samples | None:
         n = np.asarray(self._n, dtype=float)
