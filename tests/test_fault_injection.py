@@ -836,7 +836,8 @@ RIG_MARGINS = [  # the margins of a loaded machine: what is tested is the owners
     "--set", "devices.z_scale.stale_timeout=4 s", "--set", f"scan.overrun={RELAXED}",
     *(a for dev in ("force", "x_scale", "z_scale", "wheel", "carriage")
       for a in ("--set", f"devices.{dev}.stale_limit=2 s"))]
-RIG_DURATION = 6.0
+OWNER_DURATION = 60.0
+"""The runs of the second-run test: stopped once the checks are done (see _second_run_case)."""
 
 
 def _rig_emulator(where: Path) -> tuple[subprocess.Popen[str], list[str]]:
@@ -873,7 +874,11 @@ def _second_run_case(base: Path, k: int, at: float, rig: list[str]) -> tuple[Out
     tmp = base / f"owner{k}"
     tmp.mkdir()
     runs = [tmp / "first", tmp / "second"]
-    args = ["run", str(RIG), "--duration", str(RIG_DURATION), "-q", *rig, *RIG_MARGINS]
+    # Each run is given OWNER_DURATION, far longer than the checks take even on a loaded machine, and the owner
+    # is stopped (SIGTERM, as an operator would) once hilsplc safe has been refused: the owner must still run
+    # while the second run and hilsplc safe try the rig. (With a 6 s duration, a loaded machine's slow start of
+    # the refused run and of hilsplc safe let the owner end first, and hilsplc safe then rightly took the rig.)
+    args = ["run", str(RIG), "--duration", str(OWNER_DURATION), "-q", *rig, *RIG_MARGINS]
     first = hilsplc(*args, "--out", str(runs[0]))
     time.sleep(at)  # the injection: a second run at this moment of the first one's life
     second = hilsplc(*args, "--out", str(runs[1]))
@@ -884,6 +889,9 @@ def _second_run_case(base: Path, k: int, at: float, rig: list[str]) -> tuple[Out
     # the refused one is out; the one that took the rig first still runs: hilsplc safe now must not seize it
     safe = hilsplc("safe", str(RIG), *rig, *RIG_MARGINS)
     safe_out, safe_err = safe.communicate(timeout=60)
+    running = [pr for pr in procs if pr.poll() is None]
+    for pr in running:
+        pr.send_signal(signal.SIGTERM)
     texts = [pr.communicate(timeout=120) for pr in procs]
     results = [(pr.returncode, *text) for pr, text in zip(procs, texts)]
     problems: list[str] = []
@@ -898,8 +906,10 @@ def _second_run_case(base: Path, k: int, at: float, rig: list[str]) -> tuple[Out
         kind = "the first run kept the rig, the second was refused" if w == 0 else \
             "the second run took the rig first, the first was refused"
         problems += _refusal_problems(*results[loser], "run", procs[w].pid)
+        if procs[w] not in running:
+            problems.append("the owner had ended before hilsplc safe was refused: nothing was tested")
         summary = json.loads((runs[w] / "summary.json").read_text())
-        if summary["ended"] != "duration" or summary["fault"] is not None:
+        if summary["ended"] != "stopped" or summary["fault"] is not None:
             problems.append(f"the owner noticed: ended {summary['ended']}: {summary['reason']}")
         if summary.get("device_warnings"):
             problems.append(f"the owner noticed: warnings {summary['device_warnings']}")
@@ -919,9 +929,10 @@ def test_a_second_run_and_hilsplc_safe_on_the_running_rig_at_10_random_moments(t
     """An operator's slip, 10 times (two halves of 5, each with its own emulated rig, so that the two xdist
     workers share them): a second ``hilsplc run`` on the emulated rig (slcan adapter, Leptrino and
     two scales on ptys behind symlinks) at a random moment of the first run's life, then ``hilsplc safe``
-    while one of them runs. Each time exactly one run owns the rig and runs its full duration with no
-    warning and a complete record; the other is refused (exit 2, one line naming the adapter and the owner's
-    pid and command line); hilsplc safe is refused the same way. Seeded; the seed is in the failure message."""
+    while one of them runs. Each time exactly one run owns the rig and runs, with no warning, until it is
+    stopped (SIGTERM) once the others were refused, with a complete record; the other is refused (exit 2, one
+    line naming the adapter and the owner's pid and command line); hilsplc safe is refused the same way.
+    Seeded; the seed is in the failure message."""
     pytest.importorskip("hilsplc_rig_emulator")
     seed = 1616 + half
     rng = random.Random(seed)
