@@ -20,7 +20,7 @@ from pathlib import Path
 
 from _common import ROOT, machine, median
 
-TARGET = 30.0  # seconds for experiment all with every figure
+TARGET = 15.0  # seconds for experiment all with every figure
 
 FIGURES_ONLY = """
 import sys, time
@@ -38,7 +38,9 @@ print(sum(len(p) for p in paths.values()), time.perf_counter() - t0)
 
 def command(args: list[str]) -> float:
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "hilsplc", *args], check=True, capture_output=True, cwd=ROOT)
+    r = subprocess.run([sys.executable, "-m", "hilsplc", *args], capture_output=True, text=True, cwd=ROOT)
+    if r.returncode not in (0, 1):  # 1: a row failed the paper's bands (a verdict, not an error)
+        raise SystemExit(f"hilsplc {' '.join(args)} exited {r.returncode}: {r.stderr[-2000:]}")
     return time.perf_counter() - t0
 
 

@@ -65,7 +65,7 @@ def test_exp1_figures_decode_with_units_and_every_run_in_the_legend(exp1):
     assert [line.get_linestyle() for line in ax.get_lines()] == ["-", "--"]
     assert figures.force(series).axes[0].get_ylabel() == "traction force F_hat [N]"
     slip_ax, sink_ax = figures.slip_sinkage(series).axes
-    assert sink_ax.get_ylabel() == "sinkage [m]" and "[-]" in slip_ax.get_ylabel()
+    assert sink_ax.get_ylabel() == "sinkage [mm]" and "[-]" in slip_ax.get_ylabel()
     # the slip without a slip signal: 1 - v / (r omega) with r = 0.10 m of the station, ~0.11 at steady state
     s = figures.slip(series[1].run)
     assert s is not None and s[-1] == pytest.approx(1 - series[1].run.columns["v"][-1]
@@ -194,3 +194,39 @@ def test_a_figure_that_cannot_be_drawn_is_named_and_the_others_are_drawn(tmp_pat
     paths, errors = figures.draw_experiments([exp], {"exp4": tmp_path}, rows, workers=1)
     assert paths == {"exp4": []}
     assert errors == [f"exp4: figure {tmp_path / 'grid.png'} not drawn: KeyError: 'v'"]
+
+
+def test_the_docs_claims_are_the_declared_ones_and_the_readme_rows_are_theirs():
+    """Every claim of docs/experiments.md and the README's experiment rows is a declared claim, printed with the
+    verdict docs/experiments/claims.json records (which the slow test below re-evaluates on fresh runs)."""
+    from hilsplc.analysis.experiments.claims import CLAIMS, render
+    tool = doc_tool()
+    findings = json.loads((ROOT / "docs/experiments/claims.json").read_text())
+    assert [(f["id"], f["text"], f["paper"]) for f in findings] == [(c.id, c.text, c.paper) for c in CLAIMS]
+    doc = (ROOT / "docs/experiments.md").read_text()
+    claim_lines = [line for line in doc.splitlines() if line.startswith("- **Holds**") or
+                   line.startswith("- **Does not hold**")]
+    assert claim_lines == [render(f) for f in findings]
+    readme = (ROOT / "README.md").read_text()
+    assert tool.readme_block(findings) in readme
+    for f in findings:  # a README row says what the claim's verdict is, never the opposite
+        if f["readme"]:
+            assert f"{'holds' if f['holds'] else 'does not hold'}: {f['text']}" in readme
+
+
+def test_the_claims_paper_fit_runs_are_the_commands():
+    from hilsplc.analysis.experiments.claims import RUN_SETS
+    from hilsplc.cli.analysis_commands import soil_overrides
+    for exp in ("exp1", "exp2"):
+        assert RUN_SETS[f"{exp}-paper-fit"] == (exp, tuple(soil_overrides(exp, "paper-fit")))
+
+
+@pytest.mark.slow
+def test_every_claim_of_the_docs_holds_as_printed_on_fresh_runs(tmp_path):
+    """The doc test of the claims: every run set run afresh, every claim evaluated; a verdict or its numbers that
+    differ from what docs/experiments.md prints fail (rerun python tools/make_experiments_doc.py)."""
+    from hilsplc.analysis.experiments.claims import evaluate, gather
+    findings = json.loads((ROOT / "docs/experiments/claims.json").read_text())
+    fresh = [f.as_dict() for f in evaluate(gather(tmp_path, workers=2))]
+    assert [(f["id"], f["holds"], f["evidence"]) for f in fresh] == \
+        [(f["id"], f["holds"], f["evidence"]) for f in findings]

@@ -27,7 +27,8 @@ PACKAGE = ROOT / "hilsplc"
 ANALYSIS = "hilsplc.analysis"
 LAZY_ANALYSIS: dict[str, set[str] | None] = {"hilsplc.cli.command": {"make_parser"},
                                              "hilsplc.cli.analysis_commands": None,
-                                             "hilsplc.cli.calibrate_command": {"cmd_calibrate"}}
+                                             "hilsplc.cli.calibrate_command": {"cmd_calibrate"},
+                                             "hilsplc.cli.whatif_command": {"cmd_whatif"}}
 """Modules that may import hilsplc.analysis, and the functions they may do it in (None: inside any
 function, never at module level)."""
 MAX_LINES = 500

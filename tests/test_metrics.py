@@ -10,7 +10,6 @@ import pytest
 from hilsplc.analysis.metrics import (
     STEADY_WINDOW,
     bar_metrics,
-    diverged,
     metrics_table,
     station_bar,
     steady_state,
@@ -131,14 +130,6 @@ def test_metrics_table():
     head, row = text.splitlines()
     assert "v_ss [m/s]" in head and "dip" not in head
     assert "1.5500e-02" in row and "1.10%" in row and "23.70" in row and " - " in row + " " and "yes" in row
-
-
-def test_diverged():
-    assert diverged(np.array([0.01, 0.05, 0.01]), 0.01) is True   # 5 x the steady velocity
-    assert diverged(np.array([0.01, 0.025, 0.01]), 0.01) is False
-    assert diverged(np.array([0.01, np.inf]), None) is True
-    assert diverged(np.array([0.01, 0.02]), None) is None          # too short a run to say
-    assert diverged(np.zeros(5), 0.0) is False                     # at rest throughout
 
 
 def test_the_metrics_command(tmp_path, capsys):

@@ -28,7 +28,7 @@ def test_signals_of_runs_overlaid_with_units_and_a_legend(runs, tmp_path):
     assert matplotlib.image.imread(out).shape[0] > 300
     fig = figure(read_runs(runs), ["v", "F_hat"])
     v_ax, f_ax = fig.axes
-    assert [t.get_text() for t in v_ax.get_legend().get_texts()] == ["sim-exp1-hils", "sim-exp1-actual", "replayed"]
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == ["sim-exp1-hils", "sim-exp1-actual", "replayed"]
     assert v_ax.get_ylabel() == "v [m/s, mm/s]"  # the replayed run records v in mm/s: both units said
     assert f_ax.get_ylabel() == "F_hat [N]" and f_ax.get_xlabel() == "time t [s]"
     assert list(f_ax.get_lines()[2].get_ydata()) == [1.0, 2.0, 2.5]
@@ -38,8 +38,8 @@ def test_two_runs_with_one_name_are_told_apart_by_their_paths(runs, tmp_path):
     twin = tmp_path / "a" / "sim-exp1-hils"
     twin.mkdir(parents=True)
     (twin / "scan.csv").write_text((runs[0] / "scan.csv").read_text())
-    labels = [t.get_text() for t in figure(read_runs([runs[0], twin]), ["v"]).axes[0].get_legend().get_texts()]
-    assert labels == [str(runs[0]), str(twin)]
+    labels = [t.get_text() for t in figure(read_runs([runs[0], twin]), ["v"]).legends[0].get_texts()]
+    assert [lb.replace("\n", "") for lb in labels] == [str(runs[0]), str(twin)]  # wrapped to the figure's width
 
 
 def test_an_unknown_signal_names_the_run_and_its_signals(runs, tmp_path):
@@ -70,3 +70,25 @@ def test_the_command_writes_the_png_and_prints_its_path(runs, tmp_path, capsys, 
     assert main(["plot", str(runs[0]), str(runs[1]), "--signal", "v,F_hat, sinkage"]) == 0
     assert capsys.readouterr().out.strip() == "plot-sim-exp1-hils.png"
     assert (tmp_path / "plot-sim-exp1-hils.png").stat().st_size > 1000
+
+
+def test_sinkage_is_drawn_in_mm_as_in_the_tables(runs):
+    fig = figure(read_runs(runs[:1]), ["sinkage"])
+    assert fig.axes[0].get_ylabel() == "sinkage [mm]"
+    recorded = read_runs(runs[:1])[0].columns["sinkage"]  # m in the record
+    assert list(fig.axes[0].get_lines()[0].get_ydata()) == pytest.approx(list(recorded * 1e3))
+
+
+def test_the_format_and_the_resolution_of_the_figure(runs, tmp_path, capsys, monkeypatch):
+    import matplotlib.image
+    monkeypatch.chdir(tmp_path)
+    assert main(["plot", str(runs[0]), "--format", "svg"]) == 0
+    assert capsys.readouterr().out.strip() == "plot-sim-exp1-hils.svg"
+    assert (tmp_path / "plot-sim-exp1-hils.svg").read_text().lstrip().startswith("<?xml")
+    assert main(["plot", str(runs[0]), "-o", "p.pdf"]) == 0 and (tmp_path / "p.pdf").read_bytes()[:5] == b"%PDF-"
+    assert main(["plot", str(runs[0]), "-o", "p.png", "--format", "pdf"]) == 2
+    assert "--format: p.png is no .pdf file" in capsys.readouterr().err
+    assert main(["plot", str(runs[0]), "-o", "lo.png", "--dpi", "50"]) == 0
+    assert main(["plot", str(runs[0]), "-o", "hi.png"]) == 0
+    lo, hi = (matplotlib.image.imread(tmp_path / f"{n}.png").shape[1] for n in ("lo", "hi"))
+    assert hi == 4 * lo  # the default 200 dpi against 50

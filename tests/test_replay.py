@@ -224,3 +224,40 @@ def test_a_rig_record_replays_without_its_hardware_or_its_device_plugins(tmp_pat
     assert code == 0 and s["scans"] == 50
     v = columns(out)["v"]  # the dynamics on the recorded pull: (1 - d) (F_hat - F_D) / m dt per scan
     np.testing.assert_allclose(np.diff(v), (1 - 0.994) * (12.0 - 4.33) / 10.0 * 0.1, rtol=1e-9)
+
+
+SLIP = "blocks.slip={type: hils.slip, r: 0.1 m}"  # a monitor: reads v and omega, no device reads its slip
+
+
+def test_a_change_inside_the_loop_warns_naming_the_recorded_inputs_it_would_have_changed(tmp_path, caplog):
+    run = record(tmp_path, "--set", SLIP, duration=2.0)
+    with caplog.at_level("WARNING", logger="hilsplc"):
+        code, out, s = replay(run, ["blocks.dynamics.d=0.99"], tmp_path / "re", load_registry())
+    assert code == 0
+    (warning,) = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert "replay: --set blocks.dynamics.d=0.99" in warning and "v of blocks.dynamics" in warning
+    assert "devices.carriage" in warning and "F_hat from device force (read by blocks.dynamics)" in warning
+    assert "hilsplc whatif" in warning
+    inputs = summary(out)["replay"]["open_loop_inputs"]
+    assert inputs[0] == {"signal": "F_hat", "device": "force", "read_by": ["dynamics"]}  # the one closing the loop
+    assert {i["signal"] for i in inputs} == {"F_hat", "omega", "v_c", "x", "sinkage"}  # every recorded input
+    loop = summary(out)["replay"]["open_loop"]
+    assert loop["blocks"] == ["dynamics", "slip"] and loop["commands"] == [
+        {"signal": "v", "writer": "dynamics", "devices": ["carriage"]}]
+    # through the wiring: the load's F_vir reaches the carriage through the dynamics
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="hilsplc"):
+        _, out, _ = replay(run, ["blocks.load.F_vir=1 N"], tmp_path / "re2", load_registry())
+    assert summary(out)["replay"]["open_loop"]["blocks"] == ["load", "dynamics", "slip"]
+    assert any("blocks.load.F_vir" in r.getMessage() for r in caplog.records)
+
+
+@pytest.mark.parametrize("change", ["blocks.slip.v_eps=0.001 m/s", GUARD, "record.fsync_interval=2 s"],
+                         ids=["monitor-block", "added-guard", "record"])
+def test_a_change_outside_the_loop_gives_no_warning(tmp_path, caplog, change):
+    run = record(tmp_path, "--set", SLIP, duration=2.0)
+    with caplog.at_level("WARNING", logger="hilsplc"):
+        code, out, _ = replay(run, [change], tmp_path / "re", load_registry())
+    assert code in (0, 3)
+    assert not [r for r in caplog.records if r.levelname == "WARNING"]
+    assert summary(out)["replay"]["open_loop_inputs"] == [] and summary(out)["replay"]["open_loop"] is None

@@ -34,10 +34,10 @@ def test_sweep_runs_every_combination(tmp_path):
     assert [r["blocks.dynamics.d"] for r in table] == ["0.7", "0.99"]
     assert all(r["ended"] == "duration" and r["scans"] == "300" for r in table)
     # d = 0.99 settles and tracks the actual run; d = 0.7 oscillates far beyond it
-    stable, unstable = float(table[1]["relative_error"]), float(table[0]["v_max"])
+    stable, unstable = float(table[1]["relative_error"]), float(table[0]["max_abs_v"])
     assert stable < 0.05
     assert unstable > 5 * 1.56e-2
-    # the table flags the run that diverged: max |v| beyond 3 x its last-10 s mean
+    # the table flags the run that diverged: max |v| beyond 3 x the rim speed (hilsplc.analysis.divergence)
     assert [r["diverged"] for r in table] == ["True", "False"]
     assert float(table[1]["steady_velocity"]) == pytest.approx(1.556e-2, rel=0.01)
 
@@ -172,13 +172,13 @@ def test_plots_go_beside_the_table_and_mark_diverged_runs(tmp_path):
     axes = [parse_vary("blocks.dynamics.d=0.7,0.99"), parse_vary("blocks.dynamics.form=effective_mass,paper"),
             parse_vary("station.seed=1")]
     rows = [{"blocks.dynamics.d": d, "blocks.dynamics.form": f, "station.seed": "1", "steady_velocity": 0.0155 + k,
-             "v_max": 0.02 * (k + 1), "diverged": f == "paper", "relative_error": None}
+             "max_abs_v": 0.02 * (k + 1), "diverged": f == "paper", "relative_error": None}
             for k, (d, f) in enumerate((d, f) for d in ("0.7", "0.99") for f in ("effective_mass", "paper"))]
     paths = plot_sweep(tmp_path, axes, rows, against=True)
-    assert paths == [tmp_path / "sweep-steady_velocity.png", tmp_path / "sweep-v_max.png"]  # no figure, no plot
+    assert paths == [tmp_path / "sweep-steady_velocity.png", tmp_path / "sweep-max_abs_v.png"]  # no figure, no plot
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in paths)
-    text = plot_sweep(tmp_path, [parse_vary("station.name=a,b")], [{"station.name": "a", "v_max": 1.0}])
-    assert text == [tmp_path / "sweep-v_max.png"]  # a key whose values are no numbers: in sweep order
+    text = plot_sweep(tmp_path, [parse_vary("station.name=a,b")], [{"station.name": "a", "max_abs_v": 1.0}])
+    assert text == [tmp_path / "sweep-max_abs_v.png"]  # a key whose values are no numbers: in sweep order
 
 
 def test_without_matplotlib_the_plot_is_skipped_and_says_how_to_get_it(tmp_path, monkeypatch):
@@ -188,7 +188,7 @@ def test_without_matplotlib_the_plot_is_skipped_and_says_how_to_get_it(tmp_path,
     monkeypatch.setitem(sys.modules, "matplotlib", None)
     monkeypatch.delitem(sys.modules, "matplotlib.figure", raising=False)
     monkeypatch.delitem(sys.modules, "matplotlib.backends.backend_agg", raising=False)
-    why = plot_sweep(tmp_path, [parse_vary("a.b.c=1")], [{"a.b.c": "1", "v_max": 1.0}])
+    why = plot_sweep(tmp_path, [parse_vary("a.b.c=1")], [{"a.b.c": "1", "max_abs_v": 1.0}])
     assert why == "plots skipped: matplotlib is not installed (pip install 'hilsplc[plot]')"
     assert not list(tmp_path.iterdir())
 

@@ -130,7 +130,8 @@ def run_recorded(station_path: str, overrides: Sequence[str], duration: float | 
     """:func:`run_station`, and the run's rows as a :class:`~hilsplc.analysis.compare.Run` (the module docstring)."""
     import numpy as np
 
-    from hilsplc.analysis.runs import Run
+    from hilsplc.analysis.runs import Run, read_summary
+    from hilsplc.errors import CompareError
     from hilsplc.session import Session
 
     session = Session(station_path, overrides=overrides, clock="virtual", registry=registry())
@@ -147,7 +148,12 @@ def run_recorded(station_path: str, overrides: Sequence[str], duration: float | 
     result = session.executive(duration=duration, recorder=rec).run()
     names = ("t",) + tuple(assembly.image.names[c] for c in (columns or range(len(assembly.image.names))))
     data = np.array(rec.kept, dtype=float).reshape(len(rec.kept), len(names))
-    run = Run(Path(out), data[:, 0], {n: data[:, i] for i, n in enumerate(names)}, st.main_period, st.name)
+    try:  # how it ended and its resolved station: what the divergence verdict reads (hilsplc.analysis.divergence)
+        summary = read_summary(Path(out) / "summary.json")
+    except CompareError:
+        summary = {}
+    run = Run(Path(out), data[:, 0], {n: data[:, i] for i, n in enumerate(names)}, st.main_period, st.name,
+              summary)
     return {"run": str(out), "ended": result.ended, "reason": result.reason, "scans": result.scans}, run
 
 

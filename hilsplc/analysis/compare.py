@@ -118,6 +118,13 @@ class Comparison:
         lines += [f"warning: {w}" for w in self.warnings]
         return "\n".join(lines)
 
+    def values(self) -> dict[str, object]:
+        """The figures a limit can name (:mod:`hilsplc.analysis.limits`): ``v_hils``, ``v_actual``,
+        ``relative_error``, ``absolute_error``, ``f_max_hils``, ``f_max_actual``, ``steady_reached``."""
+        return {"v_hils": self.v_hils, "v_actual": self.v_actual, "relative_error": self.relative_error,
+                "absolute_error": self.absolute_error, "f_max_hils": self.f_max_hils,
+                "f_max_actual": self.f_max_actual, "steady_reached": self.steady_reached}
+
     def as_dict(self) -> dict[str, object]:
         def side(run: Run, ss: SteadyWindow | None, v: float | None, f: float) -> dict[str, object]:
             start = ss.start if ss is not None and ss.reached else None

@@ -27,8 +27,10 @@ no figure is ever reported over a window of one or a few samples.
 * ``final_sinkage``: the mean of the ``sinkage`` signal over the same last ``window`` [m];
   ``None`` when the run has no ``sinkage`` signal;
 * ``steady_reached``: :func:`steady_state` with its defaults reached steady state;
-* ``diverged``: a velocity that is not finite, or ``max |v| > 3 |v_ss|``
-  (:data:`DIVERGED_RATIO`; :func:`diverged`); ``None`` when ``v_ss`` is ``None``.
+* ``diverged``: whether the loop diverged, by what divergence is (a non-finite velocity, the
+  guard's fault, a velocity beyond a physical bound, a growing oscillation envelope:
+  :func:`hilsplc.analysis.divergence.divergence`), never by the size of a first-scan transient;
+  ``None`` when the run is too short to say; ``diverged_why``: the reason in words.
 
 **The bar passage** (:func:`bar_metrics`, Exp. 3): with the bar's front edge at ``bar_x``
 along the travel, the wheel of radius ``reach`` cannot touch it before its centre is at
@@ -54,6 +56,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from hilsplc.analysis.divergence import divergence
 from hilsplc.errors import CompareError
 
 if TYPE_CHECKING:
@@ -67,10 +70,8 @@ BEFORE_BAR = 2.0
 """Seconds before the wheel can reach the bar over which the velocity before the bar is averaged."""
 MIN_SAMPLES = 10
 """Fewest scans a window must hold for a figure to be computed over it."""
-DIVERGED_RATIO = 3.0
-"""A run whose largest |v| exceeds this many times its steady velocity diverged."""
 
-Metrics = dict[str, float | bool | None]
+Metrics = dict[str, float | bool | str | None]
 
 
 @dataclass(frozen=True)
@@ -123,11 +124,12 @@ def transient_metrics(run: Run, signal: str = "v", window: float = STEADY_WINDOW
     """Steady velocity, overshoot, peak time, settling time, final sinkage of one run (module docstring)."""
     t, v = run.t, run.signal(signal)
     out: Metrics = {"steady_velocity": None, "overshoot": None, "peak_time": None, "settling_time": None,
-                    "final_sinkage": None, "steady_reached": False, "diverged": None}
+                    "final_sinkage": None, "steady_reached": False, "diverged": None, "diverged_why": None}
     ss = steady_state(t, v, min_samples=min_samples)
     out["steady_reached"] = bool(ss is not None and ss.reached)
     tail = _tail(t, window, min_samples)
-    out["diverged"] = diverged(v, None if tail is None else float(np.mean(v[tail])))
+    verdict = divergence(run, signal)
+    out["diverged"], out["diverged_why"] = verdict.diverged, verdict.why
     if tail is None:
         return out
     if sinkage in run.columns:
@@ -149,20 +151,6 @@ def transient_metrics(run: Run, signal: str = "v", window: float = STEADY_WINDOW
     if len(v) - i_settle >= min_samples:
         out["settling_time"] = float(t[i_settle])
     return out
-
-
-def diverged(v: np.ndarray, steady_velocity: float | None, *, ratio: float = DIVERGED_RATIO) -> bool | None:
-    """Whether a run diverged: a non-finite velocity, or ``max |v| > ratio * |steady_velocity|``.
-
-    ``steady_velocity`` is :func:`transient_metrics`' (the fixed last window); None when it is None
-    and every value is finite (too short a run to say). A run at rest at the end (``v_ss == 0``)
-    diverged only if some velocity is not finite."""
-    v = np.asarray(v, dtype=float)
-    if not bool(np.all(np.isfinite(v))):
-        return True
-    if steady_velocity is None:
-        return None
-    return bool(float(np.max(np.abs(v))) > ratio * abs(steady_velocity)) if steady_velocity != 0.0 else False
 
 
 @dataclass(frozen=True)

@@ -2,9 +2,11 @@
 
 Contract: :func:`plot` reads each run directory (``scan.csv``, in the format of
 :mod:`hilsplc.record.recorder`: any run, recorded, swept or replayed), draws one panel per signal
-(stacked, sharing the time axis ``t``), every run a line labelled by its directory in one
-legend per panel, each axis labelled with the signal's unit from the records' headers, and
-writes a PNG (Agg, :mod:`hilsplc.analysis.figure_kit`). A path that is not a run directory (no
+(stacked, sharing the time axis ``t``, a column's width), every run a line labelled by its directory
+in one legend below the panels, each axis labelled with the signal's unit from the records' headers
+(sinkage in mm, as the tables give it),
+and writes the figure in the format of the output's suffix (PNG, PDF or SVG, at ``dpi``; Agg,
+:mod:`hilsplc.analysis.figure_kit`). A path that is not a run directory (no
 ``scan.csv``, or one that cannot be read) and a signal that some run does not have raise
 :class:`~hilsplc.errors.UsageError` naming the run (and the signals it has); nothing is
 written then.
@@ -55,29 +57,32 @@ def labels(runs: Sequence[Run]) -> list[str]:
     return [n if names.count(n) == 1 else str(r.path) for n, r in zip(names, runs)]
 
 
-def plot(paths: Sequence[str | Path], signals: Sequence[str], out: Path, *, task: str | None = None) -> Path:
-    """Draw ``signals`` of the runs at ``paths`` over time into the PNG ``out`` (module docstring); of a
-    multi-task run, those of ``task``'s table (None: the default task's)."""
+def plot(paths: Sequence[str | Path], signals: Sequence[str], out: Path, *, task: str | None = None,
+         dpi: int | None = None) -> Path:
+    """Draw ``signals`` of the runs at ``paths`` over time into ``out`` (PNG, PDF or SVG by its suffix, at
+    ``dpi``: module docstring); of a multi-task run, those of ``task``'s table (None: the default task's)."""
     from hilsplc.analysis.figure_kit import save
     if not signals:
         raise UsageError("give at least one signal, e.g. --signal v,F_hat", option="--signal")
     runs = read_runs(paths, task)
     check_signals(runs, signals)
-    return save(figure(runs, signals), out)
+    return save(figure(runs, signals), out, dpi)
 
 
 def figure(runs: Sequence[Run], signals: Sequence[str]) -> Figure:
     """The figure of :func:`plot` for runs already read and checked."""
-    from hilsplc.analysis.figure_kit import axis_label, new_figure
-    fig, axes = new_figure(len(signals), 1, width=8.0, height=2.6)
+    from hilsplc.analysis.figure_kit import axis_label, figure_legend, finish, handles_of, new_figure, shown
+    fig, axes = new_figure(len(signals), 1, height=2.0)
     for i, name in enumerate(signals):
         ax = axes[i][0]
         for k, (run, label) in enumerate(zip(runs, labels(runs))):
-            ax.plot(run.t, run.columns[name], label=label, color=f"C{k % 10}", linewidth=1.1)
+            ax.plot(run.t, shown(run, name)[0], label=label, color=f"C{k % 10}", linewidth=1.1)
         ax.set_ylabel(axis_label(runs, name))
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7)
         if i:
             ax.sharex(axes[0][0])
+        if i < len(signals) - 1:
+            ax.tick_params(labelbottom=False)
     axes[-1][0].set_xlabel(axis_label(runs, "t", "time"))
-    return fig
+    figure_legend(fig, *handles_of(fig))
+    return finish(fig)

@@ -22,6 +22,12 @@ with the component that wrote each, ``replay.seed`` and ``period``) and ``scan.c
    block output, how many rows differ from the recording and by how much at most): ``compare`` and
    ``plot`` read it as any run, and it can be replayed in turn.
 
+**Open loop.** The recorded device inputs do not react to a change: when a ``--set`` changes a block
+whose outputs reach, through the wiring, a signal a device read (a command to the testbed), the
+replay logs a warning naming the recorded inputs that would have been different in a closed loop,
+and records them in its summary's ``replay.open_loop_inputs`` (the commands in ``replay.open_loop``;
+:mod:`hilsplc.analysis.open_loop`). The closed-loop what-if is ``hilsplc whatif`` (docs/whatif.md).
+
 **Multi-task runs** (``tasks:``): each recorded device runs in its task and reads that task's table
 (``scan.TASK.csv``), and each task with block outputs has its own check device (``replay_check`` for
 the default task, ``replay_check_TASK`` for the others); the replay's tables are the run's.
@@ -49,6 +55,7 @@ block fault in the replay ends it with the rows before it recorded (exit status 
 from __future__ import annotations
 
 import json
+import logging
 import math
 from array import array
 from collections.abc import Iterator, Mapping, Sequence
@@ -56,6 +63,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, NoReturn
 
+from hilsplc.analysis.open_loop import open_loop
 from hilsplc.analysis.runs import MAX_VALUE, SLOT_TOLERANCE
 from hilsplc.contract.component import Device, Ports, Status
 from hilsplc.contract.hookspecs import hookimpl
@@ -67,6 +75,8 @@ from hilsplc.session import Session
 from hilsplc.station.image import STATUS_PREFIX, status_signal
 from hilsplc.station.registry import Registry, load_registry
 from hilsplc.station.spec import parse_station
+
+log = logging.getLogger("hilsplc")
 
 
 class NotReplayable(HilsError):
@@ -417,8 +427,13 @@ def replay(run_dir: Path, sets: Sequence[str], out: Path | None,
     n_rows = rec.check_rows()
     slots = [round(row[0] / rec.period) for row in rec.rows()]
     out = out or _default_out(run_dir)
+    loop = open_loop(sets, session.assembly.image.signals, rec.signals, [b.name for b in session.assembly.blocks])
+    if loop is not None:  # a change inside the loop: the recorded inputs would have reacted to it
+        log.warning("replay: %s", loop.message())
     base = {"replay_of": str(rec.dir), "overrides": [*rec.overrides, *sets],
-            "replay": {"of": str(rec.dir), "sets": list(sets), "rows_recorded": n_rows}}
+            "replay": {"of": str(rec.dir), "sets": list(sets), "rows_recorded": n_rows,
+                       "open_loop_inputs": loop.inputs_json() if loop else [],
+                       "open_loop": loop.as_json() if loop else None}}
     online = Online(session.assembly)
     changes = rec.summary.get("changes") or []
     try:  # the run's online changes (tunes, forces), each after as many scans as in the run

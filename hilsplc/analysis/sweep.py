@@ -7,9 +7,10 @@ and writes ``OUT/sweep.csv``: one row per run with the varied values, how it end
 scans, the steady-state mean of the velocity signal (see :mod:`hilsplc.analysis.compare`;
 empty for a run that never reaches steady state), ``steady_velocity`` (the mean over the last
 10 s, which does not depend on where steady state starts), ``overshoot`` and ``settling_time``
-(:func:`hilsplc.analysis.metrics.transient_metrics`), ``v_max`` and ``diverged``
-(``max |v| > 3 |steady_velocity|`` or a non-finite velocity: see
-:func:`hilsplc.analysis.metrics.diverged`); with ``--against ACTUAL_RUN`` also each run's
+(:func:`hilsplc.analysis.metrics.transient_metrics`), ``max_abs_v`` (``max |v|``), ``diverged``
+and ``diverged_why`` (divergence by what it is: a non-finite velocity, the guard's fault, a
+velocity beyond a physical bound, a growing oscillation envelope; see
+:mod:`hilsplc.analysis.divergence`); with ``--against ACTUAL_RUN`` also each run's
 Table 2 rows against that run.
 
 **Values** (:func:`parse_vary`): a list ``KEY=V1,V2,...`` (each value YAML text, as with
@@ -167,7 +168,8 @@ def summarise(row: Row, run: Run, against: str | None, signal: str) -> Row:
             row.update(steady_start=ss.start, steady_mean=ss.mean)
         tm = transient_metrics(run, signal)  # the last-10 s mean, and the diverged flag (hilsplc.analysis.metrics)
         row.update(steady_velocity=tm["steady_velocity"], overshoot=tm["overshoot"],
-                   settling_time=tm["settling_time"], diverged=tm["diverged"], v_max=float(abs(v).max()))
+                   settling_time=tm["settling_time"], diverged=tm["diverged"], diverged_why=tm["diverged_why"],
+                   max_abs_v=float(abs(v).max()))
         if against:
             c = compare(run, _actual(against), signal=signal)
             row.update(relative_error=c.relative_error, v_actual=c.v_actual, f_max_at_dt=c.f_max_hils)
@@ -318,8 +320,8 @@ def sweep(station_path: str, axes: Sequence[Axis], *, overrides: Sequence[str] =
     return rows
 
 
-COLUMNS = ("ended", "scans", "steady_start", "steady_mean", "steady_velocity", "overshoot", "settling_time", "v_max",
-           "diverged")
+COLUMNS = ("ended", "scans", "steady_start", "steady_mean", "steady_velocity", "overshoot", "settling_time",
+           "max_abs_v", "diverged", "diverged_why")
 AGAINST_COLUMNS = ("v_actual", "relative_error", "f_max_at_dt")
 
 

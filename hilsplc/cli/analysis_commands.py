@@ -26,6 +26,12 @@ from hilsplc.station.spec import load_station
 
 log = logging.getLogger("hilsplc")
 
+EXIT_LIMIT = 1
+"""The exit status of ``compare``, ``metrics`` and ``experiment`` when a limit fails (``--limit``)."""
+
+LIMIT_HELP = ("a limit on a figure, e.g. rel_error<=5%%, v_ss=1.56e-2+-10%%, diverged=no (repeatable): PASS/FAIL "
+              "each, exit 1 when one fails (hilsplc.analysis.limits)")
+
 
 def _window(text: str | None) -> tuple[float, float] | None:
     if not text:
@@ -35,6 +41,26 @@ def _window(text: str | None) -> tuple[float, float] | None:
     except ValueError:
         raise UsageError("expected A:B in seconds, e.g. 20:60", option="--window") from None
     return a, b
+
+
+FIGURE_FORMATS = ("png", "pdf", "svg")
+"""``--format`` of the commands that draw (:data:`hilsplc.analysis.figure_kit.FORMATS`, not imported here)."""
+
+
+def figure_args(parser: argparse.ArgumentParser, what: str = "the figures") -> None:
+    """``--dpi`` and ``--format`` of a command that draws (``experiment``, ``plot``, ``sweep``)."""
+    parser.add_argument("--dpi", type=_dpi, metavar="N", help=f"resolution of {what} in PNG (default 200)")
+    parser.add_argument("--format", choices=FIGURE_FORMATS, dest="fmt", help=f"file format of {what} (default png)")
+
+
+def _dpi(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected dots per inch, got {text!r}") from None
+    if not 10 <= value <= 1200:
+        raise argparse.ArgumentTypeError(f"must be 10 ... 1200, got {value}")
+    return value
 
 
 def _seconds(text: str) -> float:
@@ -55,34 +81,54 @@ def cmd_compare(args: argparse.Namespace) -> int:
         raise UsageError(f"must be > 0, got {args.tol}", option="--tol")
     if not 0 < args.ref_fraction <= 1:
         raise UsageError(f"must be in (0, 1], got {args.ref_fraction}", option="--ref-fraction")
+    from hilsplc.analysis.limits import check_all, check_keys, parse_limits, report, verdict
+    limits = parse_limits(args.limit)
     hils, actual = load_task_run(args.hils_run, args.task), load_task_run(args.actual_run, args.task)
     result = compare(hils, actual, signal=args.signal, force=args.force, tol=args.tol,
                      ref_fraction=args.ref_fraction, window=_window(args.window))
-    for warning in result.warnings:  # not steady, zero velocity: said, and still a result (exit 0)
+    check_keys(limits, result.values(), "compare")
+    verdicts = check_all(limits, result.values())
+    for warning in result.warnings:  # not steady, zero velocity: said, and still a result (exit 0 without limits)
         log.warning("compare: %s", warning)
     if args.json:
-        print(json.dumps(result.as_dict(), indent=2))
+        doc = result.as_dict()
+        if limits:
+            doc.update(limits=[v.as_dict() for v in verdicts], verdict=verdict(verdicts))
+        print(json.dumps(doc, indent=2))
     else:
         print(result.table())
-    return EXIT_OK
+        if limits:
+            print(report(verdicts))
+    return EXIT_OK if verdict(verdicts) != "FAIL" else EXIT_LIMIT
 
 
 def cmd_metrics(args: argparse.Namespace) -> int:
+    from hilsplc.analysis.limits import check_all, check_keys, parse_limits, report, verdict
     from hilsplc.analysis.metrics import bar_metrics, metrics_table, station_bar, transient_metrics
     from hilsplc.analysis.runs import load_task_run
-
+    limits = parse_limits(args.limit)
     rows: list[dict[str, object]] = []
+    failed = False
     for path in args.run_dirs:
         run = load_task_run(path, args.task)
         row: dict[str, object] = {"run": str(path), **transient_metrics(run, args.signal, args.window)}
         if station_bar(run) is not None and "x" in run.columns:
             row.update(bar_metrics(run, args.signal))
+        if limits:
+            check_keys(limits, row, f"the metrics of {path}")
+            verdicts = check_all(limits, row)
+            row.update(limits=[v.as_dict() for v in verdicts], verdict=verdict(verdicts))
+            row["_report"] = report(verdicts, f"limits of {path}")
+            failed = failed or row["verdict"] == "FAIL"
         rows.append(row)
+    reports = [str(r.pop("_report")) for r in rows if "_report" in r]
     if args.json:
         print(json.dumps(rows, indent=2))
     else:
         print(metrics_table(rows))
-    return EXIT_OK
+        for text in reports:
+            print(text)
+    return EXIT_LIMIT if failed else EXIT_OK
 
 
 def _lags_arg(text: str) -> tuple[float, float]:
@@ -176,7 +222,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             cells.append(f"{err * 100:.2f} %" if isinstance(err, float) else "-")
         print("  ".join(f"{c:>16s}" for c in cells))
     print(f"table: {out / 'sweep.csv'}")
-    plots = plot_sweep(out, axes, rows, against=bool(args.against))
+    plots = plot_sweep(out, axes, rows, against=bool(args.against), station=station, dpi=args.dpi, fmt=args.fmt)
     if isinstance(plots, str):
         print(f"hilsplc: warning: {plots}", file=sys.stderr)
     else:
@@ -188,8 +234,9 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     from hilsplc.analysis.experiments.catalog import select
     from hilsplc.analysis.experiments.runner import run_experiments
     from hilsplc.analysis.figure_kit import matplotlib_missing
-
+    from hilsplc.analysis.limits import parse_limits
     select(args.experiment)
+    limits = parse_limits(args.limit)
     overrides = list(args.set or ())
     if args.soil:
         overrides += soil_overrides(args.experiment, args.soil)
@@ -200,10 +247,12 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         log.error("experiment: %s; the tables are written without them", missing)
     print(f"experiment {args.experiment} -> {out}", file=sys.stderr)
     outcome = run_experiments(args.experiment, out, overrides=overrides, workers=args.jobs,
-                              should_stop=lambda: args.stop.requested, figures=not args.no_figures and not missing)
+                              should_stop=lambda: args.stop.requested, figures=not args.no_figures and not missing,
+                              dpi=args.dpi, fmt=args.fmt, limits=limits, paper_limits=not args.no_paper_limits)
     for table in outcome.tables.values():
         print(table.as_text())
         print()
+    judged = [r.get("verdict") for t in outcome.tables.values() for r in t.rows]
     for name, directory in outcome.dirs.items():
         figures = outcome.figures.get(name) or []
         print(f"{name}: tables {directory / outcome.tables[name].name}.txt (.json, .csv)")
@@ -211,7 +260,12 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             print(f"{name}: figures in {directory}: {', '.join(p.name for p in figures)}")
     for error in outcome.figure_errors:
         log.error("experiment: %s", error)
-    return 1 if missing or outcome.figure_errors else EXIT_OK
+    if "FAIL" in judged:
+        print(f"verdict: FAIL ({judged.count('FAIL')} of {judged.count('FAIL') + judged.count('PASS')} rows failed "
+              "a limit)")
+    elif "PASS" in judged:
+        print(f"verdict: PASS ({judged.count('PASS')} rows)")
+    return 1 if missing or outcome.figure_errors or "FAIL" in judged else EXIT_OK
 
 
 SOIL_EXPERIMENTS = ("exp1", "exp2", "exp4")
@@ -238,12 +292,15 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
     signals = [s.strip() for s in args.signal.split(",") if s.strip()]
     runs = read_runs(args.run_dirs, args.task)
-    out = Path(args.output) if args.output else Path(f"plot-{runs[0].path.resolve().name}.png")
+    out = Path(args.output) if args.output else Path(f"plot-{runs[0].path.resolve().name}.{args.fmt or 'png'}")
+    if args.fmt and out.suffix.lstrip(".").lower() != args.fmt:
+        raise UsageError(f"{out} is no .{args.fmt} file: give -o FILE.{args.fmt} or leave out --format",
+                         option="--format")
     missing = matplotlib_missing()
     if missing:
         log.error("plot: %s", missing)
         return 1
-    print(plot(args.run_dirs, signals, out, task=args.task))
+    print(plot(args.run_dirs, signals, out, task=args.task, dpi=args.dpi))
     return EXIT_OK
 
 
@@ -262,6 +319,7 @@ def add_parsers(sub: Any) -> None:
                     help="fraction of the run at its end that gives the steady reference (default 0.2)")
     cp.add_argument("--window", metavar="A:B", help="use this steady window [s] for both runs")
     cp.add_argument("--json", action="store_true")
+    cp.add_argument("--limit", action="append", metavar="LIMIT", help=LIMIT_HELP)
     cp.add_argument("--task", metavar="NAME", help=TASK_HELP)
     cp.set_defaults(fn=cmd_compare)
 
@@ -271,6 +329,7 @@ def add_parsers(sub: Any) -> None:
     mt.add_argument("--window", type=_seconds, default=10.0, metavar="S",
                     help="steady velocity and final sinkage: the mean over the last S seconds (default 10)")
     mt.add_argument("--json", action="store_true")
+    mt.add_argument("--limit", action="append", metavar="LIMIT", help=LIMIT_HELP)
     mt.add_argument("--task", metavar="NAME", help=TASK_HELP)
     mt.set_defaults(fn=cmd_metrics)
 
@@ -301,6 +360,7 @@ def add_parsers(sub: Any) -> None:
     sw.add_argument("--scheduler", metavar="ADDRESS",
                     help="run on the Dask cluster of this scheduler (tcp://host:8786; docs/sweeps.md)")
     sw.add_argument("--resume", metavar="DIR", help="go on with the sweep in DIR: finished points are not rerun")
+    figure_args(sw, "the plots")
     sw.set_defaults(fn=cmd_sweep)
 
     ex = sub.add_parser("experiment", help="run one of the paper's experiments (HILS and actual) or the rover's: "
@@ -314,13 +374,21 @@ def add_parsers(sub: Any) -> None:
                          "its testbed_W if it gives one; exp1, exp2, exp4 (docs/calibration.md)")
     ex.add_argument("--jobs", type=int, help="parallel runs (default: the number of CPUs)")
     ex.add_argument("--no-figures", action="store_true", help="tables only")
+    ex.add_argument("--limit", action="append", metavar="LIMIT",
+                    help="a limit on every HILS row of the tables, besides the paper's bands, e.g. rel_error<=1%%, "
+                         "diverged=no (repeatable): PASS/FAIL per row, exit 1 when one fails")
+    ex.add_argument("--no-paper-limits", action="store_true",
+                    help="judge the rows by --limit only, not by the paper's bands (docs/experiments.md)")
+    figure_args(ex)
     ex.set_defaults(fn=cmd_experiment)
 
-    pt = sub.add_parser("plot", help="draw signals of run directories over time, runs overlaid (PNG)")
+    pt = sub.add_parser("plot", help="draw signals of run directories over time, runs overlaid (PNG, PDF, SVG)")
     pt.add_argument("run_dirs", nargs="+", metavar="RUN_DIR")
     pt.add_argument("--signal", default="v", metavar="NAME,...", help="signals, one panel each (default v)")
     pt.add_argument("--task", metavar="NAME", help=TASK_HELP)
-    pt.add_argument("-o", "--output", metavar="FILE.png", help="the PNG to write (default plot-RUN.png)")
+    pt.add_argument("-o", "--output", metavar="FILE.png",
+                    help="the figure to write, its format by its suffix (default plot-RUN.png, or .FORMAT)")
+    figure_args(pt, "the figure")
     pt.set_defaults(fn=cmd_plot)
 
     rp = sub.add_parser("replay", help="re-run the blocks of a recorded run on its recorded device inputs")

@@ -1,6 +1,6 @@
 """The ``hilsplc`` command: run, check, safe, plugins, unit, status, recover (the station and run commands);
 set, force, unforce (a running station's online changes);
-compare, metrics, stability, sweep, experiment, plot, replay, calibrate (the analysis commands).
+compare, metrics, stability, sweep, experiment, plot, replay, calibrate, whatif (the analysis commands).
 
 Exit status: 0 the run ended normally (duration reached, or stopped by SIGINT/SIGTERM);
 2 the station file or the command line is invalid (nothing was started); 3 the run was
@@ -24,6 +24,7 @@ from hilsplc.cli import (
     record_commands,
     station_commands,
     status_command,
+    whatif_command,
 )
 from hilsplc.cli.common import error
 from hilsplc.contract.logs import configure_logging
@@ -54,6 +55,7 @@ def make_parser() -> argparse.ArgumentParser:
     online_commands.add_parsers(sub)
     record_commands.add_parsers(sub)
     calibrate_command.add_parsers(sub)
+    whatif_command.add_parsers(sub)
     from hilsplc.cli import analysis_commands  # light: each command imports its analysis when it runs
     analysis_commands.add_parsers(sub)
     return p

@@ -5,9 +5,10 @@ taking the runs to draw (:class:`~.figures.Series`) and a title and returning a
 :class:`~matplotlib.figure.Figure` on the Agg canvas (matplotlib imported when drawing, no
 pyplot): :func:`wheels` (each wheel's slip, sinkage and drawbar pull over time, a column per
 run), :func:`loads` (each wheel's normal load against its position) and :func:`hardware_force`
-(the rig's measured force against the model's prediction for its wheel); runs without the
-signals a kind needs are left out of it. The ``plot_*`` functions draw the same from recorded
-runs (:class:`~.compare.Run`) into a PNG path, for ``examples/rover.py``. The hardware wheel's
+(the rig's measured force against the model's prediction for its wheel), sized and lettered by the
+figure kit (:mod:`hilsplc.analysis.figure_kit`); runs without the signals a kind needs are left
+out of it. The ``plot_*`` functions draw the same from recorded runs (:class:`~.compare.Run`) into
+a path (PNG, PDF or SVG by its suffix), for ``examples/rover.py``. The hardware wheel's
 slip and sinkage are those the model predicts for it (``s_model``) and the rig's vertical scale
 (``sinkage``). :func:`load_mismatch`, :func:`wheel_count` and :func:`hardware_wheel` read a run.
 A run that lacks a signal a ``plot_*`` figure needs raises :class:`~hilsplc.errors.CompareError`
@@ -61,12 +62,19 @@ def _rovers(series: Sequence[Series], *needs: str) -> list[Series]:
     return [s for s in series if wheel_count(s.run) and all(n in s.run.columns for n in needs)]
 
 
+def _width(cols: int) -> float:
+    from hilsplc.analysis.figure_kit import COLUMN, PAGE
+    return COLUMN if cols == 1 else PAGE / cols
+
+
 def wheels(series: Sequence[Series], title: str = "each wheel") -> Figure:
-    """Each wheel's slip, sinkage and drawbar pull over time, a column per rover run with a hardware wheel
-    and its model (the rig's wheel solid, the virtual ones dashed)."""
-    from hilsplc.analysis.figure_kit import new_figure
+    """Each wheel's slip, sinkage [mm] and drawbar pull over time, a column per rover run with a hardware wheel
+    and its model (the rig's wheel solid, the virtual ones dashed, a colour per wheel); one legend below."""
+    from hilsplc.analysis.figure_kit import figure_legend, finish, handles_of, new_figure
+    from hilsplc.analysis.figure_kit import title as suptitle
     runs = _rovers(series, "DP_model")
-    fig, axes = new_figure(3, max(1, len(runs)))
+    cols = max(1, len(runs))
+    fig, axes = new_figure(3, cols, width=_width(cols), height=1.6)
     for col, s in enumerate(runs):
         run, hw = s.run, hardware_wheel(s.run)
         for i in range(1, wheel_count(run) + 1):
@@ -74,52 +82,61 @@ def wheels(series: Sequence[Series], title: str = "each wheel") -> Figure:
             values = (run.signal("s_model" if rig else f"s_{i}"), run.signal("sinkage" if rig else f"h_{i}") * 1e3,
                       run.signal("F_hat" if rig else f"DP_{i}"))
             for row, y in enumerate(values):
-                axes[row][col].plot(run.t, y, "-" if rig else "--", linewidth=1.0,
+                axes[row][col].plot(run.t, y, "-" if rig else "--", linewidth=1.0, color=f"C{(i - 1) % 10}",
                                     label=f"wheel {i}" + (" (rig)" if rig else ""))
-        axes[0][col].set_title(s.label, fontsize=9)
+        axes[0][col].set_title(s.label)
         for row, name in enumerate(("slip [-]", "sinkage [mm]", "drawbar pull [N]")):
-            axes[row][col].set_ylabel(name)
+            axes[row][col].set_ylabel(name if col == 0 else "")
             axes[row][col].grid(alpha=0.3)
+            if row < 2:
+                axes[row][col].tick_params(labelbottom=False)
         axes[2][col].set_xlabel("t [s]")
-        axes[0][col].legend(fontsize=6, ncol=3)
-    fig.suptitle(title)
-    return fig
+    figure_legend(fig, *handles_of(fig))
+    suptitle(fig, title)
+    return finish(fig)
 
 
 def loads(series: Sequence[Series], title: str = "normal loads") -> Figure:
-    """Each wheel's normal load ``W_i`` against its position ``x_i``, a panel per rover run."""
-    from hilsplc.analysis.figure_kit import new_figure
+    """Each wheel's normal load ``W_i`` against its position ``x_i``, a panel per rover run; one legend below."""
+    from hilsplc.analysis.figure_kit import figure_legend, finish, handles_of, new_figure
+    from hilsplc.analysis.figure_kit import title as suptitle
     runs = _rovers(series)
-    fig, axes = new_figure(1, max(1, len(runs)))
+    cols = max(1, len(runs))
+    fig, axes = new_figure(1, cols, width=_width(cols), height=2.2)
     for col, s in enumerate(runs):
         ax = axes[0][col]
         for i in range(1, wheel_count(s.run) + 1):
-            ax.plot(s.run.signal(f"x_{i}"), s.run.signal(f"W_{i}"), linewidth=1.0, label=f"wheel {i}")
-        ax.set_title(s.label, fontsize=9)
+            ax.plot(s.run.signal(f"x_{i}"), s.run.signal(f"W_{i}"), linewidth=1.0, color=f"C{(i - 1) % 10}",
+                    label=f"wheel {i}")
+        ax.set_title(s.label)
         ax.set_xlabel("wheel position x_i [m]")
-        ax.set_ylabel("normal load W_i [N]")
+        ax.set_ylabel("normal load W_i [N]" if col == 0 else "")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=6, ncol=3)
-    fig.suptitle(title)
-    return fig
+    figure_legend(fig, *handles_of(fig))
+    suptitle(fig, title)
+    return finish(fig)
 
 
 def hardware_force(series: Sequence[Series], title: str = "the rig's wheel against the model") -> Figure:
-    """The hardware wheel's measured force ``F_hat`` against the model's ``DP_model``, a panel per run."""
-    from hilsplc.analysis.figure_kit import new_figure
+    """The hardware wheel's measured force ``F_hat`` against the model's ``DP_model``, a panel per run; one
+    legend below."""
+    from hilsplc.analysis.figure_kit import figure_legend, finish, handles_of, new_figure
+    from hilsplc.analysis.figure_kit import title as suptitle
     runs = _rovers(series, "DP_model", "F_hat")
-    fig, axes = new_figure(1, max(1, len(runs)))
+    cols = max(1, len(runs))
+    fig, axes = new_figure(1, cols, width=_width(cols), height=2.2)
     for col, s in enumerate(runs):
         ax = axes[0][col]
-        ax.plot(s.run.t, s.run.signal("F_hat"), linewidth=1.0, label="measured F_hat (rig)")
-        ax.plot(s.run.t, s.run.signal("DP_model"), "--", linewidth=1.0, label="model at the wheel's W, v, omega")
-        ax.set_title(s.label, fontsize=9)
+        ax.plot(s.run.t, s.run.signal("F_hat"), linewidth=1.0, color="C0", label="measured F_hat (rig)")
+        ax.plot(s.run.t, s.run.signal("DP_model"), "--", linewidth=1.0, color="k",
+                label="model at the wheel's W, v, omega")
+        ax.set_title(s.label)
         ax.set_xlabel("t [s]")
-        ax.set_ylabel("force [N]")
+        ax.set_ylabel("force [N]" if col == 0 else "")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-    fig.suptitle(title)
-    return fig
+    figure_legend(fig, *handles_of(fig))
+    suptitle(fig, title)
+    return finish(fig)
 
 
 def _series(run: Run, label: str = "") -> list[Series]:
@@ -137,15 +154,15 @@ def _save(fig: Any, path: Path) -> Path:
 
 def plot_velocity(runs: Mapping[str, Run], path: Path) -> Path:
     """The rover's velocity ``v`` over time, one line per labelled run, into ``path``."""
-    from hilsplc.analysis.figure_kit import new_figure
-    fig, axes = new_figure(1, 1, 6.4, 3.6)
+    from hilsplc.analysis.figure_kit import finish, legend, new_figure
+    fig, axes = new_figure(1, 1)
     for label, run in runs.items():
         axes[0][0].plot(run.t, run.signal("v") * 1e3, linewidth=1.0, label=label)
     axes[0][0].set_xlabel("t [s]")
     axes[0][0].set_ylabel("v [mm/s]")
     axes[0][0].grid(alpha=0.3)
-    axes[0][0].legend(fontsize=8)
-    return _save(fig, path)
+    legend(axes[0][0])
+    return _save(finish(fig), path)
 
 
 def plot_wheels(run: Run, path: Path) -> Path:

@@ -5,7 +5,9 @@ worker processes (:func:`hilsplc.analysis.batch.run_all`), each into ``OUT/<key>
 ``OUT/<exp>/<key>/``), the user's ``--set`` overrides applied to every run before the run's own.
 Every station with the overrides is validated before anything runs (a bad value raises
 :class:`~hilsplc.errors.UsageError` naming the station). Once ``should_stop`` is true the runs not
-started are cancelled; the tables and figures of what finished are still written.
+started are cancelled; the tables and figures of what finished are still written. Every table is
+judged (:func:`~hilsplc.analysis.experiments.verdicts.judge`: the paper's bands unless
+``paper_limits`` is false, and ``limits``) before it is written.
 """
 from __future__ import annotations
 
@@ -17,6 +19,8 @@ from typing import Any, TextIO
 from hilsplc.analysis.experiments.catalog import STATIONS, select
 from hilsplc.analysis.experiments.declarations import Experiment
 from hilsplc.analysis.experiments.tables import Table, experiment_table, write_table
+from hilsplc.analysis.experiments.verdicts import check_user_limits, judge
+from hilsplc.analysis.limits import Limit
 from hilsplc.errors import HilsError, UsageError
 
 Job = tuple[str, tuple[str, ...], str]
@@ -68,10 +72,14 @@ class Outcome:
 
 def run_experiments(name: str, out: Path, *, overrides: Sequence[str] = (), workers: int | None = None,
                     should_stop: Callable[[], bool] | None = None, figures: bool = True,
-                    stations: Path = STATIONS, progress: TextIO | None = None) -> Outcome:
-    """Run the experiment(s) into ``out``, then write their tables and figures (module docstring)."""
+                    stations: Path = STATIONS, progress: TextIO | None = None,
+                    limits: Sequence[Limit] = (), paper_limits: bool = True, dpi: int | None = None,
+                    fmt: str | None = None) -> Outcome:
+    """Run the experiment(s) into ``out``, then write their tables and figures (module docstring; the figures
+    at ``dpi`` in the format ``fmt``, PNG by default)."""
     from hilsplc.analysis.batch import Progress, run_all
     experiments = select(name)
+    check_user_limits([e.table for e in experiments], limits)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise UsageError(f"report directory {out} exists and is not an empty directory", option="--out")
     dirs = {e.name: out / e.name if name == "all" else out for e in experiments}
@@ -92,9 +100,10 @@ def run_experiments(name: str, out: Path, *, overrides: Sequence[str] = (), work
         outcome = Outcome(dirs, rows, {}, {})
         for exp in experiments:
             table = experiment_table(exp, dirs[exp.name], rows[exp.name])
+            judge(table, limits, paper=paper_limits)
             write_table(table, dirs[exp.name])
             outcome.tables[exp.name] = table
     if figures:
         from hilsplc.analysis.experiments.figures import draw_experiments
-        outcome.figures, outcome.figure_errors = draw_experiments(experiments, dirs, rows, workers)
+        outcome.figures, outcome.figure_errors = draw_experiments(experiments, dirs, rows, workers, dpi=dpi, fmt=fmt)
     return outcome

@@ -38,6 +38,8 @@ class Table:
     rows: list[dict[str, Any]]
     paper: dict[str, Any]
     text: str = ""
+    report: str = ""
+    """The verdicts of the rows (:func:`hilsplc.analysis.experiments.verdicts.judge`), as text; empty when unjudged."""
 
     def as_text(self) -> str:
         lines = [self.title, ""]
@@ -48,6 +50,8 @@ class Table:
             widths = [max([len(h)] + [len(c[i]) for c in cells]) + 2 for i, (_, h, _) in enumerate(self.columns)]
             lines.append("".join(f"{h:>{w}s}" for (_, h, _), w in zip(self.columns, widths)))
             lines += ["".join(f"{c:>{w}s}" for c, w in zip(row, widths)) for row in cells]
+        if self.report:
+            lines += ["", self.report]
         lines += ["", *textwrap.wrap(f"paper: {self.paper['statement']}", 100, subsequent_indent="  ")]
         return "\n".join(lines)
 
@@ -90,8 +94,11 @@ def write_table(table: Table, out: Path) -> list[Path]:
     """``out/NAME.txt``, ``.json`` (title, columns, rows, the paper's) and ``.csv`` (the rows)."""
     paths = [out / f"{table.name}.{ext}" for ext in ("txt", "json", "csv")]
     paths[0].write_text(table.as_text() + "\n")
+    verdicts = [r["verdict"] for r in table.rows if r.get("verdict") in ("PASS", "FAIL")]
     paths[1].write_text(json.dumps({"title": table.title, "columns": [c[0] for c in table.columns],
-                                    "rows": table.rows, "paper": table.paper}, indent=2) + "\n")
+                                    "rows": table.rows, "paper": table.paper,
+                                    "verdict": ("FAIL" if "FAIL" in verdicts else "PASS") if verdicts else None},
+                                   indent=2) + "\n")
     with open(paths[2], "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=[c[0] for c in table.columns], extrasaction="ignore")
         w.writeheader()
@@ -224,8 +231,9 @@ def rover_table(exp: Experiment, runs: Mapping[str, Any], ended: Mapping[str, st
         mismatch = load_mismatch(run) if run is not None else None
         model = None
         if run is not None and "DP_model" in run.columns:
-            late = run.t > 10.0
-            model = float(np.max(np.abs(run.signal("F_hat") - run.signal("DP_model"))[late]))
+            late = run.t > 10.0  # after the start's transient; a run of 10 s or less has no such figure
+            if np.any(late):
+                model = float(np.max(np.abs(run.signal("F_hat") - run.signal("DP_model"))[late]))
         rows.append({"label": r.label, "ended": ended[r.key], "v_ss": v_ss,
                      "v_ss_difference": (v_ss - reference) / abs(reference)
                      if r.group == "flat" and r.role == "hils" and v_ss is not None and reference else None,
