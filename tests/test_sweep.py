@@ -241,3 +241,15 @@ def test_values_that_conflict_only_together_end_as_that_combinations_error_row(t
     assert ended[("0.99", "0.95")] == "error" and ended[("0.9", "0.999")] == "duration"
     bad = next(r for r in rows if r["ended"] == "error")
     assert "d_min (0.99) must not exceed d_max (0.95)" in bad["reason"]
+
+
+def test_a_diverged_run_without_the_figure_is_still_marked():
+    """A run that diverged has no steady velocity: its red cross stands at the bottom of the axes, at its d."""
+    from hilsplc.analysis.sweep import parse_vary
+    from hilsplc.analysis.sweep_plot import sweep_figures
+    rows = [{"blocks.dynamics.d": d, "steady_velocity": v, "diverged": v is None}
+            for d, v in (("0.7", None), ("0.99", 0.0155), ("0.994", 0.0156))]
+    (metric, fig), = sweep_figures([parse_vary("blocks.dynamics.d=0.7,0.99,0.994")], rows)
+    crosses = [line for line in fig.axes[0].get_lines() if line.get_marker() == "x"]
+    assert metric == "steady_velocity" and len(crosses) == 1
+    assert list(crosses[0].get_xdata()) == [0.7] and list(crosses[0].get_ydata()) == [0.04]  # axes fraction

@@ -31,7 +31,7 @@ from hilsplc.analysis.experiments.catalog import EXPERIMENTS, PAPER, STATIONS  #
 from hilsplc.analysis.experiments.claims import RUN_SETS, evaluate, gather  # noqa: E402
 from hilsplc.analysis.experiments.claims import render as render_finding  # noqa: E402
 from hilsplc.analysis.experiments.runner import Outcome  # noqa: E402
-from hilsplc.analysis.experiments.tables import Table, cell  # noqa: E402
+from hilsplc.analysis.experiments.tables import Table, row_cell  # noqa: E402
 
 DOC = ROOT / "docs" / "experiments.md"
 FIGURES = ROOT / "docs" / "experiments"
@@ -62,7 +62,7 @@ def markdown_table(table: Table) -> list[str]:
     """The table's rows as a Markdown table, cells formatted as in the text table."""
     heads = [h or "quantity" for _, h, _ in table.columns]
     lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
-    lines += ["| " + " | ".join(cell(r.get(k), f) for k, _, f in table.columns) + " |" for r in table.rows]
+    lines += ["| " + " | ".join(row_cell(r, k, f) for k, _, f in table.columns) + " |" for r in table.rows]
     return lines
 
 

@@ -106,13 +106,14 @@ def units(run: Run) -> dict[str, str]:
 
 def in_unit(run: Run, name: str, unit: str) -> np.ndarray:
     """The run's signal ``name`` in ``unit`` (converted from the unit of its record; as recorded without one)."""
-    from hilsplc.contract.units import UnitError, convert
+    from hilsplc.contract.units import UnitError, linear
     have = units(run).get(name, "-")
     try:
-        factor = convert(1.0, have, unit)
+        scale, offset = linear(have, unit)  # an offset unit (degC -> K) with its offset
     except UnitError:
-        factor = 1.0
-    return np.asarray(run.columns[name]) * factor
+        scale, offset = 1.0, 0.0
+    values = np.asarray(run.columns[name]) * scale
+    return values + offset if offset else values
 
 
 DISPLAY_UNITS = {"sinkage": "mm"}
@@ -122,12 +123,12 @@ DISPLAY_UNITS = {"sinkage": "mm"}
 def shown(run: Run, name: str) -> tuple[np.ndarray, str]:
     """The run's signal ``name`` as drawn, and its unit: in :data:`DISPLAY_UNITS` where it names one (and the
     record's unit converts to it), else as recorded."""
-    from hilsplc.contract.units import UnitError, convert
+    from hilsplc.contract.units import UnitError, linear
     have = units(run).get(name, "-")
     want = DISPLAY_UNITS.get(name)
     if want is not None:
         try:
-            convert(1.0, have, want)
+            linear(have, want)
             return in_unit(run, name, want), want
         except UnitError:
             pass

@@ -114,9 +114,15 @@ def sweep_figures(axes: Sequence[Axis], rows: Sequence[dict[str, Any]], *, again
             name = ", ".join(f"{_symbol(a.key)} = {v}" for a, v in zip(rest, others))
             ax.plot(px, py, marker="o", markersize=3, label=name if name and k < MAX_LEGEND else None)
             bad = [(x, y) for x, y, r in zip(px, py, group) if r.get("diverged") is True]
-            if bad:
-                ax.plot([b[0] for b in bad], [b[1] for b in bad], "x", color="red", markersize=8,
-                        label="diverged" if k == 0 or not name else None)
+            label = "diverged" if k == 0 or not name else None
+            shown = [b for b in bad if not math.isnan(b[1])]
+            if shown:
+                ax.plot([b[0] for b in shown], [b[1] for b in shown], "x", color="red", markersize=8, label=label)
+                label = None
+            unvalued = [b[0] for b in bad if math.isnan(b[1])]
+            if unvalued:  # a diverged run has no figure: marked at the bottom of the axes, at its x
+                ax.plot(unvalued, [0.04] * len(unvalued), "x", color="red", markersize=8, clip_on=False,
+                        transform=ax.get_xaxis_transform(), label=label)
         if not numeric:
             ax.set_xticks(xs, list(first.values), rotation=30)
         ax.set_xlabel(parameter_label(first.key, station))

@@ -35,7 +35,7 @@ ACTIONS = ("clamp", "fault")
 
 
 def _known_unit(value: str) -> str | None:
-    return None if units.is_known(value) else f"unknown unit {value!r}"
+    return units.check_unit(value)
 
 
 def _quantity(params: Any, key: str, unit: str, where: str) -> float | None:

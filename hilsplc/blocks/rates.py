@@ -35,12 +35,12 @@ from typing import Any, ClassVar
 from hilsplc.blocks.derived import check_signal_name
 from hilsplc.contract.component import Block, Ports
 from hilsplc.contract.params import Param
-from hilsplc.contract.units import is_known
+from hilsplc.contract.units import check_unit
 from hilsplc.errors import StationError
 
 
 def _unit(value: str) -> str | None:
-    return None if is_known(value) else f"unknown unit {value!r}"
+    return check_unit(value)
 
 
 def _samples(window: float, dt: float, where: str) -> int:

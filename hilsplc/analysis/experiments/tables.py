@@ -46,7 +46,7 @@ class Table:
         if self.text:
             lines.append(self.text)
         else:
-            cells = [[cell(r.get(k), f) for k, _, f in self.columns] for r in self.rows]
+            cells = [[row_cell(r, k, f) for k, _, f in self.columns] for r in self.rows]
             widths = [max([len(h)] + [len(c[i]) for c in cells]) + 2 for i, (_, h, _) in enumerate(self.columns)]
             lines.append("".join(f"{h:>{w}s}" for (_, h, _), w in zip(self.columns, widths)))
             lines += ["".join(f"{c:>{w}s}" for c, w in zip(row, widths)) for row in cells]
@@ -88,6 +88,13 @@ def cell(value: Any, fmt: str) -> str:
     if isinstance(value, bool):
         return "yes" if value else "no"
     return fmt.format(value) if isinstance(value, (int, float)) else str(value)
+
+
+def row_cell(row: Mapping[str, Any], key: str, fmt: str) -> str:
+    """The cell of ``key`` in ``row``: the row's own format for it when it has one (``formats``, e.g. a relative
+    error in % in a column of m/s), else the column's."""
+    formats = row.get("formats")
+    return cell(row.get(key), formats.get(key, fmt) if isinstance(formats, Mapping) else fmt)
 
 
 def write_table(table: Table, out: Path) -> list[Path]:
@@ -134,7 +141,8 @@ def _table2(exp: Experiment, runs: Mapping[str, Any], ended: Mapping[str, str],
     rows = [{"quantity": "average velocity at steady state [m/s]", "actual": c.v_actual, "hils": c.v_hils,
              "paper_actual": paper["v_actual"], "paper_hils": paper["v_hils"]},
             {"quantity": "average of relative error", "actual": None, "hils": c.relative_error,
-             "paper_actual": None, "paper_hils": paper["relative_error"]},
+             "paper_actual": None, "paper_hils": paper["relative_error"],
+             "formats": {"hils": "{:.2%}", "paper_hils": "{:.2%}"}},
             {"quantity": "maximum driving force at t = dt [N]", "actual": c.f_max_actual, "hils": c.f_max_hils,
              "paper_actual": paper["f_dt_actual"], "paper_hils": paper["f_dt_hils"]}]
     return Table("table2", exp.title, columns, rows, paper, c.table())

@@ -6,8 +6,12 @@ message and the signal:
 
 * every ``inputs``/``outputs`` entry is ``MESSAGE.SIGNAL`` of a message in the file;
 * a port's unit is the DBC signal's unit (an empty DBC unit is ``"1"``), which must be a unit
-  hilsplc knows (:mod:`hilsplc.contract.units`); ``units: {port: unit}`` gives the port another unit of
-  the same dimension (a DBC ``deg/s`` signal as a ``rad/s`` port), converted by a constant factor;
+  hilsplc knows (:mod:`hilsplc.contract.units`), else a StationError naming the unit and the
+  ``DBC_FILE:LINE:COL`` of its string in the signal's ``SG_`` line; ``units: {port: unit}`` gives the
+  port another unit of the same dimension (a DBC ``deg/s`` signal as a ``rad/s`` port, a ``degC`` one
+  as ``K``), converted by a factor and an offset resolved here, once; for a signal whose DBC unit is
+  unknown or empty it names the unit of the DBC's values instead (``"Bar"`` as ``bar``, ``""`` as
+  ``V``: no conversion);
 * a received message needs a ``max_age``: the parameter, else 3 x the DBC cycle time;
 * outputs are signals of plain (not multiplexed) messages; the other signals of a transmitted
   message take ``defaults`` (in the DBC's units), else the DBC's initial value, else 0; with
@@ -20,6 +24,7 @@ Nothing here touches a bus. Values in a :class:`Plan` are in the DBC's units unl
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,10 +46,16 @@ class Port:
     unit: str
     """The port's unit (the DBC's, or the ``units`` override)."""
     to_port: float
-    """Factor from the DBC unit to the port unit."""
+    """Factor from the DBC unit to the port unit: port value = DBC value * to_port + port_offset."""
     lo: float
     hi: float
     """The signal's DBC range (DBC unit; +-inf when the DBC gives none)."""
+    port_offset: float = 0.0
+    """Offset of the port value (not 0 only between offset units: a DBC ``degC`` signal as a ``K`` port)."""
+
+    def to_dbc(self, value: float) -> float:
+        """A value in the port's unit, in the DBC's."""
+        return (value - self.port_offset) / self.to_port
 
     @property
     def where(self) -> str:
@@ -104,6 +115,63 @@ def dbc_unit(signal: Signal) -> str:
     return signal.unit or "1"
 
 
+DBC_ENCODING = "cp1252"
+"""The encoding cantools reads a DBC file in (its default), so a unit string here is cantools' ``Signal.unit``."""
+_BO = re.compile(r"[ \t]*BO_[ \t]+(\d+)[ \t]+[^\s:]+[ \t]*:")
+_SG = re.compile(r'([ \t]*SG_[ \t]+([^\s:]+)[^:"\n]*:[^"\n]*)"')
+_LONG = re.compile(r'BA_[ \t]+"SystemSignalLongSymbol"[ \t]+SG_[ \t]+(\d+)[ \t]+(\S+)[ \t]+"([^"]*)"')
+
+
+def unit_location(path: Path, message: Message, signal: str) -> str:
+    """``PATH:LINE:COL`` of the unit string (its opening quote) in the ``SG_`` line of ``signal`` (its name, or
+    its long name of ``SystemSignalLongSymbol``) under the ``BO_`` of ``message`` (by its id) in the DBC file;
+    ``PATH`` alone when it is not found there (a signal written over several lines)."""
+    try:
+        text = path.read_text(encoding=DBC_ENCODING, errors="replace")
+    except OSError:
+        return str(path)
+    ext = 0x80000000 if message.is_extended_frame else 0
+    longs = {(int(i), short): long for i, short, long in _LONG.findall(text)}
+    current = None
+    for number, line in enumerate(text.split("\n"), 1):
+        if (bo := _BO.match(line)) is not None:
+            current = int(bo.group(1))
+        elif (sg := _SG.match(line)) is not None:
+            if current is not None and current & 0x7FFFFFFF == message.frame_id and current & 0x80000000 == ext \
+                    and signal in (sg.group(2), longs.get((current, sg.group(2)))):
+                return f"{path}:{number}:{len(sg.group(1)) + 1}"
+        elif line.strip():
+            current = None  # the message's signals end at the next statement
+    return str(path)
+
+
+def port_unit(path: Path, message: Message, signal: Signal, port: str, wanted: str | None,
+              key: str, units_key: str) -> tuple[str, float, float]:
+    """The port's unit and ``(scale, offset)`` from the DBC's (see the module docstring). A StationError for an
+    unknown DBC unit without an override, an unknown override, or one of another dimension."""
+    raw = signal.unit or ""
+    if wanted is not None and not units.is_known(wanted):
+        raise StationError(f"{port}: {units.unknown(wanted)}", key=units_key)
+    if not raw or not units.is_known(raw):
+        if wanted is not None:
+            return wanted, 1.0, 0.0   # the override names the unit of the DBC's values: nothing to convert
+        if not raw:
+            return "1", 1.0, 0.0
+        where = unit_location(path, message, signal.name)
+        raise StationError(f"{port}: DBC file {where}: message {message.name} signal {signal.name} has unit "
+                           f"{raw!r}, which hilsplc cannot convert: {units.unknown(raw)}; give the port its unit "
+                           f"with units: {{{port}: UNIT}}", key=key)
+    if wanted is None or wanted == raw:
+        return raw, 1.0, 0.0
+    try:
+        scale, offset = units.linear(raw, wanted)
+    except UnitError as exc:
+        where = unit_location(path, message, signal.name)
+        raise StationError(f"{port}: DBC file {where}: message {message.name} signal {signal.name}: {exc}",
+                           key=units_key) from None
+    return wanted, scale, offset
+
+
 def _range(signal: Signal) -> tuple[float, float]:
     lo = -math.inf if signal.minimum is None else float(signal.minimum)
     hi = math.inf if signal.maximum is None else float(signal.maximum)
@@ -115,7 +183,7 @@ def _initial(signal: Signal) -> float:
     return float(init) if isinstance(init, int | float) else 0.0
 
 
-def _port(path: Path, db: Database, port: str, ref: str, wanted: str | None, key: str) -> Port:
+def _port(path: Path, db: Database, port: str, ref: str, wanted: str | None, key: str, units_key: str) -> Port:
     msg_name, dot, sig_name = ref.partition(".")
     if not dot or not msg_name or not sig_name:
         raise StationError(f"{port}: {ref!r} is not MESSAGE.SIGNAL", key=key)
@@ -131,20 +199,9 @@ def _port(path: Path, db: Database, port: str, ref: str, wanted: str | None, key
         names = ", ".join(s.name for s in message.signals)
         raise StationError(f"{port}: DBC file {path}: message {msg_name} has no signal {sig_name!r} "
                            f"(signals: {names})", key=key) from None
-    unit = dbc_unit(signal)
-    if not units.is_known(unit):
-        raise StationError(f"{port}: DBC file {path}: message {msg_name} signal {sig_name} has unit {unit!r}, "
-                           f"which hilsplc cannot convert (known units: see hilsplc.contract.units)", key=key)
-    to_port = 1.0
-    if wanted is not None and wanted != unit:
-        try:
-            to_port = units.convert(1.0, unit, wanted)
-        except UnitError as exc:
-            raise StationError(f"{port}: DBC file {path}: message {msg_name} signal {sig_name}: {exc}",
-                               key=key) from None
-        unit = wanted
+    unit, scale, offset = port_unit(path, message, signal, port, wanted, key, units_key)
     lo, hi = _range(signal)
-    return Port(port, message, signal, unit, to_port, lo, hi)
+    return Port(port, message, signal, unit, scale, lo, hi, offset)
 
 
 def plan(params: Mapping[str, Any], station_dir: Path, period: float, prefix: str) -> Plan:
@@ -154,9 +211,9 @@ def plan(params: Mapping[str, Any], station_dir: Path, period: float, prefix: st
         path = station_dir / path
     db = load(path, f"{prefix}.dbc")
     wanted: Mapping[str, str] = params["units"]
-    inputs = {p: _port(path, db, p, str(ref), wanted.get(p), f"{prefix}.inputs")
+    inputs = {p: _port(path, db, p, str(ref), wanted.get(p), f"{prefix}.inputs", f"{prefix}.units")
               for p, ref in params["inputs"].items()}
-    outputs = {p: _port(path, db, p, str(ref), wanted.get(p), f"{prefix}.outputs")
+    outputs = {p: _port(path, db, p, str(ref), wanted.get(p), f"{prefix}.outputs", f"{prefix}.units")
                for p, ref in params["outputs"].items()}
     if not inputs and not outputs:
         raise StationError("the device has neither inputs nor outputs", key=f"{prefix}.inputs")
@@ -221,7 +278,7 @@ def _tx(path: Path, outputs: Mapping[str, Port], params: Mapping[str, Any], peri
         for p in ports:
             v = safe_values.get(p.port)
             try:
-                value = _initial(p.signal) if v is None else units.value_in(v, p.unit) / p.to_port
+                value = _initial(p.signal) if v is None else p.to_dbc(units.value_in(v, p.unit))
             except UnitError as exc:
                 raise StationError(f"safe_values: {p.port}: {exc}", key=f"{prefix}.safe_values") from None
             safe[p.signal.name] = min(max(value, p.lo), p.hi)

@@ -4,7 +4,8 @@
 of a received message (its id, and standard/extended as the DBC says) it checks the length
 against the DBC (a wrong DLC is counted in ``bad_dlc`` and dropped), decodes it with cantools
 (scaling, multiplexing: a multiplexed frame updates only the signals of its multiplexer value),
-and for each input port the frame carries stores the value in the port's unit with the
+and for each input port the frame carries stores the value in the port's unit (DBC value x factor +
+offset, both resolved at build time) with the
 ``time.monotonic()`` of its arrival. A value outside its DBC range is stored but counted in
 ``out_of_range``; a frame cantools cannot decode, or a non-finite value, is counted in ``corrupt``
 and stores nothing. Other frames (other ids, remote and error frames) are ignored.
@@ -38,11 +39,11 @@ class RxDecoder:
         self.last_problem = ""
         self.seen: set[int] = set()
         """Ids of the received messages that arrived at least once (decodable or not)."""
-        # (id, extended) -> (message, length, [(signal name, port index, factor, lo, hi)])
+        # (id, extended) -> (message, length, [(signal name, port index, factor, offset, lo, hi)])
         self._table = {
             (r.message.frame_id, r.message.is_extended_frame): (
                 r.message, r.message.length,
-                tuple((p.signal.name, index[p.port], p.to_port, p.lo, p.hi) for p in r.inputs))
+                tuple((p.signal.name, index[p.port], p.to_port, p.port_offset, p.lo, p.hi) for p in r.inputs))
             for r in rx}
 
     def __call__(self, msg: can.Message) -> None:
@@ -69,7 +70,7 @@ class RxDecoder:
         now = time.monotonic()
         values = self.values
         stamps = self.stamps
-        for name, k, factor, lo, hi in sigs:
+        for name, k, factor, offset, lo, hi in sigs:
             v = decoded.get(name)  # type: ignore[union-attr]  # decode() of a plain message gives a dict
             if v is None:
                 continue  # another multiplexer value
@@ -80,5 +81,5 @@ class RxDecoder:
             if v < lo or v > hi:
                 self.out_of_range += 1
                 self.last_problem = f"{message.name}.{name}"
-            values[k] = v * factor
+            values[k] = v * factor + offset
             stamps[k] = now

@@ -4,7 +4,8 @@ Parameters (resolved against the DBC at build time by :mod:`hilsplc_can_dbc.dbc`
 ``hilsplc check`` refuses a bad one with the file, the message and the signal): ``bus`` (a
 ``can.bus`` device of the station, declared before this one), ``dbc`` (path relative to the
 station file), ``inputs`` / ``outputs`` (port -> ``MESSAGE.SIGNAL``), ``units`` (port -> unit,
-converted from the DBC's), ``max_age``, ``send``, ``defaults``, ``safe_values``,
+converted from the DBC's, with the offset of an offset unit; the unit of the values of a signal whose DBC unit is
+unknown or empty), ``max_age``, ``send``, ``defaults``, ``safe_values``,
 ``first_timeout``.
 
 Contract:
@@ -50,11 +51,24 @@ from hilsplc_can import BUS_PARAM, CanBus, CanDevice
 
 from . import dbc
 from .decoder import RxDecoder
-from .packer import layout, packer
+from .packer import Field, layout, packer
 
 OutSignal = tuple[str, int, float, float, float, float, float, float, int, int]
 """An output signal on the per-scan path: (signal name, slot, factor port -> DBC unit, lo, hi, safe
-value, then the :func:`~hilsplc_can_dbc.packer.layout` field: scale, offset, start bit, mask)."""
+value, then the :func:`~hilsplc_can_dbc.packer.layout` field: scale, offset, start bit, mask). With
+``x`` the port value, ``v = x * factor`` is the DBC value minus ``b = -port_offset / to_port`` (0 but
+between offset units, a ``degC`` signal as a ``K`` port): lo, hi and safe are shifted by ``-b`` at bind
+time, and so is the field's offset (0 on cantools' path, which has no field): the packed path costs
+nothing more; cantools' path subtracts that slot (``-b``) from ``v`` before encoding."""
+
+
+
+def _out_signal(p: dbc.Port, slot: int, safe: float, field: Field | None) -> OutSignal:
+    """The :data:`OutSignal` of output port ``p`` (``safe``: its safe value, DBC unit; ``field``: its
+    :func:`~hilsplc_can_dbc.packer.layout` field, None on cantools' path)."""
+    b = -p.port_offset / p.to_port
+    scale, offset, start, mask = (1.0, 0.0, 0, 0) if field is None else field
+    return p.signal.name, slot, 1.0 / p.to_port, p.lo - b, p.hi - b, safe - b, scale, offset - b, start, mask
 
 
 class DbcDevice(CanDevice):
@@ -67,7 +81,9 @@ class DbcDevice(CanDevice):
         Param("dbc", "str", doc="the DBC file, relative to the station file"),
         Param("inputs", "mapping", default={}, doc="input port -> MESSAGE.SIGNAL of a received message"),
         Param("outputs", "mapping", default={}, doc="output port -> MESSAGE.SIGNAL of a transmitted message"),
-        Param("units", "mapping", default={}, doc="port -> unit of the port, converted from the DBC signal's unit"),
+        Param("units", "mapping", default={},
+              doc="port -> unit of the port, converted from the DBC signal's unit (the unit of its values when the "
+                  "DBC's is unknown or empty)"),
         Param("max_age", unit="s", default=None, nullable=True, minimum=0.0, exclusive_minimum=True,
               doc="a received message older than this is STALE (null: 3 x its DBC cycle time)"),
         Param("send", "choice", default="every_scan", choices=("every_scan", "cycle_time"),
@@ -128,8 +144,8 @@ class DbcDevice(CanDevice):
                                 data=bytes(m.length))
             names = [p.signal.name for p in tx.outputs]
             fast = layout(m, names, tx.defaults)
-            fields = fast[1] if fast is not None else ((1.0, 0.0, 0, 0),) * len(names)
-            sigs = tuple((p.signal.name, self.slot[p.port], 1.0 / p.to_port, p.lo, p.hi, tx.safe[p.signal.name], *f)
+            fields: tuple[Field | None, ...] = fast[1] if fast is not None else (None,) * len(names)
+            sigs = tuple(_out_signal(p, self.slot[p.port], tx.safe[p.signal.name], f)
                          for p, f in zip(tx.outputs, fields))
             self._out.append((tx.every, frame, None if fast is None else fast[0], sigs, dict(tx.defaults),
                               packer(m), tx))
@@ -251,11 +267,11 @@ class DbcDevice(CanDevice):
                     last[j] = raw
                     frame.data[:] = raw.to_bytes(len(frame.data), "little")
             else:
-                for name, slot, factor, lo, hi, safe, _s, _o, _b, _m in sigs:
+                for name, slot, factor, lo, hi, safe, _s, minus_b, _st, _m in sigs:
                     v = image[slot] * factor
                     if v - v or not lo <= v <= hi:
                         v = self._fix(name, v, lo, hi, safe)
-                    values[name] = v
+                    values[name] = v - minus_b
                 key = tuple(values.values())
                 if key != last[j]:
                     last[j] = key

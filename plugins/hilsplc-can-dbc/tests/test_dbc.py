@@ -47,16 +47,23 @@ def test_units_override_converts_within_a_dimension():
     assert dev.plan.outputs["omega"].to_port == pytest.approx(0.017453292519943295)
 
 
-def test_a_unit_hilsplc_cannot_convert_names_the_file_message_and_signal(tmp_path):
+def test_a_unit_hilsplc_cannot_convert_names_the_file_line_col_message_and_signal(tmp_path):
     path = dbc_with(tmp_path, '[-300|300] "N" Rig\n SG_ Fy', '[-300|300] "furlong" Rig\n SG_ Fy')
-    with pytest.raises(StationError, match=r"F_hat: DBC file .*odd.dbc: message ForceSensor signal Fx has unit "
-                                           r"'furlong', which hilsplc cannot convert"):
+    line = next(k for k, t in enumerate(Path(path).read_text().splitlines(), 1) if t.startswith(" SG_ Fx "))
+    col = Path(path).read_text().splitlines()[line - 1].index('"furlong"') + 1
+    with pytest.raises(StationError, match=rf"F_hat: DBC file .*odd.dbc:{line}:{col}: message ForceSensor signal Fx "
+                                           r"has unit 'furlong', which hilsplc cannot convert: unknown unit "
+                                           r"'furlong' \(known units: 1, -, %, .*\); give the port its unit with "
+                                           r"units: \{F_hat: UNIT\}") as err:
         build(dbc=path, inputs={"F_hat": "ForceSensor.Fx"})
+    assert err.value.key == "devices.dbc.inputs"
 
 
 def test_a_units_override_of_another_dimension_is_refused():
-    with pytest.raises(StationError, match="message ForceSensor signal Fx: cannot convert 'N' .* to 'm/s'"):
+    with pytest.raises(StationError, match=r"F_hat: DBC file .*example.dbc:11:\d+: message ForceSensor signal Fx: "
+                                           r"cannot convert 'N' \(force\) to 'm/s'") as err:
         build(inputs={"F_hat": "ForceSensor.Fx"}, units={"F_hat": "m/s"})
+    assert err.value.key == "devices.dbc.units"
 
 
 @pytest.mark.parametrize("inputs, match", [

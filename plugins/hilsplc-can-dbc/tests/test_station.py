@@ -39,7 +39,8 @@ def test_check_refuses_a_dbc_unit_hilsplc_cannot_convert_naming_file_line_and_si
     line = next(k for k, t in enumerate(text.splitlines(), 1) if t.strip().startswith("inputs:"))
     assert f"station.yaml:{line}:" in r.stderr
     assert "devices.force.inputs" in r.stderr
-    assert "odd.dbc: message ForceSensor signal Fx has unit 'lbf', which hilsplc cannot convert" in r.stderr
+    sg = next(k for k, t in enumerate((tmp_path / "odd.dbc").read_text().splitlines(), 1) if t.startswith(" SG_ Fx "))
+    assert f"odd.dbc:{sg}:42: message ForceSensor signal Fx has unit 'lbf', which hilsplc cannot convert" in r.stderr
 
 
 @pytest.mark.realtime
