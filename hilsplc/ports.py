@@ -5,7 +5,7 @@ hardware: opening an slcan adapter sends it ``C``/``S6``/``O``, which closes the
 first run. Every device that opens a port, an adapter or a bus channel therefore takes it with
 :func:`lock_port` or :func:`lock_channel` **before** it opens anything, and releases it in its
 ``on_close`` (:meth:`PortLock.release`). The plugins that open hardware (hilsplc-can's bus, so
-every CAN device; hilsplc-leptrino; hilsplc-serial-scale) all use these two functions.
+every CAN device; hilsplc-leptrino; hilsplc-serial-scale; hilsplc-modbus) all use these two functions.
 
 What a lock is:
 
@@ -36,6 +36,11 @@ Nothing here runs per scan: locks are taken at configure time and released at cl
 
 :func:`holder` says who holds a port now (None: nobody), without taking it.
 
+:func:`open_serial` opens a serial port (after :func:`lock_port`) the one way every serial plugin
+does: with pyserial's ``exclusive=True`` where the URL handler takes it, and a failure as a
+:class:`~hilsplc.errors.DeviceError` saying why for a lab engineer (:func:`open_error`: busy, not
+there, no permission), naming the device; :func:`close_serial` closes it without ever raising.
+
 **At check time** (``hilsplc check``, and so ``hilsplc run`` before anything is opened), each device
 says what it takes for itself alone, a device's optional ``claims()`` (a list of :class:`Claim`), and
 the station is refused when two devices claim one thing: two serial devices (or a serial device and
@@ -59,6 +64,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from hilsplc.errors import DeviceError
 
@@ -328,6 +334,42 @@ def lock_port(port: str, device: str, *, tty: bool = False, what: str = "port") 
         return None
     resolved = key if "://" not in key else port
     return _take(key, device, port, resolved, what, local=False, tty=key if tty and "://" not in key else None)
+
+
+def open_error(port: str, exc: BaseException) -> str:
+    """Why ``port`` could not be opened, for a lab engineer (busy, unplugged, no permission, else the error)."""
+    code = getattr(exc, "errno", None)
+    text = str(exc)
+    if code in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EBUSY) or "exclusively lock" in text:
+        return f"port {port} is busy (opened by another program)"
+    if code == errno.ENOENT or "No such file" in text:
+        return f"port {port} does not exist (unplugged? see ls /dev/serial/by-id/)"
+    if code == errno.EACCES:
+        return f"no permission to open port {port} (is the user in the dialout group?)"
+    return f"cannot open port {port}: {text}"
+
+
+def open_serial(port: str, device: str, **kwargs: Any) -> Any:
+    """``serial.serial_for_url(port, exclusive=True, **kwargs)`` (without ``exclusive`` for a URL handler that
+    does not take it); DeviceError naming ``device`` and why (:func:`open_error`) when it cannot be opened.
+    Take the port with :func:`lock_port` first, and release that lock when this raises."""
+    import serial
+    try:
+        try:
+            return serial.serial_for_url(port, exclusive=True, **kwargs)
+        except (TypeError, ValueError) as exc:  # a URL handler without exclusive=
+            if "exclusive" not in str(exc):
+                raise
+            return serial.serial_for_url(port, **kwargs)
+    except (serial.SerialException, ValueError, OSError) as exc:
+        raise DeviceError(device, open_error(port, exc)) from None
+
+
+def close_serial(ser: Any) -> None:
+    """Close a port :func:`open_serial` opened (None: nothing); never raises (a device's close must not)."""
+    if ser is not None:
+        with contextlib.suppress(Exception):
+            ser.close()
 
 
 def lock_channel(interface: str, channel: str, device: str) -> PortLock | None:

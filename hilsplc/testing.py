@@ -12,11 +12,19 @@ fixed sleep, and a clear failure when the deadline passes.
 
 ``EmulatorThread`` is the base of the plugins' emulators (one background thread, ``start``/``stop``,
 a context manager); ``open_raw_pty()`` and ``close_fds()`` give an emulated serial device its port.
+
+``EmulatorProcess(module, *args)`` runs an emulator's command line (``python -m MODULE ARGS``) in a child
+process, for tests across processes: its first stdout line is the port it serves (``port``; with
+``ready=True`` a line ``ready`` must follow), ``command(line)`` writes a line to its stdin and returns
+its one-line answer, ``close()`` (also ``with``) closes its stdin and waits for it to end (SIGTERM at
+once for one that serves on after its stdin closes, ``ends_at_eof=False``), then SIGTERM, then SIGKILL.
 """
 from __future__ import annotations
 
 import contextlib
 import os
+import subprocess
+import sys
 import threading
 import time
 import tty
@@ -136,3 +144,55 @@ class EmulatorThread:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+class EmulatorProcess:
+    """An emulator's command line in a child process, driven through its stdin (module docstring)."""
+
+    WAIT = 10.0
+
+    def __init__(self, module: str, *args: str, ready: bool = False, cwd: str | Path | None = None,
+                 ends_at_eof: bool = True):
+        self.ends_at_eof = ends_at_eof
+        self.proc = subprocess.Popen([sys.executable, "-m", module, *args], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, text=True, cwd=cwd)
+        assert self.proc.stdout is not None
+        self.port = self.proc.stdout.readline().strip()
+        if not self.port:
+            self.close()
+            raise RuntimeError(f"python -m {module} printed no port (exit status {self.proc.returncode})")
+        if ready:
+            line = self.proc.stdout.readline().strip()
+            if line != "ready":
+                self.close()
+                raise RuntimeError(f"python -m {module}: expected 'ready', got {line!r}")
+
+    def command(self, line: str) -> str:
+        """Write ``line`` to the emulator's stdin; its one-line answer."""
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        self.proc.stdin.write(line + "\n")
+        self.proc.stdin.flush()
+        return self.proc.stdout.readline().strip()
+
+    def close(self) -> None:
+        """Close its stdin and wait WAIT s for the end; then SIGTERM, then SIGKILL (module docstring)."""
+        if self.proc.stdin is not None and not self.proc.stdin.closed:
+            with contextlib.suppress(OSError):
+                self.proc.stdin.close()
+        for stop in (None if self.ends_at_eof else self.proc.terminate, self.proc.terminate, self.proc.kill):
+            if self.proc.poll() is not None:
+                break
+            if stop is not None:
+                stop()
+            try:
+                self.proc.wait(self.WAIT)
+            except subprocess.TimeoutExpired:
+                continue
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -59,18 +59,17 @@ import logging
 import math
 from array import array
 from collections.abc import Iterator, Mapping, Sequence
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, NoReturn
 
 from hilsplc.analysis.open_loop import open_loop
+from hilsplc.analysis.reruns import new_run_dir, recorded_changes
 from hilsplc.analysis.runs import MAX_VALUE, SLOT_TOLERANCE
 from hilsplc.contract.component import Device, Ports, Status
 from hilsplc.contract.hookspecs import hookimpl
 from hilsplc.contract.params import Param
 from hilsplc.errors import HilsError, StationError
 from hilsplc.record.recorder import SCAN_CSV, STATION_COPY, SUMMARY
-from hilsplc.scan.online import ChangeRefused, Online
 from hilsplc.session import Session
 from hilsplc.station.image import STATUS_PREFIX, status_signal
 from hilsplc.station.registry import Registry, load_registry
@@ -426,7 +425,7 @@ def replay(run_dir: Path, sets: Sequence[str], out: Path | None,
     session = replay_session(rec, sets, registry)
     n_rows = rec.check_rows()
     slots = [round(row[0] / rec.period) for row in rec.rows()]
-    out = out or _default_out(run_dir)
+    out = out or new_run_dir(run_dir, "replay")
     loop = open_loop(sets, session.assembly.image.signals, rec.signals, [b.name for b in session.assembly.blocks])
     if loop is not None:  # a change inside the loop: the recorded inputs would have reacted to it
         log.warning("replay: %s", loop.message())
@@ -434,14 +433,9 @@ def replay(run_dir: Path, sets: Sequence[str], out: Path | None,
             "replay": {"of": str(rec.dir), "sets": list(sets), "rows_recorded": n_rows,
                        "open_loop_inputs": loop.inputs_json() if loop else [],
                        "open_loop": loop.as_json() if loop else None}}
-    online = Online(session.assembly)
-    changes = rec.summary.get("changes") or []
-    try:  # the run's online changes (tunes, forces), each after as many scans as in the run
-        if not isinstance(changes, list) or not all(isinstance(c, dict) for c in changes):
-            raise ChangeRefused(f"changes must be a list of objects, not {changes!r:.60}")
-        online.script(changes)
-    except (ChangeRefused, StationError, KeyError, TypeError, ValueError) as exc:
-        rec.refuse(SUMMARY, f"a recorded online change cannot be applied again: {exc}")
+    online, refused = recorded_changes(session.assembly, rec.summary)
+    if refused:
+        rec.refuse(SUMMARY, refused)
     result = session.executive(out, duration=(slots[-1] + 1) * rec.period, summary_base=base,
                                schedule=None if rec.tasks else slots, online=online).run()
     return result.exit_code, out, result.summary
@@ -453,14 +447,6 @@ def differences(summary: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
         if isinstance(facts, Mapping) and "differences" in facts:
             return dict(facts["differences"])
     return {}
-
-
-def _default_out(run_dir: Path) -> Path:
-    base = run_dir / f"replay-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}"
-    out, i = base, 1
-    while out.exists():
-        out, i = Path(f"{base}-{i}"), i + 1
-    return out
 
 
 __all__ = ["NotReplayable", "RecordedDevice", "Recording", "RecordingCheck", "differences", "replay",

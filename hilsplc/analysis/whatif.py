@@ -45,13 +45,12 @@ import json
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from hilsplc.analysis.reruns import new_run_dir, recorded_changes
 from hilsplc.errors import HilsError, StationError, UsageError
 from hilsplc.record.recorder import STATION_COPY, SUMMARY
-from hilsplc.scan.online import ChangeRefused, Online
 from hilsplc.session import Session
 from hilsplc.station.registry import Registry
 from hilsplc.station.spec import Station, parse_station
@@ -287,15 +286,10 @@ def whatif(run_dir: Path, sets: Sequence[str], out: Path | None, registry: Regis
     station, plan, document = whatif_station(rec, sets, registry, soil=soil, calibrate=calibrate)
     seed = None if any(s.partition("=")[0].strip() == "station.seed" for s in sets) else rec.seed
     session = Session(station, clock="virtual", seed=seed, registry=registry)
-    online = Online(session.assembly)
-    changes = rec.summary.get("changes") or []
-    try:  # the run's online changes (tunes, forces), each after as many scans as in the run
-        if not isinstance(changes, list) or not all(isinstance(c, dict) for c in changes):
-            raise ChangeRefused(f"changes must be a list of objects, not {changes!r:.60}")
-        online.script(changes)
-    except (ChangeRefused, StationError, KeyError, TypeError, ValueError) as exc:
-        raise UsageError(f"{run_dir / SUMMARY}: a recorded online change cannot be applied again: {exc}") from None
-    out = out or _default_out(run_dir)
+    online, refused = recorded_changes(session.assembly, rec.summary)
+    if refused:
+        raise UsageError(f"{run_dir / SUMMARY}: {refused}")
+    out = out or new_run_dir(run_dir, "whatif")
     soil_name = "calibrated" if calibrate else soil or ("sim.testbed's own" if plan.substituted else "recorded")
     base = {"whatif_of": str(run_dir), "overrides": plan.overrides,
             "whatif": {"of": str(run_dir), "sets": list(sets), "soil": soil_name, "substituted": plan.substituted,
@@ -309,14 +303,6 @@ def whatif(run_dir: Path, sets: Sequence[str], out: Path | None, registry: Regis
         (out / SOIL_FILE).write_text("# written by hilsplc whatif --calibrate (docs/whatif.md)\n"
                                      + yaml.safe_dump(document, sort_keys=False, width=100))
     return result.exit_code, out, result.summary
-
-
-def _default_out(run_dir: Path) -> Path:
-    base = run_dir / f"whatif-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}"
-    out, i = base, 1
-    while out.exists():
-        out, i = Path(f"{base}-{i}"), i + 1
-    return out
 
 
 __all__ = ["Plan", "RecordedRun", "calibrated_soil", "soil_overrides", "substitute", "whatif", "whatif_station"]

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import csv
-import subprocess
 import sys
 import time
 from collections.abc import Iterator
@@ -12,7 +11,7 @@ import can
 import pytest
 
 from hilsplc import Status
-from hilsplc.testing import standalone, wait_until
+from hilsplc.testing import EmulatorProcess, standalone, wait_until
 from hilsplc_can import CanBus
 from hilsplc_can_dbc import DbcDevice
 from hilsplc_can_dbc.emulator import EXAMPLE_DBC
@@ -22,32 +21,12 @@ from .conftest import COMMAND, SENSOR
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="needs a pty")
 
 
-class Remote:
+class Remote(EmulatorProcess):
     """``python -m hilsplc_can_dbc.emulator`` in a child process, driven through its stdin."""
 
     def __init__(self, *args: str):
-        self.proc = subprocess.Popen([sys.executable, "-m", "hilsplc_can_dbc.emulator", *args],
-                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-        assert self.proc.stdout is not None
-        self.port = self.proc.stdout.readline().strip()
+        super().__init__("hilsplc_can_dbc.emulator", *args)
         assert self.port.startswith("/dev/"), self.port
-
-    def command(self, line: str) -> str:
-        assert self.proc.stdin is not None and self.proc.stdout is not None
-        self.proc.stdin.write(line + "\n")
-        self.proc.stdin.flush()
-        return self.proc.stdout.readline().strip()
-
-    def close(self) -> None:
-        if self.proc.stdin is not None:
-            self.proc.stdin.close()
-        try:
-            self.proc.wait(10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait(10)
-        if self.proc.stdout is not None:
-            self.proc.stdout.close()
 
 
 @pytest.fixture

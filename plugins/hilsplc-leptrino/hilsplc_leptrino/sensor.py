@@ -33,8 +33,6 @@ Contract
 """
 from __future__ import annotations
 
-import contextlib
-import errno
 import threading
 import time
 from collections.abc import Mapping
@@ -43,7 +41,7 @@ from typing import Any
 import serial
 
 from hilsplc import Device, DeviceError, Param, Ports, Status
-from hilsplc.ports import Claim, PortLock, lock_port, serial_port_claims
+from hilsplc.ports import Claim, PortLock, close_serial, lock_port, open_serial, serial_port_claims
 
 from . import messages as msg
 from .protocol import NAK_BODY, Decoder, command
@@ -78,19 +76,6 @@ def _check_axes(value: Any) -> str | None:
     if len(set(value)) != len(value):
         return "an axis is listed twice"
     return None
-
-
-def _open_error(port: str, exc: Exception) -> str:
-    """Why ``port`` could not be opened, for a lab engineer."""
-    code = getattr(exc, "errno", None)
-    text = str(exc)
-    if code in (errno.EAGAIN, errno.EBUSY) or "exclusively lock" in text:
-        return f"port {port} is busy (another program holds it)"
-    if code == errno.ENOENT or "No such file" in text:
-        return f"port {port} does not exist (sensor unplugged? see ls /dev/serial/by-id/)"
-    if code == errno.EACCES:
-        return f"no permission for port {port} (add the user to the dialout group)"
-    return f"cannot open port {port}: {text}"
 
 
 class LeptrinoFTSensor(Device):
@@ -181,15 +166,10 @@ class LeptrinoFTSensor(Device):
         if self._port_lock is None:  # before the port is opened: one held by another run is never touched
             self._port_lock = lock_port(self._port, self.name)
         try:
-            try:
-                self._ser = serial.serial_for_url(self._port, exclusive=True, **kwargs)
-            except (TypeError, ValueError) as exc:       # a URL handler without exclusive=
-                if "exclusive" not in str(exc):
-                    raise
-                self._ser = serial.serial_for_url(self._port, **kwargs)
-        except (serial.SerialException, ValueError, OSError) as exc:
+            self._ser = open_serial(self._port, self.name, **kwargs)
+        except DeviceError:
             self._release_port()
-            raise DeviceError(self.name, _open_error(self._port, exc)) from None
+            raise
 
     def _release_port(self) -> None:
         lock, self._port_lock = self._port_lock, None
@@ -374,9 +354,7 @@ class LeptrinoFTSensor(Device):
         """Stop the reader (bounded join) and close the port."""
         self._stop_reader()
         ser, self._ser = self._ser, None
-        if ser is not None:
-            with contextlib.suppress(Exception):   # closing must never raise
-                ser.close()
+        close_serial(ser)
         self._release_port()
 
     def _stop_reader(self) -> None:

@@ -21,7 +21,6 @@ Contract
 """
 from __future__ import annotations
 
-import errno
 import queue
 import threading
 import time
@@ -32,7 +31,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import serial
 
 from hilsplc import Device, DeviceError, Param, StationError, Status
-from hilsplc.ports import Claim, PortLock, lock_port, serial_port_claims
+from hilsplc.ports import Claim, PortLock, close_serial, lock_port, open_serial, serial_port_claims
 
 from .wire import RtuWire, TcpWire
 
@@ -138,27 +137,10 @@ class ModbusClient(Device):
         kwargs = dict(baudrate=p["baudrate"], parity=PARITY[p["parity"]], stopbits=p["stopbits"], bytesize=8,
                       timeout=p["timeout"], write_timeout=max(1.0, p["timeout"]))
         try:
-            try:
-                self._ser = serial.serial_for_url(port, exclusive=True, **kwargs)
-            except (TypeError, ValueError) as exc:
-                if "exclusive" not in str(exc):
-                    raise
-                self._ser = serial.serial_for_url(port, **kwargs)
-        except serial.SerialException as exc:
-            code = getattr(exc, "errno", None)
-            if code in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EBUSY) or "exclusively lock" in str(exc):
-                why = f"port {port} is busy (opened by another program)"
-            elif code == errno.ENOENT:
-                why = f"port {port} does not exist (unplugged? see ls /dev/serial/by-id/)"
-            elif code == errno.EACCES:
-                why = f"no permission to open port {port} (is the user in the dialout group?)"
-            else:
-                why = f"cannot open port {port}: {exc}"
+            self._ser = open_serial(port, self.name, **kwargs)
+        except DeviceError:
             self._release()
-            raise DeviceError(self.name, why) from None
-        except (ValueError, OSError) as exc:
-            self._release()
-            raise DeviceError(self.name, f"cannot open port {port}: {exc}") from None
+            raise
         bits = 1 + 8 + (p["parity"] != "N") + p["stopbits"]
         self.wire = RtuWire(self._ser, p["baudrate"], p["timeout"], bits)
 
@@ -170,11 +152,7 @@ class ModbusClient(Device):
         if isinstance(self.wire, TcpWire):
             self.wire.close()
         ser, self._ser = self._ser, None
-        if ser is not None:
-            try:
-                ser.close()
-            except Exception:  # noqa: BLE001 - closing must never raise
-                pass
+        close_serial(ser)
         self._release()
 
     def _release(self) -> None:

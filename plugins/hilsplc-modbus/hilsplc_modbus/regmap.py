@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -144,13 +144,18 @@ def raw_range(type_: str) -> tuple[float, float]:
     return (-(2.0 ** (bits - 1)), 2.0 ** (bits - 1) - 1) if type_.startswith("int") else (0.0, 2.0 ** bits - 1)
 
 
-def _field(port: str, spec: Any, key: str, *, output: bool) -> Field:
+def _check_keys(spec: Any, known: Collection[str], shape: str, key: str) -> None:
+    """StationError at ``key`` unless ``spec`` is a mapping of ``known`` keys only (``shape``: what is expected)."""
     if not isinstance(spec, Mapping):
-        raise StationError(f"expected a mapping {{table: ..., address: ..., type: ...}}, got {spec!r}", key=key)
-    unknown = set(spec) - ENTRY_KEYS
+        raise StationError(f"expected a mapping {shape}, got {spec!r}", key=key)
+    unknown = set(spec) - set(known)
     if unknown:
         raise StationError(f"unknown key(s) {', '.join(sorted(map(str, unknown)))} (known: "
-                           f"{', '.join(sorted(ENTRY_KEYS))})", key=key)
+                           f"{', '.join(sorted(known))})", key=key)
+
+
+def _field(port: str, spec: Any, key: str, *, output: bool) -> Field:
+    _check_keys(spec, ENTRY_KEYS, "{table: ..., address: ..., type: ...}", key)
     if "table" not in spec or "address" not in spec:
         raise StationError("needs table and address", key=key)
     table = _choice(spec["table"], f"{key}.table", "table", TABLES)
@@ -198,12 +203,7 @@ def _field(port: str, spec: Any, key: str, *, output: bool) -> Field:
 
 
 def _status(spec: Any, key: str) -> Status:
-    if not isinstance(spec, Mapping):
-        raise StationError(f"expected a mapping {{table, address, fault_mask, stale_mask}}, got {spec!r}", key=key)
-    unknown = set(spec) - STATUS_KEYS
-    if unknown:
-        raise StationError(f"unknown key(s) {', '.join(sorted(map(str, unknown)))} (known: "
-                           f"{', '.join(sorted(STATUS_KEYS))})", key=key)
+    _check_keys(spec, STATUS_KEYS, "{table, address, fault_mask, stale_mask}", key)
     f = _field("status", {k: v for k, v in spec.items() if k not in ("fault_mask", "stale_mask")}, key,
                output=False)
     if f.type.startswith("float"):

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+from hilsplc.testing import EmulatorProcess
+
 ROOT = Path(__file__).resolve().parents[3]
 EXAMPLE = ROOT / "stations" / "modbus-example.yaml"
 HILS = ROOT / "stations" / "sim-exp1-hils-modbus.yaml"
@@ -67,27 +69,11 @@ def test_rtu_without_a_port_is_refused(tmp_path):
     assert r.returncode != 0 and "devices.mb.port: transport rtu needs a port" in r.stderr, r.stderr
 
 
-class Remote:
+class Remote(EmulatorProcess):
     """``python -m hilsplc_modbus.emulator`` in its own process; commands on its stdin."""
 
     def __init__(self, *args: str):
-        self.proc = subprocess.Popen([sys.executable, "-m", "hilsplc_modbus.emulator", *args], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, text=True, cwd=ROOT)
-        assert self.proc.stdout is not None
-        self.port = self.proc.stdout.readline().strip()
-        assert self.proc.stdout.readline().strip() == "ready"
-
-    def command(self, line: str) -> str:
-        assert self.proc.stdin is not None and self.proc.stdout is not None
-        self.proc.stdin.write(line + "\n")
-        self.proc.stdin.flush()
-        return self.proc.stdout.readline().strip()
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.stdin.close()  # type: ignore[union-attr]
-            self.proc.terminate()
-            self.proc.wait(10)
+        super().__init__("hilsplc_modbus.emulator", *args, ready=True, cwd=ROOT, ends_at_eof=False)
 
 
 @pytest.fixture

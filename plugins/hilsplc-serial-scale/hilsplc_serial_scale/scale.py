@@ -36,7 +36,6 @@ Contract
 """
 from __future__ import annotations
 
-import errno
 import math
 import re
 import time
@@ -46,7 +45,7 @@ from typing import Any
 import serial
 
 from hilsplc import Device, DeviceError, Param, Status
-from hilsplc.ports import Claim, PortLock, lock_port, serial_port_claims
+from hilsplc.ports import Claim, PortLock, close_serial, lock_port, open_serial, serial_port_claims
 
 DEFAULT_PATTERN = (r"^\s*(?:\w+\s*[=:]\s*|\w*[A-Za-z_]\s*)?"
                    r"([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*[^\d\s]*\s*$")
@@ -168,11 +167,7 @@ class SerialScale(Device):
 
     def on_close(self) -> None:
         ser, self._ser = self._ser, None
-        if ser is not None:
-            try:
-                ser.close()
-            except Exception:  # noqa: BLE001 - closing must never raise
-                pass
+        close_serial(ser)
         self._release_port()
 
     def info(self) -> Mapping[str, Any]:
@@ -289,27 +284,10 @@ class SerialScale(Device):
         if self._port_lock is None:  # before the port is opened: one held by another run is never touched
             self._port_lock = lock_port(port, self.name)
         try:
-            try:
-                self._ser = serial.serial_for_url(port, exclusive=True, **kwargs)
-            except (TypeError, ValueError) as exc:
-                if "exclusive" not in str(exc):
-                    raise
-                self._ser = serial.serial_for_url(port, **kwargs)
-        except serial.SerialException as exc:
-            code = getattr(exc, "errno", None)
-            if code in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EBUSY) or "exclusively lock" in str(exc):
-                why = f"port {port} is busy (opened by another program or device)"
-            elif code == errno.ENOENT:
-                why = f"port {port} does not exist (unplugged? see ls /dev/serial/by-id/)"
-            elif code == errno.EACCES:
-                why = f"no permission to open port {port} (is the user in the dialout group?)"
-            else:
-                why = f"cannot open port {port}: {exc}"
+            self._ser = open_serial(port, self.name, **kwargs)
+        except DeviceError:
             self._release_port()
-            raise DeviceError(self.name, why) from None
-        except (ValueError, OSError) as exc:
-            self._release_port()
-            raise DeviceError(self.name, f"cannot open port {port}: {exc}") from None
+            raise
 
     def _release_port(self) -> None:
         lock, self._port_lock = self._port_lock, None
